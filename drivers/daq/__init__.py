@@ -1,0 +1,1 @@
+"""Streaming analog input: hardware-timed blocks of samples in volts, accelerometer scaling."""
