@@ -1,0 +1,63 @@
+"""The fixed case: the top of the vertical strut locked at the passive unexcited equilibrium.
+
+The lock position is found on the rig itself, not hard-coded: during the first ``settle_s``
+seconds of the run the strut is released and the rig is at rest, so the mean of the measured
+strut position over the second half of that interval is the passive case's unexcited
+equilibrium. From ``settle_s`` on the strut is locked there.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+from controllers.base import Commands, Controller, StrutCommand
+
+
+class FixedController(Controller):
+    """Lock the control strut at the passive unexcited equilibrium position.
+
+    Parameters
+    ----------
+    settle_s : float
+        Time from the start of the run during which the strut is released and its position is
+        averaged (over the second half), s. The experiment keeps the rig unexcited for at
+        least this long.
+    """
+
+    name = "fixed"
+    description = "control strut locked at the passive case's unexcited equilibrium position"
+    required_measurements = ("strut_position_m",)
+    produced_commands = ("strut.mode", "strut.position_m")
+
+    def __init__(self, settle_s: float = 2.0):
+        if not (settle_s > 0 and math.isfinite(settle_s)):
+            raise ValueError(f"settle_s must be a positive number of seconds, got {settle_s!r}")
+        self.settle_s = float(settle_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self._sum_m = 0.0
+        self._count = 0
+        self._lock_position_m: float | None = None
+
+    @property
+    def lock_position_m(self) -> float | None:
+        """The lock position found, m (``None`` until ``settle_s`` has passed)."""
+        return self._lock_position_m
+
+    def update(self, time_s: float, period_s: float, measurements: Mapping[str, float]) -> Commands:
+        if self._lock_position_m is None:
+            if time_s < self.settle_s:
+                position_m = measurements["strut_position_m"]
+                if time_s >= 0.5 * self.settle_s and math.isfinite(position_m):
+                    self._sum_m += position_m
+                    self._count += 1
+                return Commands(strut=StrutCommand("release"))
+            if self._count == 0:
+                raise RuntimeError(
+                    "fixed case: no valid strut position was measured while settling; "
+                    "cannot find the equilibrium to lock at"
+                )
+            self._lock_position_m = self._sum_m / self._count
+        return Commands(strut=StrutCommand("lock", self._lock_position_m))

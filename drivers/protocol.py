@@ -1,0 +1,366 @@
+"""The rig's CAN protocol: the DBC shipped in this package, frame ids by node id, encoding and
+decoding, and the rolling counters (docs/can-protocol.md).
+
+The DBC (``drivers/rig.dbc``) is loaded once, from package data, with cantools. It defines the
+frames for the default node ids (road motor 1, control strut 2, rig PC 0); a device at another
+node id uses the CANopen rule
+
+    frame id = function code + node id,   function code = DBC frame id - DefaultNodeId
+
+so the payload layout of a message never depends on the node id.
+
+Decoded values are plain Python types: scaled signals are ``float``, counters and ``FaultCode``
+are ``int`` (0 = no fault), every other enumerated signal (states, modes) is the ``str`` label
+of the DBC's value table. Everything that goes wrong while encoding or decoding raises
+:class:`~drivers.errors.ProtocolError`.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import importlib.resources
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import can
+import cantools
+
+from drivers.errors import ProtocolError
+
+DBC_RESOURCE = "rig.dbc"
+
+MOTOR_STATUS = "MotorStatus"
+STRUT_STATUS = "StrutStatus"
+MOTOR_COMMAND = "MotorCommand"
+STRUT_COMMAND = "StrutCommand"
+PC_HEARTBEAT = "PcHeartbeat"
+
+COUNTER_SIGNAL = "Counter"
+FAULT_SIGNAL = "FaultCode"
+COUNTER_BITS = 4
+COUNTER_MODULUS = 1 << COUNTER_BITS
+
+PC_NODE_ID = 0
+MAX_NODE_ID = 127
+MAX_STANDARD_ID = 0x7FF
+
+#: Function code reserved for a later control-strut set-point frame (force N, current A).
+RESERVED_STRUT_SETPOINT_FUNCTION_CODE = 0x300
+
+#: Signals whose value table documents codes but which decode to ``int``.
+_CODE_SIGNALS = frozenset({FAULT_SIGNAL})
+
+
+class FaultCode(enum.IntEnum):
+    """Fault codes shared by every device (``FaultCode`` signals); 16..255 are device specific."""
+
+    NONE = 0
+    COMMAND_TIMEOUT = 1
+    HEARTBEAT_LOST = 2
+    PC_FAULT = 3
+    UNSUPPORTED_MODE = 4
+    DRIVE_FAULT = 5
+
+
+def fault_name(code: int) -> str:
+    """Name of a fault code (``"none"``, ``"command_timeout"``, ... or ``"device_<n>"``)."""
+    try:
+        return FaultCode(int(code)).name.lower()
+    except ValueError:
+        return f"device_{int(code)}"
+
+
+@dataclass(frozen=True)
+class _MessageInfo:
+    message: Any  # cantools.database.can.Message
+    function_code: int
+    default_node_id: int
+    cycle_time_s: float | None
+    enum_signals: tuple[tuple[str, Mapping[int, str]], ...]
+    ranges: Mapping[str, tuple[float, float]]
+
+
+@functools.lru_cache(maxsize=1)
+def database():
+    """The rig's DBC as a ``cantools.database.can.Database`` (loaded once, from package data).
+
+    Returns
+    -------
+    cantools.database.can.Database
+    """
+    text = importlib.resources.files("drivers").joinpath(DBC_RESOURCE).read_text(encoding="utf-8")
+    return cantools.database.load_string(text, database_format="dbc")
+
+
+@functools.lru_cache(maxsize=1)
+def _infos() -> dict[str, _MessageInfo]:
+    infos = {}
+    for message in database().messages:
+        attributes = message.dbc.attributes if message.dbc is not None else {}
+        node = int(attributes["DefaultNodeId"].value) if "DefaultNodeId" in attributes else 0
+        enums = tuple(
+            (s.name, {int(k): str(v) for k, v in s.choices.items()})
+            for s in message.signals
+            if s.choices and s.name not in _CODE_SIGNALS
+        )
+        ranges = {
+            s.name: (
+                -math.inf if s.minimum is None else float(s.minimum),
+                math.inf if s.maximum is None else float(s.maximum),
+            )
+            for s in message.signals
+        }
+        infos[message.name] = _MessageInfo(
+            message=message,
+            function_code=message.frame_id - node,
+            default_node_id=node,
+            cycle_time_s=None if not message.cycle_time else message.cycle_time / 1000.0,
+            enum_signals=enums,
+            ranges=ranges,
+        )
+    return infos
+
+
+def _info(message_name: str) -> _MessageInfo:
+    try:
+        return _infos()[message_name]
+    except KeyError:
+        raise ProtocolError(
+            f"unknown message {message_name!r}; the rig's DBC defines {sorted(_infos())}"
+        ) from None
+
+
+def message_names() -> tuple[str, ...]:
+    """Names of every message of the DBC."""
+    return tuple(_infos())
+
+
+def default_node_id(message_name: str) -> int:
+    """Node id the DBC's frame id of ``message_name`` is written for."""
+    return _info(message_name).default_node_id
+
+
+def function_code(message_name: str) -> int:
+    """CANopen-style function code of ``message_name`` (frame id minus default node id)."""
+    return _info(message_name).function_code
+
+
+def frame_id(message_name: str, node_id: int | None = None) -> int:
+    """11-bit frame id of ``message_name`` for a device at ``node_id``.
+
+    Parameters
+    ----------
+    message_name : str
+        A message of the DBC, e.g. ``"MotorStatus"``.
+    node_id : int, optional
+        Node id of the device (0..127); ``None`` for the DBC's default.
+
+    Returns
+    -------
+    int
+        ``function_code(message_name) + node_id``.
+
+    Raises
+    ------
+    ProtocolError
+        Unknown message, node id out of 0..127, or a frame id beyond 11 bits.
+    """
+    info = _info(message_name)
+    if node_id is None:
+        return info.message.frame_id
+    if isinstance(node_id, bool) or not isinstance(node_id, int) or not 0 <= node_id <= MAX_NODE_ID:
+        raise ProtocolError(f"node id must be an int in 0..{MAX_NODE_ID}, got {node_id!r}")
+    fid = info.function_code + node_id
+    if fid > MAX_STANDARD_ID:
+        raise ProtocolError(f"frame id 0x{fid:X} of {message_name} at node {node_id} exceeds 11 bits")
+    return fid
+
+
+def cycle_time_s(message_name: str) -> float | None:
+    """Nominal period of ``message_name`` from the DBC's ``GenMsgCycleTime``, s."""
+    return _info(message_name).cycle_time_s
+
+
+def signal_range(message_name: str, signal_name: str) -> tuple[float, float]:
+    """Physical range ``(minimum, maximum)`` of a signal as the DBC gives it (signal units)."""
+    ranges = _info(message_name).ranges
+    if signal_name not in ranges:
+        raise ProtocolError(f"message {message_name} has no signal {signal_name!r}")
+    return ranges[signal_name]
+
+
+def saturate(message_name: str, signal_name: str, value: float) -> float:
+    """Clip ``value`` into the signal's DBC range (for senders of measured values).
+
+    Non-finite values become the nearest end of the range (NaN becomes the minimum's side's
+    nearest value to zero, i.e. 0 when 0 is in range).
+    """
+    low, high = signal_range(message_name, signal_name)
+    if value != value:  # NaN
+        return min(max(0.0, low), high)
+    return min(max(float(value), low), high)
+
+
+def encode(message_name: str, signals: Mapping[str, Any]) -> bytes:
+    """Encode the signals of one frame.
+
+    Parameters
+    ----------
+    message_name : str
+        A message of the DBC.
+    signals : mapping
+        Every signal of the message, in physical units (enums as their ``str`` label or raw
+        ``int``).
+
+    Returns
+    -------
+    bytes
+        The frame's data (length as in the DBC, 8 bytes).
+
+    Raises
+    ------
+    ProtocolError
+        Unknown message, a missing signal, an unknown label, or a value outside the DBC range.
+    """
+    message = _info(message_name).message
+    try:
+        return bytes(message.encode(signals, scaling=True, padding=False, strict=True))
+    except (cantools.database.EncodeError, KeyError, ValueError, TypeError) as e:
+        raise ProtocolError(f"cannot encode {message_name} from {dict(signals)!r}: {e}") from e
+
+
+def decode(message_name: str, data: bytes | bytearray) -> dict[str, float | int | str]:
+    """Decode the data of one frame.
+
+    Parameters
+    ----------
+    message_name : str
+        The message the frame carries (chosen by frame id and node id by the caller).
+    data : bytes
+        The frame's data; its length must be the DBC's.
+
+    Returns
+    -------
+    dict
+        Signal name to value: ``float`` for scaled signals, ``int`` for ``Counter`` and
+        ``FaultCode``, ``str`` label for other enumerated signals.
+
+    Raises
+    ------
+    ProtocolError
+        Wrong length, or an enumerated signal whose raw value is not in the DBC's value table.
+    """
+    info = _info(message_name)
+    message = info.message
+    if len(data) != message.length:
+        raise ProtocolError(f"{message_name} needs {message.length} data bytes, got {len(data)}")
+    try:
+        values = message.decode(bytes(data), decode_choices=False, scaling=True)
+    except (cantools.database.DecodeError, ValueError) as e:
+        raise ProtocolError(f"cannot decode {message_name} from {bytes(data).hex()}: {e}") from e
+    for name, choices in info.enum_signals:
+        raw = values[name]
+        try:
+            values[name] = choices[raw]
+        except KeyError:
+            raise ProtocolError(
+                f"{message_name}.{name} has raw value {raw}, not in {sorted(choices)}"
+            ) from None
+    return values
+
+
+def make_frame(
+    message_name: str, node_id: int | None, signals: Mapping[str, Any], timestamp_s: float = 0.0
+) -> can.Message:
+    """Encode ``signals`` into a python-can frame (11-bit id) for the device at ``node_id``.
+
+    Parameters
+    ----------
+    message_name : str
+        A message of the DBC.
+    node_id : int or None
+        Node id of the device; ``None`` for the DBC default.
+    signals : mapping
+        Every signal of the message, physical units.
+    timestamp_s : float
+        Timestamp of the frame, s (kept by buses opened with ``preserve_timestamps=True``).
+
+    Returns
+    -------
+    can.Message
+    """
+    return can.Message(
+        timestamp=timestamp_s,
+        arbitration_id=frame_id(message_name, node_id),
+        is_extended_id=False,
+        data=encode(message_name, signals),
+    )
+
+
+class RollingCounter:
+    """The 4-bit rolling counter a sender puts into successive frames (0, 1, ..., 15, 0, ...).
+
+    Parameters
+    ----------
+    start : int
+        Value of the first frame.
+    """
+
+    modulus = COUNTER_MODULUS
+
+    def __init__(self, start: int = 0):
+        self._value = int(start) % self.modulus
+
+    @property
+    def value(self) -> int:
+        """The value the next frame will carry."""
+        return self._value
+
+    def next(self) -> int:
+        """Return the value for the next frame and advance."""
+        value = self._value
+        self._value = (value + 1) % self.modulus
+        return value
+
+    @classmethod
+    def missed(cls, previous: int, current: int) -> int:
+        """Frames missing between two received counters (0 for a successor, 15 for a repeat)."""
+        return (int(current) - int(previous) - 1) % cls.modulus
+
+
+class CounterMonitor:
+    """The receiver's check of a rolling counter.
+
+    Attributes
+    ----------
+    gap_count : int
+        Frames whose counter was not the successor of the previous one (repeats included).
+    repeat_count : int
+        Frames repeating the previous counter.
+    missed_count : int
+        Frames presumed lost (sum of the gaps, repeats excluded).
+    """
+
+    def __init__(self):
+        self.previous: int | None = None
+        self.gap_count = 0
+        self.repeat_count = 0
+        self.missed_count = 0
+
+    def check(self, counter: int) -> bool:
+        """Record a received counter; return whether it is new (not a repeat of the previous)."""
+        previous = self.previous
+        self.previous = counter
+        if previous is None:
+            return True
+        if counter == previous:
+            self.gap_count += 1
+            self.repeat_count += 1
+            return False
+        missed = RollingCounter.missed(previous, counter)
+        if missed:
+            self.gap_count += 1
+            self.missed_count += missed
+        return True

@@ -1,0 +1,288 @@
+"""Backends: what the engine runs against, chosen by name from config (``backend: sim``).
+
+A backend opens the CAN bus and the DAQ stream and advances time; everything above the wire
+(the CAN network, the device drivers, the accelerometer scaling) is built here the same way for
+every backend. Backends are registered by name and imported lazily, like python-can's
+interfaces; third-party packages add more through the entry-point group
+``quarter_car_rig.backends`` (``name = "package.module:Class"``).
+
+Each backend implements one hook for time, :meth:`Backend._advance_to`: the simulated rig
+integrates the plant up to the next tick (optionally paced to the wall clock); the hardware
+sleeps until the tick's absolute deadline.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+import uuid
+from abc import ABC, abstractmethod
+from importlib.metadata import entry_points
+
+from drivers.can_bus import open_bus
+from drivers.daq.accel import AccelerometerScaling
+from drivers.motor import RoadMotorDriver
+from drivers.network import CanNetwork
+from drivers.strut import ControlStrutDriver
+from rig.config import RigConfig
+from rig.errors import BackendUnavailable
+
+ENTRY_POINT_GROUP = "quarter_car_rig.backends"
+
+BACKENDS: dict[str, str] = {
+    "sim": "rig.backends:SimBackend",
+    "hardware": "rig.backends:HardwareBackend",
+}
+
+#: Measurements every backend provides to controllers (see controllers/base.py).
+STANDARD_MEASUREMENTS = (
+    "body_accel_g",
+    "wheel_accel_g",
+    "road_accel_g",
+    "strut_position_m",
+    "strut_velocity_mps",
+    "strut_force_n",
+    "crank_angle_rad",
+    "crank_speed_rad_s",
+)
+STANDARD_COMMANDS = ("strut.mode", "strut.position_m")
+
+
+class Backend(ABC):
+    """The rig as the engine sees it.
+
+    Attributes set by :meth:`open`: ``network`` (:class:`drivers.network.CanNetwork`),
+    ``motor``, ``strut`` (device drivers), ``daq`` (an
+    :class:`drivers.daq.stream.AnalogInputStream`), ``scalings`` (one
+    :class:`AccelerometerScaling` per DAQ channel).
+    """
+
+    name = ""
+    clock_kind = "wall"
+    provided_measurements = STANDARD_MEASUREMENTS
+    provided_commands = STANDARD_COMMANDS
+
+    def __init__(self, config: RigConfig):
+        self.config = config
+        self.channel_names = tuple(c.name for c in config.daq.channels)
+        self.scalings = tuple(
+            AccelerometerScaling(c.sensitivity_v_per_g, c.bias_v) for c in config.daq.channels
+        )
+        self._opened = False
+        self._closed = False
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open bus and DAQ, build the drivers, start the acquisition."""
+        dev = self.config.devices
+        self.bus = self._open_bus()
+        self.network = CanNetwork(self.bus, self.now_s, heartbeat_period_s=dev.heartbeat_period_s)
+        self.motor = RoadMotorDriver(
+            self.network, node_id=dev.road_motor.node_id, status_timeout_s=dev.road_motor.status_timeout_s)
+        self.strut = ControlStrutDriver(
+            self.network, node_id=dev.control_strut.node_id,
+            status_timeout_s=dev.control_strut.status_timeout_s)
+        self.daq = self._open_daq()
+        self.daq.start()
+        self._opened = True
+
+    def close(self) -> None:
+        """Release everything (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._opened:
+            try:
+                self.daq.close()
+            finally:
+                self.bus.shutdown()
+                self._close_internal()
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- time -------------------------------------------------------------------------------
+    @abstractmethod
+    def now_s(self) -> float:
+        """Time since the start of the run on this backend's clock, s."""
+
+    def advance_to(self, time_s: float) -> float:
+        """Let time pass up to ``time_s`` (s since the start); return the lateness, s."""
+        return self._advance_to(time_s)
+
+    @abstractmethod
+    def _advance_to(self, time_s: float) -> float:
+        """The backend's hook for :meth:`advance_to`."""
+
+    # -- the hooks of a backend -------------------------------------------------------------
+    @abstractmethod
+    def _open_bus(self):
+        """Return the rig-PC side python-can bus."""
+
+    @abstractmethod
+    def _open_daq(self):
+        """Return the (not yet started) accelerometer stream."""
+
+    def _close_internal(self) -> None:
+        """Release the backend's own resources."""
+
+    def fixture(self, action: str, **params) -> None:
+        """A fixture action of the drop test (``"lift"``, ``"release"``)."""
+        raise BackendUnavailable(f"the {self.name} backend cannot perform the fixture action {action!r}")
+
+
+class _WallPacer:
+    """Absolute-deadline pacing on the monotonic clock."""
+
+    def __init__(self):
+        self._t0 = time.perf_counter()
+
+    def now_s(self) -> float:
+        return time.perf_counter() - self._t0
+
+    def wait_until(self, time_s: float) -> float:
+        while True:
+            remaining = time_s - self.now_s()
+            if remaining <= 0:
+                return -remaining
+            if remaining > 0.0002:
+                time.sleep(remaining - 0.0001)
+
+
+class SimBackend(Backend):
+    """The simulated rig (``sim_backend``) behind a python-can ``virtual`` bus."""
+
+    name = "sim"
+    clock_kind = "virtual"
+
+    def __init__(self, config: RigConfig):
+        super().__init__(config)
+        self.realtime = config.sim.realtime
+        if self.realtime:
+            self.clock_kind = "wall"
+        self.can_channel = f"{config.can.channel}-{uuid.uuid4().hex[:12]}"
+        self._pacer = None
+        self.rig = None
+
+    def _open_bus(self):
+        from sim_backend.daq import SimSensor
+        from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
+
+        cfg = self.config
+        dev = cfg.devices
+        sensors = []
+        for ch in cfg.daq.channels:
+            true = cfg.sim.sensors.get(ch.name)
+            sensors.append(SimSensor(
+                sensitivity_v_per_g=ch.sensitivity_v_per_g,
+                bias_v=true.bias_v if true else 0.0,
+                noise_g_rms=true.noise_g_rms if true else 0.0,
+            ))
+        self.rig = SimulatedRig(
+            can_channel=self.can_channel,
+            motor=SimDeviceSettings(dev.road_motor.node_id, dev.road_motor.status_period_s,
+                                    dev.road_motor.command_timeout_s),
+            strut=SimDeviceSettings(dev.control_strut.node_id, dev.control_strut.status_period_s,
+                                    dev.control_strut.command_timeout_s),
+            daq_channel_names=self.channel_names,
+            daq_sample_rate_hz=cfg.daq.sample_rate_hz,
+            sensors=sensors,
+            daq_range_v=cfg.daq.range_v,
+            seed=cfg.sim.seed,
+            plant_overrides=cfg.sim.plant,
+        )
+        if self.realtime:
+            self._pacer = _WallPacer()
+        return open_bus("virtual", self.can_channel, None, preserve_timestamps=True)
+
+    def _open_daq(self):
+        return self.rig.daq
+
+    def now_s(self) -> float:
+        return self.rig.now_s()
+
+    def _advance_to(self, time_s: float) -> float:
+        self.rig.advance_to(time_s)
+        if self._pacer is not None:
+            return self._pacer.wait_until(time_s)
+        return 0.0
+
+    def fixture(self, action: str, **params) -> None:
+        self.rig.fixture(action, **params)
+
+    def _close_internal(self) -> None:
+        if self.rig is not None:
+            self.rig.close()
+
+
+class HardwareBackend(Backend):
+    """The lab rig: a real CAN adapter (any python-can interface) and the NI USB-6251."""
+
+    name = "hardware"
+    clock_kind = "wall"
+
+    def __init__(self, config: RigConfig):
+        super().__init__(config)
+        self._pacer = _WallPacer()
+
+    def _open_bus(self):
+        can_cfg = self.config.can
+        return open_bus(can_cfg.interface, can_cfg.channel, can_cfg.bitrate)
+
+    def _open_daq(self):
+        from drivers.daq.nidaq import NidaqmxStream
+
+        daq = self.config.daq
+        return NidaqmxStream(
+            device=daq.device,
+            channel_names=[c.name for c in daq.channels],
+            physical_channels=[c.physical_channel for c in daq.channels],
+            sample_rate_hz=daq.sample_rate_hz,
+            min_v=-daq.range_v,
+            max_v=daq.range_v,
+            terminal_config=daq.terminal_config,
+        )
+
+    def now_s(self) -> float:
+        return self._pacer.now_s()
+
+    def _advance_to(self, time_s: float) -> float:
+        return self._pacer.wait_until(time_s)
+
+    def fixture(self, action: str, **params) -> None:
+        prompts = {
+            "lift": f"lift body and wheel by {params.get('height_m', 0) * 1000:.0f} mm and hold them",
+            "release": "release the body NOW",
+        }
+        if action not in prompts:
+            raise ValueError(f"unknown fixture action {action!r}")
+        print(f"OPERATOR: {prompts[action]}", flush=True)
+
+
+def backend_names() -> list[str]:
+    """Every registered backend name (built-in and from entry points)."""
+    names = dict(BACKENDS)
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        names.setdefault(ep.name, ep.value)
+    return sorted(names)
+
+
+def load_backend_class(name: str):
+    """Import the backend class registered under ``name`` (lazily)."""
+    target = BACKENDS.get(name)
+    if target is None:
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            if ep.name == name:
+                return ep.load()
+        raise BackendUnavailable(f"unknown backend {name!r}; available: {', '.join(backend_names())}")
+    module_name, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+def make_backend(config: RigConfig) -> Backend:
+    """The (unopened) backend the config names."""
+    return load_backend_class(config.backend)(config)

@@ -1,0 +1,226 @@
+"""The ``rig`` command line. See ``rig --help`` and README.md.
+
+Every expected failure (a :class:`rig.errors.RigError`, a bad argument, a missing file) ends in
+one line on stderr, ``rig: error: ...``, and a non-zero exit code: 2 for usage and input errors,
+1 for a run that failed (a device went stale or faulted), 130 for a run the operator
+interrupted. No tracebacks: set ``RIG_DEBUG=1`` to see them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors."""
+
+    def error(self, message):  # noqa: D401 - argparse's hook
+        self.exit(EXIT_USAGE, f"rig: error: {message} (see '{self.prog} --help')\n")
+
+
+class Progress:
+    """A one-line progress display on stderr for runs longer than a second.
+
+    Redraws in place on a terminal; elsewhere (logs, CI) prints nothing.
+    """
+
+    def __init__(self, label: str, stream=None):
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._wall0 = time.perf_counter()
+        self._drawn = False
+
+    def __call__(self, simulated_s: float, total_s: float) -> None:
+        wall = time.perf_counter() - self._wall0
+        if not self.enabled or wall < 1.0:
+            return
+        ratio = simulated_s / wall if wall > 0 else 0.0
+        pct = 100.0 * simulated_s / total_s if total_s else 100.0
+        self.stream.write(f"\r{self.label}: {simulated_s:6.1f}/{total_s:.1f} s ({pct:3.0f} %), "
+                          f"{ratio:4.1f}x real time ")
+        self.stream.flush()
+        self._drawn = True
+
+    def done(self) -> None:
+        if self._drawn:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+
+
+def _config_from_args(args):
+    from rig.config import load_config
+
+    overrides: dict = {}
+    if getattr(args, "seed", None) is not None:
+        overrides.setdefault("sim", {})["seed"] = args.seed
+    if getattr(args, "realtime", False):
+        overrides.setdefault("sim", {})["realtime"] = True
+    test = getattr(args, "test", None)
+    if test == "sine":
+        sine = {}
+        if args.torque is not None:
+            sine["torque_nm"] = args.torque
+        if args.duration is not None:
+            sine["duration_s"] = args.duration
+        if sine:
+            overrides["tests"] = {"sine": sine}
+    elif test == "drop":
+        drop = {}
+        if args.height is not None:
+            drop["height_m"] = args.height
+        if args.duration is not None:
+            drop["record_s"] = args.duration
+        if drop:
+            overrides["tests"] = {"drop": drop}
+    return load_config(args.config, overrides)
+
+
+def _summary_line(report, outcome) -> str:
+    stats = outcome.stats
+    speed = f"{outcome.speed_ratio:.1f}x real time"
+    lock = f", strut locked at {outcome.lock_position_m * 1000:.2f} mm" if outcome.lock_position_m else ""
+    return (f"{report.test} {report.case}: {outcome.simulated_s:.2f} s simulated in "
+            f"{outcome.wall_s:.2f} s ({speed}), {stats['ticks']} ticks, "
+            f"{stats['overruns']} overruns{lock}")
+
+
+def cmd_run(args) -> int:
+    from rig.cases import case_names
+    from rig.errors import BackendUnavailable
+    from rig.experiments import make_experiment
+    from rig.runner import run_experiment
+
+    if args.case not in case_names():
+        raise BackendUnavailable(f"unknown case {args.case!r}; available: {', '.join(case_names())}")
+    config = _config_from_args(args)
+    if args.dry_run:
+        print(make_experiment(args.test, config.tests).describe())
+        return EXIT_OK
+    progress = Progress(f"{args.test} {args.case}")
+    try:
+        report = run_experiment(config, args.test, args.case, args.out, progress=progress)
+    finally:
+        progress.done()
+    print(report.path)
+    print(_summary_line(report, report.outcome))
+    return EXIT_OK
+
+
+def cmd_analyze(args) -> int:
+    from rig.analysis import analyze_run
+    from rig.tables import render_results
+
+    results = [analyze_run(path) for path in args.runs]
+    print(render_results(results, args.format))
+    return EXIT_OK
+
+
+def cmd_export(args) -> int:
+    from rig.export import export_run
+
+    out = export_run(args.run, args.format, args.out)
+    print(out if out is not None else args.out)
+    return EXIT_OK
+
+
+def cmd_reproduce(args) -> int:
+    from rig.reproduce import reproduce
+
+    return reproduce(args)
+
+
+def cmd_config(args) -> int:
+    from rig.config import load_config
+
+    config = load_config(args.config)
+    sys.stdout.write(config.to_yaml())
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rig", description="Run, log and analyse experiments on the 1:10 "
+                     "quarter-car suspension rig (simulated by default).")
+    from rig import __version__
+    parser.add_argument("--version", action="version", version=f"rig {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    run = sub.add_parser("run", help="run one experiment and write one MCAP run log")
+    run.add_argument("test", choices=("sine", "drop"), help="sinusoidal or drop test")
+    run.add_argument("--case", required=True, help="control case: fixed, passive, ...")
+    run.add_argument("--torque", type=float, metavar="NM",
+                     help="sine: constant motor shaft torque, N m (default from config)")
+    run.add_argument("--height", type=float, metavar="M",
+                     help="drop: lift of the tire above the road, m (default from config)")
+    run.add_argument("--duration", type=float, metavar="S",
+                     help="sine: excitation analysed, s; drop: record after release, s")
+    run.add_argument("--seed", type=int, metavar="N", help="seed of the simulated rig's noise")
+    run.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    run.add_argument("--out", metavar="PATH", help="MCAP file to write (default runs/...)")
+    run.add_argument("--realtime", action="store_true", help="pace the simulated rig to the wall clock")
+    run.add_argument("--dry-run", action="store_true", help="list the phases, run nothing")
+    run.set_defaults(func=cmd_run)
+
+    analyze = sub.add_parser("analyze", help="rms-gain table of run logs (Table 4-1 layout)")
+    analyze.add_argument("runs", nargs="+", metavar="RUN.mcap")
+    analyze.add_argument("--format", choices=("text", "markdown", "csv", "json"), default="text")
+    analyze.set_defaults(func=cmd_analyze)
+
+    export = sub.add_parser("export", help="write a run's time series as CSV or MATLAB .mat")
+    export.add_argument("run", metavar="RUN.mcap")
+    export.add_argument("--format", choices=("csv", "mat"), required=True)
+    export.add_argument("--out", required=True, metavar="FILE")
+    export.set_defaults(func=cmd_export)
+
+    repro = sub.add_parser("reproduce", help="reproduce a published table on the simulated rig")
+    repro.add_argument("target", choices=("table-4-1",), help="what to reproduce")
+    repro.add_argument("--seed", type=int, metavar="N", help="seed of the simulated rig's noise")
+    repro.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    repro.add_argument("--out-dir", metavar="DIR", help="where the run logs go (default runs/...)")
+    repro.add_argument("--format", choices=("text", "markdown", "csv", "json"), default="text")
+    repro.set_defaults(func=cmd_reproduce)
+
+    cfg = sub.add_parser("config", help="print the resolved config (default merged with FILE)")
+    cfg.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    cfg.set_defaults(func=cmd_config)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``rig`` console script."""
+    from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunInterrupted
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    debug = bool(os.environ.get("RIG_DEBUG"))
+    try:
+        return args.func(args)
+    except RunInterrupted as err:
+        print(f"rig: interrupted: {err}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (DeviceStaleError, DeviceFaultError) as err:
+        if debug:
+            raise
+        print(f"rig: error: run stopped safely: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    except RigError as err:
+        if debug:
+            raise
+        print(f"rig: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("rig: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""The tests of the rig as data: an experiment is a list of phases, executed by one engine
+(:mod:`rig.engine`). ``rig run sine --dry-run`` style listings need nothing but this module.
+
+Sinusoidal test (section 4.2.4): the road generator's motor runs at a constant torque.
+    settle   motor disabled (crank held), strut per the controller: the rig comes to rest
+    lock     the fixed case locks its strut here; nothing else moves
+    runup    the torque ramps from 0 to the test torque, the crank speed settles
+    excite   constant torque: the record that is analysed (steady state, whole cycles)
+    rampdown the torque ramps to zero, the drive is disabled at the end
+
+Drop test: the suspension is dropped from a fixed height onto the stationary road generator.
+    settle   on the road at rest (fixed case: the lock position is found here)
+    lock     the fixed case locks its strut
+    lift     body and wheel lifted by the drop height and held
+    release  zero-length marker: the body is released at its start
+    record   the free response after release: what is analysed
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from rig.config import DropTestConfig, SineTestConfig
+
+TESTS = ("sine", "drop")
+
+
+@dataclass(frozen=True)
+class MotorSetpoint:
+    """What the road motor does during a phase.
+
+    Attributes
+    ----------
+    mode : str
+        ``"disabled"`` (drive off, crank held) or ``"torque"``.
+    start_torque_nm, end_torque_nm : float
+        Motor shaft torque at the phase's start and end, N m; linear in between.
+    ramp_s : float or None
+        Duration of the ramp from start to end torque, s (``None``: the whole phase).
+    """
+
+    mode: str = "disabled"
+    start_torque_nm: float = 0.0
+    end_torque_nm: float = 0.0
+    ramp_s: float | None = None
+
+    def torque_at(self, elapsed_s: float, duration_s: float) -> float:
+        """Torque command ``elapsed_s`` seconds into a phase of ``duration_s``, N m."""
+        ramp_s = duration_s if self.ramp_s is None else min(self.ramp_s, duration_s)
+        if ramp_s <= 0.0 or elapsed_s >= ramp_s:
+            return self.end_torque_nm
+        fraction = max(elapsed_s, 0.0) / ramp_s
+        return self.start_torque_nm + fraction * (self.end_torque_nm - self.start_torque_nm)
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase of an experiment.
+
+    Attributes
+    ----------
+    name : str
+        Phase name, written as start/end markers on the log's ``/phase`` topic.
+    duration_s : float
+        Duration, s (0 for a marker).
+    motor : MotorSetpoint
+        The road motor's setpoint during the phase.
+    fixture : str or None
+        A fixture action at the phase's start: ``"lift"`` (hold body and wheel lifted by
+        ``fixture_params["height_m"]``) or ``"release"`` (let go).
+    """
+
+    name: str
+    duration_s: float
+    motor: MotorSetpoint = field(default_factory=MotorSetpoint)
+    fixture: str | None = None
+    fixture_params: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A test as data: its name, parameters and phases."""
+
+    test: str
+    phases: tuple[Phase, ...]
+    parameters: dict
+
+    @property
+    def duration_s(self) -> float:
+        return sum(p.duration_s for p in self.phases)
+
+    def phase_start_s(self, name: str) -> float:
+        """Start time of the first phase called ``name``, s from the run's start."""
+        t = 0.0
+        for phase in self.phases:
+            if phase.name == name:
+                return t
+            t += phase.duration_s
+        raise KeyError(name)
+
+    def describe(self) -> str:
+        """A listing of the phases (what ``rig run ... --dry-run`` prints)."""
+        lines = [f"{self.test} test, {self.duration_s:.3f} s:"]
+        t = 0.0
+        for p in self.phases:
+            motor = "motor disabled" if p.motor.mode == "disabled" else (
+                f"torque {p.motor.start_torque_nm:g} -> {p.motor.end_torque_nm:g} N m")
+            extra = f", {p.fixture} {p.fixture_params}" if p.fixture else ""
+            lines.append(f"  {t:8.3f} s  {p.name:<9} {p.duration_s:7.3f} s  {motor}{extra}")
+            t += p.duration_s
+        return "\n".join(lines)
+
+
+def sine_experiment(cfg: SineTestConfig) -> Experiment:
+    """The sinusoidal test: constant motor torque, see the module docstring."""
+    torque = cfg.torque_nm
+    ramp_s = min(1.0, cfg.runup_s)
+    phases = (
+        Phase("settle", cfg.settle_s),
+        Phase("lock", cfg.lock_s),
+        Phase("runup", cfg.runup_s, MotorSetpoint("torque", 0.0, torque, ramp_s)),
+        Phase("excite", cfg.duration_s, MotorSetpoint("torque", torque, torque)),
+        Phase("rampdown", cfg.rampdown_s, MotorSetpoint("torque", torque, 0.0)),
+    )
+    return Experiment("sine", phases, cfg.model_dump())
+
+
+def drop_experiment(cfg: DropTestConfig) -> Experiment:
+    """The drop test, see the module docstring."""
+    phases = (
+        Phase("settle", cfg.settle_s),
+        Phase("lock", cfg.lock_s),
+        Phase("lift", cfg.lift_s, fixture="lift", fixture_params={"height_m": cfg.height_m}),
+        Phase("release", 0.0, fixture="release"),
+        Phase("record", cfg.record_s),
+    )
+    return Experiment("drop", phases, cfg.model_dump())
+
+
+def make_experiment(test: str, tests_config) -> Experiment:
+    """The experiment of a test by name (``"sine"`` or ``"drop"``) from the ``tests`` config."""
+    if test == "sine":
+        return sine_experiment(tests_config.sine)
+    if test == "drop":
+        return drop_experiment(tests_config.drop)
+    raise ValueError(f"unknown test {test!r}; expected one of {TESTS}")

@@ -1,0 +1,567 @@
+"""The run recorder: one self-describing MCAP file per run (format: docs/run-log-format.md).
+
+The run loop calls :meth:`RunRecorder.write` once per item. ``write`` only appends the record
+to a bounded in-memory queue; a background thread encodes it as JSON and writes it to the MCAP
+file. The loop never waits for the disk: when the queue is full, records are dropped and
+counted (``on_full="drop"``, for wall-clock runs), or the caller waits for room
+(``on_full="block"``, for virtual-clock runs, where nothing must be lost and there is no
+deadline to miss).
+
+Every channel has a named jsonschema schema (the table :data:`TOPIC_SCHEMAS`, keyed by
+topic), message encoding ``json``; chunks are zstd-compressed when :mod:`zstandard` is
+importable (else uncompressed) and closed at least every ``flush_period_s`` of log time, so a
+killed process loses at most about that much of the log.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import os
+import threading
+import time
+import warnings
+from typing import Any, Mapping, Sequence
+
+from rig.errors import RunLogError
+
+try:  # the mcap writer needs zstandard for ZSTD chunks; fall back to uncompressed chunks
+    import zstandard  # noqa: F401
+
+    _HAVE_ZSTD = True
+except ImportError:  # pragma: no cover - zstandard is installed with the test extras
+    _HAVE_ZSTD = False
+
+from mcap.writer import CompressionType, Writer
+
+RIG_LOG_VERSION = "1"
+"""Version of the run-log format written by this module (metadata ``run.rig_log_version``)."""
+
+PROFILE = "quarter-car-rig"
+"""MCAP header profile of our run logs."""
+
+MESSAGE_ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+
+DEFAULT_ACCEL_CHANNELS: tuple[str, ...] = ("body_accel_g", "wheel_accel_g", "road_accel_g")
+"""Accelerometer channels of the rig when neither the record nor the caller names them."""
+
+ACCEL_SUFFIX = "_accel_g"
+"""Keys of a ``/daq/accel`` record ending with this suffix are accelerometer channels."""
+
+CONFIG_ATTACHMENT_NAME = "config.yaml"
+CONFIG_MEDIA_TYPE = "application/yaml"
+
+#: Topics whose records wait for room in a full queue even with ``on_full="drop"``: they
+#: are written after the control loop has ended, so waiting cannot make a tick late.
+BLOCKING_TOPICS = frozenset({"/run/summary"})
+
+_NUM = {"type": "number"}
+_INT = {"type": "integer"}
+_STR = {"type": "string"}
+_BOOL = {"type": "boolean"}
+_TIME = {"type": "number", "description": "seconds since the start of the run (log time)"}
+
+
+def _object(title: str, description: str, properties: dict, required: Sequence[str]) -> dict:
+    return {
+        "$schema": "http://json-schema.org/draft-07/schema#",
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {"time_s": _TIME, **properties},
+        "required": ["time_s", *required],
+        "additionalProperties": True,
+    }
+
+
+def accel_schema(channel_names: Sequence[str]) -> dict:
+    """The jsonschema of ``/daq/accel`` records for the given accelerometer channels.
+
+    Parameters
+    ----------
+    channel_names : sequence of str
+        Record keys of the channels, each ending in ``_accel_g`` (samples in g).
+
+    Returns
+    -------
+    dict
+        A draft-07 jsonschema object.
+    """
+    samples = {"type": "array", "items": _NUM, "description": "samples, g, at sample_rate_hz"}
+    return _object(
+        "rig.DaqAccel",
+        "One DAQ block: every sample of every accelerometer channel since the last block.",
+        {
+            "first_sample_index": {**_INT, "description": "index of the block's first sample"},
+            "sample_rate_hz": {**_NUM, "description": "DAQ sample clock, Hz"},
+            "overrun": {**_BOOL, "description": "the DAQ lost samples before this block"},
+            **{name: samples for name in channel_names},
+        },
+        ["first_sample_index", "sample_rate_hz", *channel_names],
+    )
+
+
+_COMMAND = {
+    "mode": {**_STR, "description": "command mode, e.g. torque, lock, hold, off"},
+    "torque_nm": {**_NUM, "description": "motor torque command, N m"},
+    "position_m": {**_NUM, "description": "strut top-mount position command, m"},
+}
+
+TOPIC_SCHEMAS: dict[str, tuple[str, dict]] = {
+    "/daq/accel": ("rig.DaqAccel", accel_schema(DEFAULT_ACCEL_CHANNELS)),
+    "/motor/command": (
+        "rig.MotorCommand",
+        _object("rig.MotorCommand", "A command sent to the road-generator motor.", _COMMAND, ["mode"]),
+    ),
+    "/strut/command": (
+        "rig.StrutCommand",
+        _object("rig.StrutCommand", "A command sent to the control strut.", _COMMAND, ["mode"]),
+    ),
+    "/motor/status": (
+        "rig.MotorStatus",
+        _object(
+            "rig.MotorStatus",
+            "The latest decoded status of the road-generator motor at a control tick.",
+            {
+                "crank_angle_rad": {**_NUM, "description": "crank angle, rad"},
+                "crank_speed_rad_s": {**_NUM, "description": "crank speed, rad/s"},
+                "current_a": {**_NUM, "description": "motor current, A"},
+                "state": _STR,
+                "fault_code": _INT,
+                "counter": _INT,
+                "age_s": {**_NUM, "description": "age of the status frame at the tick, s"},
+            },
+            [],
+        ),
+    ),
+    "/strut/status": (
+        "rig.StrutStatus",
+        _object(
+            "rig.StrutStatus",
+            "The latest decoded status of the control strut at a control tick.",
+            {
+                "position_m": {**_NUM, "description": "top-mount position, m"},
+                "velocity_mps": {**_NUM, "description": "top-mount velocity, m/s"},
+                "force_n": {**_NUM, "description": "actuator force, N"},
+                "state": _STR,
+                "fault_code": _INT,
+                "counter": _INT,
+                "age_s": {**_NUM, "description": "age of the status frame at the tick, s"},
+            },
+            [],
+        ),
+    ),
+    "/can/frames": (
+        "rig.CanFrames",
+        _object(
+            "rig.CanFrames",
+            "The raw CAN frames received and sent during one control tick.",
+            {
+                "frames": {
+                    "type": "array",
+                    "items": {
+                        "type": "object",
+                        "properties": {
+                            "time_s": _TIME,
+                            "id": {**_INT, "description": "arbitration id"},
+                            "data": {**_STR, "description": "payload as hex, e.g. 0a1b"},
+                            "dir": {"type": "string", "enum": ["rx", "tx"]},
+                        },
+                        "required": ["id", "data", "dir"],
+                        "additionalProperties": True,
+                    },
+                }
+            },
+            ["frames"],
+        ),
+    ),
+    "/loop/timing": (
+        "rig.LoopTiming",
+        _object(
+            "rig.LoopTiming",
+            "Timing of one control tick.",
+            {
+                "tick": _INT,
+                "lateness_s": {**_NUM, "description": "start of the tick after its deadline, s"},
+                "compute_s": {**_NUM, "description": "time spent in the tick, s"},
+                "overrun": _BOOL,
+            },
+            ["tick"],
+        ),
+    ),
+    "/phase": (
+        "rig.PhaseMarker",
+        _object(
+            "rig.PhaseMarker",
+            "Start or end of a phase of the test.",
+            {"name": _STR, "event": {"type": "string", "enum": ["start", "end"]}},
+            ["name", "event"],
+        ),
+    ),
+    "/run/summary": (
+        "rig.RunSummary",
+        _object("rig.RunSummary", "Summary of the run, written once at its end.", {}, []),
+    ),
+}
+"""Schema name and jsonschema of every known topic. Other topics get :func:`generic_schema`."""
+
+
+def generic_schema(topic: str) -> tuple[str, dict]:
+    """Schema name and jsonschema for a topic that is not in :data:`TOPIC_SCHEMAS`.
+
+    Parameters
+    ----------
+    topic : str
+        The topic, e.g. ``/safety/event``.
+
+    Returns
+    -------
+    tuple of (str, dict)
+        ``("rig.Record", schema)``: any object with a ``time_s`` field.
+    """
+    return "rig.Record", _object("rig.Record", f"Records of topic {topic}.", {}, [])
+
+
+def _to_json_default(value: Any) -> Any:
+    # numpy arrays and scalars (and anything with tolist/item) become plain JSON values
+    tolist = getattr(value, "tolist", None)
+    if tolist is not None:
+        return tolist()
+    raise TypeError(f"value of type {type(value).__name__} is not JSON serialisable")
+
+
+def _finite_or_none(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    tolist = getattr(value, "tolist", None)
+    if tolist is not None:
+        return _finite_or_none(tolist())
+    return value
+
+
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_to_json_default)
+
+
+def encode_record(record: Mapping[str, Any]) -> bytes:
+    """Encode a record as compact, standard JSON (UTF-8).
+
+    Parameters
+    ----------
+    record : mapping
+        A plain record (str, int, float, bool, None, lists, dicts; numpy values allowed).
+
+    Returns
+    -------
+    bytes
+        The JSON text. Non-finite floats (NaN, inf), which standard JSON cannot hold, are
+        written as ``null``.
+    """
+    try:
+        text = _ENCODER.encode(record)
+    except ValueError:  # a NaN or inf somewhere: rare, so the walk costs nothing normally
+        text = _ENCODER.encode(_finite_or_none(record))
+    return text.encode("utf-8")
+
+
+def _metadata_str(key: str, value: Any) -> str:
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return ""
+    if isinstance(value, (int, float)):
+        return repr(value)
+    raise TypeError(f"run metadata {key!r}: expected str, int, float, bool or None, got {type(value).__name__}")
+
+
+class RunRecorder:
+    """Writes one run's log: an MCAP file, off the control loop's thread.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The MCAP file to create (overwritten if it exists).
+    start_time_ns : int
+        Start of the run, ns since the Unix epoch. A record's log time is
+        ``start_time_ns + round(time_s * 1e9)``.
+    metadata : dict of str to str
+        The ``run`` metadata record (test, case, seed, software_version, ...). Values that are
+        int, float, bool or None are converted to str (``repr``, ``"true"``/``"false"``,
+        ``""``). ``rig_log_version`` and ``start_time_ns`` are added.
+    config_yaml : str
+        The resolved config as YAML text; stored as metadata ``config`` (key ``yaml``) and as the
+        attachment ``config.yaml``.
+    flush_period_s : float
+        The open chunk is closed (and written to the OS) at least every this much log time, s.
+    queue_size : int
+        Capacity of the queue between :meth:`write` and the writer thread, records.
+    on_full : {"drop", "block"}
+        What :meth:`write` does when the queue is full: ``"drop"`` counts the record in
+        :attr:`dropped_count` and returns at once (wall-clock runs); ``"block"`` waits for room
+        (virtual-clock runs, where losing data is worse than waiting).
+    fsync : bool
+        Also ``os.fsync`` the file at every flush (survives a power cut, costs disk latency on the
+        writer thread only).
+    accel_channels : sequence of str, optional
+        Accelerometer channel names (keys of ``/daq/accel`` records). Default: the record keys
+        ending in ``_accel_g`` of the first ``/daq/accel`` record.
+    chunk_size : int
+        Chunks are also closed when they exceed this many bytes (uncompressed).
+
+    Notes
+    -----
+    The recorder takes ownership of every record passed to :meth:`write`: it is encoded later, on
+    the writer thread, so the caller must not modify it (or lists inside it) afterwards.
+    Chunk boundaries depend only on log time and size, never on the wall clock, so the same
+    records give the same file.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        start_time_ns: int,
+        metadata: Mapping[str, Any],
+        config_yaml: str,
+        flush_period_s: float = 0.1,
+        *,
+        queue_size: int = 100_000,
+        on_full: str = "drop",
+        fsync: bool = False,
+        accel_channels: Sequence[str] | None = None,
+        chunk_size: int = 4 * 1024 * 1024,
+    ):
+        if on_full not in ("drop", "block"):
+            raise ValueError(f"on_full must be 'drop' or 'block', got {on_full!r}")
+        if not flush_period_s > 0:
+            raise ValueError(f"flush_period_s must be > 0, got {flush_period_s!r}")
+        if queue_size < 1:
+            raise ValueError(f"queue_size must be >= 1, got {queue_size!r}")
+        self.path = os.fspath(path)
+        self.start_time_ns = int(start_time_ns)
+        self.flush_period_s = float(flush_period_s)
+        self.queue_size = int(queue_size)
+        self.on_full = on_full
+        self.fsync = fsync
+        self.accel_channels = tuple(accel_channels) if accel_channels is not None else None
+
+        run_meta = {str(k): _metadata_str(str(k), v) for k, v in metadata.items()}
+        version = run_meta.setdefault("rig_log_version", RIG_LOG_VERSION)
+        if version != RIG_LOG_VERSION:
+            raise ValueError(f"this recorder writes rig_log_version {RIG_LOG_VERSION!r}, metadata says {version!r}")
+        run_meta["start_time_ns"] = str(self.start_time_ns)
+        self.metadata = run_meta
+
+        try:
+            self._file = open(self.path, "wb")
+        except OSError as e:
+            raise RunLogError(f"{self.path}: cannot create the run log: {e.strerror or e}") from e
+        self._writer = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression=CompressionType.ZSTD if _HAVE_ZSTD else CompressionType.NONE,
+        )
+        self._writer.start(profile=PROFILE, library=f"rig.recorder (rig_log_version {RIG_LOG_VERSION})")
+        self._writer.add_metadata("run", run_meta)
+        self._writer.add_metadata("config", {"yaml": config_yaml})
+        self._writer.add_attachment(
+            create_time=self.start_time_ns,
+            log_time=self.start_time_ns,
+            name=CONFIG_ATTACHMENT_NAME,
+            media_type=CONFIG_MEDIA_TYPE,
+            data=config_yaml.encode("utf-8"),
+        )
+        self._file.flush()
+
+        self._queue: collections.deque = collections.deque()
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._last_flush_time_s: float | None = None
+        self.dropped_count = 0
+        """Records dropped because the queue was full."""
+        self.written_count = 0
+        """Records written to the file (by the writer thread)."""
+        self.max_queue_depth = 0
+        """Largest queue depth the writer thread saw, records."""
+        self.error: BaseException | None = None
+        """The exception that stopped the writer thread, if any."""
+        self._closing = False
+        self._closed = False
+        self._wake = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"RunRecorder({os.path.basename(self.path)})", daemon=True)
+        self._thread.start()
+
+    # -- the loop's side ------------------------------------------------------------------
+    def write(self, topic: str, time_s: float, record: dict) -> bool:
+        """Queue one record for the log; returns at once (see ``on_full``).
+
+        Parameters
+        ----------
+        topic : str
+            The topic, e.g. ``/daq/accel`` (see :data:`TOPIC_SCHEMAS`; other topics get a
+            generic schema).
+        time_s : float
+            Time of the record, s since the start of the run (the virtual or wall clock of the
+            run). It becomes the message's log time and the record's ``time_s`` field.
+        record : dict
+            The record: plain str/int/float/bool/list/dict values. Owned by the recorder from
+            now on: do not modify it afterwards.
+
+        Returns
+        -------
+        bool
+            True if the record was queued, False if it was dropped (queue full, recorder closed
+            or its writer thread failed).
+        """
+        if self._closing or self.error is not None:
+            self.dropped_count += 1
+            return False
+        queue = self._queue
+        if len(queue) >= self.queue_size:
+            if self.on_full == "drop" and topic not in BLOCKING_TOPICS:
+                self.dropped_count += 1
+                return False
+            while len(queue) >= self.queue_size and self.error is None and self._thread.is_alive():
+                self._wake.set()
+                time.sleep(0.0005)
+            if self.error is not None or not self._thread.is_alive():
+                self.dropped_count += 1
+                return False
+        queue.append((topic, time_s, record))
+        return True
+
+    @property
+    def queue_depth(self) -> int:
+        """Records waiting for the writer thread."""
+        return len(self._queue)
+
+    def stats(self) -> dict[str, int]:
+        """Counters of the recorder: ``written_records``, ``dropped_records``, ``max_queue_depth``."""
+        return {
+            "written_records": self.written_count,
+            "dropped_records": self.dropped_count,
+            "max_queue_depth": self.max_queue_depth,
+        }
+
+    # -- the writer thread ------------------------------------------------------------------
+    def _run(self) -> None:
+        queue = self._queue
+        try:
+            while True:
+                if queue:
+                    depth = len(queue)
+                    if depth > self.max_queue_depth:
+                        self.max_queue_depth = depth
+                    topic, time_s, record = queue.popleft()
+                    self._write_one(topic, time_s, record)
+                elif self._closing:
+                    break
+                else:
+                    # poll: an Event per write would cost the loop thread a lock round trip
+                    self._wake.wait(0.002)
+                    self._wake.clear()
+        except BaseException as e:  # noqa: BLE001 - reported by close()
+            self.error = e
+            self.dropped_count += len(queue)
+            queue.clear()
+
+    def _channel_id(self, topic: str, record: Mapping[str, Any]) -> int:
+        channel_id = self._channels.get(topic)
+        if channel_id is not None:
+            return channel_id
+        channel_metadata: dict[str, str] = {}
+        if topic == "/daq/accel":
+            names = self.accel_channels or tuple(k for k in record if k.endswith(ACCEL_SUFFIX))
+            if not names:
+                names = DEFAULT_ACCEL_CHANNELS
+            self.accel_channels = tuple(names)
+            name, schema = "rig.DaqAccel", accel_schema(names)
+            channel_metadata["accel_channels"] = ",".join(names)
+        elif topic in TOPIC_SCHEMAS:
+            name, schema = TOPIC_SCHEMAS[topic]
+        else:
+            name, schema = generic_schema(topic)
+        schema_id = self._writer.register_schema(
+            name=name, encoding=SCHEMA_ENCODING, data=json.dumps(schema, indent=1).encode("utf-8")
+        )
+        channel_id = self._writer.register_channel(
+            topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema_id, metadata=channel_metadata
+        )
+        self._channels[topic] = channel_id
+        self._sequence[channel_id] = 0
+        return channel_id
+
+    def _write_one(self, topic: str, time_s: float, record: Mapping[str, Any]) -> None:
+        full = {"time_s": time_s}
+        full.update(record)
+        full["time_s"] = time_s
+        if topic == "/run/summary":
+            full["recorder"] = self.stats()
+        channel_id = self._channel_id(topic, full)
+        log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
+        sequence = self._sequence[channel_id] = self._sequence[channel_id] + 1
+        self._writer.add_message(channel_id, log_time_ns, encode_record(full), log_time_ns, sequence)
+        self.written_count += 1
+        last = self._last_flush_time_s
+        if last is None:
+            self._last_flush_time_s = time_s
+        elif time_s - last >= self.flush_period_s:
+            self._flush()
+            self._last_flush_time_s = time_s
+
+    def _flush(self) -> None:
+        self._writer.flush()
+        if self.fsync:
+            os.fsync(self._file.fileno())
+
+    # -- ending -----------------------------------------------------------------------------
+    def close(self) -> None:
+        """Write every queued record, finish the file (summary and index) and close it.
+
+        Idempotent. Records passed to :meth:`write` after ``close`` are dropped and counted.
+
+        Raises
+        ------
+        RunLogError
+            If the writer thread failed (e.g. the disk is full); the file is then unfinished.
+        """
+        if self._closed:
+            return
+        self._closing = True
+        self._wake.set()
+        self._thread.join()
+        self._closed = True
+        try:
+            if self.error is None:
+                self._writer.add_metadata("recorder", {k: str(v) for k, v in self.stats().items()})
+                self._writer.finish()
+                self._file.flush()
+                if self.fsync:
+                    os.fsync(self._file.fileno())
+        except OSError as e:
+            self.error = e
+        finally:
+            self._file.close()
+        if self.error is not None:
+            raise RunLogError(f"{self.path}: writing the run log failed: {self.error}") from self.error
+
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` has run."""
+        return self._closed
+
+    def __enter__(self) -> "RunRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        if not getattr(self, "_closed", True):
+            warnings.warn(f"RunRecorder({self.path!r}) was not closed; the log is unfinished", ResourceWarning, stacklevel=2)

@@ -1,0 +1,55 @@
+"""``rig reproduce``: published results rerun on the simulated rig, printed beside the source.
+
+``table-4-1``: the four experiments of the dissertation's Table 4-1 (sinusoidal and drop test,
+each in the fixed and the passive case), analysed like any run log, printed with the published
+rms gains and the relative difference of each cell.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+#: Table 4-1 of the dissertation (rms gains, measured on the real rig).
+TABLE_4_1 = {
+    ("drop", "CBA", "fixed"): 0.6206,
+    ("drop", "CBA", "passive"): 0.5864,
+    ("drop", "TDA", "fixed"): 0.9759,
+    ("drop", "TDA", "passive"): 0.9685,
+    ("sine", "CBA", "fixed"): 0.6181,
+    ("sine", "CBA", "passive"): 0.5240,
+    ("sine", "TDA", "fixed"): 1.3152,
+    ("sine", "TDA", "passive"): 1.0460,
+}
+TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
+
+
+def reproduce(args) -> int:
+    """Run the target, print the comparison; the exit code is 0 when every run completed."""
+    from rig.analysis import analyze_run
+    from rig.cli import Progress, _config_from_args
+    from rig.runner import run_experiment
+    from rig.tables import render_comparison
+
+    args.test = None
+    config = _config_from_args(args)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"table-4-1-{stamp}"
+    results, simulated_s, wall_s = [], 0.0, 0.0
+    for test, case in TABLE_4_1_RUNS:
+        progress = Progress(f"table-4-1 {test} {case}")
+        try:
+            report = run_experiment(config, test, case, out_dir / f"{test}-{case}.mcap", progress=progress)
+        finally:
+            progress.done()
+        simulated_s += report.outcome.simulated_s
+        wall_s += report.outcome.wall_s
+        print(f"{report.path}: {report.outcome.simulated_s:.1f} s simulated in "
+              f"{report.outcome.wall_s:.1f} s", file=sys.stderr)
+        results.append(analyze_run(report.path))
+    print(render_comparison(results, TABLE_4_1, args.format))
+    if args.format == "text":
+        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall: "
+              f"{simulated_s / wall_s:.1f}x real time; logs in {out_dir}/")
+    return 0

@@ -1,0 +1,108 @@
+"""Run one experiment end to end: backend, controller, engine, recorder, log metadata."""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import rig
+from rig.backends import make_backend
+from rig.cases import check_compatible, make_controller
+from rig.config import RigConfig
+from rig.engine import RunEngine, RunOutcome
+from rig.experiments import make_experiment
+from rig.recorder import RunRecorder
+
+LOG_VERSION = "1"
+
+
+@dataclass
+class RunReport:
+    """The file a run wrote and how it went."""
+
+    path: Path
+    test: str
+    case: str
+    outcome: RunOutcome
+
+
+def git_revision() -> str:
+    """The git revision of the source tree the package runs from, or ``"unknown"``."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
+
+
+def default_log_path(test: str, case: str, seed: int) -> Path:
+    """``runs/<test>-<case>-seed<N>-<UTC time>.mcap`` under the current directory."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    return Path("runs") / f"{test}-{case}-seed{seed}-{stamp}.mcap"
+
+
+def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
+                   progress=None) -> RunReport:
+    """Run ``test`` ("sine" or "drop") in ``case`` on the configured backend and log it.
+
+    Parameters
+    ----------
+    config : RigConfig
+        The resolved configuration (stored in the log).
+    test : str
+        ``"sine"`` or ``"drop"``.
+    case : str
+        A registered case (``rig.cases.case_names()``).
+    out_path : str or Path, optional
+        The MCAP file to write (default :func:`default_log_path`); parent folders are created.
+    progress : callable(simulated_s, total_s), optional
+    """
+    experiment = make_experiment(test, config.tests)
+    controller = make_controller(case, experiment)
+    backend = make_backend(config)
+    check_compatible(controller, backend)
+    path = Path(out_path) if out_path is not None else default_log_path(test, case, config.sim.seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    start_time_ns = time.time_ns()
+    metadata = {
+        "rig_log_version": LOG_VERSION,
+        "test": test,
+        "case": case,
+        "seed": str(config.sim.seed),
+        "software_version": rig.__version__,
+        "git_revision": git_revision(),
+        "python_version": platform.python_version(),
+        "start_time_ns": str(start_time_ns),
+        "backend": backend.name,
+        "clock": backend.clock_kind,
+        "control_rate_hz": repr(config.control.rate_hz),
+        "daq_rate_hz": repr(config.daq.sample_rate_hz),
+        "channels": ",".join(backend.channel_names),
+        "phases": json.dumps([{"name": p.name, "duration_s": p.duration_s} for p in experiment.phases]),
+        "experiment": json.dumps(experiment.parameters),
+    }
+    with backend:
+        with RunRecorder(path, start_time_ns, metadata, config.to_yaml()) as recorder:
+            engine = RunEngine(backend, controller, experiment, recorder,
+                               control_rate_hz=config.control.rate_hz,
+                               max_torque_nm=config.devices.road_motor.max_torque_nm,
+                               progress=progress)
+            try:
+                outcome = engine.run()
+            finally:
+                summary = engine.stats.summary()
+                summary.update({
+                    "lock_position_m": getattr(controller, "lock_position_m", None),
+                    "recorder_dropped": getattr(recorder, "dropped", 0),
+                    "can_rx_unknown": getattr(backend.network, "unknown_count", 0),
+                    "can_rx_malformed": getattr(backend.network, "malformed_count", 0),
+                    "daq_gaps": backend.daq.gap_count,
+                    "daq_overruns": backend.daq.overrun_count,
+                })
+                recorder.write("/run/summary", engine.stats.ticks * engine.period_s, summary)
+    return RunReport(path, test, case, outcome)

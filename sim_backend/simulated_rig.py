@@ -1,0 +1,170 @@
+"""The simulated rig behind the wire: the plant, the ECUs on a python-can ``virtual`` bus, the
+simulated DAQ device, and the virtual clock, advanced in lock-step with the control loop.
+
+Nothing here reads the wall clock: for a given seed a run is bit-for-bit repeatable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from drivers.can_bus import open_bus
+from sim_backend.daq import SimSensor, SimulatedDaq
+from sim_backend.ecus import SimMotorEcu, SimStrutEcu
+from sim_backend.params import load_rig_params
+from sim_backend.plant import RigPlant
+
+STANDARD_GRAVITY_MPS2 = 9.80665
+
+#: Which plant output each accelerometer channel measures.
+ACCEL_SOURCES = {
+    "body": "body_accel_mps2",
+    "wheel": "wheel_accel_mps2",
+    "road": "road_accel_mps2",
+}
+
+
+@dataclass(frozen=True)
+class SimDeviceSettings:
+    """Node id and timing of one simulated ECU."""
+
+    node_id: int
+    status_period_s: float
+    command_timeout_s: float
+
+
+class VirtualClock:
+    """Simulated time, counted in whole plant substeps so it never drifts.
+
+    Parameters
+    ----------
+    step_rate_hz : float
+        Plant integration rate, Hz: one tick of this clock.
+    """
+
+    def __init__(self, step_rate_hz: float):
+        self.step_rate_hz = float(step_rate_hz)
+        self.steps = 0
+
+    def now_s(self) -> float:
+        """Simulated time since the start, s."""
+        return self.steps / self.step_rate_hz
+
+
+class SimulatedRig:
+    """The plant with its simulated ECUs and DAQ device.
+
+    Parameters
+    ----------
+    can_channel : str
+        Channel of the python-can ``virtual`` bus the ECUs listen on.
+    motor, strut : SimDeviceSettings
+        The simulated road-motor and control-strut ECUs.
+    daq_channel_names : sequence of str
+        DAQ channels in row order; each must be a key of :data:`ACCEL_SOURCES`.
+    daq_sample_rate_hz : float
+        DAQ sample rate per channel, Hz.
+    sensors : sequence of SimSensor
+        The simulated accelerometers (sensitivity, bias, noise), one per channel.
+    daq_range_v : float
+        DAQ input range, +-V.
+    seed : int
+        Seed of every random source (sensor noise).
+    plant_overrides : mapping of str to float, optional
+        Rig parameters overriding ``sim_backend/rig_params.yaml``.
+    """
+
+    def __init__(
+        self,
+        *,
+        can_channel: str,
+        motor: SimDeviceSettings,
+        strut: SimDeviceSettings,
+        daq_channel_names: Sequence[str],
+        daq_sample_rate_hz: float,
+        sensors: Sequence[SimSensor],
+        daq_range_v: float,
+        seed: int,
+        plant_overrides: Mapping[str, float] | None = None,
+    ):
+        unknown = [n for n in daq_channel_names if n not in ACCEL_SOURCES]
+        if unknown:
+            raise ValueError(f"the simulated rig has no accelerometer for channel(s) {unknown}")
+        self.params = load_rig_params(dict(plant_overrides or {}))
+        self.plant = RigPlant(self.params)
+        self.plant.reset_to_equilibrium()
+        self.clock = VirtualClock(self.plant.integration_rate_hz)
+        self._step_s = 1.0 / self.plant.integration_rate_hz
+        self._sources = [ACCEL_SOURCES[n] for n in daq_channel_names]
+        self._daq_rate_hz = float(daq_sample_rate_hz)
+        self._samples_taken = 0
+        self.daq = SimulatedDaq(
+            list(daq_channel_names), daq_sample_rate_hz, list(sensors), seed=seed, range_v=daq_range_v
+        )
+        self._buses = []
+        self.motor_ecu = SimMotorEcu(
+            self._bus(can_channel), self.plant, node_id=motor.node_id,
+            status_period_s=motor.status_period_s, command_timeout_s=motor.command_timeout_s)
+        self.strut_ecu = SimStrutEcu(
+            self._bus(can_channel), self.plant, node_id=strut.node_id,
+            status_period_s=strut.status_period_s, command_timeout_s=strut.command_timeout_s)
+        self._ecus = (self.motor_ecu, self.strut_ecu)
+
+    def _bus(self, channel: str):
+        bus = open_bus("virtual", channel, None, preserve_timestamps=True)
+        self._buses.append(bus)
+        return bus
+
+    def now_s(self) -> float:
+        """Simulated time, s."""
+        return self.clock.now_s()
+
+    def advance_to(self, time_s: float) -> None:
+        """Run the simulated world up to ``time_s``: the ECUs take the commands on the bus,
+        the plant integrates, the DAQ device samples, the ECUs send their statuses."""
+        target_steps = int(round(time_s * self.clock.step_rate_hz))
+        if target_steps <= self.clock.steps:
+            return
+        now = self.clock.now_s()
+        for ecu in self._ecus:
+            ecu.process(now)
+        plant = self.plant
+        ratio = self._daq_rate_hz / self.clock.step_rate_hz
+        n_new = int((target_steps) * ratio) - self._samples_taken
+        rows = np.empty((len(self._sources), max(n_new, 0)))
+        col = 0
+        getters = self._sources
+        for step in range(self.clock.steps + 1, target_steps + 1):
+            plant.step(self._step_s)
+            due = int(step * ratio) - self._samples_taken
+            if due > 0:
+                values = [getattr(plant, name) for name in getters]
+                for _ in range(due):
+                    rows[:, col] = values
+                    col += 1
+                self._samples_taken += due
+        self.clock.steps = target_steps
+        if col:
+            self.daq.append_accel_g(rows[:, :col] / STANDARD_GRAVITY_MPS2)
+        now = self.clock.now_s()
+        for ecu in self._ecus:
+            ecu.process(now)
+
+    # -- the drop-test fixture --------------------------------------------------------------
+    def fixture(self, action: str, **params) -> None:
+        """Act on the rig as the operator would: ``"lift"`` (``height_m``) or ``"release"``."""
+        if action == "lift":
+            self.plant.hold_lifted(float(params["height_m"]))
+        elif action == "release":
+            self.plant.release()
+        else:
+            raise ValueError(f"unknown fixture action {action!r}")
+
+    def close(self) -> None:
+        """Shut the simulated buses down (idempotent)."""
+        for bus in self._buses:
+            bus.shutdown()
+        self._buses.clear()
