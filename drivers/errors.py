@@ -14,6 +14,7 @@ class                          builtin                raised when
 ``DeviceStaleError``           ``TimeoutError``       a device's status is older than its timeout
 ``DeviceFaultError``           ``RuntimeError``       a device reports a fault code
 ``DaqError``                   ``OSError``            the DAQ fails while streaming
+``DaqConfigError``             ``ValueError``         a DAQ or scaling parameter is invalid
 ``DaqUnavailable``             ``ImportError``        NI-DAQmx (driver or Python package) missing
 ``DaqOverrunError``            ``DaqError``           samples were lost (buffer overrun / gap)
 =============================  =====================  ===========================================
@@ -52,3 +53,7 @@ class DaqUnavailable(RigError, ImportError):
 
 class DaqOverrunError(DaqError):
     """Samples were lost: the acquisition buffer overran or a block gap was detected."""
+
+
+class DaqConfigError(RigError, ValueError):
+    """A DAQ stream or accelerometer-scaling parameter is invalid."""

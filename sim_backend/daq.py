@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.daq.accel import AccelerometerScaling, DaqConfigError
+from drivers.daq.accel import AccelerometerScaling
+from drivers.errors import DaqConfigError
 from drivers.daq.stream import AnalogInputStream, DaqBlock
 from drivers.errors import DaqError
 
@@ -155,7 +156,7 @@ class SimulatedDaq(AnalogInputStream):
         DaqError
             If the stream is not started, or is closed.
         DaqConfigError
-            If ``accel_g`` has the wrong shape.
+            If ``accel_g`` has the wrong shape or contains NaN (infinities saturate).
         """
         if not self._started or self._closed:
             raise DaqError("SimulatedDaq.append_accel_g on a stream that is not running (start() first)")
@@ -173,6 +174,8 @@ class SimulatedDaq(AnalogInputStream):
             noise = self._rng.standard_normal((n, codes.shape[0])).T
             noise *= self._noise_code
             codes += noise
+        if np.isnan(codes).any():
+            raise DaqConfigError("accel_g contains NaN: the plant diverged or was not initialised")
         np.rint(codes, out=codes)
         np.maximum(codes, self._code_min, out=codes)
         np.minimum(codes, self._code_max, out=codes)
@@ -220,6 +223,8 @@ class SimulatedDaq(AnalogInputStream):
         self._overrun_at_index = self._write_index + self._drop_remaining
 
     def _read_internal(self, timeout_s: float) -> DaqBlock:
+        if self._closed:
+            raise DaqError("read on a closed SimulatedDaq")
         if self._segments:
             first, _, chunks = self._segments.pop(0)
             volts = chunks[0] if len(chunks) == 1 else np.concatenate(chunks, axis=1)

@@ -15,11 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.daq.stream import DaqBlock
-from drivers.errors import RigError
+from drivers.errors import DaqConfigError
 
-
-class DaqConfigError(RigError, ValueError):
-    """A DAQ or accelerometer parameter is invalid (bad sensitivity, range, rate, channel)."""
+__all__ = ["AccelerometerScaling", "DaqConfigError", "scale_block"]
 
 
 @dataclass(frozen=True)

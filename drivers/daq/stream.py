@@ -86,6 +86,8 @@ class AnalogInputStream(ABC):
         """
         if not self._started:
             raise DaqError("DAQ stream read before start()")
+        if self._closed:
+            raise DaqError("DAQ stream read after close()")
         block = self._read_internal(timeout_s)
         gap = block.first_sample_index != self._next_index
         if gap:

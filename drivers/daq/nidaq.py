@@ -25,7 +25,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from drivers.daq.accel import DaqConfigError
+from drivers.errors import DaqConfigError
 from drivers.daq.stream import AnalogInputStream, DaqBlock
 from drivers.errors import DaqError, DaqOverrunError, DaqUnavailable
 
@@ -81,14 +81,14 @@ class NidaqmxStream(AnalogInputStream):
 
     Parameters
     ----------
-    device_name : str
+    device : str
         DAQmx device name, as in NI MAX or ``nidaqmx.system.System.local().devices``
         (e.g. ``"Dev1"``).
     channel_names : sequence of str
         Names of the channels (e.g. ``"body"``), in row order of every block.
     physical_channels : sequence of str
         Physical channel of each name, either ``"Dev1/ai0"`` or ``"ai0"`` (prefixed with
-        ``device_name``).
+        ``device``).
     sample_rate_hz : float
         Requested sample clock rate, Hz. After :meth:`start`, :attr:`sample_rate_hz` holds the
         rate the device actually runs at (DAQmx coerces it to its timebase).
@@ -117,7 +117,7 @@ class NidaqmxStream(AnalogInputStream):
 
     def __init__(
         self,
-        device_name: str,
+        device: str,
         channel_names: Sequence[str],
         physical_channels: Sequence[str],
         sample_rate_hz: float,
@@ -132,15 +132,15 @@ class NidaqmxStream(AnalogInputStream):
     ):
         super().__init__(channel_names, sample_rate_hz, strict=strict)
         n_channels = len(self.channel_names)
-        if not device_name or "/" in device_name:
-            raise DaqConfigError(f"device name must be a DAQmx device like 'Dev1', got {device_name!r}")
+        if not device or "/" in device:
+            raise DaqConfigError(f"device must be a DAQmx device name like 'Dev1', got {device!r}")
         if n_channels == 0:
             raise DaqConfigError("NidaqmxStream needs at least one channel")
         if len(physical_channels) != n_channels:
             raise DaqConfigError(f"{len(physical_channels)} physical channels for {n_channels} names")
         if len(set(self.channel_names)) != n_channels:
             raise DaqConfigError(f"channel names must be unique, got {self.channel_names}")
-        self.device_name = device_name
+        self.device = device
         self.physical_channels = tuple(self._qualify(p) for p in physical_channels)
         if len(set(self.physical_channels)) != n_channels:
             raise DaqConfigError(f"physical channels must be unique, got {self.physical_channels}")
@@ -195,10 +195,10 @@ class NidaqmxStream(AnalogInputStream):
 
     def _qualify(self, physical_channel: str) -> str:
         if "/" not in physical_channel:
-            return f"{self.device_name}/{physical_channel}"
+            return f"{self.device}/{physical_channel}"
         device = physical_channel.split("/", 1)[0]
-        if device != self.device_name:
-            raise DaqConfigError(f"physical channel {physical_channel!r} is not on device {self.device_name!r}")
+        if device != self.device:
+            raise DaqConfigError(f"physical channel {physical_channel!r} is not on device {self.device!r}")
         return physical_channel
 
     # -- hooks ------------------------------------------------------------------------------
@@ -234,7 +234,7 @@ class NidaqmxStream(AnalogInputStream):
             task.start()
         except errors.Error as e:
             self._close_quietly(task)
-            raise DaqError(f"cannot configure the acquisition on {self.device_name}: {e}") from e
+            raise DaqError(f"cannot configure the acquisition on {self.device}: {e}") from e
         except BaseException:
             self._close_quietly(task)
             raise
@@ -243,6 +243,8 @@ class NidaqmxStream(AnalogInputStream):
         self._start_monotonic_s = time.monotonic()
 
     def _read_internal(self, timeout_s: float) -> DaqBlock:
+        if self._task is None:
+            raise DaqError(f"read on a closed DAQ stream ({self.device})")
         errors = self._errors
         try:
             return self._read_available(timeout_s)
@@ -251,9 +253,9 @@ class NidaqmxStream(AnalogInputStream):
                 return self._block(np.empty((len(self.channel_names), 0)))
             if e.error_code in OVERRUN_ERROR_CODES:
                 return self._recover_from_overrun(e)
-            raise DaqError(f"DAQmx read failed on {self.device_name}: {e}") from e
+            raise DaqError(f"DAQmx read failed on {self.device}: {e}") from e
         except errors.Error as e:
-            raise DaqError(f"DAQmx read failed on {self.device_name}: {e}") from e
+            raise DaqError(f"DAQmx read failed on {self.device}: {e}") from e
 
     def _read_available(self, timeout_s: float) -> DaqBlock:
         in_stream = self._task.in_stream
@@ -263,6 +265,9 @@ class NidaqmxStream(AnalogInputStream):
         n = min(in_stream.avail_samp_per_chan, self.buffer_size_samples)
         if n == 0:
             if timeout_s <= 0.0:
+                # A stopped task (overrun) reports its error here rather than waiting for a read.
+                if self._task.is_task_done():
+                    raise DaqError(f"the acquisition on {self.device} stopped")
                 return self._block(np.empty((n_channels, 0)))
             reader.read_many_sample(self._one, 1, timeout_s)
             first = self._one.copy()
@@ -272,7 +277,9 @@ class NidaqmxStream(AnalogInputStream):
         # A C-contiguous (n_channels, n) view on the preallocated buffer, as DAQmx requires.
         view = self._flat[: n_channels * n].reshape(n_channels, n)
         n_read = reader.read_many_sample(view, n, self.read_timeout_s)
-        volts = view[:, :n_read].copy()
+        if n_read != n:
+            raise DaqError(f"DAQmx returned {n_read} of {n} available samples per channel")
+        volts = view.copy()
         if first is not None:
             volts = np.concatenate((first, volts), axis=1)
         return self._block(volts)
@@ -289,7 +296,7 @@ class NidaqmxStream(AnalogInputStream):
         if self.strict:
             self.overrun_count += 1
             raise DaqOverrunError(
-                f"DAQmx buffer overrun on {self.device_name} after sample {lost_at}: {vendor_error}"
+                f"DAQmx buffer overrun on {self.device} after sample {lost_at}: {vendor_error}"
             ) from vendor_error
         # The task stopped acquiring; restart it. The new segment's sample 0 is placed by the
         # host clock (to a few ms), so times after an overrun are less exact than before it.
@@ -313,11 +320,11 @@ class NidaqmxStream(AnalogInputStream):
             task.stop()
         except errors.Error as e:
             self._close_quietly(task)
-            raise DaqError(f"cannot stop the acquisition on {self.device_name}: {e}") from e
+            raise DaqError(f"cannot stop the acquisition on {self.device}: {e}") from e
         try:
             task.close()
         except errors.Error as e:
-            raise DaqError(f"cannot release the DAQmx task on {self.device_name}: {e}") from e
+            raise DaqError(f"cannot release the DAQmx task on {self.device}: {e}") from e
 
     def _close_quietly(self, task) -> None:
         try:
