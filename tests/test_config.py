@@ -1,0 +1,109 @@
+"""The config loader: defaults, merging, validation with key paths, YAML traps."""
+
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rig.config import RigConfig, default_config_text, load_config, merge
+from rig.errors import RigConfigError
+
+
+def write(tmp_path, text, name="user.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_default_config_is_complete_and_valid():
+    config = load_config()
+    assert isinstance(config, RigConfig)
+    assert config.backend == "sim"
+    assert [c.name for c in config.daq.channels] == ["body", "wheel", "road"]
+    assert config.control.rate_hz == 1000
+
+
+def test_user_file_overrides_only_what_it_names(tmp_path):
+    path = write(tmp_path, "daq:\n  sample_rate_hz: 2000\ntests:\n  sine:\n    torque_nm: 0.7\n")
+    config = load_config(path)
+    default = load_config()
+    assert config.daq.sample_rate_hz == 2000
+    assert config.tests.sine.torque_nm == 0.7
+    assert config.tests.sine.duration_s == default.tests.sine.duration_s
+    assert config.daq.channels == default.daq.channels
+
+
+def test_resolved_config_round_trips_through_yaml():
+    config = load_config(overrides={"sim": {"seed": 7}})
+    again = RigConfig.model_validate(yaml.safe_load(config.to_yaml()))
+    assert again == config
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("daq:\n  sample_rate_hz: -5\n", "daq.sample_rate_hz: Input should be greater than 0"),
+        ("daq:\n  rate: 5\n", "daq.rate: unknown key"),
+        ("control:\n  rate_hz: fast\n", "control.rate_hz"),
+        ("devices:\n  road_motor:\n    node_id: 2\n", "devices: road_motor and control_strut need different node_id"),
+        ("sim:\n  plant:\n    no_such_parameter: 1.0\n", "sim.plant: unknown plant parameter(s) ['no_such_parameter']"),
+        ("daq:\n  channels:\n    - {name: body, physical_channel: a, sensitivity_v_per_g: 0.1, bias_v: 0}\n",
+         "daq.channels: missing accelerometer channel(s) ['wheel', 'road']"),
+        ("devices:\n  road_motor:\n    status_timeout_s: 0.001\n", "status_timeout_s must be at least status_period_s"),
+        ("tests:\n  drop:\n    height_m: 5\n", "tests.drop.height_m: Input should be less than or equal to 0.2"),
+    ],
+)
+def test_invalid_values_are_rejected_with_their_key_path(tmp_path, text, expected):
+    path = write(tmp_path, text)
+    with pytest.raises(RigConfigError) as info:
+        load_config(path)
+    message = str(info.value)
+    assert message.startswith(str(path) + ": ")
+    assert expected in message
+    assert "\n" not in message
+
+
+def test_missing_file_and_bad_yaml_and_non_mapping(tmp_path):
+    with pytest.raises(RigConfigError, match="config file not found"):
+        load_config(tmp_path / "nope.yaml")
+    with pytest.raises(RigConfigError, match="not valid YAML at line"):
+        load_config(write(tmp_path, "a: 1\nb: [\n"))
+    with pytest.raises(RigConfigError, match="top level must be a mapping"):
+        load_config(write(tmp_path, "- 1\n- 2\n"))
+
+
+def test_yaml_is_data_never_code(tmp_path):
+    path = write(tmp_path, "backend: !!python/object/apply:os.system ['echo pwned']\n")
+    with pytest.raises(RigConfigError, match="not valid YAML"):
+        load_config(path)
+
+
+def test_empty_user_file_is_the_default(tmp_path):
+    assert load_config(write(tmp_path, "")) == load_config()
+
+
+def test_merge_replaces_scalars_and_lists_and_merges_mappings():
+    base = {"a": {"x": 1, "y": [1, 2]}, "b": 2}
+    out = merge(base, {"a": {"y": [3]}, "c": 4})
+    assert out == {"a": {"x": 1, "y": [3]}, "b": 2, "c": 4}
+    assert base == {"a": {"x": 1, "y": [1, 2]}, "b": 2}
+
+
+_keys = st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12)
+_scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_nan=True), st.text(max_size=8))
+
+
+@settings(max_examples=150, deadline=None)
+@given(section=st.sampled_from(["can", "devices", "daq", "control", "sim", "tests", "backend"]),
+       key=_keys, value=_scalars)
+def test_random_overrides_either_validate_or_fail_cleanly(section, key, value):
+    """Whatever a user writes, the loader returns a config or raises RigConfigError naming a path."""
+    try:
+        load_config(overrides={section: {key: value}} if section != "backend" else {"backend": value})
+    except RigConfigError as err:
+        assert str(err).startswith("config: ")
+        assert "\n" not in str(err)
+
+
+def test_default_text_is_what_ships():
+    assert "sample_rate_hz" in default_config_text()
