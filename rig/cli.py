@@ -115,10 +115,10 @@ def cmd_run(args) -> int:
 
 def cmd_analyze(args) -> int:
     from rig.analysis import analyze_run
-    from rig.tables import render_results
+    from rig.tables import render_table
 
     results = [analyze_run(path) for path in args.runs]
-    print(render_results(results, args.format))
+    print(render_table(results, args.format))
     return EXIT_OK
 
 
