@@ -1,0 +1,167 @@
+"""The simulated rig end to end: CLI -> engine -> drivers -> CAN/DAQ -> plant -> MCAP -> analysis."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+
+from rig.analysis import analyze_run
+from rig.cli import main
+from rig.config import load_config
+from rig.runlog import RunLog
+from rig.runner import run_experiment
+
+SHORT_SINE = {"tests": {"sine": {"settle_s": 1.0, "lock_s": 0.3, "runup_s": 2.0, "duration_s": 3.0,
+                                 "rampdown_s": 0.3}}}
+SHORT_DROP = {"tests": {"drop": {"settle_s": 1.0, "lock_s": 0.3, "lift_s": 1.5, "record_s": 1.5}}}
+
+
+@pytest.fixture(scope="module")
+def sine_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sine")
+    config = load_config(overrides=SHORT_SINE)
+    return {case: run_experiment(config, "sine", case, out / f"sine-{case}.mcap") for case in ("fixed", "passive")}
+
+
+@pytest.fixture(scope="module")
+def drop_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("drop")
+    config = load_config(overrides=SHORT_DROP)
+    return {case: run_experiment(config, "drop", case, out / f"drop-{case}.mcap") for case in ("fixed", "passive")}
+
+
+def test_sine_log_is_self_describing_and_complete(sine_runs):
+    report = sine_runs["passive"]
+    with open(report.path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {ch.topic for ch in summary.channels.values()}
+        schemas = {s.encoding for s in summary.schemas.values()}
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        attachments = [a.name for a in reader.iter_attachments()]
+    assert {"/daq/accel", "/motor/command", "/strut/command", "/motor/status", "/strut/status",
+            "/can/frames", "/loop/timing", "/phase", "/run/summary"} <= topics
+    assert schemas == {"jsonschema"}
+    assert metadata["run"]["test"] == "sine" and metadata["run"]["case"] == "passive"
+    assert metadata["run"]["clock"] == "virtual"
+    assert yaml.safe_load(metadata["config"]["yaml"] if "yaml" in metadata["config"]
+                          else next(iter(metadata["config"].values())))["backend"] == "sim"
+    assert "config.yaml" in attachments
+
+
+def test_full_rate_samples_and_log_times_on_the_virtual_clock(sine_runs):
+    report = sine_runs["fixed"]
+    config = load_config(overrides=SHORT_SINE)
+    with RunLog.open(report.path) as log:
+        accel = log.accel()
+        start_ns = log.start_time_ns
+    rate = config.daq.sample_rate_hz
+    expected = int(round(report.outcome.simulated_s * rate))
+    assert abs(len(accel.time_s) - expected) <= 2
+    assert np.allclose(np.diff(accel.time_s), 1.0 / rate)
+    with open(report.path, "rb") as f:
+        times = [m.log_time for _, _, m in make_reader(f).iter_messages(topics=["/loop/timing"])]
+    assert times[0] == start_ns
+    assert times[-1] - times[0] == pytest.approx(report.outcome.simulated_s * 1e9, abs=1e3)
+
+
+def test_fixed_case_locks_at_the_passive_equilibrium_it_measured(sine_runs):
+    from sim_backend.params import load_rig_params
+    from sim_backend.plant import RigPlant
+
+    lock = sine_runs["fixed"].outcome.lock_position_m
+    equilibrium = RigPlant(load_rig_params()).passive_equilibrium()["strut_position_m"]
+    assert lock == pytest.approx(equilibrium, abs=2e-4)
+    with RunLog.open(sine_runs["fixed"].path) as log:
+        status = log.topic_table("/strut/status", ["time_s", "position_m", "state"])
+    late = status["time_s"] > 3.0
+    assert np.all(np.abs(status["position_m"][late] - lock) < 1e-3)
+
+
+def test_sine_analysis_gives_gains_over_whole_cycles(sine_runs):
+    for case, report in sine_runs.items():
+        result = analyze_run(report.path)
+        assert result.test == "sine" and result.case == case
+        assert result.n_cycles >= 1
+        assert 0 < result.cba_gain < 5 and 0 < result.tda_gain < 5
+        start, end = result.window_s
+        assert 3.3 <= start < end <= 6.3 + 1e-9
+
+
+def test_drop_analysis_window_starts_at_release(drop_runs):
+    for report in drop_runs.values():
+        result = analyze_run(report.path)
+        assert result.test == "drop"
+        assert result.window_s[0] == pytest.approx(2.8, abs=2e-3)
+        assert result.road_rms_g > 0
+        assert math.isfinite(result.cba_gain) and math.isfinite(result.tda_gain)
+
+
+def test_same_seed_same_data_other_seed_other_noise(tmp_path):
+    config = load_config(overrides={"tests": {"drop": {"settle_s": 0.2, "lock_s": 0.0, "lift_s": 0.2,
+                                                       "record_s": 0.3}}})
+    a = run_experiment(config, "drop", "passive", tmp_path / "a.mcap")
+    b = run_experiment(config, "drop", "passive", tmp_path / "b.mcap")
+    other = load_config(overrides={"sim": {"seed": 5}, "tests": config.tests.model_dump()})
+    c = run_experiment(other, "drop", "passive", tmp_path / "c.mcap")
+    with RunLog.open(a.path) as la, RunLog.open(b.path) as lb, RunLog.open(c.path) as lc:
+        xa, xb, xc = la.accel(), lb.accel(), lc.accel()
+    assert np.array_equal(xa.body_accel_g, xb.body_accel_g)
+    assert np.array_equal(xa.road_accel_g, xb.road_accel_g)
+    assert not np.array_equal(xa.body_accel_g, xc.body_accel_g)
+
+
+def test_cli_run_analyze_export(tmp_path, capsys):
+    out = tmp_path / "run.mcap"
+    config = tmp_path / "short.yaml"
+    config.write_text(yaml.safe_dump(SHORT_DROP))
+    assert main(["run", "drop", "--case", "passive", "--config", str(config), "--out", str(out),
+                 "--height", "0.015"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0] == str(out) and lines[1].startswith("drop passive: ")
+    assert main(["analyze", str(out), "--format", "json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    run = doc["runs"][0]
+    for key in ("file", "test", "case", "road_rms_g", "cba_rms_g", "tda_rms_g", "cba_gain", "tda_gain", "window_s"):
+        assert key in run
+    assert run["test"] == "drop" and run["case"] == "passive"
+    with RunLog.open(out) as log:
+        assert yaml.safe_load(log.config_yaml)["tests"]["drop"]["height_m"] == 0.015
+    csv_path = tmp_path / "run.csv"
+    assert main(["export", str(out), "--format", "csv", "--out", str(csv_path)]) == 0
+    header = csv_path.read_text().splitlines()[0].split(",")
+    assert header[:4] == ["time_s", "body_accel_g", "wheel_accel_g", "road_accel_g"]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "sine", "--case", "wobbly"], "unknown case 'wobbly'"),
+    (["run", "sine", "--case", "fixed", "--torque", "-1"], "tests.sine.torque_nm"),
+    (["run", "sine", "--case", "fixed", "--config", "/no/such.yaml"], "config file not found"),
+    (["analyze", "/no/such.mcap"], "no such run log"),
+    (["run", "bump", "--case", "fixed"], "invalid choice"),
+])
+def test_bad_input_is_one_line_and_nonzero(argv, message, capsys):
+    with pytest.raises(SystemExit) if argv[1] == "bump" else _nullcontext():
+        code = main(argv)
+        assert code != 0
+    err = capsys.readouterr().err.strip()
+    assert message in err
+    assert len(err.splitlines()) == 1
+    assert "Traceback" not in err
+
+
+class _nullcontext:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_dry_run_lists_phases_and_runs_nothing(tmp_path, capsys):
+    assert main(["run", "sine", "--case", "fixed", "--dry-run", "--out", str(tmp_path / "x.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "excite" in out and not (tmp_path / "x.mcap").exists()
