@@ -194,8 +194,7 @@ def signal_range(message_name: str, signal_name: str) -> tuple[float, float]:
 def saturate(message_name: str, signal_name: str, value: float) -> float:
     """Clip ``value`` into the signal's DBC range (for senders of measured values).
 
-    Non-finite values become the nearest end of the range (NaN becomes the minimum's side's
-    nearest value to zero, i.e. 0 when 0 is in range).
+    Infinite values become the nearer end of the range; NaN becomes 0 clipped into the range.
     """
     low, high = signal_range(message_name, signal_name)
     if value != value:  # NaN

@@ -107,7 +107,8 @@ class SimulatedRig:
         self._buses = []
         self.motor_ecu = SimMotorEcu(
             self._bus(can_channel), self.plant, node_id=motor.node_id,
-            status_period_s=motor.status_period_s, command_timeout_s=motor.command_timeout_s)
+            status_period_s=motor.status_period_s, command_timeout_s=motor.command_timeout_s,
+            peak_torque_nm=self.params.motor_peak_torque_nm)
         self.strut_ecu = SimStrutEcu(
             self._bus(can_channel), self.plant, node_id=strut.node_id,
             status_period_s=strut.status_period_s, command_timeout_s=strut.command_timeout_s)

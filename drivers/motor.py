@@ -1,0 +1,141 @@
+"""Driver of the road motor: an Animatics SmartMotor SM3440D with a 49:1 gearhead driving the
+road generator's crank, node id 1 by default (docs/can-protocol.md).
+
+Only :meth:`RoadMotorDriver.enable` energises the drive: set-point commands sent while the
+driver is disabled go out with ``DriveMode = disabled`` (they keep the device's command
+watchdog alive but never start the motor). The drive stops itself (zero torque, crank held,
+fault ``command_timeout``) when no new command arrives for its command timeout, so the engine
+must send a command every control cycle while the motor is enabled (:meth:`resend` repeats the
+last one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from drivers import protocol
+from drivers.network import CanNetwork, RawFrame, StatusDevice
+
+MOTOR_STATES = ("disabled", "enabled_torque", "enabled_velocity", "fault")
+MOTOR_MODES = ("disabled", "torque", "velocity")
+
+
+@dataclass(frozen=True)
+class MotorStatus:
+    """One decoded road-motor status frame.
+
+    Attributes
+    ----------
+    crank_angle_rad : float
+        Crank angle, rad, in [0, 2 pi).
+    crank_speed_rad_s : float
+        Crank speed, rad/s.
+    current_a : float
+        Motor current, A.
+    state : str
+        One of :data:`MOTOR_STATES`.
+    fault_code : int
+        0 = no fault (see :class:`drivers.protocol.FaultCode`).
+    counter : int
+        Rolling counter of the frame.
+    received_s : float
+        Time of the poll that received it, s (network clock).
+    """
+
+    crank_angle_rad: float
+    crank_speed_rad_s: float
+    current_a: float
+    state: str
+    fault_code: int
+    counter: int
+    received_s: float
+
+
+class RoadMotorDriver(StatusDevice):
+    """The road motor as seen from the rig PC.
+
+    Parameters
+    ----------
+    network : CanNetwork
+        The rig PC's network.
+    node_id : int
+        Node id of the motor (frame ids shift with it).
+    status_timeout_s : float, optional
+        Status age beyond which the motor is stale, s (default three status periods, 6 ms).
+
+    Attributes
+    ----------
+    mode : str
+        Mode of the last command sent (one of :data:`MOTOR_MODES`).
+    torque_nm, speed_rad_s : float
+        Last torque (motor shaft, N m) and crank-speed (rad/s) set points.
+    """
+
+    status_message = protocol.MOTOR_STATUS
+
+    def __init__(self, network: CanNetwork, node_id: int = 1, status_timeout_s: float | None = None):
+        super().__init__(network, node_id, status_timeout_s)
+        self.enabled = False
+        self.mode = "disabled"
+        self.torque_nm = 0.0
+        self.speed_rad_s = 0.0
+
+    def _make_status(self, signals: dict, received_s: float) -> MotorStatus:
+        return MotorStatus(
+            crank_angle_rad=signals["CrankAngle"],
+            crank_speed_rad_s=signals["CrankSpeed"],
+            current_a=signals["MotorCurrent"],
+            state=signals["DriveState"],
+            fault_code=signals["FaultCode"],
+            counter=signals["Counter"],
+            received_s=received_s,
+        )
+
+    def _send(self, enabled: bool, mode: str, torque_nm: float, speed_rad_s: float) -> RawFrame:
+        frame = self.network.send(
+            protocol.MOTOR_COMMAND,
+            self.node_id,
+            {
+                "DriveMode": mode if enabled else "disabled",
+                "TorqueCommand": torque_nm,
+                "VelocityCommand": speed_rad_s,
+            },
+        )
+        self.enabled = enabled
+        self.mode = mode if enabled else "disabled"
+        self.torque_nm = float(torque_nm)
+        self.speed_rad_s = float(speed_rad_s)
+        return frame
+
+    def enable(self) -> RawFrame:
+        """Energise the drive in torque mode at zero torque (also after a fault was cleared)."""
+        return self._send(True, "torque", 0.0, 0.0)
+
+    def disable(self) -> RawFrame:
+        """De-energise the drive (zero torque, crank held); acknowledges a latched fault."""
+        return self._send(False, "disabled", 0.0, 0.0)
+
+    def command_torque(self, torque_nm: float) -> RawFrame:
+        """Command a motor shaft torque, N m (before the 49:1 gearhead; DBC range +-5 N m).
+
+        Raises
+        ------
+        ProtocolError
+            ``torque_nm`` outside the DBC range (nothing is sent).
+        """
+        return self._send(self.enabled, "torque", torque_nm, 0.0)
+
+    def command_velocity(self, speed_rad_s: float) -> RawFrame:
+        """Command a crank speed, rad/s (the drive's speed loop; DBC range +-20 rad/s).
+
+        Raises
+        ------
+        ProtocolError
+            ``speed_rad_s`` outside the DBC range (nothing is sent).
+        """
+        return self._send(self.enabled, "velocity", 0.0, speed_rad_s)
+
+    def resend(self) -> RawFrame:
+        """Send the last command again (with a new counter): keeps the drive's watchdog alive."""
+        mode = self.mode if self.enabled else "torque"
+        return self._send(self.enabled, mode, self.torque_nm, self.speed_rad_s)

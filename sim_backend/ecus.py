@@ -1,0 +1,432 @@
+"""Simulated ECUs: the road motor's drive and the control strut's controller, speaking the rig's
+DBC on their own python-can bus (the device side of a ``virtual`` bus).
+
+Each ECU is advanced by :meth:`process` with the virtual time: it drains the frames it received
+(commands, the PC heartbeat), applies them to the plant, watches its command and heartbeat
+watchdogs, and sends its status frame when its period is due, stamped with the virtual time.
+No threads, no wall clock: with the same calls the same frames come out.
+
+The plant is duck-typed; the ECUs use exactly these of its members:
+``set_motor_torque(torque_nm)``, ``set_crank_hold(hold)``, ``crank_angle_rad``,
+``crank_speed_rad_s``, ``motor_current_a``, ``motor_torque_nm``, ``set_strut_lock(position_m or
+None)``, ``strut_position_m``, ``strut_velocity_mps``, ``strut_force_n``.
+
+What the simulation does not model: bus arbitration and latency (a frame is in the receiver's
+queue as soon as it is sent), error frames and bus-off, the drive's current loop and thermal
+limits, and the SmartMotor's position-tracking velocity mode (a plain PI loop stands in).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import can
+
+from drivers import protocol
+from drivers.errors import CanBusError, ProtocolError
+from drivers.protocol import FaultCode
+
+_TIME_EPS_S = 1e-9
+_CRANK_COUNTS = 1 << 16
+_CRANK_SCALE = 2.0 * math.pi / _CRANK_COUNTS
+
+
+class _SimEcu:
+    """Frame handling, counters, watchdogs and status timing shared by the simulated ECUs."""
+
+    command_message = ""
+    status_message = ""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        plant: Any,
+        node_id: int,
+        status_period_s: float,
+        command_timeout_s: float,
+        heartbeat_timeout_s: float,
+    ):
+        for name, value in (
+            ("status_period_s", status_period_s),
+            ("command_timeout_s", command_timeout_s),
+            ("heartbeat_timeout_s", heartbeat_timeout_s),
+        ):
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        self.bus = bus
+        self.plant = plant
+        self.node_id = node_id
+        self.status_period_s = float(status_period_s)
+        self.command_timeout_s = float(command_timeout_s)
+        self.heartbeat_timeout_s = float(heartbeat_timeout_s)
+        self._command_id = protocol.frame_id(self.command_message, node_id)
+        self._heartbeat_id = protocol.frame_id(protocol.PC_HEARTBEAT, protocol.PC_NODE_ID)
+        self._status_id = protocol.frame_id(self.status_message, node_id)
+        self._status_counter = protocol.RollingCounter()
+        self._next_status_s: float | None = None
+        self.command_counter = protocol.CounterMonitor()
+        self.heartbeat_counter = protocol.CounterMonitor()
+        self.fault_code = int(FaultCode.NONE)
+        self.last_command_s: float | None = None
+        self.last_heartbeat_s: float | None = None
+        self.pc_state: str | None = None
+        self.muted = False
+        self.rx_count = 0
+        self.ignored_count = 0
+        self.malformed_count = 0
+        self.repeated_command_count = 0
+        self.status_count = 0
+        self.last_error: str | None = None
+
+    # -- to be provided by the devices ------------------------------------------------------
+    @property
+    def energised(self) -> bool:
+        raise NotImplementedError
+
+    def _apply_command(self, signals: dict, now_s: float) -> None:
+        raise NotImplementedError
+
+    def _trip(self, code: FaultCode) -> None:
+        raise NotImplementedError
+
+    def _actuate(self, now_s: float) -> None:
+        raise NotImplementedError
+
+    def _status_signals(self) -> dict:
+        raise NotImplementedError
+
+    # -- the cycle --------------------------------------------------------------------------
+    def process(self, now_s: float) -> None:
+        """Advance the ECU to ``now_s``: take received frames, watch the watchdogs, drive the
+        plant, send the status if due.
+
+        Parameters
+        ----------
+        now_s : float
+            Virtual time, s (non-decreasing between calls).
+        """
+        recv = self.bus.recv
+        while True:
+            try:
+                msg = recv(0.0)
+            except can.CanError as e:
+                raise CanBusError(f"simulated ECU node {self.node_id}: receive failed: {e}") from e
+            if msg is None:
+                break
+            self._receive(msg, now_s)
+        self._supervise(now_s)
+        self._actuate(now_s)
+        due = self._next_status_s
+        if due is None or now_s >= due - _TIME_EPS_S:
+            if not self.muted:
+                self._send_status(now_s)
+            due = now_s if due is None else due
+            due += self.status_period_s
+            if due <= now_s + _TIME_EPS_S:
+                due = now_s + self.status_period_s
+            self._next_status_s = due
+
+    def _receive(self, msg: can.Message, now_s: float) -> None:
+        self.rx_count += 1
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            self.ignored_count += 1
+            return
+        fid = msg.arbitration_id
+        if fid == self._command_id:
+            message_name = self.command_message
+        elif fid == self._heartbeat_id:
+            message_name = protocol.PC_HEARTBEAT
+        else:
+            self.ignored_count += 1
+            return
+        try:
+            signals = protocol.decode(message_name, bytes(msg.data))
+        except ProtocolError as e:
+            self.malformed_count += 1
+            self.last_error = str(e)
+            return
+        if message_name == protocol.PC_HEARTBEAT:
+            self.heartbeat_counter.check(signals[protocol.COUNTER_SIGNAL])
+            self.last_heartbeat_s = now_s
+            self.pc_state = signals["PcState"]
+            return
+        if not self.command_counter.check(signals[protocol.COUNTER_SIGNAL]):
+            self.repeated_command_count += 1
+            return
+        self.last_command_s = now_s
+        self._apply_command(signals, now_s)
+
+    def _supervise(self, now_s: float) -> None:
+        if not self.energised:
+            return
+        if self.pc_state == "fault":
+            self._trip(FaultCode.PC_FAULT)
+        elif self.last_command_s is None or now_s - self.last_command_s > self.command_timeout_s + _TIME_EPS_S:
+            self._trip(FaultCode.COMMAND_TIMEOUT)
+        elif (
+            self.last_heartbeat_s is not None
+            and now_s - self.last_heartbeat_s > self.heartbeat_timeout_s + _TIME_EPS_S
+        ):
+            self._trip(FaultCode.HEARTBEAT_LOST)
+
+    def _send_status(self, now_s: float) -> None:
+        signals = self._status_signals()
+        signals[protocol.COUNTER_SIGNAL] = self._status_counter.next()
+        signals[protocol.FAULT_SIGNAL] = self.fault_code
+        msg = can.Message(
+            timestamp=now_s,
+            arbitration_id=self._status_id,
+            is_extended_id=False,
+            data=protocol.encode(self.status_message, signals),
+        )
+        try:
+            self.bus.send(msg)
+        except can.CanError as e:
+            raise CanBusError(f"simulated ECU node {self.node_id}: send failed: {e}") from e
+        self.status_count += 1
+
+
+class SimMotorEcu(_SimEcu):
+    """The road motor's drive (SmartMotor SM3440D + 49:1 gearhead) on the simulated bus.
+
+    Modes: ``disabled`` applies zero torque and holds the crank; ``torque`` applies the commanded
+    motor shaft torque, clamped to ``peak_torque_nm``; ``velocity`` runs a PI loop from crank
+    speed error to shaft torque (same clamp, conditional-integration anti-windup). With no new
+    command for ``command_timeout_s`` while energised, or without the PC heartbeat for
+    ``heartbeat_timeout_s`` (once one was seen), or on a PC heartbeat in state ``fault``, the
+    drive stops itself: zero torque, crank held, state ``fault`` with the fault code saying why.
+    The fault latches until a command with ``DriveMode = disabled``.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The drive's own bus (open ``virtual`` buses with ``preserve_timestamps=True``).
+    plant : object
+        The rig plant (see the module docstring for the members used).
+    node_id : int
+        CAN node id.
+    status_period_s : float
+        Period of the status frame, s.
+    command_timeout_s : float
+        Command watchdog, s.
+    heartbeat_timeout_s : float
+        PC heartbeat watchdog, s (armed by the first heartbeat).
+    peak_torque_nm : float
+        Peak motor shaft torque of the drive, N m.
+    velocity_kp_nm_s_per_rad : float
+        Proportional gain of the velocity loop, N m of shaft torque per rad/s of crank speed.
+    velocity_ki_nm_per_rad : float
+        Integral gain of the velocity loop, N m per rad of integrated crank-speed error.
+    """
+
+    command_message = protocol.MOTOR_COMMAND
+    status_message = protocol.MOTOR_STATUS
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        plant: Any,
+        node_id: int = 1,
+        status_period_s: float = 0.002,
+        command_timeout_s: float = 0.05,
+        heartbeat_timeout_s: float = 0.35,
+        peak_torque_nm: float = 7.0,
+        velocity_kp_nm_s_per_rad: float = 0.3,
+        velocity_ki_nm_per_rad: float = 1.0,
+    ):
+        super().__init__(bus, plant, node_id, status_period_s, command_timeout_s, heartbeat_timeout_s)
+        if not peak_torque_nm > 0:
+            raise ValueError(f"peak_torque_nm must be > 0, got {peak_torque_nm!r}")
+        self.peak_torque_nm = float(peak_torque_nm)
+        self.velocity_kp_nm_s_per_rad = float(velocity_kp_nm_s_per_rad)
+        self.velocity_ki_nm_per_rad = float(velocity_ki_nm_per_rad)
+        self.state = "disabled"
+        self.torque_setpoint_nm = 0.0
+        self.speed_setpoint_rad_s = 0.0
+        self.applied_torque_nm = 0.0
+        self._integral_nm = 0.0
+        self._last_actuate_s: float | None = None
+        self._hold: bool | None = None
+
+    @property
+    def energised(self) -> bool:
+        return self.state in ("enabled_torque", "enabled_velocity")
+
+    def _apply_command(self, signals: dict, now_s: float) -> None:
+        mode = signals["DriveMode"]
+        if self.state == "fault":
+            if mode == "disabled":
+                self.state = "disabled"
+                self.fault_code = int(FaultCode.NONE)
+            return
+        self.torque_setpoint_nm = signals["TorqueCommand"]
+        self.speed_setpoint_rad_s = signals["VelocityCommand"]
+        if mode == "disabled":
+            self.state = "disabled"
+        elif mode == "torque":
+            self.state = "enabled_torque"
+        elif mode == "velocity":
+            if self.state != "enabled_velocity":
+                # bumpless: the loop starts from the torque being applied now
+                self._integral_nm = self.applied_torque_nm
+            self.state = "enabled_velocity"
+
+    def _trip(self, code: FaultCode) -> None:
+        self.state = "fault"
+        self.fault_code = int(code)
+        self._apply_torque(0.0, hold=True)
+
+    def _apply_torque(self, torque_nm: float, hold: bool) -> None:
+        if hold != self._hold:
+            self.plant.set_crank_hold(hold)
+            self._hold = hold
+        self.applied_torque_nm = torque_nm
+        self.plant.set_motor_torque(torque_nm)
+
+    def _clamp(self, torque_nm: float) -> float:
+        peak = self.peak_torque_nm
+        return min(max(torque_nm, -peak), peak)
+
+    def _actuate(self, now_s: float) -> None:
+        dt_s = 0.0 if self._last_actuate_s is None else max(now_s - self._last_actuate_s, 0.0)
+        self._last_actuate_s = now_s
+        state = self.state
+        if state == "enabled_torque":
+            self._apply_torque(self._clamp(self.torque_setpoint_nm), hold=False)
+        elif state == "enabled_velocity":
+            error = self.speed_setpoint_rad_s - self.plant.crank_speed_rad_s
+            integral = self._integral_nm + self.velocity_ki_nm_per_rad * error * dt_s
+            unclamped = self.velocity_kp_nm_s_per_rad * error + integral
+            torque = self._clamp(unclamped)
+            if torque == unclamped or (unclamped > torque) != (error > 0):
+                self._integral_nm = self._clamp(integral)
+            self._apply_torque(torque, hold=False)
+        else:
+            self._integral_nm = 0.0
+            self._apply_torque(0.0, hold=True)
+
+    def _status_signals(self) -> dict:
+        plant = self.plant
+        name = self.status_message
+        counts = round(plant.crank_angle_rad / _CRANK_SCALE) % _CRANK_COUNTS
+        return {
+            "CrankAngle": counts * _CRANK_SCALE,
+            "CrankSpeed": protocol.saturate(name, "CrankSpeed", plant.crank_speed_rad_s),
+            "MotorCurrent": protocol.saturate(name, "MotorCurrent", plant.motor_current_a),
+            "DriveState": self.state,
+        }
+
+
+class SimStrutEcu(_SimEcu):
+    """The control strut's controller on the simulated bus.
+
+    ``lock`` makes the plant hold the top mount at the commanded position (state ``moving``
+    until within ``lock_tolerance_m`` and slower than ``settle_speed_mps``, then ``locked``);
+    ``release`` makes it passive. The reserved modes ``force`` and ``current`` are answered with
+    fault ``unsupported_mode``. With no new command for ``command_timeout_s`` while locked, or
+    without the PC heartbeat for ``heartbeat_timeout_s`` (once one was seen), or on a PC
+    heartbeat in state ``fault``, the strut releases itself and reports state ``fault`` with the
+    fault code saying why. The fault latches until a ``release`` command.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The strut's own bus (open ``virtual`` buses with ``preserve_timestamps=True``).
+    plant : object
+        The rig plant (see the module docstring for the members used).
+    node_id : int
+        CAN node id.
+    status_period_s : float
+        Period of the status frame, s.
+    command_timeout_s : float
+        Command watchdog, s.
+    heartbeat_timeout_s : float
+        PC heartbeat watchdog, s (armed by the first heartbeat).
+    lock_tolerance_m : float
+        Position error within which a lock counts as reached, m.
+    settle_speed_mps : float
+        Speed below which a lock counts as reached, m/s.
+    """
+
+    command_message = protocol.STRUT_COMMAND
+    status_message = protocol.STRUT_STATUS
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        plant: Any,
+        node_id: int = 2,
+        status_period_s: float = 0.001,
+        command_timeout_s: float = 0.05,
+        heartbeat_timeout_s: float = 0.35,
+        lock_tolerance_m: float = 2e-4,
+        settle_speed_mps: float = 2e-3,
+    ):
+        super().__init__(bus, plant, node_id, status_period_s, command_timeout_s, heartbeat_timeout_s)
+        self.lock_tolerance_m = float(lock_tolerance_m)
+        self.settle_speed_mps = float(settle_speed_mps)
+        self.target_position_m: float | None = None
+        self._faulted = False
+        self._applied: float | None = None
+        self._applied_once = False
+
+    @property
+    def energised(self) -> bool:
+        return self.target_position_m is not None and not self._faulted
+
+    @property
+    def state(self) -> str:
+        """``"released"``, ``"moving"``, ``"locked"`` or ``"fault"`` (from the plant's state now)."""
+        if self._faulted:
+            return "fault"
+        if self.target_position_m is None:
+            return "released"
+        plant = self.plant
+        if (
+            abs(plant.strut_position_m - self.target_position_m) <= self.lock_tolerance_m
+            and abs(plant.strut_velocity_mps) <= self.settle_speed_mps
+        ):
+            return "locked"
+        return "moving"
+
+    def _set_lock(self, position_m: float | None) -> None:
+        self.target_position_m = position_m
+        if not self._applied_once or position_m != self._applied:
+            self.plant.set_strut_lock(position_m)
+            self._applied = position_m
+            self._applied_once = True
+
+    def _apply_command(self, signals: dict, now_s: float) -> None:
+        mode = signals["StrutMode"]
+        if self._faulted:
+            if mode == "release":
+                self._faulted = False
+                self.fault_code = int(FaultCode.NONE)
+                self._set_lock(None)
+            return
+        if mode == "release":
+            self._set_lock(None)
+        elif mode == "lock":
+            self._set_lock(signals["LockPosition"])
+        else:
+            self._trip(FaultCode.UNSUPPORTED_MODE)
+
+    def _trip(self, code: FaultCode) -> None:
+        self._faulted = True
+        self.fault_code = int(code)
+        self._set_lock(None)
+
+    def _actuate(self, now_s: float) -> None:
+        if not self._applied_once:
+            self._set_lock(None)
+
+    def _status_signals(self) -> dict:
+        plant = self.plant
+        name = self.status_message
+        return {
+            "Position": protocol.saturate(name, "Position", plant.strut_position_m),
+            "Velocity": protocol.saturate(name, "Velocity", plant.strut_velocity_mps),
+            "Force": protocol.saturate(name, "Force", plant.strut_force_n),
+            "StrutState": self.state,
+        }

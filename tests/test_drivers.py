@@ -1,0 +1,622 @@
+"""The rig PC's drivers against the simulated ECUs over a python-can ``virtual`` bus, and both
+against independent peers (cantools' Tester and frames built by hand from the documented
+layout).
+
+The plant is a small test double defined here: the crank is an inertia (motor reflected through
+the gearhead) with viscous and Coulomb friction, the strut a rate-limited first-order servo when
+locked and a first-order relaxation to its rest position when released.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import uuid
+
+import can
+import cantools
+import pytest
+
+from drivers import protocol
+from drivers.can_bus import open_bus
+from drivers.errors import DeviceFaultError, DeviceStaleError, ProtocolError
+from drivers.motor import MotorStatus, RoadMotorDriver
+from drivers.network import CanNetwork, RawFrame
+from drivers.strut import ControlStrutDriver, StrutStatus
+from sim_backend.ecus import SimMotorEcu, SimStrutEcu
+
+DT_S = 0.001
+
+
+class PlantDouble:
+    """An honest little rig: crank inertia with friction, strut as a first-order servo."""
+
+    gear_ratio = 49.0
+    crank_inertia_kg_m2 = 1.2  # motor rotor reflected through 49^2 dominates
+    viscous_nm_s_per_rad = 0.5
+    coulomb_nm = 1.0
+    torque_constant_nm_per_a = 0.15
+    strut_rest_m = 0.34
+    strut_rate_limit_mps = 0.02
+    strut_gain_1_per_s = 20.0
+    strut_relax_1_per_s = 5.0
+    strut_stiffness_n_per_m = 5000.0
+
+    def __init__(self):
+        self.time_s = 0.0
+        self.motor_torque_nm = 0.0
+        self.crank_hold = False
+        self.crank_angle = 0.0
+        self.crank_speed_rad_s = 0.0
+        self.lock_target_m: float | None = None
+        self.strut_position_m = 0.32
+        self.strut_velocity_mps = 0.0
+        self.hold_calls = 0
+        self.lock_calls = 0
+
+    # the members the ECUs use
+    def set_motor_torque(self, torque_nm):
+        self.motor_torque_nm = float(torque_nm)
+
+    def set_crank_hold(self, hold):
+        self.crank_hold = bool(hold)
+        self.hold_calls += 1
+
+    @property
+    def crank_angle_rad(self):
+        return self.crank_angle % (2 * math.pi)
+
+    @property
+    def motor_current_a(self):
+        return self.motor_torque_nm / self.torque_constant_nm_per_a
+
+    def set_strut_lock(self, position_m):
+        self.lock_target_m = position_m
+        self.lock_calls += 1
+
+    @property
+    def strut_force_n(self):
+        return self.strut_stiffness_n_per_m * (self.strut_rest_m - self.strut_position_m)
+
+    def step(self, dt_s):
+        if self.crank_hold:
+            self.crank_speed_rad_s = 0.0
+        else:
+            w = self.crank_speed_rad_s
+            load = self.viscous_nm_s_per_rad * w + self.coulomb_nm * math.tanh(w / 0.05)
+            accel = (self.gear_ratio * self.motor_torque_nm - load) / self.crank_inertia_kg_m2
+            self.crank_speed_rad_s = w + accel * dt_s
+            self.crank_angle += self.crank_speed_rad_s * dt_s
+        if self.lock_target_m is None:
+            v = self.strut_relax_1_per_s * (self.strut_rest_m - self.strut_position_m)
+        else:
+            v = self.strut_gain_1_per_s * (self.lock_target_m - self.strut_position_m)
+            v = max(-self.strut_rate_limit_mps, min(self.strut_rate_limit_mps, v))
+        self.strut_velocity_mps = v
+        self.strut_position_m += v * dt_s
+        self.time_s += dt_s
+
+
+class Clock:
+    def __init__(self):
+        self.steps = 0
+
+    def __call__(self):
+        return self.steps * DT_S
+
+
+class Rig:
+    """PC side and device side on one virtual channel, advanced like the engine's loop:
+    read (poll), write (commands, heartbeat), then the simulated world (ECUs, plant)."""
+
+    def __init__(self, motor_node=1, strut_node=2, heartbeat=True, **ecu_kwargs):
+        self.channel = f"test-drivers-{uuid.uuid4()}"
+        self.buses = []
+        self.clock = Clock()
+        self.plant = PlantDouble()
+        self.network = CanNetwork(self.bus(), self.clock)
+        self.motor = RoadMotorDriver(self.network, node_id=motor_node)
+        self.strut = ControlStrutDriver(self.network, node_id=strut_node)
+        motor_kwargs = {k[6:]: v for k, v in ecu_kwargs.items() if k.startswith("motor_")}
+        strut_kwargs = {k[6:]: v for k, v in ecu_kwargs.items() if k.startswith("strut_")}
+        self.motor_ecu = SimMotorEcu(self.bus(), self.plant, node_id=motor_node, **motor_kwargs)
+        self.strut_ecu = SimStrutEcu(self.bus(), self.plant, node_id=strut_node, **strut_kwargs)
+        self.heartbeat = heartbeat
+
+    def bus(self, **kwargs):
+        bus = open_bus("virtual", self.channel, None, **kwargs)
+        self.buses.append(bus)
+        return bus
+
+    @property
+    def now_s(self):
+        return self.clock()
+
+    def cycle(self, command=None):
+        self.network.poll()
+        if self.heartbeat:
+            self.network.tick(self.now_s)
+        if command is not None:
+            command()
+        now = self.now_s
+        self.motor_ecu.process(now)
+        self.strut_ecu.process(now)
+        self.plant.step(DT_S)
+        self.clock.steps += 1
+
+    def run(self, duration_s, command=None):
+        for _ in range(int(round(duration_s / DT_S))):
+            self.cycle(command)
+
+    def close(self):
+        for bus in self.buses:
+            bus.shutdown()
+
+
+@pytest.fixture
+def rig():
+    r = Rig()
+    yield r
+    r.close()
+
+
+# ------------------------------------------------------------------------------ motor
+def test_torque_command_reaches_the_plant_and_the_status_comes_back(rig):
+    rig.cycle(rig.motor.enable)
+    rig.run(0.2, lambda: rig.motor.command_torque(0.1))
+    assert rig.plant.motor_torque_nm == pytest.approx(0.1, abs=5e-4)
+    assert rig.plant.crank_hold is False
+    rig.cycle()
+    status = rig.motor.require_fresh(rig.now_s)
+    assert isinstance(status, MotorStatus)
+    assert status.state == "enabled_torque"
+    assert status.fault_code == 0
+    assert status.current_a == pytest.approx(0.1 / 0.15, abs=0.01)
+    # the status frame is at most two cycles old: compare with the plant's recent speed
+    assert status.crank_speed_rad_s > 0.5
+    assert status.crank_speed_rad_s == pytest.approx(rig.plant.crank_speed_rad_s, rel=0.05)
+    assert 0.0 <= status.crank_angle_rad < 2 * math.pi
+    assert rig.motor.counter_gap_count == 0
+    assert rig.motor.status_count >= 100  # one status every 2 ms over 0.2 s
+    assert rig.motor_ecu.repeated_command_count == 0
+
+
+def test_torque_is_clamped_to_the_drives_peak():
+    rig = Rig(motor_peak_torque_nm=1.0)
+    try:
+        rig.cycle(rig.motor.enable)
+        rig.run(0.01, lambda: rig.motor.command_torque(3.0))
+        assert rig.plant.motor_torque_nm == 1.0
+        rig.run(0.01, lambda: rig.motor.command_torque(-4.5))
+        assert rig.plant.motor_torque_nm == -1.0
+    finally:
+        rig.close()
+
+
+def test_velocity_mode_regulates_crank_speed(rig):
+    rig.cycle(rig.motor.enable)
+    rig.run(3.0, lambda: rig.motor.command_velocity(3.0))
+    assert rig.plant.crank_speed_rad_s == pytest.approx(3.0, rel=0.01)
+    rig.cycle()
+    assert rig.motor.status.state == "enabled_velocity"
+    assert rig.motor.status.crank_speed_rad_s == pytest.approx(3.0, rel=0.01)
+    # the steady torque balances the friction: (0.5 * 3 + 1) / 49 N m at the motor shaft
+    assert rig.plant.motor_torque_nm == pytest.approx((0.5 * 3.0 + 1.0) / 49.0, rel=0.05)
+
+
+def test_disable_zeroes_torque_and_holds_the_crank(rig):
+    rig.cycle(rig.motor.enable)
+    rig.run(0.05, lambda: rig.motor.command_torque(0.2))
+    rig.cycle(rig.motor.disable)
+    rig.run(0.01, rig.motor.resend)
+    assert rig.plant.motor_torque_nm == 0.0
+    assert rig.plant.crank_hold is True
+    assert rig.plant.crank_speed_rad_s == 0.0
+    assert rig.motor.status.state == "disabled"
+
+
+def test_set_points_while_disabled_never_start_the_motor(rig):
+    rig.run(0.05, lambda: rig.motor.command_torque(0.5))
+    assert rig.motor.enabled is False
+    assert rig.plant.motor_torque_nm == 0.0
+    assert rig.plant.crank_hold is True
+    assert rig.motor.status.state == "disabled"
+
+
+def test_out_of_range_command_sends_nothing(rig):
+    rig.cycle(rig.motor.enable)
+    sent = rig.network.tx_count
+    with pytest.raises(ProtocolError):
+        rig.motor.command_torque(6.0)
+    with pytest.raises(ProtocolError):
+        rig.strut.lock(0.7)
+    assert rig.network.tx_count == sent
+    assert rig.motor.torque_nm == 0.0
+
+
+def test_motor_command_timeout_stops_the_drive_and_latches(rig):
+    rig.cycle(rig.motor.enable)
+    rig.run(0.05, lambda: rig.motor.command_torque(0.2))
+    last_command_s = rig.motor_ecu.last_command_s
+    # the PC stops commanding (its heartbeat goes on)
+    while rig.motor_ecu.state != "fault":
+        rig.cycle()
+        assert rig.now_s < 1.0
+    tripped_s = rig.now_s - DT_S  # the ECU tripped in the last cycle's process()
+    assert tripped_s - last_command_s == pytest.approx(0.051, abs=1e-6)
+    assert rig.plant.motor_torque_nm == 0.0
+    assert rig.plant.crank_hold is True
+    rig.run(0.005)
+    assert rig.motor.status.state == "fault"
+    assert rig.motor.status.fault_code == protocol.FaultCode.COMMAND_TIMEOUT
+    with pytest.raises(DeviceFaultError, match="command_timeout"):
+        rig.motor.check_fault()
+    # torque commands do not restart a faulted drive
+    rig.run(0.01, lambda: rig.motor.command_torque(0.2))
+    assert rig.plant.motor_torque_nm == 0.0 and rig.motor.status.state == "fault"
+    # disable acknowledges, enable restarts
+    rig.cycle(rig.motor.disable)
+    rig.run(0.004, rig.motor.resend)
+    assert rig.motor.status.state == "disabled" and rig.motor.status.fault_code == 0
+    rig.motor.check_fault()
+    rig.cycle(rig.motor.enable)
+    rig.run(0.01, lambda: rig.motor.command_torque(0.2))
+    assert rig.plant.motor_torque_nm == pytest.approx(0.2)
+
+
+def test_repeated_counters_do_not_feed_the_watchdog(rig):
+    rig.cycle(rig.motor.enable)
+    frozen = {"DriveMode": "torque", "TorqueCommand": 0.2, "VelocityCommand": 0.0, "Counter": 9}
+    rig.run(0.1, lambda: rig.network.send("MotorCommand", 1, frozen))
+    assert rig.motor_ecu.state == "fault"
+    assert rig.motor_ecu.fault_code == protocol.FaultCode.COMMAND_TIMEOUT
+    assert rig.motor_ecu.repeated_command_count >= 50
+
+
+def test_pc_fault_state_stops_every_device(rig):
+    rig.cycle(rig.motor.enable)
+    rig.run(0.02, lambda: (rig.motor.command_torque(0.2), rig.strut.lock(0.33)))
+    rig.network.set_pc_state("fault")
+    # the heartbeat is due every 100 ms; run until it went out
+    rig.run(0.11, lambda: (rig.motor.resend(), rig.strut.resend()))
+    assert rig.motor_ecu.fault_code == protocol.FaultCode.PC_FAULT
+    assert rig.strut_ecu.fault_code == protocol.FaultCode.PC_FAULT
+    assert rig.plant.motor_torque_nm == 0.0 and rig.plant.lock_target_m is None
+
+
+def test_lost_pc_heartbeat_stops_the_drive(rig):
+    rig.cycle(rig.motor.enable)
+    rig.run(0.05, lambda: rig.motor.command_torque(0.1))
+    rig.heartbeat = False  # commands go on, the PC's own heartbeat stops
+    rig.run(0.5, lambda: rig.motor.command_torque(0.1))
+    assert rig.motor_ecu.fault_code == protocol.FaultCode.HEARTBEAT_LOST
+    assert rig.plant.motor_torque_nm == 0.0
+
+
+# ------------------------------------------------------------------------------ strut
+def test_strut_lock_moves_then_locks_then_releases(rig):
+    rig.cycle(lambda: rig.strut.lock(0.33))
+    assert rig.plant.lock_target_m == pytest.approx(0.33, abs=5e-6)
+    rig.run(0.1, rig.strut.resend)
+    assert rig.strut.status.state == "moving"  # 10 mm at 20 mm/s takes about 0.5 s
+    rig.run(1.0, rig.strut.resend)
+    status = rig.strut.require_fresh(rig.now_s)
+    assert isinstance(status, StrutStatus)
+    assert status.state == "locked"
+    assert status.position_m == pytest.approx(0.33, abs=2e-4)
+    assert status.force_n == pytest.approx(5000.0 * (0.34 - rig.plant.strut_position_m), abs=0.2)
+    assert rig.plant.lock_calls == 1  # the lock came with the first cycle; resends change nothing
+    rig.cycle(rig.strut.release)
+    rig.run(0.01)
+    assert rig.plant.lock_target_m is None
+    assert rig.strut.status.state == "released"
+    assert rig.strut.counter_gap_count == 0
+
+
+def test_strut_command_timeout_releases_and_latches(rig):
+    rig.run(0.02, lambda: rig.strut.lock(0.33))
+    rig.run(0.06)
+    assert rig.plant.lock_target_m is None
+    assert rig.strut.status.state == "fault"
+    assert rig.strut.status.fault_code == protocol.FaultCode.COMMAND_TIMEOUT
+    with pytest.raises(DeviceFaultError):
+        rig.strut.check_fault()
+    rig.run(0.01, lambda: rig.strut.lock(0.33))
+    assert rig.plant.lock_target_m is None
+    rig.cycle(rig.strut.release)
+    rig.run(0.003, rig.strut.resend)
+    assert rig.strut.status.state == "released" and rig.strut.status.fault_code == 0
+
+
+def test_reserved_strut_modes_are_refused(rig):
+    rig.run(0.01, lambda: rig.strut.lock(0.33))
+    rig.cycle(lambda: rig.network.send("StrutCommand", 2, {"StrutMode": "force", "LockPosition": 0.0}))
+    rig.run(0.003)
+    assert rig.strut.status.state == "fault"
+    assert rig.strut.status.fault_code == protocol.FaultCode.UNSUPPORTED_MODE
+    assert rig.plant.lock_target_m is None
+
+
+# ------------------------------------------------------------------------------ freshness
+def test_silent_device_becomes_stale_after_its_timeout(rig):
+    rig.run(0.02)
+    assert rig.motor.is_fresh(rig.now_s) and rig.strut.is_fresh(rig.now_s)
+    assert rig.motor.status_timeout_s == pytest.approx(0.006)
+    assert rig.strut.status_timeout_s == pytest.approx(0.003)
+    rig.motor_ecu.muted = True
+    rig.cycle()  # drains the last status sent before the mute
+    last_s = rig.motor.status.received_s
+    while rig.motor.is_fresh(rig.now_s):
+        rig.cycle()
+    assert rig.now_s - last_s == pytest.approx(0.007, abs=1e-9)  # first age beyond 6 ms
+    assert rig.motor.status_age_s(rig.now_s) > 0.006
+    with pytest.raises(DeviceStaleError):
+        rig.motor.require_fresh(rig.now_s)
+    assert rig.strut.is_fresh(rig.now_s)  # the other device is still talking
+    rig.motor_ecu.muted = False
+    rig.run(0.003)
+    assert rig.motor.is_fresh(rig.now_s)
+
+
+def test_no_status_yet_is_stale():
+    r = Rig()
+    try:
+        assert r.motor.status is None
+        assert r.motor.status_age_s(0.0) == math.inf
+        assert not r.motor.is_fresh(0.0)
+        with pytest.raises(DeviceStaleError):
+            r.strut.require_fresh(0.0)
+        r.motor.check_fault()  # no status, no fault
+    finally:
+        r.close()
+
+
+# ------------------------------------------------------------------------------ bad frames
+def test_unknown_and_malformed_frames_are_counted_and_ignored(rig):
+    rogue = rig.bus()
+    rig.run(0.01)
+    good = rig.motor.status
+    status_count = rig.motor.status_count
+    rig.network.poll()
+    rig.network.drain_frame_log()
+    base_rx = rig.network.rx_count
+    frames = [
+        can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False),  # unknown id
+        can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=True),  # 29-bit id
+        can.Message(arbitration_id=0x181, is_remote_frame=True, dlc=8, is_extended_id=False),
+        can.Message(arbitration_id=0x181, data=bytes(4), is_extended_id=False),  # short
+        can.Message(arbitration_id=0x181, data=bytes(6) + bytes([0x0F, 0]), is_extended_id=False),  # state 15
+        can.Message(arbitration_id=0x182, data=bytes(6) + bytes([0x09, 0]), is_extended_id=False),  # state 9
+    ]
+    for msg in frames:
+        rogue.send(msg)
+    assert rig.network.poll() == len(frames)
+    assert rig.network.unknown_count == 3
+    assert rig.network.malformed_count == 3
+    assert rig.network.rx_count == base_rx + len(frames)
+    assert rig.motor.status is good and rig.motor.status_count == status_count
+    log = rig.network.drain_frame_log()
+    assert [f.arbitration_id for f in log] == [m.arbitration_id for m in frames]
+    assert all(f.direction == "rx" for f in log)
+    # the ECU ignores the same kind of garbage on its side
+    rogue.send(can.Message(arbitration_id=0x201, data=bytes(3), is_extended_id=False))
+    rogue.send(can.Message(arbitration_id=0x201, data=bytes([0x0F]) + bytes(7), is_extended_id=False))
+    rogue.send(can.Message(arbitration_id=0x301, data=bytes(8), is_extended_id=False))
+    malformed, ignored = rig.motor_ecu.malformed_count, rig.motor_ecu.ignored_count
+    rig.cycle()
+    assert rig.motor_ecu.malformed_count == malformed + 2
+    assert rig.motor_ecu.ignored_count >= ignored + 1
+    assert rig.motor_ecu.state == "disabled"
+
+
+def test_duplicate_routing_is_refused(rig):
+    with pytest.raises(ProtocolError):
+        RoadMotorDriver(rig.network, node_id=1)
+
+
+# ------------------------------------------------------------------------------ the log
+def test_raw_frame_log_has_every_frame_in_both_directions(rig):
+    sniffer = rig.bus()
+    rig.run(0.03, lambda: (rig.motor.command_torque(0.0), rig.strut.lock(0.33)))
+    rig.network.poll()
+    log = rig.network.drain_frame_log()
+    seen = []
+    while (msg := sniffer.recv(0.0)) is not None:
+        seen.append(msg)
+    tx = [f for f in log if f.direction == "tx"]
+    rx = [f for f in log if f.direction == "rx"]
+    assert len(tx) == rig.network.tx_count == 30 + 30 + 1  # motor, strut, one heartbeat
+    assert len(rx) == rig.network.rx_count == rig.motor_ecu.status_count + rig.strut_ecu.status_count
+    assert sorted((m.arbitration_id, bytes(m.data)) for m in seen) == sorted(
+        (f.arbitration_id, f.data) for f in log
+    )
+    assert all(isinstance(f, RawFrame) and len(f.data) == 8 for f in log)
+    times = [f.time_s for f in log]
+    assert times == sorted(times)
+    assert rig.network.drain_frame_log() == []
+    assert rig.network.frame_log_dropped == 0
+
+
+def test_frame_log_limit_drops_oldest_and_counts():
+    channel = f"test-log-{uuid.uuid4()}"
+    bus = open_bus("virtual", channel, None)
+    try:
+        t = [0.0]
+        net = CanNetwork(bus, lambda: t[0], frame_log_limit=3)
+        for i in range(5):
+            t[0] = float(i)
+            net.send("StrutCommand", 2, {"StrutMode": "release", "LockPosition": 0.0})
+        log = net.drain_frame_log()
+        assert [f.time_s for f in log] == [2.0, 3.0, 4.0]
+        assert [f.data[0] >> 4 for f in log] == [2, 3, 4]  # counters
+        assert net.frame_log_dropped == 2
+    finally:
+        bus.shutdown()
+
+
+def test_heartbeat_every_period_on_a_fixed_grid():
+    channel = f"test-hb-{uuid.uuid4()}"
+    bus = open_bus("virtual", channel, None)
+    try:
+        net = CanNetwork(bus, lambda: 0.0)
+        sent = [k for k in range(1000) if net.tick(k * 0.001)]
+        assert sent == [0, 100, 200, 300, 400, 500, 600, 700, 800, 900]
+        assert net.tick(1.35) and not net.tick(1.36) and net.tick(1.45)  # late: one, then period
+        with pytest.raises(ValueError):
+            net.set_pc_state("sleepy")
+    finally:
+        bus.shutdown()
+
+
+# ------------------------------------------------------------------------------ node ids
+def test_node_ids_from_config_shift_every_frame():
+    r = Rig(motor_node=5, strut_node=9)
+    try:
+        sniffer = r.bus()
+        r.cycle(r.motor.enable)
+        r.run(0.01, lambda: (r.motor.command_torque(0.1), r.strut.lock(0.33)))
+        ids = set()
+        while (msg := sniffer.recv(0.0)) is not None:
+            ids.add(msg.arbitration_id)
+        assert ids == {0x185, 0x189, 0x205, 0x209, 0x700}
+        assert r.plant.motor_torque_nm == pytest.approx(0.1)
+        assert r.motor.status.state == "enabled_torque"
+        assert r.strut.status.state == "moving"
+        assert r.network.unknown_count == 0
+    finally:
+        r.close()
+
+
+# ------------------------------------------------------------------------------ determinism
+def test_same_calls_give_the_same_frames():
+    def scenario():
+        r = Rig()
+        try:
+            r.cycle(r.motor.enable)
+            r.run(0.2, lambda: (r.motor.command_velocity(2.0), r.strut.lock(0.335)))
+            r.run(0.1)
+            return [(f.time_s, f.arbitration_id, f.data, f.direction) for f in r.network.drain_frame_log()]
+        finally:
+            r.close()
+
+    first, second = scenario(), scenario()
+    assert len(first) > 500
+    assert first == second
+
+
+# ------------------------------------------------------------------------------ independent peers
+def _independent_db():
+    from pathlib import Path
+
+    return cantools.database.load_file(Path(__file__).resolve().parents[1] / "drivers" / "rig.dbc")
+
+
+def test_drivers_against_a_cantools_tester_playing_the_devices():
+    channel = f"test-tester-pc-{uuid.uuid4()}"
+    pc_bus = open_bus("virtual", channel, None)
+    peer_bus = can.Bus(interface="virtual", channel=channel)
+    tester = cantools.tester.Tester("RIG_PC", _independent_db(), peer_bus)
+    tester._notifier.timeout = 0.01  # only to make stop() quick
+    try:
+        t = [0.5]
+        net = CanNetwork(pc_bus, lambda: t[0])
+        motor = RoadMotorDriver(net)
+        strut = ControlStrutDriver(net)
+        tester.send("MotorStatus", {"CrankAngle": 1.0, "CrankSpeed": -2.0, "MotorCurrent": 3.5,
+                                    "DriveState": "enabled_torque", "Counter": 4, "FaultCode": 0})
+        tester.send("StrutStatus", {"Position": 0.3, "Velocity": 0.01, "Force": -12.5,
+                                    "StrutState": "locked", "Counter": 2, "FaultCode": 0})
+        assert net.poll() == 2
+        assert motor.status.crank_angle_rad == pytest.approx(1.0, abs=1e-4)
+        assert motor.status.crank_speed_rad_s == pytest.approx(-2.0)
+        assert motor.status.current_a == pytest.approx(3.5)
+        assert motor.status.state == "enabled_torque" and motor.status.counter == 4
+        assert motor.status.received_s == 0.5
+        assert strut.status.position_m == pytest.approx(0.3)
+        assert strut.status.force_n == pytest.approx(-12.5)
+        assert strut.status.state == "locked"
+        motor.enable()
+        motor.command_torque(1.5)
+        strut.lock(0.2)
+        assert tester.expect("MotorCommand", {"DriveMode": "torque", "TorqueCommand": 0.0, "Counter": 0}, timeout=2.0)
+        got = tester.expect("MotorCommand", {"Counter": 1}, timeout=2.0)
+        assert got["DriveMode"] == "torque" and got["TorqueCommand"] == pytest.approx(1.5)
+        got = tester.expect("StrutCommand", None, timeout=2.0)
+        assert got["StrutMode"] == "lock" and got["LockPosition"] == pytest.approx(0.2)
+    finally:
+        tester._notifier.stop()
+        peer_bus.shutdown()
+        pc_bus.shutdown()
+
+
+def test_motor_ecu_against_a_cantools_tester_playing_the_pc():
+    channel = f"test-tester-ecu-{uuid.uuid4()}"
+    ecu_bus = open_bus("virtual", channel, None)
+    peer_bus = can.Bus(interface="virtual", channel=channel)
+    tester = cantools.tester.Tester("ROAD_MOTOR", _independent_db(), peer_bus)
+    tester._notifier.timeout = 0.01  # only to make stop() quick
+    plant = PlantDouble()
+    ecu = SimMotorEcu(ecu_bus, plant)
+    try:
+        tester.send("MotorCommand", {"DriveMode": "torque", "Counter": 0, "TorqueCommand": 0.75,
+                                     "VelocityCommand": 0.0})
+        ecu.process(0.0)  # virtual sends are synchronous: the frame is already queued
+        assert ecu.state == "enabled_torque"
+        assert plant.motor_torque_nm == pytest.approx(0.75)
+        got = tester.expect("MotorStatus", {"DriveState": "enabled_torque"}, timeout=2.0)
+        assert got is not None and got["FaultCode"] == "none"
+    finally:
+        tester._notifier.stop()
+        peer_bus.shutdown()
+        ecu_bus.shutdown()
+
+
+def test_ecus_against_hand_built_frames():
+    """The PC side is raw bytes packed by hand from docs/can-protocol.md; so is the check."""
+    channel = f"test-raw-{uuid.uuid4()}"
+    pc = open_bus("virtual", channel, None)
+    plant = PlantDouble()
+    motor_ecu = SimMotorEcu(open_bus("virtual", channel, None), plant)
+    strut_ecu = SimStrutEcu(open_bus("virtual", channel, None), plant)
+    try:
+        def send(fid, data):
+            pc.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+        # MotorCommand 0x201: mode torque (1), counter 0; torque 0.25 N m = 250; velocity 0
+        send(0x201, bytes([0x01]) + struct.pack("<hh", 250, 0) + bytes(3))
+        # StrutCommand 0x202: mode lock (1), counter 0; position 0.33 m = 33000 x 1e-5 m
+        send(0x202, bytes([0x01]) + struct.pack("<H", 33000) + bytes(5))
+        # PcHeartbeat 0x700: state running (2), counter 0
+        send(0x700, bytes([0x02]) + bytes(7))
+        plant.crank_speed_rad_s = 1.234
+        plant.crank_angle = 3 * math.pi  # wraps to pi
+        motor_ecu.process(0.0)
+        strut_ecu.process(0.0)
+        assert plant.motor_torque_nm == pytest.approx(0.25)
+        assert plant.lock_target_m == pytest.approx(0.33)
+        assert motor_ecu.pc_state == "running"
+        frames = {}
+        while (msg := pc.recv(0.0)) is not None:
+            frames[msg.arbitration_id] = (bytes(msg.data), msg.timestamp)
+        assert set(frames) == {0x181, 0x182}
+        angle_raw, speed_raw, current_raw, b6, b7 = struct.unpack("<HhhBB", frames[0x181][0])
+        assert angle_raw == 32768  # pi is half a turn of 65536 counts
+        assert speed_raw == 1234
+        assert current_raw == round(0.25 / 0.15 * 100)
+        assert b6 & 0x0F == 1 and b6 >> 4 == 0 and b7 == 0  # enabled_torque, counter 0, no fault
+        pos_raw, vel_raw, force_raw, b6, b7 = struct.unpack("<HhhBB", frames[0x182][0])
+        assert pos_raw == 32000  # the double starts at 0.32 m
+        assert vel_raw == 0 and force_raw == round(5000 * 0.02 * 10)
+        assert b6 & 0x0F == 1 and b7 == 0  # moving
+        assert frames[0x181][1] == 0.0  # stamped with the virtual time
+        # a second status two periods later carries counter 1
+        motor_ecu.process(0.001)
+        assert pc.recv(0.0) is None  # not due yet (2 ms period)
+        send(0x201, bytes([0x11]) + struct.pack("<hh", 250, 0) + bytes(3))
+        motor_ecu.process(0.002)
+        msg = pc.recv(0.0)
+        assert msg.arbitration_id == 0x181 and msg.data[6] >> 4 == 1 and msg.timestamp == 0.002
+    finally:
+        pc.shutdown()
+        motor_ecu.bus.shutdown()
+        strut_ecu.bus.shutdown()
