@@ -67,5 +67,5 @@ tests:
     height_m: 0.02            # lift of the tire above the road before release
     settle_s: 2.0
     lock_s: 0.5
-    lift_s: 1.0               # body and wheel lifted and held
+    lift_s: 1.5               # body and wheel lifted (at 0.1 m/s) and held
     record_s: 3.0             # after release

@@ -98,7 +98,6 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
                 summary = engine.stats.summary()
                 summary.update({
                     "lock_position_m": getattr(controller, "lock_position_m", None),
-                    "recorder_dropped": getattr(recorder, "dropped", 0),
                     "can_rx_unknown": getattr(backend.network, "unknown_count", 0),
                     "can_rx_malformed": getattr(backend.network, "malformed_count", 0),
                     "daq_gaps": backend.daq.gap_count,
