@@ -8,8 +8,13 @@ sensor bias must not count towards the rms.
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike
+
+from rig.errors import RunLogError
 
 
 def rms(x: ArrayLike) -> float:
@@ -62,13 +67,382 @@ def rms_gain(response: ArrayLike, road: ArrayLike) -> float:
     Raises
     ------
     ValueError
-        If the signals differ in length, are empty, or the road rms is zero.
+        If the signals differ in length, are empty, or the road rms is zero (up to rounding).
     """
     r = np.asarray(response, dtype=float)
     u = np.asarray(road, dtype=float)
     if r.shape != u.shape:
         raise ValueError(f"rms_gain: response {r.shape} and road {u.shape} differ in shape")
     road_rms = rms(u)
-    if road_rms == 0.0:
+    if road_rms <= 1e-12 * max(1.0, float(np.max(np.abs(u)))):  # flat up to rounding
         raise ValueError("rms_gain: the road signal has zero rms over the window")
     return rms(r) / road_rms
+
+
+# -- windows ---------------------------------------------------------------------------------
+
+DROP_SETTLED_FRACTION = 0.02
+"""The drop response has settled once its envelope stays below this fraction of its peak."""
+
+TWO_PI = 2.0 * np.pi
+
+
+def _open(log_or_path):
+    from rig.runlog import RunLog
+
+    if isinstance(log_or_path, RunLog):
+        return log_or_path, False
+    return RunLog.open(log_or_path), True
+
+
+def _span(log, name: str, end_fallback_s: float | None = None) -> tuple[float, float]:
+    span = log.phase_span(name)
+    if span is None:
+        raise RunLogError(f"{log.path}: the run log has no '{name}' phase")
+    start_s, end_s = span
+    if end_s is None:
+        if end_fallback_s is None:
+            raise RunLogError(f"{log.path}: the '{name}' phase has no end marker")
+        end_s = end_fallback_s
+    return float(start_s), float(end_s)
+
+
+def crank_cycle_boundaries(time_s: ArrayLike, crank_angle_rad: ArrayLike, start_s: float, end_s: float) -> np.ndarray:
+    """Times at which the crank passes whole revolutions (multiples of 2 pi) in a window.
+
+    Parameters
+    ----------
+    time_s : array_like
+        Sample times of the crank angle, s, increasing.
+    crank_angle_rad : array_like
+        Crank angle, rad, wrapped or not (it is unwrapped here).
+    start_s, end_s : float
+        The window, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        Boundary times, s, increasing: every time inside ``[start_s, end_s]`` at which the
+        unwrapped angle first reaches a multiple of 2 pi (linear interpolation between samples).
+        The crank may turn either way; angle ripple and backlash (a locally decreasing angle)
+        do not make a boundary count twice, because the running extreme of the angle is used.
+    """
+    t = np.asarray(time_s, dtype=float)
+    theta = np.unwrap(np.asarray(crank_angle_rad, dtype=float))
+    inside = (t >= start_s) & (t <= end_s)
+    # one sample either side of the window, for interpolation at its edges
+    idx = np.flatnonzero(inside)
+    if idx.size == 0:
+        return np.array([], dtype=float)
+    lo, hi = max(idx[0] - 1, 0), min(idx[-1] + 1, t.size - 1)
+    t, theta = t[lo : hi + 1], theta[lo : hi + 1]
+    if theta[-1] < theta[0]:
+        theta = -theta
+    theta = np.maximum.accumulate(theta)
+    theta_start = float(np.interp(start_s, t, theta))
+    theta_end = float(np.interp(end_s, t, theta))
+    k_first = int(np.floor(theta_start / TWO_PI)) + 1
+    k_last = int(np.floor(theta_end / TWO_PI))
+    if np.isclose(theta_start / TWO_PI, k_first - 1, rtol=0, atol=1e-12):
+        k_first -= 1  # the window starts exactly on a boundary
+    if k_last < k_first:
+        return np.array([], dtype=float)
+    levels = TWO_PI * np.arange(k_first, k_last + 1)
+    i = np.searchsorted(theta, levels, side="left")  # first sample at or above each level
+    i = np.clip(i, 1, theta.size - 1)
+    t0, t1, a0, a1 = t[i - 1], t[i], theta[i - 1], theta[i]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(a1 > a0, (levels - a0) / (a1 - a0), 1.0)
+    times = t0 + np.clip(frac, 0.0, 1.0) * (t1 - t0)
+    exact = theta[i - 1] >= levels  # only possible for i == 1: the level is reached at the start
+    times = np.where(exact, t0, times)
+    return times[(times >= start_s - 1e-12) & (times <= end_s + 1e-12)]
+
+
+def sine_window(log, skip_fraction: float = 0.0) -> tuple[float, float]:
+    """Steady-state window of a sinusoidal test: whole crank revolutions inside ``excite``.
+
+    The crank's revolutions are counted on the unwrapped ``/motor/status`` crank angle, sampled
+    at ``time_s - age_s`` (when the status was measured). The window runs from the first
+    boundary (multiple of 2 pi) after ``excite`` start + `skip_fraction` of its duration to
+    the last boundary before ``excite`` end, so it holds a whole number of crank cycles.
+
+    Parameters
+    ----------
+    log : RunLog or path
+        The run log.
+    skip_fraction : float
+        Fraction of the excite phase to skip at its start as settling (0 <= f < 1). The
+        default 0 relies on the ``runup`` phase for settling.
+
+    Returns
+    -------
+    tuple of (float, float)
+        ``(start_s, end_s)``, s since the start of the run.
+
+    Raises
+    ------
+    RunLogError
+        If the log has no excite phase, no crank angle, or no whole revolution in the phase.
+    """
+    if not 0.0 <= skip_fraction < 1.0:
+        raise ValueError(f"skip_fraction must be in [0, 1), got {skip_fraction!r}")
+    log, opened = _open(log)
+    try:
+        boundaries, _ = _sine_boundaries(log, skip_fraction)
+        return float(boundaries[0]), float(boundaries[-1])
+    finally:
+        if opened:
+            log.close()
+
+
+def _sine_boundaries(log, skip_fraction: float) -> tuple[np.ndarray, tuple[float, float]]:
+    status = log.topic_table("/motor/status", ["crank_angle_rad", "age_s"])
+    t_rec = status["time_s"].astype(float)
+    angle = status["crank_angle_rad"].astype(float)
+    if t_rec.size < 2:
+        raise RunLogError(f"{log.path}: the run log has no /motor/status crank angle to count revolutions on")
+    age = status["age_s"].astype(float) if status["age_s"].size else np.zeros_like(t_rec)
+    t_meas = t_rec - np.where(np.isfinite(age), age, 0.0)
+    ok = np.isfinite(angle) & np.isfinite(t_meas)
+    t_meas, angle = t_meas[ok], angle[ok]
+    # a stale status repeats one measurement: keep each measurement once, in time order
+    keep = np.concatenate(([True], np.diff(t_meas) > 0))
+    t_meas, angle = t_meas[keep], angle[keep]
+    last_s = float(t_rec[-1])
+    start_s, end_s = _span(log, "excite", end_fallback_s=last_s)
+    search_start_s = start_s + skip_fraction * (end_s - start_s)
+    boundaries = crank_cycle_boundaries(t_meas, angle, search_start_s, end_s)
+    if boundaries.size < 2:
+        raise RunLogError(
+            f"{log.path}: the excite phase ({start_s:.3f}-{end_s:.3f} s) holds no whole crank revolution"
+        )
+    return boundaries, (start_s, end_s)
+
+
+def _dominant_period_s(t: np.ndarray, x: np.ndarray) -> float:
+    """Period of the largest spectral peak of a signal (Hann window, no DC), s."""
+    n = x.size
+    if n < 8:
+        return float("nan")
+    dt = float(np.median(np.diff(t)))
+    spectrum = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(n)))
+    freqs = np.fft.rfftfreq(n, dt)
+    spectrum[0] = 0.0
+    k = int(np.argmax(spectrum))
+    return 1.0 / freqs[k] if freqs[k] > 0 else float("nan")
+
+
+def drop_window(log, body_period_s: float | None = None, settled_fraction: float = DROP_SETTLED_FRACTION) -> tuple[float, float]:
+    """Window of a drop test: from the release to the settled response.
+
+    The window starts at the ``release`` phase start. Its end is the last time the body
+    acceleration envelope ``|body - baseline|`` exceeds `settled_fraction` (2 %) of its peak
+    after the release, plus one body period, capped at the end of the record (the ``record``
+    phase end if it has one, else the last sample). ``baseline`` is the median body
+    acceleration before the release (0 if there are no samples before it).
+
+    Parameters
+    ----------
+    log : RunLog or path
+        The run log.
+    body_period_s : float, optional
+        Period of the body's response, s. Default: the period of the largest peak of the
+        spectrum of the body acceleration between release and the last exceedance.
+    settled_fraction : float
+        Threshold of the envelope, fraction of its peak.
+
+    Returns
+    -------
+    tuple of (float, float)
+        ``(start_s, end_s)``, s since the start of the run.
+
+    Raises
+    ------
+    RunLogError
+        If the log has no release phase or no body samples after it.
+    """
+    log, opened = _open(log)
+    try:
+        accel = log.accel()
+        return _drop_window(log, accel, body_period_s, settled_fraction)
+    finally:
+        if opened:
+            log.close()
+
+
+def _drop_window(log, accel, body_period_s, settled_fraction) -> tuple[float, float]:
+    if "body_accel_g" not in accel.channels:
+        raise RunLogError(f"{log.path}: the run log has no body_accel_g channel")
+    t = accel.time_s
+    body = accel.channels["body_accel_g"]
+    if t.size == 0:
+        raise RunLogError(f"{log.path}: the run log has no accelerometer samples")
+    last_s = float(t[-1])
+    release_s, _ = _span(log, "release", end_fallback_s=last_s)
+    record = log.phase_span("record")
+    cap_s = min(last_s, record[1]) if record is not None and record[1] is not None else last_s
+    after = (t >= release_s) & (t <= cap_s)
+    if np.count_nonzero(after) < 2:
+        raise RunLogError(f"{log.path}: no body acceleration samples after the release at {release_s:.3f} s")
+    before = t < release_s
+    baseline = float(np.median(body[before])) if np.any(before) else 0.0
+    ta, envelope = t[after], np.abs(body[after] - baseline)
+    peak = float(envelope.max())
+    if peak == 0.0:
+        raise RunLogError(f"{log.path}: the body acceleration is flat after the release")
+    last_exceed_s = float(ta[np.flatnonzero(envelope > settled_fraction * peak)[-1]])
+    if body_period_s is None:
+        response = ta <= last_exceed_s
+        body_period_s = _dominant_period_s(ta[response], body[after][response])
+        if not np.isfinite(body_period_s):
+            body_period_s = 0.0
+    return float(release_s), float(min(last_exceed_s + body_period_s, cap_s))
+
+
+# -- the result of a run ----------------------------------------------------------------------
+
+
+@dataclass
+class RunResult:
+    """The rms gains of one run (Table 4-1, equation (4-83)).
+
+    Attributes
+    ----------
+    file : str
+        The run log.
+    test : str
+        ``"sine"`` or ``"drop"``.
+    case : str
+        ``"fixed"``, ``"passive"``, ...
+    road_rms_g, cba_rms_g, tda_rms_g : float
+        RMS over the window (own mean removed) of the road, body (CBA) and wheel - road (TDA)
+        accelerations, g.
+    cba_gain, tda_gain : float
+        ``cba_rms_g / road_rms_g`` and ``tda_rms_g / road_rms_g``.
+    window_s : list of float
+        ``[start, end]`` of the window, s since the start of the run's log.
+    n_cycles : int or None
+        Whole crank revolutions in the window (sine test).
+    crank_frequency_hz : float or None
+        Mean crank frequency over the window, Hz (sine test).
+    seed : str
+        The run's seed (metadata).
+    n_samples : int
+        Accelerometer samples in the window.
+    sample_rate_hz : float
+        DAQ sample rate, Hz.
+    """
+
+    file: str
+    test: str
+    case: str
+    road_rms_g: float
+    cba_rms_g: float
+    tda_rms_g: float
+    cba_gain: float
+    tda_gain: float
+    window_s: list[float]
+    n_cycles: int | None = None
+    crank_frequency_hz: float | None = None
+    seed: str = ""
+    n_samples: int = 0
+    sample_rate_hz: float = float("nan")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The result as a JSON-ready dict (the keys above)."""
+        return asdict(self)
+
+
+def window_samples(time_s: np.ndarray, start_s: float, end_s: float, sample_rate_hz: float | None = None) -> np.ndarray:
+    """Boolean mask of the samples of the window ``[start_s, end_s)``.
+
+    Parameters
+    ----------
+    time_s : numpy.ndarray
+        Sample times, s.
+    start_s, end_s : float
+        The window, s.
+    sample_rate_hz : float, optional
+        Sample rate, Hz. A sample within a thousandth of a sample period of a window edge
+        counts as on the edge (boundaries are interpolated, so they carry rounding errors of
+        about 1e-13 s).
+
+    Returns
+    -------
+    numpy.ndarray of bool
+        Half-open, so that a window of whole cycles holds ``duration * rate`` samples.
+    """
+    tol_s = 1e-3 / sample_rate_hz if sample_rate_hz and np.isfinite(sample_rate_hz) else 0.0
+    return (time_s >= start_s - tol_s) & (time_s < end_s - tol_s)
+
+
+def analyze_run(path, skip_fraction: float = 0.0) -> RunResult:
+    """RMS gains of one run log.
+
+    Parameters
+    ----------
+    path : str, os.PathLike or RunLog
+        The run log.
+    skip_fraction : float
+        Settling fraction of the excite phase skipped by :func:`sine_window`.
+
+    Returns
+    -------
+    RunResult
+        CBA = body accelerometer, TDA = wheel - road accelerometer, gains per equation (4-83)
+        over :func:`sine_window` (sine test) or :func:`drop_window` (drop test).
+
+    Raises
+    ------
+    RunLogError
+        If the log is unreadable, of an unknown test, or lacks what the window needs.
+    """
+    log, opened = _open(path)
+    try:
+        test = log.metadata.get("test", "")
+        log.preload(["/daq/accel", "/phase", "/motor/status"] if test == "sine" else ["/daq/accel", "/phase"])
+        accel = log.accel()
+        missing = [c for c in ("body_accel_g", "wheel_accel_g", "road_accel_g") if c not in accel.channels]
+        if missing:
+            raise RunLogError(f"{log.path}: the run log lacks accelerometer channel(s) {', '.join(missing)}")
+        n_cycles = crank_hz = None
+        if test == "sine":
+            boundaries, _ = _sine_boundaries(log, skip_fraction)
+            start_s, end_s = float(boundaries[0]), float(boundaries[-1])
+            n_cycles = int(boundaries.size - 1)
+            crank_hz = n_cycles / (end_s - start_s)
+        elif test == "drop":
+            start_s, end_s = _drop_window(log, accel, None, DROP_SETTLED_FRACTION)
+        else:
+            raise RunLogError(f"{log.path}: unknown test {test!r} in the run metadata (expected 'sine' or 'drop')")
+        mask = window_samples(accel.time_s, start_s, end_s, accel.sample_rate_hz)
+        if np.count_nonzero(mask) < 2:
+            raise RunLogError(f"{log.path}: the window {start_s:.3f}-{end_s:.3f} s holds no accelerometer samples")
+        body = accel.channels["body_accel_g"][mask]
+        wheel = accel.channels["wheel_accel_g"][mask]
+        road = accel.channels["road_accel_g"][mask]
+        tda = wheel - road
+        road_rms = rms(road)
+        if road_rms == 0.0:
+            raise RunLogError(f"{log.path}: the road acceleration has zero rms over the window")
+        cba_rms, tda_rms = rms(body), rms(tda)
+        return RunResult(
+            file=str(log.path),
+            test=test,
+            case=log.metadata.get("case", ""),
+            road_rms_g=road_rms,
+            cba_rms_g=cba_rms,
+            tda_rms_g=tda_rms,
+            cba_gain=cba_rms / road_rms,
+            tda_gain=tda_rms / road_rms,
+            window_s=[start_s, end_s],
+            n_cycles=n_cycles,
+            crank_frequency_hz=crank_hz,
+            seed=log.metadata.get("seed", ""),
+            n_samples=int(np.count_nonzero(mask)),
+            sample_rate_hz=float(accel.sample_rate_hz),
+        )
+    finally:
+        if opened:
+            log.close()

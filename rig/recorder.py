@@ -247,6 +247,13 @@ def _finite_or_none(value: Any) -> Any:
 
 _ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_to_json_default)
 
+try:  # optional: encodes several times faster than the stdlib, same JSON values
+    import orjson
+
+    _ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
+except ImportError:  # pragma: no cover
+    orjson = None
+
 
 def encode_record(record: Mapping[str, Any]) -> bytes:
     """Encode a record as compact, standard JSON (UTF-8).
@@ -262,6 +269,11 @@ def encode_record(record: Mapping[str, Any]) -> bytes:
         The JSON text. Non-finite floats (NaN, inf), which standard JSON cannot hold, are
         written as ``null``.
     """
+    if orjson is not None:
+        try:
+            return orjson.dumps(record, option=_ORJSON_OPTIONS)  # writes NaN and inf as null
+        except TypeError:  # e.g. a non-str key or an int beyond 64 bits: the stdlib copes
+            pass
     try:
         text = _ENCODER.encode(record)
     except ValueError:  # a NaN or inf somewhere: rare, so the walk costs nothing normally
@@ -389,6 +401,10 @@ class RunRecorder:
         """Records written to the file (by the writer thread)."""
         self.max_queue_depth = 0
         """Largest queue depth the writer thread saw, records."""
+        self.encode_errors = 0
+        """Records dropped because they could not be encoded as JSON (counted in dropped_count too)."""
+        self.first_encode_error: str | None = None
+        """Topic, time and message of the first record that could not be encoded."""
         self.error: BaseException | None = None
         """The exception that stopped the writer thread, if any."""
         self._closing = False
@@ -442,11 +458,12 @@ class RunRecorder:
         return len(self._queue)
 
     def stats(self) -> dict[str, int]:
-        """Counters of the recorder: ``written_records``, ``dropped_records``, ``max_queue_depth``."""
+        """Counters: ``written_records``, ``dropped_records``, ``max_queue_depth``, ``encode_errors``."""
         return {
             "written_records": self.written_count,
             "dropped_records": self.dropped_count,
             "max_queue_depth": self.max_queue_depth,
+            "encode_errors": self.encode_errors,
         }
 
     # -- the writer thread ------------------------------------------------------------------
@@ -503,10 +520,18 @@ class RunRecorder:
         full["time_s"] = time_s
         if topic == "/run/summary":
             full["recorder"] = self.stats()
+        try:
+            data = encode_record(full)
+        except (TypeError, ValueError, OverflowError) as e:  # one bad record must not end the log
+            self.dropped_count += 1
+            self.encode_errors += 1
+            if self.first_encode_error is None:
+                self.first_encode_error = f"{topic} at {time_s} s: {e}"
+            return
         channel_id = self._channel_id(topic, full)
         log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
         sequence = self._sequence[channel_id] = self._sequence[channel_id] + 1
-        self._writer.add_message(channel_id, log_time_ns, encode_record(full), log_time_ns, sequence)
+        self._writer.add_message(channel_id, log_time_ns, data, log_time_ns, sequence)
         self.written_count += 1
         last = self._last_flush_time_s
         if last is None:
@@ -548,6 +573,9 @@ class RunRecorder:
             self.error = e
         finally:
             self._file.close()
+        if self.encode_errors:
+            warnings.warn(f"{self.path}: {self.encode_errors} record(s) could not be encoded and were dropped; "
+                          f"first: {self.first_encode_error}", RuntimeWarning, stacklevel=2)
         if self.error is not None:
             raise RunLogError(f"{self.path}: writing the run log failed: {self.error}") from self.error
 

@@ -13,7 +13,8 @@ import io
 import json
 import os
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from itertools import chain
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -26,6 +27,12 @@ from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Chunk
 
+try:  # optional: decodes JSON several times faster than the stdlib
+    import orjson
+
+    _loads = orjson.loads
+except ImportError:  # pragma: no cover
+    _loads = json.loads
 try:
     import zstandard
 except ImportError:  # pragma: no cover
@@ -37,8 +44,48 @@ except ImportError:  # pragma: no cover
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _OP_MESSAGE = 0x05
+_OP_MESSAGE_INDEX = 0x07
 _HEAD = struct.Struct("<BQ")  # opcode, record length
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _messages_by_index(data: bytes, index_bytes: bytes, at: int) -> tuple[list[int], list[bytes]]:
+    """Log times and payloads of one channel's messages in a chunk, from its MessageIndex record.
+
+    `at` is the offset of the MessageIndex record in `index_bytes`; its entries are
+    ``(log_time u64, offset u64)`` pairs, offsets of the Message records in the chunk's data.
+    """
+    opcode, _length = _HEAD.unpack_from(index_bytes, at)
+    if opcode != _OP_MESSAGE_INDEX:
+        raise ValueError(f"expected a message index record, found opcode {opcode:#x}")
+    (entries_length,) = struct.unpack_from("<I", index_bytes, at + 11)
+    entries = np.frombuffer(index_bytes, dtype="<u8", count=entries_length // 8, offset=at + 15).reshape(-1, 2)
+    if entries.size == 0:
+        return [], []
+    offsets = entries[:, 1].astype(np.int64)
+    raw = np.frombuffer(data, dtype=np.uint8)
+    lengths = raw[(offsets + 1)[:, None] + np.arange(8)].copy().view("<u8").ravel().astype(np.int64)
+    starts = (offsets + 9 + 22).tolist()
+    ends = (offsets + 9 + lengths).tolist()
+    return entries[:, 0].tolist(), [data[a:b] for a, b in zip(starts, ends)]
+
+
+def _messages_by_walk(data: bytes, channel_id: int) -> tuple[list[int], list[bytes]]:
+    """Log times and payloads of one channel's messages in a chunk, walking every record."""
+    times: list[int] = []
+    parts: list[bytes] = []
+    pos, end = 0, len(data)
+    unpack_head, unpack_msg = _HEAD.unpack_from, _MSG.unpack_from
+    while pos < end:
+        opcode, length = unpack_head(data, pos)
+        body = pos + 9
+        pos = body + length
+        if opcode == _OP_MESSAGE:
+            cid, _seq, log_time, _pub = unpack_msg(data, body)
+            if cid == channel_id:
+                times.append(log_time)
+                parts.append(data[body + 22 : pos])
+    return times, parts
 
 
 @dataclass(frozen=True)
@@ -157,6 +204,7 @@ class RunLog:
         self.start_time_ns: int = int(metadata.get("start_time_ns", "0") or 0)
         self._extra_metadata: dict[str, dict[str, str]] = {}
         self._cache: dict[str, tuple[np.ndarray, list[dict]]] = {}
+        self._accel: AccelSeries | None = None
         self._topic_ids = {ch.topic: cid for cid, ch in summary.channels.items()}
 
     # -- opening ------------------------------------------------------------------------------
@@ -269,9 +317,10 @@ class RunLog:
         Parameters
         ----------
         topics : iterable of str
-            Topics that will be asked for next (e.g. by the analysis).
+            Topics that will be asked for next (e.g. by the analysis). ``/daq/accel`` is
+            skipped: :meth:`accel` reads it on its own, converting each chunk to numpy at once.
         """
-        wanted = [t for t in topics if t not in self._cache]
+        wanted = [t for t in topics if t not in self._cache and t != "/daq/accel"]  # accel(): own path
         if wanted:
             self._cache.update(self._read_topics(wanted))
 
@@ -287,35 +336,11 @@ class RunLog:
     def _read_topics(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list[dict]]]:
         ids = {self._topic_ids[t]: t for t in topics if t in self._topic_ids}
         out: dict[str, tuple[np.ndarray, list[dict]]] = {t: (np.array([], dtype=np.int64), []) for t in topics}
-        if not ids:
-            return out
         times: dict[int, list[int]] = {cid: [] for cid in ids}
         datas: dict[int, list[dict]] = {cid: [] for cid in ids}
-        chunk_indexes = [c for c in self._summary.chunk_indexes if any(cid in c.message_index_offsets for cid in ids)]
-        chunk_indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
-        stream = self._stream
-        try:
-            for ci in chunk_indexes:
-                stream.seek(ci.chunk_start_offset + 9)
-                chunk = Chunk.read(ReadDataStream(stream))
-                data = self._decompress(chunk)
-                raw: dict[int, list[bytes]] = {cid: [] for cid in ids}
-                pos, end = 0, len(data)
-                unpack_head, unpack_msg = _HEAD.unpack_from, _MSG.unpack_from
-                while pos < end:
-                    opcode, length = unpack_head(data, pos)
-                    body = pos + 9
-                    pos = body + length
-                    if opcode == _OP_MESSAGE:
-                        cid, _seq, log_time, _pub = unpack_msg(data, body)
-                        if cid in raw:
-                            times[cid].append(log_time)
-                            raw[cid].append(data[body + 22 : pos])
-                for cid, parts in raw.items():
-                    if parts:
-                        datas[cid].extend(json.loads(b"[" + b",".join(parts) + b"]"))
-        except (McapError, struct.error, ValueError, EOFError) as e:
-            raise _fail(self.path, f"the MCAP file is corrupt ({type(e).__name__}: {e})", e) from e
+        for cid, log_times, records in self._iter_chunks(ids):
+            times[cid].extend(log_times)
+            datas[cid].extend(records)
         for cid, topic in ids.items():
             t = np.asarray(times[cid], dtype=np.int64)
             recs = datas[cid]
@@ -325,6 +350,37 @@ class RunLog:
                 recs = [recs[i] for i in order]
             out[topic] = (t, recs)
         return out
+
+    def _iter_chunks(self, ids: Iterable[int]):
+        """Yield ``(channel id, log times, decoded records)`` chunk by chunk, in chunk time order."""
+        ids = list(ids)
+        if not ids:
+            return
+        chunk_indexes = [c for c in self._summary.chunk_indexes if any(cid in c.message_index_offsets for cid in ids)]
+        chunk_indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        stream = self._stream
+        try:
+            for ci in chunk_indexes:
+                stream.seek(ci.chunk_start_offset + 9)
+                chunk = Chunk.read(ReadDataStream(stream))
+                data = self._decompress(chunk)
+                index_bytes = b""
+                if ci.message_index_length:
+                    stream.seek(ci.chunk_start_offset + ci.chunk_length)
+                    index_bytes = stream.read(ci.message_index_length)
+                base = ci.chunk_start_offset + ci.chunk_length
+                for cid in ids:
+                    at = ci.message_index_offsets.get(cid)
+                    if at is None:
+                        continue
+                    if index_bytes:
+                        log_times, parts = _messages_by_index(data, index_bytes, at - base)
+                    else:
+                        log_times, parts = _messages_by_walk(data, cid)
+                    if parts:
+                        yield cid, log_times, _loads(b"[" + b",".join(parts) + b"]")
+        except (McapError, struct.error, ValueError, EOFError, IndexError) as e:
+            raise _fail(self.path, f"the MCAP file is corrupt ({type(e).__name__}: {e})", e) from e
 
     def _decompress(self, chunk: Chunk) -> bytes:
         if chunk.compression == "zstd":
@@ -356,40 +412,59 @@ class RunLog:
         RunLogError
             If blocks disagree on the sample rate or on the channels.
         """
-        _, blocks = self._load("/daq/accel")
+        if self._accel is not None:
+            return self._accel
         names_meta = self.channel_metadata("/daq/accel").get("accel_channels", "")
-        if names_meta:
-            names = tuple(names_meta.split(","))
-        elif blocks:
-            names = tuple(k for k in blocks[0] if k.endswith(ACCEL_SUFFIX))
-        else:
-            names = ()
-        if not blocks:
-            return AccelSeries(np.array([], dtype=float), {n: np.array([], dtype=float) for n in names}, float("nan"))
-        rates = {b["sample_rate_hz"] for b in blocks}
+        names: tuple[str, ...] = tuple(names_meta.split(",")) if names_meta else ()
+        cid = self._topic_ids.get("/daq/accel")
+        parts: dict[str, list[np.ndarray]] = {n: [] for n in names}
+        first_l, length_l, time_l, rates = [], [], [], set()
+        overruns = 0
+        # converted to numpy chunk by chunk: an hour of blocks never exists as Python objects
+        for _, _, blocks in self._iter_chunks([cid] if cid is not None else []):
+            if not names:
+                names = tuple(k for k in blocks[0] if k.endswith(ACCEL_SUFFIX))
+                parts = {n: [] for n in names}
+            try:
+                lengths = [len(b[names[0]]) for b in blocks]
+                for name in names:
+                    flat = list(chain.from_iterable(b[name] for b in blocks))
+                    if len(flat) != sum(lengths):
+                        raise _fail(self.path, f"/daq/accel channel {name} has blocks of another length than {names[0]}")
+                    try:
+                        parts[name].append(np.array(flat, dtype=float))
+                    except TypeError:  # nulls (non-finite samples)
+                        parts[name].append(np.array([np.nan if x is None else x for x in flat], dtype=float))
+                first_l.extend(b["first_sample_index"] for b in blocks)
+                time_l.extend(b["time_s"] for b in blocks)
+                rates.update(b["sample_rate_hz"] for b in blocks)
+                overruns += sum(1 for b in blocks if b.get("overrun"))
+            except KeyError as e:
+                raise _fail(self.path, f"a /daq/accel block lacks the field {e.args[0]}", e) from e
+            length_l.extend(lengths)
+        if not first_l:
+            self._accel = AccelSeries(np.array([], dtype=float), {n: np.array([], dtype=float) for n in names}, float("nan"))
+            return self._accel
         if len(rates) != 1:
             raise _fail(self.path, f"/daq/accel blocks disagree on the sample rate ({sorted(rates)} Hz)")
         rate = float(rates.pop())
-        lengths = np.array([len(b[names[0]]) for b in blocks], dtype=np.int64)
-        first = np.array([b["first_sample_index"] for b in blocks], dtype=np.int64)
-        block_t = np.array([b["time_s"] for b in blocks], dtype=float)
-        channels: dict[str, np.ndarray] = {}
-        try:
-            for name in names:
-                flat = [x for b in blocks for x in b[name]]
-                arr = np.array(flat, dtype=float) if None not in flat else np.array(
-                    [np.nan if x is None else x for x in flat], dtype=float)
-                if arr.size != lengths.sum():
-                    raise _fail(self.path, f"/daq/accel channel {name} has blocks of another length than {names[0]}")
-                channels[name] = arr
-        except KeyError as e:
-            raise _fail(self.path, f"a /daq/accel block lacks channel {e.args[0]}", e) from e
+        first = np.array(first_l, dtype=np.int64)
+        lengths = np.array(length_l, dtype=np.int64)
+        block_t = np.array(time_l, dtype=float)
+        channels = {n: np.concatenate(parts[n]) for n in names}
+        starts = np.cumsum(lengths) - lengths
+        if first.size > 1 and np.any(np.diff(first) < 0):  # blocks out of order: sort them
+            order = np.argsort(first, kind="stable")
+            take = np.concatenate([np.arange(starts[i], starts[i] + lengths[i]) for i in order])
+            channels = {n: v[take] for n, v in channels.items()}
+            first, lengths, block_t = first[order], lengths[order], block_t[order]
+            starts = np.cumsum(lengths) - lengths
         offset_s = float(np.median(block_t - first / rate))
-        index = np.repeat(first, lengths) + (np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
+        index = np.repeat(first - starts, lengths) + np.arange(lengths.sum())
         time_s = offset_s + index / rate
         gaps = int(np.count_nonzero(first[1:] != first[:-1] + lengths[:-1]))
-        overruns = sum(1 for b in blocks if b.get("overrun"))
-        return AccelSeries(time_s, channels, rate, n_blocks=len(blocks), overrun_blocks=overruns, gaps=gaps)
+        self._accel = AccelSeries(time_s, channels, rate, n_blocks=int(first.size), overrun_blocks=overruns, gaps=gaps)
+        return self._accel
 
     def phases(self) -> list[PhaseMarker]:
         """The phase markers of the run, in time order."""

@@ -87,7 +87,9 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         "experiment": json.dumps(experiment.parameters),
     }
     with backend:
-        with RunRecorder(path, start_time_ns, metadata, config.to_yaml()) as recorder:
+        # On the virtual clock the loop may outrun the writer: wait for it rather than lose data.
+        on_full = "block" if backend.clock_kind == "virtual" else "drop"
+        with RunRecorder(path, start_time_ns, metadata, config.to_yaml(), on_full=on_full) as recorder:
             engine = RunEngine(backend, controller, experiment, recorder,
                                control_rate_hz=config.control.rate_hz,
                                max_torque_nm=config.devices.road_motor.max_torque_nm,

@@ -1,0 +1,341 @@
+"""RMS gains, analysis windows and Table 4-1 rendering, on known answers."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+
+from rig.analysis import RunResult, analyze_run, crank_cycle_boundaries, drop_window, rms, rms_gain, sine_window
+from rig.errors import RunLogError
+from rig.recorder import RunRecorder
+from rig.runlog import RunLog
+from rig.tables import FORMATS, comparison_rows, render_comparison, render_table
+
+DAQ_HZ = 2000.0
+TICK_HZ = 500.0
+PER_TICK = int(DAQ_HZ / TICK_HZ)
+
+
+# -- rms and rms_gain ------------------------------------------------------------------------
+
+
+def test_rms_of_known_signals():
+    t = np.arange(1000) / 1000.0  # 5 whole cycles of 5 Hz
+    assert rms(3.0 * np.sin(2 * np.pi * 5 * t)) == pytest.approx(3.0 / math.sqrt(2), rel=1e-12)
+    assert rms([1.0, -1.0, 1.0, -1.0]) == 1.0
+    assert rms(np.full(10, 4.2)) == pytest.approx(0.0, abs=1e-12)  # DC carries no meaning
+    assert rms([2.0, 4.0]) == 1.0
+    with pytest.raises(ValueError):
+        rms([])
+    with pytest.raises(ValueError):
+        rms([1.0, float("nan")])
+
+
+def test_rms_gain_of_sinusoids_over_whole_cycles_is_exact():
+    t = np.arange(2000) / 2000.0
+    road = 1.0 * np.sin(2 * np.pi * 4 * t)
+    body = 0.5 * np.sin(2 * np.pi * 4 * t + 0.7)
+    assert rms_gain(body, road) == pytest.approx(0.5, abs=1e-12)
+
+
+def test_bias_does_not_change_the_gain():
+    t = np.arange(2000) / 2000.0
+    road = np.sin(2 * np.pi * 4 * t)
+    body = 0.5 * np.sin(2 * np.pi * 4 * t)
+    assert rms_gain(body + 0.37, road - 1.0) == pytest.approx(rms_gain(body, road), abs=1e-12)
+
+
+def test_tda_is_wheel_minus_road():
+    t = np.arange(2000) / 2000.0
+    road = np.sin(2 * np.pi * 4 * t)
+    wheel = 1.3 * np.sin(2 * np.pi * 4 * t)
+    assert rms_gain(wheel - road, road) == pytest.approx(0.3, abs=1e-12)
+
+
+def test_rms_gain_rejects_bad_input():
+    with pytest.raises(ValueError, match="shape"):
+        rms_gain([1.0, 2.0], [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="zero rms"):
+        rms_gain([1.0, 2.0], [4.2, 4.2])
+
+
+# -- synthetic logs --------------------------------------------------------------------------
+
+
+def _write_sine_log(path, *, crank_hz=1.3, theta0=1.0, excite=(2.0, 10.0), end_s=11.0, age_s=0.0,
+                    direction=1.0, case="fixed", body_amp=0.5, wheel=(1.2, 0.1), bias=0.3, runup_amp=5.0):
+    """A sine run: crank angle ramp at `crank_hz`; signals locked to the crank angle.
+
+    Outside the excite phase the body amplitude is `runup_amp`, so a window that leaks out of
+    the phase changes the gain.
+    """
+    omega = 2 * np.pi * crank_hz
+    with RunRecorder(path, 1_000_000_000, {"test": "sine", "case": case, "seed": 3}, "x: 1\n") as rec:
+        rec.write("/phase", 0.0, {"name": "runup", "event": "start"})
+        n_ticks = int(end_s * TICK_HZ)
+        for k in range(n_ticks + 1):
+            t = k / TICK_HZ
+            if t == excite[0]:
+                rec.write("/phase", t, {"name": "runup", "event": "end"})
+                rec.write("/phase", t, {"name": "excite", "event": "start"})
+            if t == excite[1]:
+                rec.write("/phase", t, {"name": "excite", "event": "end"})
+            if k == n_ticks:
+                break
+            ts = (k * PER_TICK + np.arange(PER_TICK)) / DAQ_HZ
+            phi = direction * (theta0 + omega * ts)
+            in_excite = (ts >= excite[0]) & (ts < excite[1])
+            amp = np.where(in_excite, body_amp, runup_amp)
+            rec.write("/daq/accel", t, {
+                "first_sample_index": k * PER_TICK, "sample_rate_hz": DAQ_HZ, "overrun": False,
+                "body_accel_g": (amp * np.sin(phi) + bias).tolist(),
+                "wheel_accel_g": (wheel[0] * np.sin(phi) + wheel[1] * np.cos(phi) - bias).tolist(),
+                "road_accel_g": (np.sin(phi) + 2 * bias).tolist(),
+            })
+            # the status at tick t was measured age_s earlier
+            angle = direction * (theta0 + omega * (t - age_s))
+            rec.write("/motor/status", t, {"crank_angle_rad": float(np.mod(angle + np.pi, 2 * np.pi) - np.pi),
+                                            "crank_speed_rad_s": omega, "current_a": 1.0, "state": "run",
+                                            "fault_code": 0, "counter": k % 256, "age_s": age_s})
+        rec.write("/run/summary", end_s, {})
+
+
+def _expected_boundaries(theta0, crank_hz, start_s, end_s):
+    omega = 2 * np.pi * crank_hz
+    k_first = math.floor((theta0 + omega * start_s) / (2 * np.pi)) + 1
+    k_last = math.floor((theta0 + omega * end_s) / (2 * np.pi))
+    return (2 * np.pi * k_first - theta0) / omega, (2 * np.pi * k_last - theta0) / omega, k_last - k_first
+
+
+@pytest.fixture(scope="module")
+def sine_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("sine") / "sine.mcap"
+    _write_sine_log(path)
+    return path
+
+
+def test_sine_window_lies_on_exact_crank_boundaries(sine_log):
+    start, end, _ = _expected_boundaries(1.0, 1.3, 2.0, 10.0)
+    got = sine_window(sine_log)
+    assert got[0] == pytest.approx(start, abs=1e-9)
+    assert got[1] == pytest.approx(end, abs=1e-9)
+    assert 2.0 < got[0] < 2.0 + 1 / 1.3 and 10.0 - 1 / 1.3 < got[1] < 10.0
+
+
+def test_sine_window_skips_a_settling_fraction(sine_log):
+    start, end, _ = _expected_boundaries(1.0, 1.3, 2.0 + 0.25 * 8.0, 10.0)
+    got = sine_window(sine_log, skip_fraction=0.25)
+    assert got == pytest.approx((start, end), abs=1e-9)
+
+
+def test_sine_window_uses_the_measurement_time_of_the_status(tmp_path):
+    path = tmp_path / "aged.mcap"
+    _write_sine_log(path, age_s=0.004)
+    start, end, _ = _expected_boundaries(1.0, 1.3, 2.0, 10.0)
+    assert sine_window(path) == pytest.approx((start, end), abs=1e-9)
+
+
+def test_sine_window_with_the_crank_turning_backwards(tmp_path):
+    path = tmp_path / "back.mcap"
+    _write_sine_log(path, direction=-1.0)
+    start, end, _ = _expected_boundaries(1.0, 1.3, 2.0, 10.0)
+    assert sine_window(path) == pytest.approx((start, end), abs=1e-9)
+
+
+def test_crank_boundaries_ignore_backlash_ripple():
+    t = np.linspace(0, 2.2, 2201)
+    theta = 2 * np.pi * 1.0 * t + 0.3 * np.sin(2 * np.pi * 7 * t)  # goes back and forth at each boundary
+    b = crank_cycle_boundaries(t, theta, 0.0, 2.2)
+    assert b.size == 3 and b[0] == 0.0  # 0, 2 pi, 4 pi: each counted once
+    for k in (1, 2):
+        i = int(np.argmax(theta >= 2 * np.pi * k))  # the first sample at or past the level
+        assert t[i - 1] <= b[k] <= t[i]
+        assert np.interp(b[k], t[i - 1 : i + 1], theta[i - 1 : i + 1]) == pytest.approx(2 * np.pi * k, abs=1e-9)
+
+
+def test_analyze_sine_run_gives_the_known_gains(sine_log):
+    result = analyze_run(sine_log)
+    start, end, n_cycles = _expected_boundaries(1.0, 1.3, 2.0, 10.0)
+    assert result.test == "sine" and result.case == "fixed" and result.seed == "3"
+    assert result.window_s == pytest.approx([start, end], abs=1e-9)
+    assert result.n_cycles == n_cycles
+    assert result.crank_frequency_hz == pytest.approx(1.3, rel=1e-9)
+    # body 0.5 sin + bias, road sin + bias, wheel - road = 0.2 sin + 0.1 cos - bias
+    assert result.road_rms_g == pytest.approx(1 / math.sqrt(2), rel=1e-3)
+    assert result.cba_gain == pytest.approx(0.5, rel=1e-3)
+    assert result.tda_gain == pytest.approx(math.hypot(0.2, 0.1), rel=1e-3)
+    assert result.n_samples == pytest.approx((end - start) * DAQ_HZ, abs=1)
+
+
+def test_analyze_run_keys(sine_log):
+    d = analyze_run(sine_log).to_dict()
+    promised = {"file", "test", "case", "road_rms_g", "cba_rms_g", "tda_rms_g", "cba_gain", "tda_gain", "window_s"}
+    assert promised <= set(d) and {"n_cycles", "crank_frequency_hz", "seed"} <= set(d)
+    json.dumps(d)
+
+
+def test_sine_window_errors(tmp_path):
+    short = tmp_path / "short.mcap"
+    _write_sine_log(short, crank_hz=0.2, excite=(2.0, 4.0), end_s=5.0)  # less than one revolution
+    with pytest.raises(RunLogError, match="no whole crank revolution"):
+        sine_window(short)
+    no_phase = tmp_path / "nophase.mcap"
+    with RunRecorder(no_phase, 0, {"test": "sine"}, "") as rec:
+        rec.write("/motor/status", 0.0, {"crank_angle_rad": 0.0, "age_s": 0.0})
+        rec.write("/motor/status", 1.0, {"crank_angle_rad": 1.0, "age_s": 0.0})
+    with pytest.raises(RunLogError, match="no 'excite' phase"):
+        sine_window(no_phase)
+
+
+def _write_drop_log(path, body_fn, *, release_s=1.0, end_s=4.0, record_end_s=None, road_fn=None, case="passive"):
+    with RunRecorder(path, 0, {"test": "drop", "case": case, "seed": 1}, "") as rec:
+        rec.write("/phase", 0.0, {"name": "settle", "event": "start"})
+        rec.write("/phase", release_s, {"name": "settle", "event": "end"})
+        rec.write("/phase", release_s, {"name": "release", "event": "start"})
+        rec.write("/phase", release_s, {"name": "release", "event": "end"})
+        rec.write("/phase", release_s, {"name": "record", "event": "start"})
+        n_ticks = int(end_s * TICK_HZ)
+        for k in range(n_ticks):
+            ts = (k * PER_TICK + np.arange(PER_TICK)) / DAQ_HZ
+            body = body_fn(ts)
+            road = road_fn(ts) if road_fn else 0.1 * body + 0.01 * np.sin(2 * np.pi * 40 * ts)
+            rec.write("/daq/accel", k / TICK_HZ, {"first_sample_index": k * PER_TICK, "sample_rate_hz": DAQ_HZ,
+                                                   "overrun": False, "body_accel_g": body.tolist(),
+                                                   "wheel_accel_g": (1.5 * body).tolist(), "road_accel_g": road.tolist()})
+        rec.write("/phase", record_end_s if record_end_s is not None else end_s, {"name": "record", "event": "end"})
+
+
+def test_drop_window_of_a_monotonic_decay(tmp_path):
+    path = tmp_path / "exp.mcap"
+    tau = 0.2
+    _write_drop_log(path, lambda t: np.where(t >= 1.0, np.exp(-(t - 1.0) / tau), 0.0) + 0.05)
+    start, end = drop_window(path, body_period_s=0.25)
+    assert start == 1.0
+    # |body - baseline| > 2 % of the peak (1.0) last at 1 + tau ln 50
+    assert end == pytest.approx(1.0 + tau * math.log(50) + 0.25, abs=1.5 / DAQ_HZ)
+
+
+def test_drop_window_is_capped_at_the_record_end(tmp_path):
+    path = tmp_path / "cap.mcap"
+    _write_drop_log(path, lambda t: np.where(t >= 1.0, np.exp(-(t - 1.0) / 0.2), 0.0), record_end_s=1.5)
+    assert drop_window(path, body_period_s=0.25) == (1.0, 1.5)
+
+
+def test_drop_window_of_a_decaying_oscillation_estimates_the_body_period(tmp_path):
+    path = tmp_path / "osc.mcap"
+    f_hz, sigma = 3.0, 1.5
+    body_fn = lambda t: np.where(t >= 1.0, np.exp(-sigma * (t - 1.0)) * np.sin(2 * np.pi * f_hz * (t - 1.0)), 0.0)
+    _write_drop_log(path, body_fn)
+    with RunLog.open(path) as log:
+        accel = log.accel()
+    peak = np.abs(accel.body_accel_g).max()
+    t_env = 1.0 + math.log(1 / (0.02 * peak)) / sigma  # the envelope crosses 2 % of the peak here
+    period = 1 / f_hz
+    start, end = drop_window(path)
+    assert start == 1.0
+    # the last exceedance lies within half a period before t_env; the period estimate within 10 %
+    assert t_env - period / 2 + 0.9 * period <= end <= t_env + 1.1 * period
+
+
+def test_analyze_drop_run(tmp_path):
+    path = tmp_path / "drop.mcap"
+    body_fn = lambda t: np.where(t >= 1.0, np.exp(-1.5 * (t - 1.0)) * np.sin(2 * np.pi * 3.0 * (t - 1.0)), 0.0)
+    _write_drop_log(path, body_fn)
+    result = analyze_run(path)
+    start, end = drop_window(path)
+    assert result.test == "drop" and result.window_s == [start, end] and result.n_cycles is None
+    with RunLog.open(path) as log:
+        a = log.accel()
+    w = (a.time_s >= start) & (a.time_s < end)
+    assert result.cba_gain == pytest.approx(np.std(a.body_accel_g[w]) / np.std(a.road_accel_g[w]), rel=1e-9)
+    tda = a.wheel_accel_g[w] - a.road_accel_g[w]
+    assert result.tda_gain == pytest.approx(np.std(tda) / np.std(a.road_accel_g[w]), rel=1e-9)
+
+
+def test_analyze_run_refuses_an_unknown_test(tmp_path):
+    path = tmp_path / "sweep.mcap"
+    with RunRecorder(path, 0, {"test": "sweep"}, "") as rec:
+        rec.write("/daq/accel", 0.0, {"first_sample_index": 0, "sample_rate_hz": 100.0, "overrun": False,
+                                       "body_accel_g": [0.0, 1.0], "wheel_accel_g": [0.0, 1.0], "road_accel_g": [1.0, 0.0]})
+    with pytest.raises(RunLogError, match="unknown test 'sweep'"):
+        analyze_run(path)
+
+
+# -- Table 4-1 -------------------------------------------------------------------------------
+
+
+def _result(test, case, cba, tda, file="x.mcap"):
+    return RunResult(file=file, test=test, case=case, road_rms_g=1.0, cba_rms_g=cba, tda_rms_g=tda,
+                     cba_gain=cba, tda_gain=tda, window_s=[1.0, 2.0])
+
+
+RESULTS = [
+    _result("sine", "passive", 0.52, 1.05),
+    _result("sine", "fixed", 0.62, 1.30),
+    _result("sine", "fixed", 0.64, 1.34),  # a second seed: the cell is the mean
+    _result("drop", "fixed", 0.60, 0.97),
+    _result("sine", "stiff", 0.70, 1.40),
+]
+
+
+def test_table_text_layout():
+    lines = render_table(RESULTS, "text").splitlines()
+    assert lines[0].split() == ["Test", "fixed", "passive", "stiff"]
+    assert lines[2].split() == ["Drop", "CBA", "0.6000", "-", "-"]
+    assert lines[3].split() == ["Drop", "TDA", "0.9700", "-", "-"]
+    assert lines[4].split() == ["Sinusoidal", "CBA", "0.6300", "0.5200", "0.7000"]
+    assert lines[5].split() == ["Sinusoidal", "TDA", "1.3200", "1.0500", "1.4000"]
+    assert len({len(line) for line in lines[:2]}) == 1  # aligned
+
+
+def test_table_only_present_tests_and_markdown():
+    md = render_table([_result("sine", "fixed", 0.5, 1.0)], "markdown").splitlines()
+    assert md[0] == "| Test | fixed |"
+    assert md[2:] == ["| Sinusoidal CBA | 0.5000 |", "| Sinusoidal TDA | 1.0000 |"]
+
+
+def test_table_csv_and_json():
+    rows = list(csv.DictReader(io.StringIO(render_table(RESULTS, "csv"))))
+    assert list(rows[0]) == ["test", "signal", "case", "gain", "n_runs"]
+    cell = next(r for r in rows if (r["test"], r["signal"], r["case"]) == ("sine", "CBA", "fixed"))
+    assert float(cell["gain"]) == pytest.approx(0.63) and cell["n_runs"] == "2"
+    doc = json.loads(render_table(RESULTS, "json"))
+    assert len(doc["runs"]) == 5 and doc["runs"][0]["window_s"] == [1.0, 2.0]
+    assert {"test": "drop", "signal": "TDA", "case": "fixed", "gain": 0.97, "n_runs": 1} in doc["table"]
+    with pytest.raises(ValueError, match="format"):
+        render_table(RESULTS, "html")
+
+
+PUBLISHED = {("drop", "CBA", "fixed"): 0.6206, ("drop", "TDA", "passive"): 0.9685,
+             ("sinusoidal", "CBA", "fixed"): 0.6181, ("sine", "tda", "passive"): 1.0460}
+
+
+def test_comparison_relative_differences():
+    rows = {(r["test"], r["signal"], r["case"]): r for r in comparison_rows(RESULTS, PUBLISHED)}
+    sine_cba = rows[("sine", "CBA", "fixed")]
+    assert sine_cba["measured"] == pytest.approx(0.63) and sine_cba["published"] == 0.6181
+    assert sine_cba["rel_diff"] == pytest.approx((0.63 - 0.6181) / 0.6181)
+    assert rows[("drop", "TDA", "passive")]["measured"] is None  # published only
+    assert rows[("drop", "TDA", "passive")]["rel_diff"] is None
+    assert rows[("sine", "TDA", "passive")]["rel_diff"] == pytest.approx((1.05 - 1.046) / 1.046)
+    assert rows[("sine", "CBA", "stiff")]["published"] is None  # measured only
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_comparison_renders_in_every_format(fmt):
+    out = render_comparison(RESULTS, PUBLISHED, fmt)
+    if fmt == "json":
+        doc = json.loads(out)
+        row = next(r for r in doc["comparison"] if (r["test"], r["signal"], r["case"]) == ("drop", "CBA", "fixed"))
+        assert row["rel_diff"] == pytest.approx((0.60 - 0.6206) / 0.6206)
+    elif fmt == "csv":
+        rows = list(csv.DictReader(io.StringIO(out)))
+        assert list(rows[0]) == ["test", "signal", "case", "measured", "published", "rel_diff", "n_runs"]
+        assert float(rows[0]["rel_diff"]) == pytest.approx((0.60 - 0.6206) / 0.6206)
+    else:
+        assert "-3.3 %" in out and "Sinusoidal CBA" in out and "0.6181" in out

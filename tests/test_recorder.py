@@ -1,0 +1,364 @@
+"""The run log: RunRecorder writes it, RunLog and the plain mcap library read it back."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from rig.errors import RunLogError
+from rig.recorder import RIG_LOG_VERSION, TOPIC_SCHEMAS, RunRecorder
+from rig.runlog import RunLog
+
+START_NS = 1_700_000_000_123_456_789
+CONFIG = "backend: sim\ncontrol_rate_hz: 1000\n"
+META = {"test": "sine", "case": "fixed", "seed": 7, "clock": "virtual", "control_rate_hz": 1000, "daq_rate_hz": 5000}
+
+
+def _accel_block(k: int, n: int = 5, rate: float = 5000.0, offset_s: float = 0.0, channels=("body_accel_g", "wheel_accel_g", "road_accel_g")):
+    idx = k * n
+    t = idx / rate
+    rec = {"first_sample_index": idx, "sample_rate_hz": rate, "overrun": False}
+    for c, name in enumerate(channels):
+        rec[name] = [float(c * 1000 + idx + j) for j in range(n)]
+    return offset_s + t, rec
+
+
+def _write_all_topics(path, ticks: int = 300):
+    with RunRecorder(path, START_NS, META, CONFIG) as rec:
+        rec.write("/phase", 0.0, {"name": "settle", "event": "start"})
+        for k in range(ticks):
+            t = k / 1000
+            rec.write("/daq/accel", *_accel_block(k))
+            rec.write("/motor/command", t, {"mode": "torque", "torque_nm": 0.5 + k})
+            rec.write("/strut/command", t, {"mode": "lock", "position_m": 0.12})
+            rec.write("/motor/status", t, {"crank_angle_rad": 0.01 * k, "crank_speed_rad_s": 10.0, "current_a": 1.5,
+                                            "state": "run", "fault_code": 0, "counter": k % 16, "age_s": 0.0005})
+            rec.write("/strut/status", t, {"position_m": 0.12, "velocity_mps": 0.0, "force_n": -3.0 * k,
+                                            "state": "locked", "fault_code": 0, "counter": k % 16, "age_s": 0.0})
+            rec.write("/can/frames", t, {"frames": [{"time_s": t, "id": 0x181, "data": "0a0b", "dir": "rx"},
+                                                     {"time_s": t, "id": 0x201, "data": "ff", "dir": "tx"}]})
+            rec.write("/loop/timing", t, {"tick": k, "lateness_s": 1e-5 * k, "compute_s": 2e-4, "overrun": k == 5})
+        rec.write("/phase", 0.1, {"name": "settle", "event": "end"})
+        rec.write("/run/summary", ticks / 1000, {"ticks": ticks, "result": "ok"})
+    return rec
+
+
+class _JsonDecoderFactory:
+    """A minimal decoder, as a user of the plain mcap library would write it."""
+
+    def decoder_for(self, message_encoding, schema):
+        if message_encoding == "json":
+            return lambda data: json.loads(data)
+        return None
+
+
+def test_round_trip_of_every_topic(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = _write_all_topics(path, ticks=300)
+    assert rec.written_count == 2 + 300 * 7 + 1 and rec.dropped_count == 0
+    with RunLog.open(path) as log:
+        assert log.metadata["rig_log_version"] == RIG_LOG_VERSION
+        assert log.metadata["seed"] == "7" and log.metadata["test"] == "sine"
+        assert log.start_time_ns == START_NS
+        assert log.config_yaml == CONFIG
+
+        accel = log.accel()
+        assert accel.channel_names == ("body_accel_g", "wheel_accel_g", "road_accel_g")
+        assert len(accel) == 1500 and accel.sample_rate_hz == 5000.0
+        np.testing.assert_allclose(accel.time_s, np.arange(1500) / 5000.0, atol=1e-12)
+        np.testing.assert_array_equal(accel.body_accel_g, np.arange(1500.0))
+        np.testing.assert_array_equal(accel["road_accel_g"], 2000.0 + np.arange(1500.0))
+        assert accel.gaps == 0 and accel.overrun_blocks == 0
+
+        motor = log.topic_table("/motor/status", ["crank_angle_rad", "state", "counter", "age_s"])
+        np.testing.assert_allclose(motor["time_s"], np.arange(300) / 1000)
+        np.testing.assert_allclose(motor["crank_angle_rad"], 0.01 * np.arange(300))
+        assert motor["state"][0] == "run" and motor["counter"].dtype.kind == "i"
+        strut = log.topic_table("/strut/status")
+        assert set(strut) >= {"time_s", "position_m", "velocity_mps", "force_n", "state", "fault_code", "counter", "age_s"}
+        np.testing.assert_allclose(strut["force_n"], -3.0 * np.arange(300))
+        cmd = log.topic_table("/motor/command", ["mode", "torque_nm"])
+        np.testing.assert_allclose(cmd["torque_nm"], 0.5 + np.arange(300))
+        assert log.topic_table("/strut/command", ["position_m"])["position_m"][-1] == 0.12
+        timing = log.topic_table("/loop/timing", ["tick", "overrun"])
+        np.testing.assert_array_equal(timing["tick"], np.arange(300))
+        assert timing["overrun"].sum() == 1 and timing["overrun"][5]
+        frames = log.records("/can/frames")
+        assert len(frames) == 300 and frames[3]["frames"][1] == {"time_s": 0.003, "id": 0x201, "data": "ff", "dir": "tx"}
+
+        assert [(m.name, m.event, m.time_s) for m in log.phases()] == [("settle", "start", 0.0), ("settle", "end", 0.1)]
+        assert log.phase_span("settle") == (0.0, 0.1)
+        summary = log.summary()
+        assert summary["ticks"] == 300 and summary["result"] == "ok"
+        assert summary["recorder"]["dropped_records"] == 0 and summary["recorder"]["written_records"] == rec.written_count
+        assert log.topics["/daq/accel"] == 300
+
+
+def test_plain_mcap_library_reads_it_without_our_code(tmp_path):
+    path = tmp_path / "run.mcap"
+    _write_all_topics(path, ticks=50)
+    jsonschema = pytest.importorskip("jsonschema")
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[_JsonDecoderFactory()])
+        summary = reader.get_summary()
+        assert summary.chunk_indexes, "the file must be chunked and indexed"
+        assert {c.compression for c in summary.chunk_indexes} <= {"zstd", ""}
+        topics = {ch.topic: ch for ch in summary.channels.values()}
+        assert set(topics) == set(TOPIC_SCHEMAS)
+        for ch in topics.values():
+            schema = summary.schemas[ch.schema_id]
+            assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
+            assert schema.name.startswith("rig.")
+            json.loads(schema.data)
+        validators = {cid: jsonschema.Draft7Validator(json.loads(summary.schemas[ch.schema_id].data))
+                      for cid, ch in summary.channels.items()}
+        n = 0
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            validators[channel.id].validate(decoded)
+            assert message.log_time == START_NS + round(decoded["time_s"] * 1e9)
+            n += 1
+        assert n == 2 + 50 * 7 + 1
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert metadata["run"]["rig_log_version"] == "1"
+        assert metadata["run"]["start_time_ns"] == str(START_NS)
+        assert all(isinstance(v, str) for v in metadata["run"].values())
+        assert metadata["config"]["yaml"] == CONFIG
+        attachments = list(reader.iter_attachments())
+        assert [(a.name, a.media_type, a.data) for a in attachments] == [("config.yaml", "application/yaml", CONFIG.encode())]
+
+
+def test_accel_channels_come_from_the_record_and_time_base_from_sample_indices(tmp_path):
+    path = tmp_path / "two.mcap"
+    names = ("left_accel_g", "right_accel_g")
+    with RunRecorder(path, START_NS, META, CONFIG) as rec:
+        for k in range(4):
+            if k == 2:
+                continue  # a lost block: a gap of 5 samples
+            t, block = _accel_block(k, n=5, rate=1000.0, offset_s=0.25, channels=names)
+            block["overrun"] = k == 3
+            rec.write("/daq/accel", t, block)
+    with RunLog.open(path) as log:
+        accel = log.accel()
+        assert accel.channel_names == names
+        assert log.channel_metadata("/daq/accel")["accel_channels"] == ",".join(names)
+        expected_index = np.r_[0:10, 15:20]
+        np.testing.assert_allclose(accel.time_s, 0.25 + expected_index / 1000.0, atol=1e-12)
+        assert accel.gaps == 1 and accel.overrun_blocks == 1 and accel.n_blocks == 3
+
+
+def test_blocks_written_out_of_order_are_sorted_and_absent_topics_are_empty(tmp_path):
+    path = tmp_path / "order.mcap"
+    with RunRecorder(path, 0, META, CONFIG) as rec:
+        for k in (1, 0, 2):
+            rec.write("/daq/accel", *_accel_block(k, n=2, rate=100.0))
+    with RunLog.open(path) as log:
+        accel = log.accel()
+        np.testing.assert_array_equal(accel.body_accel_g, np.arange(6.0))
+        np.testing.assert_allclose(accel.time_s, np.arange(6) / 100.0, atol=1e-12)
+        assert log.records("/strut/status") == [] and log.phases() == [] and log.summary() != {}
+        assert log.topic_table("/strut/status", ["force_n"])["force_n"].size == 0
+
+
+def test_non_finite_and_numpy_values(tmp_path):
+    path = tmp_path / "nan.mcap"
+    with RunRecorder(path, 0, {"test": "sine"}, "") as rec:
+        rec.write("/loop/timing", 0.0, {"tick": np.int64(0), "lateness_s": float("nan"), "compute_s": np.float64(1e-4)})
+        rec.write("/loop/timing", 0.001, {"tick": 1, "lateness_s": 2e-5, "compute_s": float("inf")})
+        rec.write("/daq/accel", 0.0, {"first_sample_index": 0, "sample_rate_hz": 1000.0, "overrun": False,
+                                       "body_accel_g": np.array([1.0, np.nan]), "road_accel_g": np.array([0.5, 0.25])})
+    with RunLog.open(path) as log:
+        timing = log.topic_table("/loop/timing", ["tick", "lateness_s", "compute_s"])
+        assert np.isnan(timing["lateness_s"][0]) and timing["lateness_s"][1] == 2e-5
+        assert timing["compute_s"][0] == 1e-4 and np.isnan(timing["compute_s"][1])
+        accel = log.accel()
+        assert accel.body_accel_g[0] == 1.0 and np.isnan(accel.body_accel_g[1])
+    # the file stays standard JSON: the stdlib parser in strict mode accepts every message
+    with open(path, "rb") as f:
+        for _, _, message in make_reader(f).iter_messages():
+            json.loads(message.data, parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
+
+
+def test_a_record_that_cannot_be_encoded_is_dropped_not_fatal(tmp_path):
+    path = tmp_path / "bad.mcap"
+    rec = RunRecorder(path, 0, {"test": "sine"}, "")
+    rec.write("/loop/timing", 0.0, {"tick": 0})
+    rec.write("/loop/timing", 0.001, {"tick": object()})
+    rec.write("/loop/timing", 0.002, {"tick": 2})
+    with pytest.warns(RuntimeWarning, match="1 record"):
+        rec.close()
+    assert rec.encode_errors == 1 and rec.dropped_count == 1
+    with RunLog.open(path) as log:
+        np.testing.assert_array_equal(log.topic_table("/loop/timing", ["tick"])["tick"], [0, 2])
+        assert log.summary()["recorder"]["encode_errors"] == 1
+
+
+def test_chunks_are_closed_every_flush_period_of_log_time(tmp_path):
+    path = tmp_path / "flush.mcap"
+    with RunRecorder(path, START_NS, META, CONFIG, flush_period_s=0.1) as rec:
+        for k in range(1000):
+            rec.write("/loop/timing", k / 1000, {"tick": k})
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    spans_s = [(c.message_end_time - c.message_start_time) / 1e9 for c in chunks]
+    assert len(chunks) >= 9
+    assert max(spans_s) <= 0.1 + 1e-9
+
+
+def test_same_records_give_the_same_bytes(tmp_path):
+    _write_all_topics(tmp_path / "a.mcap", ticks=40)
+    _write_all_topics(tmp_path / "b.mcap", ticks=40)
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+
+
+def _stalled_recorder(path, **kwargs):
+    """A recorder whose writer thread blocks on its first record until `release` is set."""
+    rec = RunRecorder(path, START_NS, META, CONFIG, **kwargs)
+    entered, release = threading.Event(), threading.Event()
+    original = rec._write_one
+
+    def stalled(topic, time_s, record):
+        entered.set()
+        release.wait(10)
+        original(topic, time_s, record)
+
+    rec._write_one = stalled
+    return rec, entered, release
+
+
+def test_full_queue_drops_and_counts_without_blocking(tmp_path):
+    path = tmp_path / "drop.mcap"
+    rec, entered, release = _stalled_recorder(path, queue_size=10, on_full="drop")
+    assert rec.write("/loop/timing", 0.0, {"tick": 0})
+    assert entered.wait(5)  # the writer thread holds record 0
+    accepted = [rec.write("/loop/timing", k / 1000, {"tick": k}) for k in range(1, 11)]
+    t0 = time.perf_counter()
+    refused = [rec.write("/loop/timing", k / 1000, {"tick": k}) for k in range(11, 16)]
+    elapsed_s = time.perf_counter() - t0
+    assert all(accepted) and not any(refused)
+    assert rec.dropped_count == 5
+    assert elapsed_s < 0.05, "a full queue must not block the caller"
+    release.set()
+    rec.write("/run/summary", 0.02, {"ticks": 16})
+    rec.close()
+    with RunLog.open(path) as log:
+        np.testing.assert_array_equal(log.topic_table("/loop/timing", ["tick"])["tick"], np.arange(11))
+        summary = log.summary()
+        assert summary["ticks"] == 16
+        assert summary["recorder"]["dropped_records"] == 5 and summary["recorder"]["written_records"] == 12
+
+
+def test_block_mode_waits_and_loses_nothing(tmp_path):
+    path = tmp_path / "block.mcap"
+    rec, entered, release = _stalled_recorder(path, queue_size=3, on_full="block")
+    rec.write("/loop/timing", 0.0, {"tick": 0})
+    assert entered.wait(5)
+    threading.Timer(0.05, release.set).start()
+    t0 = time.perf_counter()
+    for k in range(1, 20):
+        rec.write("/loop/timing", k / 1000, {"tick": k})
+    assert time.perf_counter() - t0 >= 0.04  # it waited for the writer
+    rec.close()
+    assert rec.dropped_count == 0
+    with RunLog.open(path) as log:
+        np.testing.assert_array_equal(log.topic_table("/loop/timing", ["tick"])["tick"], np.arange(20))
+
+
+def test_close_is_idempotent_and_late_writes_are_dropped(tmp_path):
+    rec = RunRecorder(tmp_path / "c.mcap", 0, {"test": "drop"}, "")
+    rec.close()
+    rec.close()
+    assert rec.closed
+    assert rec.write("/phase", 0.0, {"name": "x", "event": "start"}) is False
+    assert rec.dropped_count == 1
+
+
+def test_metadata_version_and_values(tmp_path):
+    with pytest.raises(ValueError, match="rig_log_version"):
+        RunRecorder(tmp_path / "v.mcap", 0, {"rig_log_version": "2"}, "")
+    with pytest.raises(RunLogError, match="cannot create"):
+        RunRecorder(tmp_path / "no" / "such" / "dir.mcap", 0, {}, "")
+    with RunRecorder(tmp_path / "m.mcap", 5, {"flag": True, "rate": 1000.0, "none": None}, "") as rec:
+        pass
+    assert rec.metadata == {"flag": "true", "rate": "1000.0", "none": "", "rig_log_version": "1", "start_time_ns": "5"}
+
+
+# -- broken and foreign files ------------------------------------------------------------------
+
+
+def test_truncated_finished_file(tmp_path):
+    good = tmp_path / "good.mcap"
+    _write_all_topics(good, ticks=200)
+    data = good.read_bytes()
+    for cut in (1, 100, len(data) // 2):
+        bad = tmp_path / f"cut{cut}.mcap"
+        bad.write_bytes(data[:-cut])
+        with pytest.raises(RunLogError, match="truncated") as info:
+            RunLog.open(bad)
+        message = str(info.value)
+        assert str(bad) in message and "\n" not in message
+        assert "writer did not finish" in message and "recover" not in message.replace("recovering", "")
+
+
+def test_file_whose_writer_never_finished(tmp_path):
+    path = tmp_path / "live.mcap"
+    rec = RunRecorder(path, START_NS, META, CONFIG, flush_period_s=0.1)
+    for k in range(500):
+        rec.write("/loop/timing", k / 1000, {"tick": k})
+    deadline = time.monotonic() + 5
+    while rec.written_count < 500 and time.monotonic() < deadline:
+        time.sleep(0.005)
+    killed = tmp_path / "killed.mcap"
+    shutil.copyfile(path, killed)  # the file as a killed process would have left it
+    rec.close()
+    assert killed.stat().st_size > 1000  # flushed chunks are on disk
+    with pytest.raises(RunLogError, match=r"killed\.mcap: the log is truncated \(the writer did not finish it\)"):
+        RunLog.open(killed)
+    with RunLog.open(path) as log:  # the finished original is fine
+        assert log.topics["/loop/timing"] == 500
+
+
+def test_foreign_mcap_is_refused(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        cid = w.register_channel("/x", "json", sid)
+        w.add_message(cid, 1, b"{}", 1)
+        w.add_metadata("something", {"a": "b"})
+        w.finish()
+    with pytest.raises(RunLogError, match="foreign.mcap: is an MCAP file but not a run log of this project"):
+        RunLog.open(path)
+
+
+def test_other_version_is_refused(tmp_path):
+    path = tmp_path / "v2.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("run", {"rig_log_version": "2"})
+        w.finish()
+    with pytest.raises(RunLogError, match="version '2' is not supported"):
+        RunLog.open(path)
+
+
+def test_missing_empty_and_non_mcap_files(tmp_path):
+    with pytest.raises(RunLogError, match="nope.mcap: no such run log"):
+        RunLog.open(tmp_path / "nope.mcap")
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    with pytest.raises(RunLogError, match="is empty"):
+        RunLog.open(empty)
+    text = tmp_path / "notes.mcap"
+    text.write_text("time_s,body_accel_g\n0,1\n")
+    with pytest.raises(RunLogError, match="notes.mcap: is not an MCAP file"):
+        RunLog.open(text)
+    with pytest.raises(RunLogError, match="is a directory"):
+        RunLog.open(tmp_path)
