@@ -136,6 +136,15 @@ def cmd_reproduce(args) -> int:
     return reproduce(args)
 
 
+def cmd_daq_check(args) -> int:
+    from rig.config import load_config
+    from rig.daqcheck import check_daq
+
+    result = check_daq(load_config(args.config), args.duration)
+    print(result.render())
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
 def cmd_config(args) -> int:
     from rig.config import load_config
 
@@ -186,6 +195,11 @@ def build_parser() -> argparse.ArgumentParser:
     repro.add_argument("--out-dir", metavar="DIR", help="where the run logs go (default runs/...)")
     repro.add_argument("--format", choices=("text", "markdown", "csv", "json"), default="text")
     repro.set_defaults(func=cmd_reproduce)
+
+    daq = sub.add_parser("daq-check", help="read the accelerometers at rest and check the DAQ chain")
+    daq.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    daq.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to read (default 5)")
+    daq.set_defaults(func=cmd_daq_check)
 
     cfg = sub.add_parser("config", help="print the resolved config (default merged with FILE)")
     cfg.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")

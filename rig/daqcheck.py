@@ -1,0 +1,95 @@
+"""``rig daq-check``: a smoke test of the accelerometer chain on the configured backend.
+
+Reads the DAQ for a few seconds with the rig at rest and reports, per channel: mean (V and g),
+rms of the AC part (g), min/max (V), the fraction of samples near the range limits, and for the
+stream: samples received against expected, gaps and overruns. It fails (exit 1) on a gap or
+overrun, a channel stuck at one code (unconnected or dead conditioner), or saturation.
+On the lab PC this is the first thing to run after wiring (see docs/daq.md); on the simulated rig
+it checks the simulated device the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rig.backends import make_backend
+from rig.config import RigConfig
+
+READ_PERIOD_S = 0.01
+SATURATION_MARGIN = 0.01  # within 1 % of the range limits counts as saturated
+SATURATION_LIMIT = 0.001  # more than 0.1 % of samples saturated fails the check
+
+
+@dataclass
+class ChannelCheck:
+    name: str
+    mean_v: float
+    mean_g: float
+    ac_rms_g: float
+    min_v: float
+    max_v: float
+    saturated_fraction: float
+    stuck: bool
+
+    @property
+    def ok(self) -> bool:
+        return not self.stuck and self.saturated_fraction <= SATURATION_LIMIT
+
+
+@dataclass
+class DaqCheck:
+    channels: list
+    samples: int
+    expected_samples: int
+    sample_rate_hz: float
+    gaps: int
+    overruns: int
+
+    @property
+    def ok(self) -> bool:
+        return self.gaps == 0 and self.overruns == 0 and all(c.ok for c in self.channels)
+
+    def render(self) -> str:
+        lines = [f"{'channel':<8} {'mean V':>9} {'mean g':>9} {'ac rms g':>9} {'min V':>8} "
+                 f"{'max V':>8} {'sat %':>6}  status"]
+        for c in self.channels:
+            status = "ok" if c.ok else ("SATURATED" if c.saturated_fraction > SATURATION_LIMIT else "STUCK")
+            lines.append(f"{c.name:<8} {c.mean_v:9.4f} {c.mean_g:9.4f} {c.ac_rms_g:9.5f} "
+                         f"{c.min_v:8.4f} {c.max_v:8.4f} {100 * c.saturated_fraction:6.2f}  {status}")
+        lines.append(f"{self.samples} samples per channel (expected {self.expected_samples}) at "
+                     f"{self.sample_rate_hz:g} Hz; {self.gaps} gaps, {self.overruns} overruns: "
+                     + ("OK" if self.ok else "FAILED"))
+        return "\n".join(lines)
+
+
+def check_daq(config: RigConfig, duration_s: float = 5.0) -> DaqCheck:
+    """Read the configured DAQ for ``duration_s`` seconds with the rig at rest and check it."""
+    if not duration_s > 0:
+        raise ValueError(f"duration must be positive, got {duration_s!r} s")
+    blocks = []
+    with make_backend(config) as backend:
+        n_reads = max(1, int(round(duration_s / READ_PERIOD_S)))
+        for k in range(1, n_reads + 1):
+            backend.advance_to(k * READ_PERIOD_S)
+            block = backend.daq.read()
+            if block.n_samples:
+                blocks.append(block.volts)
+        gaps, overruns = backend.daq.gap_count, backend.daq.overrun_count
+        rate = backend.daq.sample_rate_hz
+        scalings = backend.scalings
+    volts = np.concatenate(blocks, axis=1) if blocks else np.empty((len(scalings), 0))
+    limit_v = config.daq.range_v * (1.0 - SATURATION_MARGIN)
+    channels = []
+    for name, row, scaling in zip((c.name for c in config.daq.channels), volts, scalings):
+        if row.size == 0:
+            channels.append(ChannelCheck(name, np.nan, np.nan, np.nan, np.nan, np.nan, 0.0, True))
+            continue
+        accel_g = scaling.to_g(row)
+        channels.append(ChannelCheck(
+            name=name, mean_v=float(row.mean()), mean_g=float(accel_g.mean()),
+            ac_rms_g=float(accel_g.std()), min_v=float(row.min()), max_v=float(row.max()),
+            saturated_fraction=float(np.mean(np.abs(row) >= limit_v)),
+            stuck=bool(row.min() == row.max())))
+    return DaqCheck(channels, int(volts.shape[1]), int(round(duration_s * rate)), rate, gaps, overruns)
