@@ -13,11 +13,10 @@ sleeps until the tick's absolute deadline.
 
 from __future__ import annotations
 
-import importlib
+import sys
 import time
 import uuid
 from abc import ABC, abstractmethod
-from importlib.metadata import entry_points
 
 from drivers.can_bus import open_bus
 from drivers.daq.accel import AccelerometerScaling
@@ -26,6 +25,7 @@ from drivers.network import CanNetwork
 from drivers.strut import ControlStrutDriver
 from rig.config import RigConfig
 from rig.errors import BackendUnavailable
+from rig.registry import Registry
 
 ENTRY_POINT_GROUP = "quarter_car_rig.backends"
 
@@ -76,14 +76,20 @@ class Backend(ABC):
         """Open bus and DAQ, build the drivers, start the acquisition."""
         dev = self.config.devices
         self.bus = self._open_bus()
-        self.network = CanNetwork(self.bus, self.now_s, heartbeat_period_s=dev.heartbeat_period_s)
-        self.motor = RoadMotorDriver(
-            self.network, node_id=dev.road_motor.node_id, status_timeout_s=dev.road_motor.status_timeout_s)
-        self.strut = ControlStrutDriver(
-            self.network, node_id=dev.control_strut.node_id,
-            status_timeout_s=dev.control_strut.status_timeout_s)
-        self.daq = self._open_daq()
-        self.daq.start()
+        try:
+            self.network = CanNetwork(self.bus, self.now_s, heartbeat_period_s=dev.heartbeat_period_s)
+            self.motor = RoadMotorDriver(
+                self.network, node_id=dev.road_motor.node_id,
+                status_timeout_s=dev.road_motor.status_timeout_s)
+            self.strut = ControlStrutDriver(
+                self.network, node_id=dev.control_strut.node_id,
+                status_timeout_s=dev.control_strut.status_timeout_s)
+            self.daq = self._open_daq()
+            self.daq.start()
+        except BaseException:
+            self.bus.shutdown()
+            self._close_internal()
+            raise
         self._opened = True
 
     def close(self) -> None:
@@ -254,33 +260,29 @@ class HardwareBackend(Backend):
         return self._pacer.wait_until(time_s)
 
     def fixture(self, action: str, **params) -> None:
+        """The drop test's fixture is the operator: prompts go to stderr, the loop keeps running
+        (the drives stay commanded); the lift phase's duration is the operator's time to lift."""
         prompts = {
-            "lift": f"lift body and wheel by {params.get('height_m', 0) * 1000:.0f} mm and hold them",
+            "lift": f"lift body and wheel by {params.get('height_m', 0) * 1000:.0f} mm and hold them "
+                    "until told to release",
             "release": "release the body NOW",
         }
         if action not in prompts:
-            raise ValueError(f"unknown fixture action {action!r}")
-        print(f"OPERATOR: {prompts[action]}", flush=True)
+            raise BackendUnavailable(f"the hardware backend has no fixture action {action!r}")
+        print(f"OPERATOR: {prompts[action]}", file=sys.stderr, flush=True)
+
+
+_REGISTRY = Registry("backend", BACKENDS, ENTRY_POINT_GROUP)
 
 
 def backend_names() -> list[str]:
     """Every registered backend name (built-in and from entry points)."""
-    names = dict(BACKENDS)
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        names.setdefault(ep.name, ep.value)
-    return sorted(names)
+    return _REGISTRY.names()
 
 
 def load_backend_class(name: str):
     """Import the backend class registered under ``name`` (lazily)."""
-    target = BACKENDS.get(name)
-    if target is None:
-        for ep in entry_points(group=ENTRY_POINT_GROUP):
-            if ep.name == name:
-                return ep.load()
-        raise BackendUnavailable(f"unknown backend {name!r}; available: {', '.join(backend_names())}")
-    module_name, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module_name), attr)
+    return _REGISTRY.load(name)
 
 
 def make_backend(config: RigConfig) -> Backend:

@@ -7,11 +7,9 @@ lazily, only when asked for.
 
 from __future__ import annotations
 
-import importlib
-from importlib.metadata import entry_points
-
-from rig.errors import BackendUnavailable, ControllerMismatch
+from rig.errors import ControllerMismatch
 from rig.experiments import Experiment
+from rig.registry import Registry
 
 ENTRY_POINT_GROUP = "quarter_car_rig.controllers"
 
@@ -21,23 +19,17 @@ CASES: dict[str, str] = {
 }
 
 
+_REGISTRY = Registry("case", CASES, ENTRY_POINT_GROUP)
+
+
 def case_names() -> list[str]:
     """Every registered case name."""
-    names = set(CASES)
-    names.update(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))
-    return sorted(names)
+    return _REGISTRY.names()
 
 
 def load_case_class(name: str):
     """Import the controller class registered under ``name``."""
-    target = CASES.get(name)
-    if target is None:
-        for ep in entry_points(group=ENTRY_POINT_GROUP):
-            if ep.name == name:
-                return ep.load()
-        raise BackendUnavailable(f"unknown case {name!r}; available: {', '.join(case_names())}")
-    module_name, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module_name), attr)
+    return _REGISTRY.load(name)
 
 
 def make_controller(name: str, experiment: Experiment):

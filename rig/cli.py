@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import time
-from pathlib import Path
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -54,8 +55,17 @@ class Progress:
             self.stream.flush()
 
 
+#: Test-specific flags: flag attribute -> (test, key under tests.<test>).
+_TEST_FLAGS = {
+    "torque": ("sine", "torque_nm"),
+    "height": ("drop", "height_m"),
+}
+_DURATION_KEY = {"sine": "duration_s", "drop": "record_s"}
+
+
 def _config_from_args(args):
     from rig.config import load_config
+    from rig.errors import RigConfigError
 
     overrides: dict = {}
     if getattr(args, "seed", None) is not None:
@@ -63,22 +73,19 @@ def _config_from_args(args):
     if getattr(args, "realtime", False):
         overrides.setdefault("sim", {})["realtime"] = True
     test = getattr(args, "test", None)
-    if test == "sine":
-        sine = {}
-        if args.torque is not None:
-            sine["torque_nm"] = args.torque
+    if test is not None:
+        values = {}
+        for flag, (flag_test, key) in _TEST_FLAGS.items():
+            value = getattr(args, flag, None)
+            if value is None:
+                continue
+            if flag_test != test:
+                raise RigConfigError(f"--{flag} applies to the {flag_test} test, not to {test}")
+            values[key] = value
         if args.duration is not None:
-            sine["duration_s"] = args.duration
-        if sine:
-            overrides["tests"] = {"sine": sine}
-    elif test == "drop":
-        drop = {}
-        if args.height is not None:
-            drop["height_m"] = args.height
-        if args.duration is not None:
-            drop["record_s"] = args.duration
-        if drop:
-            overrides["tests"] = {"drop": drop}
+            values[_DURATION_KEY[test]] = args.duration
+        if values:
+            overrides["tests"] = {test: values}
     return load_config(args.config, overrides)
 
 
@@ -207,33 +214,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _sigterm_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
     """Entry point of the ``rig`` console script."""
-    from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunInterrupted
-
-    parser = build_parser()
-    args = parser.parse_args(argv)
     debug = bool(os.environ.get("RIG_DEBUG"))
     try:
+        from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunInterrupted
+
+        args = build_parser().parse_args(argv)
+        # SIGTERM stops a run like Ctrl-C: the rig ramps down and the log is finished.
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
         return args.func(args)
-    except RunInterrupted as err:
-        print(f"rig: interrupted: {err}", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except (DeviceStaleError, DeviceFaultError) as err:
-        if debug:
-            raise
-        print(f"rig: error: run stopped safely: {err}", file=sys.stderr)
-        return EXIT_FAILED
-    except RigError as err:
-        if debug:
-            raise
-        print(f"rig: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
+    except SystemExit:
+        raise
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
+    except Exception as err:  # noqa: BLE001 - the promise: one line, never a traceback
+        if debug:
+            raise
+        from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunInterrupted
+
+        if isinstance(err, RunInterrupted):
+            print(f"rig: interrupted: {err}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if isinstance(err, (DeviceStaleError, DeviceFaultError)):
+            print(f"rig: error: run stopped safely: {err}", file=sys.stderr)
+            return EXIT_FAILED
+        if isinstance(err, RigError):
+            print(f"rig: error: {err}", file=sys.stderr)
+            return EXIT_USAGE
+        print(f"rig: error: internal error ({type(err).__name__}: {err}); "
+              "rerun with RIG_DEBUG=1 for the traceback", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ REQUIRED_CHANNELS = ("body", "wheel", "road")
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
 
 
 class CanConfig(_Strict):
@@ -104,12 +104,16 @@ class SimConfig(_Strict):
     @field_validator("plant")
     @classmethod
     def _known_plant_parameters(cls, plant):
-        from sim_backend.params import rig_param_names
+        from sim_backend.params import load_rig_params, rig_param_names
 
         known = set(rig_param_names())
         unknown = sorted(set(plant) - known)
         if unknown:
             raise ValueError(f"unknown plant parameter(s) {unknown}; see sim_backend/rig_params.yaml")
+        try:
+            load_rig_params(dict(plant))
+        except (KeyError, ValueError) as err:
+            raise ValueError(str(err).strip("'\"")) from None
         return plant
 
 
@@ -139,6 +143,16 @@ class RigConfig(_Strict):
     """The whole, validated configuration of a run."""
 
     backend: str = Field(min_length=1)
+
+    @field_validator("backend")
+    @classmethod
+    def _known_backend(cls, name):
+        from rig.backends import backend_names
+
+        names = backend_names()
+        if name not in names:
+            raise ValueError(f"unknown backend {name!r}; available: {', '.join(names)}")
+        return name
     can: CanConfig
     devices: DevicesConfig
     daq: DaqConfig
@@ -147,11 +161,22 @@ class RigConfig(_Strict):
     tests: TestsConfig
 
     @model_validator(mode="after")
-    def _sensors_match_channels(self):
+    def _consistent(self):
         names = {c.name for c in self.daq.channels}
         unknown = sorted(set(self.sim.sensors) - names)
         if unknown:
-            raise ValueError(f"sim.sensors names unknown DAQ channel(s) {unknown}")
+            raise ValueError(f"sim.sensors: names unknown DAQ channel(s) {unknown}")
+        period_s = 1.0 / self.control.rate_hz
+        for device in ("road_motor", "control_strut"):
+            dev = getattr(self.devices, device)
+            if period_s >= dev.command_timeout_s:
+                raise ValueError(
+                    f"control.rate_hz: the control period {period_s * 1000:g} ms must be shorter than "
+                    f"devices.{device}.command_timeout_s ({dev.command_timeout_s * 1000:g} ms)")
+            if period_s > dev.status_timeout_s:
+                raise ValueError(
+                    f"control.rate_hz: the control period {period_s * 1000:g} ms must not exceed "
+                    f"devices.{device}.status_timeout_s ({dev.status_timeout_s * 1000:g} ms)")
         return self
 
     def to_yaml(self) -> str:
@@ -177,7 +202,7 @@ def merge(base: dict, override: dict) -> dict:
 
 def _format_validation_error(err: ValidationError, source: str) -> str:
     first = err.errors()[0]
-    path = ".".join(str(p) for p in first["loc"]) or "(top level)"
+    path = ".".join(str(p) for p in first["loc"])
     msg = first["msg"]
     if first["type"] == "extra_forbidden":
         msg = "unknown key"
@@ -185,7 +210,7 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
         msg = msg[len("Value error, "):]
     more = len(err.errors()) - 1
     tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
-    return f"{source}: {path}: {msg}{tail}"
+    return f"{source}: {path}: {msg}{tail}" if path else f"{source}: {msg}{tail}"
 
 
 def parse_config(data: Any, source: str = "config") -> RigConfig:

@@ -16,8 +16,10 @@ import numpy as np
 
 from rig.backends import make_backend
 from rig.config import RigConfig
+from rig.errors import RigConfigError
 
 READ_PERIOD_S = 0.01
+MAX_DURATION_S = 3600.0
 SATURATION_MARGIN = 0.01  # within 1 % of the range limits counts as saturated
 SATURATION_LIMIT = 0.001  # more than 0.1 % of samples saturated fails the check
 
@@ -66,8 +68,8 @@ class DaqCheck:
 
 def check_daq(config: RigConfig, duration_s: float = 5.0) -> DaqCheck:
     """Read the configured DAQ for ``duration_s`` seconds with the rig at rest and check it."""
-    if not duration_s > 0:
-        raise ValueError(f"duration must be positive, got {duration_s!r} s")
+    if not 0 < duration_s <= MAX_DURATION_S:
+        raise RigConfigError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {duration_s!r}")
     blocks = []
     with make_backend(config) as backend:
         n_reads = max(1, int(round(duration_s / READ_PERIOD_S)))
@@ -92,4 +94,5 @@ def check_daq(config: RigConfig, duration_s: float = 5.0) -> DaqCheck:
             ac_rms_g=float(accel_g.std()), min_v=float(row.min()), max_v=float(row.max()),
             saturated_fraction=float(np.mean(np.abs(row) >= limit_v)),
             stuck=bool(row.min() == row.max())))
-    return DaqCheck(channels, int(volts.shape[1]), int(round(duration_s * rate)), rate, gaps, overruns)
+    expected = int(round(n_reads * READ_PERIOD_S * rate))
+    return DaqCheck(channels, int(volts.shape[1]), expected, rate, gaps, overruns)

@@ -29,7 +29,7 @@ import numpy as np
 
 from controllers.base import Commands, StrutCommand
 from drivers.daq.accel import scale_block
-from rig.errors import DeviceFaultError, DeviceStaleError, RunInterrupted
+from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted
 from rig.experiments import Experiment, Phase
 
 #: Time after the start before device freshness is enforced, s (first statuses in flight).
@@ -179,6 +179,8 @@ class RunEngine:
         motor = self.backend.motor
         if phase.motor.mode == "torque":
             torque = phase.motor.torque_at(elapsed_s, phase.duration_s)
+            if not math.isfinite(torque):
+                raise RunAborted(f"non-finite motor torque command {torque!r} at t = {t:.3f} s")
             torque = max(-self.max_torque_nm, min(self.max_torque_nm, torque))
             if not self._motor_enabled:
                 motor.enable()
@@ -194,20 +196,21 @@ class RunEngine:
         if command is None:
             return
         if command.mode == "lock":
+            if not math.isfinite(command.position_m):
+                raise RunAborted(f"non-finite strut lock position {command.position_m!r} at t = {t:.3f} s")
             self.backend.strut.lock(command.position_m)
         else:
             self.backend.strut.release()
         self._record("/strut/command", t, {"time_s": t, "mode": command.mode,
                                            "position_m": command.position_m})
 
-    def _safe_state(self, t: float) -> None:
-        """Motor disabled, strut locked where it is."""
+    def _safe_state(self, t: float, lock_position_m: float | None) -> None:
+        """Motor disabled, strut locked at ``lock_position_m`` (where it was when the stop began)."""
         self.backend.motor.disable()
         self._motor_enabled = False
         self._record("/motor/command", t, {"time_s": t, "mode": "disabled", "torque_nm": 0.0})
-        strut = self.backend.strut.status
-        if strut is not None and math.isfinite(strut.position_m):
-            self._write_strut(t, StrutCommand("lock", strut.position_m))
+        if lock_position_m is not None:
+            self._write_strut(t, StrutCommand("lock", lock_position_m))
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> RunOutcome:
@@ -270,26 +273,45 @@ class RunEngine:
         except KeyboardInterrupt:
             stopped_by = "interrupt"
         except (DeviceStaleError, DeviceFaultError) as err:
-            stopped_by = f"supervisor: {err}"
-            self._record("/supervisor/event", t, {"time_s": t, "action": "controlled_stop",
-                                                  "reason": str(err)})
-            self._finish(t, tick, wall0, stopped_by)
+            self._stop_on_error(t, tick, wall0, f"supervisor: {err}")
             raise
+        except RigError as err:
+            self._stop_on_error(t, tick, wall0, str(err))
+            raise
+        except Exception as err:
+            self._stop_on_error(t, tick, wall0, f"{type(err).__name__}: {err}")
+            raise RunAborted(f"run aborted at t = {t:.3f} s ({type(err).__name__}: {err}); "
+                             "the rig was stopped safely") from err
         outcome = self._finish(t, tick, wall0, stopped_by)
         if stopped_by == "interrupt":
             raise RunInterrupted(f"run interrupted at t = {t:.3f} s; the rig was stopped safely")
         return outcome
 
+    def _stop_on_error(self, t: float, tick: int, wall0: float, reason: str) -> None:
+        """Record why the run stops and bring the rig to the safe state."""
+        self._record("/supervisor/event", t, {"time_s": t, "action": "controlled_stop", "reason": reason})
+        self._finish(t, tick, wall0, reason)
+
     def _finish(self, t: float, tick: int, wall0: float, stopped_by: str | None) -> RunOutcome:
+        """Command the safe state for :data:`SAFE_STOP_TICKS` ticks so the devices see it."""
         backend, dt = self.backend, self.period_s
-        for extra in range(SAFE_STOP_TICKS):
-            ts = (tick + extra) * dt
-            backend.advance_to(ts)
-            backend.network.poll()
-            backend.daq.read()
-            self._safe_state(ts)
-            backend.network.tick(ts)
-            backend.network.drain_frame_log()
+        strut = backend.strut.status
+        lock_position_m = strut.position_m if strut is not None and math.isfinite(strut.position_m) else None
+        try:
+            for extra in range(1, SAFE_STOP_TICKS + 1):
+                ts = (tick + extra) * dt
+                backend.advance_to(ts)
+                backend.network.poll()
+                backend.daq.read()
+                self._safe_state(ts, lock_position_m)
+                backend.network.tick(ts)
+                backend.network.drain_frame_log()
+        except Exception as err:  # noqa: BLE001 - the devices stop on stale commands anyway
+            if stopped_by is None:
+                raise
+            self._record("/supervisor/event", t, {
+                "time_s": t, "action": "safe_stop_incomplete",
+                "reason": f"{type(err).__name__}: {err}; the devices stop on their command timeout"})
         wall_s = time.perf_counter() - wall0
         outcome = RunOutcome(
             simulated_s=t, wall_s=wall_s, stats=self.stats.summary(), stopped_by=stopped_by,

@@ -8,6 +8,7 @@ class                      builtin         raised when
 ``ControllerMismatch``     ``ValueError``  a controller needs a measurement/command the backend lacks
 ``BackendUnavailable``     ``LookupError`` no backend or controller is registered under a name
 ``RunInterrupted``         ``RuntimeError`` a run was stopped by the operator (Ctrl-C / SIGTERM)
+``RunAborted``             ``RuntimeError`` a run failed mid-way (controller, command or I/O error)
 =========================  ==============  ==================================================
 
 The CLI turns any :class:`RigError` into a one-line message and a non-zero exit code.
@@ -45,3 +46,7 @@ class BackendUnavailable(RigError, LookupError):
 
 class RunInterrupted(RigError, RuntimeError):
     """The operator stopped the run (Ctrl-C or SIGTERM); the rig was brought to a safe state."""
+
+
+class RunAborted(RigError, RuntimeError):
+    """A run failed mid-way (a controller, command or I/O error); the rig was stopped safely."""

@@ -374,22 +374,26 @@ class RunRecorder:
             self._file = open(self.path, "wb")
         except OSError as e:
             raise RunLogError(f"{self.path}: cannot create the run log: {e.strerror or e}") from e
-        self._writer = Writer(
-            self._file,
-            chunk_size=chunk_size,
-            compression=CompressionType.ZSTD if _HAVE_ZSTD else CompressionType.NONE,
-        )
-        self._writer.start(profile=PROFILE, library=f"rig.recorder (rig_log_version {RIG_LOG_VERSION})")
-        self._writer.add_metadata("run", run_meta)
-        self._writer.add_metadata("config", {"yaml": config_yaml})
-        self._writer.add_attachment(
-            create_time=self.start_time_ns,
-            log_time=self.start_time_ns,
-            name=CONFIG_ATTACHMENT_NAME,
-            media_type=CONFIG_MEDIA_TYPE,
-            data=config_yaml.encode("utf-8"),
-        )
-        self._file.flush()
+        try:
+            self._writer = Writer(
+                self._file,
+                chunk_size=chunk_size,
+                compression=CompressionType.ZSTD if _HAVE_ZSTD else CompressionType.NONE,
+            )
+            self._writer.start(profile=PROFILE, library=f"rig.recorder (rig_log_version {RIG_LOG_VERSION})")
+            self._writer.add_metadata("run", run_meta)
+            self._writer.add_metadata("config", {"yaml": config_yaml})
+            self._writer.add_attachment(
+                create_time=self.start_time_ns,
+                log_time=self.start_time_ns,
+                name=CONFIG_ATTACHMENT_NAME,
+                media_type=CONFIG_MEDIA_TYPE,
+                data=config_yaml.encode("utf-8"),
+            )
+            self._file.flush()
+        except OSError as e:
+            self._file.close()
+            raise RunLogError(f"{self.path}: cannot write the run log: {e.strerror or e}") from e
 
         self._queue: collections.deque = collections.deque()
         self._channels: dict[str, int] = {}

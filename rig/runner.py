@@ -14,6 +14,7 @@ from rig.backends import make_backend
 from rig.cases import check_compatible, make_controller
 from rig.config import RigConfig
 from rig.engine import RunEngine, RunOutcome
+from rig.errors import RunLogError
 from rig.experiments import make_experiment
 from rig.recorder import RunRecorder
 
@@ -67,7 +68,12 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
     backend = make_backend(config)
     check_compatible(controller, backend)
     path = Path(out_path) if out_path is not None else default_log_path(test, case, config.sim.seed)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RunLogError(f"{path}: cannot create its folder: {err.strerror or err}") from None
+    if path.is_dir():
+        raise RunLogError(f"{path}: is a folder; --out needs a file name")
     start_time_ns = time.time_ns()
     metadata = {
         "rig_log_version": LOG_VERSION,

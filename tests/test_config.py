@@ -107,3 +107,17 @@ def test_random_overrides_either_validate_or_fail_cleanly(section, key, value):
 
 def test_default_text_is_what_ships():
     assert "sample_rate_hz" in default_config_text()
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("sim:\n  plant:\n    body_mass_kg: .nan\n", "sim.plant.body_mass_kg: Input should be a finite number"),
+    ("sim:\n  plant:\n    body_mass_kg: -4\n", "sim.plant: rig parameter body_mass_kg = -4.0 must be > 0"),
+    ("control:\n  rate_hz: 1\n", "control.rate_hz: the control period 1000 ms must be shorter than"),
+    ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, sim"),
+    ("tests:\n  sine:\n    duration_s: .inf\n", "tests.sine.duration_s: Input should be a finite number"),
+    ("sim:\n  sensors:\n    hub: {noise_g_rms: 0, bias_v: 0}\n", "sim.sensors: names unknown DAQ channel(s) ['hub']"),
+])
+def test_values_checked_across_keys(tmp_path, text, expected):
+    with pytest.raises(RigConfigError) as info:
+        load_config(write(tmp_path, text))
+    assert expected in str(info.value)

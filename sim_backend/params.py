@@ -1,0 +1,243 @@
+"""Parameters of the simulated rig, read from the one data file ``rig_params.yaml``.
+
+Every parameter has a value in SI units, a unit, and a provenance (``given``, ``estimated``,
+``fitted`` with bounds, ``numerical``) with a note; see the YAML file and
+``docs/physics-model.md``. :func:`load_rig_params` returns a frozen :class:`RigParams` whose
+attribute names carry their units (``body_mass_kg``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+RIG_PARAMS_PATH = Path(__file__).with_name("rig_params.yaml")
+PROVENANCES = ("given", "estimated", "fitted", "numerical")
+
+
+@dataclass(frozen=True)
+class RigParams:
+    """All parameters of the 1:10 rig plant, SI units (the unit is in each name).
+
+    Build it with :func:`load_rig_params`; the meaning and provenance of each field is in
+    ``sim_backend/rig_params.yaml`` (:func:`describe`).
+    """
+
+    body_mass_kg: float
+    wheel_mass_kg: float
+    control_mass_kg: float
+    arm_inertia_kg_m2: float
+    arm_wheel_length_m: float
+    arm_strut_length_m: float
+    strut_mount_height_m: float
+    design_control_position_m: float
+    strut_stiffness_n_per_m: float
+    strut_damping_n_s_per_m: float
+    strut_topout_extension_m: float
+    strut_bumpstop_compression_m: float
+    strut_stop_stiffness_n_per_m: float
+    horizontal_strut_stiffness_n_per_m: float
+    horizontal_strut_damping_n_s_per_m: float
+    control_mass_friction_n: float
+    body_guide_friction_n: float
+    tire_stiffness_n_per_m: float
+    tire_damping_n_s_per_m: float
+    gravity_m_per_s2: float
+    crank_radius_m: float
+    rod_length_m: float
+    crank_rest_angle_rad: float
+    crank_inertia_kg_m2: float
+    gear_ratio: float
+    gear_efficiency: float
+    gear_input_inertia_kg_m2: float
+    motor_rotor_inertia_kg_m2: float
+    motor_torque_constant_nm_per_a: float
+    motor_peak_torque_nm: float
+    motor_no_load_speed_rad_s: float
+    motor_winding_resistance_ohm: float
+    gear_mesh_order: float
+    gear_transmission_error_rad: float
+    crank_viscous_friction_nm_s_per_rad: float
+    crank_coulomb_friction_nm: float
+    platform_mass_kg: float
+    platform_stiffness_n_per_m: float
+    platform_damping_n_s_per_m: float
+    platform_pin_clearance_m: float
+    platform_guide_friction_n: float
+    friction_smoothing_speed_m_per_s: float
+    strut_lock_speed_m_per_s: float
+    servo_gain_1_per_s: float
+    lift_speed_m_per_s: float
+    integration_rate_hz: float
+
+    def derived(self) -> dict[str, float]:
+        """Quantities derived from the parameters (SI units).
+
+        Returns
+        -------
+        dict
+            ``strut_static_length_m``, ``strut_static_force_n`` (tension positive; negative:
+            the strut is compressed), ``strut_free_length_m`` (l0s), ``horizontal_free_position_m``
+            (l0d of 4-66), ``crank_equivalent_inertia_kg_m2`` (crank + reflected rotor and gear
+            input, kg m^2), ``static_tire_force_n``. The free lengths are chosen so that the
+            unexcited passive equilibrium is the design geometry: wishbone horizontal
+            (theta = 0) and the control mass at ``design_control_position_m``.
+        """
+        g = self.gravity_m_per_s2
+        la, ld, h, d0 = (self.arm_strut_length_m, self.arm_wheel_length_m,
+                         self.strut_mount_height_m, self.design_control_position_m)
+        ls0 = math.sqrt((d0 - la) ** 2 + h ** 2)
+        dls_dtheta = la * (-h) / ls0          # at theta = 0: lA (d sin0 - H cos0) / ls
+        dls_dd = (d0 - la) / ls0
+        # Moment balance about O at theta = 0 with the static tire force equal to the total
+        # weight: lD W - mu g lD - T dls/dtheta = 0.
+        weight_n = (self.body_mass_kg + self.wheel_mass_kg + self.control_mass_kg) * g
+        tension_n = (ld * weight_n - self.wheel_mass_kg * g * ld) / dls_dtheta
+        free_length_m = ls0 - tension_n / self.strut_stiffness_n_per_m
+        # Horizontal balance of the control mass: -T dls/dd - ku (d0 - l0d) = 0.
+        free_position_m = d0 + tension_n * dls_dd / self.horizontal_strut_stiffness_n_per_m
+        n = self.gear_ratio
+        inertia = self.crank_inertia_kg_m2 + n * n * (self.motor_rotor_inertia_kg_m2
+                                                      + self.gear_input_inertia_kg_m2)
+        return {
+            "strut_static_length_m": ls0,
+            "strut_static_force_n": tension_n,
+            "strut_free_length_m": free_length_m,
+            "horizontal_free_position_m": free_position_m,
+            "crank_equivalent_inertia_kg_m2": inertia,
+            "static_tire_force_n": weight_n,
+        }
+
+
+_FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RigParams))
+
+
+def rig_param_names() -> tuple[str, ...]:
+    """Names of all rig parameters (the fields of :class:`RigParams`), in file order.
+
+    Returns
+    -------
+    tuple of str
+        Valid keys for the ``overrides`` of :func:`load_rig_params` (``sim.plant`` in the
+        rig's config).
+    """
+    return _FIELD_NAMES
+
+
+def _read_table(path: Path | None = None) -> dict[str, dict[str, Any]]:
+    with open(path or RIG_PARAMS_PATH, encoding="utf-8") as f:
+        table = yaml.safe_load(f)
+    if not isinstance(table, dict):
+        raise ValueError(f"{path or RIG_PARAMS_PATH}: expected a mapping of parameters")
+    missing = [n for n in _FIELD_NAMES if n not in table]
+    extra = [n for n in table if n not in _FIELD_NAMES]
+    if missing or extra:
+        raise ValueError(f"rig_params.yaml: missing {missing}, unknown {extra}")
+    for name, entry in table.items():
+        if entry.get("provenance") not in PROVENANCES:
+            raise ValueError(f"rig_params.yaml: {name}: provenance must be one of {PROVENANCES}")
+        if entry["provenance"] == "fitted":
+            lo, hi = (float(b) for b in entry["bounds"])
+            if not lo <= float(entry["value"]) <= hi:
+                raise ValueError(f"rig_params.yaml: {name}: value outside its bounds [{lo}, {hi}]")
+    return table
+
+
+def describe(name: str | None = None, path: Path | None = None) -> dict[str, Any]:
+    """Provenance of one parameter, or of all of them.
+
+    Parameters
+    ----------
+    name : str, optional
+        A parameter name; None returns a dict of every parameter.
+    path : Path, optional
+        Another parameter file of the same layout (default ``rig_params.yaml``).
+
+    Returns
+    -------
+    dict
+        For one name: ``value`` (float, SI), ``unit``, ``provenance``, ``note`` and, for
+        fitted parameters, ``bounds`` (lo, hi). For None: ``{name: that dict}``.
+
+    Raises
+    ------
+    KeyError
+        If `name` is not a rig parameter.
+    """
+    table = _read_table(path)
+
+    def one(n: str) -> dict[str, Any]:
+        e = table[n]
+        out = {"value": float(e["value"]), "unit": str(e["unit"]),
+               "provenance": e["provenance"], "note": str(e.get("note", ""))}
+        if "bounds" in e:
+            out["bounds"] = tuple(float(b) for b in e["bounds"])
+        return out
+
+    if name is None:
+        return {n: one(n) for n in _FIELD_NAMES}
+    if name not in table:
+        raise KeyError(f"unknown rig parameter {name!r}; known: {', '.join(_FIELD_NAMES)}")
+    return one(name)
+
+
+def fitted_bounds(path: Path | None = None) -> dict[str, tuple[float, float]]:
+    """Bounds of the parameters marked ``fitted``.
+
+    Returns
+    -------
+    dict
+        ``{name: (lower, upper)}`` in the parameter's SI unit.
+    """
+    table = _read_table(path)
+    return {n: tuple(float(b) for b in table[n]["bounds"])
+            for n in _FIELD_NAMES if table[n]["provenance"] == "fitted"}
+
+
+def load_rig_params(overrides: Mapping[str, float] | None = None,
+                    path: Path | None = None) -> RigParams:
+    """Read the rig parameters, optionally overriding some of them.
+
+    Parameters
+    ----------
+    overrides : mapping of str to float, optional
+        ``{parameter name: value in its SI unit}`` replacing the file's values.
+    path : Path, optional
+        Another parameter file of the same layout (default ``rig_params.yaml``).
+
+    Returns
+    -------
+    RigParams
+        Frozen parameter set.
+
+    Raises
+    ------
+    KeyError
+        If an override names no rig parameter (the message lists the known names).
+    ValueError
+        If a value is not a finite number, or a mass, length, stiffness or rate is not
+        positive.
+    """
+    table = _read_table(path)
+    values = {n: float(table[n]["value"]) for n in _FIELD_NAMES}
+    for name, value in (overrides or {}).items():
+        if name not in values:
+            raise KeyError(f"unknown rig parameter {name!r}; known: {', '.join(_FIELD_NAMES)}")
+        values[name] = float(value)
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise ValueError(f"rig parameter {name} = {value} is not finite")
+        positive = not (name.endswith(("_friction_n", "_clearance_m", "_rad", "_error_rad"))
+                        or "friction_nm" in name)
+        if positive and value <= 0.0:
+            raise ValueError(f"rig parameter {name} = {value} must be > 0")
+        if not positive and value < 0.0 and not name.endswith("_rad"):
+            raise ValueError(f"rig parameter {name} = {value} must be >= 0")
+    if values["rod_length_m"] <= values["crank_radius_m"]:
+        raise ValueError("rod_length_m must exceed crank_radius_m (slider-crank)")
+    return RigParams(**values)

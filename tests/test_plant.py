@@ -1,0 +1,318 @@
+"""Physics of the simulated rig (sim_backend.plant, sim_backend.params) against known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_backend.params import (describe, fitted_bounds, load_rig_params, rig_param_names)
+from sim_backend.plant import RigPlant, slider_height_m, slider_height_slope_m_per_rad
+
+RATE_HZ = 5000.0
+DT = 1.0 / RATE_HZ
+
+# damping, friction and the gear's transmission error off: a conservative rig
+CONSERVATIVE = {
+    "strut_damping_n_s_per_m": 1e-12, "horizontal_strut_damping_n_s_per_m": 1e-12,
+    "tire_damping_n_s_per_m": 1e-12, "platform_damping_n_s_per_m": 1e-12,
+    "control_mass_friction_n": 0.0, "body_guide_friction_n": 0.0,
+    "platform_guide_friction_n": 0.0, "gear_transmission_error_rad": 0.0,
+}
+
+
+def run(plant: RigPlant, seconds: float, record=()):
+    n = int(round(seconds * plant.integration_rate_hz))
+    dt = 1.0 / plant.integration_rate_hz
+    out = {name: np.empty(n) for name in record}
+    for i in range(n):
+        plant.step(dt)
+        for name, arr in out.items():
+            arr[i] = getattr(plant, name)
+    return out
+
+
+# ---------------------------------------------------------------- parameters
+def test_param_file_complete_with_provenance():
+    table = describe()
+    assert tuple(table) == rig_param_names()
+    for name, entry in table.items():
+        assert entry["provenance"] in ("given", "estimated", "fitted", "numerical"), name
+        assert entry["note"], name
+    for name, (lo, hi) in fitted_bounds().items():
+        assert table[name]["provenance"] == "fitted"
+        assert lo <= table[name]["value"] <= hi, name
+    assert describe("gear_ratio")["value"] == 49.0
+    assert describe("gear_ratio")["provenance"] == "given"
+
+
+def test_overrides_and_unknown_names():
+    p = load_rig_params({"body_mass_kg": 41.5})
+    assert p.body_mass_kg == 41.5
+    with pytest.raises(KeyError, match="no_such_parameter"):
+        load_rig_params({"no_such_parameter": 1.0})
+    with pytest.raises(ValueError):
+        load_rig_params({"body_mass_kg": -1.0})
+
+
+# ---------------------------------------------------------------- kinematics
+@pytest.mark.parametrize("phi", np.linspace(0.0, 2 * math.pi, 13))
+def test_slider_crank_kinematics(phi):
+    rc, lc = 0.01, 0.1
+    h = 1e-6
+    numeric = (slider_height_m(phi + h, rc, lc) - slider_height_m(phi - h, rc, lc)) / (2 * h)
+    assert slider_height_slope_m_per_rad(phi, rc, lc) == pytest.approx(numeric, abs=1e-9)
+    expected = rc * math.cos(phi) + math.sqrt(lc ** 2 - rc ** 2 * math.sin(phi) ** 2) - lc
+    assert slider_height_m(phi, rc, lc) == pytest.approx(expected, abs=1e-15)
+
+
+def test_slider_crank_dead_centres():
+    assert slider_height_m(0.0, 0.01, 0.1) == pytest.approx(0.01)
+    assert slider_height_m(math.pi, 0.01, 0.1) == pytest.approx(-0.01)
+    assert slider_height_slope_m_per_rad(0.0, 0.01, 0.1) == pytest.approx(0.0, abs=1e-15)
+
+
+# ---------------------------------------------------------------- statics
+def test_static_equilibrium_balances_forces():
+    plant = RigPlant()
+    eq = plant.passive_equilibrium()
+    p = plant.params
+    g = p.gravity_m_per_s2
+    weight = (p.body_mass_kg + p.wheel_mass_kg + p.control_mass_kg) * g
+    assert abs(eq["static_residual_moment_nm"]) < 1e-9
+    assert abs(eq["static_residual_force_n"]) < 1e-9
+    assert eq["tire_force_n"] == pytest.approx(weight)
+    # the plant at rest in this state stays there (accelerations zero)
+    run(plant, 0.2)
+    assert abs(plant.body_accel_mps2) < 1e-9
+    assert abs(plant.road_accel_mps2) < 1e-9
+    assert plant.tire_force_n == pytest.approx(weight, rel=1e-9)
+    assert plant.strut_position_m == pytest.approx(eq["strut_position_m"], abs=1e-12)
+
+
+def test_settling_released_converges_to_passive_equilibrium():
+    plant = RigPlant()
+    eq = plant.passive_equilibrium()
+    plant.set_state(body_position_m=eq["body_position_m"] + 0.01,
+                    strut_position_m=eq["strut_position_m"] + 0.005, theta_rad=0.02)
+    run(plant, 25.0)
+    assert plant.strut_position_m == pytest.approx(eq["strut_position_m"], abs=2e-4)
+    assert plant.body_position_m == pytest.approx(eq["body_position_m"], abs=5e-4)
+    assert plant.theta_rad == pytest.approx(eq["theta_rad"], abs=2e-3)
+
+
+# ---------------------------------------------------------------- dynamics
+def _linear_model(p, eq, derived):
+    """Analytic M and K (Hessian of the potential) of the locked rig, q = [ys, theta, yp]."""
+    la, ld, hh, d = p.arm_strut_length_m, p.arm_wheel_length_m, p.strut_mount_height_m, eq["strut_position_m"]
+    th = eq["theta_rad"]
+    s, c = math.sin(th), math.cos(th)
+    ls = math.sqrt(hh * hh + d * d + la * la - 2 * la * d * c - 2 * hh * la * s)
+    ls1 = la * (d * s - hh * c) / ls
+    ls2 = (la * d * c + la * hh * s - ls1 * ls1) / ls
+    ks, kt, kp = p.strut_stiffness_n_per_m, p.tire_stiffness_n_per_m, p.platform_stiffness_n_per_m
+    mu = p.wheel_mass_kg
+    mt = p.body_mass_kg + mu + p.control_mass_kg
+    delta = eq["road_position_m"] - eq["body_position_m"] - ld * s
+    k_tt = (ks * (ls1 ** 2 + (ls - derived["strut_free_length_m"]) * ls2)
+            - mu * p.gravity_m_per_s2 * ld * s + kt * (ld * c) ** 2 + kt * delta * ld * s)
+    K = np.array([[kt, kt * ld * c, -kt],
+                  [kt * ld * c, k_tt, -kt * ld * c],
+                  [-kt, -kt * ld * c, kt + kp]])
+    M = np.array([[mt, mu * ld * c, 0.0],
+                  [mu * ld * c, p.arm_inertia_kg_m2 + mu * ld * ld, 0.0],
+                  [0.0, 0.0, p.platform_mass_kg]])
+    return M, K
+
+
+def _energy(plant: RigPlant) -> float:
+    p, dv = plant.params, plant.params.derived()
+    x = plant.state()
+    g = p.gravity_m_per_s2
+    mu, ld, la, hh = p.wheel_mass_kg, p.arm_wheel_length_m, p.arm_strut_length_m, p.strut_mount_height_m
+    mt = p.body_mass_kg + mu + p.control_mass_kg
+    th, vth, vys = x["theta_rad"], x["theta_rate_rad_s"], x["body_velocity_mps"]
+    d = x["strut_position_m"]
+    kin = (0.5 * mt * vys ** 2 + mu * ld * math.cos(th) * vys * vth
+           + 0.5 * (p.arm_inertia_kg_m2 + mu * ld ** 2) * vth ** 2
+           + 0.5 * p.platform_mass_kg * x["road_velocity_mps"] ** 2)
+    ls = math.sqrt((d - la * math.cos(th)) ** 2 + (hh - la * math.sin(th)) ** 2)
+    delta = x["road_position_m"] - x["body_position_m"] - ld * math.sin(th)
+    e = (slider_height_m(x["crank_angle_rad"], p.crank_radius_m, p.rod_length_m)
+         - x["road_position_m"] - p.platform_pin_clearance_m)
+    pot = (0.5 * p.strut_stiffness_n_per_m * (ls - dv["strut_free_length_m"]) ** 2
+           + mt * g * x["body_position_m"] + mu * g * ld * math.sin(th)
+           + 0.5 * p.tire_stiffness_n_per_m * max(delta, 0.0) ** 2
+           + 0.5 * p.platform_stiffness_n_per_m * max(e, 0.0) ** 2
+           + p.platform_mass_kg * g * x["road_position_m"])
+    return kin + pot
+
+
+def test_locked_small_oscillation_matches_linearisation_and_conserves_energy():
+    plant = RigPlant(load_rig_params(CONSERVATIVE))
+    eq = plant.passive_equilibrium()
+    plant.set_strut_lock(eq["strut_position_m"])
+    M, K = _linear_model(plant.params, eq, plant.params.derived())
+    w2, modes = np.linalg.eig(np.linalg.solve(M, K))
+    order = np.argsort(w2.real)
+    f_body_hz = math.sqrt(w2.real[order[0]]) / (2 * math.pi)
+    shape = modes[:, order[0]].real
+    shape = shape / shape[0] * 1e-3          # 1 mm of body displacement along the body mode
+    plant.set_state(body_position_m=eq["body_position_m"] + shape[0],
+                    theta_rad=eq["theta_rad"] + shape[1],
+                    road_position_m=eq["road_position_m"] + shape[2])
+    e0 = _energy(plant)
+    rec = run(plant, 6.0, record=("body_position_m",))
+    y = rec["body_position_m"] - eq["body_position_m"]
+    up = np.flatnonzero((y[:-1] < 0.0) & (y[1:] >= 0.0))
+    # sub-sample crossing times
+    t = (up + (-y[up]) / (y[up + 1] - y[up])) * DT
+    f_sim_hz = (len(t) - 1) / (t[-1] - t[0])
+    assert len(t) >= 4
+    assert f_sim_hz == pytest.approx(f_body_hz, rel=5e-3)
+    # symplectic integrator: no energy drift beyond a tiny bounded error
+    de = abs(_energy(plant) - e0)
+    mode_energy = 0.5 * shape @ K @ shape
+    assert de < 5e-3 * mode_energy
+
+
+def test_drop_tire_is_unilateral_and_wheel_leaves_road():
+    plant = RigPlant()
+    g = plant.params.gravity_m_per_s2
+    plant.hold_lifted(0.02)
+    run(plant, 1.5)
+    gap = plant.wheel_position_m - plant.road_position_m
+    assert gap == pytest.approx(0.02, abs=2e-4)
+    assert plant.tire_force_n == 0.0
+    assert abs(plant.body_accel_mps2) < 1e-2          # held (the fixture still tracks the hanging wheel)
+    plant.release()
+    rec = run(plant, 3.0, record=("tire_force_n", "body_accel_mps2", "road_accel_mps2",
+                                 "wheel_position_m", "road_position_m"))
+    ft = rec["tire_force_n"]
+    first = int(np.argmax(ft > 0.0))
+    t_fall = first * DT
+    # free fall of 20 mm (guide friction of a few N on 45 kg barely slows it)
+    assert t_fall == pytest.approx(math.sqrt(2 * 0.02 / g), rel=0.06)
+    assert np.all(ft >= 0.0)
+    assert rec["body_accel_mps2"][first // 2] == pytest.approx(-g, rel=0.02)
+    assert np.max(np.abs(rec["road_accel_mps2"][first:])) > 1.0   # the platform sees the impact
+    weight = (plant.params.body_mass_kg + plant.params.wheel_mass_kg
+              + plant.params.control_mass_kg) * g
+    assert ft[-1] == pytest.approx(weight, rel=0.05)               # settled back on the road
+
+
+def test_strut_lock_moves_at_bounded_speed_then_holds():
+    plant = RigPlant()
+    eq = plant.passive_equilibrium()
+    target = eq["strut_position_m"] + 0.01
+    plant.set_strut_lock(target)
+    rec = run(plant, 1.5, record=("strut_velocity_mps", "strut_position_m"))
+    assert np.max(np.abs(rec["strut_velocity_mps"])) <= plant.params.strut_lock_speed_m_per_s + 1e-12
+    assert plant.strut_position_m == pytest.approx(target, abs=1e-6)
+    # held: the lock now carries the strut's horizontal force, the mass does not move
+    run(plant, 1.0)
+    assert plant.strut_position_m == pytest.approx(target, abs=1e-6)
+    plant.set_strut_lock(None)
+    run(plant, 10.0)
+    assert plant.strut_position_m == pytest.approx(eq["strut_position_m"], abs=5e-4)
+
+
+def _speed_over_revolutions(plant, seconds):
+    """Mean crank speeds over the whole revolutions of a record: (time mean, angle mean,
+    mean delivered motor torque, revolutions). The angle mean sum(w^2)/sum(w) is the one the
+    energy balance per revolution fixes (the tire load's gravity part then averages to zero)."""
+    rec = run(plant, seconds, record=("crank_angle_rad", "crank_speed_rad_s", "motor_torque_nm"))
+    ph = np.unwrap(rec["crank_angle_rad"])
+    revs = np.floor((ph - ph[0]) / (2 * math.pi))
+    end = int(np.searchsorted(revs, revs[-1]))
+    w = rec["crank_speed_rad_s"][:end]
+    return w.mean(), float(np.sum(w * w) / np.sum(w)), rec["motor_torque_nm"][:end].mean(), int(revs[-1])
+
+
+def test_crank_speed_balances_torque_friction_and_back_emf():
+    p = load_rig_params()
+    plant = RigPlant(p)
+    plant.set_crank_hold(False)
+    plant.set_motor_torque(2.0)                        # far above what the back-EMF lets through
+    run(plant, 5.0)
+    _, speed, torque, revs = _speed_over_revolutions(plant, 6.0)
+    assert revs >= 3
+    n, eta = p.gear_ratio, p.gear_efficiency
+    slope = p.motor_torque_constant_nm_per_a ** 2 / p.motor_winding_resistance_ohm
+    # eta N slope (w_nl - N w) = T_coulomb + b w  (the load's mean torque is small)
+    expected = ((eta * n * slope * p.motor_no_load_speed_rad_s - p.crank_coulomb_friction_nm)
+                / (p.crank_viscous_friction_nm_s_per_rad + eta * n * n * slope))
+    assert speed == pytest.approx(expected, rel=0.02)
+    assert speed < p.motor_no_load_speed_rad_s / n
+    assert torque == pytest.approx(slope * (p.motor_no_load_speed_rad_s - n * speed), rel=0.02)
+    assert plant.motor_current_a == pytest.approx(plant.motor_torque_nm / p.motor_torque_constant_nm_per_a)
+
+
+def test_crank_speed_balances_friction_below_the_voltage_limit():
+    p = load_rig_params({"motor_no_load_speed_rad_s": 1.0e5})   # no back-EMF limit
+    plant = RigPlant(p)
+    plant.set_crank_hold(False)
+    torque_nm = 0.2
+    plant.set_motor_torque(torque_nm)
+    run(plant, 8.0)
+    time_mean, speed, torque, revs = _speed_over_revolutions(plant, 8.0)
+    assert revs >= 2
+    assert torque == pytest.approx(torque_nm)
+    # energy per revolution: (eta N T - T_c) 2 pi = b_c integral(w dphi) + losses of the rig
+    expected = (p.gear_efficiency * p.gear_ratio * torque_nm - p.crank_coulomb_friction_nm) \
+        / p.crank_viscous_friction_nm_s_per_rad
+    assert speed == pytest.approx(expected, rel=0.03)
+    assert speed < expected                       # the rig's damping takes a little
+    # constant torque, varying load: the crank slows on the up-stroke (speed ripple)
+    assert time_mean < speed
+
+
+def test_crank_hold_and_rest_angle():
+    plant = RigPlant()
+    assert plant.crank_angle_rad == pytest.approx(plant.params.crank_rest_angle_rad % (2 * math.pi))
+    plant.set_motor_torque(1.0)        # held: no torque reaches the crank
+    run(plant, 0.5)
+    assert plant.crank_speed_rad_s == 0.0
+    assert plant.motor_torque_nm == 0.0
+
+
+def test_deterministic_bit_identical():
+    def one():
+        plant = RigPlant()
+        plant.set_crank_hold(False)
+        plant.set_motor_torque(0.6)
+        rec = run(plant, 1.5, record=("body_accel_mps2", "wheel_accel_mps2", "road_accel_mps2"))
+        plant.hold_lifted(0.01)
+        rec2 = run(plant, 0.3, record=("strut_force_n",))
+        return np.concatenate([rec["body_accel_mps2"], rec["wheel_accel_mps2"],
+                               rec["road_accel_mps2"], rec2["strut_force_n"]])
+    a, b = one(), one()
+    assert a.tobytes() == b.tobytes()
+
+
+def test_step_substeps_and_time():
+    plant = RigPlant()
+    plant.step(1e-3)                   # 5 substeps
+    assert plant.time_s == pytest.approx(1e-3)
+    with pytest.raises(ValueError):
+        plant.step(0.0)
+
+
+# ---------------------------------------------------------------- Table 4-1 direction
+@pytest.fixture(scope="module")
+def short_table():
+    from rig import fit
+
+    return fit.evaluate(sine_duration_s=5.0, drop_record_s=3.0)
+
+
+@pytest.mark.parametrize("test,signal", [("sine", "CBA"), ("drop", "CBA"), ("drop", "TDA")])
+def test_table_4_1_direction_passive_below_fixed(short_table, test, signal):
+    assert short_table[(test, signal, "passive")] < short_table[(test, signal, "fixed")]
+
+
+@pytest.mark.xfail(strict=True, reason="known gap: the model's sine TDA is the same in both cases "
+                   "(within 0.2 %); see docs/physics-model.md section 8")
+def test_table_4_1_direction_sine_tda(short_table):
+    assert short_table[("sine", "TDA", "passive")] < 0.99 * short_table[("sine", "TDA", "fixed")]
