@@ -57,3 +57,28 @@ def open_bus(interface: str, channel: str, bitrate: int | None = RIG_BITRATE, **
         raise CanBusError(
             f"cannot open CAN bus interface={interface!r} channel={channel!r} bitrate={bitrate!r}: {e}"
         ) from e
+
+
+def drain(bus: can.BusABC, who: str):
+    """Yield every frame waiting on ``bus`` without blocking.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+    who : str
+        Who is reading, for the error message.
+
+    Raises
+    ------
+    CanBusError
+        The bus itself fails (closed, adapter gone).
+    """
+    recv = bus.recv
+    while True:
+        try:
+            msg = recv(0.0)
+        except can.CanError as e:
+            raise CanBusError(f"{who}: CAN receive failed: {e}") from e
+        if msg is None:
+            return
+        yield msg

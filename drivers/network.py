@@ -15,6 +15,7 @@ from typing import Any, Callable, Mapping
 import can
 
 from drivers import protocol
+from drivers.can_bus import drain
 from drivers.errors import CanBusError, DeviceFaultError, DeviceStaleError, ProtocolError
 
 #: Handler of a decoded frame: ``handler(signals, received_s)``.
@@ -168,16 +169,10 @@ class CanNetwork:
         """
         now_s = self.clock()
         n = 0
-        recv = self.bus.recv
-        while True:
-            try:
-                msg = recv(0.0)
-            except can.CanError as e:
-                raise CanBusError(f"CAN receive failed: {e}") from e
-            if msg is None:
-                return n
+        for msg in drain(self.bus, "rig PC"):
             n += 1
             self._receive(msg, now_s)
+        return n
 
     def _receive(self, msg: can.Message, now_s: float) -> None:
         self.rx_count += 1

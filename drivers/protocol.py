@@ -226,7 +226,7 @@ def encode(message_name: str, signals: Mapping[str, Any]) -> bytes:
     message = _info(message_name).message
     try:
         return bytes(message.encode(signals, scaling=True, padding=False, strict=True))
-    except (cantools.database.EncodeError, KeyError, ValueError, TypeError) as e:
+    except (cantools.database.EncodeError, KeyError, ValueError, TypeError, OverflowError) as e:
         raise ProtocolError(f"cannot encode {message_name} from {dict(signals)!r}: {e}") from e
 
 

@@ -11,17 +11,8 @@ import sys
 import time
 from pathlib import Path
 
-#: Table 4-1 of the dissertation (rms gains, measured on the real rig).
-TABLE_4_1 = {
-    ("drop", "CBA", "fixed"): 0.6206,
-    ("drop", "CBA", "passive"): 0.5864,
-    ("drop", "TDA", "fixed"): 0.9759,
-    ("drop", "TDA", "passive"): 0.9685,
-    ("sine", "CBA", "fixed"): 0.6181,
-    ("sine", "CBA", "passive"): 0.5240,
-    ("sine", "TDA", "fixed"): 1.3152,
-    ("sine", "TDA", "passive"): 1.0460,
-}
+from rig.published import TABLE_4_1
+
 TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
 
 

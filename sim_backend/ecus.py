@@ -24,6 +24,7 @@ from typing import Any
 import can
 
 from drivers import protocol
+from drivers.can_bus import drain
 from drivers.errors import CanBusError, ProtocolError
 from drivers.protocol import FaultCode
 
@@ -106,14 +107,7 @@ class _SimEcu:
         now_s : float
             Virtual time, s (non-decreasing between calls).
         """
-        recv = self.bus.recv
-        while True:
-            try:
-                msg = recv(0.0)
-            except can.CanError as e:
-                raise CanBusError(f"simulated ECU node {self.node_id}: receive failed: {e}") from e
-            if msg is None:
-                break
+        for msg in drain(self.bus, f"simulated ECU node {self.node_id}"):
             self._receive(msg, now_s)
         self._supervise(now_s)
         self._actuate(now_s)

@@ -142,26 +142,59 @@ def test_cli_run_analyze_export(tmp_path, capsys):
     (["run", "sine", "--case", "fixed", "--config", "/no/such.yaml"], "config file not found"),
     (["analyze", "/no/such.mcap"], "no such run log"),
     (["run", "bump", "--case", "fixed"], "invalid choice"),
+    (["run", "drop", "--case", "fixed", "--torque", "1"], "--torque applies to the sine test, not to drop"),
+    (["run", "sine", "--case", "fixed", "--duration", "nan"], "tests.sine.duration_s: Input should be a finite number"),
+    (["daq-check", "--duration", "0"], "--duration must be in (0, 3600] s"),
 ])
 def test_bad_input_is_one_line_and_nonzero(argv, message, capsys):
-    with pytest.raises(SystemExit) if argv[1] == "bump" else _nullcontext():
+    if argv[1] == "bump":
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        code = info.value.code
+    else:
         code = main(argv)
-        assert code != 0
+    assert code == 2
     err = capsys.readouterr().err.strip()
     assert message in err
     assert len(err.splitlines()) == 1
     assert "Traceback" not in err
 
 
-class _nullcontext:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-
 def test_dry_run_lists_phases_and_runs_nothing(tmp_path, capsys):
     assert main(["run", "sine", "--case", "fixed", "--dry-run", "--out", str(tmp_path / "x.mcap")]) == 0
     out = capsys.readouterr().out
     assert "excite" in out and not (tmp_path / "x.mcap").exists()
+
+
+def test_unusable_out_paths_are_one_line_errors(tmp_path, capsys):
+    blocker = tmp_path / "afile"
+    blocker.write_text("not a folder")
+    for out, message in ((blocker / "x.mcap", "cannot create its folder"), (tmp_path, "is a folder")):
+        assert main(["run", "sine", "--case", "passive", "--duration", "1", "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1
+
+
+def test_sigterm_stops_a_run_safely_and_finishes_its_log(tmp_path):
+    """A real `rig run` process stopped with SIGTERM exits 130 with a complete, readable log."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "term.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "sine", "--case", "passive",
+                             "--duration", "60", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (out.exists() and out.stat().st_size > 200_000) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().startswith("rig: interrupted") and len(err.strip().splitlines()) == 1
+    with RunLog.open(out) as log:
+        accel = log.accel()
+        commands = log.topic_table("/motor/command", ["time_s", "torque_nm"])
+    assert len(accel.time_s) > 1000
+    assert commands["torque_nm"][-1] == 0.0
