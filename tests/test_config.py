@@ -121,3 +121,11 @@ def test_values_checked_across_keys(tmp_path, text, expected):
     with pytest.raises(RigConfigError) as info:
         load_config(write(tmp_path, text))
     assert expected in str(info.value)
+
+
+def test_the_documented_lab_example_is_a_valid_config():
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "lab.yaml"
+    config = load_config(example)
+    assert config.backend == "hardware" and config.can.interface == "socketcan"

@@ -1,0 +1,74 @@
+"""The hardware backend's wiring, against a faithful fake of nidaqmx and a python-can virtual bus
+standing in for the lab's CAN adapter (the code path is the same; only the interface differs)."""
+
+import uuid
+
+import can
+import numpy as np
+import pytest
+
+from drivers import protocol
+from drivers.daq.nidaq import NidaqmxStream
+from nidaqmx_fake import FakeNidaqmx
+from rig.backends import HardwareBackend, make_backend
+from rig.config import load_config
+from rig.errors import BackendUnavailable, DaqUnavailable
+
+
+def lab_config(channel):
+    return load_config(overrides={
+        "backend": "hardware",
+        "can": {"interface": "virtual", "channel": channel},
+        "daq": {"device": "Dev1", "range_v": 5.0, "sample_rate_hz": 2000.0},
+    })
+
+
+@pytest.fixture
+def fake_nidaqmx(monkeypatch):
+    fake = FakeNidaqmx()
+    fake.install(monkeypatch)
+    return fake
+
+
+def test_hardware_backend_opens_the_configured_bus_and_daq(fake_nidaqmx, capsys):
+    channel = f"lab-{uuid.uuid4().hex}"
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        backend = make_backend(lab_config(channel))
+        assert isinstance(backend, HardwareBackend) and backend.clock_kind == "wall"
+        with backend:
+            assert isinstance(backend.daq, NidaqmxStream)
+            (task,) = fake_nidaqmx.tasks
+            chans = [c for c in task.calls if c[0] == "add_ai_voltage_chan"]
+            assert [c[1] for c in chans] == ["Dev1/ai0", "Dev1/ai1", "Dev1/ai2"]
+            assert {(c[4], c[5]) for c in chans} == {(-5.0, 5.0)}
+            # the drivers speak on the configured bus: an independent peer sees the frames
+            backend.motor.disable()
+            frame = peer.recv(1.0)
+            assert frame.arbitration_id == protocol.frame_id(protocol.MOTOR_COMMAND, 1)
+            assert protocol.decode(protocol.MOTOR_COMMAND, frame.data)["DriveMode"] == "disabled"
+            # DAQ blocks come through and scale to g with the configured sensitivity
+            task.acquire(4)
+            block = backend.daq.read()
+            accel_g = np.array([s.to_g(v) for s, v in zip(backend.scalings, block.volts)])
+            assert accel_g.shape == (3, 4)
+            np.testing.assert_allclose(accel_g, block.volts / 0.1)
+            # the drop test's fixture is the operator, told on stderr
+            backend.fixture("release")
+            assert "OPERATOR: release the body NOW" in capsys.readouterr().err
+            with pytest.raises(BackendUnavailable):
+                backend.fixture("levitate")
+            lateness = backend.advance_to(backend.now_s() + 0.002)
+            assert lateness >= 0.0
+        assert task.calls[-1] == ("close",)
+    finally:
+        peer.shutdown()
+
+
+def test_missing_nidaq_driver_is_a_clear_error_and_releases_the_bus(monkeypatch):
+    FakeNidaqmx(driver_installed=False).install(monkeypatch)
+    channel = f"lab-{uuid.uuid4().hex}"
+    backend = make_backend(lab_config(channel))
+    with pytest.raises(DaqUnavailable):
+        backend.open()
+    assert backend.bus._is_shutdown
