@@ -8,13 +8,14 @@ sensor bias must not count towards the rms.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rig.errors import RunLogError
+from rig.errors import RigError, RunLogError
 
 
 def rms(x: ArrayLike) -> float:
@@ -93,6 +94,18 @@ def _open(log_or_path):
     if isinstance(log_or_path, RunLog):
         return log_or_path, False
     return RunLog.open(log_or_path), True
+
+
+@contextmanager
+def _analysing(log):
+    """Turn an exception other than a RigError, from a log that is not as documented, into a RunLogError."""
+    try:
+        yield
+    except RigError:
+        raise
+    except (ValueError, TypeError, IndexError, KeyError, ArithmeticError) as e:
+        detail = " ".join(f"{type(e).__name__}: {e}".split())
+        raise RunLogError(f"{log.path}: cannot analyse the run log ({detail})") from e
 
 
 def _span(log, name: str, end_fallback_s: float | None = None) -> tuple[float, float]:
@@ -189,7 +202,8 @@ def sine_window(log, skip_fraction: float = 0.0) -> tuple[float, float]:
         raise ValueError(f"skip_fraction must be in [0, 1), got {skip_fraction!r}")
     log, opened = _open(log)
     try:
-        boundaries, _ = _sine_boundaries(log, skip_fraction)
+        with _analysing(log):
+            boundaries, _ = _sine_boundaries(log, skip_fraction)
         return float(boundaries[0]), float(boundaries[-1])
     finally:
         if opened:
@@ -221,12 +235,17 @@ def _sine_boundaries(log, skip_fraction: float) -> tuple[np.ndarray, tuple[float
 
 
 def _dominant_period_s(t: np.ndarray, x: np.ndarray) -> float:
-    """Period of the largest spectral peak of a signal (Hann window, no DC), s."""
+    """Period of the largest spectral peak of a signal (Hann window, no DC), s.
+
+    Non-finite samples count as the mean of the finite ones (nan if fewer than 8 are finite).
+    """
     n = x.size
-    if n < 8:
+    finite = np.isfinite(x)
+    if n < 8 or np.count_nonzero(finite) < 8:
         return float("nan")
     dt = float(np.median(np.diff(t)))
-    spectrum = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(n)))
+    ac = np.where(finite, x - np.mean(x[finite]), 0.0)
+    spectrum = np.abs(np.fft.rfft(ac * np.hanning(n)))
     freqs = np.fft.rfftfreq(n, dt)
     spectrum[0] = 0.0
     k = int(np.argmax(spectrum))
@@ -240,7 +259,9 @@ def drop_window(log, body_period_s: float | None = None, settled_fraction: float
     acceleration envelope ``|body - baseline|`` exceeds `settled_fraction` (2 %) of its peak
     after the release, plus one body period, capped at the end of the record (the ``record``
     phase end if it has one, else the last sample). ``baseline`` is the median body
-    acceleration before the release (0 if there are no samples before it).
+    acceleration before the release (0 if there are no samples before it). Non-finite samples
+    are ignored here (nan-safe median and peak); :func:`analyze_run` refuses a window that
+    holds any.
 
     Parameters
     ----------
@@ -260,12 +281,12 @@ def drop_window(log, body_period_s: float | None = None, settled_fraction: float
     Raises
     ------
     RunLogError
-        If the log has no release phase or no body samples after it.
+        If the log has no release phase or no finite body samples after it.
     """
     log, opened = _open(log)
     try:
-        accel = log.accel()
-        return _drop_window(log, accel, body_period_s, settled_fraction)
+        with _analysing(log):
+            return _drop_window(log, log.accel(), body_period_s, settled_fraction)
     finally:
         if opened:
             log.close()
@@ -285,10 +306,16 @@ def _drop_window(log, accel, body_period_s, settled_fraction) -> tuple[float, fl
     after = (t >= release_s) & (t <= cap_s)
     if np.count_nonzero(after) < 2:
         raise RunLogError(f"{log.path}: no body acceleration samples after the release at {release_s:.3f} s")
-    before = t < release_s
+    before = (t < release_s) & np.isfinite(body)
     baseline = float(np.median(body[before])) if np.any(before) else 0.0
     ta, envelope = t[after], np.abs(body[after] - baseline)
-    peak = float(envelope.max())
+    finite = np.isfinite(envelope)
+    if np.count_nonzero(finite) < 2:
+        raise RunLogError(
+            f"{log.path}: {np.count_nonzero(~finite)} of the {finite.size} body acceleration samples after "
+            f"the release at {release_s:.3f} s are non-finite"
+        )
+    peak = float(np.max(envelope[finite]))
     if peak == 0.0:
         raise RunLogError(f"{log.path}: the body acceleration is flat after the release")
     last_exceed_s = float(ta[np.flatnonzero(envelope > settled_fraction * peak)[-1]])
@@ -396,53 +423,75 @@ def analyze_run(path, skip_fraction: float = 0.0) -> RunResult:
     Raises
     ------
     RunLogError
-        If the log is unreadable, of an unknown test, or lacks what the window needs.
+        If the log is unreadable or corrupt, of an unknown test, lacks what the window needs,
+        or holds a non-finite body, wheel or road sample in the window (the message names the
+        file and the count: such samples are refused, not skipped, because a gap would bias
+        the rms of whole cycles).
+    ValueError
+        If `skip_fraction` is outside ``[0, 1)``.
     """
+    if not 0.0 <= skip_fraction < 1.0:
+        raise ValueError(f"skip_fraction must be in [0, 1), got {skip_fraction!r}")
     log, opened = _open(path)
     try:
-        test = log.metadata.get("test", "")
-        log.preload(["/daq/accel", "/phase", "/motor/status"] if test == "sine" else ["/daq/accel", "/phase"])
-        accel = log.accel()
-        missing = [c for c in ("body_accel_g", "wheel_accel_g", "road_accel_g") if c not in accel.channels]
-        if missing:
-            raise RunLogError(f"{log.path}: the run log lacks accelerometer channel(s) {', '.join(missing)}")
-        n_cycles = crank_hz = None
-        if test == "sine":
-            boundaries, _ = _sine_boundaries(log, skip_fraction)
-            start_s, end_s = float(boundaries[0]), float(boundaries[-1])
-            n_cycles = int(boundaries.size - 1)
-            crank_hz = n_cycles / (end_s - start_s)
-        elif test == "drop":
-            start_s, end_s = _drop_window(log, accel, None, DROP_SETTLED_FRACTION)
-        else:
-            raise RunLogError(f"{log.path}: unknown test {test!r} in the run metadata (expected 'sine' or 'drop')")
-        mask = window_samples(accel.time_s, start_s, end_s, accel.sample_rate_hz)
-        if np.count_nonzero(mask) < 2:
-            raise RunLogError(f"{log.path}: the window {start_s:.3f}-{end_s:.3f} s holds no accelerometer samples")
-        body = accel.channels["body_accel_g"][mask]
-        wheel = accel.channels["wheel_accel_g"][mask]
-        road = accel.channels["road_accel_g"][mask]
-        tda = wheel - road
-        road_rms = rms(road)
-        if road_rms == 0.0:
-            raise RunLogError(f"{log.path}: the road acceleration has zero rms over the window")
-        cba_rms, tda_rms = rms(body), rms(tda)
-        return RunResult(
-            file=str(log.path),
-            test=test,
-            case=log.metadata.get("case", ""),
-            road_rms_g=road_rms,
-            cba_rms_g=cba_rms,
-            tda_rms_g=tda_rms,
-            cba_gain=cba_rms / road_rms,
-            tda_gain=tda_rms / road_rms,
-            window_s=[start_s, end_s],
-            n_cycles=n_cycles,
-            crank_frequency_hz=crank_hz,
-            seed=log.metadata.get("seed", ""),
-            n_samples=int(np.count_nonzero(mask)),
-            sample_rate_hz=float(accel.sample_rate_hz),
-        )
+        with _analysing(log):
+            return _analyze(log, skip_fraction)
     finally:
         if opened:
             log.close()
+
+
+def _analyze(log, skip_fraction: float) -> RunResult:
+    test = log.metadata.get("test", "")
+    log.preload(["/daq/accel", "/phase", "/motor/status"] if test == "sine" else ["/daq/accel", "/phase"])
+    accel = log.accel()
+    missing = [c for c in ("body_accel_g", "wheel_accel_g", "road_accel_g") if c not in accel.channels]
+    if missing:
+        raise RunLogError(f"{log.path}: the run log lacks accelerometer channel(s) {', '.join(missing)}")
+    n_cycles = crank_hz = None
+    if test == "sine":
+        boundaries, _ = _sine_boundaries(log, skip_fraction)
+        start_s, end_s = float(boundaries[0]), float(boundaries[-1])
+        n_cycles = int(boundaries.size - 1)
+        crank_hz = n_cycles / (end_s - start_s)
+    elif test == "drop":
+        start_s, end_s = _drop_window(log, accel, None, DROP_SETTLED_FRACTION)
+    else:
+        raise RunLogError(f"{log.path}: unknown test {test!r} in the run metadata (expected 'sine' or 'drop')")
+    mask = window_samples(accel.time_s, start_s, end_s, accel.sample_rate_hz)
+    n_samples = int(np.count_nonzero(mask))
+    if n_samples < 2:
+        raise RunLogError(f"{log.path}: the window {start_s:.3f}-{end_s:.3f} s holds no accelerometer samples")
+    body = accel.channels["body_accel_g"][mask]
+    wheel = accel.channels["wheel_accel_g"][mask]
+    road = accel.channels["road_accel_g"][mask]
+    bad = {name: int(np.count_nonzero(~np.isfinite(x))) for name, x in
+           (("body_accel_g", body), ("wheel_accel_g", wheel), ("road_accel_g", road))}
+    if any(bad.values()):
+        n_bad = int(np.count_nonzero(~(np.isfinite(body) & np.isfinite(wheel) & np.isfinite(road))))
+        per_channel = ", ".join(f"{name} {n}" for name, n in bad.items() if n)
+        raise RunLogError(
+            f"{log.path}: {n_bad} of the {n_samples} accelerometer samples in the analysis window "
+            f"{start_s:.3f}-{end_s:.3f} s are non-finite ({per_channel})"
+        )
+    tda = wheel - road
+    road_rms = rms(road)
+    if road_rms == 0.0:
+        raise RunLogError(f"{log.path}: the road acceleration has zero rms over the window")
+    cba_rms, tda_rms = rms(body), rms(tda)
+    return RunResult(
+        file=str(log.path),
+        test=test,
+        case=log.metadata.get("case", ""),
+        road_rms_g=road_rms,
+        cba_rms_g=cba_rms,
+        tda_rms_g=tda_rms,
+        cba_gain=cba_rms / road_rms,
+        tda_gain=tda_rms / road_rms,
+        window_s=[start_s, end_s],
+        n_cycles=n_cycles,
+        crank_frequency_hz=crank_hz,
+        seed=log.metadata.get("seed", ""),
+        n_samples=n_samples,
+        sample_rate_hz=float(accel.sample_rate_hz),
+    )

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import os
 import re
+import stat
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +66,11 @@ def export_run(path: str | os.PathLike, fmt: str, out_path: str | os.PathLike) -
         (N x 1, double) per column, a struct ``run`` of the run metadata (all strings) and the
         string ``config_yaml``.
     out_path : str or os.PathLike
-        The file to write (overwritten).
+        The file to write, exactly this name (no extension is added). An existing file is
+        replaced only once the export is complete: the data go to a temporary file in the
+        same folder, renamed onto `out_path` at the end (``os.replace``), so a failed export
+        leaves `out_path` as it was and no partial file. An existing non-regular file (a
+        device such as ``/dev/stdout``, a FIFO) is written directly.
 
     Returns
     -------
@@ -74,38 +80,112 @@ def export_run(path: str | os.PathLike, fmt: str, out_path: str | os.PathLike) -
     Raises
     ------
     RunLogError
-        If the log cannot be read, or the output cannot be written.
+        If the log cannot be read or is corrupt; if `out_path` is the run log itself (it is
+        never overwritten), a directory, or in a folder that does not exist; or if the output
+        cannot be written (permission, disk full, ...). The message is one line naming the
+        file(s).
     ValueError
         If `fmt` is unknown.
     """
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {fmt!r} (expected one of {', '.join(EXPORT_FORMATS)})")
     out_path = Path(out_path)
+    direct = _check_out_path(Path(path), out_path)
     with RunLog.open(path) as log:
         columns = export_columns(log)
-        try:
-            if fmt == "csv":
-                _write_csv(columns, out_path)
-            else:
-                _write_mat(columns, log, out_path)
-        except OSError as e:
-            raise RunLogError(f"{out_path}: cannot write the export: {e.strerror or e}") from e
+        if direct:
+            try:
+                with open(out_path, "wb") as f:
+                    _write(fmt, columns, log, f)
+            except (OSError, ValueError, TypeError) as e:
+                raise _cannot_write(out_path, e) from e
+        else:
+            _write_replacing(fmt, columns, log, out_path)
     return out_path
 
 
-def _write_csv(columns: dict[str, np.ndarray], out_path: Path) -> None:
+def _cannot_write(out_path: Path, e: BaseException) -> RunLogError:
+    reason = e.strerror if isinstance(e, OSError) and e.strerror else f"{type(e).__name__}: {e}"
+    return RunLogError(" ".join(f"{out_path}: cannot write the export: {reason}".split()))
+
+
+def _check_out_path(path: Path, out_path: Path) -> bool:
+    """Refuse an output that is the run log, a directory or in no folder; True: write it directly.
+
+    Returns
+    -------
+    bool
+        True if `out_path` exists and is not a regular file (a device, a FIFO): it is opened
+        and written, not replaced.
+    """
+    try:
+        if out_path.exists() and path.exists() and os.path.samefile(out_path, path):
+            raise RunLogError(f"{out_path}: the export would overwrite the run log {path}; choose another output file")
+        if out_path.is_dir():
+            raise RunLogError(f"{out_path}: is a directory; give the export a file name")
+        if out_path.exists():
+            return not out_path.is_file()
+        parent = out_path.parent
+        if not parent.exists():
+            raise RunLogError(f"{out_path}: cannot write the export: the folder {parent} does not exist")
+        if not parent.is_dir():
+            raise RunLogError(f"{out_path}: cannot write the export: {parent} is not a folder")
+    except OSError as e:  # e.g. a path component that cannot be searched
+        raise _cannot_write(out_path, e) from e
+    return False
+
+
+def _write_replacing(fmt: str, columns: dict[str, np.ndarray], log: RunLog, out_path: Path) -> None:
+    """Write to a temporary file next to `out_path`, then rename it onto `out_path`."""
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out_path.name}.", suffix=".tmp", dir=out_path.parent)
+        with os.fdopen(fd, "wb") as f:
+            _write(fmt, columns, log, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, _new_file_mode(out_path))
+        os.replace(tmp, out_path)
+        tmp = None
+    except (OSError, ValueError, TypeError) as e:  # scipy's savemat raises ValueError/TypeError too
+        raise _cannot_write(out_path, e) from e
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+def _new_file_mode(out_path: Path) -> int:
+    """The mode of the file being replaced, else 0o666 less the umask (mkstemp makes 0o600)."""
+    try:
+        return stat.S_IMODE(out_path.stat().st_mode)
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
+def _write(fmt: str, columns: dict[str, np.ndarray], log: RunLog, f) -> None:
+    if fmt == "csv":
+        _write_csv(columns, f)
+    else:
+        _write_mat(columns, log, f)
+
+
+def _write_csv(columns: dict[str, np.ndarray], f) -> None:
     names = list(columns)
     table = np.column_stack([columns[n] for n in names]) if columns["time_s"].size else np.empty((0, len(names)))
     fmts = ["%.9f"] + ["%.17g"] * (len(names) - 1)
-    with open(out_path, "w", newline="") as f:
-        f.write(",".join(names) + "\n")
-        np.savetxt(f, table, fmt=fmts, delimiter=",")
+    f.write((",".join(names) + "\n").encode())
+    np.savetxt(f, table, fmt=fmts, delimiter=",", encoding="utf-8")
 
 
-def _write_mat(columns: dict[str, np.ndarray], log: RunLog, out_path: Path) -> None:
+def _write_mat(columns: dict[str, np.ndarray], log: RunLog, f) -> None:
     from scipy.io import savemat
 
     variables: dict[str, object] = {_mat_name(k): np.asarray(v, dtype=float) for k, v in columns.items()}
     variables["run"] = {_mat_name(k): str(v) for k, v in log.metadata.items()}
     variables["config_yaml"] = log.config_yaml
-    savemat(out_path, variables, oned_as="column", do_compression=True)
+    savemat(f, variables, oned_as="column", do_compression=True)

@@ -5,27 +5,33 @@
 otherwise. Topics are read chunk by chunk straight from the MCAP index and decoded in bulk
 (one ``json.loads`` per chunk and topic), which is several times faster than iterating
 ``mcap``'s messages one by one.
+
+Every chunk is checked as it is read: its record must match the chunk index, its data must
+decompress to ``uncompressed_size`` bytes with the chunk's CRC-32, and every message the index
+points at must be a message record of that channel inside the chunk; the summary section is
+checked against the footer's CRC-32 when the file is opened. Any failure (and any other
+exception while reading a file that is not as documented) raises :class:`~rig.errors.RunLogError`
+``"<file>: the run log is corrupt (...)"``: no reading method lets another exception escape.
 """
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import os
 import struct
+import zlib
 from dataclasses import dataclass
 from itertools import chain
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from rig.errors import RunLogError
+from rig.errors import RigError, RunLogError
 from rig.recorder import ACCEL_SUFFIX, RIG_LOG_VERSION
 
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Chunk
 
 try:  # optional: decodes JSON several times faster than the stdlib
     import orjson
@@ -43,31 +49,61 @@ except ImportError:  # pragma: no cover
     lz4_frame = None
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+_OP_FOOTER = 0x02
 _OP_MESSAGE = 0x05
+_OP_CHUNK = 0x06
 _OP_MESSAGE_INDEX = 0x07
 _HEAD = struct.Struct("<BQ")  # opcode, record length
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start time, end time, uncompressed size, uncompressed crc, compression length
+_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, summary crc
 
 
-def _messages_by_index(data: bytes, index_bytes: bytes, at: int) -> tuple[list[int], list[bytes]]:
+class _Corrupt(Exception):
+    """A check of the file's structure failed (turned into a RunLogError naming the file)."""
+
+
+def _messages_by_index(data: bytes, index_bytes: bytes, at: int, channel_id: int) -> tuple[list[int], list[bytes]]:
     """Log times and payloads of one channel's messages in a chunk, from its MessageIndex record.
 
     `at` is the offset of the MessageIndex record in `index_bytes`; its entries are
     ``(log_time u64, offset u64)`` pairs, offsets of the Message records in the chunk's data.
+    The index is not covered by a CRC, so every offset is checked to point at a message record
+    of `channel_id` inside the (CRC-checked) chunk data, and the log times are taken from those
+    records, not from the index.
+
+    Raises
+    ------
+    _Corrupt
+        If the index record or an offset in it is bad.
     """
-    opcode, _length = _HEAD.unpack_from(index_bytes, at)
-    if opcode != _OP_MESSAGE_INDEX:
-        raise ValueError(f"expected a message index record, found opcode {opcode:#x}")
-    (entries_length,) = struct.unpack_from("<I", index_bytes, at + 11)
+    if at < 0 or at + 15 > len(index_bytes):
+        raise _Corrupt(f"message index at {at} lies outside the chunk's index records")
+    opcode, length = _HEAD.unpack_from(index_bytes, at)
+    (index_channel, entries_length) = struct.unpack_from("<HI", index_bytes, at + 9)
+    if opcode != _OP_MESSAGE_INDEX or index_channel != channel_id:
+        raise _Corrupt(f"expected a message index of channel {channel_id}, found opcode {opcode:#x} channel {index_channel}")
+    if entries_length % 16 or at + 15 + entries_length > len(index_bytes) or length != 6 + entries_length:
+        raise _Corrupt(f"message index of channel {channel_id} has a bad length ({entries_length} bytes)")
     entries = np.frombuffer(index_bytes, dtype="<u8", count=entries_length // 8, offset=at + 15).reshape(-1, 2)
     if entries.size == 0:
         return [], []
+    n = len(data)
+    if n < 31 or np.any(entries[:, 1] > np.uint64(n - 31)):
+        raise _Corrupt(f"message index of channel {channel_id} points outside the chunk")
     offsets = entries[:, 1].astype(np.int64)
     raw = np.frombuffer(data, dtype=np.uint8)
-    lengths = raw[(offsets + 1)[:, None] + np.arange(8)].copy().view("<u8").ravel().astype(np.int64)
+    heads = raw[offsets[:, None] + np.arange(31)]  # opcode, length, channel id, sequence, log time
+    lengths = heads[:, 1:9].copy().view("<u8").ravel()
+    channels = heads[:, 9:11].copy().view("<u2").ravel()
+    if np.any(heads[:, 0] != _OP_MESSAGE) or np.any(channels != channel_id):
+        raise _Corrupt(f"message index of channel {channel_id} points at a record that is not its message")
+    if np.any(lengths < 22) or np.any(lengths > np.uint64(n)) or np.any(offsets + 9 + lengths.astype(np.int64) > n):
+        raise _Corrupt(f"a message of channel {channel_id} has a bad record length")
+    log_times = heads[:, 15:23].copy().view("<u8").ravel()
     starts = (offsets + 9 + 22).tolist()
-    ends = (offsets + 9 + lengths).tolist()
-    return entries[:, 0].tolist(), [data[a:b] for a, b in zip(starts, ends)]
+    ends = (offsets + 9 + lengths.astype(np.int64)).tolist()
+    return log_times.tolist(), [data[a:b] for a, b in zip(starts, ends)]
 
 
 def _messages_by_walk(data: bytes, channel_id: int) -> tuple[list[int], list[bytes]]:
@@ -77,15 +113,41 @@ def _messages_by_walk(data: bytes, channel_id: int) -> tuple[list[int], list[byt
     pos, end = 0, len(data)
     unpack_head, unpack_msg = _HEAD.unpack_from, _MSG.unpack_from
     while pos < end:
+        if pos + 9 > end:
+            raise _Corrupt(f"a record header at {pos} runs past the end of the chunk")
         opcode, length = unpack_head(data, pos)
         body = pos + 9
         pos = body + length
+        if pos > end:
+            raise _Corrupt(f"a record at {body - 9} runs past the end of the chunk (length {length})")
         if opcode == _OP_MESSAGE:
+            if length < 22:
+                raise _Corrupt(f"a message record at {body - 9} is too short ({length} bytes)")
             cid, _seq, log_time, _pub = unpack_msg(data, body)
             if cid == channel_id:
                 times.append(log_time)
                 parts.append(data[body + 22 : pos])
     return times, parts
+
+
+def _reading(method):
+    """Turn any exception but a RigError escaping a reading method into "the run log is corrupt"."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except RigError:
+            raise
+        except Exception as e:  # a file that is not as documented must give a RunLogError, nothing else
+            raise _fail(self.path, _corrupt(e), e) from e
+
+    return wrapper
+
+
+def _corrupt(e: BaseException) -> str:
+    detail = str(e) if isinstance(e, _Corrupt) else f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+    return f"the run log is corrupt ({detail})"
 
 
 @dataclass(frozen=True)
@@ -157,6 +219,7 @@ class AccelSeries:
 
 
 def _fail(path: str, problem: str, cause: BaseException | None = None) -> RunLogError:
+    problem = " ".join(str(problem).split())  # one line, whatever the cause's message holds
     err = RunLogError(f"{path}: {problem}")
     err.__cause__ = cause
     return err
@@ -177,6 +240,30 @@ def _column(values: list) -> np.ndarray:
         arr = np.empty(len(values), dtype=object)
         arr[:] = values
     return arr
+
+
+def _check_summary_crc(stream, size: int) -> None:
+    """Check the summary section against the footer's CRC-32 (0 means the writer wrote none).
+
+    Raises
+    ------
+    _Corrupt
+        If the footer is malformed or the CRC differs.
+    """
+    footer_at = size - len(MCAP_MAGIC) - _FOOTER.size
+    if footer_at < len(MCAP_MAGIC):
+        raise _Corrupt("the file is too short for an MCAP footer")
+    stream.seek(footer_at)
+    opcode, length, summary_start, _offsets_start, crc = _FOOTER.unpack(stream.read(_FOOTER.size))
+    if opcode != _OP_FOOTER or length != _FOOTER.size - 9:
+        raise _Corrupt(f"no footer record before the closing magic (opcode {opcode:#x})")
+    if summary_start and not len(MCAP_MAGIC) <= summary_start <= footer_at:
+        raise _Corrupt(f"the footer points at a summary at {summary_start}, outside the file")
+    if crc and summary_start:
+        stream.seek(summary_start)
+        summary_bytes = stream.read(footer_at + _FOOTER.size - 4 - summary_start)
+        if zlib.crc32(summary_bytes) != crc:
+            raise _Corrupt("CRC mismatch of the summary section")
 
 
 class RunLog:
@@ -260,27 +347,33 @@ class RunLog:
                 "the log is truncated (the writer did not finish it); "
                 "recovering the completed chunks of such a log is not supported yet",
             )
-        stream.seek(0)
         try:
-            reader = SeekingReader(stream)
+            _check_summary_crc(stream, size)
+            stream.seek(0)
+            reader = SeekingReader(stream, record_size_limit=size)
             summary = reader.get_summary()
             if summary is None:
-                raise McapError("the file has no summary section")
+                raise _Corrupt("the file has no summary section")
             metadata_records = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        except (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError) as e:
-            raise _fail(path, f"the MCAP file is corrupt ({e})", e) from e
-        run = metadata_records.get("run")
-        if run is None or "rig_log_version" not in run:
-            raise _fail(path, "is an MCAP file but not a run log of this project (no 'run' metadata with rig_log_version)")
-        if run["rig_log_version"] != RIG_LOG_VERSION:
-            raise _fail(
-                path,
-                f"run log version {run['rig_log_version']!r} is not supported (this version reads {RIG_LOG_VERSION!r})",
-            )
-        config_yaml = metadata_records.get("config", {}).get("yaml", "")
-        log = cls(path, stream, reader, summary, run, config_yaml)
-        log._extra_metadata = {k: v for k, v in metadata_records.items() if k not in ("run", "config")}
+            run = metadata_records.get("run")
+            if run is None or "rig_log_version" not in run:
+                raise _fail(path, "is an MCAP file but not a run log of this project (no 'run' metadata with rig_log_version)")
+            if run["rig_log_version"] != RIG_LOG_VERSION:
+                raise _fail(
+                    path,
+                    f"run log version {run['rig_log_version']!r} is not supported (this version reads {RIG_LOG_VERSION!r})",
+                )
+            config_yaml = metadata_records.get("config", {}).get("yaml", "")
+            log = cls(path, stream, reader, summary, run, config_yaml)
+            log._size = size
+            log._extra_metadata = {k: v for k, v in metadata_records.items() if k not in ("run", "config")}
+        except RigError:
+            raise
+        except Exception as e:  # McapError, struct.error, EOFError, UnicodeDecodeError, ...: all corruption
+            raise _fail(path, _corrupt(e), e) from e
         return log
+
+    _size: int = 0
 
     def close(self) -> None:
         """Release the file (idempotent)."""
@@ -304,13 +397,12 @@ class RunLog:
         cid = self._topic_ids.get(topic)
         return dict(self._summary.channels[cid].metadata) if cid is not None else {}
 
+    @_reading
     def attachments(self) -> dict[str, tuple[str, bytes]]:
         """Every attachment: name -> (media type, data)."""
-        try:
-            return {a.name: (a.media_type, a.data) for a in self._reader.iter_attachments()}
-        except (McapError, struct.error) as e:
-            raise _fail(self.path, f"the MCAP file is corrupt ({e})", e) from e
+        return {a.name: (a.media_type, a.data) for a in self._reader.iter_attachments()}
 
+    @_reading
     def preload(self, topics: Iterable[str]) -> None:
         """Read and decode several topics in one pass over the file (then cached).
 
@@ -324,6 +416,7 @@ class RunLog:
         if wanted:
             self._cache.update(self._read_topics(wanted))
 
+    @_reading
     def records(self, topic: str) -> list[dict]:
         """Every record of a topic, decoded, in log-time order (empty if the topic is absent)."""
         return self._load(topic)[1]
@@ -358,44 +451,90 @@ class RunLog:
             return
         chunk_indexes = [c for c in self._summary.chunk_indexes if any(cid in c.message_index_offsets for cid in ids)]
         chunk_indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
-        stream = self._stream
-        try:
-            for ci in chunk_indexes:
-                stream.seek(ci.chunk_start_offset + 9)
-                chunk = Chunk.read(ReadDataStream(stream))
-                data = self._decompress(chunk)
-                index_bytes = b""
-                if ci.message_index_length:
-                    stream.seek(ci.chunk_start_offset + ci.chunk_length)
-                    index_bytes = stream.read(ci.message_index_length)
+        for ci in chunk_indexes:
+            try:
+                data, index_bytes = self._read_chunk(ci)
                 base = ci.chunk_start_offset + ci.chunk_length
+                decoded = []
                 for cid in ids:
                     at = ci.message_index_offsets.get(cid)
                     if at is None:
                         continue
                     if index_bytes:
-                        log_times, parts = _messages_by_index(data, index_bytes, at - base)
+                        log_times, parts = _messages_by_index(data, index_bytes, at - base, cid)
                     else:
                         log_times, parts = _messages_by_walk(data, cid)
                     if parts:
-                        yield cid, log_times, _loads(b"[" + b",".join(parts) + b"]")
-        except (McapError, struct.error, ValueError, EOFError, IndexError) as e:
-            raise _fail(self.path, f"the MCAP file is corrupt ({type(e).__name__}: {e})", e) from e
+                        records = _loads(b"[" + b",".join(parts) + b"]")
+                        if not all(type(r) is dict for r in records):
+                            raise _Corrupt(f"a message of channel {cid} is not a JSON object")
+                        decoded.append((cid, log_times, records))
+            except RigError:
+                raise
+            except Exception as e:  # bad lengths, JSON, ...: the chunk is corrupt
+                where = f"chunk at offset {ci.chunk_start_offset}"
+                detail = str(e) if isinstance(e, _Corrupt) else f"{type(e).__name__}: {e}"
+                raise _fail(self.path, f"the run log is corrupt ({where}: {detail})", e) from e
+            yield from decoded
 
-    def _decompress(self, chunk: Chunk) -> bytes:
-        if chunk.compression == "zstd":
+    def _read_chunk(self, ci) -> tuple[bytes, bytes]:
+        """The checked, decompressed data of a chunk and the bytes of its message indexes.
+
+        Raises
+        ------
+        _Corrupt
+            If the chunk record does not match its index, lies outside the file, does not
+            decompress, or its data has another size or CRC-32 than the chunk declares.
+        """
+        start, length, index_length = ci.chunk_start_offset, ci.chunk_length, ci.message_index_length
+        if start < 0 or length < 9 + _CHUNK_HEAD.size + 8 or start + length + index_length > self._size:
+            raise _Corrupt("its index points outside the file")
+        self._stream.seek(start)
+        raw = self._stream.read(length)
+        opcode, record_length = _HEAD.unpack_from(raw, 0)
+        if opcode != _OP_CHUNK or 9 + record_length != length:
+            raise _Corrupt(f"no chunk record of {length} bytes there (opcode {opcode:#x}, length {record_length})")
+        _t0, _t1, uncompressed_size, crc, compression_length = _CHUNK_HEAD.unpack_from(raw, 9)
+        at = 9 + _CHUNK_HEAD.size
+        if at + compression_length + 8 > length:
+            raise _Corrupt(f"bad compression name length {compression_length}")
+        compression = raw[at : at + compression_length].decode("utf-8")
+        at += compression_length
+        (data_length,) = struct.unpack_from("<Q", raw, at)
+        at += 8
+        if at + data_length != length:
+            raise _Corrupt(f"its records length {data_length} does not fill the chunk record")
+        data = self._decompress(compression, raw[at:], uncompressed_size)
+        if len(data) != uncompressed_size:
+            raise _Corrupt(f"its data decompress to {len(data)} bytes, not the {uncompressed_size} it declares")
+        if crc and zlib.crc32(data) != crc:
+            raise _Corrupt("CRC mismatch of its data")
+        index_bytes = b""
+        if index_length:
+            index_bytes = self._stream.read(index_length)  # the message indexes follow the chunk
+        return data, index_bytes
+
+    def _decompress(self, compression: str, data: bytes, uncompressed_size: int) -> bytes:
+        if compression == "zstd":
             if zstandard is None:
                 raise _fail(self.path, "needs the zstandard package to read its zstd chunks")
-            return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-        if chunk.compression == "lz4":
+            try:
+                return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
+            except (zstandard.ZstdError, MemoryError) as e:
+                raise _Corrupt(f"zstd decompression failed: {e}") from e
+        if compression == "lz4":
             if lz4_frame is None:
                 raise _fail(self.path, "needs the lz4 package to read its lz4 chunks")
-            return lz4_frame.decompress(chunk.data)
-        if chunk.compression == "":
-            return chunk.data
-        raise _fail(self.path, f"unsupported chunk compression {chunk.compression!r}")
+            try:
+                return lz4_frame.decompress(data)
+            except (RuntimeError, MemoryError, ValueError) as e:
+                raise _Corrupt(f"lz4 decompression failed: {e}") from e
+        if compression == "":
+            return data
+        raise _fail(self.path, f"unsupported chunk compression {compression!r}")
 
     # -- the run's data -----------------------------------------------------------------------
+    @_reading
     def accel(self) -> AccelSeries:
         """The accelerometer samples of the run at the full DAQ rate.
 
@@ -410,7 +549,9 @@ class RunLog:
         Raises
         ------
         RunLogError
-            If blocks disagree on the sample rate or on the channels.
+            If blocks disagree on the sample rate or on the channels, or the log is corrupt.
+            Non-finite samples (JSON null) are NaN here; :func:`rig.analysis.analyze_run`
+            refuses a window that holds any.
         """
         if self._accel is not None:
             return self._accel
@@ -425,6 +566,8 @@ class RunLog:
             if not names:
                 names = tuple(k for k in blocks[0] if k.endswith(ACCEL_SUFFIX))
                 parts = {n: [] for n in names}
+                if not names:
+                    raise _fail(self.path, f"a /daq/accel block has no channel (no field ending in {ACCEL_SUFFIX})")
             try:
                 lengths = [len(b[names[0]]) for b in blocks]
                 for name in names:
@@ -466,10 +609,12 @@ class RunLog:
         self._accel = AccelSeries(time_s, channels, rate, n_blocks=int(first.size), overrun_blocks=overruns, gaps=gaps)
         return self._accel
 
+    @_reading
     def phases(self) -> list[PhaseMarker]:
         """The phase markers of the run, in time order."""
         return [PhaseMarker(float(r["time_s"]), str(r["name"]), str(r["event"])) for r in self.records("/phase")]
 
+    @_reading
     def phase_span(self, name: str) -> tuple[float, float | None] | None:
         """Start and end of the first phase called `name`, s.
 
@@ -489,6 +634,7 @@ class RunLog:
                 return start, m.time_s
         return (start, None) if start is not None else None
 
+    @_reading
     def topic_table(self, topic: str, fields: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """Fields of a topic's records as numpy columns (statuses, commands, timing).
 
@@ -513,6 +659,7 @@ class RunLog:
         names = ["time_s", *[f for f in fields if f != "time_s"]]
         return {f: _column([r.get(f) for r in records]) for f in names}
 
+    @_reading
     def summary(self) -> dict[str, Any]:
         """The ``/run/summary`` record (the last one), with the recorder's final counters.
 

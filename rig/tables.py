@@ -9,9 +9,12 @@ Formats (every renderer returns a str):
 
 - ``text``: aligned columns, gains with 4 decimals, ``-`` for an empty cell;
 - ``markdown``: a GitHub table;
-- ``csv``: long form, header ``test,signal,case,gain,n_runs`` (comparison:
-  ``test,signal,case,measured,published,rel_diff,n_runs``), full float precision, empty field
-  for a missing value;
+- ``csv``: Table 4-1's layout (wide), header ``test,signal,<case 1>,<case 2>,...`` with one row
+  per test and signal in the order above (test ``drop``/``sine``, signal ``CBA``/``TDA``), the
+  mean gain of each case in its column, full float precision, an empty field for an empty cell.
+  The long form, header ``test,signal,case,gain,n_runs`` (one row per cell, with the run count),
+  is ``render_table(results, "csv-long")``. The comparison's csv is long:
+  ``test,signal,case,measured,published,rel_diff,n_runs``;
 - ``json``: ``{"runs": [RunResult as dict, ...], "table": [{"test", "signal", "case", "gain",
   "n_runs"}, ...]}`` (comparison: ``"comparison"`` rows with ``measured``, ``published``,
   ``rel_diff``, ``n_runs``, plus ``"runs"``).
@@ -30,6 +33,8 @@ from typing import Iterable, Mapping, Sequence
 from rig.analysis import RunResult
 
 FORMATS = ("text", "markdown", "csv", "json")
+TABLE_FORMATS = FORMATS + ("csv-long",)
+"""Formats of :func:`render_table`: :data:`FORMATS` plus the long csv (one row per cell)."""
 TEST_ORDER = ("drop", "sine")
 TEST_LABELS = {"drop": "Drop", "sine": "Sinusoidal"}
 SIGNALS = ("CBA", "TDA")
@@ -123,9 +128,9 @@ def _runs_json(results: Sequence[RunResult]) -> list[dict]:
     return [{k: (_json_num(v) if isinstance(v, float) else v) for k, v in r.to_dict().items()} for r in results]
 
 
-def _check_fmt(fmt: str) -> None:
-    if fmt not in FORMATS:
-        raise ValueError(f"unknown table format {fmt!r} (expected one of {', '.join(FORMATS)})")
+def _check_fmt(fmt: str, formats: Sequence[str] = FORMATS) -> None:
+    if fmt not in formats:
+        raise ValueError(f"unknown table format {fmt!r} (expected one of {', '.join(formats)})")
 
 
 def render_table(results: Sequence[RunResult], fmt: str = "text") -> str:
@@ -135,21 +140,26 @@ def render_table(results: Sequence[RunResult], fmt: str = "text") -> str:
     ----------
     results : sequence of RunResult
         The analysed runs.
-    fmt : {"text", "markdown", "csv", "json"}
-        Output format (see the module docstring).
+    fmt : {"text", "markdown", "csv", "json", "csv-long"}
+        Output format (see the module docstring): ``csv`` is wide like the text table
+        (``test,signal,<cases...>``), ``csv-long`` one row per cell
+        (``test,signal,case,gain,n_runs``).
 
     Returns
     -------
     str
         The rendered table.
     """
-    _check_fmt(fmt)
+    _check_fmt(fmt, TABLE_FORMATS)
     cells = table_cells(results)
     tests, cases = _tests(results), _cases(results)
     keys = [(t, s) for t in tests for s in SIGNALS]
-    if fmt in ("csv", "json"):
+    if fmt == "csv":
+        wide = [[t, s, *[cells[(t, s, c)][0] if (t, s, c) in cells else None for c in cases]] for t, s in keys]
+        return _csv(["test", "signal", *cases], wide)
+    if fmt in ("csv-long", "json"):
         long_rows = [(t, s, c, *cells[(t, s, c)]) for t, s in keys for c in cases if (t, s, c) in cells]
-        if fmt == "csv":
+        if fmt == "csv-long":
             return _csv(["test", "signal", "case", "gain", "n_runs"], [list(r) for r in long_rows])
         table = [{"test": t, "signal": s, "case": c, "gain": _json_num(g), "n_runs": n} for t, s, c, g, n in long_rows]
         return json.dumps({"runs": _runs_json(results), "table": table}, indent=2) + "\n"

@@ -68,11 +68,12 @@ def test_rms_gain_rejects_bad_input():
 
 
 def _write_sine_log(path, *, crank_hz=1.3, theta0=1.0, excite=(2.0, 10.0), end_s=11.0, age_s=0.0,
-                    direction=1.0, case="fixed", body_amp=0.5, wheel=(1.2, 0.1), bias=0.3, runup_amp=5.0):
+                    direction=1.0, case="fixed", body_amp=0.5, wheel=(1.2, 0.1), bias=0.3, runup_amp=5.0,
+                    non_finite=()):
     """A sine run: crank angle ramp at `crank_hz`; signals locked to the crank angle.
 
     Outside the excite phase the body amplitude is `runup_amp`, so a window that leaks out of
-    the phase changes the gain.
+    the phase changes the gain. `non_finite`: (channel, sample index, value) to overwrite.
     """
     omega = 2 * np.pi * crank_hz
     with RunRecorder(path, 1_000_000_000, {"test": "sine", "case": case, "seed": 3}, "x: 1\n") as rec:
@@ -91,12 +92,14 @@ def _write_sine_log(path, *, crank_hz=1.3, theta0=1.0, excite=(2.0, 10.0), end_s
             phi = direction * (theta0 + omega * ts)
             in_excite = (ts >= excite[0]) & (ts < excite[1])
             amp = np.where(in_excite, body_amp, runup_amp)
-            rec.write("/daq/accel", t, {
-                "first_sample_index": k * PER_TICK, "sample_rate_hz": DAQ_HZ, "overrun": False,
-                "body_accel_g": (amp * np.sin(phi) + bias).tolist(),
-                "wheel_accel_g": (wheel[0] * np.sin(phi) + wheel[1] * np.cos(phi) - bias).tolist(),
-                "road_accel_g": (np.sin(phi) + 2 * bias).tolist(),
-            })
+            block = {"body_accel_g": amp * np.sin(phi) + bias,
+                     "wheel_accel_g": wheel[0] * np.sin(phi) + wheel[1] * np.cos(phi) - bias,
+                     "road_accel_g": np.sin(phi) + 2 * bias}
+            for channel, index, value in non_finite:
+                if k * PER_TICK <= index < (k + 1) * PER_TICK:
+                    block[channel][index - k * PER_TICK] = value
+            rec.write("/daq/accel", t, {"first_sample_index": k * PER_TICK, "sample_rate_hz": DAQ_HZ,
+                                        "overrun": False, **{c: v.tolist() for c, v in block.items()}})
             # the status at tick t was measured age_s earlier
             angle = direction * (theta0 + omega * (t - age_s))
             rec.write("/motor/status", t, {"crank_angle_rad": float(np.mod(angle + np.pi, 2 * np.pi) - np.pi),
@@ -266,6 +269,64 @@ def test_analyze_run_refuses_an_unknown_test(tmp_path):
         analyze_run(path)
 
 
+# -- non-finite samples ----------------------------------------------------------------------
+
+_DROP_BODY = lambda t: np.where(t >= 1.0, np.exp(-1.5 * (t - 1.0)) * np.sin(2 * np.pi * 3.0 * (t - 1.0)), 0.0)
+
+
+def _with_nan(body_fn, *times_s):
+    def fn(t):
+        b = body_fn(t)
+        for time_s in times_s:
+            b[np.isclose(t, time_s, rtol=0, atol=0.25 / DAQ_HZ)] = np.nan
+        return b
+    return fn
+
+
+def test_a_non_finite_sample_in_the_drop_window_is_refused_with_its_count(tmp_path):
+    clean, bad = tmp_path / "clean.mcap", tmp_path / "nan.mcap"
+    _write_drop_log(clean, _DROP_BODY)
+    _write_drop_log(bad, _with_nan(_DROP_BODY, 1.2, 1.3005))  # wheel and road follow the body: NaN too
+    # the window itself is nan-safe: the same as without the NaNs
+    assert drop_window(bad, body_period_s=0.3) == drop_window(clean, body_period_s=0.3)
+    assert drop_window(bad) == pytest.approx(drop_window(clean), abs=0.05)
+    with pytest.raises(RunLogError, match=r"nan\.mcap: 2 of the \d+ accelerometer samples in the analysis window "
+                                          r"1\.000-\d\.\d+ s are non-finite "
+                                          r"\(body_accel_g 2, wheel_accel_g 2, road_accel_g 2\)$") as info:
+        analyze_run(bad)
+    assert "\n" not in str(info.value)
+
+
+def test_non_finite_samples_outside_the_window_do_not_matter(tmp_path):
+    clean, bad = tmp_path / "clean.mcap", tmp_path / "early.mcap"
+    _write_drop_log(clean, _DROP_BODY)
+    _write_drop_log(bad, _with_nan(_DROP_BODY, 0.2, 0.5))  # before the release: baseline only
+    assert analyze_run(bad).to_dict() | {"file": ""} == analyze_run(clean).to_dict() | {"file": ""}
+
+
+def test_a_drop_log_without_a_finite_body_sample_after_the_release(tmp_path):
+    path = tmp_path / "allnan.mcap"
+    _write_drop_log(path, lambda t: np.where(t >= 1.0, np.nan, 0.0))
+    with pytest.raises(RunLogError, match=r"allnan\.mcap: \d+ of the \d+ body acceleration samples after the release "
+                                          r"at 1\.000 s are non-finite"):
+        analyze_run(path)
+
+
+def test_non_finite_samples_in_the_sine_window_are_counted_per_channel(tmp_path):
+    path = tmp_path / "sine-nan.mcap"
+    i = int(5.0 * DAQ_HZ)  # inside the excite phase (2-10 s)
+    _write_sine_log(path, non_finite=[("road_accel_g", i, np.nan), ("wheel_accel_g", i, np.inf),
+                                      ("wheel_accel_g", i + 7, -np.inf), ("body_accel_g", 3, np.nan)])
+    with pytest.raises(RunLogError, match=r"sine-nan\.mcap: 2 of the \d+ accelerometer samples in the analysis "
+                                          r"window .* non-finite \(wheel_accel_g 2, road_accel_g 1\)$"):
+        analyze_run(path)
+
+
+def test_analyze_run_rejects_a_bad_skip_fraction(sine_log):
+    with pytest.raises(ValueError, match="skip_fraction"):
+        analyze_run(sine_log, skip_fraction=1.0)
+
+
 # -- Table 4-1 -------------------------------------------------------------------------------
 
 
@@ -299,9 +360,22 @@ def test_table_only_present_tests_and_markdown():
     assert md[2:] == ["| Sinusoidal CBA | 0.5000 |", "| Sinusoidal TDA | 1.0000 |"]
 
 
-def test_table_csv_and_json():
-    rows = list(csv.DictReader(io.StringIO(render_table(RESULTS, "csv"))))
+def test_table_csv_is_table_4_1_layout():
+    out = render_table(RESULTS, "csv")
+    rows = list(csv.reader(io.StringIO(out)))
+    assert rows[0] == ["test", "signal", "fixed", "passive", "stiff"]  # the text table's columns
+    assert [r[:2] for r in rows[1:]] == [["drop", "CBA"], ["drop", "TDA"], ["sine", "CBA"], ["sine", "TDA"]]
+    assert rows[1][2:] == ["0.6", "", ""]  # empty cells are empty fields
+    assert [float(x) for x in rows[3][2:]] == pytest.approx([0.63, 0.52, 0.70])  # 0.63: mean of two seeds
+    assert [float(x) for x in rows[4][2:]] == pytest.approx([1.32, 1.05, 1.40])
+    text = render_table(RESULTS, "text").splitlines()
+    assert len(rows) == len(text) - 1  # header + one row per text row (the text has a rule line)
+
+
+def test_table_csv_long_and_json():
+    rows = list(csv.DictReader(io.StringIO(render_table(RESULTS, "csv-long"))))
     assert list(rows[0]) == ["test", "signal", "case", "gain", "n_runs"]
+    assert len(rows) == 8  # one row per filled cell
     cell = next(r for r in rows if (r["test"], r["signal"], r["case"]) == ("sine", "CBA", "fixed"))
     assert float(cell["gain"]) == pytest.approx(0.63) and cell["n_runs"] == "2"
     doc = json.loads(render_table(RESULTS, "json"))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 
 import numpy as np
 import pytest
@@ -96,3 +97,94 @@ def test_export_errors(run_log, tmp_path):
         export_run(tmp_path / "missing.mcap", "csv", tmp_path / "x.csv")
     with pytest.raises(RunLogError, match="cannot write"):
         export_run(run_log, "csv", tmp_path / "no" / "dir" / "x.csv")
+
+
+def _tmp_files(folder):
+    return [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_export_never_overwrites_its_run_log(run_log, tmp_path):
+    log = tmp_path / "run.mcap"
+    log.write_bytes(run_log.read_bytes())
+    original = log.read_bytes()
+    link = tmp_path / "link.mcap"
+    link.symlink_to(log)
+    os.link(log, tmp_path / "hard.mcap")
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        spellings = [log, "run.mcap", "./run.mcap", link, tmp_path / "hard.mcap", tmp_path / "sub" / ".." / "run.mcap"]
+        (tmp_path / "sub").mkdir()
+        for out in spellings:
+            for fmt in ("csv", "mat"):
+                with pytest.raises(RunLogError, match=r"the export would overwrite the run log .*run\.mcap") as info:
+                    export_run("run.mcap", fmt, out)
+                assert "\n" not in str(info.value) and str(out).lstrip("./") in str(info.value)
+    finally:
+        os.chdir(cwd)
+    assert log.read_bytes() == original
+    assert _tmp_files(tmp_path) == []
+
+
+def test_bad_output_paths_give_one_line_run_log_errors(run_log, tmp_path):
+    a_file = tmp_path / "afile"
+    a_file.write_text("x")
+    cases = [(tmp_path, "is a directory"), (a_file / "x.csv", "afile is not a folder"),
+             (tmp_path / "none" / "x.csv", "the folder .*none does not exist")]
+    if os.path.exists("/dev/full"):
+        cases.append(("/dev/full", "cannot write the export: No space left on device"))
+    if os.geteuid() != 0:  # root writes anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        cases.append((ro / "x.csv", "cannot write the export: Permission denied"))
+    for out, message in cases:
+        for fmt in ("csv", "mat"):
+            with pytest.raises(RunLogError, match=message) as info:
+                export_run(run_log, fmt, out)
+            assert str(out) in str(info.value) and "\n" not in str(info.value)
+    assert a_file.read_text() == "x"
+
+
+def test_a_failed_export_leaves_no_partial_file(run_log, tmp_path, monkeypatch):
+    import rig.export
+
+    out = tmp_path / "run.csv"
+    out.write_text("the previous export\n")
+    out.chmod(0o640)
+
+    def half_then_full(columns, f):
+        f.write(b"time_s,body_accel_g\n0.0,")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rig.export, "_write_csv", half_then_full)
+    with pytest.raises(RunLogError, match=r"run\.csv: cannot write the export: No space left on device"):
+        export_run(run_log, "csv", out)
+    assert out.read_text() == "the previous export\n"
+    assert _tmp_files(tmp_path) == []
+    monkeypatch.undo()
+    export_run(run_log, "csv", out)  # now it works, replacing the old file, keeping its mode
+    assert out.read_text().startswith("time_s,body_accel_g,")
+    assert (out.stat().st_mode & 0o777) == 0o640
+    assert _tmp_files(tmp_path) == []
+
+
+def test_a_new_export_gets_the_usual_mode_and_exactly_its_name(run_log, tmp_path):
+    out = export_run(run_log, "mat", tmp_path / "run_without_extension")
+    assert out == tmp_path / "run_without_extension" and out.exists()
+    assert not (tmp_path / "run_without_extension.mat").exists()
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (out.stat().st_mode & 0o777) == 0o666 & ~umask
+    assert loadmat(out)["time_s"].shape == (N_BLOCKS * PER_BLOCK, 1)
+
+
+def test_export_of_a_corrupt_log_is_a_run_log_error(run_log, tmp_path):
+    data = bytearray(run_log.read_bytes())
+    mid = len(data) // 2
+    data[mid : mid + 32] = bytes(32)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(RunLogError, match=r"bad\.mcap: the run log is corrupt"):
+        export_run(bad, "csv", tmp_path / "bad.csv")
+    assert not (tmp_path / "bad.csv").exists() and _tmp_files(tmp_path) == []

@@ -362,3 +362,162 @@ def test_missing_empty_and_non_mcap_files(tmp_path):
         RunLog.open(text)
     with pytest.raises(RunLogError, match="is a directory"):
         RunLog.open(tmp_path)
+
+
+# -- corrupt files: only ever a one-line RunLogError -------------------------------------------
+
+SHORT_DROP = {"tests": {"drop": {"settle_s": 0.2, "lock_s": 0.1, "lift_s": 0.3, "record_s": 0.6}}}
+
+
+@pytest.fixture(scope="module")
+def real_log(tmp_path_factory):
+    """A short drop run of the simulated rig, as `rig run` writes it (zstd chunks)."""
+    from rig.config import load_config
+    from rig.runner import run_experiment
+
+    path = tmp_path_factory.mktemp("real") / "drop.mcap"
+    run_experiment(load_config(overrides=SHORT_DROP), "drop", "passive", path)
+    return path
+
+
+def _chunk_spans(path, topic=None):
+    """(start, length, compression) of every chunk (holding `topic`, if given), in file order."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    ids = {cid for cid, ch in summary.channels.items() if ch.topic == topic}
+    return sorted((c.chunk_start_offset, c.chunk_length, c.compression) for c in summary.chunk_indexes
+                  if topic is None or ids & set(c.message_index_offsets))
+
+
+def _flipped(src, dst, offset, n=64):
+    data = bytearray(src.read_bytes())
+    for i in range(offset, min(offset + n, len(data))):
+        data[i] ^= 0xFF
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+def _every_reading_path(path, tmp_path):
+    """Call every reading path on `path`; return the RunLogErrors (anything else propagates)."""
+    from rig.analysis import analyze_run
+    from rig.export import export_run
+
+    errors = []
+    try:
+        with RunLog.open(path) as log:
+            for read in (log.accel, log.phases, log.summary, log.attachments,
+                         lambda: [log.topic_table(t) for t in log.topics]):
+                try:
+                    read()
+                except RunLogError as e:
+                    errors.append(e)
+    except RunLogError as e:
+        errors.append(e)
+    for call in (lambda: analyze_run(path), lambda: export_run(path, "csv", tmp_path / "out.csv"),
+                 lambda: export_run(path, "mat", tmp_path / "out.mat")):
+        try:
+            call()
+        except RunLogError as e:
+            errors.append(e)
+    return errors
+
+
+def test_a_flipped_chunk_is_corrupt_on_every_reading_path(real_log, tmp_path):
+    from rig.analysis import analyze_run
+    from rig.export import export_run
+
+    spans = _chunk_spans(real_log, "/phase")  # chunks of the phase markers hold every tick topic
+    assert len(spans) >= 3
+    start, length, compression = spans[len(spans) // 2]
+    assert compression == "zstd" and start > 1000
+    bad = _flipped(real_log, tmp_path / "bad.mcap", start + length // 2)
+    pattern = rf"bad\.mcap: the run log is corrupt \(chunk at offset {start}: "
+    with RunLog.open(bad) as log:  # the summary is intact: the file opens
+        for read in (log.accel, log.phases, lambda: log.topic_table("/motor/status")):
+            with pytest.raises(RunLogError, match=pattern):
+                read()
+    (start_s, length_s, _), = _chunk_spans(real_log, "/run/summary")
+    bad_summary = _flipped(real_log, tmp_path / "bad_summary.mcap", start_s + length_s // 2, n=8)
+    with RunLog.open(bad_summary) as log, pytest.raises(RunLogError, match=r"the run log is corrupt \(chunk at"):
+        log.summary()
+    with pytest.raises(RunLogError, match=pattern) as info:
+        analyze_run(bad)
+    assert "\n" not in str(info.value)
+    with pytest.raises(RunLogError, match=pattern):
+        export_run(bad, "csv", tmp_path / "bad.csv")
+    assert not (tmp_path / "bad.csv").exists()
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4"])
+def test_corrupt_uncompressed_and_lz4_chunks(tmp_path, monkeypatch, compression):
+    """Uncompressed data is caught by the chunk CRC, lz4 by the decompressor (or the CRC)."""
+    from mcap.writer import CompressionType
+
+    import rig.recorder
+
+    good = tmp_path / "good.mcap"
+    if compression == "none":
+        monkeypatch.setattr(rig.recorder, "_HAVE_ZSTD", False)
+        _write_all_topics(good, ticks=300)
+    else:
+        src = tmp_path / "src.mcap"
+        _write_all_topics(src, ticks=300)
+        with open(src, "rb") as f, open(good, "wb") as g:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            w = Writer(g, compression=CompressionType.LZ4)
+            w.start("quarter-car-rig", "test")
+            sids = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+            cids = {cid: w.register_channel(c.topic, c.message_encoding, sids[c.schema_id], c.metadata)
+                    for cid, c in summary.channels.items()}
+            for m in reader.iter_metadata():
+                w.add_metadata(m.name, m.metadata)
+            for _, channel, msg in reader.iter_messages():
+                w.add_message(cids[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
+            w.finish()
+    with RunLog.open(good) as log:  # the original reads back
+        assert len(log.accel()) == 1500
+    start, length, kind = _chunk_spans(good)[0]
+    assert kind == ("" if compression == "none" else "lz4")
+    bad = _flipped(good, tmp_path / "bad.mcap", start + length // 2, n=8)
+    with RunLog.open(bad) as log:
+        with pytest.raises(RunLogError, match="the run log is corrupt") as info:
+            log.accel()
+    if compression == "none":
+        assert "CRC mismatch of its data" in str(info.value)
+
+
+def test_a_corrupt_summary_is_refused_at_open(real_log, tmp_path):
+    with open(real_log, "rb") as f:
+        f.seek(-(8 + 29), 2)
+        footer = f.read(29)
+    summary_start = int.from_bytes(footer[9:17], "little")
+    bad = _flipped(real_log, tmp_path / "bad.mcap", summary_start + 40, n=1)
+    with pytest.raises(RunLogError, match=r"bad\.mcap: the run log is corrupt \(CRC mismatch of the summary section\)"):
+        RunLog.open(bad)
+
+
+def test_only_run_log_errors_come_out_of_bad_files(real_log, tmp_path):
+    data = real_log.read_bytes()
+    n = len(data)
+    cases = {"empty": b""}
+    for frac in (0.05, 0.3, 0.5, 0.77, 0.999):
+        cases[f"cut{frac}"] = data[: int(n * frac)]
+    for frac in (0.0005, 0.01, 0.2, 0.4, 0.5, 0.6, 0.8, 0.95, 0.999):
+        b = bytearray(data)
+        at = int(n * frac)
+        b[at : at + 4] = bytes(x ^ 0xA5 for x in b[at : at + 4])
+        cases[f"flip{frac}"] = bytes(b)
+    refused = 0
+    for name, content in cases.items():
+        path = tmp_path / f"{name}.mcap"
+        path.write_bytes(content)
+        errors = _every_reading_path(path, tmp_path)  # anything but a RunLogError fails the test
+        for e in errors:
+            assert str(path) in str(e) and "\n" not in str(e), (name, str(e))
+        refused += bool(errors)
+    assert refused >= len(cases) - 3  # a flip in an unread message index may go unnoticed
+    as_dir = tmp_path / "dir.mcap"
+    as_dir.mkdir()
+    errors = _every_reading_path(as_dir, tmp_path)
+    assert len(errors) == 4 and all("is a directory" in str(e) for e in errors)  # open, analyze, 2 exports
