@@ -57,7 +57,7 @@ sim:
 
 tests:
   sine:
-    torque_nm: 1.0            # constant motor shaft torque during the excitation
+    torque_nm: 1.0            # constant motor shaft torque during the excitation (on the drive's back-EMF limit: crank ~1.6 Hz, same above ~0.3 N m)
     settle_s: 2.0             # motor off, strut released: the rig settles (fixed case: lock position found here)
     lock_s: 0.5               # strut moves to and locks at its position (fixed case)
     runup_s: 4.0              # torque ramps up and the crank speed settles

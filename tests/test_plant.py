@@ -299,20 +299,89 @@ def test_step_substeps_and_time():
         plant.step(0.0)
 
 
-# ---------------------------------------------------------------- Table 4-1 direction
+# ---------------------------------------------------------------- the fit's experiment
 @pytest.fixture(scope="module")
-def short_table():
+def table():
+    """The eight cells and the records, on the CLI's experiment (config tests section)."""
     from rig import fit
 
-    return fit.evaluate(sine_duration_s=5.0, drop_record_s=3.0)
+    return fit.evaluate(detail=True)
 
 
-@pytest.mark.parametrize("test,signal", [("sine", "CBA"), ("drop", "CBA"), ("drop", "TDA")])
-def test_table_4_1_direction_passive_below_fixed(short_table, test, signal):
-    assert short_table[(test, signal, "passive")] < short_table[(test, signal, "fixed")]
+def test_fit_runs_the_config_experiment(table):
+    from rig.config import load_config
+
+    _, records = table
+    tests = load_config().tests
+    sine, drop = records[("sine", "fixed")], records[("drop", "passive")]
+    t_excite = tests.sine.settle_s + tests.sine.lock_s + tests.sine.runup_s
+    assert sine.phases["excite"] == pytest.approx((t_excite, t_excite + tests.sine.duration_s))
+    assert drop.phases["release"][0] == pytest.approx(tests.drop.settle_s + tests.drop.lock_s
+                                                      + tests.drop.lift_s)
+    # the sine window holds whole crank revolutions inside excite
+    w0, w1 = sine.window_s
+    assert sine.phases["excite"][0] <= w0 < w1 <= sine.phases["excite"][1]
+    mask = sine.mask()
+    turned = np.unwrap(sine.crank_angle_rad[mask])
+    revs = (turned[-1] - turned[0]) / (2 * math.pi)
+    assert abs(revs - round(revs)) < 0.01 and round(revs) >= 10
+    # the fixed case locks at the measured passive equilibrium
+    eq = RigPlant().passive_equilibrium()["strut_position_m"]
+    assert sine.lock_position_m == pytest.approx(eq, abs=1e-6)
+    assert records[("sine", "passive")].lock_position_m is None
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: the model's sine TDA is the same in both cases "
-                   "(within 0.2 %); see docs/physics-model.md section 8")
-def test_table_4_1_direction_sine_tda(short_table):
-    assert short_table[("sine", "TDA", "passive")] < 0.99 * short_table[("sine", "TDA", "fixed")]
+def test_drop_window_mirror_matches_analysis(table):
+    """rig.fit.drop_window_s is a mirror of rig.analysis's drop window: same answer."""
+    from rig import analysis, fit
+
+    _, records = table
+    rec = records[("drop", "fixed")]
+
+    class Log:                      # the part of a RunLog the analysis' drop window reads
+        path = "in-memory"
+
+        def phase_span(self, name):
+            return rec.phases.get(name)
+
+    class Accel:
+        time_s = rec.time_s
+        channels = {"body_accel_g": rec.body_mps2 / 9.80665}
+
+    expected = analysis._drop_window(Log(), Accel(), None, analysis.DROP_SETTLED_FRACTION)
+    assert rec.window_s == pytest.approx(expected, abs=1e-12)
+    assert fit.drop_window_s(rec.time_s, rec.body_mps2, *expected[:1], rec.phases["record"][1]) \
+        == pytest.approx(expected, abs=1e-12)
+    # the window starts at the release and ends once the body has settled, before the record ends
+    assert rec.phases["release"][0] == expected[0] < expected[1] < rec.phases["record"][1]
+
+
+# ---------------------------------------------------------------- Table 4-1 direction
+MARGIN = 0.02       # passive at least 2 % (relative) below fixed
+
+
+@pytest.mark.parametrize("test,signal", [("sine", "CBA"), ("drop", "CBA")])
+def test_table_4_1_direction_passive_below_fixed(table, test, signal):
+    cells, _ = table
+    assert cells[(test, signal, "passive")] < (1.0 - MARGIN) * cells[(test, signal, "fixed")]
+
+
+@pytest.mark.xfail(strict=True, reason="known gap: the model's TDA is the same in both cases "
+                   "(sine 0.0 %, drop -0.3 %): the released control mass is pinned at the "
+                   "frequencies TDA lives at; see docs/physics-model.md section 8")
+@pytest.mark.parametrize("test", ["sine", "drop"])
+def test_table_4_1_direction_tda(table, test):
+    cells, _ = table
+    assert cells[(test, "TDA", "passive")] < (1.0 - MARGIN) * cells[(test, "TDA", "fixed")]
+
+
+def test_table_4_1_cells_near_published(table):
+    """Known answer of the fitted parameter set: the cells the model reaches stay within 25 %;
+    drop TDA (+30 %) and sine TDA fixed (-29 %) are the documented gaps (within 35 %)."""
+    from rig.reproduce import TABLE_4_1
+
+    cells, _ = table
+    gaps = {("drop", "TDA", "fixed"), ("drop", "TDA", "passive"), ("sine", "TDA", "fixed")}
+    for key, published in TABLE_4_1.items():
+        limit = 0.35 if key in gaps else 0.25
+        assert abs(cells[key] / published - 1.0) < limit, key
