@@ -208,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     daq.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to read (default 5)")
     daq.set_defaults(func=cmd_daq_check)
 
+    from rig.bench import add_bench_parser
+    add_bench_parser(sub)
+
     cfg = sub.add_parser("config", help="print the resolved config (default merged with FILE)")
     cfg.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
     cfg.set_defaults(func=cmd_config)
