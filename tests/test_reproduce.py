@@ -1,0 +1,52 @@
+"""`rig reproduce table-4-1`: the main job, end to end on the default config."""
+
+import json
+import re
+
+import pytest
+
+from rig.analysis import analyze_run
+from rig.cli import main
+from rig.published import TABLE_4_1
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    out_dir = tmp_path_factory.mktemp("table-4-1")
+    return out_dir
+
+
+def test_reproduce_table_4_1_prints_measured_beside_published(reproduced, capsys):
+    assert main(["reproduce", "table-4-1", "--out-dir", str(reproduced), "--format", "json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    files = sorted(p.name for p in reproduced.glob("*.mcap"))
+    assert files == ["drop-fixed.mcap", "drop-passive.mcap", "sine-fixed.mcap", "sine-passive.mcap"]
+    rows = doc["comparison"]
+    assert len(rows) == 8
+    measured = {}
+    for path in reproduced.glob("*.mcap"):
+        result = analyze_run(path)
+        measured[(result.test, "CBA", result.case)] = result.cba_gain
+        measured[(result.test, "TDA", result.case)] = result.tda_gain
+    for row in rows:
+        test = "sine" if row["test"] in ("sine", "Sinusoidal") else row["test"]
+        key = (test, row["signal"], row["case"])
+        assert row["published"] == TABLE_4_1[key]
+        assert row["measured"] == pytest.approx(measured[key], rel=1e-9)
+        assert row["rel_diff"] == pytest.approx(measured[key] / TABLE_4_1[key] - 1, rel=1e-6)
+    assert [(d["test"], d["signal"]) for d in doc["directions"]] == [
+        ("drop", "CBA"), ("drop", "TDA"), ("sine", "CBA"), ("sine", "TDA")]
+    for d in doc["directions"]:
+        fixed, passive = measured[(d["test"], d["signal"], "fixed")], measured[(d["test"], d["signal"], "passive")]
+        assert d["passive_below_fixed"] == (passive < fixed)
+    assert doc["simulated_s"] > 50 and doc["speed_ratio"] > 0
+
+
+def test_reproduce_text_reports_directions_and_speed(reproduced, capsys):
+    # the logs exist from the test above: analyse them the way the text output does
+    from rig.reproduce import direction_lines
+
+    lines = direction_lines([analyze_run(p) for p in sorted(reproduced.glob("*.mcap"))])
+    assert [line.split(":")[0] for line in lines] == ["Drop CBA", "Drop TDA", "Sinusoidal CBA", "Sinusoidal TDA"]
+    for line in lines:
+        assert re.search(r"passive below fixed\? (yes|NO) \(passive [+-]\d+\.\d % vs fixed; published [+-]\d+\.\d %\)", line)
