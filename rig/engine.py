@@ -19,7 +19,10 @@ counts overruns.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
+import sys
 import time
 from array import array
 from dataclasses import dataclass, field
@@ -36,6 +39,8 @@ from rig.experiments import Experiment, Phase
 STARTUP_GRACE_S = 0.05
 #: Ticks the engine keeps commanding the safe state after the run, so the devices see it.
 SAFE_STOP_TICKS = 20
+#: GIL switch interval in wall-clock runs, s (Python's default is 5 ms).
+REALTIME_SWITCH_INTERVAL_S = 2e-4
 
 
 @dataclass
@@ -75,6 +80,22 @@ class RunOutcome:
     @property
     def speed_ratio(self) -> float:
         return self.simulated_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+@contextlib.contextmanager
+def _realtime_interpreter():
+    """Interpreter settings for a paced loop: hand the GIL back from the recorder's thread
+    within 0.2 ms instead of 5 ms, and keep start-up objects out of the garbage collector's
+    way (docs/benchmarks.md has the measured effect)."""
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        sys.setswitchinterval(interval)
 
 
 def _phase_schedule(experiment: Experiment, period_s: float):
@@ -226,6 +247,13 @@ class RunEngine:
         backend, dt = self.backend, self.period_s
         schedule, end_tick = _phase_schedule(self.experiment, dt)
         self.controller.reset()
+        if backend.clock_kind == "wall":
+            with _realtime_interpreter():
+                return self._run(schedule, end_tick)
+        return self._run(schedule, end_tick)
+
+    def _run(self, schedule, end_tick: int) -> RunOutcome:
+        backend, dt = self.backend, self.period_s
         wall0 = time.perf_counter()
         next_progress = 1.0
         phase_index = -1
