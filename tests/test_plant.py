@@ -177,6 +177,68 @@ def test_locked_small_oscillation_matches_linearisation_and_conserves_energy():
     assert de < 5e-3 * mode_energy
 
 
+def _released_linear_model(plant):
+    """M and the numerical Hessian of the potential of the released rig, q = [ys, theta, d, yp]."""
+    p, dv, eq = plant.params, plant.params.derived(), plant.passive_equilibrium()
+    g = p.gravity_m_per_s2
+    mu, ld, la, hh = p.wheel_mass_kg, p.arm_wheel_length_m, p.arm_strut_length_m, p.strut_mount_height_m
+    mt = p.body_mass_kg + mu + p.control_mass_kg
+    r0 = slider_height_m(eq["crank_angle_rad"], p.crank_radius_m, p.rod_length_m)
+
+    def pot(q):
+        ys, th, d, yp = q
+        ls = math.hypot(d - la * math.cos(th), hh - la * math.sin(th))
+        return (0.5 * p.strut_stiffness_n_per_m * (ls - dv["strut_free_length_m"]) ** 2
+                + 0.5 * p.horizontal_strut_stiffness_n_per_m * (d - dv["horizontal_free_position_m"]) ** 2
+                + 0.5 * p.tire_stiffness_n_per_m * (yp - ys - ld * math.sin(th)) ** 2
+                + 0.5 * p.platform_stiffness_n_per_m * (r0 - yp - p.platform_pin_clearance_m) ** 2
+                + mt * g * ys + mu * g * ld * math.sin(th) + p.platform_mass_kg * g * yp)
+
+    q0 = np.array([eq["body_position_m"], eq["theta_rad"], eq["strut_position_m"], eq["road_position_m"]])
+    e = 1e-5
+    K = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(4):
+            def f(a, b):
+                q = q0.copy()
+                q[i] += a
+                q[j] += b
+                return pot(q)
+            K[i, j] = (f(e, e) - f(e, -e) - f(-e, e) + f(-e, -e)) / (4 * e * e)
+    c = math.cos(eq["theta_rad"])
+    M = np.diag([mt, p.arm_inertia_kg_m2 + mu * ld * ld, p.control_mass_kg, p.platform_mass_kg])
+    M[0, 1] = M[1, 0] = mu * ld * c
+    return M, K
+
+
+def test_released_control_mass_softens_the_body_mode():
+    """Known answer of the variable-stiffness geometry: releasing B (passive) lowers the body
+    mode below the locked one (static condensation of d: 1 - K_td^2 / (K_tt K_dd)), and the
+    released plant oscillates at the linearisation's frequency."""
+    plant = RigPlant(load_rig_params(CONSERVATIVE))
+    eq = plant.passive_equilibrium()
+    M, K = _released_linear_model(plant)
+    w2, modes = np.linalg.eig(np.linalg.solve(M, K))
+    order = np.argsort(w2.real)
+    f_passive_hz = math.sqrt(w2.real[order[0]]) / (2 * math.pi)
+    locked = [0, 1, 3]
+    w2l = np.linalg.eigvals(np.linalg.solve(M[np.ix_(locked, locked)], K[np.ix_(locked, locked)]))
+    f_fixed_hz = math.sqrt(np.sort(w2l.real)[0]) / (2 * math.pi)
+    assert f_passive_hz < 0.85 * f_fixed_hz           # about 1.04 vs 1.33 Hz with the file's values
+    shape = modes[:, order[0]].real
+    shape = shape / shape[0] * 1e-3
+    plant.set_state(body_position_m=eq["body_position_m"] + shape[0],
+                    theta_rad=eq["theta_rad"] + shape[1],
+                    strut_position_m=eq["strut_position_m"] + shape[2],
+                    road_position_m=eq["road_position_m"] + shape[3])
+    rec = run(plant, 8.0, record=("body_position_m",))
+    y = rec["body_position_m"] - eq["body_position_m"]
+    up = np.flatnonzero((y[:-1] < 0.0) & (y[1:] >= 0.0))
+    t = (up + (-y[up]) / (y[up + 1] - y[up])) * DT
+    assert len(t) >= 4
+    assert (len(t) - 1) / (t[-1] - t[0]) == pytest.approx(f_passive_hz, rel=5e-3)
+
+
 def test_drop_tire_is_unilateral_and_wheel_leaves_road():
     plant = RigPlant()
     g = plant.params.gravity_m_per_s2
