@@ -223,9 +223,20 @@ def encode(message_name: str, signals: Mapping[str, Any]) -> bytes:
     ProtocolError
         Unknown message, a missing signal, an unknown label, or a value outside the DBC range.
     """
-    message = _info(message_name).message
+    info = _info(message_name)
+    ranges = info.ranges
+    for name, value in signals.items():
+        if isinstance(value, str):
+            continue
+        bounds = ranges.get(name)
+        if bounds is None:
+            raise ProtocolError(f"cannot encode {message_name}: it has no signal {name!r}")
+        if not bounds[0] <= value <= bounds[1]:  # also catches NaN
+            raise ProtocolError(
+                f"cannot encode {message_name}: {name} = {value!r} is outside [{bounds[0]:g}, {bounds[1]:g}]")
     try:
-        return bytes(message.encode(signals, scaling=True, padding=False, strict=True))
+        # Ranges are checked above (cantools' strict check costs more than the encoding).
+        return bytes(info.message.encode(signals, scaling=True, padding=False, strict=False))
     except (cantools.database.EncodeError, KeyError, ValueError, TypeError, OverflowError) as e:
         raise ProtocolError(f"cannot encode {message_name} from {dict(signals)!r}: {e}") from e
 
