@@ -208,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     daq.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to read (default 5)")
     daq.set_defaults(func=cmd_daq_check)
 
+    from rig.recover import add_recover_parser
+    add_recover_parser(sub)
+
     from rig.bench import add_bench_parser
     add_bench_parser(sub)
 

@@ -540,7 +540,7 @@ class RunRecorder:
         last = self._last_flush_time_s
         if last is None:
             self._last_flush_time_s = time_s
-        elif time_s - last >= self.flush_period_s:
+        elif time_s - last >= self.flush_period_s - 1e-9:  # not 101 ms by float rounding
             self._flush()
             self._last_flush_time_s = time_s
 

@@ -20,6 +20,7 @@ import functools
 import io
 import json
 import os
+import shlex
 import struct
 import zlib
 from dataclasses import dataclass
@@ -345,7 +346,7 @@ class RunLog:
             raise _fail(
                 path,
                 "the log is truncated (the writer did not finish it); "
-                "recovering the completed chunks of such a log is not supported yet",
+                f"rebuild it with: rig recover {shlex.quote(path)} --out FIXED.mcap",
             )
         try:
             _check_summary_crc(stream, size)

@@ -19,6 +19,15 @@ from rig.experiments import make_experiment
 from rig.recorder import RunRecorder
 
 LOG_VERSION = "1"
+#: The recorder closes a chunk at least this often (log time), s: a killed writer loses at most
+#: this much of the log plus what is still queued.
+RECORDER_FLUSH_PERIOD_S = 0.05
+#: Records queued for the writer thread at most (about 7 per control tick, so about 40 ms of
+#: log at 1 kHz); on the virtual clock the loop waits for the writer beyond it.
+RECORDER_QUEUE_RECORDS = 300
+#: On the wall clock the loop never waits: a longer queue rides out a slow disk; records beyond
+#: it are dropped and counted (the writer keeps up in practice, see docs/benchmarks.md).
+RECORDER_QUEUE_RECORDS_WALL = 5000
 
 
 @dataclass
@@ -94,8 +103,12 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
     }
     with backend:
         # On the virtual clock the loop may outrun the writer: wait for it rather than lose data.
+        # A short queue keeps what a killed process loses small (RECORDER_QUEUE_RECORDS).
         on_full = "block" if backend.clock_kind == "virtual" else "drop"
-        with RunRecorder(path, start_time_ns, metadata, config.to_yaml(), on_full=on_full) as recorder:
+        with RunRecorder(path, start_time_ns, metadata, config.to_yaml(), on_full=on_full,
+                         flush_period_s=RECORDER_FLUSH_PERIOD_S,
+                         queue_size=RECORDER_QUEUE_RECORDS if on_full == "block"
+                         else RECORDER_QUEUE_RECORDS_WALL) as recorder:
             engine = RunEngine(backend, controller, experiment, recorder,
                                control_rate_hz=config.control.rate_hz,
                                max_torque_nm=config.devices.road_motor.max_torque_nm,

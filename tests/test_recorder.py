@@ -303,7 +303,7 @@ def test_truncated_finished_file(tmp_path):
             RunLog.open(bad)
         message = str(info.value)
         assert str(bad) in message and "\n" not in message
-        assert "writer did not finish" in message and "recover" not in message.replace("recovering", "")
+        assert "writer did not finish" in message and "rig recover" in message and "--out FIXED.mcap" in message
 
 
 def test_file_whose_writer_never_finished(tmp_path):
