@@ -210,8 +210,12 @@ def sine_window(log, skip_fraction: float = 0.0) -> tuple[float, float]:
             log.close()
 
 
+_STATUS_FIELDS = ("crank_angle_rad", "age_s")
+"""The /motor/status fields the sine window needs."""
+
+
 def _sine_boundaries(log, skip_fraction: float) -> tuple[np.ndarray, tuple[float, float]]:
-    status = log.topic_table("/motor/status", ["crank_angle_rad", "age_s"])
+    status = log.topic_table("/motor/status", _STATUS_FIELDS)
     t_rec = status["time_s"].astype(float)
     angle = status["crank_angle_rad"].astype(float)
     if t_rec.size < 2:
@@ -404,6 +408,39 @@ def window_samples(time_s: np.ndarray, start_s: float, end_s: float, sample_rate
     return (time_s >= start_s - tol_s) & (time_s < end_s - tol_s)
 
 
+def _window_index(time_s: np.ndarray, start_s: float, end_s: float, sample_rate_hz: float):
+    """The samples of :func:`window_samples` as a slice when `time_s` is sorted (a view, no copy), else the mask."""
+    t = np.asarray(time_s)
+    if t.size and bool(np.all(t[1:] >= t[:-1])):
+        tol_s = 1e-3 / sample_rate_hz if sample_rate_hz and np.isfinite(sample_rate_hz) else 0.0
+        lo = int(np.searchsorted(t, start_s - tol_s, side="left"))
+        hi = int(np.searchsorted(t, end_s - tol_s, side="left"))
+        return slice(lo, max(lo, hi))
+    return window_samples(t, start_s, end_s, sample_rate_hz)
+
+
+_RMS_PIECE = 1 << 20  # samples per piece: bounded temporaries for a window of any length
+
+
+def _rms_of_finite(x: np.ndarray, minus: np.ndarray | None = None) -> float:
+    """:func:`rms` of ``x`` (or ``x - minus``) of finite samples, computed piecewise.
+
+    The same two passes as :func:`rms` (mean, then the mean square about it), with temporaries
+    of at most :data:`_RMS_PIECE` samples instead of copies of the whole window.
+    """
+    n = x.size
+    total = 0.0
+    for a in range(0, n, _RMS_PIECE):
+        piece = x[a : a + _RMS_PIECE] if minus is None else x[a : a + _RMS_PIECE] - minus[a : a + _RMS_PIECE]
+        total += float(np.sum(piece, dtype=float))
+    mean = total / n
+    acc = 0.0
+    for a in range(0, n, _RMS_PIECE):
+        piece = x[a : a + _RMS_PIECE] - mean if minus is None else (x[a : a + _RMS_PIECE] - minus[a : a + _RMS_PIECE]) - mean
+        acc += float(np.dot(piece, piece))
+    return float(np.sqrt(acc / n))
+
+
 def analyze_run(path, skip_fraction: float = 0.0) -> RunResult:
     """RMS gains of one run log.
 
@@ -443,7 +480,8 @@ def analyze_run(path, skip_fraction: float = 0.0) -> RunResult:
 
 def _analyze(log, skip_fraction: float) -> RunResult:
     test = log.metadata.get("test", "")
-    log.preload(["/daq/accel", "/phase", "/motor/status"] if test == "sine" else ["/daq/accel", "/phase"])
+    # one pass over the chunks: samples, phases and (sine) the crank angle columns
+    log.preload(["/daq/accel", "/phase"], tables={"/motor/status": _STATUS_FIELDS} if test == "sine" else None)
     accel = log.accel()
     missing = [c for c in ("body_accel_g", "wheel_accel_g", "road_accel_g") if c not in accel.channels]
     if missing:
@@ -458,13 +496,13 @@ def _analyze(log, skip_fraction: float) -> RunResult:
         start_s, end_s = _drop_window(log, accel, None, DROP_SETTLED_FRACTION)
     else:
         raise RunLogError(f"{log.path}: unknown test {test!r} in the run metadata (expected 'sine' or 'drop')")
-    mask = window_samples(accel.time_s, start_s, end_s, accel.sample_rate_hz)
-    n_samples = int(np.count_nonzero(mask))
+    window = _window_index(accel.time_s, start_s, end_s, accel.sample_rate_hz)
+    body = accel.channels["body_accel_g"][window]
+    wheel = accel.channels["wheel_accel_g"][window]
+    road = accel.channels["road_accel_g"][window]
+    n_samples = int(body.size)
     if n_samples < 2:
         raise RunLogError(f"{log.path}: the window {start_s:.3f}-{end_s:.3f} s holds no accelerometer samples")
-    body = accel.channels["body_accel_g"][mask]
-    wheel = accel.channels["wheel_accel_g"][mask]
-    road = accel.channels["road_accel_g"][mask]
     bad = {name: int(np.count_nonzero(~np.isfinite(x))) for name, x in
            (("body_accel_g", body), ("wheel_accel_g", wheel), ("road_accel_g", road))}
     if any(bad.values()):
@@ -474,11 +512,10 @@ def _analyze(log, skip_fraction: float) -> RunResult:
             f"{log.path}: {n_bad} of the {n_samples} accelerometer samples in the analysis window "
             f"{start_s:.3f}-{end_s:.3f} s are non-finite ({per_channel})"
         )
-    tda = wheel - road
-    road_rms = rms(road)
+    road_rms = _rms_of_finite(road)
     if road_rms == 0.0:
         raise RunLogError(f"{log.path}: the road acceleration has zero rms over the window")
-    cba_rms, tda_rms = rms(body), rms(tda)
+    cba_rms, tda_rms = _rms_of_finite(body), _rms_of_finite(wheel, minus=road)
     return RunResult(
         file=str(log.path),
         test=test,

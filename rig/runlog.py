@@ -20,12 +20,16 @@ import functools
 import io
 import json
 import os
+import pickle
 import shlex
 import struct
+import subprocess
+import sys
 import zlib
 from dataclasses import dataclass
 from itertools import chain
-from typing import Any, Iterable, Sequence
+from operator import itemgetter
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -60,51 +64,14 @@ _CHUNK_HEAD = struct.Struct("<QQQII")  # start time, end time, uncompressed size
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, summary crc
 
 
+# a Message record's head: opcode, record length, channel id, sequence, log time, publish time
+_MESSAGE_HEAD = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                          ("log_time", "<u8"), ("publish_time", "<u8")])
+_HEAD_BYTES = np.arange(_MESSAGE_HEAD.itemsize)
+
+
 class _Corrupt(Exception):
     """A check of the file's structure failed (turned into a RunLogError naming the file)."""
-
-
-def _messages_by_index(data: bytes, index_bytes: bytes, at: int, channel_id: int) -> tuple[list[int], list[bytes]]:
-    """Log times and payloads of one channel's messages in a chunk, from its MessageIndex record.
-
-    `at` is the offset of the MessageIndex record in `index_bytes`; its entries are
-    ``(log_time u64, offset u64)`` pairs, offsets of the Message records in the chunk's data.
-    The index is not covered by a CRC, so every offset is checked to point at a message record
-    of `channel_id` inside the (CRC-checked) chunk data, and the log times are taken from those
-    records, not from the index.
-
-    Raises
-    ------
-    _Corrupt
-        If the index record or an offset in it is bad.
-    """
-    if at < 0 or at + 15 > len(index_bytes):
-        raise _Corrupt(f"message index at {at} lies outside the chunk's index records")
-    opcode, length = _HEAD.unpack_from(index_bytes, at)
-    (index_channel, entries_length) = struct.unpack_from("<HI", index_bytes, at + 9)
-    if opcode != _OP_MESSAGE_INDEX or index_channel != channel_id:
-        raise _Corrupt(f"expected a message index of channel {channel_id}, found opcode {opcode:#x} channel {index_channel}")
-    if entries_length % 16 or at + 15 + entries_length > len(index_bytes) or length != 6 + entries_length:
-        raise _Corrupt(f"message index of channel {channel_id} has a bad length ({entries_length} bytes)")
-    entries = np.frombuffer(index_bytes, dtype="<u8", count=entries_length // 8, offset=at + 15).reshape(-1, 2)
-    if entries.size == 0:
-        return [], []
-    n = len(data)
-    if n < 31 or np.any(entries[:, 1] > np.uint64(n - 31)):
-        raise _Corrupt(f"message index of channel {channel_id} points outside the chunk")
-    offsets = entries[:, 1].astype(np.int64)
-    raw = np.frombuffer(data, dtype=np.uint8)
-    heads = raw[offsets[:, None] + np.arange(31)]  # opcode, length, channel id, sequence, log time
-    lengths = heads[:, 1:9].copy().view("<u8").ravel()
-    channels = heads[:, 9:11].copy().view("<u2").ravel()
-    if np.any(heads[:, 0] != _OP_MESSAGE) or np.any(channels != channel_id):
-        raise _Corrupt(f"message index of channel {channel_id} points at a record that is not its message")
-    if np.any(lengths < 22) or np.any(lengths > np.uint64(n)) or np.any(offsets + 9 + lengths.astype(np.int64) > n):
-        raise _Corrupt(f"a message of channel {channel_id} has a bad record length")
-    log_times = heads[:, 15:23].copy().view("<u8").ravel()
-    starts = (offsets + 9 + 22).tolist()
-    ends = (offsets + 9 + lengths.astype(np.int64)).tolist()
-    return log_times.tolist(), [data[a:b] for a, b in zip(starts, ends)]
 
 
 def _messages_by_walk(data: bytes, channel_id: int) -> tuple[list[int], list[bytes]]:
@@ -129,6 +96,537 @@ def _messages_by_walk(data: bytes, channel_id: int) -> tuple[list[int], list[byt
                 times.append(log_time)
                 parts.append(data[body + 22 : pos])
     return times, parts
+
+
+def _messages_by_index_many(data: bytes, index_bytes: bytes, wanted: Sequence[tuple[int, int]],
+                            base: int) -> dict[int, tuple[np.ndarray, list[bytes]]]:
+    """Log times and payloads of several channels' messages in a chunk, from its MessageIndex records.
+
+    `wanted` holds ``(channel id, file offset of its MessageIndex record)`` pairs and `base` the
+    file offset of the first byte after the chunk record (where `index_bytes` starts). The
+    entries of every channel are checked together (one gather of the record headers), and
+    checked to point at a message record of its channel inside the (CRC-checked) chunk data:
+    the index is not covered by a CRC, so the log times are taken from those records, not from
+    the index.
+
+    Raises
+    ------
+    _Corrupt
+        If an index record or an offset in it is bad.
+    """
+    entry_offsets, entry_channels, counts = [], [], []
+    for channel_id, at_abs in wanted:
+        at = at_abs - base
+        if at < 0 or at + 15 > len(index_bytes):
+            raise _Corrupt(f"message index at {at} lies outside the chunk's index records")
+        opcode, length = _HEAD.unpack_from(index_bytes, at)
+        (index_channel, entries_length) = struct.unpack_from("<HI", index_bytes, at + 9)
+        if opcode != _OP_MESSAGE_INDEX or index_channel != channel_id:
+            raise _Corrupt(f"expected a message index of channel {channel_id}, found opcode {opcode:#x} channel {index_channel}")
+        if entries_length % 16 or at + 15 + entries_length > len(index_bytes) or length != 6 + entries_length:
+            raise _Corrupt(f"message index of channel {channel_id} has a bad length ({entries_length} bytes)")
+        entries = np.frombuffer(index_bytes, dtype="<u8", count=entries_length // 8, offset=at + 15)
+        entry_offsets.append(entries[1::2])
+        entry_channels.append(channel_id)
+        counts.append(entries.size // 2)
+    out: dict[int, tuple[np.ndarray, list[bytes]]] = {cid: (np.array([], dtype=np.int64), []) for cid, _ in wanted}
+    total = sum(counts)
+    if total == 0:
+        return out
+    n = len(data)
+    offsets_u = np.concatenate(entry_offsets) if len(entry_offsets) > 1 else entry_offsets[0]
+    if n < 31 or np.any(offsets_u > np.uint64(n - 31)):
+        raise _Corrupt("a message index points outside the chunk")
+    offsets = offsets_u.astype(np.int64)
+    raw = np.frombuffer(data, dtype=np.uint8)
+    heads = raw[offsets[:, None] + _HEAD_BYTES].view(_MESSAGE_HEAD).ravel()
+    expected = np.repeat(np.array(entry_channels, dtype=np.uint16), counts)
+    if not (np.array_equal(heads["opcode"], np.full(total, _OP_MESSAGE, dtype=np.uint8))
+            and np.array_equal(heads["channel"], expected)):
+        raise _Corrupt("a message index points at a record that is not a message of its channel")
+    lengths = heads["length"]
+    if lengths.min() < 22 or lengths.max() > np.uint64(n):
+        raise _Corrupt("a message has a bad record length")
+    ends = offsets + 9 + lengths.astype(np.int64)
+    if ends.max() > n:
+        raise _Corrupt("a message has a bad record length")
+    log_times = heads["log_time"].astype(np.int64)
+    starts_l = (offsets + 31).tolist()
+    ends_l = ends.tolist()
+    k = 0
+    for channel_id, count in zip(entry_channels, counts):
+        out[channel_id] = (log_times[k : k + count], [data[a:b] for a, b in zip(starts_l[k : k + count], ends_l[k : k + count])])
+        k += count
+    return out
+
+
+def _table_fields(fields: Sequence[str]) -> tuple[str, ...]:
+    """The columns of a topic table: ``time_s`` first, then `fields` in order, without repeats."""
+    return tuple(dict.fromkeys(["time_s", *fields]))
+
+
+def _log_order(times: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+    """Concatenated log times and the stable order that sorts them (None if already sorted)."""
+    t = np.concatenate(times) if times else np.array([], dtype=np.int64)
+    if t.size > 1 and np.any(np.diff(t) < 0):  # chunks may overlap in time
+        order = np.argsort(t, kind="stable")
+        return t[order], order
+    return t, None
+
+
+class _RecordSink:
+    """Collects a topic's decoded records (as dicts), for :meth:`RunLog.records`."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.times: list[np.ndarray] = []
+        self.records: list[dict] = []
+
+    def decode(self, log_times: np.ndarray, records: list[dict]):
+        return np.asarray(log_times, dtype=np.int64), records
+
+    @staticmethod
+    def combine(pieces: list) -> tuple:
+        return np.concatenate([p[0] for p in pieces]), list(chain.from_iterable(p[1] for p in pieces))
+
+    def append(self, piece) -> None:
+        self.times.append(piece[0])
+        self.records.extend(piece[1])
+
+    def finish(self) -> tuple[np.ndarray, list[dict]]:
+        t, order = _log_order(self.times)
+        recs = self.records if order is None else [self.records[i] for i in order]
+        return t, recs
+
+
+def _merge_parts(parts: list) -> list:
+    """One numpy array for column parts that are all arrays of numbers (or all of strings), else the parts."""
+    kinds = {p.dtype.kind for p in parts if isinstance(p, np.ndarray)}
+    if len(parts) > 1 and all(isinstance(p, np.ndarray) for p in parts) and (kinds <= set("bif") or kinds == {"U"}):
+        return [np.concatenate(parts)]
+    return parts
+
+
+class _TableSink:
+    """Decodes a topic's records straight into columns: one numpy array per chunk and field.
+
+    A chunk whose values of a field are plain numbers (or all strings) becomes a numpy array at
+    once; otherwise (nulls, missing fields, mixed types, lists) its values are kept as a list and
+    the whole column is built by :func:`_column` at the end, with the same result as building
+    it from every record at once.
+    """
+
+    def __init__(self, path: str, names: tuple[str, ...]) -> None:
+        self.path = path
+        self.names = names
+        self.times: list[np.ndarray] = []
+        self.parts: dict[str, list] = {f: [] for f in names}
+
+    def decode(self, log_times: np.ndarray, records: list[dict]):
+        columns = {}
+        for f in self.names:
+            try:
+                values = list(map(itemgetter(f), records))
+            except KeyError:
+                values = [r.get(f) for r in records]
+            try:
+                arr = np.array(values)
+            except (ValueError, TypeError, OverflowError):
+                arr = None
+            ok = arr is not None and arr.ndim == 1 and arr.dtype.kind in "bifU"
+            columns[f] = [arr if ok else values]
+        return np.asarray(log_times, dtype=np.int64), columns
+
+    def combine(self, pieces: list) -> tuple:
+        times = np.concatenate([p[0] for p in pieces])
+        return times, {f: _merge_parts(list(chain.from_iterable(p[1][f] for p in pieces))) for f in self.names}
+
+    def append(self, piece) -> None:
+        self.times.append(piece[0])
+        for f in self.names:
+            self.parts[f].extend(piece[1][f])
+
+    def finish(self) -> dict[str, np.ndarray]:
+        _, order = _log_order(self.times)
+        out: dict[str, np.ndarray] = {}
+        for f, parts in self.parts.items():
+            merged = _merge_parts(parts)
+            if len(merged) == 1 and isinstance(merged[0], np.ndarray):
+                column = merged[0]
+            else:
+                column = _column(list(chain.from_iterable(p.tolist() if isinstance(p, np.ndarray) else p for p in merged)))
+            out[f] = column if order is None else column[order]
+        return out
+
+
+class _AccelSink:
+    """Decodes ``/daq/accel`` blocks chunk by chunk into preallocated numpy arrays.
+
+    The capacity is the block count of the summary's statistics times the samples per block of
+    the first chunk (grown by half if the blocks turn out longer), so an hour of samples never
+    exists as Python objects and is never copied whole.
+    """
+
+    def __init__(self, path: str, names: tuple[str, ...], n_blocks_hint: int = 0) -> None:
+        self.path = path
+        self.names = names
+        self.n_blocks_hint = n_blocks_hint
+        self.out: dict[str, np.ndarray] | None = None
+        self.n = 0
+        self.first: list[np.ndarray] = []
+        self.lengths: list[np.ndarray] = []
+        self.block_t: list[np.ndarray] = []
+        self.rates: set = set()
+        self.overruns = 0
+
+    def decode(self, log_times: np.ndarray, blocks: list[dict]):
+        """A chunk's blocks as ``(names, samples per channel, first indices, lengths, times, rates, overruns)``."""
+        names = self.names
+        if not names:
+            names = self.names = tuple(k for k in blocks[0] if k.endswith(ACCEL_SUFFIX))
+            if not names:
+                raise _fail(self.path, f"a /daq/accel block has no channel (no field ending in {ACCEL_SUFFIX})")
+        try:
+            getter = itemgetter(*names) if len(names) > 1 else (lambda b, _n=names[0]: (b[_n],))
+            try:  # every block of the chunk has the same length: one conversion for the chunk
+                samples = np.array(list(map(getter, blocks)), dtype=float)
+            except (ValueError, TypeError):
+                samples = None
+            if samples is not None and samples.ndim == 3 and samples.shape[:2] == (len(blocks), len(names)):
+                channels = {name: samples[:, c, :].ravel() for c, name in enumerate(names)}
+                lengths = np.full(len(blocks), samples.shape[2], dtype=np.int64)
+            else:
+                lengths_l = [len(b[names[0]]) for b in blocks]
+                total = sum(lengths_l)
+                channels = {}
+                for name in names:
+                    flat = list(chain.from_iterable(b[name] for b in blocks))
+                    if len(flat) != total:
+                        raise _fail(self.path, f"/daq/accel channel {name} has blocks of another length than {names[0]}")
+                    try:
+                        channels[name] = np.array(flat, dtype=float)
+                    except TypeError:  # nulls (non-finite samples)
+                        channels[name] = np.array([np.nan if x is None else x for x in flat], dtype=float)
+                lengths = np.array(lengths_l, dtype=np.int64)
+            first = np.array(list(map(itemgetter("first_sample_index"), blocks)), dtype=np.int64)
+            block_t = np.array(list(map(itemgetter("time_s"), blocks)), dtype=float)
+            rates = set(map(itemgetter("sample_rate_hz"), blocks))
+            overruns = sum(1 for b in blocks if b.get("overrun"))
+        except KeyError as e:
+            raise _fail(self.path, f"a /daq/accel block lacks the field {e.args[0]}", e) from e
+        return names, channels, first, lengths, block_t, rates, overruns
+
+    def combine(self, pieces: list) -> tuple:
+        names = pieces[0][0]
+        if any(p[0] != names for p in pieces):
+            raise _fail(self.path, "/daq/accel blocks disagree on the channels")
+        return (names, {n: np.concatenate([p[1][n] for p in pieces]) for n in names},
+                *(np.concatenate([p[k] for p in pieces]) for k in (2, 3, 4)),
+                set().union(*(p[5] for p in pieces)), sum(p[6] for p in pieces))
+
+    def append(self, piece) -> None:
+        names, channels, first, lengths, block_t, rates, overruns = piece
+        if names != self.names:
+            if self.out is not None or self.first:
+                raise _fail(self.path, f"/daq/accel blocks disagree on the channels ({', '.join(names)} vs {', '.join(self.names)})")
+            self.names = names
+        n_new = int(lengths.sum())
+        need = self.n + n_new
+        if self.out is None:
+            per_block = int(lengths[0]) if lengths.size else 0
+            self.out = {name: np.empty(max(need, self.n_blocks_hint * per_block), dtype=float) for name in names}
+        elif need > next(iter(self.out.values())).size:
+            capacity = next(iter(self.out.values())).size
+            capacity = max(need, capacity + capacity // 2)
+            grown = {}
+            for name, old in self.out.items():
+                grown[name] = np.empty(capacity, dtype=float)
+                grown[name][: self.n] = old[: self.n]
+            self.out = grown
+        for name in names:
+            self.out[name][self.n : need] = channels[name]
+        self.n = need
+        self.first.append(first)
+        self.lengths.append(lengths)
+        self.block_t.append(block_t)
+        self.rates |= rates
+        self.overruns += overruns
+
+    def finish(self) -> AccelSeries:
+        names = self.names
+        if not self.first:
+            return AccelSeries(np.array([], dtype=float), {n: np.array([], dtype=float) for n in names}, float("nan"))
+        if len(self.rates) != 1:
+            raise _fail(self.path, f"/daq/accel blocks disagree on the sample rate ({sorted(self.rates)} Hz)")
+        rate = float(next(iter(self.rates)))
+        first = np.concatenate(self.first)
+        lengths = np.concatenate(self.lengths)
+        block_t = np.concatenate(self.block_t)
+        self.first = self.lengths = self.block_t = []
+        total = self.n
+        channels = {}
+        for name, arr in (self.out or {}).items():
+            channels[name] = arr[:total].copy() if arr.size > total + total // 20 else arr[:total]
+        self.out = None
+        starts = np.cumsum(lengths) - lengths
+        if first.size > 1 and np.any(np.diff(first) < 0):  # blocks out of order: sort them
+            order = np.argsort(first, kind="stable")
+            take = np.concatenate([np.arange(starts[i], starts[i] + lengths[i]) for i in order])
+            channels = {n: v[take] for n, v in channels.items()}
+            first, lengths, block_t = first[order], lengths[order], block_t[order]
+            starts = np.cumsum(lengths) - lengths
+        offset_s = float(np.median(block_t - first / rate))
+        # time = offset + sample index / rate, computed piecewise: no run-long integer temporaries
+        time_s = np.empty(total, dtype=float)
+        shift = first - starts  # sample index minus position, per block
+        runs = np.flatnonzero(np.diff(shift)) + 1  # blocks where the shift changes (gaps)
+        bounds = np.concatenate(([0], runs, [first.size]))
+        step = 1 << 20
+        for b0, b1 in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+            pos0 = int(starts[b0])
+            pos1 = int(starts[b1 - 1] + lengths[b1 - 1])
+            s = int(shift[b0])
+            for a in range(pos0, pos1, step):
+                b = min(a + step, pos1)
+                piece = time_s[a:b]
+                np.divide(np.arange(a + s, b + s, dtype=np.int64), rate, out=piece)
+                piece += offset_s
+        gaps = int(np.count_nonzero(first[1:] != first[:-1] + lengths[:-1]))
+        return AccelSeries(time_s, channels, rate, n_blocks=int(first.size), overrun_blocks=self.overruns, gaps=gaps)
+
+
+READ_WORKERS: int | None = 1
+"""Worker processes that decode a long log (1: none, the default; None: one per CPU, at most 4).
+
+Decoding the JSON of a one-hour log takes about 25 s of CPU. With several workers each reads,
+checks and decodes its own chunks and sends back numpy arrays (same results, about 18 % more
+CPU in all). On the shared 2-CPU VM of docs/benchmarks.md it was no faster (both CPUs busy with
+other work), so it is off by default. The environment variable ``RIG_READ_WORKERS`` overrides
+it."""
+
+PARALLEL_MIN_CHUNKS = 1500
+"""Logs with fewer chunks to read than this (about 2.5 minutes of a run) are decoded in this process."""
+
+_BATCH_CHUNKS = 64  # chunks per worker message (about 6 s of a run)
+
+
+def _make_sinks(path: str, specs: Mapping[int, list[tuple]]) -> dict[int, list]:
+    sinks: dict[int, list] = {}
+    for cid, lst in specs.items():
+        for spec in lst:
+            if spec[0] == "accel":
+                sink = _AccelSink(path, spec[2], spec[3])
+            elif spec[0] == "records":
+                sink = _RecordSink(path)
+            else:
+                sink = _TableSink(path, spec[2])
+            sinks.setdefault(cid, []).append(sink)
+    return sinks
+
+
+def _read_chunk(fd: int, size: int, chunk: tuple, dctx) -> tuple[bytes, bytes]:
+    """The checked, decompressed data of a chunk and the bytes of its message indexes.
+
+    Raises
+    ------
+    _Corrupt
+        If the chunk record does not match its index, lies outside the file, does not
+        decompress, or its data has another size or CRC-32 than the chunk declares.
+    """
+    start, length, index_length = chunk[0], chunk[1], chunk[2]
+    if start < 0 or length < 9 + _CHUNK_HEAD.size + 8 or start + length + index_length > size:
+        raise _Corrupt("its index points outside the file")
+    raw = os.pread(fd, length + index_length, start)  # the message indexes follow the chunk
+    if len(raw) != length + index_length:
+        raise _Corrupt("the file ends inside the chunk")
+    opcode, record_length = _HEAD.unpack_from(raw, 0)
+    if opcode != _OP_CHUNK or 9 + record_length != length:
+        raise _Corrupt(f"no chunk record of {length} bytes there (opcode {opcode:#x}, length {record_length})")
+    _t0, _t1, uncompressed_size, crc, compression_length = _CHUNK_HEAD.unpack_from(raw, 9)
+    at = 9 + _CHUNK_HEAD.size
+    if at + compression_length + 8 > length:
+        raise _Corrupt(f"bad compression name length {compression_length}")
+    compression = raw[at : at + compression_length].decode("utf-8")
+    at += compression_length
+    (data_length,) = struct.unpack_from("<Q", raw, at)
+    at += 8
+    if at + data_length != length:
+        raise _Corrupt(f"its records length {data_length} does not fill the chunk record")
+    data = _decompress(compression, memoryview(raw)[at:length], uncompressed_size, dctx)
+    if len(data) != uncompressed_size:
+        raise _Corrupt(f"its data decompress to {len(data)} bytes, not the {uncompressed_size} it declares")
+    if crc and zlib.crc32(data) != crc:
+        raise _Corrupt("CRC mismatch of its data")
+    return data, (raw[length:] if index_length else b"")
+
+
+class _NeedsPackage(Exception):
+    """A chunk compression whose package is not installed (or unknown): a RunLogError, not corruption."""
+
+
+def _decompress(compression: str, data, uncompressed_size: int, dctx=None) -> bytes:
+    if compression == "zstd":
+        if zstandard is None:
+            raise _NeedsPackage("needs the zstandard package to read its zstd chunks")
+        try:
+            return (dctx or zstandard.ZstdDecompressor()).decompress(data, max_output_size=uncompressed_size)
+        except (zstandard.ZstdError, MemoryError) as e:
+            raise _Corrupt(f"zstd decompression failed: {e}") from e
+    if compression == "lz4":
+        if lz4_frame is None:
+            raise _NeedsPackage("needs the lz4 package to read its lz4 chunks")
+        try:
+            return lz4_frame.decompress(bytes(data))
+        except (RuntimeError, MemoryError, ValueError) as e:
+            raise _Corrupt(f"lz4 decompression failed: {e}") from e
+    if compression == "":
+        return bytes(data)
+    raise _NeedsPackage(f"unsupported chunk compression {compression!r}")
+
+
+def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks: Mapping[int, list], emit) -> None:
+    """Read, check and decode chunks in order; ``emit(cid, piece, sink)`` for each sink of each channel.
+
+    Raises
+    ------
+    RunLogError
+        ``"<path>: the run log is corrupt (chunk at offset N: ...)"`` for any failure of a chunk.
+    """
+    dctx = zstandard.ZstdDecompressor() if zstandard is not None else None
+    for chunk in chunks:
+        try:
+            data, index_bytes = _read_chunk(fd, size, chunk, dctx)
+            if index_bytes:
+                messages = _messages_by_index_many(data, index_bytes, chunk[3], chunk[0] + chunk[1])
+            else:
+                messages = {cid: _messages_by_walk(data, cid) for cid, _ in chunk[3]}
+            del data
+            for cid, (log_times, parts) in messages.items():
+                if not parts:
+                    continue
+                decoded = _loads(b"[" + b",".join(parts) + b"]")
+                del parts
+                if set(map(type, decoded)) != {dict}:
+                    raise _Corrupt(f"a message of channel {cid} is not a JSON object")
+                for sink in sinks[cid]:
+                    emit(cid, sink.decode(log_times, decoded), sink)
+        except RigError:
+            raise
+        except _NeedsPackage as e:
+            raise _fail(path, str(e), e) from e
+        except Exception as e:  # bad lengths, JSON, ...: the chunk is corrupt
+            detail = str(e) if isinstance(e, _Corrupt) else f"{type(e).__name__}: {e}"
+            raise _fail(path, f"the run log is corrupt (chunk at offset {chunk[0]}: {detail})", e) from e
+
+
+def _worker_count(n_chunks: int) -> int:
+    workers = READ_WORKERS
+    env = os.environ.get("RIG_READ_WORKERS", "").strip()
+    if env.isdigit():
+        workers = int(env)
+    if workers is None:
+        try:
+            workers = min(4, len(os.sched_getaffinity(0)))
+        except (AttributeError, OSError):  # pragma: no cover - not Linux
+            workers = min(4, os.cpu_count() or 1)
+    if workers < 2 or n_chunks < max(PARALLEL_MIN_CHUNKS, 2):
+        return 1
+    return min(workers, -(-n_chunks // _BATCH_CHUNKS))
+
+
+_WORKER_CODE = "import rig.runlog as m; m._worker_main()"
+
+
+def _send(stream, obj) -> None:
+    payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(struct.pack("<Q", len(payload)))
+    stream.write(payload)
+    stream.flush()
+
+
+def _receive(stream):
+    head = stream.read(8)
+    if len(head) != 8:
+        raise EOFError("the worker ended without an answer")
+    (n,) = struct.unpack("<Q", head)
+    payload = stream.read(n)
+    if len(payload) != n:
+        raise EOFError("the worker's answer is cut short")
+    return pickle.loads(payload)
+
+
+def _worker_main() -> None:
+    """A decoding worker: read the request on stdin, answer one message per batch of chunks on stdout."""
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # anything printed goes to stderr, not into the answers
+    path, size, specs, batches = pickle.load(sys.stdin.buffer)
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError as e:
+        _send(out, ("error", f"{path}: cannot open the run log: {e.strerror or e}"))
+        return
+    sinks = _make_sinks(path, specs)
+    for batch in batches:
+        pieces: dict[tuple[int, int], list] = {}
+        order = {id(s): (cid, i) for cid, lst in sinks.items() for i, s in enumerate(lst)}
+        try:
+            _decode_chunks(path, fd, size, batch, sinks,
+                           lambda cid, piece, sink: pieces.setdefault(order[id(sink)], []).append(piece))
+            answer = {key: sinks[key[0]][key[1]].combine(p) for key, p in pieces.items()}
+        except RigError as e:
+            _send(out, ("error", str(e)))
+            return
+        except Exception as e:  # noqa: BLE001 - reported to the parent as corruption
+            _send(out, ("error", f"{path}: {_corrupt(e)}"))
+            return
+        _send(out, ("ok", answer))
+    out.close()
+
+
+def _parallel_decode(path: str, size: int, specs: Mapping[int, list[tuple]], chunks: Sequence[tuple]) -> dict[int, list] | None:
+    """Decode the chunks in worker processes; None if the log is short or workers cannot run.
+
+    Each worker gets every n-th batch of consecutive chunks, reads and checks them itself and
+    answers with the numpy pieces of each batch; the pieces are appended in chunk order, so the
+    result is the same as decoding in this process.
+
+    Raises
+    ------
+    RunLogError
+        If a worker found a corrupt chunk (the same message as in this process).
+    """
+    n_workers = _worker_count(len(chunks))
+    if n_workers < 2:
+        return None
+    batches = [chunks[i : i + _BATCH_CHUNKS] for i in range(0, len(chunks), _BATCH_CHUNKS)]
+    env = dict(os.environ)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    procs: list[subprocess.Popen] = []
+    try:
+        for k in range(n_workers):
+            proc = subprocess.Popen([sys.executable, "-c", _WORKER_CODE], stdin=subprocess.PIPE,
+                                    stdout=subprocess.PIPE, env=env)
+            procs.append(proc)
+            pickle.dump((path, size, dict(specs), batches[k::n_workers]), proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            proc.stdin.close()
+        sinks = _make_sinks(path, specs)
+        for i in range(len(batches)):
+            status, answer = _receive(procs[i % n_workers].stdout)
+            if status == "error":
+                raise RunLogError(answer)
+            for (cid, j), piece in answer.items():
+                sinks[cid][j].append(piece)
+        return sinks
+    except (OSError, EOFError, pickle.UnpicklingError):  # a worker could not start or died: decode here
+        return None
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+            if proc.stdout:
+                proc.stdout.close()
 
 
 def _reading(method):
@@ -293,6 +791,7 @@ class RunLog:
         self._extra_metadata: dict[str, dict[str, str]] = {}
         self._cache: dict[str, tuple[np.ndarray, list[dict]]] = {}
         self._accel: AccelSeries | None = None
+        self._tables: dict[tuple[str, tuple[str, ...]], dict[str, np.ndarray]] = {}
         self._topic_ids = {ch.topic: cid for cid, ch in summary.channels.items()}
 
     # -- opening ------------------------------------------------------------------------------
@@ -404,135 +903,109 @@ class RunLog:
         return {a.name: (a.media_type, a.data) for a in self._reader.iter_attachments()}
 
     @_reading
-    def preload(self, topics: Iterable[str]) -> None:
+    def preload(self, topics: Iterable[str] = (), tables: Mapping[str, Sequence[str]] | None = None) -> None:
         """Read and decode several topics in one pass over the file (then cached).
+
+        Every chunk that holds one of the topics is read, checked (CRC-32) and decompressed
+        once, whatever the number of topics.
 
         Parameters
         ----------
         topics : iterable of str
-            Topics that will be asked for next (e.g. by the analysis). ``/daq/accel`` is
-            skipped: :meth:`accel` reads it on its own, converting each chunk to numpy at once.
+            Topics that will be asked for next. ``/daq/accel`` is decoded straight into the
+            numpy arrays of :meth:`accel`; any other topic is cached as decoded records (for
+            :meth:`records`, :meth:`phases`, :meth:`topic_table` without `fields`).
+        tables : mapping of str to sequence of str, optional
+            Topics to decode straight into numpy columns, with their fields, for later
+            :meth:`topic_table` calls with those fields (or fewer): no record is kept as a
+            Python object, so long status topics cost only their columns.
         """
-        wanted = [t for t in topics if t not in self._cache and t != "/daq/accel"]  # accel(): own path
-        if wanted:
-            self._cache.update(self._read_topics(wanted))
+        topics = list(topics)
+        want_accel = "/daq/accel" in topics and self._accel is None
+        records = [t for t in topics if t != "/daq/accel" and t not in self._cache]
+        todo_tables = {}
+        for topic, fields in (tables or {}).items():
+            names = _table_fields(fields)
+            if topic not in self._cache and self._cached_table(topic, names) is None:
+                todo_tables[topic] = names
+        if want_accel or records or todo_tables:
+            self._scan(accel=want_accel, records=records, tables=todo_tables)
 
     @_reading
     def records(self, topic: str) -> list[dict]:
         """Every record of a topic, decoded, in log-time order (empty if the topic is absent)."""
-        return self._load(topic)[1]
-
-    def _load(self, topic: str) -> tuple[np.ndarray, list[dict]]:
         if topic not in self._cache:
-            self._cache.update(self._read_topics([topic]))
-        return self._cache[topic]
+            self._scan(records=[topic])
+        return self._cache[topic][1]
 
-    def _read_topics(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list[dict]]]:
-        ids = {self._topic_ids[t]: t for t in topics if t in self._topic_ids}
-        out: dict[str, tuple[np.ndarray, list[dict]]] = {t: (np.array([], dtype=np.int64), []) for t in topics}
-        times: dict[int, list[int]] = {cid: [] for cid in ids}
-        datas: dict[int, list[dict]] = {cid: [] for cid in ids}
-        for cid, log_times, records in self._iter_chunks(ids):
-            times[cid].extend(log_times)
-            datas[cid].extend(records)
-        for cid, topic in ids.items():
-            t = np.asarray(times[cid], dtype=np.int64)
-            recs = datas[cid]
-            if t.size > 1 and np.any(np.diff(t) < 0):  # chunks may overlap in time
-                order = np.argsort(t, kind="stable")
-                t = t[order]
-                recs = [recs[i] for i in order]
-            out[topic] = (t, recs)
-        return out
+    def extra_metadata(self, name: str) -> dict[str, str] | None:
+        """A metadata record of the log other than ``run`` and ``config``.
 
-    def _iter_chunks(self, ids: Iterable[int]):
-        """Yield ``(channel id, log times, decoded records)`` chunk by chunk, in chunk time order."""
-        ids = list(ids)
-        if not ids:
-            return
-        chunk_indexes = [c for c in self._summary.chunk_indexes if any(cid in c.message_index_offsets for cid in ids)]
-        chunk_indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
-        for ci in chunk_indexes:
-            try:
-                data, index_bytes = self._read_chunk(ci)
-                base = ci.chunk_start_offset + ci.chunk_length
-                decoded = []
-                for cid in ids:
-                    at = ci.message_index_offsets.get(cid)
-                    if at is None:
-                        continue
-                    if index_bytes:
-                        log_times, parts = _messages_by_index(data, index_bytes, at - base, cid)
-                    else:
-                        log_times, parts = _messages_by_walk(data, cid)
-                    if parts:
-                        records = _loads(b"[" + b",".join(parts) + b"]")
-                        if not all(type(r) is dict for r in records):
-                            raise _Corrupt(f"a message of channel {cid} is not a JSON object")
-                        decoded.append((cid, log_times, records))
-            except RigError:
-                raise
-            except Exception as e:  # bad lengths, JSON, ...: the chunk is corrupt
-                where = f"chunk at offset {ci.chunk_start_offset}"
-                detail = str(e) if isinstance(e, _Corrupt) else f"{type(e).__name__}: {e}"
-                raise _fail(self.path, f"the run log is corrupt ({where}: {detail})", e) from e
-            yield from decoded
+        Parameters
+        ----------
+        name : str
+            The record's name, e.g. ``recorder`` (the recorder's final counters) or
+            ``recovery`` (written by ``rig recover``, see docs/run-log-format.md).
 
-    def _read_chunk(self, ci) -> tuple[bytes, bytes]:
-        """The checked, decompressed data of a chunk and the bytes of its message indexes.
-
-        Raises
-        ------
-        _Corrupt
-            If the chunk record does not match its index, lies outside the file, does not
-            decompress, or its data has another size or CRC-32 than the chunk declares.
+        Returns
+        -------
+        dict of str to str or None
+            A copy of the record's key/value strings; None if the log has no such record.
         """
-        start, length, index_length = ci.chunk_start_offset, ci.chunk_length, ci.message_index_length
-        if start < 0 or length < 9 + _CHUNK_HEAD.size + 8 or start + length + index_length > self._size:
-            raise _Corrupt("its index points outside the file")
-        self._stream.seek(start)
-        raw = self._stream.read(length)
-        opcode, record_length = _HEAD.unpack_from(raw, 0)
-        if opcode != _OP_CHUNK or 9 + record_length != length:
-            raise _Corrupt(f"no chunk record of {length} bytes there (opcode {opcode:#x}, length {record_length})")
-        _t0, _t1, uncompressed_size, crc, compression_length = _CHUNK_HEAD.unpack_from(raw, 9)
-        at = 9 + _CHUNK_HEAD.size
-        if at + compression_length + 8 > length:
-            raise _Corrupt(f"bad compression name length {compression_length}")
-        compression = raw[at : at + compression_length].decode("utf-8")
-        at += compression_length
-        (data_length,) = struct.unpack_from("<Q", raw, at)
-        at += 8
-        if at + data_length != length:
-            raise _Corrupt(f"its records length {data_length} does not fill the chunk record")
-        data = self._decompress(compression, raw[at:], uncompressed_size)
-        if len(data) != uncompressed_size:
-            raise _Corrupt(f"its data decompress to {len(data)} bytes, not the {uncompressed_size} it declares")
-        if crc and zlib.crc32(data) != crc:
-            raise _Corrupt("CRC mismatch of its data")
-        index_bytes = b""
-        if index_length:
-            index_bytes = self._stream.read(index_length)  # the message indexes follow the chunk
-        return data, index_bytes
+        record = self._extra_metadata.get(name)
+        return dict(record) if record is not None else None
 
-    def _decompress(self, compression: str, data: bytes, uncompressed_size: int) -> bytes:
-        if compression == "zstd":
-            if zstandard is None:
-                raise _fail(self.path, "needs the zstandard package to read its zstd chunks")
-            try:
-                return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
-            except (zstandard.ZstdError, MemoryError) as e:
-                raise _Corrupt(f"zstd decompression failed: {e}") from e
-        if compression == "lz4":
-            if lz4_frame is None:
-                raise _fail(self.path, "needs the lz4 package to read its lz4 chunks")
-            try:
-                return lz4_frame.decompress(data)
-            except (RuntimeError, MemoryError, ValueError) as e:
-                raise _Corrupt(f"lz4 decompression failed: {e}") from e
-        if compression == "":
-            return data
-        raise _fail(self.path, f"unsupported chunk compression {compression!r}")
+    @property
+    def extra_metadata_names(self) -> tuple[str, ...]:
+        """Names of the metadata records other than ``run`` and ``config``, in file order."""
+        return tuple(self._extra_metadata)
+
+    def _cached_table(self, topic: str, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
+        for key, table in self._tables.items():
+            if key[0] == topic and set(names) <= set(key[1]):
+                return {f: table[f] for f in names}
+        return None
+
+    def _scan(self, accel: bool = False, records: Sequence[str] = (), tables: Mapping[str, tuple[str, ...]] | None = None) -> None:
+        """One pass over the chunks: fill the accel series, record caches and column tables asked for.
+
+        Each chunk holding a wanted channel is read, decompressed and CRC-checked once; its
+        messages are decoded topic by topic (one JSON parse per chunk and topic) and turned into
+        numpy at once, so nothing but the returned arrays grows with the length of the log.
+        Long logs are decoded by worker processes (see :data:`READ_WORKERS`).
+        """
+        specs: dict[int, list[tuple]] = {}
+        if accel:
+            names_meta = self.channel_metadata("/daq/accel").get("accel_channels", "")
+            cid = self._topic_ids.get("/daq/accel")
+            counts = self._summary.statistics.channel_message_counts if self._summary.statistics else {}
+            names = tuple(names_meta.split(",")) if names_meta else ()
+            hint = int(counts.get(cid, 0)) if cid is not None else 0
+            specs.setdefault(cid, []).append(("accel", "/daq/accel", names, hint))
+        for topic in records:
+            specs.setdefault(self._topic_ids.get(topic), []).append(("records", topic))
+        for topic, names in (tables or {}).items():
+            specs.setdefault(self._topic_ids.get(topic), []).append(("table", topic, names))
+        present = {cid: s for cid, s in specs.items() if cid is not None}
+        chunk_indexes = [c for c in self._summary.chunk_indexes if any(cid in c.message_index_offsets for cid in present)]
+        chunk_indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        chunks = [(c.chunk_start_offset, c.chunk_length, c.message_index_length,
+                   tuple((cid, at) for cid, at in c.message_index_offsets.items() if cid in present))
+                  for c in chunk_indexes]
+        sinks = _parallel_decode(self.path, self._size, present, chunks) if chunks else None
+        if sinks is None:
+            sinks = _make_sinks(self.path, present)
+            _decode_chunks(self.path, self._stream.fileno(), self._size, chunks, sinks, lambda cid, piece, s: s.append(piece))
+        by_spec = {(cid, i): sink for cid, lst in sinks.items() for i, sink in enumerate(lst)}
+        for cid, lst in specs.items():
+            for i, spec in enumerate(lst):
+                sink = by_spec.get((cid, i)) or _make_sinks(self.path, {0: [spec]})[0][0]
+                if spec[0] == "accel":
+                    self._accel = sink.finish()
+                elif spec[0] == "records":
+                    self._cache[spec[1]] = sink.finish()
+                else:
+                    self._tables[(spec[1], spec[2])] = sink.finish()
 
     # -- the run's data -----------------------------------------------------------------------
     @_reading
@@ -554,60 +1027,8 @@ class RunLog:
             Non-finite samples (JSON null) are NaN here; :func:`rig.analysis.analyze_run`
             refuses a window that holds any.
         """
-        if self._accel is not None:
-            return self._accel
-        names_meta = self.channel_metadata("/daq/accel").get("accel_channels", "")
-        names: tuple[str, ...] = tuple(names_meta.split(",")) if names_meta else ()
-        cid = self._topic_ids.get("/daq/accel")
-        parts: dict[str, list[np.ndarray]] = {n: [] for n in names}
-        first_l, length_l, time_l, rates = [], [], [], set()
-        overruns = 0
-        # converted to numpy chunk by chunk: an hour of blocks never exists as Python objects
-        for _, _, blocks in self._iter_chunks([cid] if cid is not None else []):
-            if not names:
-                names = tuple(k for k in blocks[0] if k.endswith(ACCEL_SUFFIX))
-                parts = {n: [] for n in names}
-                if not names:
-                    raise _fail(self.path, f"a /daq/accel block has no channel (no field ending in {ACCEL_SUFFIX})")
-            try:
-                lengths = [len(b[names[0]]) for b in blocks]
-                for name in names:
-                    flat = list(chain.from_iterable(b[name] for b in blocks))
-                    if len(flat) != sum(lengths):
-                        raise _fail(self.path, f"/daq/accel channel {name} has blocks of another length than {names[0]}")
-                    try:
-                        parts[name].append(np.array(flat, dtype=float))
-                    except TypeError:  # nulls (non-finite samples)
-                        parts[name].append(np.array([np.nan if x is None else x for x in flat], dtype=float))
-                first_l.extend(b["first_sample_index"] for b in blocks)
-                time_l.extend(b["time_s"] for b in blocks)
-                rates.update(b["sample_rate_hz"] for b in blocks)
-                overruns += sum(1 for b in blocks if b.get("overrun"))
-            except KeyError as e:
-                raise _fail(self.path, f"a /daq/accel block lacks the field {e.args[0]}", e) from e
-            length_l.extend(lengths)
-        if not first_l:
-            self._accel = AccelSeries(np.array([], dtype=float), {n: np.array([], dtype=float) for n in names}, float("nan"))
-            return self._accel
-        if len(rates) != 1:
-            raise _fail(self.path, f"/daq/accel blocks disagree on the sample rate ({sorted(rates)} Hz)")
-        rate = float(rates.pop())
-        first = np.array(first_l, dtype=np.int64)
-        lengths = np.array(length_l, dtype=np.int64)
-        block_t = np.array(time_l, dtype=float)
-        channels = {n: np.concatenate(parts[n]) for n in names}
-        starts = np.cumsum(lengths) - lengths
-        if first.size > 1 and np.any(np.diff(first) < 0):  # blocks out of order: sort them
-            order = np.argsort(first, kind="stable")
-            take = np.concatenate([np.arange(starts[i], starts[i] + lengths[i]) for i in order])
-            channels = {n: v[take] for n, v in channels.items()}
-            first, lengths, block_t = first[order], lengths[order], block_t[order]
-            starts = np.cumsum(lengths) - lengths
-        offset_s = float(np.median(block_t - first / rate))
-        index = np.repeat(first - starts, lengths) + np.arange(lengths.sum())
-        time_s = offset_s + index / rate
-        gaps = int(np.count_nonzero(first[1:] != first[:-1] + lengths[:-1]))
-        self._accel = AccelSeries(time_s, channels, rate, n_blocks=int(first.size), overrun_blocks=overruns, gaps=gaps)
+        if self._accel is None:
+            self._scan(accel=True)
         return self._accel
 
     @_reading
@@ -652,13 +1073,21 @@ class RunLog:
         dict of str to numpy.ndarray
             One array per field, one element per record in time order. Numbers become float or
             int arrays, strings str arrays; a field missing from a record (or null) is NaN
-            (numbers) or "" (strings). A topic absent from the log gives empty arrays.
+            (numbers) or "" (strings). A topic absent from the log gives empty arrays. With
+            `fields` given, the records are decoded straight into these columns (no record is
+            kept) and the table is cached: do not modify its arrays.
         """
-        records = self.records(topic)
-        if fields is None:
-            fields = list(records[0]) if records else ["time_s"]
-        names = ["time_s", *[f for f in fields if f != "time_s"]]
-        return {f: _column([r.get(f) for r in records]) for f in names}
+        if fields is None or topic in self._cache:  # every field of the first record: from the records
+            records = self.records(topic)
+            if fields is None:
+                fields = list(records[0]) if records else ["time_s"]
+            return {f: _column([r.get(f) for r in records]) for f in _table_fields(fields)}
+        names = _table_fields(fields)
+        table = self._cached_table(topic, names)
+        if table is None:
+            self._scan(tables={topic: names})
+            table = self._cached_table(topic, names)
+        return table
 
     @_reading
     def summary(self) -> dict[str, Any]:

@@ -521,3 +521,84 @@ def test_only_run_log_errors_come_out_of_bad_files(real_log, tmp_path):
     as_dir.mkdir()
     errors = _every_reading_path(as_dir, tmp_path)
     assert len(errors) == 4 and all("is a directory" in str(e) for e in errors)  # open, analyze, 2 exports
+
+
+# -- reading in one pass: columns, worker processes, extra metadata ---------------------------
+
+
+def test_extra_metadata_records(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = _write_all_topics(path, ticks=20)
+    with RunLog.open(path) as log:
+        final = log.extra_metadata("recorder")
+        assert final["written_records"] == str(rec.written_count) and final["dropped_records"] == "0"
+        assert log.extra_metadata("recovery") is None and log.extra_metadata("run") is None
+        assert "recorder" in log.extra_metadata_names
+        final["written_records"] = "x"  # a copy: the log's record is unchanged
+        assert log.extra_metadata("recorder")["written_records"] == str(rec.written_count)
+
+
+def test_columns_decoded_chunk_by_chunk_equal_columns_of_the_records(tmp_path):
+    """Nulls, missing fields, ints then floats, strings: the same columns as built from every record."""
+    path = tmp_path / "mixed.mcap"
+    with RunRecorder(path, START_NS, META, CONFIG, flush_period_s=0.01) as rec:
+        for k in range(60):  # 6 chunks of 10 records
+            t = k / 1000
+            value = k if k < 20 else (None if k == 33 else k + 0.5)
+            record = {"value": value, "state": "run" if k % 2 else "idle", "flag": k % 3 == 0, "wide": k * 10 ** 3}
+            if k == 45:
+                del record["state"]
+            rec.write("/strut/status", t, record)
+            rec.write("/motor/status", t, {"crank_angle_rad": 0.1 * k, "age_s": 0 if k < 30 else 0.001})
+    fields = ["value", "state", "flag", "wide"]
+    with RunLog.open(path) as log:
+        assert len({c.chunk_start_offset for c in log._summary.chunk_indexes}) >= 5
+        direct = log.topic_table("/strut/status", fields)
+        motor = log.topic_table("/motor/status", ["crank_angle_rad", "age_s"])
+    with RunLog.open(path) as log:
+        log.records("/strut/status")  # cached as records: topic_table builds from them
+        from_records = log.topic_table("/strut/status", fields)
+    for f in ["time_s", *fields]:
+        assert direct[f].dtype == from_records[f].dtype, f
+        np.testing.assert_array_equal(direct[f], from_records[f])
+    assert np.isnan(direct["value"][33]) and direct["value"][19] == 19 and direct["value"][21] == 21.5
+    assert direct["state"][45] == "" and direct["state"][1] == "run" and direct["flag"].dtype == bool
+    assert motor["age_s"].dtype.kind == "f" and motor["age_s"][0] == 0 and motor["age_s"][-1] == 0.001
+    np.testing.assert_allclose(motor["crank_angle_rad"], 0.1 * np.arange(60))
+
+
+def test_worker_processes_give_the_same_data_and_the_same_corruption_error(tmp_path, monkeypatch):
+    import rig.runlog
+
+    path = tmp_path / "run.mcap"
+    _write_all_topics(path, ticks=400)
+    fields = ("crank_angle_rad", "state", "counter")
+
+    def read(p):
+        with RunLog.open(p) as log:
+            log.preload(["/daq/accel", "/phase"], tables={"/motor/status": fields})
+            return log.accel(), log.topic_table("/motor/status", fields), log.phases(), log.records("/can/frames")
+
+    serial = read(path)
+    monkeypatch.setattr(rig.runlog, "READ_WORKERS", 2)
+    monkeypatch.setattr(rig.runlog, "PARALLEL_MIN_CHUNKS", 1)
+    monkeypatch.setattr(rig.runlog, "_BATCH_CHUNKS", 1)
+    spawned = []
+    real_popen = rig.runlog.subprocess.Popen
+    monkeypatch.setattr(rig.runlog.subprocess, "Popen", lambda *a, **k: spawned.append(1) or real_popen(*a, **k))
+    parallel = read(path)
+    assert len(spawned) == 4  # two workers for preload(), two for records()
+    (a1, t1, p1, f1), (a2, t2, p2, f2) = serial, parallel
+    np.testing.assert_array_equal(a1.time_s, a2.time_s)
+    for name in a1.channels:
+        np.testing.assert_array_equal(a1.channels[name], a2.channels[name])
+    assert (a1.n_blocks, a1.gaps, a1.overrun_blocks) == (a2.n_blocks, a2.gaps, a2.overrun_blocks) == (400, 0, 0)
+    for f in t1:
+        assert t1[f].dtype == t2[f].dtype
+        np.testing.assert_array_equal(t1[f], t2[f])
+    assert p1 == p2 and f1 == f2
+    start, length, _ = _chunk_spans(path, "/daq/accel")[2]
+    bad = _flipped(path, tmp_path / "bad.mcap", start + length // 2, n=8)
+    with RunLog.open(bad) as log, pytest.raises(RunLogError, match=rf"bad\.mcap: the run log is corrupt \(chunk at offset {start}: ") as info:
+        log.accel()
+    assert "\n" not in str(info.value)
