@@ -231,7 +231,9 @@ def encode(message_name: str, signals: Mapping[str, Any]) -> bytes:
         bounds = ranges.get(name)
         if bounds is None:
             raise ProtocolError(f"cannot encode {message_name}: it has no signal {name!r}")
-        if not bounds[0] <= value <= bounds[1]:  # also catches NaN
+        low, high = bounds
+        slack = 1e-9 * max(1.0, abs(low), abs(high))  # decoded values re-encode (float rounding)
+        if not low - slack <= value <= high + slack:  # also catches NaN
             raise ProtocolError(
                 f"cannot encode {message_name}: {name} = {value!r} is outside [{bounds[0]:g}, {bounds[1]:g}]")
     try:

@@ -173,6 +173,7 @@ class SimBackend(Backend):
         self.can_channel = f"{config.can.channel}-{uuid.uuid4().hex[:12]}"
         self._pacer = None
         self.rig = None
+        self.faults = None
 
     def _open_bus(self):
         from sim_backend.daq import SimSensor
@@ -201,6 +202,10 @@ class SimBackend(Backend):
             seed=cfg.sim.seed,
             plant_overrides=cfg.sim.plant,
         )
+        if cfg.sim.faults:
+            from sim_backend.faults import install_faults
+
+            self.faults = install_faults(self.rig, [f.spec() for f in cfg.sim.faults], cfg.sim.seed)
         if self.realtime:
             self._pacer = _WallPacer()
         return open_bus("virtual", self.can_channel, None, preserve_timestamps=True)

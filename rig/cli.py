@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import signal
 import sys
 import threading
@@ -110,6 +111,17 @@ def cmd_run(args) -> int:
     if args.dry_run:
         print(make_experiment(args.test, config.tests).describe())
         return EXIT_OK
+    from rig.runner import default_log_path
+    from rig.supervisor import check_no_latched_fault, reset_latched_faults
+
+    log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent
+    if args.reset_faults:
+        cleared = reset_latched_faults(log_dir)
+        if cleared:
+            print(f"rig: cleared the latched fault of {log_dir}: {cleared.get('reason', cleared)}",
+                  file=sys.stderr)
+    else:
+        check_no_latched_fault(log_dir)
     progress = Progress(f"{args.test} {args.case}")
     try:
         report = run_experiment(config, args.test, args.case, args.out, progress=progress)
@@ -182,6 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="PATH", help="MCAP file to write (default runs/...)")
     run.add_argument("--realtime", action="store_true", help="pace the simulated rig to the wall clock")
     run.add_argument("--dry-run", action="store_true", help="list the phases, run nothing")
+    run.add_argument("--reset-faults", action="store_true",
+                     help="clear a safety fault latched by an earlier run in the log folder, then run")
     run.set_defaults(func=cmd_run)
 
     analyze = sub.add_parser("analyze", help="rms-gain table of run logs (Table 4-1 layout)")
@@ -228,8 +242,6 @@ def main(argv=None) -> int:
     """Entry point of the ``rig`` console script."""
     debug = bool(os.environ.get("RIG_DEBUG"))
     try:
-        from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunInterrupted
-
         args = build_parser().parse_args(argv)
         # SIGTERM stops a run like Ctrl-C: the rig ramps down and the log is finished.
         if threading.current_thread() is threading.main_thread():
@@ -245,12 +257,12 @@ def main(argv=None) -> int:
     except Exception as err:  # noqa: BLE001 - the promise: one line, never a traceback
         if debug:
             raise
-        from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunInterrupted
+        from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunInterrupted, SafetyStop
 
         if isinstance(err, RunInterrupted):
             print(f"rig: interrupted: {err}", file=sys.stderr)
             return EXIT_INTERRUPTED
-        if isinstance(err, (DeviceStaleError, DeviceFaultError)):
+        if isinstance(err, (DeviceStaleError, DeviceFaultError, SafetyStop)):
             print(f"rig: error: run stopped safely: {err}", file=sys.stderr)
             return EXIT_FAILED
         if isinstance(err, RigError):

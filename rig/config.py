@@ -95,11 +95,43 @@ class SimSensorConfig(_Strict):
     bias_v: float = Field(ge=-10.0, le=10.0)
 
 
+class SimFaultConfig(_Strict):
+    """One injected fault of the simulated rig (``sim.faults[]``; kinds: sim_backend/faults.py)."""
+
+    kind: str
+    start_s: float = Field(ge=0, le=1e6)
+    device: Literal["road_motor", "control_strut"] | None = None
+    channel: str | None = None
+    direction: Literal["tx", "rx", "both"] | None = None
+    probability: float | None = Field(default=None, gt=0, le=1)
+    delay_s: float | None = Field(default=None, gt=0, le=10)
+    noise_g_rms: float | None = Field(default=None, gt=0, le=1000)
+    fault_code: int | None = Field(default=None, ge=1, le=255)
+    n_samples_lost: int | None = Field(default=None, ge=0, le=10_000_000)
+    error_frames_per_s: float | None = Field(default=None, gt=0, le=100_000)
+    level: Literal["high", "low"] | None = None
+
+    @model_validator(mode="after")
+    def _fields_fit_the_kind(self):
+        from sim_backend.faults import check_fault_fields
+
+        given = {k for k, v in self.model_dump().items() if v is not None and k not in ("kind", "start_s")}
+        check_fault_fields(self.kind, given)
+        return self
+
+    def spec(self):
+        """The :class:`sim_backend.faults.FaultSpec` this entry describes."""
+        from sim_backend.faults import FaultSpec
+
+        return FaultSpec(**self.model_dump(exclude_none=True))
+
+
 class SimConfig(_Strict):
     seed: int = Field(ge=0, le=2**32 - 1)
     realtime: bool
     plant: dict[str, float]
     sensors: dict[str, SimSensorConfig]
+    faults: tuple[SimFaultConfig, ...] = ()
 
     @field_validator("plant")
     @classmethod
@@ -139,6 +171,109 @@ class TestsConfig(_Strict):
     drop: DropTestConfig
 
 
+SAFETY_ACTIONS = ("indicate", "hold", "controlled_stop", "power_off")
+"""The supervisor's graded actions, least severe first (docs/safety.md)."""
+
+SafetyAction = Literal["indicate", "hold", "controlled_stop", "power_off"]
+
+#: Signals a limit can be declared on (``safety.limits.<signal>``): per DAQ sample for the
+#: accelerometers, per control tick for the others.
+LIMIT_SIGNALS = (
+    "body_accel_g", "wheel_accel_g", "road_accel_g",
+    "crank_speed_rad_s", "motor_current_a", "motor_torque_nm",
+    "strut_position_m", "strut_velocity_mps", "strut_force_n", "strut_tracking_error_m",
+    "loop_lateness_s", "can_bad_frames",
+)
+
+Threshold = float | tuple[float, float] | None
+
+
+def _threshold_ok(value, name: str) -> None:
+    if value is None:
+        return
+    if isinstance(value, tuple):
+        if not value[0] < value[1]:
+            raise ValueError(f"{name}: a [min, max] range needs min < max, got {list(value)}")
+    elif not value >= 0:
+        raise ValueError(f"{name}: a magnitude limit must be >= 0, got {value}")
+
+
+class LimitConfig(_Strict):
+    """A limit on one signal: ``|value| > x`` (a number) or outside ``[min, max]`` (a pair)."""
+
+    soft: Threshold = None
+    hard: Threshold = None
+    debounce_samples: int = Field(default=1, ge=1, le=1_000_000)
+    soft_action: SafetyAction = "indicate"
+    hard_action: SafetyAction = "controlled_stop"
+
+    @model_validator(mode="after")
+    def _soft_inside_hard(self):
+        _threshold_ok(self.soft, "soft")
+        _threshold_ok(self.hard, "hard")
+        soft, hard = self.soft, self.hard
+        if soft is not None and hard is not None:
+            if isinstance(soft, tuple) != isinstance(hard, tuple):
+                raise ValueError("soft and hard must both be magnitudes or both be [min, max] ranges")
+            inside = (hard[0] <= soft[0] and soft[1] <= hard[1]) if isinstance(soft, tuple) else soft <= hard
+            if not inside:
+                raise ValueError(f"the soft limit {soft} must lie inside the hard limit {hard}")
+        if SAFETY_ACTIONS.index(self.hard_action) < SAFETY_ACTIONS.index(self.soft_action):
+            raise ValueError("hard_action must be at least as severe as soft_action")
+        return self
+
+
+class SensorChecksConfig(_Strict):
+    nan_action: SafetyAction
+    stuck_samples: int = Field(ge=0, le=1_000_000)
+    stuck_action: SafetyAction
+    saturation_margin_v: float = Field(ge=0, le=10)
+    saturation_samples: int = Field(ge=1, le=1_000_000)
+    saturation_action: SafetyAction
+
+
+class DaqChecksConfig(_Strict):
+    gap_action: SafetyAction
+    overrun_action: SafetyAction
+
+
+class LoopChecksConfig(_Strict):
+    max_consecutive_overruns: int = Field(ge=1, le=1_000_000)
+    overrun_action: SafetyAction
+
+
+class DeviceChecksConfig(_Strict):
+    stale_action: SafetyAction
+    fault_action: SafetyAction
+
+
+class CanChecksConfig(_Strict):
+    bad_frames_window_s: float = Field(gt=0, le=60)
+
+
+class SafetyConfig(_Strict):
+    """The safety supervisor's limits and actions (docs/safety.md)."""
+
+    startup_grace_s: float = Field(ge=0, le=10)
+    stop_ramp_s: float = Field(ge=0, le=10)
+    stop_confirm_s: float = Field(ge=0, le=60)
+    latch_faults: bool
+    limits: dict[str, LimitConfig]
+    sensors: SensorChecksConfig
+    daq: DaqChecksConfig
+    loop: LoopChecksConfig
+    devices: DeviceChecksConfig
+    can: CanChecksConfig
+
+    @field_validator("limits")
+    @classmethod
+    def _known_signals(cls, limits):
+        unknown = sorted(set(limits) - set(LIMIT_SIGNALS))
+        if unknown:
+            raise ValueError(f"unknown signal(s) {unknown}; known: {', '.join(LIMIT_SIGNALS)}")
+        return limits
+
+
 class RigConfig(_Strict):
     """The whole, validated configuration of a run."""
 
@@ -159,6 +294,7 @@ class RigConfig(_Strict):
     control: ControlConfig
     sim: SimConfig
     tests: TestsConfig
+    safety: SafetyConfig
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -166,6 +302,10 @@ class RigConfig(_Strict):
         unknown = sorted(set(self.sim.sensors) - names)
         if unknown:
             raise ValueError(f"sim.sensors: names unknown DAQ channel(s) {unknown}")
+        for i, fault in enumerate(self.sim.faults):
+            if fault.channel is not None and fault.channel not in names:
+                raise ValueError(f"sim.faults.{i}.channel: unknown DAQ channel {fault.channel!r}; "
+                                 f"channels: {', '.join(sorted(names))}")
         period_s = 1.0 / self.control.rate_hz
         for device in ("road_motor", "control_strut"):
             dev = getattr(self.devices, device)

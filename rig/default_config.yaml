@@ -69,3 +69,44 @@ tests:
     lock_s: 0.5
     lift_s: 1.5               # body and wheel lifted (at 0.1 m/s) and held
     record_s: 3.0             # after release
+
+safety:                       # the safety supervisor (docs/safety.md): limits, checks, actions
+  # actions, least severe first: indicate (log only) < hold (keep the last safe command while the
+  # condition lasts) < controlled_stop (motor torque ramps to zero over stop_ramp_s, strut locked
+  # where it is, run ends) < power_off (drives disabled at once, PC heartbeat says fault, run ends)
+  startup_grace_s: 0.05       # device freshness is enforced after this (first statuses in flight)
+  stop_ramp_s: 0.02           # controlled stop: motor torque ramp to zero, s
+  stop_confirm_s: 0.2         # after a stop, keep commanding the safe state until both devices
+                              # report it (crank at rest), at most this long
+  latch_faults: true          # a run stopped by the supervisor latches; next run needs --reset-faults
+  limits:                     # soft/hard: |value| above a number, or outside a [min, max] range
+    body_accel_g:       {soft: 2.0, hard: 5.0, debounce_samples: 5}      # DAQ samples (5 = 1 ms)
+    wheel_accel_g:      {soft: 5.0, hard: 15.0, debounce_samples: 5}
+    road_accel_g:       {soft: 10.0, hard: 20.0, debounce_samples: 5}
+    crank_speed_rad_s:  {soft: 12.0, hard: 15.0, debounce_samples: 3}    # control ticks
+    motor_current_a:    {soft: 12.0, hard: 20.0, debounce_samples: 5}
+    motor_torque_nm:    {soft: 3.0, debounce_samples: 1}                 # requested, before the clamp
+    strut_position_m:   {soft: [0.25, 0.43], hard: [0.20, 0.48], debounce_samples: 3}
+    strut_velocity_mps: {soft: 1.0, hard: 2.0, debounce_samples: 3}
+    strut_force_n:      {soft: 1000.0, hard: 2000.0, debounce_samples: 3}
+    strut_tracking_error_m: {soft: 0.0005, hard: 0.001, debounce_samples: 5}  # locked strut vs its lock command
+    loop_lateness_s:    {soft: 0.01, hard: 0.025, debounce_samples: 1}
+    can_bad_frames:     {soft: 5, hard: 100, debounce_samples: 1}        # unknown + malformed frames per window
+  sensors:                    # per accelerometer channel
+    nan_action: controlled_stop
+    stuck_samples: 250        # identical consecutive samples (50 ms at 5 kHz); 0 disables
+    stuck_action: controlled_stop
+    saturation_margin_v: 0.05 # a sample within this of +-daq.range_v is saturated
+    saturation_samples: 3     # consecutive saturated samples that trip
+    saturation_action: controlled_stop
+  daq:
+    gap_action: controlled_stop
+    overrun_action: controlled_stop
+  loop:
+    max_consecutive_overruns: 20
+    overrun_action: controlled_stop
+  devices:                    # freshness timeouts: devices.<device>.status_timeout_s
+    stale_action: controlled_stop
+    fault_action: controlled_stop
+  can:
+    bad_frames_window_s: 0.1

@@ -7,8 +7,11 @@ Each control tick (1 kHz by default), in this order (see ../shared/docs/architec
 2. **estimate**: the measurements the controller needs are assembled (no law here needs an
    observer yet);
 3. **update**: the controller computes its commands from time, period and measurements;
-4. **supervise**: device freshness and fault codes are checked, the motor torque is clamped to
-   the configured limit; a stale or faulted device stops the run safely;
+4. **supervise**: the safety supervisor (:mod:`rig.supervisor`) checks limits, sensors, DAQ
+   continuity, loop timing and device freshness and faults; the engine applies its most severe
+   action (indicate: log; hold: keep the last safe command; controlled stop: ramp the motor
+   torque to zero and lock the strut, end the run; power off: disable the drives at once, end
+   the run); the motor torque is clamped to the configured limit;
 5. **write**: the commands go out as CAN frames, the PC heartbeat when due;
 6. **record**: everything read, commanded and decided goes to the recorder (its own thread);
 
@@ -26,17 +29,19 @@ import sys
 import time
 from array import array
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from controllers.base import Commands, StrutCommand
 from drivers.daq.accel import scale_block
-from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted
+from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop
 from rig.experiments import Experiment, Phase
+from rig.supervisor import STOP_ACTIONS, DeviceHealth, LoopHealth, SafetyEvent, Supervisor, write_latch
 
-#: Time after the start before device freshness is enforced, s (first statuses in flight).
-STARTUP_GRACE_S = 0.05
+#: Topic of every supervisor decision in the run log.
+SAFETY_TOPIC = "/safety/event"
 #: Ticks the engine keeps commanding the safe state after the run, so the devices see it.
 SAFE_STOP_TICKS = 20
 #: GIL switch interval in wall-clock runs, s (Python's default is 5 ms).
@@ -51,6 +56,7 @@ class LoopStats:
     overruns: int = 0
     lateness_s: array = field(default_factory=lambda: array("d"))
     compute_s: array = field(default_factory=lambda: array("d"))
+    safety: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         late = np.frombuffer(self.lateness_s, dtype=float) if self.lateness_s else np.zeros(1)
@@ -64,6 +70,7 @@ class LoopStats:
             "lateness_max_s": float(late.max()),
             "compute_p50_s": float(np.percentile(comp, 50)),
             "compute_max_s": float(comp.max()),
+            **self.safety,
         }
 
 
@@ -76,6 +83,7 @@ class RunOutcome:
     stats: dict
     stopped_by: str | None = None
     lock_position_m: float | None = None
+    safety: dict = field(default_factory=dict)
 
     @property
     def speed_ratio(self) -> float:
@@ -123,11 +131,14 @@ class RunEngine:
         Software limit on the motor shaft torque command, N m.
     progress : callable(simulated_s, total_s), optional
         Called about every simulated second.
+    supervisor : rig.supervisor.Supervisor, optional
+        Default: one built from ``backend.config``.
     """
 
     def __init__(self, backend, controller, experiment: Experiment, recorder, *,
                  control_rate_hz: float, max_torque_nm: float,
-                 progress: Callable[[float, float], None] | None = None):
+                 progress: Callable[[float, float], None] | None = None,
+                 supervisor: Supervisor | None = None):
         self.backend = backend
         self.controller = controller
         self.experiment = experiment
@@ -141,6 +152,14 @@ class RunEngine:
         self._last_motor_status = None
         self._last_strut_status = None
         self._motor_enabled = False
+        self.supervisor = supervisor if supervisor is not None else Supervisor(backend.config)
+        self.stats.safety = self.supervisor.counts
+        self.stop_ramp_s = self.supervisor.safety.stop_ramp_s
+        self._block_g = None
+        self._torque_sent_nm = 0.0
+        self._strut_sent: StrutCommand | None = None
+        self._safe_torque_nm: float | None = None
+        self._safe_strut: StrutCommand | None = None
 
     # -- helpers ----------------------------------------------------------------------------
     def _record(self, topic: str, time_s: float, record: dict) -> None:
@@ -153,6 +172,7 @@ class RunEngine:
         block = self.backend.daq.read()
         if block.n_samples:
             accel_g = scale_block(block, self.backend.scalings)
+            self._block_g = accel_g
             record = {"time_s": block.first_sample_time_s,
                       "first_sample_index": block.first_sample_index,
                       "sample_rate_hz": block.sample_rate_hz, "overrun": bool(block.overrun)}
@@ -160,11 +180,14 @@ class RunEngine:
                 record[key] = row.tolist()
                 self._latest_g[key] = float(row[-1])
             self._record("/daq/accel", block.first_sample_time_s, record)
+        else:
+            self._block_g = None
         meas = dict(self._latest_g)
         motor, strut = self.backend.motor.status, self.backend.strut.status
         nan = math.nan
         meas["crank_angle_rad"] = motor.crank_angle_rad if motor else nan
         meas["crank_speed_rad_s"] = motor.crank_speed_rad_s if motor else nan
+        meas["motor_current_a"] = motor.current_a if motor else nan
         meas["strut_position_m"] = strut.position_m if strut else nan
         meas["strut_velocity_mps"] = strut.velocity_mps if strut else nan
         meas["strut_force_n"] = strut.force_n if strut else nan
@@ -184,33 +207,59 @@ class RunEngine:
                 "age_s": self.backend.strut.status_age_s(t)})
         return meas
 
-    def _supervise(self, t: float) -> None:
-        if t < STARTUP_GRACE_S:
-            return
-        for driver, label in ((self.backend.motor, "road motor"), (self.backend.strut, "control strut")):
-            if not driver.is_fresh(t):
-                age = driver.status_age_s(t)
-                raise DeviceStaleError(
-                    f"{label} status is stale ({age * 1000:.1f} ms old) at t = {t:.3f} s")
+    def _supervise(self, t: float, meas: dict, torque_request_nm: float | None,
+                   strut_command: StrutCommand | None, lateness_s: float, overrun: bool) -> str | None:
+        """Run the supervisor on this tick, record its events, return the action in force."""
+        backend = self.backend
+        if strut_command is None:
+            strut_command = self._strut_sent
+        lock_m = strut_command.position_m if strut_command is not None and strut_command.mode == "lock" else math.nan
+        checked = {
+            "crank_speed_rad_s": meas["crank_speed_rad_s"],
+            "motor_current_a": meas["motor_current_a"],
+            "motor_torque_nm": 0.0 if torque_request_nm is None else torque_request_nm,
+            "strut_position_m": meas["strut_position_m"],
+            "strut_velocity_mps": meas["strut_velocity_mps"],
+            "strut_force_n": meas["strut_force_n"],
+            "strut_lock_command_m": lock_m,
+        }
+        statuses = {}
+        for device, driver in (("road_motor", backend.motor), ("control_strut", backend.strut)):
             status = driver.status
-            if status is not None and status.fault_code:
-                raise DeviceFaultError(f"{label} reports fault code {status.fault_code} at t = {t:.3f} s")
+            statuses[device] = DeviceHealth(
+                driver.status_age_s(t), driver.status_timeout_s,
+                int(status.fault_code) if status is not None else 0,
+                str(status.state) if status is not None else None)
+        network, daq = backend.network, backend.daq
+        loop = LoopHealth(lateness_s, overrun, daq.gap_count, daq.overrun_count,
+                          getattr(network, "unknown_count", 0) + getattr(network, "malformed_count", 0))
+        for event in self.supervisor.check(t, checked, self._block_g, statuses, loop):
+            self._record(SAFETY_TOPIC, t, event.record())
+        return self.supervisor.action
 
-    def _write_motor(self, t: float, phase: Phase, elapsed_s: float) -> None:
+    def _motor_request(self, t: float, phase: Phase, elapsed_s: float) -> float | None:
+        """The torque the phase asks for, N m (``None``: motor disabled)."""
+        if phase.motor.mode != "torque":
+            return None
+        torque = phase.motor.torque_at(elapsed_s, phase.duration_s)
+        if not math.isfinite(torque):
+            raise RunAborted(f"non-finite motor torque command {torque!r} at t = {t:.3f} s")
+        return torque
+
+    def _send_motor(self, t: float, torque_nm: float | None) -> None:
         motor = self.backend.motor
-        if phase.motor.mode == "torque":
-            torque = phase.motor.torque_at(elapsed_s, phase.duration_s)
-            if not math.isfinite(torque):
-                raise RunAborted(f"non-finite motor torque command {torque!r} at t = {t:.3f} s")
-            torque = max(-self.max_torque_nm, min(self.max_torque_nm, torque))
+        if torque_nm is not None:
+            torque = max(-self.max_torque_nm, min(self.max_torque_nm, torque_nm))
             if not self._motor_enabled:
                 motor.enable()
                 self._motor_enabled = True
             motor.command_torque(torque)
+            self._torque_sent_nm = torque
             self._record("/motor/command", t, {"time_s": t, "mode": "torque", "torque_nm": torque})
         else:
             motor.disable()
             self._motor_enabled = False
+            self._torque_sent_nm = 0.0
             self._record("/motor/command", t, {"time_s": t, "mode": "disabled", "torque_nm": 0.0})
 
     def _write_strut(self, t: float, command: StrutCommand | None) -> None:
@@ -222,16 +271,31 @@ class RunEngine:
             self.backend.strut.lock(command.position_m)
         else:
             self.backend.strut.release()
+        self._strut_sent = command
         self._record("/strut/command", t, {"time_s": t, "mode": command.mode,
                                            "position_m": command.position_m})
 
     def _safe_state(self, t: float, lock_position_m: float | None) -> None:
         """Motor disabled, strut locked at ``lock_position_m`` (where it was when the stop began)."""
-        self.backend.motor.disable()
-        self._motor_enabled = False
-        self._record("/motor/command", t, {"time_s": t, "mode": "disabled", "torque_nm": 0.0})
+        self._send_motor(t, None)
         if lock_position_m is not None:
             self._write_strut(t, StrutCommand("lock", lock_position_m))
+
+    def _power_off_commands(self, t: float) -> None:
+        """Drives de-energised at once: motor disabled (crank held), strut released, and the PC
+        heartbeat says ``fault`` so that every device stops itself should a command be lost."""
+        self.backend.network.set_pc_state("fault")
+        self._send_motor(t, None)
+        self._write_strut(t, StrutCommand("release"))
+
+    def _event(self, t: float, signal: str, action: str, reason: str, level: str = "hard") -> None:
+        self._record(SAFETY_TOPIC, t, SafetyEvent(t, signal, level, action, None, None, reason).record())
+
+    def _lock_position_now(self) -> float | None:
+        strut = self.backend.strut.status
+        if strut is not None and math.isfinite(strut.position_m):
+            return strut.position_m
+        return None
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> RunOutcome:
@@ -241,8 +305,13 @@ class RunEngine:
         ------
         DeviceStaleError, DeviceFaultError
             A device went silent or faulted; the rig was brought to the safe state first.
+        SafetyStop
+            Another supervisor check or limit stopped the run; the rig is safe.
         RunInterrupted
-            Ctrl-C; the rig was brought to the safe state and the log finished first.
+            Ctrl-C / SIGTERM; the rig ramped down (a second one powers off) and the log was
+            finished first.
+        RunAborted
+            Any other failure mid-run (controller, command); the rig was stopped safely.
         """
         backend, dt = self.backend, self.period_s
         schedule, end_tick = _phase_schedule(self.experiment, dt)
@@ -258,7 +327,6 @@ class RunEngine:
         next_progress = 1.0
         phase_index = -1
         phase_start_tick = 0
-        stopped_by = None
         tick = 0
         t = 0.0
         try:
@@ -278,19 +346,27 @@ class RunEngine:
                 phase = schedule[phase_index][1]
                 measurements = self._read(t)
                 commands: Commands = self.controller.update(t, dt, measurements)
-                self._supervise(t)
-                self._write_motor(t, phase, (tick - phase_start_tick) * dt)
-                self._write_strut(t, commands.strut)
+                torque = self._motor_request(t, phase, (tick - phase_start_tick) * dt)
+                overrun = backend.clock_kind == "wall" and lateness > dt
+                action = self._supervise(t, measurements, torque, commands.strut, lateness, overrun)
+                if action in STOP_ACTIONS:
+                    raise _SupervisorTrip(self.supervisor.stop_event)
+                if action == "hold":
+                    self._send_motor(t, self._safe_torque_nm)
+                    self._write_strut(t, self._safe_strut)
+                else:
+                    self._send_motor(t, torque)
+                    self._write_strut(t, commands.strut)
+                    if not self.supervisor.exceeding:
+                        self._safe_torque_nm = self._torque_sent_nm if self._motor_enabled else None
+                        self._safe_strut = self._strut_sent
                 backend.network.tick(t)
                 compute_s = time.perf_counter() - c0
-                overrun = backend.clock_kind == "wall" and lateness > dt
                 self.stats.ticks += 1
                 self.stats.overruns += int(overrun)
                 self.stats.lateness_s.append(lateness)
                 self.stats.compute_s.append(compute_s)
-                self._record("/can/frames", t, {"time_s": t, "frames": [
-                    {"time_s": f.time_s, "id": f.arbitration_id, "data": f.data.hex(), "dir": f.direction}
-                    for f in backend.network.drain_frame_log()]})
+                self._record_frames(t)
                 self._record("/loop/timing", t, {"time_s": t, "tick": tick, "lateness_s": lateness,
                                                  "compute_s": compute_s, "overrun": overrun})
                 if self.progress is not None and t >= next_progress:
@@ -299,49 +375,163 @@ class RunEngine:
                 tick += 1
             self._record("/phase", t, {"time_s": t, "name": schedule[phase_index][1].name, "event": "end"})
         except KeyboardInterrupt:
-            stopped_by = "interrupt"
-        except (DeviceStaleError, DeviceFaultError) as err:
-            self._stop_on_error(t, tick, wall0, f"supervisor: {err}")
-            raise
+            self._event(t, "operator", "controlled_stop", "operator interrupt (Ctrl-C or SIGTERM)",
+                        level="operator")
+            final = self._stop(t, tick, "controlled_stop")
+            self._outcome(t, wall0, "interrupt")
+            extra = "; a second interrupt powered the drives off" if final == "power_off" else ""
+            raise RunInterrupted(f"run interrupted at t = {t:.3f} s; the rig was stopped safely{extra}") from None
+        except _SupervisorTrip as trip:
+            event = trip.event
+            final = self._stop(t, tick, event.action)
+            self._latch(t, event)
+            self._outcome(t, wall0, f"supervisor: {event.reason}")
+            how = "the drives were powered off" if final == "power_off" else "the rig was stopped safely"
+            message = f"supervisor: {event.reason} at t = {event.time_s:.3f} s; {how}"
+            if event.signal.endswith(".status_age_s"):
+                raise DeviceStaleError(message) from None
+            if event.signal.endswith(".fault_code"):
+                raise DeviceFaultError(message) from None
+            raise SafetyStop(message) from None
         except RigError as err:
-            self._stop_on_error(t, tick, wall0, str(err))
+            self._event(t, "engine", "controlled_stop", str(err))
+            self._stop(t, tick, "controlled_stop")
+            self._outcome(t, wall0, str(err))
             raise
         except Exception as err:
-            self._stop_on_error(t, tick, wall0, f"{type(err).__name__}: {err}")
-            raise RunAborted(f"run aborted at t = {t:.3f} s ({type(err).__name__}: {err}); "
+            reason = f"{type(err).__name__}: {err}"
+            self._event(t, "engine", "controlled_stop", reason)
+            self._stop(t, tick, "controlled_stop")
+            self._outcome(t, wall0, reason)
+            raise RunAborted(f"run aborted at t = {t:.3f} s ({reason}); "
                              "the rig was stopped safely") from err
-        outcome = self._finish(t, tick, wall0, stopped_by)
-        if stopped_by == "interrupt":
-            raise RunInterrupted(f"run interrupted at t = {t:.3f} s; the rig was stopped safely")
-        return outcome
+        return self._finish(t, tick, wall0)
 
-    def _stop_on_error(self, t: float, tick: int, wall0: float, reason: str) -> None:
-        """Record why the run stops and bring the rig to the safe state."""
-        self._record("/supervisor/event", t, {"time_s": t, "action": "controlled_stop", "reason": reason})
-        self._finish(t, tick, wall0, reason)
+    def _record_frames(self, t: float) -> None:
+        self._record("/can/frames", t, {"time_s": t, "frames": [
+            {"time_s": f.time_s, "id": f.arbitration_id, "data": f.data.hex(), "dir": f.direction}
+            for f in self.backend.network.drain_frame_log()]})
 
-    def _finish(self, t: float, tick: int, wall0: float, stopped_by: str | None) -> RunOutcome:
-        """Command the safe state for :data:`SAFE_STOP_TICKS` ticks so the devices see it."""
-        backend, dt = self.backend, self.period_s
-        strut = backend.strut.status
-        lock_position_m = strut.position_m if strut is not None and math.isfinite(strut.position_m) else None
+    def _latch(self, t: float, event: SafetyEvent) -> None:
+        """A run the supervisor stopped latches its fault in the run-log folder."""
+        path = getattr(self.recorder, "path", None)
+        if not self.supervisor.safety.latch_faults or path is None:
+            return
         try:
-            for extra in range(1, SAFE_STOP_TICKS + 1):
+            write_latch(Path(path).parent, event, path)
+        except OSError as err:
+            self._event(t, "latch", "indicate", f"the fault could not be latched: {err}")
+
+    def _outcome(self, t: float, wall0: float, stopped_by: str | None) -> RunOutcome:
+        return RunOutcome(
+            simulated_s=t, wall_s=time.perf_counter() - wall0, stats=self.stats.summary(),
+            stopped_by=stopped_by, lock_position_m=getattr(self.controller, "lock_position_m", None),
+            safety=dict(self.supervisor.counts))
+
+    def _stop(self, t: float, tick: int, action: str) -> str:
+        """Bring the rig to the safe state from tick ``tick`` (time ``t``) and return how it ended:
+        ``"controlled_stop"`` (torque ramped to zero over ``safety.stop_ramp_s``, motor disabled,
+        strut locked where it is) or ``"power_off"`` (asked for, a second interrupt, or a
+        ``power_off`` event during the ramp). The safe state is then commanded for at least
+        :data:`SAFE_STOP_TICKS` ticks and until both devices report it (at most
+        ``safety.stop_confirm_s``); DAQ blocks, statuses, commands and frames are recorded."""
+        backend, dt = self.backend, self.period_s
+        lock_position_m = self._lock_position_now()
+        k = 0  # ticks used: the next one is tick + k
+        try:
+            if action == "controlled_stop":
+                try:
+                    n_ramp = max(1, int(math.ceil(self.stop_ramp_s / dt - 1e-9)))
+                    torque0 = self._torque_sent_nm if self._motor_enabled else 0.0
+                    for i in range(n_ramp + 1):
+                        ts = (tick + i) * dt
+                        if i:
+                            backend.advance_to(ts)
+                            meas = self._read(ts)
+                            if self._supervise(ts, meas, None, None, 0.0, False) == "power_off":
+                                action = "power_off"
+                                break
+                        if i < n_ramp and self._motor_enabled:
+                            self._send_motor(ts, torque0 * (1.0 - i / n_ramp))
+                        else:
+                            self._send_motor(ts, None)
+                        if lock_position_m is not None:
+                            self._write_strut(ts, StrutCommand("lock", lock_position_m))
+                        backend.network.tick(ts)
+                        self._record_frames(ts)
+                        k = i + 1
+                except KeyboardInterrupt:
+                    self._event((tick + k) * dt, "operator", "power_off",
+                                "second interrupt: drives powered off at once", level="operator")
+                    action = "power_off"
+            most = max(SAFE_STOP_TICKS, int(math.ceil(self.supervisor.safety.stop_confirm_s / dt - 1e-9)))
+            for done, extra in enumerate(range(k, k + most), start=1):
                 ts = (tick + extra) * dt
+                try:
+                    backend.advance_to(ts)
+                    self._read(ts)
+                    if action == "power_off":
+                        self._power_off_commands(ts)
+                    else:
+                        self._safe_state(ts, lock_position_m)
+                    backend.network.tick(ts)
+                    self._record_frames(ts)
+                    if done >= SAFE_STOP_TICKS and self._confirmed_safe(ts, action):
+                        break
+                except KeyboardInterrupt:
+                    self._event(ts, "operator", "power_off", "second interrupt: drives powered off at once",
+                                level="operator")
+                    action = "power_off"
+                    self._power_off_commands(ts)
+        except KeyboardInterrupt:
+            action = "power_off"
+            try:
+                self._power_off_commands((tick + k) * dt)
+            except Exception:  # noqa: BLE001 - the devices stop on stale commands anyway
+                pass
+        except Exception as err:  # noqa: BLE001 - the devices stop on stale commands anyway
+            self._event(t, "engine", "safe_stop_incomplete",
+                        f"{type(err).__name__}: {err}; the devices stop on their command timeout")
+        return action
+
+    def _confirmed_safe(self, t: float, action: str) -> bool:
+        """Both devices report the safe state in fresh statuses: the drive disabled (or stopped
+        by its own fault) with the crank at rest, the strut locked (released after a power off;
+        a strut in fault has stopped itself)."""
+        motor, strut = self.backend.motor, self.backend.strut
+        if not (motor.is_fresh(t) and strut.is_fresh(t)):
+            return False
+        ms, ss = motor.status, strut.status
+        if ms.state not in ("disabled", "fault") or ms.crank_speed_rad_s != 0.0:
+            return False
+        return ss.state in (("released", "fault") if action == "power_off" else ("locked", "fault"))
+
+    def _finish(self, t: float, tick: int, wall0: float) -> RunOutcome:
+        """The run reached its end: command the safe state for :data:`SAFE_STOP_TICKS` ticks so
+        the devices see it (the last phase already ramped the motor down). An interrupt here
+        powers the drives off."""
+        backend, dt = self.backend, self.period_s
+        lock_position_m = self._lock_position_now()
+        for extra in range(1, SAFE_STOP_TICKS + 1):
+            ts = (tick + extra) * dt
+            try:
                 backend.advance_to(ts)
                 backend.network.poll()
                 backend.daq.read()
                 self._safe_state(ts, lock_position_m)
                 backend.network.tick(ts)
                 backend.network.drain_frame_log()
-        except Exception as err:  # noqa: BLE001 - the devices stop on stale commands anyway
-            if stopped_by is None:
-                raise
-            self._record("/supervisor/event", t, {
-                "time_s": t, "action": "safe_stop_incomplete",
-                "reason": f"{type(err).__name__}: {err}; the devices stop on their command timeout"})
-        wall_s = time.perf_counter() - wall0
-        outcome = RunOutcome(
-            simulated_s=t, wall_s=wall_s, stats=self.stats.summary(), stopped_by=stopped_by,
-            lock_position_m=getattr(self.controller, "lock_position_m", None))
-        return outcome
+            except KeyboardInterrupt:
+                self._event(ts, "operator", "power_off", "interrupt during the final stop: drives powered off",
+                            level="operator")
+                self._stop(ts, tick + extra, "power_off")
+                break
+        return self._outcome(t, wall0, None)
+
+
+class _SupervisorTrip(Exception):
+    """Internal: the supervisor asked for a stop (controlled_stop or power_off)."""
+
+    def __init__(self, event: SafetyEvent):
+        super().__init__(event.reason)
+        self.event = event

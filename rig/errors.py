@@ -9,7 +9,13 @@ class                      builtin         raised when
 ``BackendUnavailable``     ``LookupError`` no backend or controller is registered under a name
 ``RunInterrupted``         ``RuntimeError`` a run was stopped by the operator (Ctrl-C / SIGTERM)
 ``RunAborted``             ``RuntimeError`` a run failed mid-way (controller, command or I/O error)
+``SafetyStop``             ``RuntimeError`` the safety supervisor stopped a run (a limit or check tripped)
+``LatchedFaultError``      ``RuntimeError`` a run is refused: a fault is latched until ``--reset-faults``
 =========================  ==============  ==================================================
+
+A stale or faulted device stops a run with :class:`DeviceStaleError` / :class:`DeviceFaultError`
+(from :mod:`drivers.errors`), every other supervisor trip with :class:`SafetyStop`; in all three
+the rig was brought to a safe state first (docs/safety.md).
 
 The CLI turns any :class:`RigError` into a one-line message and a non-zero exit code.
 """
@@ -50,3 +56,12 @@ class RunInterrupted(RigError, RuntimeError):
 
 class RunAborted(RigError, RuntimeError):
     """A run failed mid-way (a controller, command or I/O error); the rig was stopped safely."""
+
+
+class SafetyStop(RigError, RuntimeError):
+    """The safety supervisor stopped the run (a limit or sensor/DAQ/loop check tripped); the
+    rig was brought to a safe state and the log finished first."""
+
+
+class LatchedFaultError(RigError, RuntimeError):
+    """A fault latched by an earlier run blocks new runs until an explicit reset."""

@@ -20,11 +20,8 @@ import functools
 import io
 import json
 import os
-import pickle
 import shlex
 import struct
-import subprocess
-import sys
 import zlib
 from dataclasses import dataclass
 from itertools import chain
@@ -395,19 +392,6 @@ class _AccelSink:
         return AccelSeries(time_s, channels, rate, n_blocks=int(first.size), overrun_blocks=self.overruns, gaps=gaps)
 
 
-READ_WORKERS: int | None = 1
-"""Worker processes that decode a long log (1: none, the default; None: one per CPU, at most 4).
-
-Decoding the JSON of a one-hour log takes about 25 s of CPU. With several workers each reads,
-checks and decodes its own chunks and sends back numpy arrays (same results, about 18 % more
-CPU in all). On the shared 2-CPU VM of docs/benchmarks.md it was no faster (both CPUs busy with
-other work), so it is off by default. The environment variable ``RIG_READ_WORKERS`` overrides
-it."""
-
-PARALLEL_MIN_CHUNKS = 1500
-"""Logs with fewer chunks to read than this (about 2.5 minutes of a run) are decoded in this process."""
-
-_BATCH_CHUNKS = 64  # chunks per worker message (about 6 s of a run)
 
 
 def _make_sinks(path: str, specs: Mapping[int, list[tuple]]) -> dict[int, list]:
@@ -517,116 +501,6 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
         except Exception as e:  # bad lengths, JSON, ...: the chunk is corrupt
             detail = str(e) if isinstance(e, _Corrupt) else f"{type(e).__name__}: {e}"
             raise _fail(path, f"the run log is corrupt (chunk at offset {chunk[0]}: {detail})", e) from e
-
-
-def _worker_count(n_chunks: int) -> int:
-    workers = READ_WORKERS
-    env = os.environ.get("RIG_READ_WORKERS", "").strip()
-    if env.isdigit():
-        workers = int(env)
-    if workers is None:
-        try:
-            workers = min(4, len(os.sched_getaffinity(0)))
-        except (AttributeError, OSError):  # pragma: no cover - not Linux
-            workers = min(4, os.cpu_count() or 1)
-    if workers < 2 or n_chunks < max(PARALLEL_MIN_CHUNKS, 2):
-        return 1
-    return min(workers, -(-n_chunks // _BATCH_CHUNKS))
-
-
-_WORKER_CODE = "import rig.runlog as m; m._worker_main()"
-
-
-def _send(stream, obj) -> None:
-    payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    stream.write(struct.pack("<Q", len(payload)))
-    stream.write(payload)
-    stream.flush()
-
-
-def _receive(stream):
-    head = stream.read(8)
-    if len(head) != 8:
-        raise EOFError("the worker ended without an answer")
-    (n,) = struct.unpack("<Q", head)
-    payload = stream.read(n)
-    if len(payload) != n:
-        raise EOFError("the worker's answer is cut short")
-    return pickle.loads(payload)
-
-
-def _worker_main() -> None:
-    """A decoding worker: read the request on stdin, answer one message per batch of chunks on stdout."""
-    out = os.fdopen(os.dup(1), "wb")
-    os.dup2(2, 1)  # anything printed goes to stderr, not into the answers
-    path, size, specs, batches = pickle.load(sys.stdin.buffer)
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError as e:
-        _send(out, ("error", f"{path}: cannot open the run log: {e.strerror or e}"))
-        return
-    sinks = _make_sinks(path, specs)
-    for batch in batches:
-        pieces: dict[tuple[int, int], list] = {}
-        order = {id(s): (cid, i) for cid, lst in sinks.items() for i, s in enumerate(lst)}
-        try:
-            _decode_chunks(path, fd, size, batch, sinks,
-                           lambda cid, piece, sink: pieces.setdefault(order[id(sink)], []).append(piece))
-            answer = {key: sinks[key[0]][key[1]].combine(p) for key, p in pieces.items()}
-        except RigError as e:
-            _send(out, ("error", str(e)))
-            return
-        except Exception as e:  # noqa: BLE001 - reported to the parent as corruption
-            _send(out, ("error", f"{path}: {_corrupt(e)}"))
-            return
-        _send(out, ("ok", answer))
-    out.close()
-
-
-def _parallel_decode(path: str, size: int, specs: Mapping[int, list[tuple]], chunks: Sequence[tuple]) -> dict[int, list] | None:
-    """Decode the chunks in worker processes; None if the log is short or workers cannot run.
-
-    Each worker gets every n-th batch of consecutive chunks, reads and checks them itself and
-    answers with the numpy pieces of each batch; the pieces are appended in chunk order, so the
-    result is the same as decoding in this process.
-
-    Raises
-    ------
-    RunLogError
-        If a worker found a corrupt chunk (the same message as in this process).
-    """
-    n_workers = _worker_count(len(chunks))
-    if n_workers < 2:
-        return None
-    batches = [chunks[i : i + _BATCH_CHUNKS] for i in range(0, len(chunks), _BATCH_CHUNKS)]
-    env = dict(os.environ)
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    procs: list[subprocess.Popen] = []
-    try:
-        for k in range(n_workers):
-            proc = subprocess.Popen([sys.executable, "-c", _WORKER_CODE], stdin=subprocess.PIPE,
-                                    stdout=subprocess.PIPE, env=env)
-            procs.append(proc)
-            pickle.dump((path, size, dict(specs), batches[k::n_workers]), proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
-            proc.stdin.close()
-        sinks = _make_sinks(path, specs)
-        for i in range(len(batches)):
-            status, answer = _receive(procs[i % n_workers].stdout)
-            if status == "error":
-                raise RunLogError(answer)
-            for (cid, j), piece in answer.items():
-                sinks[cid][j].append(piece)
-        return sinks
-    except (OSError, EOFError, pickle.UnpicklingError):  # a worker could not start or died: decode here
-        return None
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-            proc.wait()
-            if proc.stdout:
-                proc.stdout.close()
 
 
 def _reading(method):
@@ -972,7 +846,6 @@ class RunLog:
         Each chunk holding a wanted channel is read, decompressed and CRC-checked once; its
         messages are decoded topic by topic (one JSON parse per chunk and topic) and turned into
         numpy at once, so nothing but the returned arrays grows with the length of the log.
-        Long logs are decoded by worker processes (see :data:`READ_WORKERS`).
         """
         specs: dict[int, list[tuple]] = {}
         if accel:
@@ -992,10 +865,8 @@ class RunLog:
         chunks = [(c.chunk_start_offset, c.chunk_length, c.message_index_length,
                    tuple((cid, at) for cid, at in c.message_index_offsets.items() if cid in present))
                   for c in chunk_indexes]
-        sinks = _parallel_decode(self.path, self._size, present, chunks) if chunks else None
-        if sinks is None:
-            sinks = _make_sinks(self.path, present)
-            _decode_chunks(self.path, self._stream.fileno(), self._size, chunks, sinks, lambda cid, piece, s: s.append(piece))
+        sinks = _make_sinks(self.path, present)
+        _decode_chunks(self.path, self._stream.fileno(), self._size, chunks, sinks, lambda cid, piece, s: s.append(piece))
         by_spec = {(cid, i): sink for cid, lst in sinks.items() for i, sink in enumerate(lst)}
         for cid, lst in specs.items():
             for i, spec in enumerate(lst):

@@ -18,12 +18,18 @@ Coordinates (all vertical positions up positive, absolute, m):
 
 Only the simulated ECUs and DAQ read this object's true state. Nothing here is random and
 nothing reads a clock: two plants built from equal parameters and driven alike are bit-identical.
+
+The substep kernel :func:`_integrate` is the one implementation of the equations; it is compiled
+with numba (cached on disk, see :func:`_compiled`) and takes the parameters as an array, so every
+plant of any parameters shares one compiled kernel.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Callable
+
+import numba
+import numpy as np
 
 from sim_backend.params import RigParams, load_rig_params
 
@@ -80,7 +86,8 @@ class RigPlant:
 
     Integration: semi-implicit (symplectic) Euler at ``integration_rate_hz``; ``step(dt_s)``
     takes ``round(dt_s * integration_rate_hz)`` (at least one) equal substeps. Accelerations
-    reported after a step are those of the last substep.
+    reported after a step are those of the last substep. :meth:`advance` runs many substeps of
+    ``1 / integration_rate_hz`` in one kernel call and returns the accelerations of each.
     """
 
     def __init__(self, params: RigParams | None = None):
@@ -88,16 +95,16 @@ class RigPlant:
         p = self.params
         self.integration_rate_hz = float(p.integration_rate_hz)
         self._derived = p.derived()
-        self._kernel = self._build_kernel()
-        self.time_s = 0.0
-        self._torque_cmd_nm = 0.0
-        self._crank_hold = True
-        self._lock_target_m: float | None = None
-        self._lift_height_m: float | None = None
-        self._x = [0.0] * 10
-        self._out = [0.0] * 7
+        self._prm = self._kernel_constants()
+        self._substep_s = 1.0 / self.integration_rate_hz
+        self._no_samples = np.empty((3, 0))
+        self._v = np.zeros(_VECTOR_LEN)
+        self._x = self._v[_X]        # views of the vector the kernel works on
+        self._out = self._v[_OUT]
         self._eq = self._solve_passive_equilibrium()
         self.reset_to_equilibrium()
+        # compile or load the kernel now, not inside the first step of a run (a scratch vector)
+        _integrate(1, self._substep_s, True, self._v.copy(), self._prm, np.empty((3, 1)))
 
     # ------------------------------------------------------------------ commands
     def set_motor_torque(self, torque_nm: float) -> None:
@@ -110,7 +117,7 @@ class RigPlant:
         torque_nm = float(torque_nm)
         if not math.isfinite(torque_nm):
             raise ValueError(f"motor torque must be finite, got {torque_nm}")
-        self._torque_cmd_nm = torque_nm
+        self._v[_TORQUE] = torque_nm
 
     def set_crank_hold(self, hold: bool) -> None:
         """Disable the drive and hold the crank stationary (True), or enable torque mode (False).
@@ -118,8 +125,8 @@ class RigPlant:
         A 49:1 planetary gearhead with the motor's holding brake / position hold is modelled as
         not back-drivable: while held the crank speed is exactly zero whatever the tire load.
         """
-        self._crank_hold = bool(hold)
-        if self._crank_hold:
+        self._v[_HOLD] = 1.0 if hold else 0.0
+        if hold:
             self._x[9] = 0.0
 
     def set_strut_lock(self, position_m: float | None) -> None:
@@ -131,12 +138,13 @@ class RigPlant:
         passive spring-damper u = -bu d' - ku (d - l0d) of (4-66) plus carriage friction.
         """
         if position_m is None:
-            self._lock_target_m = None
+            self._v[_LOCKED] = 0.0
             return
         position_m = float(position_m)
         if not math.isfinite(position_m):
             raise ValueError(f"strut lock position must be finite, got {position_m}")
-        self._lock_target_m = position_m
+        self._v[_LOCKED] = 1.0
+        self._v[_LOCK_M] = position_m
 
     def hold_lifted(self, height_m: float) -> None:
         """Engage the drop fixture: lift the body until the tire hangs ``height_m`` above the road.
@@ -149,21 +157,22 @@ class RigPlant:
         height_m = float(height_m)
         if not (math.isfinite(height_m) and height_m >= 0.0):
             raise ValueError(f"lift height must be finite and >= 0, got {height_m}")
-        self._lift_height_m = height_m
+        self._v[_LIFTED] = 1.0
+        self._v[_LIFT_M] = height_m
 
     def release(self) -> None:
         """Release the drop fixture: the body falls freely (on its guides) from where it is held."""
-        self._lift_height_m = None
+        self._v[_LIFTED] = 0.0
 
     def reset_to_equilibrium(self) -> None:
         """Put the rig in its start state (see the class notes); ``time_s`` keeps running."""
         eq = self._eq
         self._x[:] = [eq["body_position_m"], 0.0, eq["theta_rad"], 0.0, eq["strut_position_m"],
                       0.0, eq["road_position_m"], 0.0, eq["crank_angle_rad"], 0.0]
-        self._torque_cmd_nm = 0.0
-        self._crank_hold = True
-        self._lock_target_m = None
-        self._lift_height_m = None
+        self.set_motor_torque(0.0)
+        self.set_crank_hold(True)
+        self.set_strut_lock(None)
+        self.release()
         self._out[:] = [0.0, 0.0, 0.0, eq["tire_force_n"], 0.0,
                         eq["strut_force_n"], 0.0]
 
@@ -180,102 +189,138 @@ class RigPlant:
         if not dt_s > 0.0:
             raise ValueError(f"step needs dt_s > 0, got {dt_s}")
         n = int(dt_s * self.integration_rate_hz + 0.5) or 1
-        lock = self._lock_target_m
-        lift = self._lift_height_m
-        self._kernel(n, dt_s / n, self._x, self._out, self._crank_hold, self._torque_cmd_nm,
-                     lock is not None, lock if lock is not None else 0.0,
-                     lift is not None, lift if lift is not None else 0.0)
-        self.time_s += dt_s
+        _integrate(n, dt_s, False, self._v, self._prm, self._no_samples)
+
+    def advance(self, n_substeps: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Run ``n_substeps`` substeps of ``1 / integration_rate_hz`` s in one call.
+
+        Bit-identical to ``n_substeps`` calls of ``step(1 / integration_rate_hz)`` (the commands
+        stay as set for all of them), readouts afterwards included.
+
+        Parameters
+        ----------
+        n_substeps : int
+            Number of substeps (>= 1).
+        out : numpy.ndarray, optional
+            float64 array of shape (3, >= n_substeps) to write into (columns ``0 .. n - 1``);
+            a C-contiguous array avoids a second compilation of the kernel for other layouts.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``out`` (or a new (3, n_substeps) array): rows body, wheel and road vertical
+            acceleration without gravity, m/s^2, one column after each substep.
+        """
+        n = int(n_substeps)
+        if n < 1:
+            raise ValueError(f"advance needs n_substeps >= 1, got {n_substeps}")
+        if out is None:
+            out = np.empty((3, n))
+        elif out.dtype != np.float64 or out.ndim != 2 or out.shape[0] != 3 or out.shape[1] < n:
+            raise ValueError(f"advance needs a float64 array of shape (3, >= {n}), "
+                             f"got {out.dtype} {out.shape}")
+        _integrate(n, self._substep_s, True, self._v, self._prm, out)
+        return out
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time, s: the sum of the steps taken (``reset_to_equilibrium`` keeps it)."""
+        return float(self._v[_TIME])
+
+    @time_s.setter
+    def time_s(self, value_s: float) -> None:
+        self._v[_TIME] = float(value_s)
 
     # ------------------------------------------------------------------ readouts
     @property
     def crank_angle_rad(self) -> float:
         """Crank angle, rad, wrapped to [0, 2 pi) (0 = top dead centre)."""
-        return self._x[8] % TWO_PI
+        return float(self._x[8]) % TWO_PI
 
     @property
     def crank_speed_rad_s(self) -> float:
         """Crank (gearhead output) speed, rad/s."""
-        return self._x[9]
+        return float(self._x[9])
 
     @property
     def motor_torque_nm(self) -> float:
         """Torque the motor delivers at its shaft after current and voltage limits, N m."""
-        return self._out[6]
+        return float(self._out[6])
 
     @property
     def motor_current_a(self) -> float:
         """Motor current, A (delivered torque / torque constant)."""
-        return self._out[6] / self.params.motor_torque_constant_nm_per_a
+        return float(self._out[6]) / self.params.motor_torque_constant_nm_per_a
 
     @property
     def strut_position_m(self) -> float:
         """Control mass position d, m."""
-        return self._x[4]
+        return float(self._x[4])
 
     @property
     def strut_velocity_mps(self) -> float:
         """Control mass velocity d', m/s."""
-        return self._x[5]
+        return float(self._x[5])
 
     @property
     def strut_force_n(self) -> float:
         """Horizontal force on the control mass from the horizontal strut (released) or the lock, N."""
-        return self._out[5]
+        return float(self._out[5])
 
     @property
     def body_accel_mps2(self) -> float:
         """Body vertical acceleration without gravity, m/s^2 (what the body accelerometer sees)."""
-        return self._out[0]
+        return float(self._out[0])
 
     @property
     def wheel_accel_mps2(self) -> float:
         """Wheel hub vertical acceleration without gravity, m/s^2."""
-        return self._out[1]
+        return float(self._out[1])
 
     @property
     def road_accel_mps2(self) -> float:
         """Road platform vertical acceleration without gravity, m/s^2."""
-        return self._out[2]
+        return float(self._out[2])
 
     @property
     def body_position_m(self) -> float:
         """Body coordinate ys, m (see the module notes)."""
-        return self._x[0]
+        return float(self._x[0])
 
     @property
     def theta_rad(self) -> float:
         """Lower-wishbone angle theta, rad (wheel up positive)."""
-        return self._x[2]
+        return float(self._x[2])
 
     @property
     def wheel_position_m(self) -> float:
         """Height of the undeformed tire bottom ``ys + lD sin(theta)``, m."""
-        return self._x[0] + self.params.arm_wheel_length_m * math.sin(self._x[2])
+        x = self._x
+        return float(x[0]) + self.params.arm_wheel_length_m * math.sin(float(x[2]))
 
     @property
     def road_position_m(self) -> float:
         """Road platform surface height yp, m."""
-        return self._x[6]
+        return float(self._x[6])
 
     @property
     def tire_force_n(self) -> float:
         """Tire contact force, N (>= 0: the tire cannot pull)."""
-        return self._out[3]
+        return float(self._out[3])
 
     @property
     def platform_drive_force_n(self) -> float:
         """Force of the slider-crank on the platform, N (0 inside the pin clearance)."""
-        return self._out[4]
+        return float(self._out[4])
 
     @property
     def crank_held(self) -> bool:
         """True while the drive is disabled and the crank held."""
-        return self._crank_hold
+        return bool(self._v[_HOLD])
 
     def state(self) -> dict[str, float]:
         """The full mechanical state (for tests and the fit), SI units."""
-        x = self._x
+        x = self._x.tolist()
         return {"body_position_m": x[0], "body_velocity_mps": x[1], "theta_rad": x[2],
                 "theta_rate_rad_s": x[3], "strut_position_m": x[4], "strut_velocity_mps": x[5],
                 "road_position_m": x[6], "road_velocity_mps": x[7],
@@ -361,149 +406,232 @@ class RigPlant:
                 "static_residual_moment_nm": r2, "static_residual_force_n": r3}
 
     # ------------------------------------------------------------------ the inner loop
-    def _build_kernel(self) -> Callable[..., None]:
+    def _kernel_constants(self) -> np.ndarray:
+        """The constants of :func:`_integrate` in its unpacking order (``_KERNEL_CONSTANTS``)."""
         p, dv = self.params, self._derived
         g = p.gravity_m_per_s2
         ms, mu, md, mp = p.body_mass_kg, p.wheel_mass_kg, p.control_mass_kg, p.platform_mass_kg
-        mt = ms + mu + md
-        ld, la, hh = p.arm_wheel_length_m, p.arm_strut_length_m, p.strut_mount_height_m
-        mld = mu * ld
-        jarm = p.arm_inertia_kg_m2 + mu * ld * ld
-        ks, bs = p.strut_stiffness_n_per_m, p.strut_damping_n_s_per_m
-        l0s = dv["strut_free_length_m"]
-        ls_max = dv["strut_static_length_m"] + p.strut_topout_extension_m
-        ls_min = dv["strut_static_length_m"] - p.strut_bumpstop_compression_m
-        kstop = p.strut_stop_stiffness_n_per_m
-        ku, bu = p.horizontal_strut_stiffness_n_per_m, p.horizontal_strut_damping_n_s_per_m
-        l0d = dv["horizontal_free_position_m"]
-        f_cm, f_bg, f_pg = p.control_mass_friction_n, p.body_guide_friction_n, p.platform_guide_friction_n
-        vs = p.friction_smoothing_speed_m_per_s
-        ws = vs / 0.01
-        kt, bt = p.tire_stiffness_n_per_m, p.tire_damping_n_s_per_m
+        ld = p.arm_wheel_length_m
         rc, lc = p.crank_radius_m, p.rod_length_m
-        rc2, lc2 = rc * rc, lc * lc
-        kp, bp, gap = p.platform_stiffness_n_per_m, p.platform_damping_n_s_per_m, p.platform_pin_clearance_m
-        mpg = mp * g
-        ngear, eta = p.gear_ratio, p.gear_efficiency
-        jeq = dv["crank_equivalent_inertia_kg_m2"]
-        kt_m, r_w = p.motor_torque_constant_nm_per_a, p.motor_winding_resistance_ohm
-        v_bus = kt_m * p.motor_no_load_speed_rad_s
-        t_peak = p.motor_peak_torque_nm
-        bc, tcc = p.crank_viscous_friction_nm_s_per_rad, p.crank_coulomb_friction_nm
-        k_servo = p.servo_gain_1_per_s
-        v_lock, v_lift = p.strut_lock_speed_m_per_s, p.lift_speed_m_per_s
+        kt_m = p.motor_torque_constant_nm_per_a
+        vs = p.friction_smoothing_speed_m_per_s
         z_mesh = float(round(p.gear_mesh_order))   # integer: sin(z phi) continuous at the wrap
         te_amp = p.gear_transmission_error_rad
-        te_z = te_amp * z_mesh
-        sin, cos, sqrt = math.sin, math.cos, math.sqrt
+        values = {
+            "g": g, "md": md, "mp": mp, "mt": ms + mu + md, "ld": ld,
+            "la": p.arm_strut_length_m, "hh": p.strut_mount_height_m,
+            "mld": mu * ld, "jarm": p.arm_inertia_kg_m2 + mu * ld * ld,
+            "ks": p.strut_stiffness_n_per_m, "bs": p.strut_damping_n_s_per_m,
+            "l0s": dv["strut_free_length_m"],
+            "ls_max": dv["strut_static_length_m"] + p.strut_topout_extension_m,
+            "ls_min": dv["strut_static_length_m"] - p.strut_bumpstop_compression_m,
+            "kstop": p.strut_stop_stiffness_n_per_m,
+            "ku": p.horizontal_strut_stiffness_n_per_m, "bu": p.horizontal_strut_damping_n_s_per_m,
+            "l0d": dv["horizontal_free_position_m"],
+            "f_cm": p.control_mass_friction_n, "f_bg": p.body_guide_friction_n,
+            "f_pg": p.platform_guide_friction_n, "vs": vs, "ws": vs / 0.01,
+            "kt": p.tire_stiffness_n_per_m, "bt": p.tire_damping_n_s_per_m,
+            "rc": rc, "lc": lc, "rc2": rc * rc, "lc2": lc * lc,
+            "kp": p.platform_stiffness_n_per_m, "bp": p.platform_damping_n_s_per_m,
+            "gap": p.platform_pin_clearance_m, "mpg": mp * g,
+            "ngear": p.gear_ratio, "eta": p.gear_efficiency,
+            "jeq": dv["crank_equivalent_inertia_kg_m2"],
+            "kt_m": kt_m, "r_w": p.motor_winding_resistance_ohm,
+            "v_bus": kt_m * p.motor_no_load_speed_rad_s, "t_peak": p.motor_peak_torque_nm,
+            "bc": p.crank_viscous_friction_nm_s_per_rad, "tcc": p.crank_coulomb_friction_nm,
+            "k_servo": p.servo_gain_1_per_s,
+            "v_lock": p.strut_lock_speed_m_per_s, "v_lift": p.lift_speed_m_per_s,
+            "z_mesh": z_mesh, "te_amp": te_amp, "te_z": te_amp * z_mesh,
+        }
+        return np.array([float(values[name]) for name in _KERNEL_CONSTANTS], dtype=np.float64)
 
-        def kernel(n, h, x, out, hold, torque_cmd, locked, lock_target, lifted, lift_height):
-            ys, vys, th, vth, d, vd, yp, vyp, phi, om = x
-            ays = aw = ap = ft = fc = fu = tm = 0.0
-            # the motor torque (without the speed-dependent limit) is constant over the step
-            if hold:
-                om = 0.0
-                tcmd = 0.0
-            else:
-                tcmd = t_peak if torque_cmd > t_peak else (-t_peak if torque_cmd < -t_peak else torque_cmd)
-            for _ in range(n):
-                s = sin(th)
-                c = cos(th)
-                # vertical strut A-B: length, its partial derivatives, tension (positive pulls)
-                dx = d - la * c
-                dy = hh - la * s
-                ls = sqrt(dx * dx + dy * dy)
-                lsth = la * (d * s - hh * c) / ls
-                lsd = dx / ls
-                ten = ks * (ls - l0s) + bs * (lsth * vth + lsd * vd)
-                if ls > ls_max:
-                    ten += kstop * (ls - ls_max)
-                elif ls < ls_min:
-                    ten += kstop * (ls - ls_min)
-                # unilateral tire between the wheel and the platform
-                delta = yp - ys - ld * s
-                if delta > 0.0:
-                    ft = kt * delta + bt * (vyp - vys - ld * c * vth)
-                    if ft < 0.0:
-                        ft = 0.0
-                else:
-                    ft = 0.0
-                # control mass
-                if locked:
-                    err = lock_target - d
-                    vnew = k_servo * err
-                    if vnew > v_lock:
-                        vnew = v_lock
-                    elif vnew < -v_lock:
-                        vnew = -v_lock
-                    ad = (vnew - vd) / h
-                    fu = md * ad + ten * lsd
-                else:
-                    fu = -bu * vd - ku * (d - l0d)
-                    # Coulomb friction as a velocity-dependent damper, implicit in d'
-                    vnew = (vd + h * (fu - ten * lsd) / md) / (1.0 + h * f_cm / ((abs(vd) + vs) * md))
-                    ad = (vnew - vd) / h
-                # body and wishbone: M(theta) [ys'', theta''] = [f1, f2]
-                mc = mld * c
-                f2 = ld * c * ft - mc * g - ten * lsth
-                if lifted:
-                    err = yp + lift_height - ld * s - ys
-                    vnew = k_servo * err
-                    if vnew > v_lift:
-                        vnew = v_lift
-                    elif vnew < -v_lift:
-                        vnew = -v_lift
-                    ays = (vnew - vys) / h
-                    ath = (f2 - mc * ays) / jarm
-                else:
-                    f1 = ft - f_bg * vys / (abs(vys) + vs) - mt * g + mld * s * vth * vth
-                    det = mt * jarm - mc * mc
-                    ays = (jarm * f1 - mc * f2) / det
-                    ath = (mt * f2 - mc * f1) / det
-                # slider-crank kinematics and the compliant, clearance-afflicted platform drive
-                # psi = phi + te sin(z phi): the gearhead's transmission error at its output
-                # mesh (z tooth meshes per crank revolution) shifts the effective crank angle
-                zphi = z_mesh * phi
-                psi = phi + te_amp * sin(zphi)
-                dpsi = 1.0 + te_z * cos(zphi)
-                sp = sin(psi)
-                cp = cos(psi)
-                root = sqrt(lc2 - rc2 * sp * sp)
-                drdphi = -rc * sp * (1.0 + rc * cp / root) * dpsi
-                e = rc * cp + root - lc - yp
-                if e > gap:
-                    fc = kp * (e - gap) + bp * (drdphi * om - vyp)
-                elif e < -gap:
-                    fc = kp * (e + gap) + bp * (drdphi * om - vyp)
-                else:
-                    fc = 0.0
-                vnew = (vyp + h * (fc - ft - mpg) / mp) / (1.0 + h * f_pg / ((abs(vyp) + vs) * mp))
-                ap = (vnew - vyp) / h
-                # crank: torque mode with the back-EMF limit, friction, the platform load
-                if hold:
-                    aom = 0.0
-                    tm = 0.0
-                else:
-                    wm = ngear * om
-                    tmax = kt_m * (v_bus - kt_m * wm) / r_w
-                    tmin = -kt_m * (v_bus + kt_m * wm) / r_w
-                    tm = tmax if tcmd > tmax else (tmin if tcmd < tmin else tcmd)
-                    aom = (eta * ngear * tm - tcc * om / (abs(om) + ws) - bc * om - fc * drdphi) / jeq
-                # semi-implicit Euler: velocities first, positions with the new velocities
-                vys += ays * h
-                ys += vys * h
-                vth += ath * h
-                th += vth * h
-                vd += ad * h
-                d += vd * h
-                vyp += ap * h
-                yp += vyp * h
-                om += aom * h
-                phi += om * h
+
+#: Order of the constants array of :func:`_integrate` (must match its unpacking line).
+_KERNEL_CONSTANTS = (
+    "g", "md", "mp", "mt", "ld", "la", "hh", "mld", "jarm", "ks", "bs", "l0s", "ls_max", "ls_min",
+    "kstop", "ku", "bu", "l0d", "f_cm", "f_bg", "f_pg", "vs", "ws", "kt", "bt", "rc", "lc", "rc2",
+    "lc2", "kp", "bp", "gap", "mpg", "ngear", "eta", "jeq", "kt_m", "r_w", "v_bus", "t_peak", "bc",
+    "tcc", "k_servo", "v_lock", "v_lift", "z_mesh", "te_amp", "te_z",
+)
+
+
+def _compiled(func):
+    """``numba.njit`` with an on-disk cache, or without one where no cache directory is writable.
+
+    numba keeps the cache in ``__pycache__`` beside this file, else in the user's cache directory
+    (``NUMBA_CACHE_DIR`` overrides both); it raises ``RuntimeError`` at decoration time when none
+    of them is writable, and then the kernel is compiled in memory on first use of each process.
+    ``NUMBA_DISABLE_JIT=1`` runs the same function interpreted.
+    """
+    try:
+        return numba.njit(cache=True)(func)
+    except RuntimeError:
+        return numba.njit(cache=False)(func)
+
+
+# layout of the plant's float64 vector (one array, so a kernel call marshals few arguments)
+_X = slice(0, 10)        # ys, ys', theta, theta', d, d', yp, yp', phi, phi'
+_OUT = slice(10, 17)     # body, wheel, road accel; tire, drive, strut force; motor torque
+_HOLD, _TORQUE, _LOCKED, _LOCK_M, _LIFTED, _LIFT_M, _TIME = range(17, 24)
+_VECTOR_LEN = 24
+
+
+@_compiled
+def _integrate(n, dt, each, v, prm, accel):
+    """Run ``n`` semi-implicit Euler substeps on the plant vector ``v`` (in place).
+
+    ``v`` holds the state, the outputs of the last substep, the commands and the time (layout
+    ``_X``, ``_OUT``, ``_HOLD`` ...); ``prm`` the constants (``_KERNEL_CONSTANTS``). With
+    ``each`` false: substeps of ``dt / n``, the crank angle wrapped once at the end, the time
+    advanced by ``dt``, ``accel`` not touched (one ``step(dt)``). With ``each`` true: substeps of
+    ``dt``, the angle wrapped and the time advanced by ``dt`` after every substep, and columns
+    ``0 .. n - 1`` of the (3, >= n) array ``accel`` receive the body, wheel and road accelerations
+    after each substep (exactly ``n`` calls of ``step(dt)``).
+    """
+    (g, md, mp, mt, ld, la, hh, mld, jarm, ks, bs, l0s, ls_max, ls_min, kstop, ku, bu, l0d, f_cm,
+     f_bg, f_pg, vs, ws, kt, bt, rc, lc, rc2, lc2, kp, bp, gap, mpg, ngear, eta, jeq, kt_m, r_w,
+     v_bus, t_peak, bc, tcc, k_servo, v_lock, v_lift, z_mesh, te_amp, te_z) = prm
+    sin, cos, sqrt = math.sin, math.cos, math.sqrt
+    ys, vys, th, vth, d, vd, yp, vyp, phi, om = (v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7],
+                                                 v[8], v[9])
+    hold = v[_HOLD] != 0.0
+    torque_cmd = v[_TORQUE]
+    locked = v[_LOCKED] != 0.0
+    lock_target = v[_LOCK_M]
+    lifted = v[_LIFTED] != 0.0
+    lift_height = v[_LIFT_M]
+    t = v[_TIME]
+    h = dt if each else dt / n
+    ays = ath = ap = ft = fc = fu = tm = 0.0
+    # sin and cos of the wishbone angle, carried from the end of one substep to the next
+    s = sin(th)
+    c = cos(th)
+    # the motor torque (without the speed-dependent limit) is constant over the step
+    if hold:
+        om = 0.0
+        tcmd = 0.0
+    else:
+        tcmd = t_peak if torque_cmd > t_peak else (-t_peak if torque_cmd < -t_peak else torque_cmd)
+    for i in range(n):
+        # vertical strut A-B: length, its partial derivatives, tension (positive pulls)
+        dx = d - la * c
+        dy = hh - la * s
+        ls = sqrt(dx * dx + dy * dy)
+        lsth = la * (d * s - hh * c) / ls
+        lsd = dx / ls
+        ten = ks * (ls - l0s) + bs * (lsth * vth + lsd * vd)
+        if ls > ls_max:
+            ten += kstop * (ls - ls_max)
+        elif ls < ls_min:
+            ten += kstop * (ls - ls_min)
+        # unilateral tire between the wheel and the platform
+        delta = yp - ys - ld * s
+        if delta > 0.0:
+            ft = kt * delta + bt * (vyp - vys - ld * c * vth)
+            if ft < 0.0:
+                ft = 0.0
+        else:
+            ft = 0.0
+        # control mass
+        if locked:
+            err = lock_target - d
+            vnew = k_servo * err
+            if vnew > v_lock:
+                vnew = v_lock
+            elif vnew < -v_lock:
+                vnew = -v_lock
+            ad = (vnew - vd) / h
+            fu = md * ad + ten * lsd
+        else:
+            fu = -bu * vd - ku * (d - l0d)
+            # Coulomb friction as a velocity-dependent damper, implicit in d'
+            vnew = (vd + h * (fu - ten * lsd) / md) / (1.0 + h * f_cm / ((abs(vd) + vs) * md))
+            ad = (vnew - vd) / h
+        # body and wishbone: M(theta) [ys'', theta''] = [f1, f2]
+        mc = mld * c
+        f2 = ld * c * ft - mc * g - ten * lsth
+        if lifted:
+            err = yp + lift_height - ld * s - ys
+            vnew = k_servo * err
+            if vnew > v_lift:
+                vnew = v_lift
+            elif vnew < -v_lift:
+                vnew = -v_lift
+            ays = (vnew - vys) / h
+            ath = (f2 - mc * ays) / jarm
+        else:
+            f1 = ft - f_bg * vys / (abs(vys) + vs) - mt * g + mld * s * vth * vth
+            det = mt * jarm - mc * mc
+            ays = (jarm * f1 - mc * f2) / det
+            ath = (mt * f2 - mc * f1) / det
+        # slider-crank kinematics and the compliant, clearance-afflicted platform drive
+        # psi = phi + te sin(z phi): the gearhead's transmission error at its output
+        # mesh (z tooth meshes per crank revolution) shifts the effective crank angle
+        zphi = z_mesh * phi
+        psi = phi + te_amp * sin(zphi)
+        dpsi = 1.0 + te_z * cos(zphi)
+        sp = sin(psi)
+        cp = cos(psi)
+        root = sqrt(lc2 - rc2 * sp * sp)
+        drdphi = -rc * sp * (1.0 + rc * cp / root) * dpsi
+        e = rc * cp + root - lc - yp
+        if e > gap:
+            fc = kp * (e - gap) + bp * (drdphi * om - vyp)
+        elif e < -gap:
+            fc = kp * (e + gap) + bp * (drdphi * om - vyp)
+        else:
+            fc = 0.0
+        vnew = (vyp + h * (fc - ft - mpg) / mp) / (1.0 + h * f_pg / ((abs(vyp) + vs) * mp))
+        ap = (vnew - vyp) / h
+        # crank: torque mode with the back-EMF limit, friction, the platform load
+        if hold:
+            aom = 0.0
+            tm = 0.0
+        else:
+            wm = ngear * om
+            tmax = kt_m * (v_bus - kt_m * wm) / r_w
+            tmin = -kt_m * (v_bus + kt_m * wm) / r_w
+            tm = tmax if tcmd > tmax else (tmin if tcmd < tmin else tcmd)
+            aom = (eta * ngear * tm - tcc * om / (abs(om) + ws) - bc * om - fc * drdphi) / jeq
+        # semi-implicit Euler: velocities first, positions with the new velocities
+        vys += ays * h
+        ys += vys * h
+        vth += ath * h
+        th += vth * h
+        vd += ad * h
+        d += vd * h
+        vyp += ap * h
+        yp += vyp * h
+        om += aom * h
+        phi += om * h
+        s = sin(th)
+        c = cos(th)
+        if each:
             if phi >= TWO_PI or phi < 0.0:
                 phi %= TWO_PI
-            aw = ays + ld * (cos(th) * ath - sin(th) * vth * vth)
-            x[:] = (ys, vys, th, vth, d, vd, yp, vyp, phi, om)
-            out[:] = (ays, aw, ap, ft, fc, fu, tm)
-
-        return kernel
+            t += dt
+            accel[0, i] = ays
+            accel[1, i] = ays + ld * (c * ath - s * vth * vth)
+            accel[2, i] = ap
+    if phi >= TWO_PI or phi < 0.0:
+        phi %= TWO_PI
+    if not each:
+        t += dt
+    v[0] = ys
+    v[1] = vys
+    v[2] = th
+    v[3] = vth
+    v[4] = d
+    v[5] = vd
+    v[6] = yp
+    v[7] = vyp
+    v[8] = phi
+    v[9] = om
+    v[10] = ays
+    v[11] = ays + ld * (c * ath - s * vth * vth)
+    v[12] = ap
+    v[13] = ft
+    v[14] = fc
+    v[15] = fu
+    v[16] = tm
+    v[_TIME] = t

@@ -26,6 +26,9 @@ ACCEL_SOURCES = {
     "road": "road_accel_mps2",
 }
 
+#: Row of each plant output in the array of :meth:`RigPlant.advance`.
+_ADVANCE_ROWS = {"body_accel_mps2": 0, "wheel_accel_mps2": 1, "road_accel_mps2": 2}
+
 
 @dataclass(frozen=True)
 class SimDeviceSettings:
@@ -97,8 +100,7 @@ class SimulatedRig:
         self.plant = RigPlant(self.params)
         self.plant.reset_to_equilibrium()
         self.clock = VirtualClock(self.plant.integration_rate_hz)
-        self._step_s = 1.0 / self.plant.integration_rate_hz
-        self._sources = [ACCEL_SOURCES[n] for n in daq_channel_names]
+        self._rows = [_ADVANCE_ROWS[ACCEL_SOURCES[n]] for n in daq_channel_names]
         self._daq_rate_hz = float(daq_sample_rate_hz)
         self._samples_taken = 0
         self.daq = SimulatedDaq(
@@ -132,24 +134,21 @@ class SimulatedRig:
         now = self.clock.now_s()
         for ecu in self._ecus:
             ecu.process(now)
-        plant = self.plant
-        ratio = self._daq_rate_hz / self.clock.step_rate_hz
-        n_new = int((target_steps) * ratio) - self._samples_taken
-        rows = np.empty((len(self._sources), max(n_new, 0)))
-        col = 0
-        getters = self._sources
-        for step in range(self.clock.steps + 1, target_steps + 1):
-            plant.step(self._step_s)
-            due = int(step * ratio) - self._samples_taken
-            if due > 0:
-                values = [getattr(plant, name) for name in getters]
-                for _ in range(due):
-                    rows[:, col] = values
-                    col += 1
-                self._samples_taken += due
+        first = self.clock.steps + 1
+        accel = self.plant.advance(target_steps - self.clock.steps)[self._rows]
         self.clock.steps = target_steps
-        if col:
-            self.daq.append_accel_g(rows[:, :col] / STANDARD_GRAVITY_MPS2)
+        # the sample count after plant step s is int(s * ratio); each new sample holds the
+        # plant's accelerations after the substep at which the count reaches it
+        ratio = self._daq_rate_hz / self.clock.step_rate_hz
+        if ratio == 1.0:
+            rows = accel
+        else:
+            counts = (np.arange(first, target_steps + 1) * ratio).astype(np.int64)
+            due = np.diff(counts, prepend=self._samples_taken)
+            rows = np.repeat(accel, due, axis=1)
+        self._samples_taken += rows.shape[1]
+        if rows.shape[1]:
+            self.daq.append_accel_g(rows / STANDARD_GRAVITY_MPS2)
         now = self.clock.now_s()
         for ecu in self._ecus:
             ecu.process(now)

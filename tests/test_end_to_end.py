@@ -198,3 +198,27 @@ def test_sigterm_stops_a_run_safely_and_finishes_its_log(tmp_path):
         commands = log.topic_table("/motor/command", ["time_s", "torque_nm"])
     assert len(accel.time_s) > 1000
     assert commands["torque_nm"][-1] == 0.0
+
+
+def test_a_safety_trip_latches_until_reset(tmp_path, capsys):
+    """A supervisor stop exits 1, latches; the next run in that folder is refused until reset."""
+    config = tmp_path / "faulty.yaml"
+    config.write_text(yaml.safe_dump({
+        "tests": {"sine": {"settle_s": 0.5, "lock_s": 0.1, "runup_s": 0.5, "duration_s": 1.0,
+                           "rampdown_s": 0.1}},
+        "sim": {"faults": [{"kind": "accel_nan", "channel": "road", "start_s": 0.8}]},
+    }))
+    out = tmp_path / "logs" / "trip.mcap"
+    assert main(["run", "sine", "--case", "passive", "--config", str(config), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rig: error: run stopped safely") and len(err.splitlines()) == 1
+    with RunLog.open(out) as log:
+        events = log.records("/safety/event")
+    assert events and events[0]["signal"].startswith("road_accel_g")
+    again = tmp_path / "logs" / "again.mcap"
+    assert main(["run", "sine", "--case", "passive", "--duration", "0.5", "--out", str(again)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "latched" in err and len(err.splitlines()) == 1 and not again.exists()
+    assert main(["run", "sine", "--case", "passive", "--duration", "0.5", "--out", str(again),
+                 "--reset-faults"]) == 0
+    assert again.exists()

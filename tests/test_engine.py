@@ -76,7 +76,7 @@ def test_a_failing_controller_aborts_the_run_into_the_safe_state(tmp_path, how):
     assert plant.motor_torque_nm == 0.0
     assert plant.crank_speed_rad_s == 0.0
     with RunLog.open(path) as log:
-        events = log.topic_table("/supervisor/event", ["time_s"])
+        events = log.topic_table("/safety/event", ["time_s"])
         commands = log.topic_table("/motor/command", ["time_s", "torque_nm"])
     assert len(events["time_s"]) == 1 and events["time_s"][0] == pytest.approx(1.0)
     assert commands["torque_nm"][-1] == 0.0
@@ -89,7 +89,7 @@ def test_a_silent_device_stops_the_run_within_its_timeout(tmp_path):
     assert isinstance(err, DeviceStaleError)
     assert "control strut status is stale" in str(err)
     with RunLog.open(path) as log:
-        stop_s = log.topic_table("/supervisor/event", ["time_s"])["time_s"][0]
+        stop_s = log.topic_table("/safety/event", ["time_s"])["time_s"][0]
     timeout_s = load_config().devices.control_strut.status_timeout_s
     assert 1.0 < stop_s <= 1.0 + timeout_s + 0.002
     assert motor_state == "disabled" and plant.motor_torque_nm == 0.0

@@ -361,6 +361,260 @@ def test_step_substeps_and_time():
         plant.step(0.0)
 
 
+# ---------------------------------------------------------------- the compiled kernel
+# Checkpoints of the pure-Python plant (the semi-implicit Euler closure this kernel replaced),
+# printed with repr() from that implementation on CPython 3.11 / glibc x86_64 before the switch
+# to numba: one row per checkpoint of each scenario below, REFERENCE_FIELDS then time_s.
+PURE_PYTHON_REFERENCE = {
+    "sine": [
+        [0.002788544384788268, 0.01026600241593013, 0.34202293034710235, 0.00903703785114201,
+         0.0099125952489247, 10.065625842803486, -0.7916632920570548, -1.0776369342474799,
+         -0.8024044931329857, 417.30556062655074, -164.6755664211546, 0.5344384806198441,
+         1.9999999999998124],
+        [-0.007931203384825957, 0.020543252925358687, 0.3438980094635771, 0.0018036573770137435,
+         5.050442230309117, 9.970935255629529, 0.3807278579612534, -0.08980390035866392,
+         -1.9899254950070389, 470.50057041586825, -187.61196190265906, 0.6, 2.4999999999997575],
+    ],
+    "drop": [
+        [0.03554552504135418, -0.15922135341150703, 0.31475053403370695, -0.010535487451318748,
+         3.141592653589793, 0.0, 0.0, 0.5948990928687982, -1.0086331706842757, 195.812543057501,
+         -44.87082026391889, 0.0, 0.4999999999999776],
+        [0.02554339929623891, -0.13400014639522814, 0.3186641789309359, -0.011037600550540993,
+         3.141592653589793, 0.0, 0.2864124785177647, -0.06189761580538833, -0.017235217488219854,
+         460.74150147213965, -121.56759876147797, 0.0, 0.5999999999999666],
+        [-0.011595318917279157, -0.009463756851478853, 0.3380019553995841, -0.01101722769592996,
+         3.141592653589793, 0.0, 0.012834242586510397, -0.00012691583919424362,
+         -2.9771081209285468e-05, 450.0114098759409, -162.13177581153553, 0.0, 1.4999999999998674],
+    ],
+    "lock": [
+        [0.003431996315844542, 0.00802303219930381, 0.3414430651606044, 0.009024608645365794,
+         6.257251013632722, 10.064742796779006, -0.7290639214893632, -1.154560874510847,
+         -0.7955580883264781, 419.5491666402945, -164.57175478686574, 0.5360293141977195,
+         0.4999999999999776],
+        [-0.009791154974596998, 0.02571345353927248, 0.34444273503679557, 0.0014717216259993156,
+         5.016320202465345, 10.01753408868814, 0.29891014422581996, -0.01301947946703047,
+         -1.0020185457128294, 467.45949714268306, -189.65031126560166, 0.6225141253357904,
+         0.9999999999999225],
+        [-0.014257757365560843, 0.003937792143527668, 0.34073535305446573, -0.00934308263107818,
+         3.776550480201806, 10.051085509906251, 0.8132304829582653, 0.833526865601687,
+         -0.33418716317783204, 491.674311396345, -184.7317836378242, 0.5606672541428743,
+         1.4999999999998674],
+        [-0.013867864241930542, 0.003910101568872615, 0.3409036313861268, -0.00925058620780681,
+         3.776550480201806, 0.0, -0.00038957003975110047, 4.698233280185128e-06,
+         8.143683695097932e-06, 453.57684226033973, -173.1928560558842, 0.0, 1.7999999999998344],
+    ],
+}
+
+REFERENCE_FIELDS = ("body_position_m", "theta_rad", "strut_position_m", "road_position_m",
+                    "crank_angle_rad", "crank_speed_rad_s", "body_accel_mps2", "wheel_accel_mps2",
+                    "road_accel_mps2", "tire_force_n", "strut_force_n", "motor_torque_nm")
+
+
+def _sine(plant, advance):
+    plant.set_crank_hold(False)
+    plant.set_motor_torque(0.6)
+    yield advance(plant, 2.0)
+    for _ in range(500):               # 5 substeps per step(); the crank wraps past 2 pi
+        plant.step(1e-3)
+    yield plant
+
+
+def _drop(plant, advance):
+    plant.hold_lifted(0.02)
+    yield advance(plant, 0.5)
+    plant.release()
+    yield advance(plant, 0.1)          # tire off the road
+    yield advance(plant, 0.9)
+
+
+def _lock(plant, advance):
+    plant.set_crank_hold(False)
+    plant.set_motor_torque(1.0)
+    yield advance(plant, 0.5)
+    plant.set_strut_lock(plant.strut_position_m + 0.003)
+    yield advance(plant, 0.5)
+    plant.set_strut_lock(None)
+    yield advance(plant, 0.5)
+    plant.set_crank_hold(True)
+    yield advance(plant, 0.3)
+
+
+SCENARIOS = {"sine": _sine, "drop": _drop, "lock": _lock}
+
+
+def _by_steps(plant, seconds):
+    for _ in range(int(round(seconds * RATE_HZ))):
+        plant.step(DT)
+    return plant
+
+
+def _checkpoints(scenario, advance):
+    plant = RigPlant()
+    return [[getattr(p, name) for name in REFERENCE_FIELDS] + [p.time_s]
+            for p in SCENARIOS[scenario](plant, advance)]
+
+
+def _by_advance(plant, seconds):
+    n = int(round(seconds * RATE_HZ))
+    accel = plant.advance(n)
+    assert accel.shape == (3, n)
+    assert accel[:, -1].tolist() == [plant.body_accel_mps2, plant.wheel_accel_mps2,
+                                     plant.road_accel_mps2]
+    return plant
+
+
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+@pytest.mark.parametrize("advance", [_by_steps, _by_advance], ids=["step", "advance"])
+def test_compiled_plant_reproduces_pure_python_reference(scenario, advance):
+    """Bit-identical on the machine the reference was printed on (same libm); the tolerance,
+    1e-12 of each quantity's scale, only leaves room for another platform's sin/cos/sqrt
+    rounding (the kernel has no reassociation or fused multiply-add: numba without fastmath)."""
+    got = np.array(_checkpoints(scenario, advance))
+    ref = np.array(PURE_PYTHON_REFERENCE[scenario])
+    assert got.shape == ref.shape
+    every = np.concatenate([np.array(rows) for rows in PURE_PYTHON_REFERENCE.values()])
+    scale = np.max(np.abs(every), axis=0)
+    assert np.all(np.abs(got - ref) <= 1e-12 * scale), np.abs(got - ref) / scale
+
+
+NO_JIT = pytest.mark.skipif(__import__("numba").config.DISABLE_JIT,
+                            reason="NUMBA_DISABLE_JIT is set: the kernel runs interpreted")
+
+
+@NO_JIT
+def test_compiled_kernel_matches_interpreted_kernel_bit_for_bit(monkeypatch):
+    """numba's machine code and the same kernel run by the interpreter agree to the last bit."""
+    from sim_backend import plant as plant_module
+
+    def trajectory():
+        plant = RigPlant()
+        plant.set_crank_hold(False)
+        plant.set_motor_torque(0.8)
+        plant.set_state(crank_angle_rad=6.2, crank_speed_rad_s=10.0)   # wraps within the run
+        a = plant.advance(200)
+        plant.set_strut_lock(plant.strut_position_m - 0.002)
+        plant.hold_lifted(0.01)
+        for _ in range(40):
+            plant.step(1e-3)
+        b = plant.advance(100)
+        return np.concatenate([a.ravel(), b.ravel(), plant._v])
+
+    compiled = trajectory()
+    assert plant_module._integrate.signatures      # it really ran compiled
+    monkeypatch.setattr(plant_module, "_integrate", plant_module._integrate.py_func)
+    interpreted = trajectory()
+    assert compiled.tobytes() == interpreted.tobytes()
+
+
+def test_advance_equals_steps_bit_for_bit():
+    def drive(plant, go):
+        plant.set_crank_hold(False)
+        plant.set_motor_torque(1.0)
+        yield go(plant, 1300)
+        plant.set_strut_lock(plant.strut_position_m + 0.002)
+        yield go(plant, 7)
+        plant.hold_lifted(0.015)
+        yield go(plant, 2000)
+        plant.release()
+        plant.set_crank_hold(True)
+        yield go(plant, 1)
+        yield go(plant, 999)
+
+    def by_steps(plant, n):
+        out = np.empty((3, n))
+        for i in range(n):
+            plant.step(DT)
+            out[:, i] = plant.body_accel_mps2, plant.wheel_accel_mps2, plant.road_accel_mps2
+        return out
+
+    buffer = np.full((3, 2500), np.nan)
+
+    def by_advance(plant, n):
+        return plant.advance(n, buffer)[:, :n].copy()
+
+    a, b = RigPlant(), RigPlant()
+    for sa, sb in zip(drive(a, by_steps), drive(b, by_advance)):
+        assert sa.tobytes() == sb.tobytes()
+        assert a.state() == b.state()
+        assert a.time_s == b.time_s
+        assert (a.tire_force_n, a.strut_force_n, a.motor_torque_nm, a.platform_drive_force_n) \
+            == (b.tire_force_n, b.strut_force_n, b.motor_torque_nm, b.platform_drive_force_n)
+    assert np.isnan(buffer[:, 2000:]).all()          # columns beyond n untouched
+    assert a.time_s == pytest.approx(4307 * DT)
+
+
+def test_advance_rejects_bad_arguments():
+    plant = RigPlant()
+    with pytest.raises(ValueError):
+        plant.advance(0)
+    with pytest.raises(ValueError):
+        plant.advance(5, np.empty((3, 4)))
+    with pytest.raises(ValueError):
+        plant.advance(5, np.empty((2, 5)))
+    with pytest.raises(ValueError):
+        plant.advance(5, np.empty((3, 5), dtype=np.float32))
+    assert plant.time_s == 0.0
+
+
+@NO_JIT
+def test_kernel_compiles_without_a_writable_cache(monkeypatch):
+    """No cache directory numba can write to: the kernel is still compiled (in memory)."""
+    import numba.core.caching as caching
+
+    from sim_backend.plant import _compiled
+
+    def twice(a):
+        return 2.0 * a
+
+    monkeypatch.setattr(caching.CacheImpl, "_locator_classes", [])
+    with pytest.raises(RuntimeError, match="no locator"):
+        import numba
+        numba.njit(cache=True)(twice)
+    kernel = _compiled(twice)
+    assert kernel(1.5) == 3.0
+    assert type(kernel._cache).__name__ == "NullCache"
+
+
+@pytest.mark.parametrize("daq_rate_hz,tick_s", [(5000.0, 1e-3), (2500.0, 1e-3), (1000.0, 1e-3),
+                                                 (10000.0, 1e-3), (5000.0, 7e-4), (2000.0, 7e-4)])
+def test_simulated_rig_samples_the_daq_after_the_right_substeps(monkeypatch, daq_rate_hz, tick_s):
+    """DAQ sample k holds the plant's accelerations after substep ceil(k * rate / daq rate):
+    the sample count after substep s is floor(s * daq_rate / rate)."""
+    from sim_backend.daq import SimSensor
+    from sim_backend.simulated_rig import STANDARD_GRAVITY_MPS2, SimDeviceSettings, SimulatedRig
+
+    rig = SimulatedRig(
+        can_channel=f"test_plant_daq_{daq_rate_hz:g}_{tick_s:g}",
+        motor=SimDeviceSettings(1, 0.002, 10.0), strut=SimDeviceSettings(2, 0.001, 10.0),
+        daq_channel_names=["road", "body", "wheel"], daq_sample_rate_hz=daq_rate_hz,
+        sensors=[SimSensor(0.1)] * 3, daq_range_v=10.0, seed=1)
+    try:
+        samples, substeps = [], []
+        monkeypatch.setattr(rig.daq, "append_accel_g", lambda g: samples.append(np.array(g)))
+        advance = rig.plant.advance
+        monkeypatch.setattr(rig.plant, "advance", lambda n: substeps.append(advance(n).copy())
+                            or substeps[-1])
+        rig.plant.hold_lifted(0.01)                 # lift, then drop: the body moves
+        ticks = 300
+        for k in range(1, ticks + 1):
+            if k == 200:
+                rig.plant.release()
+            rig.advance_to(k * tick_s)
+    finally:
+        rig.close()
+    total_steps = int(round(ticks * tick_s * RATE_HZ))
+    per_substep = np.concatenate(substeps, axis=1)
+    assert per_substep.shape == (3, total_steps)
+    got = np.concatenate(samples, axis=1) * STANDARD_GRAVITY_MPS2
+    n = int(total_steps * daq_rate_hz / RATE_HZ)
+    assert got.shape == (3, n)
+    k = np.arange(1, n + 1)
+    at = np.ceil(k * RATE_HZ / daq_rate_hz).astype(int) - 1
+    expected = per_substep[[2, 0, 1]][:, at]
+    np.testing.assert_allclose(got, expected, rtol=1e-15, atol=0.0)
+    assert np.ptp(expected[1]) > 0.5            # the fall: a record that is not all zero
+
+
 # ---------------------------------------------------------------- the fit's experiment
 @pytest.fixture(scope="module")
 def table():

@@ -523,7 +523,7 @@ def test_only_run_log_errors_come_out_of_bad_files(real_log, tmp_path):
     assert len(errors) == 4 and all("is a directory" in str(e) for e in errors)  # open, analyze, 2 exports
 
 
-# -- reading in one pass: columns, worker processes, extra metadata ---------------------------
+# -- reading in one pass: columns, extra metadata ---------------------------
 
 
 def test_extra_metadata_records(tmp_path):
@@ -565,40 +565,3 @@ def test_columns_decoded_chunk_by_chunk_equal_columns_of_the_records(tmp_path):
     assert direct["state"][45] == "" and direct["state"][1] == "run" and direct["flag"].dtype == bool
     assert motor["age_s"].dtype.kind == "f" and motor["age_s"][0] == 0 and motor["age_s"][-1] == 0.001
     np.testing.assert_allclose(motor["crank_angle_rad"], 0.1 * np.arange(60))
-
-
-def test_worker_processes_give_the_same_data_and_the_same_corruption_error(tmp_path, monkeypatch):
-    import rig.runlog
-
-    path = tmp_path / "run.mcap"
-    _write_all_topics(path, ticks=400)
-    fields = ("crank_angle_rad", "state", "counter")
-
-    def read(p):
-        with RunLog.open(p) as log:
-            log.preload(["/daq/accel", "/phase"], tables={"/motor/status": fields})
-            return log.accel(), log.topic_table("/motor/status", fields), log.phases(), log.records("/can/frames")
-
-    serial = read(path)
-    monkeypatch.setattr(rig.runlog, "READ_WORKERS", 2)
-    monkeypatch.setattr(rig.runlog, "PARALLEL_MIN_CHUNKS", 1)
-    monkeypatch.setattr(rig.runlog, "_BATCH_CHUNKS", 1)
-    spawned = []
-    real_popen = rig.runlog.subprocess.Popen
-    monkeypatch.setattr(rig.runlog.subprocess, "Popen", lambda *a, **k: spawned.append(1) or real_popen(*a, **k))
-    parallel = read(path)
-    assert len(spawned) == 4  # two workers for preload(), two for records()
-    (a1, t1, p1, f1), (a2, t2, p2, f2) = serial, parallel
-    np.testing.assert_array_equal(a1.time_s, a2.time_s)
-    for name in a1.channels:
-        np.testing.assert_array_equal(a1.channels[name], a2.channels[name])
-    assert (a1.n_blocks, a1.gaps, a1.overrun_blocks) == (a2.n_blocks, a2.gaps, a2.overrun_blocks) == (400, 0, 0)
-    for f in t1:
-        assert t1[f].dtype == t2[f].dtype
-        np.testing.assert_array_equal(t1[f], t2[f])
-    assert p1 == p2 and f1 == f2
-    start, length, _ = _chunk_spans(path, "/daq/accel")[2]
-    bad = _flipped(path, tmp_path / "bad.mcap", start + length // 2, n=8)
-    with RunLog.open(bad) as log, pytest.raises(RunLogError, match=rf"bad\.mcap: the run log is corrupt \(chunk at offset {start}: ") as info:
-        log.accel()
-    assert "\n" not in str(info.value)
