@@ -248,39 +248,46 @@ PLANT_GOAL_X = 500.0
 
 
 def bench_plant(ctx: _Context) -> BenchResult:
-    """Simulated s per wall s of the plant alone at its integration rate, crank running."""
+    """Simulated s per wall s of the plant alone at its integration rate, crank running, called
+    as the simulated rig calls it: one ``advance`` per 1 ms control tick returning the
+    accelerations of every substep (the DAQ's samples)."""
+    import numpy as np
+
     from sim_backend.plant import RigPlant
 
     plant = RigPlant()
     plant.set_crank_hold(False)
     plant.set_motor_torque(1.0)
     h = 1.0 / plant.integration_rate_hz
-    for _ in range(int(0.5 * plant.integration_rate_hz)):  # run-up (and warm caches)
-        plant.step(h)
+    per_tick = int(round(plant.integration_rate_hz / 1000.0))
+    out = np.empty((3, per_tick))
+    plant.advance(int(0.5 * plant.integration_rate_hz))  # run-up (and warm caches)
     sim_s = 2.0 if ctx.quick else 20.0
-    n = int(round(sim_s * plant.integration_rate_hz))
+    n_ticks = int(round(sim_s * 1000.0))
+    advance = plant.advance
+    wall0 = time.perf_counter()
+    for _ in range(n_ticks):
+        advance(per_tick, out)
+    wall_s = time.perf_counter() - wall0
+    ratio = n_ticks * 1e-3 / wall_s
+    # the same plant with one Python call per 200 us substep
+    n = int(round(sim_s / 4 * plant.integration_rate_hz))
     step = plant.step
     wall0 = time.perf_counter()
     for _ in range(n):
         step(h)
-    wall_s = time.perf_counter() - wall0
-    ratio = n * h / wall_s
-    # the same plant stepped once per 1 ms control period (substeps inside the kernel call)
-    n_ms = int(round(sim_s * 1000.0 / 4))
-    wall0 = time.perf_counter()
-    for _ in range(n_ms):
-        step(1e-3)
-    batched = n_ms * 1e-3 / (time.perf_counter() - wall0)
+    per_substep = n * h / (time.perf_counter() - wall0)
     return _result(
         "plant", "plant only (RigPlant at its integration rate, crank running)", ratio,
         "x real time", ">=", PLANT_GOAL_X,
-        f"{n} steps of {h * 1e6:.0f} us ({sim_s:g} s simulated) in {wall_s:.2f} s wall; "
-        f"one step() per 1 ms (substeps inside the kernel): {batched:.0f}x",
+        f"{n_ticks} advance({per_tick}) calls, one per 1 ms tick ({sim_s:g} s simulated, "
+        f"{per_tick * n_ticks} substeps of {h * 1e6:.0f} us) in {wall_s:.3f} s wall; "
+        f"one step() per substep: {per_substep:.0f}x",
         ctx.quick,
-        {"integration_rate_hz": plant.integration_rate_hz, "simulated_s": n * h, "wall_s": wall_s,
-         "per_ms_step_x_real_time": batched,
+        {"integration_rate_hz": plant.integration_rate_hz, "simulated_s": n_ticks * 1e-3, "wall_s": wall_s,
+         "per_substep_step_x_real_time": per_substep,
          "crank_speed_rad_s": plant.crank_speed_rad_s,
-         "us_per_substep": wall_s / n * 1e6})
+         "us_per_tick": wall_s / n_ticks * 1e6})
 
 
 # -- 2: full stack ---------------------------------------------------------------------------
