@@ -665,7 +665,7 @@ CAMPAIGN: tuple[CampaignCase, ...] = (
     CampaignCase({"kind": "can_drop", "device": "road_motor", "direction": "rx"}, "passive",
                  ("road_motor.fault_code",), budget="device"),
     CampaignCase({"kind": "can_drop", "device": "control_strut", "direction": "rx"}, "fixed",
-                 ("control_strut.fault_code",), strut="released", budget="device"),
+                 ("control_strut.fault_code",), budget="device"),
     CampaignCase({"kind": "can_delay", "device": "control_strut", "delay_s": 0.02}, "passive",
                  ("control_strut.status_age_s",), budget="check"),
     CampaignCase({"kind": "can_corrupt", "device": "road_motor"}, "passive",
@@ -784,7 +784,8 @@ def observed_run(config, case: str, path):
 
 
 def _strut_kind(state: str, target) -> str:
-    if state in ("locked", "moving") and target is not None:
+    # "fault" with a target: the strut stopped itself by holding where it was (docs/can-protocol.md)
+    if state in ("locked", "moving", "fault") and target is not None:
         return "locked"
     return "released"
 
@@ -855,7 +856,7 @@ def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> Cam
         if torque != 0.0 or motor_state not in ("disabled", "fault"):
             return False
         if item.strut == "locked":
-            return _strut_kind(strut_state, target) == "locked" and strut_state != "fault"
+            return _strut_kind(strut_state, target) == "locked"
         if item.strut == "released":
             return strut_state in ("released", "fault")
         return True

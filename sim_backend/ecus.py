@@ -320,8 +320,9 @@ class SimStrutEcu(_SimEcu):
     ``release`` makes it passive. The reserved modes ``force`` and ``current`` are answered with
     fault ``unsupported_mode``. With no new command for ``command_timeout_s`` while locked, or
     without the PC heartbeat for ``heartbeat_timeout_s`` (once one was seen), or on a PC
-    heartbeat in state ``fault``, the strut releases itself and reports state ``fault`` with the
-    fault code saying why. The fault latches until a ``release`` command.
+    heartbeat in state ``fault``, the strut holds the top mount where it is (locks there) and
+    reports state ``fault`` with the fault code saying why. The fault latches until a
+    ``release`` command.
 
     Parameters
     ----------
@@ -407,9 +408,10 @@ class SimStrutEcu(_SimEcu):
             self._trip(FaultCode.UNSUPPORTED_MODE)
 
     def _trip(self, code: FaultCode) -> None:
+        # The strut's own stop: hold the top mount where it is (the rig's safe state).
         self._faulted = True
         self.fault_code = int(code)
-        self._set_lock(None)
+        self._set_lock(float(self.plant.strut_position_m))
 
     def _actuate(self, now_s: float) -> None:
         if not self._applied_once:

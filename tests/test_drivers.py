@@ -281,7 +281,8 @@ def test_pc_fault_state_stops_every_device(rig):
     rig.run(0.11, lambda: (rig.motor.resend(), rig.strut.resend()))
     assert rig.motor_ecu.fault_code == protocol.FaultCode.PC_FAULT
     assert rig.strut_ecu.fault_code == protocol.FaultCode.PC_FAULT
-    assert rig.plant.motor_torque_nm == 0.0 and rig.plant.lock_target_m is None
+    assert rig.plant.motor_torque_nm == 0.0
+    assert rig.plant.lock_target_m == pytest.approx(rig.plant.strut_position_m, abs=1e-3)
 
 
 def test_lost_pc_heartbeat_stops_the_drive(rig):
@@ -313,18 +314,21 @@ def test_strut_lock_moves_then_locks_then_releases(rig):
     assert rig.strut.counter_gap_count == 0
 
 
-def test_strut_command_timeout_releases_and_latches(rig):
+def test_strut_command_timeout_holds_where_it_is_and_latches(rig):
     rig.run(0.02, lambda: rig.strut.lock(0.33))
     rig.run(0.06)
-    assert rig.plant.lock_target_m is None
+    held_m = rig.plant.lock_target_m
+    assert held_m is not None and held_m != 0.33  # held where it was (still moving to 0.33)
+    assert held_m == pytest.approx(rig.plant.strut_position_m, abs=1e-3)
     assert rig.strut.status.state == "fault"
     assert rig.strut.status.fault_code == protocol.FaultCode.COMMAND_TIMEOUT
     with pytest.raises(DeviceFaultError):
         rig.strut.check_fault()
     rig.run(0.01, lambda: rig.strut.lock(0.33))
-    assert rig.plant.lock_target_m is None
+    assert rig.plant.lock_target_m == held_m  # energising commands are ignored in fault
     rig.cycle(rig.strut.release)
     rig.run(0.003, rig.strut.resend)
+    assert rig.plant.lock_target_m is None
     assert rig.strut.status.state == "released" and rig.strut.status.fault_code == 0
 
 
@@ -334,7 +338,7 @@ def test_reserved_strut_modes_are_refused(rig):
     rig.run(0.003)
     assert rig.strut.status.state == "fault"
     assert rig.strut.status.fault_code == protocol.FaultCode.UNSUPPORTED_MODE
-    assert rig.plant.lock_target_m is None
+    assert rig.plant.lock_target_m == pytest.approx(rig.plant.strut_position_m, abs=1e-3)
 
 
 # ------------------------------------------------------------------------------ freshness
