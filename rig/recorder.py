@@ -341,7 +341,7 @@ class RunRecorder:
         start_time_ns: int,
         metadata: Mapping[str, Any],
         config_yaml: str,
-        flush_period_s: float = 0.1,
+        flush_period_s: float = 0.05,
         *,
         queue_size: int = 100_000,
         on_full: str = "drop",

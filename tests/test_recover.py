@@ -264,7 +264,10 @@ import sys, time
 sys.path.insert(0, {repo!r})
 from tests.test_recover import START_NS, META, CONFIG, _block
 from rig.recorder import RunRecorder
-rec = RunRecorder({path!r}, START_NS, META, CONFIG, flush_period_s=0.1, on_full="block")
+from rig.runner import RECORDER_FLUSH_PERIOD_S
+# as rig.runner sets it up on the virtual clock: 50 ms chunks; a queue of about 40 ms of log
+rec = RunRecorder({path!r}, START_NS, META, CONFIG, flush_period_s=RECORDER_FLUSH_PERIOD_S,
+                  queue_size=40, on_full="block")
 t0 = time.perf_counter()
 k = 0
 while True:
@@ -303,10 +306,11 @@ def test_a_killed_writer_process_loses_at_most_the_flush_period(tmp_path, kill_a
     Reasoning: the child prints ``k w`` after handing tick k to write(); w is then the number
     of records the writer thread had given to the mcap Writer, i.e. ticks 0..w-1 (one record
     per tick, written in order). The recorder closes the open chunk (Writer.flush(), into the
-    OS) as soon as a record is at least flush_period_s = 0.1 s of log time after the previous
-    flush, so when tick w-1 had been written every tick up to (w-1) ms - 0.1 s - 1 tick (float
-    rounding can make a chunk span 101 ticks) was in a completed chunk in the OS, which a
-    SIGKILL does not lose. Ticks after the last printed line may also have been written; at
+    OS) as soon as a record is at least flush_period_s = 0.05 s of log time after the previous
+    flush, so when tick w-1 had been written every tick up to (w-1) ms - 0.05 s - 1 tick was in
+    a completed chunk in the OS, which a SIGKILL does not lose; the queue holds at most 40 ticks
+    (40 ms), so against the last tick handed to write() at most 0.05 + 0.04 s + 2 ticks are lost:
+    the issue's bound of 100 ms at 1 kHz. Ticks after the last printed line may also have been written; at
     most one tick beyond the printed k was handed over (the child prints after each write).
     The lag of the writer thread behind the loop (k - (w - 1)) is the queue's share of the loss.
     """
@@ -329,9 +333,10 @@ def test_a_killed_writer_process_loses_at_most_the_flush_period(tmp_path, kill_a
     # (ii) the loss bound
     last_recovered_s = (n - 1) / 1000
     last_written_s = (written - 1) / 1000
-    assert last_recovered_s >= last_written_s - 0.1 - 0.001 - 1e-9, (last_recovered_s, last_written_s, handed)
+    assert last_recovered_s >= last_written_s - 0.05 - 0.001 - 1e-9, (last_recovered_s, last_written_s, handed)
     assert last_recovered_s <= (handed + 1) / 1000 + 1e-9
     loss_s = handed / 1000 - last_recovered_s
+    assert loss_s <= 0.1, (loss_s, handed, written)
     print(f"kill at tick {handed}: recovered up to {last_recovered_s:.3f} s, lost {loss_s * 1000:.0f} ms of "
           f"log time after the last handed record ({(handed - written + 1)} ticks still queued)")
     assert report.last_time_s == pytest.approx(last_recovered_s)
