@@ -120,6 +120,14 @@ class Backend(ABC):
         """Let time pass up to ``time_s`` (s since the start); return the lateness, s."""
         return self._advance_to(time_s)
 
+    def start_clock(self) -> None:
+        """Make now time 0 of the run (the engine calls this right before tick 0, after its
+        set-up, so the set-up's duration is not counted as lateness)."""
+        self._start_clock_internal()
+
+    def _start_clock_internal(self) -> None:
+        """The backend's hook for :meth:`start_clock` (the virtual clock needs nothing)."""
+
     @abstractmethod
     def _advance_to(self, time_s: float) -> float:
         """The backend's hook for :meth:`advance_to`."""
@@ -145,6 +153,10 @@ class _WallPacer:
     """Absolute-deadline pacing on the monotonic clock."""
 
     def __init__(self):
+        self._t0 = time.perf_counter()
+
+    def restart(self) -> None:
+        """Make now time 0."""
         self._t0 = time.perf_counter()
 
     def now_s(self) -> float:
@@ -222,6 +234,10 @@ class SimBackend(Backend):
             return self._pacer.wait_until(time_s)
         return 0.0
 
+    def _start_clock_internal(self) -> None:
+        if self._pacer is not None:
+            self._pacer.restart()
+
     def fixture(self, action: str, **params) -> None:
         self.rig.fixture(action, **params)
 
@@ -263,6 +279,12 @@ class HardwareBackend(Backend):
 
     def _advance_to(self, time_s: float) -> float:
         return self._pacer.wait_until(time_s)
+
+    def _start_clock_internal(self) -> None:
+        # Statuses received during the set-up carry times of the old time base: forget them.
+        self._pacer.restart()
+        self.motor.status = None
+        self.strut.status = None
 
     def fixture(self, action: str, **params) -> None:
         """The drop test's fixture is the operator: prompts go to stderr, the loop keeps running

@@ -148,6 +148,7 @@ class RunEngine:
         self.progress = progress
         self.stats = LoopStats()
         self._channel_keys = [f"{n}_accel_g" for n in backend.channel_names]
+        self._daq_offset_s = 0.0  # DAQ clock time of tick 0 (wall-clock runs), s
         self._latest_g = {k: math.nan for k in self._channel_keys}
         self._last_motor_status = None
         self._last_strut_status = None
@@ -173,13 +174,14 @@ class RunEngine:
         if block.n_samples:
             accel_g = scale_block(block, self.backend.scalings)
             self._block_g = accel_g
-            record = {"time_s": block.first_sample_time_s,
+            block_time_s = block.first_sample_time_s - self._daq_offset_s
+            record = {"time_s": block_time_s,
                       "first_sample_index": block.first_sample_index,
                       "sample_rate_hz": block.sample_rate_hz, "overrun": bool(block.overrun)}
             for key, row in zip(self._channel_keys, accel_g):
                 record[key] = row.tolist()
                 self._latest_g[key] = float(row[-1])
-            self._record("/daq/accel", block.first_sample_time_s, record)
+            self._record("/daq/accel", block_time_s, record)
         else:
             self._block_g = None
         meas = dict(self._latest_g)
@@ -329,6 +331,12 @@ class RunEngine:
         phase_start_tick = 0
         tick = 0
         t = 0.0
+        backend.start_clock()
+        if backend.clock_kind == "wall":
+            # The DAQ runs since the backend opened: samples before tick 0 belong to the set-up.
+            # Later blocks are timed from tick 0 (hardware-timed, so the offset stays exact).
+            block = backend.daq.read()
+            self._daq_offset_s = block.first_sample_time_s + block.n_samples / block.sample_rate_hz
         try:
             while tick <= end_tick:
                 t = tick * dt

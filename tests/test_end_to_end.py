@@ -222,3 +222,26 @@ def test_a_safety_trip_latches_until_reset(tmp_path, capsys):
     assert main(["run", "sine", "--case", "passive", "--duration", "0.5", "--out", str(again),
                  "--reset-faults"]) == 0
     assert again.exists()
+
+
+def test_a_realtime_run_starts_its_clock_at_tick_0(tmp_path, capsys):
+    """Wall-clock runs: the set-up (opening, recorder, interpreter tuning) is not lateness, and
+    the DAQ's samples are timed from tick 0 like every record."""
+    config = tmp_path / "rt.yaml"
+    config.write_text(yaml.safe_dump({
+        "tests": {"drop": {"settle_s": 0.2, "lock_s": 0.0, "lift_s": 0.3, "record_s": 0.2}},
+        # the set-up took about 80 ms before the clock started at tick 0; 50 ms catches that
+        "safety": {"limits": {"loop_lateness_s": {"soft": 0.02, "hard": 0.05, "debounce_samples": 1}}},
+    }))
+    out = tmp_path / "rt.mcap"
+    assert main(["run", "drop", "--case", "passive", "--realtime", "--config", str(config),
+                 "--out", str(out)]) == 0, capsys.readouterr().err
+    with RunLog.open(out) as log:
+        assert log.metadata["clock"] == "wall"
+        accel = log.accel()
+        ticks = log.topic_table("/loop/timing", ["time_s", "lateness_s"])
+        hard = [e for e in log.records("/safety/event") if e.get("level") == "hard"]
+    assert not hard
+    assert ticks["lateness_s"][0] < 0.02
+    assert -0.002 < accel.time_s[0] < 0.002 and accel.gaps == 0
+    assert accel.time_s[-1] == pytest.approx(ticks["time_s"][-1], abs=0.01)
