@@ -257,13 +257,17 @@ def main(argv=None) -> int:
     except Exception as err:  # noqa: BLE001 - the promise: one line, never a traceback
         if debug:
             raise
-        from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunInterrupted, SafetyStop
+        from rig.errors import (CanBusError, DaqError, DeviceFaultError, DeviceStaleError, ProtocolError,
+                                RigError, RunAborted, RunInterrupted, SafetyStop)
 
         if isinstance(err, RunInterrupted):
             print(f"rig: interrupted: {err}", file=sys.stderr)
             return EXIT_INTERRUPTED
         if isinstance(err, (DeviceStaleError, DeviceFaultError, SafetyStop)):
             print(f"rig: error: run stopped safely: {err}", file=sys.stderr)
+            return EXIT_FAILED
+        if isinstance(err, (RunAborted, CanBusError, DaqError, ProtocolError)):
+            print(f"rig: error: {err}", file=sys.stderr)  # a failure of the rig, not of the input
             return EXIT_FAILED
         if isinstance(err, RigError):
             print(f"rig: error: {err}", file=sys.stderr)

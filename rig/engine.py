@@ -149,6 +149,7 @@ class RunEngine:
         self.stats = LoopStats()
         self._channel_keys = [f"{n}_accel_g" for n in backend.channel_names]
         self._daq_offset_s = 0.0  # DAQ clock time of tick 0 (wall-clock runs), s
+        self._log_failed = False
         self._latest_g = {k: math.nan for k in self._channel_keys}
         self._last_motor_status = None
         self._last_strut_status = None
@@ -165,6 +166,11 @@ class RunEngine:
     # -- helpers ----------------------------------------------------------------------------
     def _record(self, topic: str, time_s: float, record: dict) -> None:
         if self.recorder is not None:
+            if self.recorder.error is not None and not self._log_failed:
+                # never run the rig without its log: stop (the safe stop still records nothing)
+                self._log_failed = True
+                raise RunAborted(f"the run log cannot be written ({self.recorder.error}); "
+                                 "the rig was stopped safely")
             self.recorder.write(topic, time_s, record)
 
     def _read(self, t: float) -> dict:

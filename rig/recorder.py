@@ -392,7 +392,10 @@ class RunRecorder:
             )
             self._file.flush()
         except OSError as e:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:
+                pass  # the first error is the one to report
             raise RunLogError(f"{self.path}: cannot write the run log: {e.strerror or e}") from e
 
         self._queue: collections.deque = collections.deque()
@@ -576,7 +579,10 @@ class RunRecorder:
         except OSError as e:
             self.error = e
         finally:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as e:  # a full disk may refuse the last bytes here
+                self.error = self.error or e
         if self.encode_errors:
             warnings.warn(f"{self.path}: {self.encode_errors} record(s) could not be encoded and were dropped; "
                           f"first: {self.first_encode_error}", RuntimeWarning, stacklevel=2)

@@ -24,8 +24,12 @@ def reproduce(args) -> int:
     from rig.runner import run_experiment
     from rig.tables import render_comparison
 
+    from rig.errors import RigConfigError
+
     args.test = None
     config = _config_from_args(args)
+    if config.backend != "sim":
+        raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"table-4-1-{stamp}"
     results, simulated_s, wall_s = [], 0.0, 0.0

@@ -8,7 +8,7 @@ from controllers.base import Commands, Controller, StrutCommand
 from rig.backends import SimBackend
 from rig.config import load_config
 from rig.engine import RunEngine
-from rig.errors import DeviceStaleError, RunAborted
+from rig.errors import DeviceStaleError, RunAborted, RunLogError
 from rig.experiments import make_experiment
 from rig.recorder import RunRecorder
 from rig.runlog import RunLog
@@ -93,3 +93,34 @@ def test_a_silent_device_stops_the_run_within_its_timeout(tmp_path):
     timeout_s = load_config().devices.control_strut.status_timeout_s
     assert 1.0 < stop_s <= 1.0 + timeout_s + 0.002
     assert motor_state == "disabled" and plant.motor_torque_nm == 0.0
+
+
+def test_a_run_whose_log_cannot_be_written_stops_the_rig(tmp_path):
+    """The rig never runs on without its log: a writer failure mid-run is a safe stop."""
+    from controllers.passive import PassiveController
+
+    config = load_config(overrides=SHORT)
+    experiment = make_experiment("sine", config.tests)
+    backend = SimBackend(config)
+    backend.open()
+    try:
+        recorder = RunRecorder(tmp_path / "run.mcap", 0, {"test": "sine", "case": "passive"},
+                               config.to_yaml(), on_full="block")
+        advance = backend._advance_to
+
+        def advance_and_fail_disk(time_s):
+            if time_s >= 1.0 and recorder.error is None:
+                recorder.error = OSError(28, "No space left on device")
+            return advance(time_s)
+
+        backend._advance_to = advance_and_fail_disk
+        engine = RunEngine(backend, PassiveController(), experiment, recorder, control_rate_hz=1000,
+                           max_torque_nm=3.0)
+        with pytest.raises(RunAborted, match="the run log cannot be written"):
+            engine.run()
+        assert backend.rig.motor_ecu.state == "disabled" and backend.rig.plant.motor_torque_nm == 0.0
+        assert engine.stats.ticks <= 1002
+        with pytest.raises(RunLogError, match="writing the run log failed"):
+            recorder.close()
+    finally:
+        backend.close()
