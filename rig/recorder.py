@@ -177,6 +177,22 @@ TOPIC_SCHEMAS: dict[str, tuple[str, dict]] = {
             ["frames"],
         ),
     ),
+    "/safety/event": (
+        "rig.SafetyEvent",
+        _object(
+            "rig.SafetyEvent",
+            "A decision of the safety supervisor (docs/safety.md).",
+            {
+                "action": {**_STR, "description": "indicate, hold, controlled_stop, power_off, clear, ..."},
+                "reason": {**_STR, "description": "what tripped, in words"},
+                "signal": {**_STR, "description": "the checked signal, e.g. body_accel_g"},
+                "value": {"type": ["number", "null"], "description": "the value that tripped (unit of the signal)"},
+                "threshold": {"description": "the threshold crossed: a number or [min, max]"},
+                "level": {**_STR, "description": "soft or hard"},
+            },
+            ["action", "reason"],
+        ),
+    ),
     "/loop/timing": (
         "rig.LoopTiming",
         _object(
