@@ -46,6 +46,9 @@ def _write_all_topics(path, ticks: int = 300):
                                                      {"time_s": t, "id": 0x201, "data": "ff", "dir": "tx"}]})
             rec.write("/loop/timing", t, {"tick": k, "lateness_s": 1e-5 * k, "compute_s": 2e-4, "overrun": k == 5})
         rec.write("/phase", 0.1, {"name": "settle", "event": "end"})
+        rec.write("/safety/event", 0.1, {"action": "indicate", "reason": "body_accel_g 2.5 above 2",
+                                         "signal": "body_accel_g", "value": 2.5, "threshold": 2.0,
+                                         "level": "soft"})
         rec.write("/run/summary", ticks / 1000, {"ticks": ticks, "result": "ok"})
     return rec
 
@@ -62,7 +65,7 @@ class _JsonDecoderFactory:
 def test_round_trip_of_every_topic(tmp_path):
     path = tmp_path / "run.mcap"
     rec = _write_all_topics(path, ticks=300)
-    assert rec.written_count == 2 + 300 * 7 + 1 and rec.dropped_count == 0
+    assert rec.written_count == 2 + 300 * 7 + 1 + 1 and rec.dropped_count == 0
     with RunLog.open(path) as log:
         assert log.metadata["rig_log_version"] == RIG_LOG_VERSION
         assert log.metadata["seed"] == "7" and log.metadata["test"] == "sine"
@@ -124,7 +127,7 @@ def test_plain_mcap_library_reads_it_without_our_code(tmp_path):
             validators[channel.id].validate(decoded)
             assert message.log_time == START_NS + round(decoded["time_s"] * 1e9)
             n += 1
-        assert n == 2 + 50 * 7 + 1
+        assert n == 2 + 50 * 7 + 1 + 1
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         assert metadata["run"]["rig_log_version"] == "1"
         assert metadata["run"]["start_time_ns"] == str(START_NS)
