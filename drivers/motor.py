@@ -31,7 +31,7 @@ class MotorStatus:
     crank_speed_rad_s : float
         Crank speed, rad/s.
     current_a : float
-        Motor current, A.
+        Motor current, A (0.05 A steps).
     state : str
         One of :data:`MOTOR_STATES`.
     fault_code : int

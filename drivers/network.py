@@ -84,8 +84,10 @@ class CanNetwork:
         Received frames with no registered handler (other ids, extended ids, remote frames,
         error frames).
     malformed_count : int
-        Received frames of a registered id that could not be decoded (wrong length, value out
-        of the value table).
+        Received frames of a registered id that could not be decoded (wrong length, wrong CRC,
+        value out of the value table).
+    crc_error_count : int
+        Those of them that were 8 bytes long but failed the CRC (a corrupted payload).
     pc_state : str
         State sent in the PC heartbeat (one of :data:`PC_STATES`).
     """
@@ -115,6 +117,7 @@ class CanNetwork:
         self.tx_count = 0
         self.unknown_count = 0
         self.malformed_count = 0
+        self.crc_error_count = 0
         self.last_error: str | None = None
 
     # -- registration -----------------------------------------------------------------------
@@ -154,8 +157,8 @@ class CanNetwork:
     def poll(self) -> int:
         """Drain every frame received so far, without blocking, and dispatch it.
 
-        Unknown and malformed frames are counted and ignored; nothing a peer sends makes this
-        raise.
+        Unknown and malformed frames (a wrong CRC included) are counted and ignored; nothing a
+        peer sends makes this raise.
 
         Returns
         -------
@@ -182,12 +185,21 @@ class CanNetwork:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.unknown_count += 1
             return
-        route = self._routes.get(msg.arbitration_id)
+        fid = msg.arbitration_id
+        route = self._routes.get(fid)
         if route is None:
             self.unknown_count += 1
             return
+        if not protocol.crc_ok(fid, data):
+            self.malformed_count += 1
+            if len(data) == protocol.FRAME_LENGTH:
+                self.crc_error_count += 1
+                self.last_error = f"{route.message_name} (0x{fid:03X}) {data.hex()}: wrong CRC"
+            else:
+                self.last_error = f"{route.message_name} (0x{fid:03X}): {len(data)} data bytes"
+            return
         try:
-            signals = protocol.decode(route.message_name, data)
+            signals = protocol.decode(route.message_name, data, fid, verify_crc=False)
         except ProtocolError as e:
             self.malformed_count += 1
             self.last_error = str(e)
@@ -199,7 +211,7 @@ class CanNetwork:
         """Encode and send one frame.
 
         The ``Counter`` signal is filled from the network's rolling counter of that frame id
-        unless ``signals`` gives it.
+        unless ``signals`` gives it; the ``Crc`` is computed for the frame id.
 
         Parameters
         ----------
@@ -208,7 +220,7 @@ class CanNetwork:
         node_id : int
             Node id of the addressed device (0 for the PC heartbeat).
         signals : mapping
-            The message's signals in physical units (``Counter`` optional).
+            The message's signals in physical units (``Counter`` optional, ``Crc`` computed).
 
         Returns
         -------
@@ -230,7 +242,7 @@ class CanNetwork:
         explicit = protocol.COUNTER_SIGNAL in values
         if not explicit:
             values[protocol.COUNTER_SIGNAL] = counter.value
-        data = protocol.encode(message_name, values)
+        data = protocol.encode(message_name, values, fid)
         now_s = self.clock()
         msg = can.Message(timestamp=now_s, arbitration_id=fid, is_extended_id=False, data=data)
         try:
@@ -294,12 +306,14 @@ class CanNetwork:
         return frames
 
     def counters(self) -> dict[str, int]:
-        """Frame counts for the recorder: rx, tx, unknown, malformed, log dropped."""
+        """Frame counts for the recorder: rx, tx, unknown, malformed (CRC errors among them), log
+        dropped."""
         return {
             "rx_count": self.rx_count,
             "tx_count": self.tx_count,
             "unknown_count": self.unknown_count,
             "malformed_count": self.malformed_count,
+            "crc_error_count": self.crc_error_count,
             "frame_log_dropped": self.frame_log_dropped,
         }
 

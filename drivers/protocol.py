@@ -9,10 +9,15 @@ node id uses the CANopen rule
 
 so the payload layout of a message never depends on the node id.
 
+Every frame carries an end-to-end check in byte 7 (signal ``Crc``): CRC-8/AUTOSAR (polynomial
+0x2F, initial value 0xFF, no reflection, final XOR 0xFF, check value 0xDF) over the low byte of
+the frame id followed by data bytes 0..6 (:func:`frame_crc`). :func:`encode` fills it in,
+:func:`decode` verifies it; receivers count a frame with a wrong CRC as malformed and ignore it.
+
 Decoded values are plain Python types: scaled signals are ``float``, counters and ``FaultCode``
 are ``int`` (0 = no fault), every other enumerated signal (states, modes) is the ``str`` label
-of the DBC's value table. Everything that goes wrong while encoding or decoding raises
-:class:`~drivers.errors.ProtocolError`.
+of the DBC's value table; the ``Crc`` is checked, not returned. Everything that goes wrong while
+encoding or decoding raises :class:`~drivers.errors.ProtocolError`.
 """
 
 from __future__ import annotations
@@ -39,8 +44,22 @@ PC_HEARTBEAT = "PcHeartbeat"
 
 COUNTER_SIGNAL = "Counter"
 FAULT_SIGNAL = "FaultCode"
+CRC_SIGNAL = "Crc"
 COUNTER_BITS = 4
 COUNTER_MODULUS = 1 << COUNTER_BITS
+
+#: Every frame of the rig: 8 data bytes, the CRC in the last one.
+FRAME_LENGTH = 8
+CRC_BYTE = 7
+
+#: CRC-8/AUTOSAR (AUTOSAR "CRC8H2F", E2E profile 2): polynomial x^8+x^5+x^3+x^2+x+1 (0x2F),
+#: MSB first (no reflection), initial value 0xFF, final XOR 0xFF. Check value: 0xDF for b"123456789".
+#: Over the 64 bits a frame protects (id low byte + 7 data bytes) it detects every error of up
+#: to 3 bits and every burst of up to 8 bits (Hamming distance 4; SAE J1850's 0x1D has 3 there).
+CRC8_POLY = 0x2F
+CRC8_INIT = 0xFF
+CRC8_XOROUT = 0xFF
+CRC8_CHECK = 0xDF
 
 PC_NODE_ID = 0
 MAX_NODE_ID = 127
@@ -54,7 +73,8 @@ _CODE_SIGNALS = frozenset({FAULT_SIGNAL})
 
 
 class FaultCode(enum.IntEnum):
-    """Fault codes shared by every device (``FaultCode`` signals); 16..255 are device specific."""
+    """Fault codes shared by every device (``FaultCode`` signals, 6 bits); 16..63 are device
+    specific."""
 
     NONE = 0
     COMMAND_TIMEOUT = 1
@@ -72,6 +92,74 @@ def fault_name(code: int) -> str:
         return f"device_{int(code)}"
 
 
+def _crc8_table(poly: int) -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8_TABLE = _crc8_table(CRC8_POLY)
+
+
+def crc8(data: bytes | bytearray) -> int:
+    """CRC-8/AUTOSAR of ``data`` (polynomial 0x2F, init 0xFF, final XOR 0xFF, not reflected).
+
+    Parameters
+    ----------
+    data : bytes
+        Any number of bytes.
+
+    Returns
+    -------
+    int
+        The CRC, 0..255 (0xDF for ``b"123456789"``).
+    """
+    table = _CRC8_TABLE
+    crc = CRC8_INIT
+    for byte in data:
+        crc = table[crc ^ byte]
+    return crc ^ CRC8_XOROUT
+
+
+def frame_crc(arbitration_id: int, data: bytes | bytearray) -> int:
+    """The end-to-end check of a rig frame: :func:`crc8` of the frame id's low byte followed by
+    data bytes 0..6 (byte 7 is where the result goes and is not covered).
+
+    Parameters
+    ----------
+    arbitration_id : int
+        The frame's 11-bit id (node-shifted: the id on the bus).
+    data : bytes
+        The frame's data, at least 7 bytes (only bytes 0..6 are read).
+
+    Returns
+    -------
+    int
+        The CRC, 0..255.
+    """
+    t = _CRC8_TABLE
+    d = data
+    # unrolled: this runs for every frame sent and received (see docs/can-protocol.md, Costs)
+    c = t[CRC8_INIT ^ (arbitration_id & 0xFF)]
+    c = t[c ^ d[0]]
+    c = t[c ^ d[1]]
+    c = t[c ^ d[2]]
+    c = t[c ^ d[3]]
+    c = t[c ^ d[4]]
+    c = t[c ^ d[5]]
+    c = t[c ^ d[6]]
+    return c ^ CRC8_XOROUT
+
+
+def crc_ok(arbitration_id: int, data: bytes | bytearray) -> bool:
+    """Whether ``data`` is a full rig frame (8 bytes) whose byte 7 is its :func:`frame_crc`."""
+    return len(data) == FRAME_LENGTH and data[CRC_BYTE] == frame_crc(arbitration_id, data)
+
+
 @dataclass(frozen=True)
 class _MessageInfo:
     message: Any  # cantools.database.can.Message
@@ -80,6 +168,8 @@ class _MessageInfo:
     cycle_time_s: float | None
     enum_signals: tuple[tuple[str, Mapping[int, str]], ...]
     ranges: Mapping[str, tuple[float, float]]
+    #: Physical signals with scale 1 and no offset: cantools decodes them as int.
+    unit_scale_signals: tuple[str, ...]
 
 
 @functools.lru_cache(maxsize=1)
@@ -100,6 +190,12 @@ def _infos() -> dict[str, _MessageInfo]:
     for message in database().messages:
         attributes = message.dbc.attributes if message.dbc is not None else {}
         node = int(attributes["DefaultNodeId"].value) if "DefaultNodeId" in attributes else 0
+        crc = next((s for s in message.signals if s.name == CRC_SIGNAL), None)
+        if (message.length != FRAME_LENGTH or crc is None or crc.start != 8 * CRC_BYTE
+                or crc.length != 8 or crc.byte_order != "little_endian" or crc.is_signed):
+            raise ProtocolError(
+                f"the DBC's {message.name} must be {FRAME_LENGTH} bytes with an unsigned 8-bit "
+                f"{CRC_SIGNAL} signal in byte {CRC_BYTE}")
         enums = tuple(
             (s.name, {int(k): str(v) for k, v in s.choices.items()})
             for s in message.signals
@@ -119,6 +215,11 @@ def _infos() -> dict[str, _MessageInfo]:
             cycle_time_s=None if not message.cycle_time else message.cycle_time / 1000.0,
             enum_signals=enums,
             ranges=ranges,
+            unit_scale_signals=tuple(
+                s.name for s in message.signals
+                if not s.choices and s.name not in (COUNTER_SIGNAL, CRC_SIGNAL, FAULT_SIGNAL)
+                and s.scale == 1 and s.offset == 0
+            ),
         )
     return infos
 
@@ -202,8 +303,8 @@ def saturate(message_name: str, signal_name: str, value: float) -> float:
     return min(max(float(value), low), high)
 
 
-def encode(message_name: str, signals: Mapping[str, Any]) -> bytes:
-    """Encode the signals of one frame.
+def encode(message_name: str, signals: Mapping[str, Any], arbitration_id: int | None = None) -> bytes:
+    """Encode the signals of one frame, with its CRC.
 
     Parameters
     ----------
@@ -211,12 +312,15 @@ def encode(message_name: str, signals: Mapping[str, Any]) -> bytes:
         A message of the DBC.
     signals : mapping
         Every signal of the message, in physical units (enums as their ``str`` label or raw
-        ``int``).
+        ``int``), except ``Crc``: it is computed (a ``Crc`` given is ignored).
+    arbitration_id : int, optional
+        Id the frame goes out with (the CRC covers its low byte); the DBC's frame id (default
+        node id) by default.
 
     Returns
     -------
     bytes
-        The frame's data (length as in the DBC, 8 bytes).
+        The frame's data (8 bytes, the CRC in byte 7).
 
     Raises
     ------
@@ -226,7 +330,7 @@ def encode(message_name: str, signals: Mapping[str, Any]) -> bytes:
     info = _info(message_name)
     ranges = info.ranges
     for name, value in signals.items():
-        if isinstance(value, str):
+        if isinstance(value, str) or name == CRC_SIGNAL:
             continue
         bounds = ranges.get(name)
         if bounds is None:
@@ -236,15 +340,23 @@ def encode(message_name: str, signals: Mapping[str, Any]) -> bytes:
         if not low - slack <= value <= high + slack:  # also catches NaN
             raise ProtocolError(
                 f"cannot encode {message_name}: {name} = {value!r} is outside [{bounds[0]:g}, {bounds[1]:g}]")
+    values = {**signals, CRC_SIGNAL: 0}
     try:
         # Ranges are checked above (cantools' strict check costs more than the encoding).
-        return bytes(info.message.encode(signals, scaling=True, padding=False, strict=False))
+        data = bytearray(info.message.encode(values, scaling=True, padding=False, strict=False))
     except (cantools.database.EncodeError, KeyError, ValueError, TypeError, OverflowError) as e:
         raise ProtocolError(f"cannot encode {message_name} from {dict(signals)!r}: {e}") from e
+    data[CRC_BYTE] = frame_crc(info.message.frame_id if arbitration_id is None else arbitration_id, data)
+    return bytes(data)
 
 
-def decode(message_name: str, data: bytes | bytearray) -> dict[str, float | int | str]:
-    """Decode the data of one frame.
+def decode(
+    message_name: str,
+    data: bytes | bytearray,
+    arbitration_id: int | None = None,
+    verify_crc: bool = True,
+) -> dict[str, float | int | str]:
+    """Decode the data of one frame after checking its CRC.
 
     Parameters
     ----------
@@ -252,26 +364,40 @@ def decode(message_name: str, data: bytes | bytearray) -> dict[str, float | int 
         The message the frame carries (chosen by frame id and node id by the caller).
     data : bytes
         The frame's data; its length must be the DBC's.
+    arbitration_id : int, optional
+        Id the frame came with (the CRC covers its low byte); the DBC's frame id by default.
+    verify_crc : bool
+        ``False`` only for a caller that checked :func:`crc_ok` itself.
 
     Returns
     -------
     dict
-        Signal name to value: ``float`` for scaled signals, ``int`` for ``Counter`` and
-        ``FaultCode``, ``str`` label for other enumerated signals.
+        Signal name to value (``Crc`` excluded): ``float`` for scaled signals, ``int`` for
+        ``Counter`` and ``FaultCode``, ``str`` label for other enumerated signals.
 
     Raises
     ------
     ProtocolError
-        Wrong length, or an enumerated signal whose raw value is not in the DBC's value table.
+        Wrong length, a CRC that does not match, or an enumerated signal whose raw value is not
+        in the DBC's value table.
     """
     info = _info(message_name)
     message = info.message
     if len(data) != message.length:
         raise ProtocolError(f"{message_name} needs {message.length} data bytes, got {len(data)}")
+    if verify_crc:
+        fid = message.frame_id if arbitration_id is None else arbitration_id
+        expected = frame_crc(fid, data)
+        if data[CRC_BYTE] != expected:
+            raise ProtocolError(f"{message_name} (0x{fid:03X}) {bytes(data).hex()}: CRC "
+                                f"0x{data[CRC_BYTE]:02X}, expected 0x{expected:02X}")
     try:
         values = message.decode(bytes(data), decode_choices=False, scaling=True)
     except (cantools.database.DecodeError, ValueError) as e:
         raise ProtocolError(f"cannot decode {message_name} from {bytes(data).hex()}: {e}") from e
+    del values[CRC_SIGNAL]
+    for name in info.unit_scale_signals:
+        values[name] = float(values[name])
     for name, choices in info.enum_signals:
         raw = values[name]
         try:
@@ -295,7 +421,7 @@ def make_frame(
     node_id : int or None
         Node id of the device; ``None`` for the DBC default.
     signals : mapping
-        Every signal of the message, physical units.
+        Every signal of the message, physical units (the ``Crc`` is computed for the id).
     timestamp_s : float
         Timestamp of the frame, s (kept by buses opened with ``preserve_timestamps=True``).
 
@@ -303,11 +429,12 @@ def make_frame(
     -------
     can.Message
     """
+    fid = frame_id(message_name, node_id)
     return can.Message(
         timestamp=timestamp_s,
-        arbitration_id=frame_id(message_name, node_id),
+        arbitration_id=fid,
         is_extended_id=False,
-        data=encode(message_name, signals),
+        data=encode(message_name, signals, fid),
     )
 
 

@@ -25,9 +25,9 @@ class StrutStatus:
     position_m : float
         Horizontal position d of the top mount B, m.
     velocity_mps : float
-        Its velocity, m/s.
+        Its velocity, m/s (2e-4 m/s steps).
     force_n : float
-        Force of the strut on the top mount, N.
+        Force of the strut on the top mount, N (1 N steps).
     state : str
         One of :data:`STRUT_STATES`.
     fault_code : int

@@ -106,7 +106,7 @@ class SimFaultConfig(_Strict):
     probability: float | None = Field(default=None, gt=0, le=1)
     delay_s: float | None = Field(default=None, gt=0, le=10)
     noise_g_rms: float | None = Field(default=None, gt=0, le=1000)
-    fault_code: int | None = Field(default=None, ge=1, le=255)
+    fault_code: int | None = Field(default=None, ge=1, le=63)  # 6-bit FaultCode signal (docs/can-protocol.md)
     n_samples_lost: int | None = Field(default=None, ge=0, le=10_000_000)
     error_frames_per_s: float | None = Field(default=None, gt=0, le=100_000)
     level: Literal["high", "low"] | None = None

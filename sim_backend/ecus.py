@@ -2,7 +2,8 @@
 DBC on their own python-can bus (the device side of a ``virtual`` bus).
 
 Each ECU is advanced by :meth:`process` with the virtual time: it drains the frames it received
-(commands, the PC heartbeat), applies them to the plant, watches its command and heartbeat
+(commands, the PC heartbeat), drops those whose CRC is wrong (counted as malformed: a corrupted
+command never reaches the plant nor refreshes the watchdog), applies the rest to the plant, watches its command and heartbeat
 watchdogs, and sends its status frame when its period is due, stamped with the virtual time.
 No threads, no wall clock: with the same calls the same frames come out.
 
@@ -76,6 +77,7 @@ class _SimEcu:
         self.rx_count = 0
         self.ignored_count = 0
         self.malformed_count = 0
+        self.crc_error_count = 0
         self.repeated_command_count = 0
         self.status_count = 0
         self.last_error: str | None = None
@@ -134,8 +136,15 @@ class _SimEcu:
         else:
             self.ignored_count += 1
             return
+        data = bytes(msg.data)
+        if not protocol.crc_ok(fid, data):
+            self.malformed_count += 1
+            if len(data) == protocol.FRAME_LENGTH:
+                self.crc_error_count += 1
+            self.last_error = f"{message_name} (0x{fid:03X}) {data.hex()}: wrong length or CRC"
+            return
         try:
-            signals = protocol.decode(message_name, bytes(msg.data))
+            signals = protocol.decode(message_name, data, fid, verify_crc=False)
         except ProtocolError as e:
             self.malformed_count += 1
             self.last_error = str(e)
@@ -172,7 +181,7 @@ class _SimEcu:
             timestamp=now_s,
             arbitration_id=self._status_id,
             is_extended_id=False,
-            data=protocol.encode(self.status_message, signals),
+            data=protocol.encode(self.status_message, signals, self._status_id),
         )
         try:
             self.bus.send(msg)

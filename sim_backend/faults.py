@@ -12,14 +12,16 @@ kind                      what happens from ``start_s`` on
                           with ``probability`` (default 1)
 ``can_delay``             those frames arrive ``delay_s`` late (in order)
 ``can_corrupt``           one random data bit of each frame is flipped with ``probability``
-                          (a corruption the CAN CRC did not catch: a faulty gateway or firmware)
+                          (a corruption the CAN CRC did not catch: a faulty gateway or firmware;
+                          the rig's own CRC-8 in byte 7 catches it, so the receiver drops the
+                          frame: corrupted statuses go stale, corrupted commands time out)
 ``can_error_frames``      the device's controller puts error frames on the bus
                           (``error_frames_per_s``, default 5000)
 ``bus_off``               the device's controller goes bus-off: a burst of 16 error frames, then
                           it neither sends nor receives
 ``device_silent``         the device stops sending its status (its heartbeat); it still obeys
 ``device_fault``          the device's own protection trips: it stops itself and reports
-                          ``fault_code`` (default 5, drive_fault)
+                          ``fault_code`` (default 5, drive_fault; 1..63, the FaultCode signal)
 ``accel_stuck``           the DAQ delivers the channel's last value before the fault, forever
 ``accel_saturated``       the channel reads full scale (``level`` high or low)
 ``accel_noise``           white noise of ``noise_g_rms`` (default 20 g) is added to the channel
@@ -49,6 +51,7 @@ from typing import Any, Callable, Sequence
 import can
 import numpy as np
 
+from drivers import protocol
 from drivers.protocol import FaultCode
 
 #: Fault kinds: (required parameters, optional parameters with their defaults).
@@ -138,6 +141,12 @@ class FaultSpec:
             raise ValueError(f"probability must be in (0, 1], got {self.probability!r}")
         if self.level is not None and self.level not in ("high", "low"):
             raise ValueError(f"level must be high or low, got {self.level!r}")
+        if self.fault_code is not None:
+            top = int(protocol.signal_range(protocol.MOTOR_STATUS, protocol.FAULT_SIGNAL)[1])
+            if isinstance(self.fault_code, bool) or not isinstance(self.fault_code, int) \
+                    or not 1 <= self.fault_code <= top:
+                raise ValueError(f"fault_code must be an int in 1..{top} (the FaultCode signal), "
+                                 f"got {self.fault_code!r}")
 
     @property
     def target(self) -> str:

@@ -1,7 +1,9 @@
 """The rig's CAN protocol: the DBC, frame ids by node id, encoding, decoding, counters, the bus.
 
 Known answers are written out byte by byte from the layout documented in docs/can-protocol.md
-(little-endian, bit 0 = least significant bit of byte 0), not produced by the project's encoder.
+(little-endian, bit 0 = least significant bit of byte 0), not produced by the project's encoder;
+the CRC in byte 7 is computed by the bitwise CRC-8/AUTOSAR written out in this file (and checked
+against the published check value and against crccheck's implementation).
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+import itertools
+
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -22,6 +26,41 @@ from drivers.can_bus import open_bus
 from drivers.errors import CanBusError, ProtocolError
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "drivers" / "rig.dbc"
+
+
+def crc8_autosar_bitwise(data: bytes) -> int:
+    """CRC-8/AUTOSAR by the book, one bit at a time: poly 0x2F, init 0xFF, MSB first, xorout 0xFF."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def with_crc(frame_id: int, payload: bytes) -> bytes:
+    """A frame's 8 data bytes: the 7 payload bytes, then the CRC over (id low byte, payload)."""
+    assert len(payload) == 7
+    return payload + bytes([crc8_autosar_bitwise(bytes([frame_id & 0xFF]) + payload)])
+
+
+def test_crc8_known_answers():
+    # the published check value of CRC-8/AUTOSAR (reveng catalogue): "123456789" -> 0xDF
+    assert crc8_autosar_bitwise(b"123456789") == 0xDF
+    assert protocol.crc8(b"123456789") == 0xDF == protocol.CRC8_CHECK
+    assert protocol.crc8(b"") == 0x00  # init 0xFF, xorout 0xFF
+    crc_module = pytest.importorskip("crccheck.crc")
+    assert crc_module.Crc8Autosar.calc(b"123456789") == 0xDF
+    for data in (b"\x00" * 8, b"\xff" * 8, bytes(range(8)), b"\x01\x51\xd2\x04\x3c\xf6\x00\x00"):
+        assert protocol.crc8(data) == crc8_autosar_bitwise(data) == crc_module.Crc8Autosar.calc(data)
+
+
+@settings(max_examples=300, deadline=None)
+@given(fid=st.integers(0, 0x7FF), data=st.binary(min_size=8, max_size=8))
+def test_frame_crc_is_crc8_of_the_id_low_byte_and_bytes_0_to_6(fid, data):
+    expected = crc8_autosar_bitwise(bytes([fid & 0xFF]) + data[:7])
+    assert protocol.frame_crc(fid, data) == expected
+    assert protocol.crc_ok(fid, data) == (data[7] == expected)
 
 
 def test_dbc_defines_the_frames_nodes_and_senders():
@@ -41,6 +80,8 @@ def test_dbc_defines_the_frames_nodes_and_senders():
         assert not message.is_extended_frame
         assert message.length == 8
         assert message.senders == [sender]
+        crc = message.get_signal_by_name("Crc")  # the end-to-end check, byte 7 of every frame
+        assert (crc.start, crc.length, crc.byte_order, crc.is_signed) == (56, 8, "little_endian", False)
         assert protocol.cycle_time_s(name) == pytest.approx(period_s)
         assert protocol.default_node_id(name) == node
         assert protocol.frame_id(name) == fid
@@ -78,36 +119,104 @@ def test_motor_command_bytes_match_the_documented_layout():
         {"DriveMode": "torque", "Counter": 5, "TorqueCommand": 1.234, "VelocityCommand": -2.5},
     )
     # byte 0: DriveMode (bits 0-3) = 1, Counter (bits 4-7) = 5; bytes 1-2: 1234 = 0x04D2 LE;
-    # bytes 3-4: -2500 = 0xF63C LE; bytes 5-7 reserved zero.
-    assert data == bytes([0x51, 0xD2, 0x04, 0x3C, 0xF6, 0x00, 0x00, 0x00])
+    # bytes 3-4: -2500 = 0xF63C LE; bytes 5-6 reserved zero; byte 7 CRC over 01 51 D2 04 3C F6 00 00.
+    assert data == bytes([0x51, 0xD2, 0x04, 0x3C, 0xF6, 0x00, 0x00, 0x98])
+    assert data == with_crc(0x201, bytes([0x51, 0xD2, 0x04, 0x3C, 0xF6, 0x00, 0x00]))
+    # at node 5 (id 0x205) the same signals carry another CRC: the check binds the frame to its id
+    at_node_5 = protocol.encode("MotorCommand", {"DriveMode": "torque", "Counter": 5, "TorqueCommand": 1.234,
+                                                 "VelocityCommand": -2.5}, protocol.frame_id("MotorCommand", 5))
+    assert at_node_5 == with_crc(0x205, data[:7]) and at_node_5[7] != data[7]
+    with pytest.raises(ProtocolError, match="CRC"):
+        protocol.decode("MotorCommand", data, 0x205)
+    assert protocol.decode("MotorCommand", at_node_5, 0x205)["TorqueCommand"] == pytest.approx(1.234)
 
 
 def test_strut_command_and_heartbeat_bytes_match_the_documented_layout():
     data = protocol.encode("StrutCommand", {"StrutMode": "lock", "Counter": 15, "LockPosition": 0.34})
-    assert data == bytes([0xF1]) + struct.pack("<H", 34000) + bytes(5)
+    assert data == with_crc(0x202, bytes([0xF1]) + struct.pack("<H", 34000) + bytes(4))
     data = protocol.encode("PcHeartbeat", {"PcState": "fault", "Counter": 2})
-    assert data == bytes([0x24]) + bytes(7)
+    assert data == with_crc(0x700, bytes([0x24]) + bytes(6))
+
+
+def motor_status_bytes(angle_raw, speed_raw, current_raw, state, fault, counter, frame_id=0x181):
+    """MotorStatus packed by hand: u16 angle, s16 speed, then bits 32-43 s12 current, 44-45 state,
+    46-51 fault code, 52-55 counter; byte 7 the CRC."""
+    tail = (current_raw & 0xFFF) | (state << 12) | (fault << 14) | (counter << 20)
+    return with_crc(frame_id, struct.pack("<Hh", angle_raw, speed_raw) + tail.to_bytes(3, "little"))
+
+
+def strut_status_bytes(pos_raw, vel_raw, force_raw, state, fault, counter, frame_id=0x182):
+    """StrutStatus packed by hand: u16 position, bits 16-30 s15 velocity (2e-4 m/s), 31-43 s13
+    force (1 N), 44-45 state, 46-51 fault code, 52-55 counter; byte 7 the CRC."""
+    word = (pos_raw | (vel_raw & 0x7FFF) << 16 | (force_raw & 0x1FFF) << 31 | state << 44
+            | fault << 46 | counter << 52)
+    return with_crc(frame_id, word.to_bytes(7, "little"))
 
 
 def test_status_frames_decode_from_hand_built_bytes():
     angle_raw = 16384  # a quarter turn
-    data = struct.pack("<Hhh", angle_raw, -1500, 1234) + bytes([(7 << 4) | 3, 1])
+    data = motor_status_bytes(angle_raw, -1500, -247, state=3, fault=1, counter=7)
     values = protocol.decode("MotorStatus", data)
+    assert set(values) == {"CrankAngle", "CrankSpeed", "MotorCurrent", "DriveState", "Counter", "FaultCode"}
     assert values["CrankAngle"] == pytest.approx(math.pi / 2, abs=1e-12)
     assert values["CrankSpeed"] == pytest.approx(-1.5)
-    assert values["MotorCurrent"] == pytest.approx(12.34)
+    assert values["MotorCurrent"] == pytest.approx(-12.35)  # 0.05 A steps
     assert values["DriveState"] == "fault" and type(values["DriveState"]) is str
     assert values["Counter"] == 7
     assert values["FaultCode"] == 1 and type(values["FaultCode"]) is int
 
-    data = struct.pack("<Hhh", 34012, -25, -4567) + bytes([(9 << 4) | 2, 0])
+    data = strut_status_bytes(34012, -25, -457, state=2, fault=0, counter=9)
     values = protocol.decode("StrutStatus", data)
     assert values["Position"] == pytest.approx(0.34012)
-    assert values["Velocity"] == pytest.approx(-0.0025)
-    assert values["Force"] == pytest.approx(-456.7)
+    assert values["Velocity"] == pytest.approx(-0.005)  # 2e-4 m/s steps
+    assert values["Force"] == -457.0 and type(values["Force"]) is float  # 1 N steps
     assert values["StrutState"] == "locked"
     assert values["Counter"] == 9
     assert values["FaultCode"] == 0
+    # the extremes of the ranges survive the narrower fields
+    values = protocol.decode("StrutStatus", strut_status_bytes(65000, -15000, 3000, 1, 63, 15))
+    assert values["Position"] == pytest.approx(0.65) and values["Velocity"] == pytest.approx(-3.0)
+    assert values["Force"] == pytest.approx(3000.0) and values["FaultCode"] == 63
+    values = protocol.decode("MotorStatus", motor_status_bytes(65535, 30000, 2000, 2, 0, 0))
+    assert values["CrankSpeed"] == pytest.approx(30.0) and values["MotorCurrent"] == pytest.approx(100.0)
+    assert values["DriveState"] == "enabled_velocity"
+
+
+def _every_message_encoded():
+    cases = {
+        "MotorStatus": _status_signals(),
+        "StrutStatus": {"Position": 0.33, "Velocity": -0.012, "Force": 250.5,
+                        "StrutState": "moving", "Counter": 0, "FaultCode": 4},
+        "MotorCommand": {"DriveMode": "velocity", "Counter": 3, "TorqueCommand": -4.999,
+                         "VelocityCommand": 19.5},
+        "StrutCommand": {"StrutMode": "lock", "Counter": 8, "LockPosition": 0.34},
+        "PcHeartbeat": {"PcState": "running", "Counter": 14},
+    }
+    return {name: protocol.encode(name, signals) for name, signals in cases.items()}
+
+
+def test_a_frame_with_any_single_flipped_bit_is_rejected():
+    for name, data in _every_message_encoded().items():
+        fid = protocol.frame_id(name)
+        protocol.decode(name, data)  # intact: fine
+        for bit in range(64):
+            bad = bytearray(data)
+            bad[bit // 8] ^= 1 << (bit % 8)
+            assert not protocol.crc_ok(fid, bad), (name, bit)
+            with pytest.raises(ProtocolError, match="CRC"):
+                protocol.decode(name, bytes(bad))
+
+
+def test_every_error_of_up_to_three_bits_is_detected():
+    """Hamming distance 4 over the 64 protected bits plus the CRC (the reason for 0x2F)."""
+    data = _every_message_encoded()["MotorCommand"]
+    word = int.from_bytes(data, "little")
+    for k in (1, 2, 3):
+        for bits in itertools.combinations(range(64), k):
+            flipped = word
+            for b in bits:
+                flipped ^= 1 << b
+            assert not protocol.crc_ok(0x201, flipped.to_bytes(8, "little")), bits
 
 
 def _status_signals():
@@ -121,7 +230,7 @@ def _status_signals():
     }
 
 
-def test_round_trip_of_every_message():
+def test_round_trip_of_every_message():  # the CRC is computed, never returned
     cases = {
         "MotorStatus": _status_signals(),
         "StrutStatus": {"Position": 0.33, "Velocity": -0.012, "Force": 250.5,
@@ -171,6 +280,8 @@ def test_motor_command_round_trip_within_half_a_step(torque, speed, counter, mod
         ("StrutCommand", {"StrutMode": "lock", "Counter": 0, "LockPosition": -0.001}),
         ("StrutCommand", {"StrutMode": "lock", "Counter": 0, "LockPosition": 0.6001}),
         ("MotorStatus", dict(_status_signals(), CrankAngle=2 * math.pi)),
+        ("MotorStatus", dict(_status_signals(), FaultCode=64)),  # 6 bits
+        ("MotorStatus", dict(_status_signals(), MotorCurrent=100.05)),
         ("PcHeartbeat", {"PcState": "dancing", "Counter": 0}),
         ("NoSuchMessage", {}),
     ],
@@ -185,17 +296,19 @@ def test_malformed_data_is_rejected():
         protocol.decode("MotorStatus", bytes(4))  # short frame
     with pytest.raises(ProtocolError):
         protocol.decode("MotorStatus", bytes(9))
-    bad_state = struct.pack("<Hhh", 0, 0, 0) + bytes([0x07, 0])  # DriveState raw 7: no label
-    with pytest.raises(ProtocolError):
-        protocol.decode("MotorStatus", bad_state)
-    with pytest.raises(ProtocolError):
-        protocol.decode("StrutCommand", bytes([0x0E]) + bytes(7))  # StrutMode raw 14
+    with pytest.raises(ProtocolError, match="CRC"):
+        protocol.decode("MotorStatus", bytes(8))  # all zero: the CRC of zeros is not zero
+    bad_mode = with_crc(0x201, bytes([0x07]) + bytes(6))  # DriveMode raw 7: no label, CRC right
+    with pytest.raises(ProtocolError, match="raw value 7"):
+        protocol.decode("MotorCommand", bad_mode)
+    with pytest.raises(ProtocolError, match="raw value 14"):
+        protocol.decode("StrutCommand", with_crc(0x202, bytes([0x0E]) + bytes(6)))  # StrutMode raw 14
 
 
 def test_unknown_fault_codes_decode_as_ints():
-    data = struct.pack("<Hhh", 0, 0, 0) + bytes([0x03, 200])
-    assert protocol.decode("MotorStatus", data)["FaultCode"] == 200
-    assert protocol.fault_name(200) == "device_200"
+    data = motor_status_bytes(0, 0, 0, state=3, fault=60, counter=0)
+    assert protocol.decode("MotorStatus", data)["FaultCode"] == 60
+    assert protocol.fault_name(60) == "device_60"
     assert protocol.fault_name(1) == "command_timeout"
     assert protocol.FaultCode.COMMAND_TIMEOUT == 1
 
@@ -236,6 +349,7 @@ def test_make_frame_is_an_11_bit_frame_at_the_node_id():
     assert msg.is_extended_id is False
     assert msg.dlc == 8
     assert msg.timestamp == 1.5
+    assert bytes(msg.data) == with_crc(0x206, bytes([0x11]) + struct.pack("<H", 10000) + bytes(4))
 
 
 def test_open_bus_virtual_keeps_timestamps_and_translates_errors():

@@ -1,6 +1,6 @@
 """The rig PC's drivers against the simulated ECUs over a python-can ``virtual`` bus, and both
 against independent peers (cantools' Tester and frames built by hand from the documented
-layout).
+layout), with the CRC-8/AUTOSAR of byte 7 computed by the bitwise implementation of this file.
 
 The plant is a small test double defined here: the crank is an inertia (motor reflected through
 the gearhead) with viscous and Coulomb friction, the strut a rate-limited first-order servo when
@@ -26,6 +26,61 @@ from drivers.strut import ControlStrutDriver, StrutStatus
 from sim_backend.ecus import SimMotorEcu, SimStrutEcu
 
 DT_S = 0.001
+
+
+def crc8_autosar(data: bytes) -> int:
+    """CRC-8/AUTOSAR bit by bit (poly 0x2F, init 0xFF, MSB first, xorout 0xFF; "123456789" -> 0xDF)."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def with_crc(frame_id: int, payload: bytes) -> bytes:
+    """7 payload bytes + the CRC over (frame id low byte, payload)."""
+    assert len(payload) == 7
+    return payload + bytes([crc8_autosar(bytes([frame_id & 0xFF]) + payload)])
+
+
+def test_the_crc_of_this_file_is_crc8_autosar():
+    assert crc8_autosar(b"123456789") == 0xDF
+
+
+class BitFlipBus:
+    """A device's bus with one data bit of every frame flipped (``rx``: frames it receives,
+    ``tx``: frames it sends), walking through all 64 bit positions; ``active`` switches it."""
+
+    def __init__(self, inner, direction):
+        self._inner = inner
+        self.direction = direction
+        self.active = False
+        self.flipped = 0
+        self.flipped_ids = []
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+    def _flip(self, msg):
+        data = bytearray(msg.data)
+        bit = self.flipped % (8 * len(data))
+        data[bit // 8] ^= 1 << (bit % 8)
+        self.flipped += 1
+        self.flipped_ids.append(msg.arbitration_id)
+        return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                           is_extended_id=msg.is_extended_id, data=bytes(data))
+
+    def send(self, msg, timeout=None):
+        if self.active and self.direction == "tx":
+            msg = self._flip(msg)
+        self._inner.send(msg, timeout)
+
+    def recv(self, timeout=None):
+        msg = self._inner.recv(timeout)
+        if msg is not None and self.active and self.direction == "rx" and len(msg.data) == 8:
+            msg = self._flip(msg)
+        return msg
 
 
 class PlantDouble:
@@ -171,7 +226,7 @@ def test_torque_command_reaches_the_plant_and_the_status_comes_back(rig):
     assert isinstance(status, MotorStatus)
     assert status.state == "enabled_torque"
     assert status.fault_code == 0
-    assert status.current_a == pytest.approx(0.1 / 0.15, abs=0.01)
+    assert status.current_a == pytest.approx(0.1 / 0.15, abs=0.025)  # 0.05 A steps
     # the status frame is at most two cycles old: compare with the plant's recent speed
     assert status.crank_speed_rad_s > 0.5
     assert status.crank_speed_rad_s == pytest.approx(rig.plant.crank_speed_rad_s, rel=0.05)
@@ -389,14 +444,18 @@ def test_unknown_and_malformed_frames_are_counted_and_ignored(rig):
         can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=True),  # 29-bit id
         can.Message(arbitration_id=0x181, is_remote_frame=True, dlc=8, is_extended_id=False),
         can.Message(arbitration_id=0x181, data=bytes(4), is_extended_id=False),  # short
-        can.Message(arbitration_id=0x181, data=bytes(6) + bytes([0x0F, 0]), is_extended_id=False),  # state 15
-        can.Message(arbitration_id=0x182, data=bytes(6) + bytes([0x09, 0]), is_extended_id=False),  # state 9
+        can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False),  # CRC wrong
+        can.Message(arbitration_id=0x182, data=bytes(6) + bytes([0x09, 0]), is_extended_id=False),  # CRC wrong
+        # a well-formed StrutStatus with the CRC of node 1's id: rejected on 0x182
+        can.Message(arbitration_id=0x182, data=with_crc(0x181, bytes(7)), is_extended_id=False),
     ]
     for msg in frames:
         rogue.send(msg)
     assert rig.network.poll() == len(frames)
     assert rig.network.unknown_count == 3
-    assert rig.network.malformed_count == 3
+    assert rig.network.malformed_count == 4
+    assert rig.network.crc_error_count == 3
+    assert rig.network.counters()["crc_error_count"] == 3
     assert rig.network.rx_count == base_rx + len(frames)
     assert rig.motor.status is good and rig.motor.status_count == status_count
     log = rig.network.drain_frame_log()
@@ -404,13 +463,85 @@ def test_unknown_and_malformed_frames_are_counted_and_ignored(rig):
     assert all(f.direction == "rx" for f in log)
     # the ECU ignores the same kind of garbage on its side
     rogue.send(can.Message(arbitration_id=0x201, data=bytes(3), is_extended_id=False))
-    rogue.send(can.Message(arbitration_id=0x201, data=bytes([0x0F]) + bytes(7), is_extended_id=False))
+    rogue.send(can.Message(arbitration_id=0x201, data=with_crc(0x201, bytes([0x0F]) + bytes(6)),
+                           is_extended_id=False))  # CRC right, DriveMode 15 unknown
+    # torque mode, counter 3, 1 N m: with a wrong CRC it must not start the drive
+    rogue.send(can.Message(arbitration_id=0x201, data=bytes([0x31, 0xE8, 0x03, 0, 0, 0, 0, 0]),
+                           is_extended_id=False))
     rogue.send(can.Message(arbitration_id=0x301, data=bytes(8), is_extended_id=False))
     malformed, ignored = rig.motor_ecu.malformed_count, rig.motor_ecu.ignored_count
+    crc_errors = rig.motor_ecu.crc_error_count
     rig.cycle()
-    assert rig.motor_ecu.malformed_count == malformed + 2
+    assert rig.motor_ecu.malformed_count == malformed + 3
+    assert rig.motor_ecu.crc_error_count == crc_errors + 1
     assert rig.motor_ecu.ignored_count >= ignored + 1
     assert rig.motor_ecu.state == "disabled"
+    assert rig.plant.motor_torque_nm == 0.0
+
+
+def test_a_command_with_any_flipped_bit_is_ignored_by_the_ecu(rig):
+    rig.run(0.002)
+    rig.network.poll()
+    for bit in range(64):
+        frame = protocol.make_frame("MotorCommand", 1, {"DriveMode": "torque", "Counter": bit % 16,
+                                                        "TorqueCommand": 0.5, "VelocityCommand": 0.0})
+        data = bytearray(frame.data)
+        data[bit // 8] ^= 1 << (bit % 8)
+        rig.network.bus.send(can.Message(arbitration_id=0x201, data=bytes(data), is_extended_id=False))
+        rig.motor_ecu.process(rig.now_s)
+    assert rig.motor_ecu.crc_error_count == 64 and rig.motor_ecu.malformed_count == 64
+    assert rig.motor_ecu.state == "disabled" and rig.plant.motor_torque_nm == 0.0
+    assert rig.motor_ecu.last_command_s is None  # none of them counted as a command
+
+
+def test_corrupted_commands_make_the_drive_stop_on_its_command_timeout():
+    r = Rig()
+    try:
+        flip = BitFlipBus(r.motor_ecu.bus, "rx")
+        r.motor_ecu.bus = flip
+        torques = set()
+        r.cycle(r.motor.enable)
+        r.run(0.05, lambda: r.motor.command_torque(0.2))
+        last_good_s = r.motor_ecu.last_command_s
+        flip.active = True  # from now on every command and heartbeat reaching the drive is corrupted
+        start_s = r.now_s
+        while r.motor_ecu.state != "fault":
+            r.cycle(lambda: r.motor.command_torque(0.2))
+            torques.add(r.plant.motor_torque_nm)
+            assert r.now_s - start_s < 0.2
+        tripped_s = r.now_s - DT_S
+        assert r.motor_ecu.fault_code == protocol.FaultCode.COMMAND_TIMEOUT
+        assert tripped_s - last_good_s == pytest.approx(0.051, abs=1e-6)  # the 50 ms watchdog
+        assert torques <= {0.2, 0.0}  # no corrupted set point ever reached the plant
+        assert r.plant.motor_torque_nm == 0.0 and r.plant.crank_hold is True
+        # every corrupted command and heartbeat was counted (the strut's frames it ignores by id)
+        assert r.motor_ecu.crc_error_count == sum(i in (0x201, 0x700) for i in flip.flipped_ids) >= 50
+        assert r.motor_ecu.last_command_s == last_good_s
+        r.run(0.005, lambda: r.motor.command_torque(0.2))
+        with pytest.raises(DeviceFaultError, match="command_timeout"):
+            r.motor.check_fault()  # the PC learns it from the (intact) status
+    finally:
+        r.close()
+
+
+def test_corrupted_statuses_are_counted_and_the_device_goes_stale():
+    r = Rig()
+    try:
+        flip = BitFlipBus(r.strut_ecu.bus, "tx")
+        r.strut_ecu.bus = flip
+        r.run(0.02)
+        assert r.strut.is_fresh(r.now_s)
+        flip.active = True
+        r.cycle()  # drains the last intact status
+        good, count = r.strut.status, r.strut.status_count
+        r.run(0.01)
+        r.network.poll()
+        assert r.strut.status is good and r.strut.status_count == count
+        assert not r.strut.is_fresh(r.now_s)
+        assert r.network.crc_error_count == r.network.malformed_count == flip.flipped == 11
+        assert r.motor.is_fresh(r.now_s)  # the motor's statuses are intact
+    finally:
+        r.close()
 
 
 def test_duplicate_routing_is_refused(rig):
@@ -515,38 +646,64 @@ def _independent_db():
     return cantools.database.load_file(Path(__file__).resolve().parents[1] / "drivers" / "rig.dbc")
 
 
+def _signals_with_crc(db, name, signals):
+    """``signals`` plus the Crc this test computes over cantools' own encoding of them."""
+    message = db.get_message_by_name(name)
+    data = message.encode({**signals, "Crc": 0})
+    return {**signals, "Crc": crc8_autosar(bytes([message.frame_id & 0xFF]) + bytes(data[:7]))}
+
+
+def _crc_is_right(db, name, decoded):
+    """Whether the Crc a peer decoded is the one this test computes for the other signals."""
+    return decoded["Crc"] == _signals_with_crc(db, name, {k: v for k, v in decoded.items() if k != "Crc"})["Crc"]
+
+
 def test_drivers_against_a_cantools_tester_playing_the_devices():
     channel = f"test-tester-pc-{uuid.uuid4()}"
     pc_bus = open_bus("virtual", channel, None)
     peer_bus = can.Bus(interface="virtual", channel=channel)
-    tester = cantools.tester.Tester("RIG_PC", _independent_db(), peer_bus)
+    db = _independent_db()
+    tester = cantools.tester.Tester("RIG_PC", db, peer_bus)
     tester._notifier.timeout = 0.01  # only to make stop() quick
     try:
         t = [0.5]
         net = CanNetwork(pc_bus, lambda: t[0])
         motor = RoadMotorDriver(net)
         strut = ControlStrutDriver(net)
-        tester.send("MotorStatus", {"CrankAngle": 1.0, "CrankSpeed": -2.0, "MotorCurrent": 3.5,
-                                    "DriveState": "enabled_torque", "Counter": 4, "FaultCode": 0})
-        tester.send("StrutStatus", {"Position": 0.3, "Velocity": 0.01, "Force": -12.5,
-                                    "StrutState": "locked", "Counter": 2, "FaultCode": 0})
+        motor_status = {"CrankAngle": 1.0, "CrankSpeed": -2.0, "MotorCurrent": 3.5,
+                        "DriveState": "enabled_torque", "Counter": 4, "FaultCode": 0}
+        tester.send("MotorStatus", _signals_with_crc(db, "MotorStatus", motor_status))
+        tester.send("StrutStatus", _signals_with_crc(db, "StrutStatus", {
+            "Position": 0.3, "Velocity": 0.01, "Force": -12.0, "StrutState": "locked", "Counter": 2,
+            "FaultCode": 0}))
         assert net.poll() == 2
+        assert net.malformed_count == 0
         assert motor.status.crank_angle_rad == pytest.approx(1.0, abs=1e-4)
         assert motor.status.crank_speed_rad_s == pytest.approx(-2.0)
         assert motor.status.current_a == pytest.approx(3.5)
         assert motor.status.state == "enabled_torque" and motor.status.counter == 4
         assert motor.status.received_s == 0.5
         assert strut.status.position_m == pytest.approx(0.3)
-        assert strut.status.force_n == pytest.approx(-12.5)
+        assert strut.status.velocity_mps == pytest.approx(0.01)
+        assert strut.status.force_n == pytest.approx(-12.0)
         assert strut.status.state == "locked"
+        # the same status with a wrong Crc is counted and ignored
+        wrong = _signals_with_crc(db, "MotorStatus", dict(motor_status, Counter=5, CrankSpeed=9.0))
+        tester.send("MotorStatus", dict(wrong, Crc=wrong["Crc"] ^ 0x01))
+        assert net.poll() == 1
+        assert net.malformed_count == net.crc_error_count == 1
+        assert motor.status.counter == 4 and motor.status.crank_speed_rad_s == pytest.approx(-2.0)
         motor.enable()
         motor.command_torque(1.5)
         strut.lock(0.2)
-        assert tester.expect("MotorCommand", {"DriveMode": "torque", "TorqueCommand": 0.0, "Counter": 0}, timeout=2.0)
+        got = tester.expect("MotorCommand", {"DriveMode": "torque", "TorqueCommand": 0.0, "Counter": 0}, timeout=2.0)
+        assert got and _crc_is_right(db, "MotorCommand", got)
         got = tester.expect("MotorCommand", {"Counter": 1}, timeout=2.0)
         assert got["DriveMode"] == "torque" and got["TorqueCommand"] == pytest.approx(1.5)
+        assert _crc_is_right(db, "MotorCommand", got)
         got = tester.expect("StrutCommand", None, timeout=2.0)
         assert got["StrutMode"] == "lock" and got["LockPosition"] == pytest.approx(0.2)
+        assert _crc_is_right(db, "StrutCommand", got)
     finally:
         tester._notifier.stop()
         peer_bus.shutdown()
@@ -557,18 +714,27 @@ def test_motor_ecu_against_a_cantools_tester_playing_the_pc():
     channel = f"test-tester-ecu-{uuid.uuid4()}"
     ecu_bus = open_bus("virtual", channel, None)
     peer_bus = can.Bus(interface="virtual", channel=channel)
-    tester = cantools.tester.Tester("ROAD_MOTOR", _independent_db(), peer_bus)
+    db = _independent_db()
+    tester = cantools.tester.Tester("ROAD_MOTOR", db, peer_bus)
     tester._notifier.timeout = 0.01  # only to make stop() quick
     plant = PlantDouble()
     ecu = SimMotorEcu(ecu_bus, plant)
     try:
-        tester.send("MotorCommand", {"DriveMode": "torque", "Counter": 0, "TorqueCommand": 0.75,
-                                     "VelocityCommand": 0.0})
-        ecu.process(0.0)  # virtual sends are synchronous: the frame is already queued
+        # a command whose Crc is off by one bit is not obeyed
+        bad = _signals_with_crc(db, "MotorCommand", {"DriveMode": "torque", "Counter": 0,
+                                                     "TorqueCommand": 2.0, "VelocityCommand": 0.0})
+        tester.send("MotorCommand", dict(bad, Crc=bad["Crc"] ^ 0x80))
+        ecu.process(0.0)
+        assert ecu.state == "disabled" and plant.motor_torque_nm == 0.0
+        assert ecu.crc_error_count == ecu.malformed_count == 1
+        tester.send("MotorCommand", _signals_with_crc(db, "MotorCommand", {
+            "DriveMode": "torque", "Counter": 1, "TorqueCommand": 0.75, "VelocityCommand": 0.0}))
+        ecu.process(0.002)  # virtual sends are synchronous: the frame is already queued
         assert ecu.state == "enabled_torque"
         assert plant.motor_torque_nm == pytest.approx(0.75)
         got = tester.expect("MotorStatus", {"DriveState": "enabled_torque"}, timeout=2.0)
         assert got is not None and got["FaultCode"] == "none"
+        assert _crc_is_right(db, "MotorStatus", {**got, "FaultCode": 0, "DriveState": "enabled_torque"})
     finally:
         tester._notifier.stop()
         peer_bus.shutdown()
@@ -587,11 +753,11 @@ def test_ecus_against_hand_built_frames():
             pc.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
 
         # MotorCommand 0x201: mode torque (1), counter 0; torque 0.25 N m = 250; velocity 0
-        send(0x201, bytes([0x01]) + struct.pack("<hh", 250, 0) + bytes(3))
+        send(0x201, with_crc(0x201, bytes([0x01]) + struct.pack("<hh", 250, 0) + bytes(2)))
         # StrutCommand 0x202: mode lock (1), counter 0; position 0.33 m = 33000 x 1e-5 m
-        send(0x202, bytes([0x01]) + struct.pack("<H", 33000) + bytes(5))
+        send(0x202, with_crc(0x202, bytes([0x01]) + struct.pack("<H", 33000) + bytes(4)))
         # PcHeartbeat 0x700: state running (2), counter 0
-        send(0x700, bytes([0x02]) + bytes(7))
+        send(0x700, with_crc(0x700, bytes([0x02]) + bytes(6)))
         plant.crank_speed_rad_s = 1.234
         plant.crank_angle = 3 * math.pi  # wraps to pi
         motor_ecu.process(0.0)
@@ -603,23 +769,35 @@ def test_ecus_against_hand_built_frames():
         while (msg := pc.recv(0.0)) is not None:
             frames[msg.arbitration_id] = (bytes(msg.data), msg.timestamp)
         assert set(frames) == {0x181, 0x182}
-        angle_raw, speed_raw, current_raw, b6, b7 = struct.unpack("<HhhBB", frames[0x181][0])
+        for fid, (data, _) in frames.items():
+            assert data == with_crc(fid, data[:7])
+        angle_raw, speed_raw, tail = struct.unpack("<Hh3s", frames[0x181][0][:7])
+        tail = int.from_bytes(tail, "little")  # bits 32..55: current s12, state u2, fault u6, counter u4
         assert angle_raw == 32768  # pi is half a turn of 65536 counts
         assert speed_raw == 1234
-        assert current_raw == round(0.25 / 0.15 * 100)
-        assert b6 & 0x0F == 1 and b6 >> 4 == 0 and b7 == 0  # enabled_torque, counter 0, no fault
-        pos_raw, vel_raw, force_raw, b6, b7 = struct.unpack("<HhhBB", frames[0x182][0])
-        assert pos_raw == 32000  # the double starts at 0.32 m
-        assert vel_raw == 0 and force_raw == round(5000 * 0.02 * 10)
-        assert b6 & 0x0F == 1 and b7 == 0  # moving
+        assert tail & 0xFFF == round(0.25 / 0.15 / 0.05)  # 0.05 A steps
+        assert (tail >> 12) & 0x3 == 1 and (tail >> 14) & 0x3F == 0 and tail >> 20 == 0  # enabled_torque
+        word = int.from_bytes(frames[0x182][0][:7], "little")
+        assert word & 0xFFFF == 32000  # the double starts at 0.32 m
+        assert (word >> 16) & 0x7FFF == 0  # velocity
+        assert (word >> 31) & 0x1FFF == round(5000 * 0.02)  # force, 1 N steps
+        assert (word >> 44) & 0x3 == 1 and (word >> 46) & 0x3F == 0  # moving, no fault
         assert frames[0x181][1] == 0.0  # stamped with the virtual time
         # a second status two periods later carries counter 1
         motor_ecu.process(0.001)
         assert pc.recv(0.0) is None  # not due yet (2 ms period)
-        send(0x201, bytes([0x11]) + struct.pack("<hh", 250, 0) + bytes(3))
+        send(0x201, with_crc(0x201, bytes([0x11]) + struct.pack("<hh", 250, 0) + bytes(2)))
         motor_ecu.process(0.002)
         msg = pc.recv(0.0)
         assert msg.arbitration_id == 0x181 and msg.data[6] >> 4 == 1 and msg.timestamp == 0.002
+        assert bytes(msg.data) == with_crc(0x181, bytes(msg.data[:7]))
+        # the same command with one bit of its torque flipped (and its old CRC) is not obeyed
+        data = bytearray(with_crc(0x201, bytes([0x21]) + struct.pack("<hh", 250, 0) + bytes(2)))
+        data[2] ^= 0x40  # 250 -> 16634: 16.6 N m
+        send(0x201, bytes(data))
+        motor_ecu.process(0.003)
+        assert plant.motor_torque_nm == pytest.approx(0.25) and motor_ecu.crc_error_count == 1
+        assert motor_ecu.command_counter.previous == 1
     finally:
         pc.shutdown()
         motor_ecu.bus.shutdown()

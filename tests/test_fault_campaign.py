@@ -40,3 +40,25 @@ def test_fault_is_handled_safely(item, campaign_dir, reference):
     assert 0.0 <= result.detection_s <= result.safe_after_s <= result.deadline_s
     assert result.pre_fault_identical and result.pre_fault_samples == int(CAMPAIGN_FAULT_S * 5000)
     assert result.strut == item.strut
+
+
+def test_corrupted_commands_never_reach_the_plant_and_the_drive_stops_on_its_timeout(tmp_path):
+    """Issue 5's gap: with the CRC-8 in byte 7 a corrupted command is dropped by the drive (not
+    obeyed), the last good set point holds, and the drive stops itself on its command timeout."""
+    fault = {"kind": "can_corrupt", "device": "road_motor", "direction": "rx"}
+    assert any(c.fault == fault for c in CAMPAIGN)
+    config = campaign_config(fault)
+    error, trace = observed_run(config, "passive", tmp_path / "corrupt-rx.mcap")
+    assert error is not None
+    before = [s for s in trace if s[0] < CAMPAIGN_FAULT_S - 1e-9]
+    after = [s for s in trace if s[0] >= CAMPAIGN_FAULT_S - 1e-9]
+    assert before[-1][1] != 0.0 and before[-1][2] == "enabled_torque"
+    # the set point the drive holds is the last intact one (the one or two commands in flight at
+    # the onset); no corrupted torque was ever applied: it would change every millisecond
+    held = {s[1] for s in after} - {0.0}
+    assert len(held) == 1 and abs(held.pop() - before[-1][1]) < 0.005
+    tripped_s = next(s[0] for s in after if s[2] == "fault")
+    timeout_s = config.devices.road_motor.command_timeout_s
+    period_s = 1.0 / config.control.rate_hz
+    assert timeout_s - period_s <= tripped_s - CAMPAIGN_FAULT_S <= timeout_s + period_s + 1e-9
+    assert all(s[1] == 0.0 for s in after if s[0] > tripped_s + period_s / 2)

@@ -2,7 +2,9 @@
 
 Whatever a peer puts on the bus (any id, any length, any bytes, remote and error frames), the
 rig PC's CanNetwork counts it as received and then either hands it decoded to the registered
-handler or counts it as malformed or unknown, and never raises. Valid signal values
+handler or counts it as malformed or unknown, and never raises. Random bytes are malformed but
+for the 1 in 256 whose byte 7 happens to be their CRC; frames whose CRC the test fixes up (with
+its own bitwise CRC-8/AUTOSAR) exercise the decoder behind the check. Valid signal values
 round-trip through protocol.encode / protocol.decode.
 """
 
@@ -23,10 +25,32 @@ from drivers.network import CanNetwork
 
 _CHANNELS = itertools.count()
 STATUS_NODES = {protocol.MOTOR_STATUS: 1, protocol.STRUT_STATUS: 2}
-#: The nibble of byte 6 holding the state enum (DriveState / StrutState, start bit 48, 4 bits,
-#: little endian) and the number of states in the DBC's value table: an independent oracle.
-STATE_COUNT = {protocol.MOTOR_STATUS: 4, protocol.STRUT_STATUS: 4}
 RIG_IDS = sorted({protocol.frame_id(n) for n in protocol.message_names()})
+#: Enumerated fields as (start bit, bits, number of labels): an independent oracle from
+#: docs/can-protocol.md. The status states are 2 bits with 4 labels: every raw value is valid.
+ENUM_FIELDS = {
+    protocol.MOTOR_STATUS: (44, 2, 4), protocol.STRUT_STATUS: (44, 2, 4),
+    protocol.MOTOR_COMMAND: (0, 4, 3), protocol.STRUT_COMMAND: (0, 4, 4), protocol.PC_HEARTBEAT: (0, 4, 5),
+}
+
+
+def crc8_autosar(data: bytes) -> int:
+    """CRC-8/AUTOSAR bit by bit (poly 0x2F, init 0xFF, MSB first, xorout 0xFF)."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def crc_right(arbitration_id: int, data: bytes) -> bool:
+    return len(data) == 8 and data[7] == crc8_autosar(bytes([arbitration_id & 0xFF]) + data[:7])
+
+
+def enum_valid(name: str, data: bytes) -> bool:
+    start, bits, labels = ENUM_FIELDS[name]
+    return (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1) < labels
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -61,9 +85,9 @@ def _expected(arbitration_id: int, data: bytes, extended: bool, remote: bool, er
         return "unknown"
     for name in STATUS_NODES:
         if arbitration_id == protocol.frame_id(name):
-            if len(data) != 8:
+            if not crc_right(arbitration_id, data):
                 return "malformed"
-            return "handled" if (data[6] & 0x0F) < STATE_COUNT[name] else "malformed"
+            return "handled" if enum_valid(name, data) else "malformed"
     return "unknown"
 
 
@@ -72,11 +96,14 @@ frames = st.tuples(
     st.one_of(st.binary(min_size=8, max_size=8), st.binary(max_size=8), st.binary(max_size=64)),
     st.sampled_from([False, False, False, True]),  # extended id
     st.sampled_from(["data", "data", "data", "remote", "error"]),
+    st.booleans(),  # fix up the CRC of an 8-byte frame (else random: almost always wrong)
 )
 
 
-def _message(arbitration_id: int, data: bytes, extended: bool, kind: str) -> tuple[can.Message, tuple]:
+def _message(arbitration_id: int, data: bytes, extended: bool, kind: str, fix_crc: bool) -> tuple[can.Message, tuple]:
     extended = extended or arbitration_id > 0x7FF
+    if fix_crc and len(data) == 8:
+        data = data[:7] + bytes([crc8_autosar(bytes([arbitration_id & 0xFF]) + data[:7])])
     if kind == "error":
         return can.Message(is_error_frame=True, arbitration_id=arbitration_id, is_extended_id=extended), \
             (arbitration_id, b"", extended, False, True)
@@ -106,10 +133,37 @@ def test_any_frame_is_handled_or_counted_and_poll_never_raises(rig, batch):
     handled = rig.received[before[3]:]
     assert len(handled) == expected["handled"]
     for name, signals in handled:  # what reaches a handler is a complete, typed decode
-        assert set(signals) == {s.name for s in protocol.database().get_message_by_name(name).signals}
+        assert set(signals) == {s.name for s in protocol.database().get_message_by_name(name).signals} - {"Crc"}
         assert isinstance(signals["Counter"], int) and 0 <= signals["Counter"] <= 15
-        assert isinstance(signals["FaultCode"], int) and 0 <= signals["FaultCode"] <= 255
+        assert isinstance(signals["FaultCode"], int) and 0 <= signals["FaultCode"] <= 63
+        assert "Crc" not in signals
     assert net.poll() == 0  # everything was drained
+
+
+@FUZZ
+@given(name=st.sampled_from(sorted(STATUS_NODES)), data=st.binary(min_size=8, max_size=8))
+def test_random_status_bytes_are_malformed_unless_the_crc_happens_to_match(rig, name, data):
+    net = rig.network
+    fid = protocol.frame_id(name)
+    before = (net.malformed_count, net.crc_error_count, len(rig.received))
+    rig.peer.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    net.poll()
+    if crc_right(fid, data):  # 1 in 256: the statuses' fields accept every raw value
+        event("crc matched by chance")
+        assert len(rig.received) == before[2] + 1
+    else:
+        assert (net.malformed_count, net.crc_error_count) == (before[0] + 1, before[1] + 1)
+        assert len(rig.received) == before[2]
+
+
+def test_random_frames_are_almost_always_rejected():
+    """Seeded, not hypothesis: the acceptance rate of random 8-byte frames is the CRC's 1/256."""
+    import random
+
+    rnd = random.Random(20240517)
+    n = 20_000
+    accepted = sum(protocol.crc_ok(0x181, rnd.randbytes(8)) for _ in range(n))
+    assert accepted / n == pytest.approx(1 / 256, abs=0.0015)
 
 
 @FUZZ
@@ -118,10 +172,23 @@ def test_decode_of_any_bytes_returns_or_raises_protocol_error_only(name, data):
     try:
         values = protocol.decode(name, data)
     except ProtocolError:
-        assert len(data) != 8 or _has_value_outside_table(name, data)
+        assert not crc_right(protocol.frame_id(name), data) or _has_value_outside_table(name, data)
         return
-    assert len(data) == 8
+    assert crc_right(protocol.frame_id(name), data) and enum_valid(name, data)
     assert all(isinstance(v, (int, float, str)) for v in values.values())
+
+
+@FUZZ
+@given(name=st.sampled_from(sorted(protocol.message_names())), payload=st.binary(min_size=7, max_size=7))
+def test_decode_of_any_payload_with_its_crc_checks_only_the_value_tables(name, payload):
+    fid = protocol.frame_id(name)
+    data = payload + bytes([crc8_autosar(bytes([fid & 0xFF]) + payload)])
+    if enum_valid(name, data):
+        values = protocol.decode(name, data)
+        assert set(values) == {s.name for s in protocol.database().get_message_by_name(name).signals} - {"Crc"}
+    else:
+        with pytest.raises(ProtocolError, match="raw value"):
+            protocol.decode(name, data)
 
 
 def _has_value_outside_table(name: str, data: bytes) -> bool:
@@ -145,6 +212,8 @@ def valid_signals(draw):
     message = protocol.database().get_message_by_name(name)
     values, expected = {}, {}
     for s in message.signals:
+        if s.name == "Crc":  # computed by encode
+            continue
         if s.choices and s.name != protocol.FAULT_SIGNAL:
             raw = draw(st.sampled_from(sorted(int(k) for k in s.choices)))
             label = str(s.choices[raw])
@@ -170,9 +239,12 @@ def test_valid_signals_round_trip_through_encode_and_decode(case):
     name, values, expected = case
     data = protocol.encode(name, values)
     assert len(data) == 8
+    assert crc_right(protocol.frame_id(name), data)
     decoded = protocol.decode(name, data)
     message = protocol.database().get_message_by_name(name)
     for s in message.signals:
+        if s.name == "Crc":
+            continue
         got, want = decoded[s.name], expected[s.name]
         if isinstance(want, str):
             assert got == want
