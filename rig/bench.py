@@ -323,7 +323,14 @@ def bench_realtime(ctx: _Context) -> BenchResult:
     from rig.runner import run_experiment
 
     total_s = 5.0 if ctx.quick else 60.0
-    config = _config(_sine_overrides(total_s, realtime=True))
+    overrides = _sine_overrides(total_s, realtime=True)
+    # measure the timing, do not stop on it: the loop checks only indicate here
+    overrides["safety"] = {
+        "loop": {"overrun_action": "indicate"},
+        "limits": {"loop_lateness_s": {"soft": 0.01, "hard": 0.025, "debounce_samples": 1,
+                                       "hard_action": "indicate"}},
+    }
+    config = _config(overrides)
     path = ctx.workdir / "realtime.mcap"
     load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     ctx.log(f"  realtime: {total_s:g} s paced run ...")
