@@ -103,7 +103,7 @@ safety:                       # the safety supervisor (docs/safety.md): limits, 
     gap_action: controlled_stop
     overrun_action: controlled_stop
   loop:
-    max_consecutive_overruns: 20
+    max_consecutive_overruns: 60   # a loop catching up after a stall under the 25 ms lateness limit stays below this
     overrun_action: controlled_stop
   devices:                    # freshness timeouts: devices.<device>.status_timeout_s
     stale_action: controlled_stop
