@@ -51,7 +51,7 @@ def reproduce(args) -> int:
         doc["speed_ratio"] = simulated_s / wall_s if wall_s > 0 else None
         print(json.dumps(doc, indent=2))
         return 0
-    print(render_comparison(results, TABLE_4_1, args.format))
+    print(render_comparison(results, TABLE_4_1, args.format).rstrip("\n"))
     if args.format == "text":
         print()
         for line in direction_lines(results):
