@@ -24,24 +24,13 @@ from hypothesis import strategies as st
 from drivers import protocol
 from drivers.can_bus import open_bus
 from drivers.errors import CanBusError, ProtocolError
+from independent_crc import crc8_autosar as crc8_autosar_bitwise, with_crc  # noqa: E402
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "drivers" / "rig.dbc"
 
 
-def crc8_autosar_bitwise(data: bytes) -> int:
-    """CRC-8/AUTOSAR by the book, one bit at a time: poly 0x2F, init 0xFF, MSB first, xorout 0xFF."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
-def with_crc(frame_id: int, payload: bytes) -> bytes:
-    """A frame's 8 data bytes: the 7 payload bytes, then the CRC over (id low byte, payload)."""
-    assert len(payload) == 7
-    return payload + bytes([crc8_autosar_bitwise(bytes([frame_id & 0xFF]) + payload)])
 
 
 def test_crc8_known_answers():

@@ -24,24 +24,13 @@ from drivers.motor import MotorStatus, RoadMotorDriver
 from drivers.network import CanNetwork, RawFrame
 from drivers.strut import ControlStrutDriver, StrutStatus
 from sim_backend.ecus import SimMotorEcu, SimStrutEcu
+from independent_crc import crc8_autosar, with_crc  # noqa: E402
 
 DT_S = 0.001
 
 
-def crc8_autosar(data: bytes) -> int:
-    """CRC-8/AUTOSAR bit by bit (poly 0x2F, init 0xFF, MSB first, xorout 0xFF; "123456789" -> 0xDF)."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
-def with_crc(frame_id: int, payload: bytes) -> bytes:
-    """7 payload bytes + the CRC over (frame id low byte, payload)."""
-    assert len(payload) == 7
-    return payload + bytes([crc8_autosar(bytes([frame_id & 0xFF]) + payload)])
 
 
 def test_the_crc_of_this_file_is_crc8_autosar():

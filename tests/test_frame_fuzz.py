@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 from drivers import protocol
 from drivers.errors import ProtocolError
 from drivers.network import CanNetwork
+from independent_crc import crc8_autosar, crc_right  # noqa: E402
 
 _CHANNELS = itertools.count()
 STATUS_NODES = {protocol.MOTOR_STATUS: 1, protocol.STRUT_STATUS: 2}
@@ -34,18 +35,8 @@ ENUM_FIELDS = {
 }
 
 
-def crc8_autosar(data: bytes) -> int:
-    """CRC-8/AUTOSAR bit by bit (poly 0x2F, init 0xFF, MSB first, xorout 0xFF)."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
-def crc_right(arbitration_id: int, data: bytes) -> bool:
-    return len(data) == 8 and data[7] == crc8_autosar(bytes([arbitration_id & 0xFF]) + data[:7])
 
 
 def enum_valid(name: str, data: bytes) -> bool:
