@@ -240,4 +240,28 @@ def load_rig_params(overrides: Mapping[str, float] | None = None,
             raise ValueError(f"rig parameter {name} = {value} must be >= 0")
     if values["rod_length_m"] <= values["crank_radius_m"]:
         raise ValueError("rod_length_m must exceed crank_radius_m (slider-crank)")
+    _check_integration_rate(values)
     return RigParams(**values)
+
+
+#: Largest omega * h accepted for the stiffest local modes (the semi-implicit Euler step is
+#: stable below 2; below 0.5 its frequency error stays under 1 %).
+MAX_OMEGA_STEP = 0.5
+
+
+def _check_integration_rate(values: Mapping[str, float]) -> None:
+    """Refuse parameters whose stiffest modes the fixed integration step cannot follow."""
+    h = 1.0 / values["integration_rate_hz"]
+    modes = {
+        "tire on the wheel": (values["tire_stiffness_n_per_m"], values["wheel_mass_kg"]),
+        "strut end stop on the wheel": (values["strut_stop_stiffness_n_per_m"], values["wheel_mass_kg"]),
+        "tire and platform mounts on the platform": (
+            values["tire_stiffness_n_per_m"] + values["platform_stiffness_n_per_m"], values["platform_mass_kg"]),
+    }
+    for label, (stiffness, mass) in modes.items():
+        omega_h = math.sqrt(stiffness / mass) * h
+        if omega_h > MAX_OMEGA_STEP:
+            needed_hz = math.sqrt(stiffness / mass) / MAX_OMEGA_STEP
+            raise ValueError(
+                f"integration_rate_hz {values['integration_rate_hz']:g} is too low for the {label} "
+                f"(omega h = {omega_h:.2f} > {MAX_OMEGA_STEP}); it needs at least {needed_hz:.0f} Hz")

@@ -114,6 +114,8 @@ def test_default_text_is_what_ships():
     ("sim:\n  plant:\n    body_mass_kg: -4\n", "sim.plant: rig parameter body_mass_kg = -4.0 must be > 0"),
     ("control:\n  rate_hz: 1\n", "control.rate_hz: the control period 1000 ms must be shorter than"),
     ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, sim"),
+    ("sim:\n  plant:\n    tire_stiffness_n_per_m: 1.0e12\n",
+     "sim.plant: integration_rate_hz 5000 is too low for the tire on the wheel"),
     ("tests:\n  sine:\n    duration_s: .inf\n", "tests.sine.duration_s: Input should be a finite number"),
     ("sim:\n  sensors:\n    hub: {noise_g_rms: 0, bias_v: 0}\n", "sim.sensors: names unknown DAQ channel(s) ['hub']"),
 ])
