@@ -20,6 +20,7 @@ nothing was lost. The output is written to a temporary file next to it and renam
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import struct
@@ -31,6 +32,7 @@ from typing import Any, Callable
 from mcap.writer import CompressionType, Writer
 
 from rig.errors import RunLogError
+from rig.runlog import _fail, open_log_file
 
 try:
     import zstandard
@@ -510,12 +512,6 @@ def _same_file(a: str, b: str) -> bool:
         return os.path.realpath(a) == os.path.realpath(b)
 
 
-def _fail(path: str, problem: str, cause: BaseException | None = None) -> RunLogError:
-    err = RunLogError(f"{path}: {' '.join(str(problem).split())}")
-    err.__cause__ = cause
-    return err
-
-
 def _temporary_beside(out: str) -> tuple[int, str]:
     folder = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(folder):
@@ -524,6 +520,27 @@ def _temporary_beside(out: str) -> tuple[int, str]:
         return tempfile.mkstemp(prefix=f".{os.path.basename(out)}.", suffix=".tmp", dir=folder)
     except OSError as e:
         raise _fail(out, f"cannot write the recovered log: {e.strerror or e}", e) from e
+
+
+@contextlib.contextmanager
+def _atomic_output(out: str):
+    """A file beside ``out`` to write into; fsynced and renamed onto ``out`` only if the block
+    succeeds, deleted otherwise (the output is then left unchanged)."""
+    fd, tmp = _temporary_beside(out)
+    try:
+        with os.fdopen(fd, "wb") as dst:
+            yield dst
+            dst.flush()
+            os.fsync(dst.fileno())
+        os.replace(tmp, out)
+    except BaseException as e:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(e, OSError):
+            raise _fail(out, f"cannot write the recovered log: {e.strerror or e}", e) from e
+        raise
 
 
 def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> RecoveryReport:
@@ -551,15 +568,7 @@ def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> 
         written. The output is then left unchanged.
     """
     src, out = os.fspath(broken_path), os.fspath(out_path)
-    try:
-        f = open(src, "rb")
-    except FileNotFoundError as e:
-        raise _fail(src, "no such run log", e) from e
-    except IsADirectoryError as e:
-        raise _fail(src, "is a directory, not a run log", e) from e
-    except OSError as e:
-        raise _fail(src, f"cannot open the run log: {e.strerror or e}", e) from e
-    with f:
+    with open_log_file(src) as f:
         size = os.fstat(f.fileno()).st_size
         if size < len(MCAP_MAGIC) or f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise _fail(src, "is not an MCAP file (no MCAP magic at its start); nothing to recover")
@@ -574,31 +583,18 @@ def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> 
             if check.data_end and check.header is not None:
                 return _copy_intact(f, src, out, size, check)
 
-        fd, tmp = _temporary_beside(out)
-        try:
-            with os.fdopen(fd, "wb") as dst:
-                writer = Writer(dst, chunk_size=1 << 40,
-                                compression=CompressionType.ZSTD if zstandard is not None else CompressionType.NONE)
-                scan = _Scan(writer)
-                _walk(f, size, scan)
-                if scan.header is None:
-                    raise _fail(src, f"is not a readable MCAP file ({scan.stop}); nothing to recover")
-                if scan.n_chunks == 0 and scan.n_messages == 0 and not scan.data_end:
-                    raise _fail(src, f"holds no complete chunk, nothing to recover ({scan.stop})")
-                report = _report(src, out, size, scan)
-                writer.add_metadata(RECOVERY_METADATA_NAME, report.to_metadata())
-                writer.finish()
-                dst.flush()
-                os.fsync(dst.fileno())
-            os.replace(tmp, out)
-        except BaseException as e:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            if isinstance(e, OSError):
-                raise _fail(out, f"cannot write the recovered log: {e.strerror or e}", e) from e
-            raise
+        with _atomic_output(out) as dst:
+            writer = Writer(dst, chunk_size=1 << 40,
+                            compression=CompressionType.ZSTD if zstandard is not None else CompressionType.NONE)
+            scan = _Scan(writer)
+            _walk(f, size, scan)
+            if scan.header is None:
+                raise _fail(src, f"is not a readable MCAP file ({scan.stop}); nothing to recover")
+            if scan.n_chunks == 0 and scan.n_messages == 0 and not scan.data_end:
+                raise _fail(src, f"holds no complete chunk, nothing to recover ({scan.stop})")
+            report = _report(src, out, size, scan)
+            writer.add_metadata(RECOVERY_METADATA_NAME, report.to_metadata())
+            writer.finish()
     return report
 
 
@@ -629,22 +625,9 @@ def _report(src: str, out: str, size: int, scan: _Scan) -> RecoveryReport:
 
 
 def _copy_intact(f, src: str, out: str, size: int, scan: _Scan) -> RecoveryReport:
-    fd, tmp = _temporary_beside(out)
-    try:
-        with os.fdopen(fd, "wb") as dst:
-            f.seek(0)
-            shutil.copyfileobj(f, dst, 1 << 20)
-            dst.flush()
-            os.fsync(dst.fileno())
-        os.replace(tmp, out)
-    except BaseException as e:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(e, OSError):
-            raise _fail(out, f"cannot write the recovered log: {e.strerror or e}", e) from e
-        raise
+    with _atomic_output(out) as dst:
+        f.seek(0)
+        shutil.copyfileobj(f, dst, 1 << 20)
     return RecoveryReport(
         source=src, output=out, source_bytes=size, bytes_read=size, bytes_discarded=0, finished=True,
         chunks=scan.n_chunks, messages=scan.n_messages, schemas=len(scan.schemas), channels=len(scan.channels),

@@ -598,6 +598,24 @@ def _fail(path: str, problem: str, cause: BaseException | None = None) -> RunLog
     return err
 
 
+def open_log_file(path: str):
+    """Open a run log's file for reading (binary).
+
+    Raises
+    ------
+    RunLogError
+        One line naming the file: missing, a directory, or unreadable.
+    """
+    try:
+        return open(path, "rb")
+    except FileNotFoundError as e:
+        raise _fail(path, "no such run log", e) from e
+    except IsADirectoryError as e:
+        raise _fail(path, "is a directory, not a run log", e) from e
+    except OSError as e:
+        raise _fail(path, f"cannot open the run log: {e.strerror or e}", e) from e
+
+
 def _column(values: list) -> np.ndarray:
     """A numpy column from JSON values; None (JSON null, or a missing field) becomes NaN."""
     if not values:
@@ -691,14 +709,7 @@ class RunLog:
             ``rig_log_version``).
         """
         path = os.fspath(path)
-        try:
-            stream = open(path, "rb")
-        except FileNotFoundError as e:
-            raise _fail(path, "no such run log", e) from e
-        except IsADirectoryError as e:
-            raise _fail(path, "is a directory, not a run log", e) from e
-        except OSError as e:
-            raise _fail(path, f"cannot open the run log: {e.strerror or e}", e) from e
+        stream = open_log_file(path)
         try:
             return cls._open_stream(path, stream)
         except BaseException:
