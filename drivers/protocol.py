@@ -40,6 +40,8 @@ MOTOR_STATUS = "MotorStatus"
 STRUT_STATUS = "StrutStatus"
 MOTOR_COMMAND = "MotorCommand"
 STRUT_COMMAND = "StrutCommand"
+STRUT_TRAVEL = "StrutTravel"
+STRUT_SETPOINT = "StrutSetpoint"
 PC_HEARTBEAT = "PcHeartbeat"
 
 COUNTER_SIGNAL = "Counter"
@@ -397,7 +399,8 @@ def decode(
         raise ProtocolError(f"cannot decode {message_name} from {bytes(data).hex()}: {e}") from e
     del values[CRC_SIGNAL]
     for name in info.unit_scale_signals:
-        values[name] = float(values[name])
+        if name in values:  # multiplexed frames carry only the selected signals
+            values[name] = float(values[name])
     for name, choices in info.enum_signals:
         raw = values[name]
         try:

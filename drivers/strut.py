@@ -4,16 +4,30 @@ strut, node id 2 by default (docs/can-protocol.md).
 The strut releases itself (passive, fault ``command_timeout``) when no new command arrives for
 its command timeout while it is locked, so the engine must send a command every control cycle
 while the strut is locked (:meth:`ControlStrutDriver.resend` repeats the last one).
+
+Struts with force elements (the simulated full-scale and two-DOF vehicle plants) also take a
+``StrutSetpoint`` frame (:meth:`ControlStrutDriver.setpoint`: hydraulic valve currents, MR
+damper currents or modulated coefficients) and send a ``StrutTravel`` status
+(:class:`StrutTravelMonitor`: suspension travel and the force elements' forces).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Mapping
 
 from drivers import protocol
+from drivers.errors import ProtocolError
 from drivers.network import CanNetwork, RawFrame, StatusDevice
 
 STRUT_STATES = ("released", "moving", "locked", "fault")
+
+#: Setpoint kinds of the ``StrutSetpoint`` frame and their signals (physical units).
+SETPOINT_SIGNALS = {
+    "valve": ("ValveCurrentVertical", "ValveCurrentHorizontal"),        # A
+    "damper": ("DamperCurrentVertical", "DamperCurrentHorizontal"),     # A
+    "modulation": ("Damping", "Stiffness"),                             # N s/m, N/m
+}
 
 
 @dataclass(frozen=True)
@@ -110,3 +124,83 @@ class ControlStrutDriver(StatusDevice):
     def resend(self) -> RawFrame:
         """Send the last command again (with a new counter): keeps the strut's watchdog alive."""
         return self._send(self.mode, self.lock_position_m)
+
+    def setpoint(self, kind: str, first: float, second: float) -> RawFrame:
+        """Send the force elements' setpoint (one ``StrutSetpoint`` frame).
+
+        Parameters
+        ----------
+        kind : str
+            ``"valve"`` (vertical and horizontal servo-valve currents, A), ``"damper"``
+            (vertical and horizontal MR damper currents, A) or ``"modulation"`` (damping
+            N s/m, stiffness N/m).
+        first, second : float
+            The two values of ``kind``, in the order and units above.
+
+        Raises
+        ------
+        ProtocolError
+            Unknown kind or a value outside the DBC range (nothing is sent).
+        """
+        names = SETPOINT_SIGNALS.get(kind)
+        if names is None:
+            raise ProtocolError(
+                f"unknown setpoint kind {kind!r}; expected one of {tuple(SETPOINT_SIGNALS)}")
+        return self.network.send(protocol.STRUT_SETPOINT, self.node_id,
+                                 {"SetpointKind": kind, names[0]: first, names[1]: second})
+
+    def passive_setpoint(self) -> RawFrame:
+        """Send a ``StrutSetpoint`` of kind ``none``: the force elements go passive."""
+        return self.network.send(protocol.STRUT_SETPOINT, self.node_id, {"SetpointKind": "none"})
+
+
+@dataclass(frozen=True)
+class StrutTravelStatus:
+    """One decoded ``StrutTravel`` frame.
+
+    Attributes
+    ----------
+    suspension_travel_m : float
+        Suspension deflection from its static length, extension positive, m (1e-5 m steps).
+    vertical_force_n : float
+        Force of the vertical force element on the body, up positive, N (0.5 N steps).
+    horizontal_force_n : float
+        Force of the horizontal force element on the control mass, N.
+    counter : int
+        Rolling counter of the frame.
+    received_s : float
+        Time of the poll that received it, s (network clock).
+    """
+
+    suspension_travel_m: float
+    vertical_force_n: float
+    horizontal_force_n: float
+    counter: int
+    received_s: float
+    fault_code: int = 0
+    state: str = "ok"
+
+
+class StrutTravelMonitor(StatusDevice):
+    """The ``StrutTravel`` status of a strut with a travel sensor and force elements.
+
+    Parameters
+    ----------
+    network : CanNetwork
+        The rig PC's network.
+    node_id : int
+        Node id of the strut.
+    status_timeout_s : float, optional
+        Status age beyond which the travel is stale, s (default three periods, 3 ms).
+    """
+
+    status_message = protocol.STRUT_TRAVEL
+
+    def _make_status(self, signals: Mapping, received_s: float) -> StrutTravelStatus:
+        return StrutTravelStatus(
+            suspension_travel_m=signals["SuspensionTravel"],
+            vertical_force_n=signals["VerticalForce"],
+            horizontal_force_n=signals["HorizontalForce"],
+            counter=signals["Counter"],
+            received_s=received_s,
+        )

@@ -22,7 +22,7 @@ from drivers.can_bus import open_bus
 from drivers.daq.accel import AccelerometerScaling
 from drivers.motor import RoadMotorDriver
 from drivers.network import CanNetwork
-from drivers.strut import ControlStrutDriver
+from drivers.strut import ControlStrutDriver, StrutTravelMonitor
 from rig.config import RigConfig
 from rig.errors import BackendUnavailable
 from rig.registry import Registry
@@ -47,6 +47,15 @@ STANDARD_MEASUREMENTS = (
 )
 STANDARD_COMMANDS = ("strut.mode", "strut.position_m")
 
+#: What each simulated model adds to (or takes from) the standard interfaces.
+VEHICLE_MEASUREMENTS = ("suspension_travel_m", "vertical_force_n")
+MODEL_COMMANDS = {
+    ("full_scale", "none"): STANDARD_COMMANDS,
+    ("full_scale", "hydraulic"): STANDARD_COMMANDS + ("setpoint.valve",),
+    ("full_scale", "mr"): STANDARD_COMMANDS + ("setpoint.damper",),
+    ("two_dof", "none"): ("strut.mode", "setpoint.modulation"),
+}
+
 
 class Backend(ABC):
     """The rig as the engine sees it.
@@ -61,9 +70,18 @@ class Backend(ABC):
     clock_kind = "wall"
     provided_measurements = STANDARD_MEASUREMENTS
     provided_commands = STANDARD_COMMANDS
+    #: The plant behind the wire: ``"rig"`` (the 1:10 rig) or a simulated vehicle model.
+    model_name = "rig"
+    #: Devices: the road motor and the control mass exist on the rig; the vehicle models have a
+    #: travel sensor and force elements instead of a motor (two_dof: no control mass either).
+    has_road_motor = True
+    has_control_mass = True
+    has_strut_travel = False
 
     def __init__(self, config: RigConfig):
         self.config = config
+        self.motor = None
+        self.strut_travel = None
         self.channel_names = tuple(c.name for c in config.daq.channels)
         self.scalings = tuple(
             AccelerometerScaling(c.sensitivity_v_per_g, c.bias_v) for c in config.daq.channels
@@ -78,12 +96,17 @@ class Backend(ABC):
         self.bus = self._open_bus()
         try:
             self.network = CanNetwork(self.bus, self.now_s, heartbeat_period_s=dev.heartbeat_period_s)
-            self.motor = RoadMotorDriver(
-                self.network, node_id=dev.road_motor.node_id,
-                status_timeout_s=dev.road_motor.status_timeout_s)
+            if self.has_road_motor:
+                self.motor = RoadMotorDriver(
+                    self.network, node_id=dev.road_motor.node_id,
+                    status_timeout_s=dev.road_motor.status_timeout_s)
             self.strut = ControlStrutDriver(
                 self.network, node_id=dev.control_strut.node_id,
                 status_timeout_s=dev.control_strut.status_timeout_s)
+            if self.has_strut_travel:
+                self.strut_travel = StrutTravelMonitor(
+                    self.network, node_id=dev.control_strut.node_id,
+                    status_timeout_s=dev.control_strut.status_timeout_s)
             self.daq = self._open_daq()
             self.daq.start()
         except BaseException:
@@ -144,6 +167,11 @@ class Backend(ABC):
     def _close_internal(self) -> None:
         """Release the backend's own resources."""
 
+    def truth(self) -> dict[str, float] | None:
+        """The plant's true state for the run log's ``/sim/truth`` (simulated backends only;
+        ``None`` on hardware). Controllers never see it."""
+        return None
+
     def fixture(self, action: str, **params) -> None:
         """A fixture action of the drop test (``"lift"``, ``"release"``)."""
         raise BackendUnavailable(f"the {self.name} backend cannot perform the fixture action {action!r}")
@@ -186,6 +214,17 @@ class SimBackend(Backend):
         self._pacer = None
         self.rig = None
         self.faults = None
+        sim = config.sim
+        self.model_name = sim.model
+        if sim.model != "rig":
+            self.has_road_motor = False
+            self.has_control_mass = sim.model != "two_dof"
+            self.has_strut_travel = True
+            measurements = STANDARD_MEASUREMENTS + VEHICLE_MEASUREMENTS
+            if not self.has_control_mass:
+                measurements = tuple(m for m in measurements if not m.startswith("strut_"))
+            self.provided_measurements = tuple(m for m in measurements if not m.startswith("crank_"))
+            self.provided_commands = MODEL_COMMANDS[(sim.model, sim.force_elements)]
 
     def _open_bus(self):
         from sim_backend.daq import SimSensor
@@ -213,6 +252,8 @@ class SimBackend(Backend):
             daq_range_v=cfg.daq.range_v,
             seed=cfg.sim.seed,
             plant_overrides=cfg.sim.plant,
+            plant_kind=cfg.sim.model,
+            force_elements=cfg.sim.force_elements,
         )
         if cfg.sim.faults:
             from sim_backend.faults import install_faults
@@ -240,6 +281,11 @@ class SimBackend(Backend):
 
     def fixture(self, action: str, **params) -> None:
         self.rig.fixture(action, **params)
+
+    def truth(self) -> dict[str, float] | None:
+        if self.model_name == "rig":
+            return None
+        return self.rig.plant.truth()
 
     def _close_internal(self) -> None:
         if self.rig is not None:

@@ -1,13 +1,17 @@
 """Control laws ("cases") by name: the registry the CLI's ``--case`` looks up.
 
 Built-in laws live in ``controllers/``; third-party packages add more through the entry-point
-group ``quarter_car_rig.controllers`` (``name = "package.module:Class"``). Classes are imported
-lazily, only when asked for.
+group ``quarter_car_rig.controllers`` (``name = "package.module:Class"``: a subclass of
+:class:`controllers.base.Controller` whose keyword arguments are its :attr:`parameters`).
+Classes are imported lazily, only when asked for.
+
+A law that needs estimated quantities (velocities, deflections) gets the estimator of the
+simulated model it runs on (:data:`ESTIMATORS`), unless it brings its own.
 """
 
 from __future__ import annotations
 
-from rig.errors import ControllerMismatch
+from rig.errors import ControllerMismatch, RigConfigError
 from rig.experiments import Experiment
 from rig.registry import Registry
 
@@ -18,6 +22,11 @@ CASES: dict[str, str] = {
     "passive": "controllers.passive:PassiveController",
 }
 
+#: The estimator each model's laws get when they need quantities no sensor measures.
+ESTIMATORS: dict[str, str] = {
+    "two_dof": "controllers.estimation:LinearQuarterCarEstimator",
+    "full_scale": "controllers.estimation:BodyStateObserver",
+}
 
 _REGISTRY = Registry("case", CASES, ENTRY_POINT_GROUP)
 
@@ -32,27 +41,91 @@ def load_case_class(name: str):
     return _REGISTRY.load(name)
 
 
-def make_controller(name: str, experiment: Experiment):
+def describe_cases() -> list[dict]:
+    """Every case with its description, interfaces and parameters (what ``rig controllers``
+    prints): keys ``name``, ``description``, ``requires``, ``produces``, ``parameters`` (each
+    ``name``, ``default``, ``unit``, ``description``)."""
+    out = []
+    for name in case_names():
+        cls = load_case_class(name)
+        out.append({
+            "name": name,
+            "description": getattr(cls, "description", ""),
+            "requires": list(getattr(cls, "required_measurements", ())),
+            "produces": list(getattr(cls, "produced_commands", ())),
+            "parameters": [{"name": p.name, "default": p.default, "unit": p.unit,
+                            "description": p.description}
+                           for p in getattr(cls, "parameters", ())],
+        })
+    return out
+
+
+def make_controller(name: str, experiment: Experiment, parameters: dict | None = None,
+                    model: str = "rig", provided_measurements: tuple[str, ...] = ()):
     """Build the controller of a case for an experiment.
 
-    The fixed case finds its lock position while the rig settles, so it is told how long the
-    ``settle`` phase lasts.
+    Parameters
+    ----------
+    name : str
+        A registered case.
+    experiment : Experiment
+        The fixed case finds its lock position while the rig settles, so it is told how long
+        the ``settle`` phase lasts.
+    parameters : dict, optional
+        Keyword arguments of the law (its :attr:`~controllers.base.Controller.parameters`).
+    model : str
+        The simulated model (``sim.model``) or ``"rig"``: picks the estimator of a law that
+        needs one.
+    provided_measurements : tuple of str
+        What the backend measures; a law needing anything else gets the model's estimator.
+
+    Raises
+    ------
+    RigConfigError
+        A parameter the law does not have, or a value it refuses.
     """
     cls = load_case_class(name)
+    kwargs = dict(parameters or {})
+    known = {p.name for p in getattr(cls, "parameters", ())}
     if name == "fixed":
-        return cls(settle_s=experiment.phase_start_s("lock"))
-    return cls()
+        kwargs.setdefault("settle_s", experiment.phase_start_s("lock"))
+        known.add("settle_s")
+    unknown = sorted(set(kwargs) - known)
+    if unknown:
+        listed = ", ".join(sorted(known)) or "none"
+        raise RigConfigError(f"case {name!r} has no parameter(s) {unknown}; its parameters: {listed}")
+    try:
+        controller = cls(**kwargs)
+    except (TypeError, ValueError) as err:
+        raise RigConfigError(f"case {name!r}: {err}") from None
+    missing = [m for m in controller.required_measurements if m not in provided_measurements]
+    if controller.estimator is None and missing and model in ESTIMATORS:
+        module_name, _, attr = ESTIMATORS[model].partition(":")
+        import importlib
+
+        estimator_cls = getattr(importlib.import_module(module_name), attr)
+        if any(m in estimator_cls.provided_measurements for m in missing):
+            controller.estimator = estimator_cls()
+    return controller
 
 
 def check_compatible(controller, backend) -> None:
-    """Refuse a controller that needs what the backend does not provide."""
-    missing = [m for m in controller.required_measurements if m not in backend.provided_measurements]
+    """Refuse a controller that needs what the backend (and its estimator) does not provide."""
+    provided = set(backend.provided_measurements)
+    where = f"the {backend.name} backend ({backend.model_name} model)"
+    estimator = getattr(controller, "estimator", None)
+    if estimator is not None:
+        missing = [m for m in estimator.required_measurements if m not in provided]
+        if missing:
+            raise ControllerMismatch(
+                f"case {controller.name!r}: its estimator needs measurement(s) {missing} that "
+                f"{where} does not provide")
+        provided |= set(estimator.provided_measurements)
+    missing = [m for m in controller.required_measurements if m not in provided]
     if missing:
         raise ControllerMismatch(
-            f"case {controller.name!r} needs measurement(s) {missing} that the "
-            f"{backend.name} backend does not provide")
+            f"case {controller.name!r} needs measurement(s) {missing} that {where} does not provide")
     missing = [c for c in controller.produced_commands if c not in backend.provided_commands]
     if missing:
         raise ControllerMismatch(
-            f"case {controller.name!r} produces command(s) {missing} that the "
-            f"{backend.name} backend cannot take")
+            f"case {controller.name!r} produces command(s) {missing} that {where} cannot take")

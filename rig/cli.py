@@ -56,12 +56,33 @@ class Progress:
             self.stream.flush()
 
 
-#: Test-specific flags: flag attribute -> (test, key under tests.<test>).
+#: Test-specific flags: flag attribute -> (tests it applies to, key under tests.<test>).
 _TEST_FLAGS = {
-    "torque": ("sine", "torque_nm"),
-    "height": ("drop", "height_m"),
+    "torque": (("sine",), "torque_nm"),
+    "height": (("drop", "bump", "hump"), "height_m"),
+    "speed": (("bump", "hump"), "speed_mps"),
+    "frequency": (("road_sine",), "frequency_hz"),
+    "amplitude": (("road_sine",), "amplitude_m"),
+    "cycles": (("road_sine",), "cycles"),
 }
-_DURATION_KEY = {"sine": "duration_s", "drop": "record_s"}
+_DURATION_KEY = {"sine": "duration_s", "drop": "record_s", "bump": "record_s", "hump": "record_s"}
+
+
+def parse_parameters(items) -> dict[str, float]:
+    """``--param NAME=VALUE`` flags as a dict of floats (one-line error on a bad one)."""
+    from rig.errors import RigConfigError
+
+    out = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name:
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise RigConfigError(f"--param {item!r}: expected NAME=NUMBER, e.g. "
+                                 "sky_damping_n_s_per_m=2500") from None
+    return out
 
 
 def _config_from_args(args):
@@ -73,17 +94,24 @@ def _config_from_args(args):
         overrides.setdefault("sim", {})["seed"] = args.seed
     if getattr(args, "realtime", False):
         overrides.setdefault("sim", {})["realtime"] = True
+    if getattr(args, "model", None) is not None:
+        overrides.setdefault("sim", {})["model"] = args.model
+    if getattr(args, "force_elements", None) is not None:
+        overrides.setdefault("sim", {})["force_elements"] = args.force_elements
     test = getattr(args, "test", None)
     if test is not None:
         values = {}
-        for flag, (flag_test, key) in _TEST_FLAGS.items():
+        for flag, (flag_tests, key) in _TEST_FLAGS.items():
             value = getattr(args, flag, None)
             if value is None:
                 continue
-            if flag_test != test:
-                raise RigConfigError(f"--{flag} applies to the {flag_test} test, not to {test}")
+            if test not in flag_tests:
+                raise RigConfigError(f"--{flag} applies to the {' and '.join(flag_tests)} test"
+                                     f"{'s' if len(flag_tests) > 1 else ''}, not to {test}")
             values[key] = value
         if args.duration is not None:
+            if test not in _DURATION_KEY:
+                raise RigConfigError(f"--duration does not apply to {test} (use --cycles)")
             values[_DURATION_KEY[test]] = args.duration
         if values:
             overrides["tests"] = {test: values}
@@ -124,11 +152,30 @@ def cmd_run(args) -> int:
         check_no_latched_fault(log_dir)
     progress = Progress(f"{args.test} {args.case}")
     try:
-        report = run_experiment(config, args.test, args.case, args.out, progress=progress)
+        report = run_experiment(config, args.test, args.case, args.out, progress=progress,
+                                controller_parameters=parse_parameters(args.param))
     finally:
         progress.done()
     print(report.path)
     print(_summary_line(report, report.outcome))
+    return EXIT_OK
+
+
+def cmd_controllers(args) -> int:
+    import json
+
+    from rig.cases import describe_cases
+
+    cases = describe_cases()
+    if args.format == "json":
+        print(json.dumps(cases, indent=2))
+        return EXIT_OK
+    for case in cases:
+        print(f"{case['name']}: {case['description']}")
+        print(f"  needs:    {', '.join(case['requires']) or '-'}")
+        print(f"  commands: {', '.join(case['produces']) or '-'}")
+        for p in case["parameters"]:
+            print(f"  --param {p['name']}={p['default']:g}  [{p['unit'] or '-'}]  {p['description']}")
     return EXIT_OK
 
 
@@ -181,14 +228,26 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     run = sub.add_parser("run", help="run one experiment and write one MCAP run log")
-    run.add_argument("test", choices=("sine", "drop"), help="sinusoidal or drop test")
-    run.add_argument("--case", required=True, help="control case: fixed, passive, ...")
+    run.add_argument("test", choices=("sine", "drop", "bump", "hump", "road_sine"),
+                     help="sinusoidal or drop test (the 1:10 rig); bump, hump or road_sine "
+                          "(a vehicle model: --model full_scale or two_dof)")
+    run.add_argument("--case", required=True, help="control case (rig controllers lists them)")
+    run.add_argument("--param", action="append", metavar="NAME=VALUE",
+                     help="a parameter of the control law (repeatable; rig controllers lists them)")
+    run.add_argument("--model", choices=("rig", "full_scale", "two_dof"),
+                     help="simulated plant (default from config: the 1:10 rig)")
+    run.add_argument("--force-elements", choices=("none", "hydraulic", "mr"),
+                     help="full_scale model: the strut's force elements (hydraulic actuators or MR dampers)")
+    run.add_argument("--speed", type=float, metavar="MPS", help="bump, hump: vehicle speed, m/s")
+    run.add_argument("--frequency", type=float, metavar="HZ", help="road_sine: road frequency, Hz")
+    run.add_argument("--amplitude", type=float, metavar="M", help="road_sine: road amplitude, m")
+    run.add_argument("--cycles", type=int, metavar="N", help="road_sine: whole cycles analysed")
     run.add_argument("--torque", type=float, metavar="NM",
                      help="sine: constant motor shaft torque, N m (default from config)")
     run.add_argument("--height", type=float, metavar="M",
-                     help="drop: lift of the tire above the road, m (default from config)")
+                     help="drop: lift of the tire above the road; bump, hump: height, m (default from config)")
     run.add_argument("--duration", type=float, metavar="S",
-                     help="sine: excitation analysed, s; drop: record after release, s")
+                     help="sine: excitation analysed, s; drop: record after release; bump, hump: record, s")
     run.add_argument("--seed", type=int, metavar="N", help="seed of the simulated rig's noise")
     run.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
     run.add_argument("--out", metavar="PATH", help="MCAP file to write (default runs/...)")
@@ -197,6 +256,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--reset-faults", action="store_true",
                      help="clear a safety fault latched by an earlier run in the log folder, then run")
     run.set_defaults(func=cmd_run)
+
+    ctl = sub.add_parser("controllers", help="list every control law with its parameters, units and defaults")
+    ctl.add_argument("--format", choices=("text", "json"), default="text")
+    ctl.set_defaults(func=cmd_controllers)
 
     analyze = sub.add_parser("analyze", help="rms-gain table of run logs (Table 4-1 layout)")
     analyze.add_argument("runs", nargs="+", metavar="RUN.mcap")
@@ -210,7 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     export.set_defaults(func=cmd_export)
 
     repro = sub.add_parser("reproduce", help="reproduce a published table on the simulated rig")
-    repro.add_argument("target", choices=("table-4-1",), help="what to reproduce")
+    repro.add_argument("target", choices=("table-4-1", "table-5-3", "table-5-5", "section-2-5"),
+                       help="what to reproduce")
     repro.add_argument("--seed", type=int, metavar="N", help="seed of the simulated rig's noise")
     repro.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
     repro.add_argument("--out-dir", metavar="DIR", help="where the run logs go (default runs/...)")

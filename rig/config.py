@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator,
+                      model_validator)
 
 from rig.errors import RigConfigError
 
@@ -129,24 +130,39 @@ class SimFaultConfig(_Strict):
 class SimConfig(_Strict):
     seed: int = Field(ge=0, le=2**32 - 1)
     realtime: bool
+    model: Literal["rig", "full_scale", "two_dof"] = "rig"
+    force_elements: Literal["none", "hydraulic", "mr"] = "none"
     plant: dict[str, float]
     sensors: dict[str, SimSensorConfig]
     faults: tuple[SimFaultConfig, ...] = ()
 
     @field_validator("plant")
     @classmethod
-    def _known_plant_parameters(cls, plant):
-        from sim_backend.params import load_rig_params, rig_param_names
+    def _known_plant_parameters(cls, plant, info: ValidationInfo):
+        model = info.data.get("model", "rig")
+        if model == "rig":
+            from sim_backend.params import load_rig_params, rig_param_names
 
-        known = set(rig_param_names())
-        unknown = sorted(set(plant) - known)
+            names, load, table = rig_param_names(), load_rig_params, "sim_backend/rig_params.yaml"
+        else:
+            from sim_backend.vehicle import load_vehicle_params, vehicle_param_names
+
+            names, load, table = vehicle_param_names(), load_vehicle_params, "sim_backend/vehicle_params.yaml"
+        unknown = sorted(set(plant) - set(names))
         if unknown:
-            raise ValueError(f"unknown plant parameter(s) {unknown}; see sim_backend/rig_params.yaml")
+            raise ValueError(f"unknown plant parameter(s) {unknown} of the {model} model; see {table}")
         try:
-            load_rig_params(dict(plant))
+            load(dict(plant))
         except (KeyError, ValueError) as err:
             raise ValueError(str(err).strip("'\"")) from None
         return plant
+
+    @model_validator(mode="after")
+    def _elements_fit_model(self):
+        if self.force_elements != "none" and self.model != "full_scale":
+            raise ValueError(f"sim.force_elements: {self.force_elements!r} needs sim.model full_scale "
+                             f"(the {self.model} model has none)")
+        return self
 
 
 class SineTestConfig(_Strict):
@@ -166,9 +182,39 @@ class DropTestConfig(_Strict):
     record_s: float = Field(gt=0, le=600)
 
 
+class BumpTestConfig(_Strict):
+    height_m: float = Field(gt=0, le=0.5)
+    length_m: float = Field(gt=0, le=50)
+    speed_mps: float = Field(gt=0, le=60)
+    settle_s: float = Field(ge=0.1, le=60)
+    lock_s: float = Field(ge=0, le=10)
+    record_s: float = Field(gt=0, le=600)
+
+
+class HumpTestConfig(_Strict):
+    height_m: float = Field(gt=0, le=0.5)
+    spread_m: float = Field(gt=0, le=50)
+    speed_mps: float = Field(gt=0, le=60)
+    settle_s: float = Field(ge=0.1, le=60)
+    lock_s: float = Field(ge=0, le=10)
+    record_s: float = Field(gt=0, le=600)
+
+
+class RoadSineTestConfig(_Strict):
+    amplitude_m: float = Field(gt=0, le=0.2)
+    frequency_hz: float = Field(gt=0, le=200)
+    settle_cycles: int = Field(ge=0, le=10_000)
+    cycles: int = Field(ge=1, le=100_000)
+    settle_s: float = Field(ge=0.1, le=60)
+    lock_s: float = Field(ge=0, le=10)
+
+
 class TestsConfig(_Strict):
     sine: SineTestConfig
     drop: DropTestConfig
+    bump: BumpTestConfig
+    hump: HumpTestConfig
+    road_sine: RoadSineTestConfig
 
 
 SAFETY_ACTIONS = ("indicate", "hold", "controlled_stop", "power_off")
@@ -295,6 +341,7 @@ class RigConfig(_Strict):
     sim: SimConfig
     tests: TestsConfig
     safety: SafetyConfig
+    controllers: dict[str, dict[str, float]] = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -378,6 +425,7 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     """
     data = yaml.safe_load(default_config_text())
     source = "config"
+    user = {}
     if path is not None:
         path = Path(path)
         try:
@@ -396,8 +444,25 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
             user = {}
         if not isinstance(user, dict):
             raise RigConfigError(f"{path}: the top level must be a mapping of keys, got {type(user).__name__}")
-        data = merge(data, user)
         source = str(path)
-    if overrides:
-        data = merge(data, overrides)
+    layers = [user, overrides or {}]
+    model = "rig"
+    for layer in layers:
+        sim = layer.get("sim")
+        if isinstance(sim, dict) and "model" in sim:
+            model = sim["model"]
+    if isinstance(model, str) and model in MODEL_CONFIGS:
+        data = merge(data, yaml.safe_load(model_config_text(model)))
+    for layer in layers:
+        data = merge(data, layer)
     return parse_config(data, source)
+
+
+#: The vehicle models' shipped config layers (``rig/models/<model>.yaml``), merged between the
+#: embedded default and the user's file when ``sim.model`` names one of them.
+MODEL_CONFIGS = ("full_scale", "two_dof")
+
+
+def model_config_text(model: str) -> str:
+    """The YAML text of a vehicle model's config layer."""
+    return importlib.resources.files("rig").joinpath("models", f"{model}.yaml").read_text("utf-8")

@@ -49,11 +49,16 @@ control:
 sim:
   seed: 0
   realtime: false             # pace the simulated rig to the wall clock
-  plant: {}                   # overrides of sim_backend/rig_params.yaml by parameter name (SI)
+  model: rig                  # rig (the 1:10 rig) | full_scale (3-DOF car, Table 2-1) | two_dof (linear 2-DOF car)
+  force_elements: none        # full_scale only: none | hydraulic | mr (section 5.2 / 5.3)
+  plant: {}                   # overrides of sim_backend/rig_params.yaml (vehicle models: vehicle_params.yaml) by name (SI)
   sensors:                    # the simulated accelerometers' true imperfections
     body:  {noise_g_rms: 0.002, bias_v: 0.0}
     wheel: {noise_g_rms: 0.002, bias_v: 0.0}
     road:  {noise_g_rms: 0.002, bias_v: 0.0}
+
+controllers: {}               # parameters of control laws by case name, e.g. skyhook: {sky_damping_n_s_per_m: 2500}
+                              # (rig controllers lists every law's parameters, units and defaults)
 
 tests:
   sine:
@@ -69,6 +74,28 @@ tests:
     lock_s: 0.5
     lift_s: 1.5               # body and wheel lifted (at 0.1 m/s) and held
     record_s: 3.0             # after release
+  # the vehicle models' road tests (sim.model full_scale or two_dof; rig/models/*.yaml)
+  bump:                       # 40 mph over a bump (sections 4.2.5.1, 5.2.4, 5.3.4)
+    height_m: 0.10
+    length_m: 1.0             # along the road
+    speed_mps: 17.8816        # 40 mph
+    settle_s: 1.0             # flat road: the car settles (fixed case: lock position found here)
+    lock_s: 0.5
+    record_s: 3.0             # from the bump's start: what is analysed
+  hump:                       # 40 mph over a Gaussian speed hump (section 2.5.1)
+    height_m: 0.25
+    spread_m: 3.5
+    speed_mps: 17.8816
+    settle_s: 1.0
+    lock_s: 0.5
+    record_s: 3.0
+  road_sine:                  # one point of a frequency sweep (rig sweep): r = A sin(2 pi f t)
+    amplitude_m: 0.01
+    frequency_hz: 1.0
+    settle_cycles: 10         # cycles before the record (transient dies out)
+    cycles: 10                # whole cycles analysed (variance gain, equation 4-84)
+    settle_s: 0.5
+    lock_s: 0.0
 
 safety:                       # the safety supervisor (docs/safety.md): limits, checks, actions
   # actions, least severe first: indicate (log only) < hold (keep the last safe command while the

@@ -34,7 +34,7 @@ from typing import Callable
 
 import numpy as np
 
-from controllers.base import Commands, StrutCommand
+from controllers.base import SETPOINT_KINDS, Commands, StrutCommand
 from drivers.daq.accel import scale_block
 from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop
 from rig.experiments import Experiment, Phase
@@ -162,6 +162,11 @@ class RunEngine:
         self._strut_sent: StrutCommand | None = None
         self._safe_torque_nm: float | None = None
         self._safe_strut: StrutCommand | None = None
+        self.estimator = getattr(controller, "estimator", None)
+        self._last_commands: Commands | None = None
+        self._setpoint_sent = None
+        self._safe_setpoint = None
+        self._last_travel_status = None
 
     # -- helpers ----------------------------------------------------------------------------
     def _record(self, topic: str, time_s: float, record: dict) -> None:
@@ -191,7 +196,9 @@ class RunEngine:
         else:
             self._block_g = None
         meas = dict(self._latest_g)
-        motor, strut = self.backend.motor.status, self.backend.strut.status
+        motor_driver = self.backend.motor
+        motor = motor_driver.status if motor_driver is not None else None
+        strut = self.backend.strut.status
         nan = math.nan
         meas["crank_angle_rad"] = motor.crank_angle_rad if motor else nan
         meas["crank_speed_rad_s"] = motor.crank_speed_rad_s if motor else nan
@@ -213,6 +220,18 @@ class RunEngine:
                 "force_n": strut.force_n, "state": str(strut.state),
                 "fault_code": int(strut.fault_code), "counter": int(strut.counter),
                 "age_s": self.backend.strut.status_age_s(t)})
+        monitor = self.backend.strut_travel
+        if monitor is not None:
+            travel = monitor.status
+            meas["suspension_travel_m"] = travel.suspension_travel_m if travel else nan
+            meas["vertical_force_n"] = travel.vertical_force_n if travel else nan
+            if travel is not None and travel is not self._last_travel_status:
+                self._last_travel_status = travel
+                self._record("/strut/travel", t, {
+                    "time_s": t, "suspension_travel_m": travel.suspension_travel_m,
+                    "vertical_force_n": travel.vertical_force_n,
+                    "horizontal_force_n": travel.horizontal_force_n,
+                    "counter": int(travel.counter), "age_s": monitor.status_age_s(t)})
         return meas
 
     def _supervise(self, t: float, meas: dict, torque_request_nm: float | None,
@@ -232,7 +251,10 @@ class RunEngine:
             "strut_lock_command_m": lock_m,
         }
         statuses = {}
-        for device, driver in (("road_motor", backend.motor), ("control_strut", backend.strut)):
+        for device, driver in (("road_motor", backend.motor), ("control_strut", backend.strut),
+                               ("strut_travel", backend.strut_travel)):
+            if driver is None:
+                continue
             status = driver.status
             statuses[device] = DeviceHealth(
                 driver.status_age_s(t), driver.status_timeout_s,
@@ -256,6 +278,11 @@ class RunEngine:
 
     def _send_motor(self, t: float, torque_nm: float | None) -> None:
         motor = self.backend.motor
+        if motor is None:
+            if torque_nm is not None:
+                raise RunAborted(f"this experiment drives the road motor, which the "
+                                 f"{self.backend.model_name} model does not have")
+            return
         if torque_nm is not None:
             torque = max(-self.max_torque_nm, min(self.max_torque_nm, torque_nm))
             if not self._motor_enabled:
@@ -283,9 +310,38 @@ class RunEngine:
         self._record("/strut/command", t, {"time_s": t, "mode": command.mode,
                                            "position_m": command.position_m})
 
+    def _write_setpoint(self, t: float, setpoint) -> None:
+        """Send the force elements' setpoint (``None``: nothing new this tick; ``"none"``: make
+        them passive)."""
+        if setpoint is None:
+            return
+        strut = self.backend.strut
+        if setpoint == "none":
+            strut.passive_setpoint()
+            self._setpoint_sent = "none"
+            self._record("/strut/setpoint", t, {"time_s": t, "kind": "none"})
+            return
+        kind = SETPOINT_KINDS.get(type(setpoint), "").partition(".")[2]
+        if kind == "modulation":
+            values = (setpoint.damping_n_s_per_m, setpoint.stiffness_n_per_m)
+            record = {"damping_n_s_per_m": values[0], "stiffness_n_per_m": values[1]}
+        elif kind in ("valve", "damper"):
+            values = (setpoint.vertical_current_a, setpoint.horizontal_current_a)
+            record = {"vertical_current_a": values[0], "horizontal_current_a": values[1]}
+        else:
+            raise RunAborted(f"unknown setpoint command {setpoint!r} at t = {t:.3f} s")
+        if not all(math.isfinite(v) for v in values):
+            raise RunAborted(f"non-finite {kind} setpoint {values!r} at t = {t:.3f} s")
+        strut.setpoint(kind, *values)
+        self._setpoint_sent = setpoint
+        self._record("/strut/setpoint", t, {"time_s": t, "kind": kind, **record})
+
     def _safe_state(self, t: float, lock_position_m: float | None) -> None:
-        """Motor disabled, strut locked at ``lock_position_m`` (where it was when the stop began)."""
+        """Motor disabled, force elements passive, strut locked at ``lock_position_m`` (where it
+        was when the stop began)."""
         self._send_motor(t, None)
+        if self._setpoint_sent is not None:
+            self._write_setpoint(t, "none")
         if lock_position_m is not None:
             self._write_strut(t, StrutCommand("lock", lock_position_m))
 
@@ -294,12 +350,16 @@ class RunEngine:
         heartbeat says ``fault`` so that every device stops itself should a command be lost."""
         self.backend.network.set_pc_state("fault")
         self._send_motor(t, None)
+        if self._setpoint_sent is not None:
+            self._write_setpoint(t, "none")
         self._write_strut(t, StrutCommand("release"))
 
     def _event(self, t: float, signal: str, action: str, reason: str, level: str = "hard") -> None:
         self._record(SAFETY_TOPIC, t, SafetyEvent(t, signal, level, action, None, None, reason).record())
 
     def _lock_position_now(self) -> float | None:
+        if not self.backend.has_control_mass:
+            return None
         strut = self.backend.strut.status
         if strut is not None and math.isfinite(strut.position_m):
             return strut.position_m
@@ -324,6 +384,8 @@ class RunEngine:
         backend, dt = self.backend, self.period_s
         schedule, end_tick = _phase_schedule(self.experiment, dt)
         self.controller.reset()
+        if self.estimator is not None:
+            self.estimator.reset()
         if backend.clock_kind == "wall":
             with _realtime_interpreter():
                 return self._run(schedule, end_tick)
@@ -359,7 +421,16 @@ class RunEngine:
                         backend.fixture(phase.fixture, **phase.fixture_params)
                 phase = schedule[phase_index][1]
                 measurements = self._read(t)
+                if self.estimator is not None:
+                    estimates = self.estimator.update(t, dt, measurements, self._last_commands)
+                    measurements.update(estimates)
+                else:
+                    estimates = None
                 commands: Commands = self.controller.update(t, dt, measurements)
+                self._last_commands = commands
+                if estimates or commands.diagnostics:
+                    self._record("/controller/state", t, {"time_s": t, **(estimates or {}),
+                                                          **commands.diagnostics})
                 torque = self._motor_request(t, phase, (tick - phase_start_tick) * dt)
                 overrun = backend.clock_kind == "wall" and lateness > dt
                 action = self._supervise(t, measurements, torque, commands.strut, lateness, overrun)
@@ -368,12 +439,18 @@ class RunEngine:
                 if action == "hold":
                     self._send_motor(t, self._safe_torque_nm)
                     self._write_strut(t, self._safe_strut)
+                    self._write_setpoint(t, self._safe_setpoint)
                 else:
                     self._send_motor(t, torque)
                     self._write_strut(t, commands.strut)
+                    self._write_setpoint(t, commands.setpoint)
                     if not self.supervisor.exceeding:
                         self._safe_torque_nm = self._torque_sent_nm if self._motor_enabled else None
                         self._safe_strut = self._strut_sent
+                        self._safe_setpoint = self._setpoint_sent
+                truth = backend.truth()
+                if truth is not None:
+                    self._record("/sim/truth", t, {"time_s": t, **truth})
                 backend.network.tick(t)
                 compute_s = time.perf_counter() - c0
                 self.stats.ticks += 1
@@ -469,6 +546,8 @@ class RunEngine:
                             self._send_motor(ts, torque0 * (1.0 - i / n_ramp))
                         else:
                             self._send_motor(ts, None)
+                        if self._setpoint_sent not in (None, "none"):
+                            self._write_setpoint(ts, "none")
                         if lock_position_m is not None:
                             self._write_strut(ts, StrutCommand("lock", lock_position_m))
                         backend.network.tick(ts)
@@ -513,11 +592,15 @@ class RunEngine:
         by its own fault) with the crank at rest, the strut locked (released after a power off;
         a strut in fault has stopped itself)."""
         motor, strut = self.backend.motor, self.backend.strut
-        if not (motor.is_fresh(t) and strut.is_fresh(t)):
+        if not strut.is_fresh(t) or (motor is not None and not motor.is_fresh(t)):
             return False
-        ms, ss = motor.status, strut.status
-        if ms.state not in ("disabled", "fault") or ms.crank_speed_rad_s != 0.0:
-            return False
+        ss = strut.status
+        if motor is not None:
+            ms = motor.status
+            if ms.state not in ("disabled", "fault") or ms.crank_speed_rad_s != 0.0:
+                return False
+        if not self.backend.has_control_mass:
+            return True
         return ss.state in (("released", "fault") if action == "power_off" else ("locked", "fault"))
 
     def _finish(self, t: float, tick: int, wall0: float) -> RunOutcome:

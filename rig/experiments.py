@@ -14,6 +14,14 @@ Drop test: the suspension is dropped from a fixed height onto the stationary roa
     lift     body and wheel lifted by the drop height and held
     release  zero-length marker: the body is released at its start
     record   the free response after release: what is analysed
+
+Road tests of the vehicle models (``sim.model`` full_scale or two_dof): the car stands on a
+flat road, then the road profile starts (the ``road`` fixture action of the simulated backend).
+    bump, hump  settle, lock, record (the profile starts at the record's start: 40 mph over a
+                bump of ``height_m`` and ``length_m``, or a Gaussian hump of ``height_m`` and
+                ``spread_m``)
+    road_sine   settle, lock, runup (``settle_cycles`` of the sine road ``A sin(2 pi f t)``, whose
+                transient is discarded), excite (``cycles`` whole cycles: what is analysed)
 """
 
 from __future__ import annotations
@@ -22,7 +30,9 @@ from dataclasses import dataclass, field
 
 from rig.config import DropTestConfig, SineTestConfig
 
-TESTS = ("sine", "drop")
+TESTS = ("sine", "drop", "bump", "hump", "road_sine")
+#: Tests whose road is a profile played on a vehicle model (not the rig's slider-crank).
+ROAD_TESTS = ("bump", "hump", "road_sine")
 
 
 @dataclass(frozen=True)
@@ -137,10 +147,46 @@ def drop_experiment(cfg: DropTestConfig) -> Experiment:
     return Experiment("drop", phases, cfg.model_dump())
 
 
+def bump_experiment(cfg) -> Experiment:
+    """40 mph over a bump (:class:`rig.config.BumpTestConfig`), see the module docstring."""
+    road = {"kind": "bump", "height_m": cfg.height_m, "length_m": cfg.length_m,
+            "speed_mps": cfg.speed_mps}
+    return _road_experiment("bump", cfg, road)
+
+
+def hump_experiment(cfg) -> Experiment:
+    """40 mph over a Gaussian speed hump (:class:`rig.config.HumpTestConfig`)."""
+    road = {"kind": "hump", "height_m": cfg.height_m, "spread_m": cfg.spread_m,
+            "speed_mps": cfg.speed_mps}
+    return _road_experiment("hump", cfg, road)
+
+
+def _road_experiment(test: str, cfg, road: dict) -> Experiment:
+    phases = (
+        Phase("settle", cfg.settle_s),
+        Phase("lock", cfg.lock_s),
+        Phase("record", cfg.record_s, fixture="road", fixture_params=road),
+    )
+    return Experiment(test, phases, cfg.model_dump())
+
+
+def road_sine_experiment(cfg) -> Experiment:
+    """One point of a frequency sweep (:class:`rig.config.RoadSineTestConfig`)."""
+    period_s = 1.0 / cfg.frequency_hz
+    road = {"kind": "sine", "amplitude_m": cfg.amplitude_m, "frequency_hz": cfg.frequency_hz}
+    phases = (
+        Phase("settle", cfg.settle_s),
+        Phase("lock", cfg.lock_s),
+        Phase("runup", cfg.settle_cycles * period_s, fixture="road", fixture_params=road),
+        Phase("excite", cfg.cycles * period_s),
+    )
+    return Experiment("road_sine", phases, cfg.model_dump())
+
+
 def make_experiment(test: str, tests_config) -> Experiment:
-    """The experiment of a test by name (``"sine"`` or ``"drop"``) from the ``tests`` config."""
-    if test == "sine":
-        return sine_experiment(tests_config.sine)
-    if test == "drop":
-        return drop_experiment(tests_config.drop)
-    raise ValueError(f"unknown test {test!r}; expected one of {TESTS}")
+    """The experiment of a test by name (one of :data:`TESTS`) from the ``tests`` config."""
+    builders = {"sine": sine_experiment, "drop": drop_experiment, "bump": bump_experiment,
+                "hump": hump_experiment, "road_sine": road_sine_experiment}
+    if test not in builders:
+        raise ValueError(f"unknown test {test!r}; expected one of {TESTS}")
+    return builders[test](getattr(tests_config, test))

@@ -216,6 +216,35 @@ TOPIC_SCHEMAS: dict[str, tuple[str, dict]] = {
             ["name", "event"],
         ),
     ),
+    "/strut/setpoint": (
+        "rig.StrutSetpoint",
+        _object("rig.StrutSetpoint", "A setpoint sent to the strut's force elements (StrutSetpoint frame).", {
+            "kind": {"type": "string", "enum": ["none", "valve", "damper", "modulation"]},
+            "vertical_current_a": {**_NUM, "description": "valve or MR damper current of the vertical element, A"},
+            "horizontal_current_a": {**_NUM, "description": "valve or MR damper current of the horizontal element, A"},
+            "damping_n_s_per_m": {**_NUM, "description": "modulated damping coefficient, N s/m"},
+            "stiffness_n_per_m": {**_NUM, "description": "modulated stiffness, N/m"},
+        }, ["kind"]),
+    ),
+    "/strut/travel": (
+        "rig.StrutTravel",
+        _object("rig.StrutTravel", "A decoded StrutTravel status (vehicle models).", {
+            "suspension_travel_m": {**_NUM, "description": "suspension deflection from static, extension +, m"},
+            "vertical_force_n": {**_NUM, "description": "vertical force element's force on the body, N"},
+            "horizontal_force_n": {**_NUM, "description": "horizontal force element's force, N"},
+            "counter": _INT, "age_s": _NUM,
+        }, ["suspension_travel_m"]),
+    ),
+    "/controller/state": (
+        "rig.ControllerState",
+        _object("rig.ControllerState", "Per tick: the estimator's outputs and the controller's "
+                "diagnostics (desired forces, adaptive parameters), units in the key names.", {}, []),
+    ),
+    "/sim/truth": (
+        "rig.SimTruth",
+        _object("rig.SimTruth", "Per tick, simulated backend only: the plant's true state, for the "
+                "analysis of simulated runs (no controller ever reads it). Units in the key names.", {}, []),
+    ),
     "/run/summary": (
         "rig.RunSummary",
         _object("rig.RunSummary", "Summary of the run, written once at its end.", {}, []),

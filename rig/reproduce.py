@@ -3,6 +3,12 @@
 ``table-4-1``: the four experiments of the dissertation's Table 4-1 (sinusoidal and drop test,
 each in the fixed and the passive case), analysed like any run log, printed with the published
 rms gains and the relative difference of each cell.
+
+``table-5-3``, ``table-5-5``: the full-scale bump simulations of sections 5.2.4 and 5.3.4 (40 mph
+over a 10 cm bump) on the simulated full-scale model, each column a run of its control law;
+``section-2-5``: the speed-hump simulation of section 2.5.1 on the linear two-DOF model (passive,
+the single and double modulation laws). Each prints the measured figures beside the published
+ones (with their ratio) and checks the published qualitative claims.
 """
 
 from __future__ import annotations
@@ -10,7 +16,10 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from rig.published import TABLE_4_1
 
@@ -19,6 +28,8 @@ TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("d
 
 def reproduce(args) -> int:
     """Run the target, print the comparison; the exit code is 0 when every run completed."""
+    if args.target in VEHICLE_TARGETS:
+        return reproduce_vehicle(args.target, args)
     from rig.analysis import analyze_run
     from rig.cli import Progress, _config_from_args
     from rig.runner import run_experiment
@@ -91,3 +102,225 @@ def direction_lines(results) -> list[str]:
             f"{'yes' if d['passive_below_fixed'] else 'NO'} "
             f"(passive {100 * d['passive_vs_fixed']:+.1f} % vs fixed; "
             f"published {100 * d['published_passive_vs_fixed']:+.1f} %)" for d in directions(results)]
+
+
+# -- the full-scale simulations (sections 2.5, 5.2.4, 5.3.4) --------------------------------
+
+@dataclass(frozen=True)
+class VehicleRun:
+    """One run of a full-scale reproduction: the table column it fills and how it runs."""
+
+    column: str
+    case: str
+    force_elements: str = "none"
+
+
+#: The full-scale targets: the vehicle model, the road test and its runs.
+VEHICLE_TARGETS = {
+    "table-5-3": ("full_scale", "bump", (
+        VehicleRun("constant-passive", "fixed"),
+        VehicleRun("constant-active", "skyhook-active", "hydraulic"),
+        VehicleRun("variable-passive", "passive"),
+        VehicleRun("variable-nes", "nes", "hydraulic"),
+    )),
+    "table-5-5": ("full_scale", "bump", (
+        VehicleRun("constant", "mr-skyhook", "mr"),
+        VehicleRun("variable", "mr-nes", "mr"),
+    )),
+    "section-2-5": ("two_dof", "hump", (
+        VehicleRun("passive", "passive"),
+        VehicleRun("damper", "optimal-damper"),
+        VehicleRun("spring", "optimal-spring"),
+        VehicleRun("sequential", "optimal-sequential"),
+        VehicleRun("simultaneous", "optimal-simultaneous"),
+    )),
+}
+RESPONSE_LABELS = {"body_accel": "Car body acceleration (1/s^2)",
+                   "suspension_deflection": "Suspension deflection (-)",
+                   "tire_deflection": "Tire deflection (-)"}
+
+
+def run_vehicle_target(target: str, args, progress_factory=None) -> tuple[dict, float, float, Path]:
+    """Run every run of a full-scale target; return ``({column: RoadResult}, simulated_s,
+    wall_s, out_dir)``."""
+    from rig.cli import Progress, _config_from_args
+    from rig.errors import RigConfigError
+    from rig.road_analysis import analyze_road_run
+    from rig.runner import run_experiment
+
+    model, test, runs = VEHICLE_TARGETS[target]
+    progress_factory = progress_factory or Progress
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"{target}-{stamp}"
+    results, simulated_s, wall_s = {}, 0.0, 0.0
+    for run in runs:
+        args.test, args.model, args.force_elements = None, model, run.force_elements
+        config = _config_from_args(args)
+        if config.backend != "sim":
+            raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
+        progress = progress_factory(f"{target} {run.column}")
+        try:
+            report = run_experiment(config, test, run.case, out_dir / f"{test}-{run.column}.mcap",
+                                    progress=progress)
+        finally:
+            progress.done()
+        simulated_s += report.outcome.simulated_s
+        wall_s += report.outcome.wall_s
+        print(f"{report.path}: {report.outcome.simulated_s:.1f} s simulated in "
+              f"{report.outcome.wall_s:.1f} s", file=sys.stderr)
+        results[run.column] = analyze_road_run(report.path)
+    return results, simulated_s, wall_s, out_dir
+
+
+def table_rows(results: dict, published: dict | None) -> list[dict]:
+    """Measured beside published: one row per (response, column) with ``ratio`` measured /
+    published (``None`` where nothing is published)."""
+    rows = []
+    for response in RESPONSE_LABELS:
+        for column, result in results.items():
+            measured = result.gains[response]
+            pub = published.get((response, column)) if published else None
+            rows.append({"response": response, "column": column, "case": result.case,
+                         "measured": measured, "published": pub,
+                         "ratio": measured / pub if pub else None})
+    return rows
+
+
+def claims(target: str, results: dict) -> list[dict]:
+    """The published qualitative claims of a target, each ``{"claim", "holds", "detail"}``."""
+    g = {c: r.gains for c, r in results.items()}
+    out = []
+
+    def claim(text, holds, detail):
+        out.append({"claim": text, "holds": bool(holds), "detail": detail})
+
+    if target == "table-5-3":
+        cba = {c: g[c]["body_accel"] for c in g}
+        claim("CBA: NES below the constant-stiffness active (skyhook) case",
+              cba["variable-nes"] < cba["constant-active"],
+              f"{cba['variable-nes']:.4g} vs {cba['constant-active']:.4g}")
+        claim("CBA: NES below the variable-stiffness passive case",
+              cba["variable-nes"] < cba["variable-passive"],
+              f"{cba['variable-nes']:.4g} vs {cba['variable-passive']:.4g}")
+        for c in ("constant-active", "variable-passive"):
+            claim(f"CBA: {c} below the constant-stiffness passive case",
+                  cba[c] < cba["constant-passive"], f"{cba[c]:.4g} vs {cba['constant-passive']:.4g}")
+        nes, sky = results["variable-nes"], results["constant-active"]
+        ratio = nes.horizontal_force_rms_n / sky.vertical_force_rms_n
+        claim("the NES actuator force is smaller than the skyhook's (published: about 60 %)",
+              ratio < 1.0, f"rms {nes.horizontal_force_rms_n:.0f} N vs {sky.vertical_force_rms_n:.0f} N "
+              f"({100 * ratio:.0f} %)")
+        claim("control mass travel about 7 cm (NES)", nes.control_mass_travel_m < 0.15,
+              f"{100 * nes.control_mass_travel_m:.1f} cm")
+    elif target == "table-5-5":
+        c, v = g["constant"], g["variable"]
+        claim("variable stiffness: lower CBA", v["body_accel"] < c["body_accel"],
+              f"{v['body_accel']:.4g} vs {c['body_accel']:.4g} "
+              f"({100 * (v['body_accel'] / c['body_accel'] - 1):+.0f} %; published -30 %)")
+        claim("variable stiffness: higher suspension travel",
+              v["suspension_deflection"] > c["suspension_deflection"],
+              f"{v['suspension_deflection']:.4g} vs {c['suspension_deflection']:.4g} "
+              f"({100 * (v['suspension_deflection'] / c['suspension_deflection'] - 1):+.0f} %; published +12 %)")
+        td = v["tire_deflection"] / c["tire_deflection"] - 1
+        claim("tire deflection about equal (within 5 %)", abs(td) < 0.05, f"{100 * td:+.1f} %")
+        travel = results["variable"].control_mass_travel_m
+        claim("control mass travel under 15 cm", travel < 0.15, f"{100 * travel:.1f} cm")
+        bang = results["variable"].extra.get("horizontal_current_bang_bang_fraction")
+        if bang is not None:
+            claim("the horizontal damper's current is bang-bang (at 0 or imax most of the time)",
+                  bang > 0.8, f"{100 * bang:.0f} % of the record at a bound")
+    elif target == "section-2-5":
+        j = {c: r.performance_index for c, r in results.items()}
+        best_single = min(j["damper"], j["spring"])
+        best_double = min(j["sequential"], j["simultaneous"])
+        claim("J(passive) > J(best single modulation)", j["passive"] > best_single,
+              f"{j['passive']:.4g} > {best_single:.4g}")
+        claim("J(best single modulation) > J(double modulation)", best_single > best_double,
+              f"{best_single:.4g} > {best_double:.4g}")
+        diff = abs(j["sequential"] / j["simultaneous"] - 1)
+        claim("sequential and simultaneous within a few percent", diff < 0.05, f"{100 * diff:.1f} %")
+    return out
+
+
+def horizontal_bang_bang_fraction(path, imax_a: float, tolerance_a: float = 0.02) -> float | None:
+    """Fraction of the analysed window's setpoints whose horizontal MR current sits within
+    ``tolerance_a`` of 0 or ``imax_a`` (None without damper setpoints)."""
+    from rig.runlog import RunLog
+
+    with RunLog.open(path) as log:
+        table = log.topic_table("/strut/setpoint", ("horizontal_current_a",))
+        span = log.phase_span("record")
+    current = table["horizontal_current_a"]
+    if span is not None:
+        start_s, end_s = span
+        keep = table["time_s"] >= start_s
+        if end_s is not None:
+            keep &= table["time_s"] <= end_s
+        current = current[keep]
+    current = current[np.isfinite(current)]
+    if current.size == 0:
+        return None
+    at_bound = (np.abs(current) <= tolerance_a) | (np.abs(current - imax_a) <= tolerance_a)
+    return float(np.mean(at_bound))
+
+
+def reproduce_vehicle(target: str, args) -> int:
+    """``rig reproduce table-5-3 | table-5-5 | section-2-5``."""
+    from rig.published import TABLE_5_3, TABLE_5_5
+
+    published = {"table-5-3": TABLE_5_3, "table-5-5": TABLE_5_5}.get(target)
+    results, simulated_s, wall_s, out_dir = run_vehicle_target(target, args)
+    if target == "table-5-5":
+        result = results["variable"]
+        result.extra["horizontal_current_bang_bang_fraction"] = horizontal_bang_bang_fraction(
+            result.file, imax_a=MR_MAX_CURRENT_A)
+    rows = table_rows(results, published)
+    found = claims(target, results)
+    if args.format == "json":
+        print(json.dumps({"target": target, "rows": rows, "claims": found,
+                          "runs": {c: r.to_dict() for c, r in results.items()},
+                          "simulated_s": simulated_s, "wall_s": wall_s}, indent=2, default=_json_default))
+        return 0
+    if args.format == "csv":
+        print("response,column,case,measured,published,ratio")
+        for r in rows:
+            print(",".join(str("" if r[k] is None else r[k]) for k in
+                           ("response", "column", "case", "measured", "published", "ratio")))
+        return 0
+    md = args.format == "markdown"
+    header = ["Response", "Column", "Case", "Measured", "Published", "Ratio"]
+    body = [[RESPONSE_LABELS[r["response"]], r["column"], r["case"], f"{r['measured']:.4f}",
+             "-" if r["published"] is None else f"{r['published']:.4f}",
+             "-" if r["ratio"] is None else f"{r['ratio']:.3f}"] for r in rows]
+    if target == "section-2-5":
+        header = ["Column", "Case", "J (m^2/s^3)", "peak zs'' (m/s^2)", "rms zs''", "peak zs-zu (m)",
+                  "rms zs-zu", "peak zu-zr (m)", "rms zu-zr"]
+        body = [[c, r.case, f"{r.performance_index:.4g}"] + [
+            f"{getattr(r, k)[resp]:.4g}" for resp in RESPONSE_LABELS for k in ("peak", "rms")]
+            for c, r in results.items()]
+    print(_render(header, body, md))
+    print()
+    for c in found:
+        print(f"{'yes' if c['holds'] else 'NO '}  {c['claim']}: {c['detail']}")
+    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall; logs in {out_dir}/")
+    return 0
+
+
+#: The MR dampers' largest coil current, A (sim_backend/vehicle_params.yaml).
+MR_MAX_CURRENT_A = 2.0
+
+
+def _json_default(value):
+    if isinstance(value, float):
+        return None
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _render(header, body, markdown: bool) -> str:
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(row) + " |" for row in body]
+        return "\n".join(lines)
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *body)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    return "\n".join([fmt.format(*header)] + [fmt.format(*row) for row in body])

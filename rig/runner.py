@@ -14,8 +14,8 @@ from rig.backends import make_backend
 from rig.cases import check_compatible, make_controller
 from rig.config import RigConfig
 from rig.engine import RunEngine, RunOutcome
-from rig.errors import RunLogError
-from rig.experiments import make_experiment
+from rig.errors import RigConfigError, RunLogError
+from rig.experiments import ROAD_TESTS, make_experiment
 from rig.recorder import RunRecorder
 
 LOG_VERSION = "1"
@@ -56,8 +56,19 @@ def default_log_path(test: str, case: str, seed: int) -> Path:
     return Path("runs") / f"{test}-{case}-seed{seed}-{stamp}.mcap"
 
 
+def check_test_fits_model(test: str, model: str) -> None:
+    """Refuse a test the plant cannot perform: the road tests need a vehicle model's road
+    profile, the sine and drop tests the 1:10 rig's slider-crank and drop fixture."""
+    if test in ROAD_TESTS and model == "rig":
+        raise RigConfigError(f"the {test} test plays a road profile: it needs a vehicle model "
+                             "(--model full_scale or two_dof, or sim.model in the config)")
+    if test not in ROAD_TESTS and model != "rig":
+        raise RigConfigError(f"the {test} test needs the 1:10 rig (sim.model: rig), "
+                             f"not the {model} model")
+
+
 def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
-                   progress=None) -> RunReport:
+                   progress=None, controller_parameters: dict | None = None) -> RunReport:
     """Run ``test`` ("sine" or "drop") in ``case`` on the configured backend and log it.
 
     Parameters
@@ -65,16 +76,23 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
     config : RigConfig
         The resolved configuration (stored in the log).
     test : str
-        ``"sine"`` or ``"drop"``.
+        One of :data:`rig.experiments.TESTS`.
     case : str
         A registered case (``rig.cases.case_names()``).
     out_path : str or Path, optional
         The MCAP file to write (default :func:`default_log_path`); parent folders are created.
     progress : callable(simulated_s, total_s), optional
+    controller_parameters : dict, optional
+        Parameters of the law, over those of the config's ``controllers.<case>``.
     """
     experiment = make_experiment(test, config.tests)
-    controller = make_controller(case, experiment)
     backend = make_backend(config)
+    check_test_fits_model(test, backend.model_name)
+    parameters = dict(config.controllers.get(case, {}))
+    if controller_parameters:
+        parameters.update(controller_parameters)
+    controller = make_controller(case, experiment, parameters, backend.model_name,
+                                 backend.provided_measurements)
     check_compatible(controller, backend)
     path = Path(out_path) if out_path is not None else default_log_path(test, case, config.sim.seed)
     try:
@@ -94,6 +112,9 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         "python_version": platform.python_version(),
         "start_time_ns": str(start_time_ns),
         "backend": backend.name,
+        "model": backend.model_name,
+        "force_elements": config.sim.force_elements if backend.name == "sim" else "",
+        "controller_parameters": json.dumps(parameters),
         "clock": backend.clock_kind,
         "control_rate_hz": repr(config.control.rate_hz),
         "daq_rate_hz": repr(config.daq.sample_rate_hz),

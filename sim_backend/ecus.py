@@ -39,6 +39,8 @@ class _SimEcu:
 
     command_message = ""
     status_message = ""
+    #: Further command frames a device takes (each with its own counter and watchdog).
+    extra_command_messages: tuple[str, ...] = ()
 
     def __init__(
         self,
@@ -63,6 +65,8 @@ class _SimEcu:
         self.command_timeout_s = float(command_timeout_s)
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self._command_id = protocol.frame_id(self.command_message, node_id)
+        self._extra_command_ids = {protocol.frame_id(name, node_id): name
+                                   for name in self.extra_command_messages}
         self._heartbeat_id = protocol.frame_id(protocol.PC_HEARTBEAT, protocol.PC_NODE_ID)
         self._status_id = protocol.frame_id(self.status_message, node_id)
         self._status_counter = protocol.RollingCounter()
@@ -99,6 +103,9 @@ class _SimEcu:
     def _status_signals(self) -> dict:
         raise NotImplementedError
 
+    def _apply_extra_command(self, message_name: str, signals: dict, now_s: float) -> None:
+        raise NotImplementedError
+
     # -- the cycle --------------------------------------------------------------------------
     def process(self, now_s: float) -> None:
         """Advance the ECU to ``now_s``: take received frames, watch the watchdogs, drive the
@@ -133,6 +140,8 @@ class _SimEcu:
             message_name = self.command_message
         elif fid == self._heartbeat_id:
             message_name = protocol.PC_HEARTBEAT
+        elif fid in self._extra_command_ids:
+            message_name = self._extra_command_ids[fid]
         else:
             self.ignored_count += 1
             return
@@ -153,6 +162,9 @@ class _SimEcu:
             self.heartbeat_counter.check(signals[protocol.COUNTER_SIGNAL])
             self.last_heartbeat_s = now_s
             self.pc_state = signals["PcState"]
+            return
+        if message_name != self.command_message:
+            self._apply_extra_command(message_name, signals, now_s)
             return
         if not self.command_counter.check(signals[protocol.COUNTER_SIGNAL]):
             self.repeated_command_count += 1
@@ -435,3 +447,120 @@ class SimStrutEcu(_SimEcu):
             "Force": protocol.saturate(name, "Force", plant.strut_force_n),
             "StrutState": self.state,
         }
+
+
+class SimVehicleStrutEcu(SimStrutEcu):
+    """The strut of a simulated vehicle plant: the control strut plus the force elements.
+
+    Besides ``StrutCommand`` (release / lock of the control mass, as :class:`SimStrutEcu`;
+    a plant without a control mass answers ``lock`` with fault ``unsupported_mode``) it takes
+    ``StrutSetpoint`` frames and applies them to the plant's force elements: ``valve`` (the
+    hydraulic actuators' servo-valve currents), ``damper`` (the MR dampers' coil currents) or
+    ``modulation`` (the modulated damping and stiffness); a kind the plant's elements cannot
+    take is answered with fault ``unsupported_mode``. With every status it also sends a
+    ``StrutTravel`` frame (suspension travel, the force elements' forces).
+
+    Setpoint watchdog: once a setpoint arrived, a gap of more than ``command_timeout_s``
+    without a new one (or a PC heartbeat in state ``fault``) trips the strut: the force
+    elements go passive (valve and damper currents zero, coefficients nominal) and the control
+    mass is held where it is.
+
+    Parameters are those of :class:`SimStrutEcu`; ``plant`` is a
+    :class:`sim_backend.vehicle.VehiclePlant`.
+    """
+
+    extra_command_messages = (protocol.STRUT_SETPOINT,)
+
+    def __init__(self, bus: can.BusABC, plant: Any, **kwargs):
+        super().__init__(bus, plant, **kwargs)
+        self._travel_id = protocol.frame_id(protocol.STRUT_TRAVEL, self.node_id)
+        self._travel_counter = protocol.RollingCounter()
+        self.setpoint_counter = protocol.CounterMonitor()
+        self.last_setpoint_s: float | None = None
+        self.setpoint_kind = "none"
+        self.has_control_mass = bool(getattr(plant, "has_control_mass", True))
+
+    @property
+    def energised(self) -> bool:
+        return (super().energised or self.setpoint_kind != "none") and not self._faulted
+
+    def _set_lock(self, position_m: float | None) -> None:
+        if not self.has_control_mass:
+            self.target_position_m = None
+            self._applied_once = True
+            return
+        super()._set_lock(position_m)
+
+    def _apply_command(self, signals: dict, now_s: float) -> None:
+        if signals["StrutMode"] == "lock" and not self.has_control_mass and not self._faulted:
+            self._trip(FaultCode.UNSUPPORTED_MODE)
+            return
+        super()._apply_command(signals, now_s)
+
+    def _passive_elements(self) -> None:
+        plant = self.plant
+        self.setpoint_kind = "none"
+        plant.set_passive_elements()
+
+    def _apply_extra_command(self, message_name: str, signals: dict, now_s: float) -> None:
+        if not self.setpoint_counter.check(signals[protocol.COUNTER_SIGNAL]):
+            self.repeated_command_count += 1
+            return
+        if self._faulted:
+            return
+        self.last_setpoint_s = now_s
+        kind = signals["SetpointKind"]
+        plant = self.plant
+        try:
+            if kind == "valve":
+                plant.set_valve_currents(signals["ValveCurrentVertical"], signals["ValveCurrentHorizontal"])
+            elif kind == "damper":
+                plant.set_damper_currents(signals["DamperCurrentVertical"], signals["DamperCurrentHorizontal"])
+            elif kind == "modulation":
+                plant.set_modulation(signals["Damping"], signals["Stiffness"])
+            else:
+                self._passive_elements()
+                return
+        except ValueError as e:
+            self.last_error = f"StrutSetpoint {kind}: {e}"
+            self._trip(FaultCode.UNSUPPORTED_MODE)
+            return
+        self.setpoint_kind = kind
+
+    def _supervise(self, now_s: float) -> None:
+        super()._supervise(now_s)
+        if self._faulted or self.setpoint_kind == "none":
+            return
+        if self.pc_state == "fault":
+            self._trip(FaultCode.PC_FAULT)
+        elif now_s - self.last_setpoint_s > self.command_timeout_s + _TIME_EPS_S:
+            self._trip(FaultCode.COMMAND_TIMEOUT)
+
+    def _trip(self, code: FaultCode) -> None:
+        self._faulted = True
+        self.fault_code = int(code)
+        self._passive_elements()
+        if self.has_control_mass:
+            self._set_lock(float(self.plant.strut_position_m))
+
+    def _status_signals(self) -> dict:
+        signals = super()._status_signals()
+        if not self.has_control_mass:
+            signals["StrutState"] = "fault" if self._faulted else "released"
+        return signals
+
+    def _send_status(self, now_s: float) -> None:
+        super()._send_status(now_s)
+        plant, name = self.plant, protocol.STRUT_TRAVEL
+        signals = {
+            "SuspensionTravel": protocol.saturate(name, "SuspensionTravel", plant.suspension_travel_m),
+            "VerticalForce": protocol.saturate(name, "VerticalForce", plant.vertical_force_n),
+            "HorizontalForce": protocol.saturate(name, "HorizontalForce", plant.strut_force_n),
+            protocol.COUNTER_SIGNAL: self._travel_counter.next(),
+        }
+        msg = can.Message(timestamp=now_s, arbitration_id=self._travel_id, is_extended_id=False,
+                          data=protocol.encode(name, signals, self._travel_id))
+        try:
+            self.bus.send(msg)
+        except can.CanError as e:
+            raise CanBusError(f"simulated ECU node {self.node_id}: send failed: {e}") from e

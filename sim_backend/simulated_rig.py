@@ -13,11 +13,17 @@ import numpy as np
 
 from drivers.can_bus import open_bus
 from sim_backend.daq import SimSensor, SimulatedDaq
-from sim_backend.ecus import SimMotorEcu, SimStrutEcu
+from sim_backend.ecus import SimMotorEcu, SimStrutEcu, SimVehicleStrutEcu
 from sim_backend.params import load_rig_params
 from sim_backend.plant import RigPlant
 
 STANDARD_GRAVITY_MPS2 = 9.80665
+
+#: The plants the simulated backend can stand in for: the 1:10 rig (``sim_backend/plant.py``),
+#: the full-scale three-DOF variable-stiffness car and the linear two-DOF car
+#: (``sim_backend/vehicle.py``).
+PLANT_KINDS = ("rig", "full_scale", "two_dof")
+FORCE_ELEMENTS = ("none", "hydraulic", "mr")
 
 #: Which plant output each accelerometer channel measures.
 ACCEL_SOURCES = {
@@ -77,7 +83,14 @@ class SimulatedRig:
     seed : int
         Seed of every random source (sensor noise).
     plant_overrides : mapping of str to float, optional
-        Rig parameters overriding ``sim_backend/rig_params.yaml``.
+        Parameters overriding ``sim_backend/rig_params.yaml`` (plant ``"rig"``) or
+        ``sim_backend/vehicle_params.yaml`` (the vehicle plants).
+    plant_kind : str
+        One of :data:`PLANT_KINDS`. The vehicle plants have no road motor (their road is a
+        profile played by the ``"road"`` fixture) and a strut that also takes setpoints for
+        its force elements (:class:`~sim_backend.ecus.SimVehicleStrutEcu`).
+    force_elements : str
+        The full-scale plant's force elements, one of :data:`FORCE_ELEMENTS`.
     """
 
     def __init__(
@@ -92,12 +105,23 @@ class SimulatedRig:
         daq_range_v: float,
         seed: int,
         plant_overrides: Mapping[str, float] | None = None,
+        plant_kind: str = "rig",
+        force_elements: str = "none",
     ):
         unknown = [n for n in daq_channel_names if n not in ACCEL_SOURCES]
         if unknown:
             raise ValueError(f"the simulated rig has no accelerometer for channel(s) {unknown}")
-        self.params = load_rig_params(dict(plant_overrides or {}))
-        self.plant = RigPlant(self.params)
+        if plant_kind not in PLANT_KINDS:
+            raise ValueError(f"unknown plant {plant_kind!r}; expected one of {PLANT_KINDS}")
+        self.plant_kind = plant_kind
+        if plant_kind == "rig":
+            self.params = load_rig_params(dict(plant_overrides or {}))
+            self.plant = RigPlant(self.params)
+        else:
+            from sim_backend.vehicle import VehiclePlant, load_vehicle_params
+
+            self.params = load_vehicle_params(dict(plant_overrides or {}))
+            self.plant = VehiclePlant(self.params, kind=plant_kind, force_elements=force_elements)
         self.plant.reset_to_equilibrium()
         self.clock = VirtualClock(self.plant.integration_rate_hz)
         self._rows = [_ADVANCE_ROWS[ACCEL_SOURCES[n]] for n in daq_channel_names]
@@ -107,14 +131,19 @@ class SimulatedRig:
             list(daq_channel_names), daq_sample_rate_hz, list(sensors), seed=seed, range_v=daq_range_v
         )
         self._buses = []
-        self.motor_ecu = SimMotorEcu(
-            self._bus(can_channel), self.plant, node_id=motor.node_id,
-            status_period_s=motor.status_period_s, command_timeout_s=motor.command_timeout_s,
-            peak_torque_nm=self.params.motor_peak_torque_nm)
-        self.strut_ecu = SimStrutEcu(
+        if plant_kind == "rig":
+            self.motor_ecu = SimMotorEcu(
+                self._bus(can_channel), self.plant, node_id=motor.node_id,
+                status_period_s=motor.status_period_s, command_timeout_s=motor.command_timeout_s,
+                peak_torque_nm=self.params.motor_peak_torque_nm)
+            strut_ecu_class = SimStrutEcu
+        else:
+            self.motor_ecu = None
+            strut_ecu_class = SimVehicleStrutEcu
+        self.strut_ecu = strut_ecu_class(
             self._bus(can_channel), self.plant, node_id=strut.node_id,
             status_period_s=strut.status_period_s, command_timeout_s=strut.command_timeout_s)
-        self._ecus = (self.motor_ecu, self.strut_ecu)
+        self._ecus = tuple(e for e in (self.motor_ecu, self.strut_ecu) if e is not None)
 
     def _bus(self, channel: str):
         bus = open_bus("virtual", channel, None, preserve_timestamps=True)
@@ -155,8 +184,17 @@ class SimulatedRig:
 
     # -- the drop-test fixture --------------------------------------------------------------
     def fixture(self, action: str, **params) -> None:
-        """Act on the rig as the operator would: ``"lift"`` (``height_m``) or ``"release"``."""
-        if action == "lift":
+        """Act on the rig as the operator would: ``"lift"`` (``height_m``) or ``"release"``;
+        on a vehicle plant ``"road"`` (the fields of a :class:`sim_backend.vehicle.RoadProfile`)
+        starts that road profile now."""
+        if action == "road":
+            if self.plant_kind == "rig":
+                raise ValueError("the 1:10 rig's road is its slider-crank: road profiles need a "
+                                 "vehicle model (sim.model: full_scale or two_dof)")
+            from sim_backend.vehicle import RoadProfile
+
+            self.plant.set_road(RoadProfile(**params), self.plant.time_s)
+        elif action == "lift":
             self.plant.hold_lifted(float(params["height_m"]))
         elif action == "release":
             self.plant.release()

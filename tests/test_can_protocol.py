@@ -60,6 +60,8 @@ def test_dbc_defines_the_frames_nodes_and_senders():
         "StrutStatus": (0x182, "CONTROL_STRUT", 0.001, 2),
         "MotorCommand": (0x201, "RIG_PC", 0.001, 1),
         "StrutCommand": (0x202, "RIG_PC", 0.001, 2),
+        "StrutTravel": (0x282, "CONTROL_STRUT", 0.001, 2),
+        "StrutSetpoint": (0x302, "RIG_PC", 0.001, 2),
         "PcHeartbeat": (0x700, "RIG_PC", 0.1, 0),
     }
     assert set(protocol.message_names()) == set(expected)
@@ -363,8 +365,40 @@ def test_bus_load_at_1_khz_stays_under_60_percent_with_worst_case_stuffing():
     # worst case one stuff bit per 4 after the first: floor((98 - 1) / 4) = 24.
     bits_per_frame = 98 + (98 - 1) // 4 + 13
     assert bits_per_frame == 135
-    frames_per_s = sum(1.0 / protocol.cycle_time_s(name) for name in protocol.message_names())
-    assert frames_per_s == pytest.approx(1000 + 1000 + 500 + 1000 + 10)
-    load = frames_per_s * bits_per_frame / 1_000_000
-    assert load == pytest.approx(0.474, abs=1e-3)
-    assert load < 0.60
+    # the 1:10 rig: motor and strut; the vehicle models: the strut with travel and setpoints, no motor
+    rig = ("MotorStatus", "StrutStatus", "MotorCommand", "StrutCommand", "PcHeartbeat")
+    vehicle = ("StrutStatus", "StrutTravel", "StrutCommand", "StrutSetpoint", "PcHeartbeat")
+    assert set(rig) | set(vehicle) == set(protocol.message_names())
+    for names, expected_fps, expected_load in ((rig, 3510, 0.474), (vehicle, 4010, 0.541)):
+        frames_per_s = sum(1.0 / protocol.cycle_time_s(name) for name in names)
+        assert frames_per_s == pytest.approx(expected_fps)
+        load = frames_per_s * bits_per_frame / 1_000_000
+        assert load == pytest.approx(expected_load, abs=1e-3)
+        assert load < 0.60
+
+
+@pytest.mark.parametrize("kind, signals", [
+    ("valve", {"ValveCurrentVertical": 0.0123, "ValveCurrentHorizontal": -0.75}),
+    ("damper", {"DamperCurrentVertical": 1.25, "DamperCurrentHorizontal": 0.0}),
+    ("modulation", {"Damping": 1670.0, "Stiffness": 17000.0}),
+])
+def test_multiplexed_setpoint_round_trips_against_cantools(kind, signals):
+    """StrutSetpoint is multiplexed by SetpointKind: each kind carries only its own two signals,
+    bit-exact with cantools' own encoder (the independent peer) apart from the CRC byte."""
+    data = protocol.encode("StrutSetpoint", {"SetpointKind": kind, "Counter": 5, **signals})
+    decoded = protocol.decode("StrutSetpoint", data)
+    assert decoded.pop("SetpointKind") == kind and decoded.pop("Counter") == 5
+    assert decoded.keys() == signals.keys()
+    for name, value in signals.items():
+        assert decoded[name] == pytest.approx(value, abs=1e-4)
+    message = protocol.database().get_message_by_name("StrutSetpoint")
+    raw = {"none": 0, "valve": 1, "damper": 2, "modulation": 3}[kind]
+    peer = message.encode({"SetpointKind": raw, "Counter": 5, "Crc": 0, **signals}, strict=True)
+    assert peer[:7] == data[:7]
+    assert protocol.crc_ok(0x302, data)
+
+
+def test_setpoint_values_outside_the_dbc_range_are_refused():
+    with pytest.raises(ProtocolError, match="Damping"):
+        protocol.encode("StrutSetpoint", {"SetpointKind": "modulation", "Counter": 0,
+                                          "Damping": -1.0, "Stiffness": 1000.0})

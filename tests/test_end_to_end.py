@@ -141,13 +141,19 @@ def test_cli_run_analyze_export(tmp_path, capsys):
     (["run", "sine", "--case", "fixed", "--torque", "-1"], "tests.sine.torque_nm"),
     (["run", "sine", "--case", "fixed", "--config", "/no/such.yaml"], "config file not found"),
     (["analyze", "/no/such.mcap"], "no such run log"),
-    (["run", "bump", "--case", "fixed"], "invalid choice"),
+    (["run", "wobble", "--case", "fixed"], "invalid choice"),
+    (["run", "bump", "--case", "fixed"], "the bump test plays a road profile: it needs a vehicle model"),
+    (["run", "sine", "--case", "fixed", "--model", "two_dof"], "the sine test needs the 1:10 rig"),
+    (["run", "bump", "--case", "fixed", "--model", "full_scale", "--param", "x"], "--param 'x': expected NAME=NUMBER"),
+    (["run", "bump", "--case", "passive", "--model", "full_scale", "--param", "gain=1"],
+     "case 'passive' has no parameter(s) ['gain']"),
+    (["run", "road_sine", "--case", "passive", "--model", "two_dof", "--duration", "3"], "--duration does not apply to road_sine"),
     (["run", "drop", "--case", "fixed", "--torque", "1"], "--torque applies to the sine test, not to drop"),
     (["run", "sine", "--case", "fixed", "--duration", "nan"], "tests.sine.duration_s: Input should be a finite number"),
     (["daq-check", "--duration", "0"], "--duration must be in (0, 3600] s"),
 ])
 def test_bad_input_is_one_line_and_nonzero(argv, message, capsys):
-    if argv[1] == "bump":
+    if argv[1] == "wobble":
         with pytest.raises(SystemExit) as info:
             main(argv)
         code = info.value.code

@@ -35,7 +35,7 @@ def test_drop_phases_lift_then_release():
 
 def test_unknown_test():
     with pytest.raises(ValueError, match="unknown test"):
-        make_experiment("bump", load_config().tests)
+        make_experiment("wobble", load_config().tests)
 
 
 def test_zero_length_ramp_is_a_step():

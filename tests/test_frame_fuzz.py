@@ -32,7 +32,21 @@ RIG_IDS = sorted({protocol.frame_id(n) for n in protocol.message_names()})
 ENUM_FIELDS = {
     protocol.MOTOR_STATUS: (44, 2, 4), protocol.STRUT_STATUS: (44, 2, 4),
     protocol.MOTOR_COMMAND: (0, 4, 3), protocol.STRUT_COMMAND: (0, 4, 4), protocol.PC_HEARTBEAT: (0, 4, 5),
+    protocol.STRUT_SETPOINT: (0, 4, 4),   # the multiplexer SetpointKind: none, valve, damper, modulation
 }
+#: Messages without an enumerated field (every raw value of every signal decodes).
+PLAIN_MESSAGES = (protocol.STRUT_TRAVEL,)
+
+
+def carried_signals(name: str, data: bytes) -> set[str]:
+    """The signals a frame carries (a multiplexed frame: those of its multiplexer value), Crc excluded."""
+    message = protocol.database().get_message_by_name(name)
+    mux = None
+    if name in ENUM_FIELDS and message.is_multiplexed():
+        start, bits, _ = ENUM_FIELDS[name]
+        mux = (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1)
+    return {s.name for s in message.signals
+            if s.name != "Crc" and (s.multiplexer_ids is None or mux in s.multiplexer_ids)}
 
 
 
@@ -40,6 +54,8 @@ ENUM_FIELDS = {
 
 
 def enum_valid(name: str, data: bytes) -> bool:
+    if name in PLAIN_MESSAGES:
+        return True
     start, bits, labels = ENUM_FIELDS[name]
     return (int.from_bytes(data, "little") >> start) & ((1 << bits) - 1) < labels
 
@@ -124,7 +140,7 @@ def test_any_frame_is_handled_or_counted_and_poll_never_raises(rig, batch):
     handled = rig.received[before[3]:]
     assert len(handled) == expected["handled"]
     for name, signals in handled:  # what reaches a handler is a complete, typed decode
-        assert set(signals) == {s.name for s in protocol.database().get_message_by_name(name).signals} - {"Crc"}
+        assert set(signals) == carried_signals(name, bytes(8)) or name == protocol.STRUT_SETPOINT
         assert isinstance(signals["Counter"], int) and 0 <= signals["Counter"] <= 15
         assert isinstance(signals["FaultCode"], int) and 0 <= signals["FaultCode"] <= 63
         assert "Crc" not in signals
@@ -176,13 +192,17 @@ def test_decode_of_any_payload_with_its_crc_checks_only_the_value_tables(name, p
     data = payload + bytes([crc8_autosar(bytes([fid & 0xFF]) + payload)])
     if enum_valid(name, data):
         values = protocol.decode(name, data)
-        assert set(values) == {s.name for s in protocol.database().get_message_by_name(name).signals} - {"Crc"}
+        assert set(values) == carried_signals(name, data)
     else:
-        with pytest.raises(ProtocolError, match="raw value"):
+        with pytest.raises(ProtocolError, match="raw value|multiplexer id"):
             protocol.decode(name, data)
 
 
 def _has_value_outside_table(name: str, data: bytes) -> bool:
+    if len(data) != 8:
+        return False
+    if not enum_valid(name, data):
+        return True
     message = protocol.database().get_message_by_name(name)
     raw = message.decode(data, decode_choices=False, scaling=False)
     return any(s.choices and s.name != protocol.FAULT_SIGNAL and raw[s.name] not in s.choices for s in message.signals)
@@ -202,8 +222,18 @@ def valid_signals(draw):
     name = draw(st.sampled_from(sorted(protocol.message_names())))
     message = protocol.database().get_message_by_name(name)
     values, expected = {}, {}
+    mux = None
+    if message.is_multiplexed():
+        mux = draw(st.sampled_from(sorted(int(k) for k in message.get_signal_by_name("SetpointKind").choices)))
     for s in message.signals:
         if s.name == "Crc":  # computed by encode
+            continue
+        if s.multiplexer_ids is not None and mux not in s.multiplexer_ids:
+            continue  # not carried under this multiplexer value
+        if s.is_multiplexer:
+            label = str(s.choices[mux])
+            values[s.name] = draw(st.sampled_from([label, mux]))
+            expected[s.name] = label
             continue
         if s.choices and s.name != protocol.FAULT_SIGNAL:
             raw = draw(st.sampled_from(sorted(int(k) for k in s.choices)))
@@ -232,9 +262,10 @@ def test_valid_signals_round_trip_through_encode_and_decode(case):
     assert len(data) == 8
     assert crc_right(protocol.frame_id(name), data)
     decoded = protocol.decode(name, data)
+    assert set(decoded) == set(expected)
     message = protocol.database().get_message_by_name(name)
     for s in message.signals:
-        if s.name == "Crc":
+        if s.name not in expected:
             continue
         got, want = decoded[s.name], expected[s.name]
         if isinstance(want, str):

@@ -114,7 +114,8 @@ def test_plain_mcap_library_reads_it_without_our_code(tmp_path):
         assert summary.chunk_indexes, "the file must be chunked and indexed"
         assert {c.compression for c in summary.chunk_indexes} <= {"zstd", ""}
         topics = {ch.topic: ch for ch in summary.channels.values()}
-        assert set(topics) == set(TOPIC_SCHEMAS)
+        vehicle_only = {"/strut/setpoint", "/strut/travel", "/controller/state", "/sim/truth"}
+        assert set(topics) == set(TOPIC_SCHEMAS) - vehicle_only
         for ch in topics.values():
             schema = summary.schemas[ch.schema_id]
             assert ch.message_encoding == "json" and schema.encoding == "jsonschema"

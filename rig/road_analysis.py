@@ -1,0 +1,207 @@
+"""Analysis of road tests on the simulated vehicle models (``bump``, ``hump``, ``road_sine``).
+
+The full-scale tables of the dissertation (5-3, 5-5; section 2.5) report the response of the
+car body, the suspension and the tire to a road profile. Suspension and tire deflection are not
+measured on a car, so these figures come from the simulated plant's true state, which the
+simulated backend records on ``/sim/truth`` (controllers never see it). The window is the
+``record`` phase (bump, hump) or the ``excite`` phase (road_sine: whole cycles).
+
+Variance gain, equations (4-84) and (5-3): ``G = sqrt( integral z^2 dt / integral r^2 dt )``
+over the window, with ``r`` the road height; for a sine road ``r = A sin(w t)`` over whole
+cycles this is the approximate frequency response of the dissertation. Units: body
+acceleration gain in 1/s^2 (m/s^2 per m of road), deflection gains dimensionless.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rig.analysis import _analysing, _open, _span
+from rig.errors import RunLogError
+
+#: The responses of a road test: key, ``/sim/truth`` field, unit of the signal.
+RESPONSES = (
+    ("body_accel", "body_accel_mps2", "m/s^2"),
+    ("suspension_deflection", "suspension_deflection_m", "m"),
+    ("tire_deflection", "tire_deflection_m", "m"),
+)
+TRUTH_FIELDS = ("body_accel_mps2", "suspension_deflection_m", "tire_deflection_m", "road_height_m",
+                "strut_position_m")
+ROAD_WINDOWS = {"bump": "record", "hump": "record", "road_sine": "excite"}
+
+
+def _integral(time_s: np.ndarray, y: np.ndarray) -> float:
+    return float(np.trapezoid(y, time_s))
+
+
+def variance_gain(time_s, response, road_m) -> float:
+    """Variance gain of a response to the road over a window, equations (4-84) and (5-3).
+
+    Parameters
+    ----------
+    time_s : array_like
+        Sample times, s (increasing).
+    response : array_like
+        The response ``z`` at those times (m/s^2 for body acceleration, m for deflections).
+    road_m : array_like
+        The road height ``r`` at those times, m.
+
+    Returns
+    -------
+    float
+        ``sqrt( integral z^2 dt / integral r^2 dt )`` (trapezoid rule), in the unit of ``z``
+        per m.
+
+    Raises
+    ------
+    ValueError
+        Shapes differ, fewer than two samples, non-finite values, or a flat road.
+    """
+    t = np.asarray(time_s, dtype=float)
+    z = np.asarray(response, dtype=float)
+    r = np.asarray(road_m, dtype=float)
+    if not (t.shape == z.shape == r.shape) or t.ndim != 1 or t.size < 2:
+        raise ValueError(f"variance_gain needs equal 1-D arrays of >= 2 samples, got {t.shape}, "
+                         f"{z.shape}, {r.shape}")
+    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(r))):
+        raise ValueError("variance_gain: NaN or infinite samples in the window")
+    denominator = _integral(t, r * r)
+    if not denominator > 0.0:
+        raise ValueError("variance_gain: the road is flat over the window")
+    return float(np.sqrt(_integral(t, z * z) / denominator))
+
+
+@dataclass
+class RoadResult:
+    """The response of one road-test run.
+
+    Attributes
+    ----------
+    file, test, case, model, force_elements, seed : str
+        The run and its set-up (from the log's metadata).
+    window_s : list of float
+        ``[start, end]`` of the analysed window, s.
+    gains : dict of str to float
+        Variance gain of each response of :data:`RESPONSES` (1/s^2, -, -).
+    peak : dict of str to float
+        Largest magnitude of each response over the window (m/s^2, m, m).
+    rms : dict of str to float
+        RMS of each response over the window (no mean removed).
+    performance_index : float
+        ``J = integral(zs''^2 + rho1^2 (zs - zu)^2 + rho2^2 (zu - zr)^2) dt`` with
+        ``rho1 = rho2 = 1 s^-2`` over the window (equation 2-3), m^2/s^3.
+    vertical_force_rms_n, vertical_force_peak_n : float
+        The vertical force element's force (actuator or MR damper), N (NaN without one).
+    horizontal_force_rms_n, horizontal_force_peak_n : float
+        The horizontal force element's force on the control mass, N.
+    control_mass_travel_m : float
+        Largest distance of the control mass from its position at the window's start, m.
+    frequency_hz, amplitude_m : float or None
+        The road sine's (road_sine tests).
+    """
+
+    file: str
+    test: str
+    case: str
+    model: str
+    force_elements: str
+    seed: str
+    window_s: list[float]
+    gains: dict[str, float]
+    peak: dict[str, float]
+    rms: dict[str, float]
+    performance_index: float
+    vertical_force_rms_n: float = float("nan")
+    vertical_force_peak_n: float = float("nan")
+    horizontal_force_rms_n: float = float("nan")
+    horizontal_force_peak_n: float = float("nan")
+    control_mass_travel_m: float = float("nan")
+    frequency_hz: float | None = None
+    amplitude_m: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The result as a JSON-ready dict (the attributes above)."""
+        return asdict(self)
+
+
+def _window(table: dict, start_s: float, end_s: float) -> np.ndarray:
+    t = table["time_s"]
+    return (t >= start_s - 1e-9) & (t <= end_s + 1e-9)
+
+
+def _force_stats(values: np.ndarray) -> tuple[float, float]:
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return float("nan"), float("nan")
+    return float(np.sqrt(np.mean(values * values))), float(np.max(np.abs(values)))
+
+
+def analyze_road_run(path) -> RoadResult:
+    """Analyse one road-test run log (:mod:`rig.road_analysis`).
+
+    Parameters
+    ----------
+    path : str or Path or RunLog
+        A run log of a ``bump``, ``hump`` or ``road_sine`` test on a simulated vehicle model.
+
+    Raises
+    ------
+    RunLogError
+        Not a road test, no ``/sim/truth`` (not simulated), or the window is missing or empty.
+    """
+    log, owned = _open(path)
+    try:
+        with _analysing(log):
+            meta = log.metadata
+            test = meta.get("test", "")
+            if test not in ROAD_WINDOWS:
+                raise RunLogError(f"{log.path}: a {test or 'unknown'} test, not a road test "
+                                  f"({', '.join(ROAD_WINDOWS)})")
+            log.preload(tables={"/sim/truth": TRUTH_FIELDS,
+                                "/strut/travel": ("vertical_force_n", "horizontal_force_n")})
+            truth = log.topic_table("/sim/truth", TRUTH_FIELDS)
+            if truth["time_s"].size == 0:
+                raise RunLogError(f"{log.path}: no /sim/truth records (road tests are analysed "
+                                  "on the simulated backend only)")
+            start_s, end_s = _span(log, ROAD_WINDOWS[test], end_fallback_s=float(truth["time_s"][-1]))
+            inside = _window(truth, start_s, end_s)
+            if inside.sum() < 2:
+                raise RunLogError(f"{log.path}: the {ROAD_WINDOWS[test]} window has no samples")
+            t = truth["time_s"][inside]
+            road = truth["road_height_m"][inside]
+            gains, peak, rms = {}, {}, {}
+            for key, name, _unit in RESPONSES:
+                z = truth[name][inside]
+                gains[key] = variance_gain(t, z, road)
+                peak[key] = float(np.max(np.abs(z)))
+                rms[key] = float(np.sqrt(_integral(t, z * z) / (t[-1] - t[0])))
+            j = _integral(t, truth["body_accel_mps2"][inside] ** 2
+                          + truth["suspension_deflection_m"][inside] ** 2
+                          + truth["tire_deflection_m"][inside] ** 2)
+            travel = log.topic_table("/strut/travel", ("vertical_force_n", "horizontal_force_n"))
+            in_travel = _window(travel, start_s, end_s)
+            v_rms, v_peak = _force_stats(travel["vertical_force_n"][in_travel])
+            h_rms, h_peak = _force_stats(travel["horizontal_force_n"][in_travel])
+            d = truth["strut_position_m"][inside]
+            d = d[np.isfinite(d)]
+            mass_travel = float(np.max(np.abs(d - d[0]))) if d.size else float("nan")
+            parameters = json.loads(meta.get("experiment", "{}"))
+            sine = test == "road_sine"
+            return RoadResult(
+                file=str(log.path), test=test, case=meta.get("case", ""), model=meta.get("model", ""),
+                force_elements=meta.get("force_elements", ""), seed=meta.get("seed", ""),
+                window_s=[start_s, end_s], gains=gains, peak=peak, rms=rms, performance_index=j,
+                vertical_force_rms_n=v_rms, vertical_force_peak_n=v_peak,
+                horizontal_force_rms_n=h_rms, horizontal_force_peak_n=h_peak,
+                control_mass_travel_m=mass_travel,
+                frequency_hz=parameters.get("frequency_hz") if sine else None,
+                amplitude_m=parameters.get("amplitude_m") if sine else None,
+            )
+    finally:
+        if owned:
+            log.close()
