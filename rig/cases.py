@@ -20,6 +20,22 @@ ENTRY_POINT_GROUP = "quarter_car_rig.controllers"
 CASES: dict[str, str] = {
     "fixed": "controllers.fixed:FixedController",
     "passive": "controllers.passive:PassiveController",
+    # chapter 2: clipped-optimal modulation of the linear two-DOF car (sim.model two_dof)
+    "optimal-damper": "controllers.optimal:OptimalDamperController",
+    "optimal-spring": "controllers.optimal:OptimalSpringController",
+    "optimal-sequential": "controllers.optimal:OptimalSequentialController",
+    "optimal-simultaneous": "controllers.optimal:OptimalSimultaneousController",
+    # chapter 5 and its baselines, on the full-scale model (sim.model full_scale; MR dampers or
+    # hydraulic actuators: sim.force_elements mr / hydraulic)
+    "skyhook": "controllers.skyhook:SkyhookController",
+    "skyhook-onoff": "controllers.skyhook:SkyhookOnOffController",
+    "groundhook": "controllers.skyhook:GroundhookController",
+    "hybrid": "controllers.skyhook:HybridController",
+    "add": "controllers.skyhook:AddController",
+    "skyhook-active": "controllers.skyhook:SkyhookActiveController",
+    "nes": "controllers.nes:NesController",
+    "mr-skyhook": "controllers.mr:MrSkyhookController",
+    "mr-nes": "controllers.mr:MrNesController",
 }
 
 #: The estimator each model's laws get when they need quantities no sensor measures.

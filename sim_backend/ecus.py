@@ -528,13 +528,21 @@ class SimVehicleStrutEcu(SimStrutEcu):
         self.setpoint_kind = kind
 
     def _supervise(self, now_s: float) -> None:
-        super()._supervise(now_s)
-        if self._faulted or self.setpoint_kind == "none":
+        if self._faulted:
+            return
+        if self.target_position_m is not None:  # the control mass is locked: StrutCommand's watchdog
+            super()._supervise(now_s)
+            if self._faulted:
+                return
+        if self.setpoint_kind == "none":
             return
         if self.pc_state == "fault":
             self._trip(FaultCode.PC_FAULT)
         elif now_s - self.last_setpoint_s > self.command_timeout_s + _TIME_EPS_S:
             self._trip(FaultCode.COMMAND_TIMEOUT)
+        elif (self.last_heartbeat_s is not None
+              and now_s - self.last_heartbeat_s > self.heartbeat_timeout_s + _TIME_EPS_S):
+            self._trip(FaultCode.HEARTBEAT_LOST)
 
     def _trip(self, code: FaultCode) -> None:
         self._faulted = True
