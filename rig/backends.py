@@ -52,6 +52,8 @@ VEHICLE_MEASUREMENTS = ("suspension_travel_m", "vertical_force_n")
 MODEL_COMMANDS = {
     ("full_scale", "none"): STANDARD_COMMANDS,
     ("full_scale", "hydraulic"): STANDARD_COMMANDS + ("setpoint.valve",),
+    ("full_scale", "hydraulic_vertical"): STANDARD_COMMANDS + ("setpoint.valve",),
+    ("full_scale", "hydraulic_horizontal"): STANDARD_COMMANDS + ("setpoint.valve",),
     ("full_scale", "mr"): STANDARD_COMMANDS + ("setpoint.damper",),
     ("two_dof", "none"): ("strut.mode", "setpoint.modulation"),
 }

@@ -61,6 +61,7 @@ _TEST_FLAGS = {
     "torque": (("sine",), "torque_nm"),
     "height": (("drop", "bump", "hump"), "height_m"),
     "speed": (("bump", "hump"), "speed_mps"),
+    "length": (("bump",), "length_m"),
     "frequency": (("road_sine",), "frequency_hz"),
     "amplitude": (("road_sine",), "amplitude_m"),
     "cycles": (("road_sine",), "cycles"),
@@ -236,9 +237,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a parameter of the control law (repeatable; rig controllers lists them)")
     run.add_argument("--model", choices=("rig", "full_scale", "two_dof"),
                      help="simulated plant (default from config: the 1:10 rig)")
-    run.add_argument("--force-elements", choices=("none", "hydraulic", "mr"),
-                     help="full_scale model: the strut's force elements (hydraulic actuators or MR dampers)")
+    run.add_argument("--force-elements", choices=("none", "hydraulic", "hydraulic_vertical",
+                                                  "hydraulic_horizontal", "mr"),
+                     help="full_scale model: the strut's force elements (hydraulic actuators, both or "
+                          "one, or MR dampers)")
     run.add_argument("--speed", type=float, metavar="MPS", help="bump, hump: vehicle speed, m/s")
+    run.add_argument("--length", type=float, metavar="M", help="bump: length along the road, m")
     run.add_argument("--frequency", type=float, metavar="HZ", help="road_sine: road frequency, Hz")
     run.add_argument("--amplitude", type=float, metavar="M", help="road_sine: road amplitude, m")
     run.add_argument("--cycles", type=int, metavar="N", help="road_sine: whole cycles analysed")

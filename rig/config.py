@@ -131,7 +131,7 @@ class SimConfig(_Strict):
     seed: int = Field(ge=0, le=2**32 - 1)
     realtime: bool
     model: Literal["rig", "full_scale", "two_dof"] = "rig"
-    force_elements: Literal["none", "hydraulic", "mr"] = "none"
+    force_elements: Literal["none", "hydraulic", "hydraulic_vertical", "hydraulic_horizontal", "mr"] = "none"
     plant: dict[str, float]
     sensors: dict[str, SimSensorConfig]
     faults: tuple[SimFaultConfig, ...] = ()

@@ -50,7 +50,7 @@ sim:
   seed: 0
   realtime: false             # pace the simulated rig to the wall clock
   model: rig                  # rig (the 1:10 rig) | full_scale (3-DOF car, Table 2-1) | two_dof (linear 2-DOF car)
-  force_elements: none        # full_scale only: none | hydraulic | mr (section 5.2 / 5.3)
+  force_elements: none        # full_scale only: none | hydraulic (both actuators) | hydraulic_vertical | hydraulic_horizontal | mr (sections 5.2, 5.3)
   plant: {}                   # overrides of sim_backend/rig_params.yaml (vehicle models: vehicle_params.yaml) by name (SI)
   sensors:                    # the simulated accelerometers' true imperfections
     body:  {noise_g_rms: 0.002, bias_v: 0.0}
@@ -77,7 +77,7 @@ tests:
   # the vehicle models' road tests (sim.model full_scale or two_dof; rig/models/*.yaml)
   bump:                       # 40 mph over a bump (sections 4.2.5.1, 5.2.4, 5.3.4)
     height_m: 0.10
-    length_m: 1.0             # along the road
+    length_m: 4.0             # along the road (not stated in the text; a 1 m bump at 40 mph drives the wheel at ~5.6 m/s)
     speed_mps: 17.8816        # 40 mph
     settle_s: 1.0             # flat road: the car settles (fixed case: lock position found here)
     lock_s: 0.5

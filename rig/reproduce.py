@@ -119,9 +119,9 @@ class VehicleRun:
 VEHICLE_TARGETS = {
     "table-5-3": ("full_scale", "bump", (
         VehicleRun("constant-passive", "fixed"),
-        VehicleRun("constant-active", "skyhook-active", "hydraulic"),
+        VehicleRun("constant-active", "skyhook-active", "hydraulic_vertical"),
         VehicleRun("variable-passive", "passive"),
-        VehicleRun("variable-nes", "nes", "hydraulic"),
+        VehicleRun("variable-nes", "nes", "hydraulic_horizontal"),
     )),
     "table-5-5": ("full_scale", "bump", (
         VehicleRun("constant", "mr-skyhook", "mr"),

@@ -23,7 +23,6 @@ STANDARD_GRAVITY_MPS2 = 9.80665
 #: the full-scale three-DOF variable-stiffness car and the linear two-DOF car
 #: (``sim_backend/vehicle.py``).
 PLANT_KINDS = ("rig", "full_scale", "two_dof")
-FORCE_ELEMENTS = ("none", "hydraulic", "mr")
 
 #: Which plant output each accelerometer channel measures.
 ACCEL_SOURCES = {
@@ -90,7 +89,8 @@ class SimulatedRig:
         profile played by the ``"road"`` fixture) and a strut that also takes setpoints for
         its force elements (:class:`~sim_backend.ecus.SimVehicleStrutEcu`).
     force_elements : str
-        The full-scale plant's force elements, one of :data:`FORCE_ELEMENTS`.
+        The full-scale plant's force elements, one of
+        :data:`sim_backend.vehicle.FORCE_ELEMENTS`.
     """
 
     def __init__(
