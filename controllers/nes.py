@@ -507,7 +507,13 @@ class NesController(Controller):
     damping_n_s_per_m : float
         ``bd`` of (5-10), N s/m (>= 0).
     free_length_m : float
-        ``l0d``, m.
+        ``l0d``, m: the control mass's equilibrium position.
+    parallel_stiffness_n_per_m, parallel_damping_n_s_per_m : float
+        The passive horizontal strut in parallel with the actuator (the plant's ``ku``, ``bu``;
+        0 where there is none), N/m and N s/m. The actuator cancels its deviation from its
+        static force, ``ku (d - l0d) + bu d'``, so that the control mass feels the NES force in
+        place of the linear energy sink (the text's NES replaces the LES); the static balance at
+        ``l0d`` is left to the passive strut.
     **tracker_options
         Keywords of :class:`AdaptiveForceTracker` (listed in :data:`TRACKER_PARAMETERS`).
     """
@@ -523,6 +529,10 @@ class NesController(Controller):
         Parameter("nonlinear_rate_per_m", 20.0, "1/m", "alpha of the NES force (5-10)"),
         Parameter("damping_n_s_per_m", 500.0, "N s/m", "bd of the NES force (5-10)"),
         Parameter("free_length_m", 0.4556, "m", "l0d: control-mass position of zero spring force"),
+        Parameter("parallel_stiffness_n_per_m", 29500.0, "N/m",
+                  "stiffness of the passive horizontal strut the actuator cancels (0: none)"),
+        Parameter("parallel_damping_n_s_per_m", 1500.0, "N s/m",
+                  "damping of the passive horizontal strut the actuator cancels (0: none)"),
         *TRACKER_PARAMETERS,
     )
 
@@ -530,7 +540,12 @@ class NesController(Controller):
 
     def __init__(self, linear_stiffness_n_per_m: float = 5000.0, nonlinear_force_n: float = 500.0,
                  nonlinear_rate_per_m: float = 20.0, damping_n_s_per_m: float = 500.0,
-                 free_length_m: float = 0.4556, **tracker_options: float):
+                 free_length_m: float = 0.4556, parallel_stiffness_n_per_m: float = 29500.0,
+                 parallel_damping_n_s_per_m: float = 1500.0, **tracker_options: float):
+        self.parallel_stiffness_n_per_m = _check_nonnegative("parallel_stiffness_n_per_m",
+                                                             parallel_stiffness_n_per_m)
+        self.parallel_damping_n_s_per_m = _check_nonnegative("parallel_damping_n_s_per_m",
+                                                             parallel_damping_n_s_per_m)
         self.linear_stiffness_n_per_m = _check_nonnegative("linear_stiffness_n_per_m",
                                                            linear_stiffness_n_per_m)
         self.nonlinear_force_n = _check_nonnegative("nonlinear_force_n", nonlinear_force_n)
@@ -548,8 +563,11 @@ class NesController(Controller):
         desired = nes_desired_force_n(position, velocity, self.linear_stiffness_n_per_m,
                                       self.nonlinear_force_n, self.nonlinear_rate_per_m,
                                       self.damping_n_s_per_m, self.free_length_m)
-        step = self.tracker.update(desired, measurements["strut_force_n"], velocity, period_s)
-        diagnostics = {"desired_force_n": desired, **tracker_diagnostics("", step)}
+        cancel = (self.parallel_stiffness_n_per_m * (position - self.free_length_m)
+                  + self.parallel_damping_n_s_per_m * velocity)
+        step = self.tracker.update(desired + cancel, measurements["strut_force_n"], velocity, period_s)
+        diagnostics = {"desired_force_n": desired, "parallel_cancel_force_n": cancel,
+                       **tracker_diagnostics("", step)}
         return Commands(strut=self._RELEASE,
                         setpoint=ValveCommand(vertical_current_a=0.0,
                                               horizontal_current_a=step.current_a),

@@ -296,6 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
     from rig.bench import add_bench_parser
     add_bench_parser(sub)
 
+    from rig.frequency_response import add_sweep_parser
+    add_sweep_parser(sub)
+
     cfg = sub.add_parser("config", help="print the resolved config (default merged with FILE)")
     cfg.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
     cfg.set_defaults(func=cmd_config)

@@ -60,3 +60,94 @@ def run_sweep_point(point, *, config_yaml: str, parameters: dict | None = None,
                                     controller_parameters=parameters)
             result = analyze_road_run(report.path)
     return {**result.gains, "control_mass_travel_m": result.control_mass_travel_m}
+
+
+def cmd_sweep(args) -> int:
+    """``rig sweep``: run the points, write ``STEM.csv``, ``STEM.json`` and ``STEM.png``."""
+    import functools
+    import sys
+
+    from rig.cases import case_names
+    from rig.cli import _config_from_args, parse_parameters
+    from rig.errors import BackendUnavailable, RigConfigError
+    from rig.sweep import make_points, parse_frequency_spec, run_sweep, write_sweep_outputs
+
+    cases = [c.strip() for c in args.case.split(",") if c.strip()]
+    if not cases:
+        raise RigConfigError("--case needs at least one case name (comma-separated to compare)")
+    unknown = [c for c in cases if c not in case_names()]
+    if unknown:
+        raise BackendUnavailable(f"unknown case(s) {unknown}; available: {', '.join(case_names())}")
+    try:
+        frequencies_hz = parse_frequency_spec(args.freq_hz)
+    except ValueError as err:
+        raise RigConfigError(f"--freq-hz: {err}") from None
+    if args.workers is not None and args.workers < 1:
+        raise RigConfigError(f"--workers must be >= 1, got {args.workers}")
+    if args.workers is not None and args.scheduler:
+        raise RigConfigError("--workers and --scheduler exclude each other")
+    args.test = None
+    config = _config_from_args(args)
+    if config.backend != "sim":
+        raise RigConfigError("rig sweep runs on the simulated backend (backend: sim)")
+    if config.sim.model == "rig":
+        raise RigConfigError("rig sweep plays a sine road: it needs a vehicle model "
+                             "(--model full_scale or two_dof)")
+    road = config.tests.road_sine
+    amplitude_m = road.amplitude_m if args.amplitude is None else args.amplitude
+    cycles = road.cycles if args.cycles is None else args.cycles
+    if not (0 < amplitude_m <= 0.2):
+        raise RigConfigError(f"--amplitude must be in (0, 0.2] m, got {amplitude_m}")
+    if cycles < 1:
+        raise RigConfigError(f"--cycles must be >= 1, got {cycles}")
+    points = make_points(cases, frequencies_hz, amplitude_m=amplitude_m, cycles=cycles,
+                         base_seed=config.sim.seed)
+    out_dir = Path(args.out_dir)
+    keep = str(out_dir / "runs") if args.keep_logs else None
+    if keep:
+        Path(keep).mkdir(parents=True, exist_ok=True)
+    point_function = functools.partial(run_sweep_point, config_yaml=config.to_yaml(),
+                                       parameters=parse_parameters(args.param), keep_logs_dir=keep)
+    results = run_sweep(points, point_function, out_dir=out_dir, workers=args.workers,
+                        scheduler=args.scheduler, progress=not args.quiet,
+                        description=f"sweep {','.join(cases)}")
+    stem = args.stem or f"sweep-{'-'.join(cases)}"
+    paths = write_sweep_outputs(results, out_dir, stem,
+                                title=f"{config.sim.model}: {', '.join(cases)} (A = {amplitude_m:g} m)")
+    for path in paths.values():
+        print(path)
+    failed = sum(1 for r in results if r.get("status") != "ok")
+    if failed:
+        print(f"rig: error: {failed} of {len(results)} points failed (see {paths.get('csv')})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def add_sweep_parser(sub) -> None:
+    """The ``rig sweep`` subcommand."""
+    p = sub.add_parser("sweep", help="frequency response (variance gains, equation 4-84) of one or "
+                       "more cases on a vehicle model, in parallel")
+    p.add_argument("--case", required=True, metavar="NAME[,NAME...]",
+                   help="control case(s); several, comma-separated, share one figure")
+    p.add_argument("--freq-hz", required=True, metavar="START:STOP:COUNT",
+                   help="road frequencies, Hz, linearly spaced (START:STOP:COUNT:log for log spacing)")
+    p.add_argument("--amplitude", type=float, metavar="M", help="road amplitude, m (default from config)")
+    p.add_argument("--cycles", type=int, metavar="N",
+                   help="whole cycles analysed per point (default from config; tests.road_sine.settle_cycles run before)")
+    p.add_argument("--model", choices=("full_scale", "two_dof"), help="vehicle model (default from config)")
+    p.add_argument("--force-elements", choices=("none", "hydraulic", "hydraulic_vertical",
+                                               "hydraulic_horizontal", "mr"),
+                   help="full_scale model: the strut's force elements")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a parameter of the law (repeatable)")
+    p.add_argument("--seed", type=int, metavar="N", help="base seed (each point derives its own)")
+    p.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="local worker processes (default: one per core; 1 = serial, no Dask)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask cluster")
+    p.add_argument("--out-dir", default="sweeps", metavar="DIR",
+                   help="outputs and the resumption cache (default sweeps/); a rerun skips computed points")
+    p.add_argument("--stem", metavar="NAME", help="output file stem (default sweep-CASES)")
+    p.add_argument("--keep-logs", action="store_true", help="keep every point's run log in DIR/runs/")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)

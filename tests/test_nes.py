@@ -253,3 +253,22 @@ def test_non_finite_measurements_close_the_valve_and_freeze_the_estimates():
     assert step.current_a == 0.0 and math.isnan(step.error_n)
     np.testing.assert_array_equal(tracker.theta, before)
     assert math.isfinite(tracker.update(100.0, 0.0, 0.1, PERIOD_S).current_a)
+
+
+def test_nes_cancels_the_passive_horizontal_strut_in_parallel():
+    """The control mass must feel the NES force in place of the linear energy sink: the actuator
+    adds ku (d - l0d) + bu d' of the parallel passive strut (zero at the equilibrium at rest)."""
+    from controllers.nes import NesController
+
+    law = NesController(parallel_stiffness_n_per_m=29500.0, parallel_damping_n_s_per_m=1500.0,
+                        free_length_m=0.4556)
+    rest = law.update(0.0, 1e-3, {"strut_position_m": 0.4556, "strut_velocity_mps": 0.0,
+                                  "strut_force_n": 0.0})
+    assert rest.diagnostics["parallel_cancel_force_n"] == 0.0
+    moved = law.update(1e-3, 1e-3, {"strut_position_m": 0.4656, "strut_velocity_mps": 0.1,
+                                    "strut_force_n": 0.0})
+    assert moved.diagnostics["parallel_cancel_force_n"] == pytest.approx(29500.0 * 0.01 + 1500.0 * 0.1)
+    alone = NesController(parallel_stiffness_n_per_m=0.0, parallel_damping_n_s_per_m=0.0)
+    step = alone.update(0.0, 1e-3, {"strut_position_m": 0.4656, "strut_velocity_mps": 0.1,
+                                    "strut_force_n": 0.0})
+    assert step.diagnostics["parallel_cancel_force_n"] == 0.0
