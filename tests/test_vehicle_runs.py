@@ -1,0 +1,159 @@
+"""The vehicle models end to end: every law through CAN (StrutSetpoint/StrutTravel), the DAQ,
+the estimators, the supervisor and the recorder; the published claims of sections 2.5, 5.2.4
+and 5.3.4 on the CLI path (`rig reproduce`)."""
+
+import json
+import math
+import uuid
+
+import can
+import pytest
+
+from drivers import protocol
+from rig.cli import main
+from rig.published import TABLE_5_3, TABLE_5_5
+from rig.road_analysis import analyze_road_run
+
+
+def _reproduce(target, tmp_path, capsys):
+    assert main(["reproduce", target, "--out-dir", str(tmp_path), "--format", "json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_section_2_5_double_beats_single_beats_passive(tmp_path, capsys):
+    doc = _reproduce("section-2-5", tmp_path, capsys)
+    runs = doc["runs"]
+    assert set(runs) == {"passive", "damper", "spring", "sequential", "simultaneous"}
+    j = {c: r["performance_index"] for c, r in runs.items()}
+    # J of every run is the index of its own /sim/truth record (independently recomputed here)
+    for column, run in runs.items():
+        again = analyze_road_run(run["file"])
+        assert again.performance_index == pytest.approx(j[column], rel=1e-12)
+        assert again.case == run["case"]
+    assert j["passive"] > min(j["damper"], j["spring"]) > min(j["sequential"], j["simultaneous"])
+    assert abs(j["sequential"] / j["simultaneous"] - 1) < 0.05
+    assert all(c["holds"] for c in doc["claims"]), doc["claims"]
+    # the laws really modulated through the bus: the logged setpoints left the nominal values
+    for column in ("damper", "spring"):
+        from rig.runlog import RunLog
+
+        with RunLog.open(runs[column]["file"]) as log:
+            table = log.topic_table("/strut/setpoint", ("damping_n_s_per_m", "stiffness_n_per_m"))
+        key = "damping_n_s_per_m" if column == "damper" else "stiffness_n_per_m"
+        values = table[key][~(table[key] != table[key])]
+        bounds = (900.0, 1670.0) if column == "damper" else (17000.0, 30600.0)
+        assert values.min() == pytest.approx(bounds[0]) and values.max() == pytest.approx(bounds[1])
+
+
+def test_table_5_3_ordering_of_body_acceleration(tmp_path, capsys):
+    doc = _reproduce("table-5-3", tmp_path, capsys)
+    gains = {(r["response"], r["column"]): r["measured"] for r in doc["rows"]}
+    published = {(r["response"], r["column"]): r["published"] for r in doc["rows"]}
+    assert published == TABLE_5_3
+    cba = {c: gains[("body_accel", c)] for c in ("constant-passive", "constant-active",
+                                                   "variable-passive", "variable-nes")}
+    assert cba["variable-nes"] < cba["constant-active"] < cba["constant-passive"]
+    assert cba["variable-nes"] < cba["variable-passive"] < cba["constant-passive"]
+    for r in doc["rows"]:
+        assert r["ratio"] == pytest.approx(r["measured"] / r["published"])
+    nes = doc["runs"]["variable-nes"]
+    assert 0.02 < nes["control_mass_travel_m"] < 0.15   # published: about 7 cm
+
+
+def test_table_5_5_variable_stiffness_lowers_body_acceleration(tmp_path, capsys):
+    doc = _reproduce("table-5-5", tmp_path, capsys)
+    gains = {(r["response"], r["column"]): r["measured"] for r in doc["rows"]}
+    assert {(r["response"], r["column"]): r["published"] for r in doc["rows"]} == TABLE_5_5
+    assert gains[("body_accel", "variable")] < gains[("body_accel", "constant")]
+    td = gains[("tire_deflection", "variable")] / gains[("tire_deflection", "constant")] - 1
+    assert abs(td) < 0.05
+    claims = {c["claim"]: c for c in doc["claims"]}
+    bang = next(c for k, c in claims.items() if "bang-bang" in k)
+    assert bang["holds"], bang
+    assert doc["runs"]["variable"]["control_mass_travel_m"] < 0.15
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "bump", "--case", "nes", "--model", "full_scale"],
+     "produces command(s) ['setpoint.valve'] that the sim backend (full_scale model) cannot take"),
+    (["run", "bump", "--case", "skyhook", "--model", "full_scale", "--force-elements", "hydraulic"],
+     "produces command(s) ['setpoint.damper']"),
+    (["run", "hump", "--case", "optimal-damper", "--model", "full_scale"],
+     "needs measurement(s) ['suspension_deflection_m', 'tire_deflection_m']"),
+    (["run", "sine", "--case", "skyhook"], "that the sim backend (rig model) does not provide"),
+    (["run", "bump", "--case", "passive", "--model", "two_dof", "--force-elements", "mr"],
+     "needs sim.model full_scale"),
+])
+def test_a_law_the_model_cannot_serve_is_refused_before_the_run(argv, message, tmp_path, capsys):
+    assert main(argv + ["--out", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_mr_skyhook_run_commands_currents_in_range_and_logs_the_estimates(tmp_path, capsys):
+    out = tmp_path / "mr.mcap"
+    assert main(["run", "bump", "--case", "mr-skyhook", "--model", "full_scale", "--force-elements", "mr",
+                 "--duration", "1.5", "--out", str(out)]) == 0
+    from rig.runlog import RunLog
+
+    with RunLog.open(out) as log:
+        setpoints = log.topic_table("/strut/setpoint", ("vertical_current_a", "horizontal_current_a"))
+        state = log.topic_table("/controller/state", ("body_velocity_mps",))
+        truth = log.topic_table("/sim/truth", ("body_velocity_mps",))
+        travel = log.topic_table("/strut/travel", ("vertical_force_n",))
+    import numpy as np
+
+    current = setpoints["vertical_current_a"]
+    assert np.isnan(current[-1])                     # the final safe stop sent kind "none"
+    current = current[np.isfinite(current)]
+    assert current.size > 1000 and current.min() >= 0.0 and current.max() <= 2.0 + 1e-9
+    assert current.max() > 0.5                      # the law did drive the damper
+    assert travel["vertical_force_n"].size > 1000   # the StrutTravel status came back every tick
+    # the observer's body velocity follows the plant's (which only the analysis may read)
+    n = min(state["time_s"].size, truth["time_s"].size)
+    late = state["time_s"][:n] > 1.5
+    err = state["body_velocity_mps"][:n][late] - truth["body_velocity_mps"][:n][late]
+    ref = truth["body_velocity_mps"][:n][late]
+    assert np.sqrt(np.mean(err ** 2)) < 0.3 * np.sqrt(np.mean(ref ** 2))
+
+
+def test_setpoint_watchdog_makes_the_elements_passive_and_holds_the_control_mass():
+    from sim_backend.ecus import SimVehicleStrutEcu
+    from sim_backend.vehicle import VehiclePlant
+
+    plant = VehiclePlant(kind="full_scale", force_elements="mr")
+    plant.reset_to_equilibrium()
+    channel = f"watchdog-{uuid.uuid4().hex}"
+    ecu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    pc = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    try:
+        ecu = SimVehicleStrutEcu(ecu_bus, plant, node_id=2, status_period_s=0.001, command_timeout_s=0.05)
+        fid = protocol.frame_id(protocol.STRUT_SETPOINT, 2)
+        data = protocol.encode(protocol.STRUT_SETPOINT, {"SetpointKind": "damper", "Counter": 1,
+                                                         "DamperCurrentVertical": 1.5,
+                                                         "DamperCurrentHorizontal": 0.5}, fid)
+        pc.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=0.0))
+        ecu.process(0.0)
+        assert ecu.setpoint_kind == "damper" and plant.commanded_currents_a == pytest.approx((1.5, 0.5))
+        ecu.process(0.04)
+        assert ecu.fault_code == 0
+        ecu.process(0.051)   # no new setpoint for more than the command timeout
+        assert ecu.fault_code == int(protocol.FaultCode.COMMAND_TIMEOUT)
+        assert plant.commanded_currents_a == (0.0, 0.0)
+        assert ecu.target_position_m == pytest.approx(plant.strut_position_m)
+        # a wrong kind for the elements is refused with unsupported_mode (after the latch is cleared)
+        release = protocol.encode(protocol.STRUT_COMMAND, {"StrutMode": "release", "Counter": 2,
+                                                           "LockPosition": 0.0})
+        pc.send(can.Message(arbitration_id=protocol.frame_id(protocol.STRUT_COMMAND, 2), data=release,
+                            is_extended_id=False, timestamp=0.06))
+        ecu.process(0.06)
+        assert ecu.fault_code == 0
+        bad = protocol.encode(protocol.STRUT_SETPOINT, {"SetpointKind": "modulation", "Counter": 3,
+                                                        "Damping": 1000.0, "Stiffness": 20000.0}, fid)
+        pc.send(can.Message(arbitration_id=fid, data=bad, is_extended_id=False, timestamp=0.07))
+        ecu.process(0.07)
+        assert ecu.fault_code == int(protocol.FaultCode.UNSUPPORTED_MODE)
+    finally:
+        ecu_bus.shutdown()
+        pc.shutdown()
