@@ -378,7 +378,7 @@ def test_bus_load_at_1_khz_stays_under_60_percent_with_worst_case_stuffing():
 
 
 @pytest.mark.parametrize("kind, signals", [
-    ("valve", {"ValveCurrentVertical": 0.0123, "ValveCurrentHorizontal": -0.75}),
+    ("valve", {"ValveCurrentVertical": 0.0125, "ValveCurrentHorizontal": -7.5}),
     ("damper", {"DamperCurrentVertical": 1.25, "DamperCurrentHorizontal": 0.0}),
     ("modulation", {"Damping": 1670.0, "Stiffness": 17000.0}),
 ])

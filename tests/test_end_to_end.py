@@ -237,7 +237,10 @@ def test_a_realtime_run_starts_its_clock_at_tick_0(tmp_path, capsys):
     config.write_text(yaml.safe_dump({
         "tests": {"drop": {"settle_s": 0.2, "lock_s": 0.0, "lift_s": 0.3, "record_s": 0.2}},
         # the set-up took about 80 ms before the clock started at tick 0; 50 ms catches that
-        "safety": {"limits": {"loop_lateness_s": {"soft": 0.02, "hard": 0.05, "debounce_samples": 1}}},
+        "safety": {"limits": {"loop_lateness_s": {"soft": 0.02, "hard": 0.05, "debounce_samples": 1}},
+                   # a loaded 2-core machine overruns ticks now and then: what this test checks is
+                   # the start of the clock, so overruns are only logged here
+                   "loop": {"max_consecutive_overruns": 60, "overrun_action": "indicate"}},
     }))
     out = tmp_path / "rt.mcap"
     assert main(["run", "drop", "--case", "passive", "--realtime", "--config", str(config),
@@ -246,7 +249,8 @@ def test_a_realtime_run_starts_its_clock_at_tick_0(tmp_path, capsys):
         assert log.metadata["clock"] == "wall"
         accel = log.accel()
         ticks = log.topic_table("/loop/timing", ["time_s", "lateness_s"])
-        hard = [e for e in log.records("/safety/event") if e.get("level") == "hard"]
+        hard = [e for e in log.records("/safety/event")
+                if e.get("level") == "hard" and e.get("signal") != "loop.overruns"]
     assert not hard
     assert ticks["lateness_s"][0] < 0.02
     assert -0.002 < accel.time_s[0] < 0.002 and accel.gaps == 0
