@@ -170,6 +170,10 @@ class Controller(ABC):
     """
 
     estimator: "Estimator | None" = None
+    #: The hydraulic actuators a law drives through ``setpoint.valve`` (``"vertical"``,
+    #: ``"horizontal"``): a fitted actuator it does not drive would sit at 0 A, its closed
+    #: valve locking the strut, so the engine refuses that combination.
+    driven_valves: tuple[str, ...] = ()
 
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""

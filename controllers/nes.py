@@ -523,6 +523,7 @@ class NesController(Controller):
                    "with the adaptive force-tracking law (5-19, 5-31)")
     required_measurements = ("strut_position_m", "strut_velocity_mps", "strut_force_n")
     produced_commands = ("strut.mode", "setpoint.valve")
+    driven_valves = ("horizontal",)
     parameters = (
         Parameter("linear_stiffness_n_per_m", 5000.0, "N/m", "k1 of the NES force (5-10)"),
         Parameter("nonlinear_force_n", 500.0, "N", "k2 of the NES force (5-10)"),

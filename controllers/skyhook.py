@@ -197,6 +197,7 @@ class VerticalElementController(Controller):
             self.required_measurements = tuple(dict.fromkeys(
                 (*self.law_measurements, "suspension_velocity_mps", "vertical_force_n")))
             self.produced_commands = (*strut, "setpoint.valve")
+            self.driven_valves = ("vertical",)
 
     @abstractmethod
     def desired_force_n(self, measurements: Mapping[str, float]) -> float:

@@ -79,6 +79,8 @@ class Backend(ABC):
     has_road_motor = True
     has_control_mass = True
     has_strut_travel = False
+    #: Hydraulic actuators fitted (``"vertical"``, ``"horizontal"``).
+    fitted_valves: tuple[str, ...] = ()
 
     def __init__(self, config: RigConfig):
         self.config = config
@@ -174,6 +176,12 @@ class Backend(ABC):
         ``None`` on hardware). Controllers never see it."""
         return None
 
+    def estimator_options(self) -> dict[str, float]:
+        """Design constants of the sensors' installation an estimator needs (e.g. the travel
+        sensor's motion ratio), as a lab engineer would measure them on the car; ``{}``: the
+        estimator's defaults."""
+        return {}
+
     def fixture(self, action: str, **params) -> None:
         """A fixture action of the drop test (``"lift"``, ``"release"``)."""
         raise BackendUnavailable(f"the {self.name} backend cannot perform the fixture action {action!r}")
@@ -227,6 +235,9 @@ class SimBackend(Backend):
                 measurements = tuple(m for m in measurements if not m.startswith("strut_"))
             self.provided_measurements = tuple(m for m in measurements if not m.startswith("crank_"))
             self.provided_commands = MODEL_COMMANDS[(sim.model, sim.force_elements)]
+            self.fitted_valves = {"hydraulic": ("vertical", "horizontal"),
+                                  "hydraulic_vertical": ("vertical",),
+                                  "hydraulic_horizontal": ("horizontal",)}.get(sim.force_elements, ())
 
     def _open_bus(self):
         from sim_backend.daq import SimSensor
@@ -288,6 +299,14 @@ class SimBackend(Backend):
         if self.model_name == "rig":
             return None
         return self.rig.plant.truth()
+
+    def estimator_options(self) -> dict[str, float]:
+        if self.model_name != "full_scale":
+            return {}
+        from sim_backend.vehicle import design_motion_ratio, load_vehicle_params
+
+        # the travel sensor measures along the strut: ls' = ratio (zs' - zu') at the design point
+        return {"motion_ratio": design_motion_ratio(load_vehicle_params(dict(self.config.sim.plant)))}
 
     def _close_internal(self) -> None:
         if self.rig is not None:

@@ -77,7 +77,8 @@ def describe_cases() -> list[dict]:
 
 
 def make_controller(name: str, experiment: Experiment, parameters: dict | None = None,
-                    model: str = "rig", provided_measurements: tuple[str, ...] = ()):
+                    model: str = "rig", provided_measurements: tuple[str, ...] = (),
+                    estimator_options: dict | None = None):
     """Build the controller of a case for an experiment.
 
     Parameters
@@ -94,6 +95,8 @@ def make_controller(name: str, experiment: Experiment, parameters: dict | None =
         needs one.
     provided_measurements : tuple of str
         What the backend measures; a law needing anything else gets the model's estimator.
+    estimator_options : dict, optional
+        Keyword arguments of that estimator (``Backend.estimator_options``).
 
     Raises
     ------
@@ -121,7 +124,7 @@ def make_controller(name: str, experiment: Experiment, parameters: dict | None =
 
         estimator_cls = getattr(importlib.import_module(module_name), attr)
         if any(m in estimator_cls.provided_measurements for m in missing):
-            controller.estimator = estimator_cls()
+            controller.estimator = estimator_cls(**(estimator_options or {}))
     return controller
 
 
@@ -145,3 +148,14 @@ def check_compatible(controller, backend) -> None:
     if missing:
         raise ControllerMismatch(
             f"case {controller.name!r} produces command(s) {missing} that {where} cannot take")
+    fitted = set(getattr(backend, "fitted_valves", ()))
+    driven = set(getattr(controller, "driven_valves", ()))
+    if fitted != driven and fitted:
+        hint = {frozenset({"vertical"}): "hydraulic_vertical", frozenset({"horizontal"}): "hydraulic_horizontal",
+                frozenset({"vertical", "horizontal"}): "hydraulic"}.get(frozenset(driven), "none")
+        idle = sorted(fitted - driven)
+        what = (f"leaves the {' and '.join(idle)} hydraulic actuator(s) at 0 A (a closed valve "
+                f"locks its strut)" if idle else f"drives the {' and '.join(sorted(driven - fitted))} "
+                "hydraulic actuator(s), which are not fitted")
+        raise ControllerMismatch(f"case {controller.name!r} {what}; fit what it drives: "
+                                 f"--force-elements {hint}")

@@ -82,7 +82,7 @@ def parse_parameters(items) -> dict[str, float]:
             out[name.strip()] = float(value)
         except ValueError:
             raise RigConfigError(f"--param {item!r}: expected NAME=NUMBER, e.g. "
-                                 "sky_damping_n_s_per_m=2500") from None
+                                 "skyhook_damping_n_s_per_m=2500") from None
     return out
 
 

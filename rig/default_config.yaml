@@ -57,7 +57,7 @@ sim:
     wheel: {noise_g_rms: 0.002, bias_v: 0.0}
     road:  {noise_g_rms: 0.002, bias_v: 0.0}
 
-controllers: {}               # parameters of control laws by case name, e.g. skyhook: {sky_damping_n_s_per_m: 2500}
+controllers: {}               # parameters of control laws by case name, e.g. skyhook: {skyhook_damping_n_s_per_m: 2500}
                               # (rig controllers lists every law's parameters, units and defaults)
 
 tests:

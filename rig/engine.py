@@ -249,6 +249,8 @@ class RunEngine:
             "strut_velocity_mps": meas["strut_velocity_mps"],
             "strut_force_n": meas["strut_force_n"],
             "strut_lock_command_m": lock_m,
+            "suspension_travel_m": meas.get("suspension_travel_m", math.nan),
+            "vertical_force_n": meas.get("vertical_force_n", math.nan),
         }
         statuses = {}
         for device, driver in (("road_motor", backend.motor), ("control_strut", backend.strut),

@@ -92,7 +92,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
     if controller_parameters:
         parameters.update(controller_parameters)
     controller = make_controller(case, experiment, parameters, backend.model_name,
-                                 backend.provided_measurements)
+                                 backend.provided_measurements, backend.estimator_options())
     check_compatible(controller, backend)
     path = Path(out_path) if out_path is not None else default_log_path(test, case, config.sim.seed)
     try:

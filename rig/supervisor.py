@@ -356,7 +356,9 @@ class Supervisor:
             ``crank_speed_rad_s`` (rad/s), ``motor_current_a`` (A), ``motor_torque_nm``
             (requested shaft torque, N m), ``strut_position_m`` (m), ``strut_velocity_mps``
             (m/s), ``strut_force_n`` (N), ``strut_lock_command_m`` (the lock position commanded,
-            m; NaN when the strut is commanded to release). Missing or NaN values are not checked.
+            m; NaN when the strut is commanded to release), on the vehicle models
+            ``suspension_travel_m`` (m) and ``vertical_force_n`` (N). Missing or NaN values are
+            not checked.
         daq_block_g : numpy.ndarray or None
             The DAQ block of this tick, g, shape ``(n_channels, n_samples)`` in the config's
             channel order.
@@ -375,7 +377,7 @@ class Supervisor:
         nan = math.nan
         get = measurements.get
         for signal in ("crank_speed_rad_s", "motor_current_a", "motor_torque_nm", "strut_position_m",
-                       "strut_velocity_mps", "strut_force_n"):
+                       "strut_velocity_mps", "strut_force_n", "suspension_travel_m", "vertical_force_n"):
             self._check_scalar(out, time_s, signal, float(get(signal, nan)))
         self._check_tracking(out, time_s, float(get("strut_lock_command_m", nan)),
                              float(get("strut_position_m", nan)), statuses.get("control_strut"))

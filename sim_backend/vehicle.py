@@ -1141,10 +1141,21 @@ class VehiclePlant:
 
     @property
     def suspension_travel_m(self) -> float:
-        """Suspension travel, m: zs - zu (the vertical distance between the sprung and unsprung
-        mass centres, section 5.2.4) minus its static value, extension positive."""
+        """What the strut's travel sensor measures, m, extension positive: full scale, the
+        vertical strut's length ``ls`` minus its static length (the sensor sits on the strut,
+        along the force elements, so its rate is their velocity); two-DOF, ``zs - zu`` minus
+        its static value. The analysis's suspension deflection is ``zs - zu`` on both
+        (:meth:`truth`, section 5.2.4)."""
+        if self._full():
+            return self._strut_length_m() - self._derived["strut_static_length_m"]
         zs, zu, _, _ = self._zs_zu()
         return zs - zu - self._eq["_travel0"]
+
+    def _strut_length_m(self) -> float:
+        p, v = self.params, self._v
+        la, hh = p.arm_strut_length_m, p.strut_mount_height_m
+        th, d = float(v[2]), float(v[4])
+        return math.hypot(d - la * math.cos(th), hh - la * math.sin(th))
 
     def road_state(self) -> tuple[float, float, float]:
         """Road height, velocity and acceleration now, (m, m/s, m/s^2)."""
@@ -1158,7 +1169,7 @@ class VehiclePlant:
         -------
         dict
             ``body_accel_mps2``, ``wheel_accel_mps2``, ``road_accel_mps2``,
-            ``suspension_deflection_m`` (= :attr:`suspension_travel_m`),
+            ``suspension_deflection_m`` (zs - zu minus static, section 5.2.4),
             ``suspension_velocity_mps`` (two-DOF: zs' - zu'; full scale: the vertical strut's
             length rate ls'), ``tire_deflection_m`` (zu - zr minus static), ``road_height_m``,
             ``road_velocity_mps``, ``body_velocity_mps``, ``wheel_velocity_mps``,
@@ -1352,3 +1363,18 @@ class VehiclePlant:
             out[0, j] = -(plus[0] - minus[0]) / (2 * eps)
             out[1, j] = -(plus[1] - minus[1]) / (2 * eps)
         return out
+
+
+def design_motion_ratio(params: VehicleParams | None = None) -> float:
+    """Motion ratio of the full-scale car's vertical strut at the design point (theta = 0, d at
+    the passive equilibrium): strut length rate per unit suspension deflection rate,
+    ``ls' / (zs' - zu') = lA H / (ls lD)`` with the control mass still (dimensionless).
+
+    Parameters
+    ----------
+    params : VehicleParams, optional
+        Default: ``sim_backend/vehicle_params.yaml``.
+    """
+    p = params if params is not None else load_vehicle_params()
+    ls0 = p.derived()["strut_static_length_m"]
+    return p.arm_strut_length_m * p.strut_mount_height_m / (ls0 * p.arm_wheel_length_m)

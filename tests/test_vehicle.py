@@ -438,8 +438,12 @@ def test_bump_response_travel_and_truth(params):
         travel.append(truth["suspension_deflection_m"])
         road.append(truth["road_height_m"])
         # 5.2.4: travel = vertical distance of the mass centres (body O, wheel) minus static
-        assert truth["suspension_deflection_m"] == plant.suspension_travel_m
-        assert plant.suspension_travel_m == pytest.approx(-ld * math.sin(state["theta_rad"]), abs=1e-12)
+        assert truth["suspension_deflection_m"] == pytest.approx(-ld * math.sin(state["theta_rad"]), abs=1e-12)
+        # the travel sensor sits on the strut: it measures the strut's length change
+        la, hh = params.arm_strut_length_m, params.strut_mount_height_m
+        th, d = state["theta_rad"], state["strut_position_m"]
+        ls = math.hypot(d - la * math.cos(th), hh - la * math.sin(th))
+        assert plant.suspension_travel_m == pytest.approx(ls - params.derived()["strut_static_length_m"], abs=1e-12)
         wheel = state["body_position_m"] + ld * math.sin(state["theta_rad"])
         assert truth["tire_deflection_m"] == pytest.approx(
             wheel - truth["road_height_m"] - wheel0, abs=1e-12)
@@ -473,7 +477,8 @@ def test_hydraulic_vertical_actuator_lifts_the_body(params):
     # the piston comes to rest on the rebound stop: blocked, at the steady pressure of 5-4
     expected = params.piston_area_m2 * hydraulic_steady_pressure_pa(0.1, plant._hyd)
     assert plant.vertical_force_n == pytest.approx(expected, rel=1e-5)
-    assert plant.suspension_travel_m > 0.09                 # pushing the body up extends it
+    assert plant.truth()["suspension_deflection_m"] > 0.09  # pushing the body up extends it
+    assert plant.suspension_travel_m > 0.06                 # along the strut (motion ratio ~0.76)
     assert abs(plant.truth()["suspension_velocity_mps"]) < 1e-5
 
 

@@ -83,6 +83,11 @@ def test_table_5_5_variable_stiffness_lowers_body_acceleration(tmp_path, capsys)
     (["run", "sine", "--case", "skyhook"], "that the sim backend (rig model) does not provide"),
     (["run", "bump", "--case", "passive", "--model", "two_dof", "--force-elements", "mr"],
      "needs sim.model full_scale"),
+    (["run", "bump", "--case", "nes", "--model", "full_scale", "--force-elements", "hydraulic"],
+     "leaves the vertical hydraulic actuator(s) at 0 A (a closed valve locks its strut); "
+     "fit what it drives: --force-elements hydraulic_horizontal"),
+    (["run", "bump", "--case", "fixed", "--model", "full_scale", "--force-elements", "hydraulic_vertical"],
+     "--force-elements none"),
 ])
 def test_a_law_the_model_cannot_serve_is_refused_before_the_run(argv, message, tmp_path, capsys):
     assert main(argv + ["--out", str(tmp_path / "x.mcap")]) == 2
@@ -157,3 +162,25 @@ def test_setpoint_watchdog_makes_the_elements_passive_and_holds_the_control_mass
     finally:
         ecu_bus.shutdown()
         pc.shutdown()
+
+
+def test_suspension_travel_limit_stops_a_vehicle_run_safely(tmp_path, capsys):
+    """On the vehicle models the measured suspension travel (StrutTravel) is supervised: a hard
+    limit stops the run, the force elements are made passive (setpoint kind none)."""
+    import yaml
+
+    config = tmp_path / "tight.yaml"
+    config.write_text(yaml.safe_dump({"safety": {"limits": {
+        "suspension_travel_m": {"soft": [-0.02, 0.02], "hard": [-0.04, 0.04], "debounce_samples": 3}}}}))
+    out = tmp_path / "run" / "tight.mcap"
+    code = main(["run", "hump", "--case", "optimal-damper", "--model", "two_dof", "--config", str(config),
+                 "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 1 and "suspension_travel_m" in err and "outside the hard limit" in err
+    from rig.runlog import RunLog
+
+    with RunLog.open(out) as log:
+        kinds = log.topic_table("/strut/setpoint", ("kind",))["kind"]
+        events = [e for e in log.records("/safety/event") if e.get("level") == "hard"]
+    assert kinds[-1] == "none" and "modulation" in set(kinds)
+    assert events[0]["signal"] == "suspension_travel_m"

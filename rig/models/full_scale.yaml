@@ -33,3 +33,5 @@ safety:
     strut_velocity_mps: {soft: 2.0, hard: 2.9, debounce_samples: 3}
     strut_force_n:      {soft: 8000.0, hard: 15000.0, debounce_samples: 3}
     strut_tracking_error_m: {soft: 0.002, hard: 0.01, debounce_samples: 5}
+    suspension_travel_m: {soft: [-0.12, 0.12], hard: [-0.15, 0.15], debounce_samples: 3}   # bump stops at +-0.10 m
+    vertical_force_n:   {soft: 8000.0, hard: 15000.0, debounce_samples: 3}
