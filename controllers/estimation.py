@@ -599,6 +599,13 @@ class BodyStateObserver(Estimator):
         Rate of the strut's length per unit relative vertical velocity ``zs' - zu'``,
         dimensionless (about 0.76 for the rig's design geometry: ``lA H / (ls lD)`` with the
         wishbone horizontal). Use 1 where the strut is the suspension itself (two-DOF car).
+    control_mass_ratio : float
+        Rate of the strut's length per unit velocity of its top mount ``d'``, ``dls/dd``,
+        dimensionless (0.32 at the full-scale design point; 0: the mount does not move or is not
+        measured). When non-zero the observer also reads ``strut_position_m`` and
+        ``strut_velocity_mps``: it filters the travel minus ``control_mass_ratio (d - d_start)``
+        (whose rate the accelerometers see) and adds ``control_mass_ratio d'`` back, so a moving
+        control mass does not fall into the travel-only part of the filter.
     """
 
     name = "body_state_observer"
@@ -609,12 +616,18 @@ class BodyStateObserver(Estimator):
     INTEGRATOR_DAMPING_RATIO = 0.7
 
     def __init__(self, corner_hz: float = 0.1, crossover_hz: float = 5.0,
-                 motion_ratio: float = 1.0):
+                 motion_ratio: float = 1.0, control_mass_ratio: float = 0.0):
         self.corner_hz = _positive("corner_hz", corner_hz)
         self.crossover_hz = _positive("crossover_hz", crossover_hz)
         if not (isinstance(motion_ratio, (int, float)) and math.isfinite(motion_ratio)):
             raise ValueError(f"motion_ratio must be a finite number, got {motion_ratio!r}")
         self.motion_ratio = float(motion_ratio)
+        if not (isinstance(control_mass_ratio, (int, float)) and math.isfinite(control_mass_ratio)):
+            raise ValueError(f"control_mass_ratio must be a finite number, got {control_mass_ratio!r}")
+        self.control_mass_ratio = float(control_mass_ratio)
+        if self.control_mass_ratio != 0.0:
+            self.required_measurements = (*type(self).required_measurements,
+                                          "strut_position_m", "strut_velocity_mps")
         self._a, self._b = self._continuous()
         self.reset()
 
@@ -647,6 +660,8 @@ class BodyStateObserver(Estimator):
     def reset(self) -> None:
         """Forget all state, as before the first update."""
         self._x = np.zeros(7)
+        self._d_start_m: float | None = None
+        self._last_d = (0.0, 0.0)
         self._last_u: np.ndarray | None = None
         self._period_s: float | None = None
         self._skipped_updates = 0
@@ -688,6 +703,17 @@ class BodyStateObserver(Estimator):
         u = np.array([float(measurements["body_accel_g"]) * g,
                       float(measurements["wheel_accel_g"]) * g,
                       float(measurements["suspension_travel_m"])])
+        c = self.control_mass_ratio
+        d_rate = 0.0
+        if c != 0.0:
+            d, d_rate = float(measurements["strut_position_m"]), float(measurements["strut_velocity_mps"])
+            if math.isfinite(d) and math.isfinite(d_rate) and abs(d) < IMPLAUSIBLE_TRAVEL_M:
+                self._last_d = (d, d_rate)
+            else:
+                d, d_rate = self._last_d
+            if self._d_start_m is None:
+                self._d_start_m = d
+            u[2] -= c * (d - self._d_start_m)
         limit_mps2 = IMPLAUSIBLE_ACCEL_G * g
         bad = ~(np.abs(u) < np.array([limit_mps2, limit_mps2, IMPLAUSIBLE_TRAVEL_M]))
         if self._last_u is None:
@@ -711,4 +737,4 @@ class BodyStateObserver(Estimator):
         x = self._x
         return {"body_velocity_mps": float(x[1]),
                 "wheel_velocity_mps": float(x[3]),
-                "suspension_velocity_mps": float(x[5])}
+                "suspension_velocity_mps": float(x[5]) + c * d_rate}

@@ -303,10 +303,13 @@ class SimBackend(Backend):
     def estimator_options(self) -> dict[str, float]:
         if self.model_name != "full_scale":
             return {}
-        from sim_backend.vehicle import design_motion_ratio, load_vehicle_params
+        from sim_backend.vehicle import design_control_mass_ratio, design_motion_ratio, load_vehicle_params
 
-        # the travel sensor measures along the strut: ls' = ratio (zs' - zu') at the design point
-        return {"motion_ratio": design_motion_ratio(load_vehicle_params(dict(self.config.sim.plant)))}
+        # the travel sensor measures along the strut: ls' = ratio (zs' - zu') + dls/dd d' at the
+        # design point
+        params = load_vehicle_params(dict(self.config.sim.plant))
+        return {"motion_ratio": design_motion_ratio(params),
+                "control_mass_ratio": design_control_mass_ratio(params)}
 
     def _close_internal(self) -> None:
         if self.rig is not None:

@@ -1378,3 +1378,17 @@ def design_motion_ratio(params: VehicleParams | None = None) -> float:
     p = params if params is not None else load_vehicle_params()
     ls0 = p.derived()["strut_static_length_m"]
     return p.arm_strut_length_m * p.strut_mount_height_m / (ls0 * p.arm_wheel_length_m)
+
+
+def design_control_mass_ratio(params: VehicleParams | None = None) -> float:
+    """``dls/dd`` of the full-scale car's vertical strut at the design point: strut length rate
+    per unit velocity of its top mount (dimensionless), ``(d - lA) / ls`` with theta = 0.
+
+    Parameters
+    ----------
+    params : VehicleParams, optional
+        Default: ``sim_backend/vehicle_params.yaml``.
+    """
+    p = params if params is not None else load_vehicle_params()
+    ls0 = p.derived()["strut_static_length_m"]
+    return (p.design_control_position_m - p.arm_strut_length_m) / ls0
