@@ -1,0 +1,62 @@
+"""`rig sweep` end to end: each point a road_sine run of the full stack, on a local Dask
+cluster the command starts (loopback only), validated against the analytic frequency response of
+the linear two-DOF car; resumption; bad input."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from rig.cli import main
+from rig.sweep import CACHE_FILENAME
+from sim_backend.vehicle import load_vehicle_params, two_dof_frequency_response
+
+
+@pytest.fixture(scope="module")
+def passive_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep")
+    argv = ["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "1:9:3", "--cycles", "10",
+            "--workers", "2", "--out-dir", str(out), "--quiet"]
+    assert main(argv) == 0
+    return out, argv
+
+
+def test_sweep_matches_the_analytic_transfer_function_within_1_percent(passive_sweep):
+    out, _ = passive_sweep
+    doc = json.loads((out / "sweep-passive.json").read_text())
+    points = doc["points"]
+    assert [p["frequency_hz"] for p in points] == [1.0, 5.0, 9.0]
+    exact = two_dof_frequency_response(np.array([1.0, 5.0, 9.0]), load_vehicle_params())
+    for i, point in enumerate(points):
+        assert point["status"] == "ok"
+        for name in ("body_accel", "suspension_deflection", "tire_deflection"):
+            assert point["values"][name] == pytest.approx(abs(exact[name][i]), rel=0.01), (name, point)
+    with open(out / "sweep-passive.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][:8] == ["case", "frequency_hz", "amplitude_m", "cycles", "seed", "body_accel",
+                           "suspension_deflection", "tire_deflection"]
+    assert len(rows) == 4
+    assert (out / "sweep-passive.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_rerun_skips_every_computed_point(passive_sweep, capsys):
+    out, argv = passive_sweep
+    lines_before = (out / CACHE_FILENAME).read_text().splitlines()
+    assert main([a for a in argv if a != "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "3 skipped" in err and "0 computed" in err
+    assert (out / CACHE_FILENAME).read_text().splitlines() == lines_before
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "5:1:3"], "--freq-hz"),
+    (["sweep", "--case", "wobble", "--model", "two_dof", "--freq-hz", "1:5:3"], "unknown case(s) ['wobble']"),
+    (["sweep", "--case", "passive", "--freq-hz", "1:5:3"], "needs a vehicle model"),
+    (["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "1:5:3", "--workers", "0"],
+     "--workers must be >= 1"),
+])
+def test_bad_sweep_input_is_one_line(argv, message, tmp_path, capsys):
+    assert main(argv + ["--out-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
