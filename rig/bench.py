@@ -684,14 +684,30 @@ def bench_can(ctx: _Context) -> BenchResult:
 
 # -- 7: sweep --------------------------------------------------------------------------------
 
+SWEEP_GOAL_SPEEDUP = 1.8
+
+
 def bench_sweep(ctx: _Context) -> BenchResult:
-    """Sweep throughput: not available until the sweep engine (issue 4) exists."""
-    exists = importlib.util.find_spec("rig.sweep") is not None
-    note = ("not available: the sweep engine does not exist yet" if not exists else
-            "not available: rig.sweep exists but this benchmark is not wired to it yet")
-    return BenchResult(name="sweep", title="sweep throughput on 1 and 2 workers", value=None,
-                       unit="runs/s", goal="measured (no bound set)", goal_op=">=", goal_value=0.0,
-                       met=False, note=note, command=_command("sweep", ctx.quick), available=False)
+    """A 40-point sweep of the passive two-DOF car (each point a full road_sine run through the
+    engine), serial in-process against a 2-worker LocalCluster: the speed-up."""
+    import functools
+
+    from rig.frequency_response import run_sweep_point
+    from rig.sweep import benchmark_sweep_scaling
+
+    n_points, cycles = (8, 4) if ctx.quick else (40, 10)
+    config = _config({"sim": {"model": "two_dof"}, "tests": {"road_sine": {"settle_cycles": 5}}})
+    point = functools.partial(run_sweep_point, config_yaml=config.to_yaml())
+    frequencies_hz = list(np.linspace(2.0, 20.0, n_points))
+    b = benchmark_sweep_scaling(point, n_points, case="passive", frequencies_hz=frequencies_hz,
+                                cycles=cycles, out_dir=ctx.workdir / "sweep", progress=False)
+    return _result(
+        "sweep", f"{n_points}-point sweep, 2 workers vs 1", b["speedup"], "x", ">=", SWEEP_GOAL_SPEEDUP,
+        f"passive two-DOF car, {n_points} road_sine runs 2-20 Hz ({cycles} cycles after 5 settling): "
+        f"serial {b['serial_s']:.1f} s, 2-worker LocalCluster {b['two_workers_s']:.1f} s (start "
+        f"{b['cluster_start_s']:.2f} s included); results identical: {b['results_match']}; "
+        f"load average before {b['load_average_before']}",
+        ctx.quick, {k: v for k, v in b.items() if isinstance(v, (int, float, bool, str, list))})
 
 
 BENCHMARKS: dict[str, Callable[[_Context], BenchResult]] = {

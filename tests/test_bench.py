@@ -78,11 +78,12 @@ def test_json_output(quick_results, tmp_path):
         assert {"name", "value", "unit", "goal", "met", "note", "command", "margin"} <= set(r)
 
 
-def test_sweep_is_reported_as_not_available():
+def test_sweep_benchmark_runs_the_same_points_serially_and_on_two_workers():
     (r,) = run_benchmarks(["sweep"], quick=True)
-    assert not r.available and r.value is None and not r.met
-    assert r.note.startswith("not available")
-    assert "not available" in render_report([r])
+    assert r.available and r.value > 0 and r.unit == "x"
+    assert r.details["results_match"] is True and r.details["failed"] == 0
+    assert r.goal == ">= 1.8 x" and r.command == "python -m rig.bench --only sweep --quick"
+    assert "2 workers vs 1" in render_report([r])
 
 
 def test_unknown_benchmark_is_refused():
@@ -111,11 +112,11 @@ def test_cli_helpers_parse_the_bench_subcommand(tmp_path, capsys):
     parser = argparse.ArgumentParser(prog="rig")
     sub = parser.add_subparsers(dest="command")
     add_bench_parser(sub)
-    args = parser.parse_args(["bench", "--only", "sweep", "--quick", "--json", str(tmp_path / "b.json")])
-    assert args.only == ["sweep"] and args.quick and args.func is bench.cmd_bench
-    assert args.func(args) == 0
-    assert "sweep" in capsys.readouterr().out
-    assert json.loads((tmp_path / "b.json").read_text())["results"][0]["name"] == "sweep"
+    args = parser.parse_args(["bench", "--only", "can", "--quick", "--json", str(tmp_path / "b.json")])
+    assert args.only == ["can"] and args.quick and args.func is bench.cmd_bench
+    assert args.func(args) in (0, 1)
+    assert "CAN" in capsys.readouterr().out
+    assert json.loads((tmp_path / "b.json").read_text())["results"][0]["name"] == "can"
     with pytest.raises(SystemExit):
         parser.parse_args(["bench", "--only", "nope"])
 
