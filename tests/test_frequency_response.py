@@ -60,3 +60,15 @@ def test_bad_sweep_input_is_one_line(argv, message, tmp_path, capsys):
     assert main(argv + ["--out-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_variable_stiffness_isolates_better_in_4_to_8_hz_on_the_full_scale_car(tmp_path):
+    """Section 4.2.5.2: the passive variable-stiffness car (control mass released) has a lower
+    body-acceleration variance gain than the constant-stiffness one (locked at its equilibrium)
+    from 4 to 8 Hz."""
+    assert main(["sweep", "--case", "fixed,passive", "--model", "full_scale", "--freq-hz", "4:8:3",
+                 "--cycles", "8", "--workers", "2", "--out-dir", str(tmp_path), "--quiet"]) == 0
+    doc = json.loads((tmp_path / "sweep-fixed-passive.json").read_text())
+    gains = {(p["case"], p["frequency_hz"]): p["values"]["body_accel"] for p in doc["points"]}
+    for f in (4.0, 6.0, 8.0):
+        assert gains[("passive", f)] < gains[("fixed", f)], f
