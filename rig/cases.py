@@ -124,7 +124,12 @@ def make_controller(name: str, experiment: Experiment, parameters: dict | None =
 
         estimator_cls = getattr(importlib.import_module(module_name), attr)
         if any(m in estimator_cls.provided_measurements for m in missing):
-            controller.estimator = estimator_cls(**(estimator_options or {}))
+            options = dict(estimator_options or {})
+            if "strut.position_m" in controller.produced_commands:
+                # the law locks the top mount: d' is nil, its measurement would add only its
+                # quantisation to the strut-rate estimate
+                options.pop("control_mass_ratio", None)
+            controller.estimator = estimator_cls(**options)
     return controller
 
 
