@@ -54,6 +54,7 @@ from filterpy.kalman import KalmanFilter
 from scipy.linalg import matrix_balance
 
 from controllers.base import Commands, Estimator, ModulationCommand
+from controllers.checks import non_negative as _non_negative, positive as _positive
 
 #: Standard gravity, m/s^2 per g.
 STANDARD_GRAVITY = 9.80665
@@ -64,20 +65,6 @@ ROAD_MODELS = ("accelerometer", "process_noise")
 #: are skipped like a NaN: accelerations in g, travel in m.
 IMPLAUSIBLE_ACCEL_G = 1e3
 IMPLAUSIBLE_TRAVEL_M = 10.0
-
-
-def _positive(name: str, value: float) -> float:
-    """Return ``value`` as a float, or raise ValueError unless it is finite and > 0."""
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
-def _non_negative(name: str, value: float) -> float:
-    """Return ``value`` as a float, or raise ValueError unless it is finite and >= 0."""
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
-    return float(value)
 
 
 def _check_period(period_s: float) -> float:

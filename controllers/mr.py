@@ -42,28 +42,11 @@ import numpy as np
 
 from controllers.base import (Commands, Controller, DamperCurrentCommand, Parameter,
                               StrutCommand)
+from controllers.checks import finite as _check_finite, non_negative as _check_nonnegative, positive as _check_positive
 from controllers.nes import mr_nes_force_n
 
 #: Velocity unit of the shape function's coefficients (Table 5-4): inches per second, in m/s.
 VELOCITY_UNIT_M_PER_S = 0.0254
-
-
-def _check_positive(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
-def _check_nonnegative(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
-    return float(value)
-
-
-def _check_finite(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value)):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)

@@ -59,24 +59,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from controllers.base import Commands, Controller, Parameter, StrutCommand, ValveCommand
-
-
-def _check_positive(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
-def _check_nonnegative(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
-    return float(value)
-
-
-def _check_finite(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value)):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return float(value)
+from controllers.checks import finite as _check_finite, non_negative as _check_nonnegative, positive as _check_positive
 
 
 def nes_spring_force_n(position_m: float, linear_stiffness_n_per_m: float,

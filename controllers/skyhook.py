@@ -37,6 +37,7 @@ from typing import ClassVar, Mapping
 
 from controllers.base import (Commands, Controller, DamperCurrentCommand, Parameter,
                               StrutCommand, ValveCommand)
+from controllers.checks import finite as _check_finite, non_negative as _check_nonnegative
 from controllers.mr import AdaptiveCurrentLaw, MrDamperModel
 from controllers.nes import TRACKER_PARAMETERS, AdaptiveForceTracker, tracker_diagnostics
 
@@ -44,18 +45,6 @@ from controllers.nes import TRACKER_PARAMETERS, AdaptiveForceTracker, tracker_di
 STANDARD_GRAVITY_MPS2 = 9.80665
 
 DEVICES = ("mr", "hydraulic")
-
-
-def _check_nonnegative(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
-    return float(value)
-
-
-def _check_finite(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value)):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return float(value)
 
 
 def skyhook_force_n(body_velocity_mps: float, damping_n_s_per_m: float) -> float:

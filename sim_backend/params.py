@@ -129,23 +129,59 @@ def rig_param_names() -> tuple[str, ...]:
     return _FIELD_NAMES
 
 
-def _read_table(path: Path | None = None) -> dict[str, dict[str, Any]]:
-    with open(path or RIG_PARAMS_PATH, encoding="utf-8") as f:
+def read_param_table(path: Path, field_names: tuple[str, ...],
+                     provenances: tuple[str, ...] = PROVENANCES) -> dict[str, dict[str, Any]]:
+    """Read and check a parameter file of the ``rig_params.yaml`` layout.
+
+    Each entry is a mapping with ``value`` (SI), ``unit``, ``provenance`` (one of
+    `provenances`), ``note`` and, for ``fitted`` parameters, ``bounds`` holding the value.
+
+    Parameters
+    ----------
+    path : Path
+        The YAML file.
+    field_names : tuple of str
+        The names the file must define, no more, no fewer.
+    provenances : tuple of str
+        Allowed provenance labels.
+
+    Raises
+    ------
+    ValueError
+        Not a mapping, names missing or unknown, a bad provenance, a fitted value outside its
+        bounds.
+    """
+    label = Path(path).name
+    with open(path, encoding="utf-8") as f:
         table = yaml.safe_load(f)
     if not isinstance(table, dict):
-        raise ValueError(f"{path or RIG_PARAMS_PATH}: expected a mapping of parameters")
-    missing = [n for n in _FIELD_NAMES if n not in table]
-    extra = [n for n in table if n not in _FIELD_NAMES]
+        raise ValueError(f"{path}: expected a mapping of parameters")
+    missing = [n for n in field_names if n not in table]
+    extra = [n for n in table if n not in field_names]
     if missing or extra:
-        raise ValueError(f"rig_params.yaml: missing {missing}, unknown {extra}")
+        raise ValueError(f"{label}: missing {missing}, unknown {extra}")
     for name, entry in table.items():
-        if entry.get("provenance") not in PROVENANCES:
-            raise ValueError(f"rig_params.yaml: {name}: provenance must be one of {PROVENANCES}")
+        if entry.get("provenance") not in provenances:
+            raise ValueError(f"{label}: {name}: provenance must be one of {provenances}")
         if entry["provenance"] == "fitted":
             lo, hi = (float(b) for b in entry["bounds"])
             if not lo <= float(entry["value"]) <= hi:
-                raise ValueError(f"rig_params.yaml: {name}: value outside its bounds [{lo}, {hi}]")
+                raise ValueError(f"{label}: {name}: value outside its bounds [{lo}, {hi}]")
     return table
+
+
+def describe_entry(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """One entry of a parameter table as ``value`` (float), ``unit``, ``provenance``, ``note``
+    and, where given, ``bounds`` (lo, hi)."""
+    out = {"value": float(entry["value"]), "unit": str(entry["unit"]),
+           "provenance": entry["provenance"], "note": str(entry.get("note", ""))}
+    if "bounds" in entry:
+        out["bounds"] = tuple(float(b) for b in entry["bounds"])
+    return out
+
+
+def _read_table(path: Path | None = None) -> dict[str, dict[str, Any]]:
+    return read_param_table(path or RIG_PARAMS_PATH, _FIELD_NAMES)
 
 
 def describe(name: str | None = None, path: Path | None = None) -> dict[str, Any]:
@@ -170,20 +206,11 @@ def describe(name: str | None = None, path: Path | None = None) -> dict[str, Any
         If `name` is not a rig parameter.
     """
     table = _read_table(path)
-
-    def one(n: str) -> dict[str, Any]:
-        e = table[n]
-        out = {"value": float(e["value"]), "unit": str(e["unit"]),
-               "provenance": e["provenance"], "note": str(e.get("note", ""))}
-        if "bounds" in e:
-            out["bounds"] = tuple(float(b) for b in e["bounds"])
-        return out
-
     if name is None:
-        return {n: one(n) for n in _FIELD_NAMES}
+        return {n: describe_entry(table[n]) for n in _FIELD_NAMES}
     if name not in table:
         raise KeyError(f"unknown rig parameter {name!r}; known: {', '.join(_FIELD_NAMES)}")
-    return one(name)
+    return describe_entry(table[name])
 
 
 def fitted_bounds(path: Path | None = None) -> dict[str, tuple[float, float]]:

@@ -65,11 +65,11 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
 from sim_backend.actuators import (hydraulic_constants, hydraulic_pressure_step, mr_constants,
                                    mr_filter_rate_1_per_s, mr_force_step, mr_max_force_n,
                                    mr_shape, spool_step)
+from sim_backend.params import describe_entry, read_param_table
 from sim_backend.plant import _compiled
 
 VEHICLE_PARAMS_PATH = Path(__file__).with_name("vehicle_params.yaml")
@@ -213,18 +213,7 @@ def vehicle_param_names() -> tuple[str, ...]:
 
 
 def _read_table(path: Path | None = None) -> dict[str, dict[str, Any]]:
-    with open(path or VEHICLE_PARAMS_PATH, encoding="utf-8") as f:
-        table = yaml.safe_load(f)
-    if not isinstance(table, dict):
-        raise ValueError(f"{path or VEHICLE_PARAMS_PATH}: expected a mapping of parameters")
-    missing = [n for n in _FIELD_NAMES if n not in table]
-    extra = [n for n in table if n not in _FIELD_NAMES]
-    if missing or extra:
-        raise ValueError(f"vehicle_params.yaml: missing {missing}, unknown {extra}")
-    for name, entry in table.items():
-        if entry.get("provenance") not in PROVENANCES:
-            raise ValueError(f"vehicle_params.yaml: {name}: provenance must be one of {PROVENANCES}")
-    return table
+    return read_param_table(path or VEHICLE_PARAMS_PATH, _FIELD_NAMES, PROVENANCES)
 
 
 def describe_vehicle_params(name: str | None = None, path: Path | None = None) -> dict[str, Any]:
@@ -249,17 +238,11 @@ def describe_vehicle_params(name: str | None = None, path: Path | None = None) -
         If `name` is not a vehicle parameter.
     """
     table = _read_table(path)
-
-    def one(n: str) -> dict[str, Any]:
-        e = table[n]
-        return {"value": float(e["value"]), "unit": str(e["unit"]),
-                "provenance": e["provenance"], "note": str(e.get("note", ""))}
-
     if name is None:
-        return {n: one(n) for n in _FIELD_NAMES}
+        return {n: describe_entry(table[n]) for n in _FIELD_NAMES}
     if name not in table:
         raise ValueError(f"unknown vehicle parameter {name!r}; valid: {', '.join(_FIELD_NAMES)}")
-    return one(name)
+    return describe_entry(table[name])
 
 
 def load_vehicle_params(overrides: Mapping[str, float] | None = None,
