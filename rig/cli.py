@@ -182,8 +182,23 @@ def cmd_controllers(args) -> int:
 
 def cmd_analyze(args) -> int:
     from rig.analysis import analyze_run
+    from rig.errors import RigConfigError
+    from rig.experiments import ROAD_TESTS
+    from rig.road_analysis import analyze_road_run, render_road_table
+    from rig.runlog import RunLog
     from rig.tables import render_table
 
+    tests = []
+    for path in args.runs:
+        with RunLog.open(path) as log:
+            tests.append(log.metadata.get("test", ""))
+    road = [t in ROAD_TESTS for t in tests]
+    if any(road) and not all(road):
+        raise RigConfigError("rig analyze takes rig tests (sine, drop) or road tests (bump, hump, "
+                             "road_sine), not both in one table")
+    if all(road):
+        print(render_road_table([analyze_road_run(path) for path in args.runs], args.format), end="")
+        return EXIT_OK
     results = [analyze_run(path) for path in args.runs]
     print(render_table(results, args.format))
     return EXIT_OK
@@ -265,7 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     ctl.add_argument("--format", choices=("text", "json"), default="text")
     ctl.set_defaults(func=cmd_controllers)
 
-    analyze = sub.add_parser("analyze", help="rms-gain table of run logs (Table 4-1 layout)")
+    analyze = sub.add_parser("analyze", help="rms-gain table of rig runs (Table 4-1 layout), or the "
+                             "variance gains of road-test runs (bump, hump, road_sine)")
     analyze.add_argument("runs", nargs="+", metavar="RUN.mcap")
     analyze.add_argument("--format", choices=("text", "markdown", "csv", "json"), default="text")
     analyze.set_defaults(func=cmd_analyze)

@@ -113,8 +113,12 @@ class Experiment:
         lines = [f"{self.test} test, {self.duration_s:.3f} s:"]
         t = 0.0
         for p in self.phases:
-            motor = "motor disabled" if p.motor.mode == "disabled" else (
-                f"torque {p.motor.start_torque_nm:g} -> {p.motor.end_torque_nm:g} N m")
+            if self.test in ROAD_TESTS:
+                motor = "vehicle model (no road motor)"
+            elif p.motor.mode == "disabled":
+                motor = "motor disabled"
+            else:
+                motor = f"torque {p.motor.start_torque_nm:g} -> {p.motor.end_torque_nm:g} N m"
             extra = f", {p.fixture} {p.fixture_params}" if p.fixture else ""
             lines.append(f"  {t:8.3f} s  {p.name:<9} {p.duration_s:7.3f} s  {motor}{extra}")
             t += p.duration_s

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -205,3 +206,48 @@ def analyze_road_run(path) -> RoadResult:
     finally:
         if owned:
             log.close()
+
+
+ROAD_COLUMNS = ("file", "test", "case", "model", "force_elements", "body_accel", "suspension_deflection",
+                "tire_deflection", "performance_index", "vertical_force_rms_n", "horizontal_force_rms_n",
+                "control_mass_travel_m", "frequency_hz")
+
+
+def render_road_table(results, fmt: str = "text") -> str:
+    """Road-test results as a table: one row per run, the columns of :data:`ROAD_COLUMNS`
+    (variance gains in 1/s^2, m/m, m/m; J in m^2/s^3; forces in N; travel in m).
+
+    Parameters
+    ----------
+    results : sequence of RoadResult
+    fmt : {"text", "markdown", "csv", "json"}
+    """
+    rows = []
+    for r in results:
+        d = r.to_dict()
+        rows.append({**{k: d.get(k) for k in ROAD_COLUMNS if k in d}, **r.gains})
+    if fmt == "json":
+        return json.dumps({"runs": [r.to_dict() for r in results]}, indent=2,
+                          default=lambda v: None) + "\n"
+    if fmt == "csv":
+        lines = [",".join(ROAD_COLUMNS)]
+        lines += [",".join("" if row.get(k) is None else str(row.get(k)) for k in ROAD_COLUMNS) for row in rows]
+        return "\n".join(lines) + "\n"
+    header = ["File", "Test", "Case", "Model", "CBA (1/s^2)", "SD (m/m)", "TD (m/m)", "J (m^2/s^3)",
+              "F vert rms (N)", "F hor rms (N)", "mass travel (m)"]
+
+    def num(v, spec):
+        return "-" if v is None or v != v else format(v, spec)
+
+    body = [[Path(row["file"]).name, row["test"], row["case"], row["model"], num(row["body_accel"], ".4g"),
+             num(row["suspension_deflection"], ".4g"), num(row["tire_deflection"], ".4g"),
+             num(row["performance_index"], ".4g"), num(row["vertical_force_rms_n"], ".0f"),
+             num(row["horizontal_force_rms_n"], ".0f"), num(row["control_mass_travel_m"], ".3f")]
+            for row in rows]
+    if fmt == "markdown":
+        out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        out += ["| " + " | ".join(b) + " |" for b in body]
+        return "\n".join(out) + "\n"
+    widths = [max(len(x) for x in col) for col in zip(header, *body)]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(line, widths)).rstrip()
+                     for line in [header, *body]) + "\n"

@@ -184,3 +184,17 @@ def test_suspension_travel_limit_stops_a_vehicle_run_safely(tmp_path, capsys):
         events = [e for e in log.records("/safety/event") if e.get("level") == "hard"]
     assert kinds[-1] == "none" and "modulation" in set(kinds)
     assert events[0]["signal"] == "suspension_travel_m"
+
+
+def test_rig_analyze_prints_the_variance_gains_of_road_runs(tmp_path, capsys):
+    out = tmp_path / "hump.mcap"
+    assert main(["run", "hump", "--case", "passive", "--model", "two_dof", "--duration", "2", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(out), "--format", "csv"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].split(",")[:8] == ["file", "test", "case", "model", "force_elements", "body_accel",
+                                      "suspension_deflection", "tire_deflection"]
+    row = dict(zip(lines[0].split(","), lines[1].split(",")))
+    result = analyze_road_run(out)
+    assert float(row["body_accel"]) == pytest.approx(result.gains["body_accel"])
+    assert row["test"] == "hump" and row["model"] == "two_dof"
