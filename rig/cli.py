@@ -299,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     repro.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
     repro.add_argument("--out-dir", metavar="DIR", help="where the run logs go (default runs/...)")
     repro.add_argument("--format", choices=("text", "markdown", "csv", "json"), default="text")
+    repro.add_argument("--workers", type=int, metavar="N",
+                       help="runs in parallel on N local worker processes (default: one per core; 1 = serial)")
+    repro.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask cluster")
     repro.set_defaults(func=cmd_reproduce)
 
     daq = sub.add_parser("daq-check", help="read the accelerometers at rest and check the DAQ chain")

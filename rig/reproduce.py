@@ -26,13 +26,46 @@ from rig.published import TABLE_4_1
 TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
 
 
+def _one_run(item: tuple[str, str, str, str]) -> tuple[str, float, float]:
+    """One run of a batch (module level: Dask workers import it): ``(config_yaml, test, case,
+    out_path)`` -> ``(path, simulated_s, engine_wall_s)``."""
+    import yaml
+
+    from rig.config import parse_config
+    from rig.runner import run_experiment
+
+    config_yaml, test, case, out_path = item
+    report = run_experiment(parse_config(yaml.safe_load(config_yaml), "reproduce config"), test, case, out_path)
+    return str(report.path), report.outcome.simulated_s, report.outcome.wall_s
+
+
+def run_batch_of(runs, args) -> tuple[list[Path], float, float]:
+    """Run ``[(config, test, case, out_path), ...]`` on every core (``--workers``, ``--scheduler``)
+    and print a line per run; return the log paths (in order), the simulated seconds and the
+    elapsed wall seconds."""
+    from rig.errors import RigConfigError
+    from rig.sweep import run_batch
+
+    workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
+    if workers is not None and workers < 1:
+        raise RigConfigError(f"--workers must be >= 1, got {workers}")
+    if workers is not None and scheduler:
+        raise RigConfigError("--workers and --scheduler exclude each other")
+    items = [(config.to_yaml(), test, case, str(path)) for config, test, case, path in runs]
+    wall0 = time.perf_counter()
+    done = run_batch(_one_run, items, workers=workers, scheduler=scheduler or None)
+    elapsed_s = time.perf_counter() - wall0
+    for path, simulated_s, wall_s in done:
+        print(f"{path}: {simulated_s:.1f} s simulated in {wall_s:.1f} s", file=sys.stderr)
+    return [Path(p) for p, _, _ in done], sum(d[1] for d in done), elapsed_s
+
+
 def reproduce(args) -> int:
     """Run the target, print the comparison; the exit code is 0 when every run completed."""
     if args.target in VEHICLE_TARGETS:
         return reproduce_vehicle(args.target, args)
     from rig.analysis import analyze_run
-    from rig.cli import Progress, _config_from_args
-    from rig.runner import run_experiment
+    from rig.cli import _config_from_args
     from rig.tables import render_comparison
 
     from rig.errors import RigConfigError
@@ -43,18 +76,10 @@ def reproduce(args) -> int:
         raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"table-4-1-{stamp}"
-    results, simulated_s, wall_s = [], 0.0, 0.0
-    for test, case in TABLE_4_1_RUNS:
-        progress = Progress(f"table-4-1 {test} {case}")
-        try:
-            report = run_experiment(config, test, case, out_dir / f"{test}-{case}.mcap", progress=progress)
-        finally:
-            progress.done()
-        simulated_s += report.outcome.simulated_s
-        wall_s += report.outcome.wall_s
-        print(f"{report.path}: {report.outcome.simulated_s:.1f} s simulated in "
-              f"{report.outcome.wall_s:.1f} s", file=sys.stderr)
-        results.append(analyze_run(report.path))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths, simulated_s, wall_s = run_batch_of(
+        [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS], args)
+    results = [analyze_run(path) for path in paths]
     if args.format == "json":
         doc = json.loads(render_comparison(results, TABLE_4_1, "json"))
         doc["directions"] = directions(results)
@@ -67,7 +92,7 @@ def reproduce(args) -> int:
         print()
         for line in direction_lines(results):
             print(line)
-        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall: "
+        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall (runs in parallel): "
               f"{simulated_s / wall_s:.1f}x real time; logs in {out_dir}/")
     return 0
 
@@ -140,35 +165,26 @@ RESPONSE_LABELS = {"body_accel": "Car body acceleration (1/s^2)",
                    "tire_deflection": "Tire deflection (-)"}
 
 
-def run_vehicle_target(target: str, args, progress_factory=None) -> tuple[dict, float, float, Path]:
-    """Run every run of a full-scale target; return ``({column: RoadResult}, simulated_s,
-    wall_s, out_dir)``."""
-    from rig.cli import Progress, _config_from_args
+def run_vehicle_target(target: str, args) -> tuple[dict, float, float, Path]:
+    """Run every run of a full-scale target (in parallel); return ``({column: RoadResult},
+    simulated_s, elapsed wall_s, out_dir)``."""
+    from rig.cli import _config_from_args
     from rig.errors import RigConfigError
     from rig.road_analysis import analyze_road_run
-    from rig.runner import run_experiment
 
     model, test, runs = VEHICLE_TARGETS[target]
-    progress_factory = progress_factory or Progress
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"{target}-{stamp}"
-    results, simulated_s, wall_s = {}, 0.0, 0.0
+    out_dir.mkdir(parents=True, exist_ok=True)
+    batch = []
     for run in runs:
         args.test, args.model, args.force_elements = None, model, run.force_elements
         config = _config_from_args(args)
         if config.backend != "sim":
             raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
-        progress = progress_factory(f"{target} {run.column}")
-        try:
-            report = run_experiment(config, test, run.case, out_dir / f"{test}-{run.column}.mcap",
-                                    progress=progress)
-        finally:
-            progress.done()
-        simulated_s += report.outcome.simulated_s
-        wall_s += report.outcome.wall_s
-        print(f"{report.path}: {report.outcome.simulated_s:.1f} s simulated in "
-              f"{report.outcome.wall_s:.1f} s", file=sys.stderr)
-        results[run.column] = analyze_road_run(report.path)
+        batch.append((config, test, run.case, out_dir / f"{test}-{run.column}.mcap"))
+    paths, simulated_s, wall_s = run_batch_of(batch, args)
+    results = {run.column: analyze_road_run(path) for run, path in zip(runs, paths)}
     return results, simulated_s, wall_s, out_dir
 
 
@@ -302,7 +318,7 @@ def reproduce_vehicle(target: str, args) -> int:
     print()
     for c in found:
         print(f"{'yes' if c['holds'] else 'NO '}  {c['claim']}: {c['detail']}")
-    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall; logs in {out_dir}/")
+    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall (runs in parallel); logs in {out_dir}/")
     return 0
 
 

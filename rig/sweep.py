@@ -678,7 +678,7 @@ def start_local_cluster(n_workers: int):
         n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
         dashboard_address=None, worker_dashboard_address=None,
         scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        silence_logs=logging.ERROR)
+        silence_logs=logging.CRITICAL)  # a failing task is reported by its caller, in one line
 
 
 def _run_on_client(client, point_function: PointFunction, pending: Sequence[SweepPoint],
@@ -700,6 +700,70 @@ def _run_on_client(client, point_function: PointFunction, pending: Sequence[Swee
             on_record(record)
     finally:
         client.cancel([f for f in futures if not f.done()])
+
+
+def run_batch(function: Callable[[Any], Any], items: Sequence[Any], *, workers: int | None = None,
+              scheduler: str | None = None) -> list[Any]:
+    """Run ``function(item)`` for every item, in parallel like :func:`run_sweep`, without a cache.
+
+    For batches of simulated runs that are not sweep points (``rig reproduce``): every core by
+    default on a loopback LocalCluster, serially in-process with ``workers=1`` (or one item, or
+    one core), or on the Dask cluster at ``scheduler``. ``function`` must be picklable (module
+    level, or a ``functools.partial`` of such a function).
+
+    Parameters
+    ----------
+    function : callable
+        Called once per item.
+    items : sequence
+        Picklable arguments.
+    workers : int or None, optional
+        Worker processes (default: one per core).
+    scheduler : str or None, optional
+        ``"tcp://HOST:PORT"`` of a running Dask scheduler; excludes ``workers``.
+
+    Returns
+    -------
+    list
+        The results in the order of ``items``.
+
+    Raises
+    ------
+    Exception
+        The first exception an item raised (after the others finished or were cancelled).
+    """
+    if workers is not None and scheduler is not None:
+        raise ValueError("give workers or scheduler, not both")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    items = list(items)
+    n = min(len(items), workers if workers is not None else _default_workers())
+    if scheduler is None and n <= 1:
+        return [function(item) for item in items]
+    from distributed import Client
+
+    if scheduler is not None:
+        client_cm = Client(scheduler)
+        cluster = None
+    else:
+        cluster = start_local_cluster(n)
+        client_cm = Client(cluster)
+    try:
+        with client_cm as client:
+            futures = [client.submit(function, item, pure=False) for item in items]
+            results, first_error = [], None
+            for future in futures:
+                try:
+                    results.append(future.result())
+                except Exception as exc:  # noqa: BLE001 - re-raised below, once all are done
+                    results.append(None)
+                    first_error = first_error or exc
+            if first_error is not None:
+                raise first_error
+            return results
+    finally:
+        if cluster is not None:
+            cluster.close()
 
 
 def run_sweep(points: Iterable[SweepPoint], point_function: PointFunction, *,
@@ -1108,7 +1172,7 @@ def benchmark_sweep_scaling(point_function: PointFunction, n_points: int = 40, *
 __all__ = [
     "CACHE_FILENAME", "GAIN_NAMES", "GAIN_UNITS", "JSON_FORMAT", "POINT_COLUMNS",
     "SweepPoint", "SweepResults", "SweepSummary",
-    "benchmark_sweep_scaling", "derive_seed", "evaluate_point",
+    "benchmark_sweep_scaling", "derive_seed", "evaluate_point", "run_batch",
     "load_sweep_json", "make_points", "parse_frequency_spec", "read_cache", "run_sweep",
     "start_local_cluster", "unit_of", "value_names", "variance_gain", "write_sweep_outputs",
 ]

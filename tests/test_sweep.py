@@ -362,3 +362,20 @@ def test_benchmark_reports_consistent_figures(tmp_path):
     for key in ("serial_s", "two_workers_s", "cluster_start_s", "cluster_stop_s"):
         assert report[key] > 0
     assert report["speedup"] == pytest.approx(report["serial_s"] / report["two_workers_s"])
+
+
+def _square_or_fail(x):
+    if x < 0:
+        raise ValueError(f"negative input {x}")
+    return x * x
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_run_batch_keeps_the_order_and_raises_the_first_error(workers):
+    from rig.sweep import run_batch
+
+    assert run_batch(_square_or_fail, [3, 1, 2], workers=workers) == [9, 1, 4]
+    with pytest.raises(ValueError, match="negative input -2"):
+        run_batch(_square_or_fail, [1, -2, 3], workers=workers)
+    with pytest.raises(ValueError, match="workers or scheduler"):
+        run_batch(_square_or_fail, [1], workers=2, scheduler="tcp://127.0.0.1:1")
