@@ -52,6 +52,13 @@ def run_batch_of(runs, args) -> tuple[list[Path], float, float]:
     if workers is not None and scheduler:
         raise RigConfigError("--workers and --scheduler exclude each other")
     items = [(config.to_yaml(), test, case, str(path)) for config, test, case, path in runs]
+    if scheduler:
+        where = f"the Dask cluster at {scheduler}"
+    elif workers == 1:
+        where = "this process"
+    else:
+        where = f"{workers} worker processes" if workers else "one worker process per core"
+    print(f"running {len(items)} simulated runs on {where} ...", file=sys.stderr, flush=True)
     wall0 = time.perf_counter()
     done = run_batch(_one_run, items, workers=workers, scheduler=scheduler or None)
     elapsed_s = time.perf_counter() - wall0
