@@ -67,6 +67,11 @@ def run_batch_of(runs, args) -> tuple[list[Path], float, float]:
     return [Path(p) for p, _, _ in done], sum(d[1] for d in done), elapsed_s
 
 
+def _wall_label(args) -> str:
+    return "serially" if getattr(args, "workers", None) == 1 and not getattr(args, "scheduler", None) \
+        else "runs in parallel"
+
+
 def reproduce(args) -> int:
     """Run the target, print the comparison; the exit code is 0 when every run completed."""
     if args.target in VEHICLE_TARGETS:
@@ -99,7 +104,7 @@ def reproduce(args) -> int:
         print()
         for line in direction_lines(results):
             print(line)
-        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall (runs in parallel): "
+        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(args)}): "
               f"{simulated_s / wall_s:.1f}x real time; logs in {out_dir}/")
     return 0
 
@@ -325,7 +330,7 @@ def reproduce_vehicle(target: str, args) -> int:
     print()
     for c in found:
         print(f"{'yes' if c['holds'] else 'NO '}  {c['claim']}: {c['detail']}")
-    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall (runs in parallel); logs in {out_dir}/")
+    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(args)}); logs in {out_dir}/")
     return 0
 
 
