@@ -127,7 +127,7 @@ class Commands:
         The force elements' setpoint (one ``StrutSetpoint`` frame).
     diagnostics : mapping of str to float
         Internal values worth recording (desired forces, estimates, adaptive parameters), with
-        units in their names; the engine records them on ``/controller/diagnostics``.
+        units in their names; the engine records them on ``/controller/state``.
     """
 
     strut: StrutCommand | None = None

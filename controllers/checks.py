@@ -15,13 +15,15 @@ def finite(name: str, value: float) -> float:
 
 def positive(name: str, value: float) -> float:
     """``value`` as a float; ValueError unless it is finite and > 0."""
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
     return float(value)
 
 
 def non_negative(name: str, value: float) -> float:
     """``value`` as a float; ValueError unless it is finite and >= 0."""
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            and value >= 0):
         raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
     return float(value)

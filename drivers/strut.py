@@ -87,6 +87,7 @@ class ControlStrutDriver(StatusDevice):
         super().__init__(network, node_id, status_timeout_s)
         self.mode = "release"
         self.lock_position_m = 0.0
+        self.last_setpoint_clipped = False
 
     def _make_status(self, signals: dict, received_s: float) -> StrutStatus:
         return StrutStatus(
@@ -108,7 +109,7 @@ class ControlStrutDriver(StatusDevice):
         return frame
 
     def lock(self, position_m: float) -> RawFrame:
-        """Hold the top mount at ``position_m``, m (DBC range 0..0.6 m, 1e-5 m steps).
+        """Hold the top mount at ``position_m``, m (DBC range 0..0.65 m, 1e-5 m steps).
 
         Raises
         ------
@@ -125,7 +126,7 @@ class ControlStrutDriver(StatusDevice):
         """Send the last command again (with a new counter): keeps the strut's watchdog alive."""
         return self._send(self.mode, self.lock_position_m)
 
-    def setpoint(self, kind: str, first: float, second: float) -> RawFrame:
+    def setpoint(self, kind: str, first: float, second: float, clip: bool = False) -> RawFrame:
         """Send the force elements' setpoint (one ``StrutSetpoint`` frame).
 
         Parameters
@@ -136,18 +137,29 @@ class ControlStrutDriver(StatusDevice):
             N s/m, stiffness N/m).
         first, second : float
             The two values of ``kind``, in the order and units above.
+        clip : bool
+            Clip finite values into the DBC range (the device's range) instead of refusing
+            them; :attr:`last_setpoint_clipped` tells whether it did.
 
         Raises
         ------
         ProtocolError
-            Unknown kind or a value outside the DBC range (nothing is sent).
+            Unknown kind, or a value outside the DBC range without ``clip`` (nothing is sent).
         """
         names = SETPOINT_SIGNALS.get(kind)
         if names is None:
             raise ProtocolError(
                 f"unknown setpoint kind {kind!r}; expected one of {tuple(SETPOINT_SIGNALS)}")
+        values = [first, second]
+        self.last_setpoint_clipped = False
+        if clip:
+            for i, name in enumerate(names):
+                inside = protocol.saturate(protocol.STRUT_SETPOINT, name, values[i])
+                if inside != values[i]:
+                    self.last_setpoint_clipped = True
+                    values[i] = inside
         return self.network.send(protocol.STRUT_SETPOINT, self.node_id,
-                                 {"SetpointKind": kind, names[0]: first, names[1]: second})
+                                 {"SetpointKind": kind, names[0]: values[0], names[1]: values[1]})
 
     def passive_setpoint(self) -> RawFrame:
         """Send a ``StrutSetpoint`` of kind ``none``: the force elements go passive."""

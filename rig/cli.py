@@ -137,6 +137,10 @@ def cmd_run(args) -> int:
     if args.case not in case_names():
         raise BackendUnavailable(f"unknown case {args.case!r}; available: {', '.join(case_names())}")
     config = _config_from_args(args)
+    from rig.runner import check_test_fits_model
+
+    check_test_fits_model(args.test, config.sim.model)
+    parse_parameters(args.param)
     if args.dry_run:
         print(make_experiment(args.test, config.tests).describe())
         return EXIT_OK

@@ -158,6 +158,13 @@ class SimConfig(_Strict):
         return plant
 
     @model_validator(mode="after")
+    def _faults_fit_model(self):
+        for i, fault in enumerate(self.faults):
+            if fault.device == "road_motor" and self.model != "rig":
+                raise ValueError(f"sim.faults.{i}.device: the {self.model} model has no road motor")
+        return self
+
+    @model_validator(mode="after")
     def _elements_fit_model(self):
         if self.force_elements != "none" and self.model != "full_scale":
             raise ValueError(f"sim.force_elements: {self.force_elements!r} needs sim.model full_scale "

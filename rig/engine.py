@@ -225,6 +225,8 @@ class RunEngine:
             travel = monitor.status
             meas["suspension_travel_m"] = travel.suspension_travel_m if travel else nan
             meas["vertical_force_n"] = travel.vertical_force_n if travel else nan
+            # the force elements' range (+-16 kN) is wider than StrutStatus.Force's (+-3 kN)
+            meas["strut_force_n"] = travel.horizontal_force_n if travel else nan
             if travel is not None and travel is not self._last_travel_status:
                 self._last_travel_status = travel
                 self._record("/strut/travel", t, {
@@ -334,8 +336,10 @@ class RunEngine:
             raise RunAborted(f"unknown setpoint command {setpoint!r} at t = {t:.3f} s")
         if not all(math.isfinite(v) for v in values):
             raise RunAborted(f"non-finite {kind} setpoint {values!r} at t = {t:.3f} s")
-        strut.setpoint(kind, *values)
+        strut.setpoint(kind, *values, clip=True)
         self._setpoint_sent = setpoint
+        if strut.last_setpoint_clipped:
+            record["clipped"] = True   # the law asked for more than the device's range
         self._record("/strut/setpoint", t, {"time_s": t, "kind": kind, **record})
 
     def _safe_state(self, t: float, lock_position_m: float | None) -> None:
@@ -429,7 +433,6 @@ class RunEngine:
                 else:
                     estimates = None
                 commands: Commands = self.controller.update(t, dt, measurements)
-                self._last_commands = commands
                 if estimates or commands.diagnostics:
                     self._record("/controller/state", t, {"time_s": t, **(estimates or {}),
                                                           **commands.diagnostics})
@@ -450,6 +453,9 @@ class RunEngine:
                         self._safe_torque_nm = self._torque_sent_nm if self._motor_enabled else None
                         self._safe_strut = self._strut_sent
                         self._safe_setpoint = self._setpoint_sent
+                # what the estimator assumes next tick: the setpoint in force (after a hold)
+                applied = self._setpoint_sent if self._setpoint_sent != "none" else None
+                self._last_commands = Commands(strut=self._strut_sent, setpoint=applied)
                 truth = backend.truth()
                 if truth is not None:
                     self._record("/sim/truth", t, {"time_s": t, **truth})

@@ -62,6 +62,18 @@ def run_sweep_point(point, *, config_yaml: str, parameters: dict | None = None,
     return {**result.gains, "control_mass_travel_m": result.control_mass_travel_m}
 
 
+def cache_name(config_yaml: str, parameters: dict) -> str:
+    """The resumption cache of a sweep set-up: ``sweep-cache-<digest>.jsonl``, the digest (12 hex
+    digits of SHA-256) over the resolved config (model, force elements, plant, sensors, ...) and
+    the law's parameters, so that a rerun in the same folder with another set-up never takes the
+    other's points for its own."""
+    import hashlib
+    import json
+
+    digest = hashlib.sha256((config_yaml + json.dumps(parameters, sort_keys=True)).encode()).hexdigest()
+    return f"sweep-cache-{digest[:12]}.jsonl"
+
+
 def cmd_sweep(args) -> int:
     """``rig sweep``: run the points, write ``STEM.csv``, ``STEM.json`` and ``STEM.png``."""
     import functools
@@ -106,10 +118,13 @@ def cmd_sweep(args) -> int:
     keep = str(out_dir / "runs") if args.keep_logs else None
     if keep:
         Path(keep).mkdir(parents=True, exist_ok=True)
-    point_function = functools.partial(run_sweep_point, config_yaml=config.to_yaml(),
-                                       parameters=parse_parameters(args.param), keep_logs_dir=keep)
+    parameters = parse_parameters(args.param)
+    config_yaml = config.to_yaml()
+    point_function = functools.partial(run_sweep_point, config_yaml=config_yaml,
+                                       parameters=parameters, keep_logs_dir=keep)
     results = run_sweep(points, point_function, out_dir=out_dir, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.quiet,
+                        cache_name=cache_name(config_yaml, parameters),
                         description=f"sweep {','.join(cases)}")
     stem = args.stem or f"sweep-{'-'.join(cases)}"
     paths = write_sweep_outputs(results, out_dir, stem,

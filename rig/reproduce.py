@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from rig.published import TABLE_4_1
 
@@ -295,19 +296,26 @@ def horizontal_bang_bang_fraction(path, imax_a: float, tolerance_a: float = 0.02
 def reproduce_vehicle(target: str, args) -> int:
     """``rig reproduce table-5-3 | table-5-5 | section-2-5``."""
     from rig.published import TABLE_5_3, TABLE_5_5
+    from rig.road_analysis import json_ready
 
     published = {"table-5-3": TABLE_5_3, "table-5-5": TABLE_5_5}.get(target)
     results, simulated_s, wall_s, out_dir = run_vehicle_target(target, args)
     if target == "table-5-5":
+        from rig.runlog import RunLog
+        from sim_backend.vehicle import load_vehicle_params
+
         result = results["variable"]
+        with RunLog.open(result.file) as log:   # the imax of the plant the run had
+            plant = yaml.safe_load(log.config_yaml)["sim"]["plant"]
         result.extra["horizontal_current_bang_bang_fraction"] = horizontal_bang_bang_fraction(
-            result.file, imax_a=MR_MAX_CURRENT_A)
+            result.file, imax_a=load_vehicle_params(plant).mr_max_current_a)
     rows = table_rows(results, published)
     found = claims(target, results)
     if args.format == "json":
-        print(json.dumps({"target": target, "rows": rows, "claims": found,
-                          "runs": {c: r.to_dict() for c, r in results.items()},
-                          "simulated_s": simulated_s, "wall_s": wall_s}, indent=2, default=_json_default))
+        print(json.dumps(json_ready({"target": target, "rows": rows, "claims": found,
+                                     "runs": {c: r.to_dict() for c, r in results.items()},
+                                     "simulated_s": simulated_s, "wall_s": wall_s}),
+                         indent=2, allow_nan=False))
         return 0
     if args.format == "csv":
         print("response,column,case,measured,published,ratio")
@@ -332,16 +340,6 @@ def reproduce_vehicle(target: str, args) -> int:
         print(f"{'yes' if c['holds'] else 'NO '}  {c['claim']}: {c['detail']}")
     print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(args)}); logs in {out_dir}/")
     return 0
-
-
-#: The MR dampers' largest coil current, A (sim_backend/vehicle_params.yaml).
-MR_MAX_CURRENT_A = 2.0
-
-
-def _json_default(value):
-    if isinstance(value, float):
-        return None
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def _render(header, body, markdown: bool) -> str:

@@ -35,6 +35,17 @@ TRUTH_FIELDS = ("body_accel_mps2", "suspension_deflection_m", "tire_deflection_m
 ROAD_WINDOWS = {"bump": "record", "hump": "record", "road_sine": "excite"}
 
 
+def json_ready(value):
+    """``value`` with every non-finite float replaced by ``None`` (standard JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    return value
+
+
 def _integral(time_s: np.ndarray, y: np.ndarray) -> float:
     return float(np.trapezoid(y, time_s))
 
@@ -227,8 +238,8 @@ def render_road_table(results, fmt: str = "text") -> str:
         d = r.to_dict()
         rows.append({**{k: d.get(k) for k in ROAD_COLUMNS if k in d}, **r.gains})
     if fmt == "json":
-        return json.dumps({"runs": [r.to_dict() for r in results]}, indent=2,
-                          default=lambda v: None) + "\n"
+        return json.dumps(json_ready({"runs": [r.to_dict() for r in results]}), indent=2,
+                          allow_nan=False) + "\n"
     if fmt == "csv":
         lines = [",".join(ROAD_COLUMNS)]
         lines += [",".join("" if row.get(k) is None else str(row.get(k)) for k in ROAD_COLUMNS) for row in rows]

@@ -114,7 +114,7 @@ def test_cli_helpers_parse_the_bench_subcommand(tmp_path, capsys):
     add_bench_parser(sub)
     args = parser.parse_args(["bench", "--only", "can", "--quick", "--json", str(tmp_path / "b.json")])
     assert args.only == ["can"] and args.quick and args.func is bench.cmd_bench
-    assert args.func(args) in (0, 1)
+    assert args.func(args) == 0   # rig bench reports missed goals, it does not fail on them
     assert "CAN" in capsys.readouterr().out
     assert json.loads((tmp_path / "b.json").read_text())["results"][0]["name"] == "can"
     with pytest.raises(SystemExit):

@@ -269,7 +269,7 @@ def test_motor_command_round_trip_within_half_a_step(torque, speed, counter, mod
         ("MotorCommand", {"DriveMode": "torque", "Counter": 0, "TorqueCommand": 0}),
         ("MotorCommand", {"DriveMode": "torque", "Counter": 0, "TorqueCommand": float("nan"), "VelocityCommand": 0}),
         ("StrutCommand", {"StrutMode": "lock", "Counter": 0, "LockPosition": -0.001}),
-        ("StrutCommand", {"StrutMode": "lock", "Counter": 0, "LockPosition": 0.6001}),
+        ("StrutCommand", {"StrutMode": "lock", "Counter": 0, "LockPosition": 0.6501}),
         ("MotorStatus", dict(_status_signals(), CrankAngle=2 * math.pi)),
         ("MotorStatus", dict(_status_signals(), FaultCode=64)),  # 6 bits
         ("MotorStatus", dict(_status_signals(), MotorCurrent=100.05)),

@@ -144,6 +144,7 @@ def test_cli_run_analyze_export(tmp_path, capsys):
     (["run", "wobble", "--case", "fixed"], "invalid choice"),
     (["run", "bump", "--case", "fixed"], "the bump test plays a road profile: it needs a vehicle model"),
     (["run", "sine", "--case", "fixed", "--model", "two_dof"], "the sine test needs the 1:10 rig"),
+    (["run", "sine", "--case", "fixed", "--model", "full_scale", "--dry-run"], "the sine test needs the 1:10 rig"),
     (["run", "bump", "--case", "fixed", "--model", "full_scale", "--param", "x"], "--param 'x': expected NAME=NUMBER"),
     (["run", "bump", "--case", "passive", "--model", "full_scale", "--param", "gain=1"],
      "case 'passive' has no parameter(s) ['gain']"),

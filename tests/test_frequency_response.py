@@ -72,3 +72,18 @@ def test_variable_stiffness_isolates_better_in_4_to_8_hz_on_the_full_scale_car(t
     gains = {(p["case"], p["frequency_hz"]): p["values"]["body_accel"] for p in doc["points"]}
     for f in (4.0, 6.0, 8.0):
         assert gains[("passive", f)] < gains[("fixed", f)], f
+
+
+def test_the_resumption_cache_belongs_to_one_set_up(tmp_path, capsys):
+    """A rerun in the same folder with another model must not take the other's points."""
+    base = ["sweep", "--case", "passive", "--freq-hz", "5:5:1", "--cycles", "2", "--workers", "1",
+            "--out-dir", str(tmp_path)]
+    assert main(base + ["--model", "two_dof"]) == 0
+    assert main(base + ["--model", "full_scale"]) == 0
+    err = capsys.readouterr().err
+    assert "0 skipped" in err.splitlines()[-1] or "0 skipped" in err
+    caches = sorted(p.name for p in tmp_path.glob("sweep-cache-*.jsonl"))
+    assert len(caches) == 2
+    gains = [json.loads(p.read_text().splitlines()[-1])["values"]["body_accel"]
+             for p in sorted(tmp_path.glob("sweep-cache-*.jsonl"))]
+    assert gains[0] != gains[1]

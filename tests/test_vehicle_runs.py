@@ -198,3 +198,25 @@ def test_rig_analyze_prints_the_variance_gains_of_road_runs(tmp_path, capsys):
     result = analyze_road_run(out)
     assert float(row["body_accel"]) == pytest.approx(result.gains["body_accel"])
     assert row["test"] == "hump" and row["model"] == "two_dof"
+
+
+def test_a_setpoint_beyond_the_device_range_is_clipped_and_marked(tmp_path, capsys):
+    out = tmp_path / "clip.mcap"
+    assert main(["run", "hump", "--case", "optimal-damper", "--model", "two_dof", "--duration", "1.5",
+                 "--param", "max_damping_n_s_per_m=7000", "--out", str(out)]) == 0
+    from rig.runlog import RunLog
+
+    with RunLog.open(out) as log:
+        records = [r for r in log.records("/strut/setpoint") if r["kind"] == "modulation"]
+    assert max(r["damping_n_s_per_m"] for r in records) > 6000       # what the law asked for
+    assert any(r.get("clipped") for r in records)
+    assert all(r.get("clipped") for r in records if r["damping_n_s_per_m"] > 6000)
+
+
+def test_faults_on_a_device_the_model_does_not_have_are_refused():
+    from rig.config import load_config
+    from rig.errors import RigConfigError
+
+    with pytest.raises(RigConfigError, match="sim.faults.0.device: the two_dof model has no road motor"):
+        load_config(overrides={"sim": {"model": "two_dof", "faults": [
+            {"kind": "device_silent", "start_s": 1.0, "device": "road_motor"}]}})
