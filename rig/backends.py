@@ -23,7 +23,7 @@ from drivers.daq.accel import AccelerometerScaling
 from drivers.motor import RoadMotorDriver
 from drivers.network import CanNetwork
 from drivers.strut import ControlStrutDriver, StrutTravelMonitor
-from rig.config import RigConfig
+from rig.config import FORCE_ELEMENTS, RigConfig
 from rig.errors import BackendUnavailable
 from rig.registry import Registry
 
@@ -49,14 +49,6 @@ STANDARD_COMMANDS = ("strut.mode", "strut.position_m")
 
 #: What each simulated model adds to (or takes from) the standard interfaces.
 VEHICLE_MEASUREMENTS = ("suspension_travel_m", "vertical_force_n")
-MODEL_COMMANDS = {
-    ("full_scale", "none"): STANDARD_COMMANDS,
-    ("full_scale", "hydraulic"): STANDARD_COMMANDS + ("setpoint.valve",),
-    ("full_scale", "hydraulic_vertical"): STANDARD_COMMANDS + ("setpoint.valve",),
-    ("full_scale", "hydraulic_horizontal"): STANDARD_COMMANDS + ("setpoint.valve",),
-    ("full_scale", "mr"): STANDARD_COMMANDS + ("setpoint.damper",),
-    ("two_dof", "none"): ("strut.mode", "setpoint.modulation"),
-}
 
 
 class Backend(ABC):
@@ -234,10 +226,11 @@ class SimBackend(Backend):
             if not self.has_control_mass:
                 measurements = tuple(m for m in measurements if not m.startswith("strut_"))
             self.provided_measurements = tuple(m for m in measurements if not m.startswith("crank_"))
-            self.provided_commands = MODEL_COMMANDS[(sim.model, sim.force_elements)]
-            self.fitted_valves = {"hydraulic": ("vertical", "horizontal"),
-                                  "hydraulic_vertical": ("vertical",),
-                                  "hydraulic_horizontal": ("horizontal",)}.get(sim.force_elements, ())
+            if sim.model == "two_dof":
+                self.provided_commands = ("strut.mode", "setpoint.modulation")
+            else:
+                self.fitted_valves, setpoint = FORCE_ELEMENTS[sim.force_elements]
+                self.provided_commands = STANDARD_COMMANDS + ((setpoint,) if setpoint else ())
 
     def _open_bus(self):
         from sim_backend.daq import SimSensor

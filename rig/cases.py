@@ -156,8 +156,10 @@ def check_compatible(controller, backend) -> None:
     fitted = set(getattr(backend, "fitted_valves", ()))
     driven = set(getattr(controller, "driven_valves", ()))
     if fitted != driven and fitted:
-        hint = {frozenset({"vertical"}): "hydraulic_vertical", frozenset({"horizontal"}): "hydraulic_horizontal",
-                frozenset({"vertical", "horizontal"}): "hydraulic"}.get(frozenset(driven), "none")
+        from rig.config import FORCE_ELEMENTS
+
+        hint = next((name for name, (valves, _) in FORCE_ELEMENTS.items()
+                     if set(valves) == driven and name != "mr"), "none")
         idle = sorted(fitted - driven)
         what = (f"leaves the {' and '.join(idle)} hydraulic actuator(s) at 0 A (a closed valve "
                 f"locks its strut)" if idle else f"drives the {' and '.join(sorted(driven - fitted))} "

@@ -247,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
+    from rig.config import FORCE_ELEMENTS, MODELS
+
     run = sub.add_parser("run", help="run one experiment and write one MCAP run log")
     run.add_argument("test", choices=("sine", "drop", "bump", "hump", "road_sine"),
                      help="sinusoidal or drop test (the 1:10 rig); bump, hump or road_sine "
@@ -254,10 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--case", required=True, help="control case (rig controllers lists them)")
     run.add_argument("--param", action="append", metavar="NAME=VALUE",
                      help="a parameter of the control law (repeatable; rig controllers lists them)")
-    run.add_argument("--model", choices=("rig", "full_scale", "two_dof"),
+    run.add_argument("--model", choices=MODELS,
                      help="simulated plant (default from config: the 1:10 rig)")
-    run.add_argument("--force-elements", choices=("none", "hydraulic", "hydraulic_vertical",
-                                                  "hydraulic_horizontal", "mr"),
+    run.add_argument("--force-elements", choices=tuple(FORCE_ELEMENTS),
                      help="full_scale model: the strut's force elements (hydraulic actuators, both or "
                           "one, or MR dampers)")
     run.add_argument("--speed", type=float, metavar="MPS", help="bump, hump: vehicle speed, m/s")

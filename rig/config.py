@@ -21,6 +21,18 @@ from rig.errors import RigConfigError
 
 REQUIRED_CHANNELS = ("body", "wheel", "road")
 
+#: The simulated plants (``sim.model``) and the full-scale model's force elements
+#: (``sim.force_elements``): the hydraulic actuators each variant fits, and the setpoint command
+#: it takes. The one table the CLI, the backends and the compatibility check read.
+MODELS = ("rig", "full_scale", "two_dof")
+FORCE_ELEMENTS = {
+    "none": ((), None),
+    "hydraulic": (("vertical", "horizontal"), "setpoint.valve"),
+    "hydraulic_vertical": (("vertical",), "setpoint.valve"),
+    "hydraulic_horizontal": (("horizontal",), "setpoint.valve"),
+    "mr": ((), "setpoint.damper"),
+}
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
@@ -130,8 +142,8 @@ class SimFaultConfig(_Strict):
 class SimConfig(_Strict):
     seed: int = Field(ge=0, le=2**32 - 1)
     realtime: bool
-    model: Literal["rig", "full_scale", "two_dof"] = "rig"
-    force_elements: Literal["none", "hydraulic", "hydraulic_vertical", "hydraulic_horizontal", "mr"] = "none"
+    model: Literal[MODELS] = "rig"
+    force_elements: Literal[tuple(FORCE_ELEMENTS)] = "none"
     plant: dict[str, float]
     sensors: dict[str, SimSensorConfig]
     faults: tuple[SimFaultConfig, ...] = ()

@@ -151,8 +151,9 @@ def add_sweep_parser(sub) -> None:
     p.add_argument("--cycles", type=int, metavar="N",
                    help="whole cycles analysed per point (default from config; tests.road_sine.settle_cycles run before)")
     p.add_argument("--model", choices=("full_scale", "two_dof"), help="vehicle model (default from config)")
-    p.add_argument("--force-elements", choices=("none", "hydraulic", "hydraulic_vertical",
-                                               "hydraulic_horizontal", "mr"),
+    from rig.config import FORCE_ELEMENTS
+
+    p.add_argument("--force-elements", choices=tuple(FORCE_ELEMENTS),
                    help="full_scale model: the strut's force elements")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a parameter of the law (repeatable)")
     p.add_argument("--seed", type=int, metavar="N", help="base seed (each point derives its own)")

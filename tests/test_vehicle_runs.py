@@ -220,3 +220,13 @@ def test_faults_on_a_device_the_model_does_not_have_are_refused():
     with pytest.raises(RigConfigError, match="sim.faults.0.device: the two_dof model has no road motor"):
         load_config(overrides={"sim": {"model": "two_dof", "faults": [
             {"kind": "device_silent", "start_s": 1.0, "device": "road_motor"}]}})
+
+
+def test_the_force_element_table_of_rig_matches_the_plant():
+    from rig.config import FORCE_ELEMENTS
+    from sim_backend.vehicle import FORCE_ELEMENTS as PLANT_ELEMENTS, HYDRAULIC_FITTED
+
+    assert tuple(FORCE_ELEMENTS) == PLANT_ELEMENTS
+    for name, flags in HYDRAULIC_FITTED.items():
+        fitted = tuple(side for side, flag in zip(("vertical", "horizontal"), flags) if flag)
+        assert FORCE_ELEMENTS[name][0] == fitted
