@@ -82,7 +82,7 @@ def cmd_sweep(args) -> int:
     from rig.cases import case_names
     from rig.cli import _config_from_args, parse_parameters
     from rig.errors import BackendUnavailable, RigConfigError
-    from rig.sweep import make_points, parse_frequency_spec, run_sweep, write_sweep_outputs
+    from rig.sweep import check_parallel_flags, make_points, parse_frequency_spec, run_sweep, write_sweep_outputs
 
     cases = [c.strip() for c in args.case.split(",") if c.strip()]
     if not cases:
@@ -94,10 +94,7 @@ def cmd_sweep(args) -> int:
         frequencies_hz = parse_frequency_spec(args.freq_hz)
     except ValueError as err:
         raise RigConfigError(f"--freq-hz: {err}") from None
-    if args.workers is not None and args.workers < 1:
-        raise RigConfigError(f"--workers must be >= 1, got {args.workers}")
-    if args.workers is not None and args.scheduler:
-        raise RigConfigError("--workers and --scheduler exclude each other")
+    check_parallel_flags(args.workers, args.scheduler)
     args.test = None
     config = _config_from_args(args)
     if config.backend != "sim":

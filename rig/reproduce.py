@@ -44,14 +44,10 @@ def run_batch_of(runs, args) -> tuple[list[Path], float, float]:
     """Run ``[(config, test, case, out_path), ...]`` on every core (``--workers``, ``--scheduler``)
     and print a line per run; return the log paths (in order), the simulated seconds and the
     elapsed wall seconds."""
-    from rig.errors import RigConfigError
-    from rig.sweep import run_batch
+    from rig.sweep import check_parallel_flags, run_batch
 
     workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
-    if workers is not None and workers < 1:
-        raise RigConfigError(f"--workers must be >= 1, got {workers}")
-    if workers is not None and scheduler:
-        raise RigConfigError("--workers and --scheduler exclude each other")
+    check_parallel_flags(workers, scheduler)
     items = [(config.to_yaml(), test, case, str(path)) for config, test, case, path in runs]
     if scheduler:
         where = f"the Dask cluster at {scheduler}"

@@ -702,6 +702,23 @@ def _run_on_client(client, point_function: PointFunction, pending: Sequence[Swee
         client.cancel([f for f in futures if not f.done()])
 
 
+def check_parallel_flags(workers: int | None, scheduler: str | None) -> None:
+    """The CLI's ``--workers N`` / ``--scheduler tcp://HOST:PORT`` (of ``rig sweep`` and ``rig
+    reproduce``): refuse a worker count below 1 and both flags at once.
+
+    Raises
+    ------
+    RigConfigError
+        One line naming the flag.
+    """
+    from rig.errors import RigConfigError
+
+    if workers is not None and workers < 1:
+        raise RigConfigError(f"--workers must be >= 1, got {workers}")
+    if workers is not None and scheduler:
+        raise RigConfigError("--workers and --scheduler exclude each other")
+
+
 def run_batch(function: Callable[[Any], Any], items: Sequence[Any], *, workers: int | None = None,
               scheduler: str | None = None) -> list[Any]:
     """Run ``function(item)`` for every item, in parallel like :func:`run_sweep`, without a cache.
