@@ -38,7 +38,8 @@ of :meth:`SweepPoint.create` / :func:`make_points` is :func:`derive_seed`: the f
 (big-endian) of SHA-256 of ``"rig-sweep-seed/1|BASE|CASE|repr(FREQUENCY)"``, an integer in
 ``[0, 2**32)`` usable by ``numpy.random.default_rng``, ``RandomState`` and ``random.seed``.
 
-Cache format (``OUT_DIR/sweep-cache.jsonl``)
+Cache format (``OUT_DIR/sweep-cache.jsonl``; ``rig sweep`` names it
+``sweep-cache-<digest>.jsonl`` after its set-up, :func:`rig.frequency_response.cache_name`)
 ---------------------------------------------
 One JSON object per line, appended, flushed and fsync'ed as each point finishes (a *result
 record*)::
