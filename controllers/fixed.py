@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Mapping
 
-from controllers.base import Commands, Controller, StrutCommand
+from controllers.base import Commands, Controller, Parameter, StrutCommand
 
 
 class FixedController(Controller):
@@ -61,3 +61,34 @@ class FixedController(Controller):
                 )
             self._lock_position_m = self._sum_m / self._count
         return Commands(strut=StrutCommand("lock", self._lock_position_m))
+
+
+class LockedController(Controller):
+    """Lock the control strut at a given position for the whole run (the constant-stiffness
+    cases of section 4.2.5.1: d = 40, 45.56 or 50 cm on the full-scale car).
+
+    Parameters
+    ----------
+    lock_position_m : float
+        Position d of the top mount, m (the strut's DBC range is 0..0.65 m).
+    """
+
+    name = "locked"
+    description = "control strut locked at lock_position_m for the whole run (constant stiffness)"
+    required_measurements = ()
+    produced_commands = ("strut.mode", "strut.position_m")
+    parameters = (Parameter("lock_position_m", 0.4556, "m",
+                            "top-mount position d to lock at (section 4.2.5.1: 0.40, 0.4556, 0.50)"),)
+
+    def __init__(self, lock_position_m: float = 0.4556):
+        if not (isinstance(lock_position_m, (int, float)) and math.isfinite(lock_position_m)
+                and 0.0 <= lock_position_m <= 0.65):
+            raise ValueError(f"lock_position_m must be in [0, 0.65] m, got {lock_position_m!r}")
+        self.lock_position_m = float(lock_position_m)
+        self._command = Commands(strut=StrutCommand("lock", self.lock_position_m))
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, time_s: float, period_s: float, measurements: Mapping[str, float]) -> Commands:
+        return self._command

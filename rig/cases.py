@@ -20,6 +20,7 @@ ENTRY_POINT_GROUP = "quarter_car_rig.controllers"
 CASES: dict[str, str] = {
     "fixed": "controllers.fixed:FixedController",
     "passive": "controllers.passive:PassiveController",
+    "locked": "controllers.fixed:LockedController",
     # chapter 2: clipped-optimal modulation of the linear two-DOF car (sim.model two_dof)
     "optimal-damper": "controllers.optimal:OptimalDamperController",
     "optimal-spring": "controllers.optimal:OptimalSpringController",

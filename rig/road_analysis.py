@@ -7,7 +7,8 @@ simulated backend records on ``/sim/truth`` (controllers never see it). The wind
 ``record`` phase (bump, hump) or the ``excite`` phase (road_sine: whole cycles).
 
 Variance gain, equations (4-84) and (5-3): ``G = sqrt( integral z^2 dt / integral r^2 dt )``
-over the window, with ``r`` the road height; for a sine road ``r = A sin(w t)`` over whole
+over the window, with ``r`` the road height and the deflections ``z`` taken from their static
+value on the flat road just before the road profile starts (:data:`ROAD_START_PHASES`); for a sine road ``r = A sin(w t)`` over whole
 cycles this is the approximate frequency response of the dissertation. Units: body
 acceleration gain in 1/s^2 (m/s^2 per m of road), deflection gains dimensionless.
 """
@@ -33,6 +34,10 @@ RESPONSES = (
 TRUTH_FIELDS = ("body_accel_mps2", "suspension_deflection_m", "tire_deflection_m", "road_height_m",
                 "strut_position_m")
 ROAD_WINDOWS = {"bump": "record", "hump": "record", "road_sine": "excite"}
+#: The phase at whose start the road profile starts: the deflections are taken from their value
+#: there (the car at rest on the flat road, whatever the lock position or the MR dampers' force
+#: at rest made its static state).
+ROAD_START_PHASES = {"bump": "record", "hump": "record", "road_sine": "runup"}
 
 
 def json_ready(value):
@@ -186,15 +191,22 @@ def analyze_road_run(path) -> RoadResult:
                 raise RunLogError(f"{log.path}: the {ROAD_WINDOWS[test]} window has no samples")
             t = truth["time_s"][inside]
             road = truth["road_height_m"][inside]
+            road_start = log.phase_span(ROAD_START_PHASES[test])
+            at_rest = int(np.searchsorted(truth["time_s"], road_start[0] if road_start else start_s))
+            at_rest = min(at_rest, truth["time_s"].size - 1)
+            static = {name: (0.0 if name == "body_accel_mps2" else float(truth[name][at_rest]))
+                      for _key, name, _unit in RESPONSES}
             gains, peak, rms = {}, {}, {}
+            responses = {}
             for key, name, _unit in RESPONSES:
-                z = truth[name][inside]
+                z = truth[name][inside] - static[name]
+                responses[name] = z
                 gains[key] = variance_gain(t, z, road)
                 peak[key] = float(np.max(np.abs(z)))
                 rms[key] = float(np.sqrt(_integral(t, z * z) / (t[-1] - t[0])))
-            j = _integral(t, truth["body_accel_mps2"][inside] ** 2
-                          + truth["suspension_deflection_m"][inside] ** 2
-                          + truth["tire_deflection_m"][inside] ** 2)
+            j = _integral(t, responses["body_accel_mps2"] ** 2
+                          + responses["suspension_deflection_m"] ** 2
+                          + responses["tire_deflection_m"] ** 2)
             travel = log.topic_table("/strut/travel", ("vertical_force_n", "horizontal_force_n"))
             in_travel = _window(travel, start_s, end_s)
             v_rms, v_peak = _force_stats(travel["vertical_force_n"][in_travel])

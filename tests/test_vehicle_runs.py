@@ -230,3 +230,20 @@ def test_the_force_element_table_of_rig_matches_the_plant():
     for name, flags in HYDRAULIC_FITTED.items():
         fitted = tuple(side for side, flag in zip(("vertical", "horizontal"), flags) if flag)
         assert FORCE_ELEMENTS[name][0] == fitted
+
+
+def test_locked_case_holds_the_control_mass_where_section_4_2_5_1_puts_it(tmp_path):
+    out = tmp_path / "locked.mcap"
+    assert main(["run", "bump", "--case", "locked", "--param", "lock_position_m=0.40", "--height", "0.08",
+                 "--model", "full_scale", "--duration", "1.0", "--out", str(out)]) == 0
+    from rig.runlog import RunLog
+
+    with RunLog.open(out) as log:
+        status = log.topic_table("/strut/status", ("position_m", "state"))
+        record = log.phase_span("record")
+    during = status["time_s"] >= record[0]
+    assert set(status["state"][during]) == {"locked"}
+    assert abs(status["position_m"][during] - 0.40).max() < 2e-4
+    result = analyze_road_run(out)
+    # deflections are taken from the static state on the flat road, not from the 45.56 cm one
+    assert abs(result.peak["suspension_deflection"]) < 0.2
