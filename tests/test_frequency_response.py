@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.sweep import CACHE_FILENAME
 from sim_backend.vehicle import load_vehicle_params, two_dof_frequency_response
 
 
@@ -42,11 +41,12 @@ def test_sweep_matches_the_analytic_transfer_function_within_1_percent(passive_s
 
 def test_a_rerun_skips_every_computed_point(passive_sweep, capsys):
     out, argv = passive_sweep
-    lines_before = (out / CACHE_FILENAME).read_text().splitlines()
+    (cache,) = out.glob("sweep-cache-*.jsonl")   # one set-up, one cache
+    lines_before = cache.read_text().splitlines()
     assert main([a for a in argv if a != "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "3 skipped" in err and "0 computed" in err
-    assert (out / CACHE_FILENAME).read_text().splitlines() == lines_before
+    assert cache.read_text().splitlines() == lines_before
 
 
 @pytest.mark.parametrize("argv, message", [
