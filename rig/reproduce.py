@@ -314,10 +314,10 @@ def reproduce_vehicle(target: str, args) -> int:
                          indent=2, allow_nan=False))
         return 0
     if args.format == "csv":
-        print("response,column,case,measured,published,ratio")
-        for r in rows:
-            print(",".join(str("" if r[k] is None else r[k]) for k in
-                           ("response", "column", "case", "measured", "published", "ratio")))
+        from rig.tables import csv_table
+
+        columns = ["response", "column", "case", "measured", "published", "ratio"]
+        print(csv_table(columns, [[r[k] for k in columns] for r in rows]), end="")
         return 0
     md = args.format == "markdown"
     header = ["Response", "Column", "Case", "Measured", "Published", "Ratio"]
@@ -339,10 +339,6 @@ def reproduce_vehicle(target: str, args) -> int:
 
 
 def _render(header, body, markdown: bool) -> str:
-    if markdown:
-        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        lines += ["| " + " | ".join(row) + " |" for row in body]
-        return "\n".join(lines)
-    widths = [max(len(str(x)) for x in col) for col in zip(header, *body)]
-    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    return "\n".join([fmt.format(*header)] + [fmt.format(*row) for row in body])
+    from rig.tables import aligned_table, markdown_table
+
+    return (markdown_table if markdown else aligned_table)(header, body).rstrip("\n")

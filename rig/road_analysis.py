@@ -252,10 +252,10 @@ def render_road_table(results, fmt: str = "text") -> str:
     if fmt == "json":
         return json.dumps(json_ready({"runs": [r.to_dict() for r in results]}), indent=2,
                           allow_nan=False) + "\n"
+    from rig.tables import aligned_table, csv_table, markdown_table
+
     if fmt == "csv":
-        lines = [",".join(ROAD_COLUMNS)]
-        lines += [",".join("" if row.get(k) is None else str(row.get(k)) for k in ROAD_COLUMNS) for row in rows]
-        return "\n".join(lines) + "\n"
+        return csv_table(list(ROAD_COLUMNS), [[row.get(k) for k in ROAD_COLUMNS] for row in rows])
     header = ["File", "Test", "Case", "Model", "CBA (1/s^2)", "SD (m/m)", "TD (m/m)", "J (m^2/s^3)",
               "F vert rms (N)", "F hor rms (N)", "mass travel (m)"]
 
@@ -267,10 +267,4 @@ def render_road_table(results, fmt: str = "text") -> str:
              num(row["performance_index"], ".4g"), num(row["vertical_force_rms_n"], ".0f"),
              num(row["horizontal_force_rms_n"], ".0f"), num(row["control_mass_travel_m"], ".3f")]
             for row in rows]
-    if fmt == "markdown":
-        out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        out += ["| " + " | ".join(b) + " |" for b in body]
-        return "\n".join(out) + "\n"
-    widths = [max(len(x) for x in col) for col in zip(header, *body)]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(line, widths)).rstrip()
-                     for line in [header, *body]) + "\n"
+    return (markdown_table if fmt == "markdown" else aligned_table)(header, body)

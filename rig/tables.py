@@ -98,26 +98,33 @@ def _fmt_pct(value: float | None) -> str:
     return f"{value * 100:+.1f} %"
 
 
-def _aligned(header: list[str], rows: list[list[str]]) -> str:
+def aligned_table(header: list[str], rows: list[list[str]]) -> str:
+    """Plain-text table: the first column left-aligned, the others right-aligned, a rule under
+    the header (every text table of the CLI)."""
     widths = [max(len(x) for x in col) for col in zip(header, *rows)]
     def line(cells):
         return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
     return "\n".join([line(header), line(["-" * w for w in widths]), *[line(r) for r in rows]]) + "\n"
 
 
-def _markdown(header: list[str], rows: list[list[str]]) -> str:
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    """Markdown table: the first column left-aligned, the others right-aligned."""
     out = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(out) + "\n"
 
 
-def _csv(header: list[str], rows: list[list]) -> str:
+def csv_table(header: list[str], rows: list[list]) -> str:
+    """CSV with a header row; None and NaN as empty cells, floats with ``repr``."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     for r in rows:
         w.writerow(["" if v is None or (isinstance(v, float) and math.isnan(v)) else (repr(v) if isinstance(v, float) else v) for v in r])
     return buf.getvalue()
+
+
+_aligned, _markdown, _csv = aligned_table, markdown_table, csv_table
 
 
 def _json_num(v: float | None) -> float | None:
