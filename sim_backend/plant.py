@@ -211,14 +211,7 @@ class RigPlant:
             ``out`` (or a new (3, n_substeps) array): rows body, wheel and road vertical
             acceleration without gravity, m/s^2, one column after each substep.
         """
-        n = int(n_substeps)
-        if n < 1:
-            raise ValueError(f"advance needs n_substeps >= 1, got {n_substeps}")
-        if out is None:
-            out = np.empty((3, n))
-        elif out.dtype != np.float64 or out.ndim != 2 or out.shape[0] != 3 or out.shape[1] < n:
-            raise ValueError(f"advance needs a float64 array of shape (3, >= {n}), "
-                             f"got {out.dtype} {out.shape}")
+        n, out = advance_buffer(n_substeps, out)
         _integrate(n, self._substep_s, True, self._v, self._prm, out)
         return out
 
@@ -453,6 +446,32 @@ _KERNEL_CONSTANTS = (
     "lc2", "kp", "bp", "gap", "mpg", "ngear", "eta", "jeq", "kt_m", "r_w", "v_bus", "t_peak", "bc",
     "tcc", "k_servo", "v_lock", "v_lift", "z_mesh", "te_amp", "te_z",
 )
+
+
+def advance_buffer(n_substeps: int, out: np.ndarray | None) -> tuple[int, np.ndarray]:
+    """The checked substep count and output array of a plant's ``advance(n_substeps, out)``.
+
+    Parameters
+    ----------
+    n_substeps : int
+        Number of substeps (>= 1).
+    out : numpy.ndarray or None
+        float64 array of shape (3, >= n_substeps), or None for a new (3, n_substeps) one.
+
+    Raises
+    ------
+    ValueError
+        A count below 1 or an array of another dtype or shape.
+    """
+    n = int(n_substeps)
+    if n < 1:
+        raise ValueError(f"advance needs n_substeps >= 1, got {n_substeps}")
+    if out is None:
+        return n, np.empty((3, n))
+    if out.dtype != np.float64 or out.ndim != 2 or out.shape[0] != 3 or out.shape[1] < n:
+        raise ValueError(f"advance needs a float64 array of shape (3, >= {n}), "
+                         f"got {out.dtype} {out.shape}")
+    return n, out
 
 
 def _compiled(func):

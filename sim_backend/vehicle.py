@@ -70,7 +70,7 @@ from sim_backend.actuators import (hydraulic_constants, hydraulic_pressure_step,
                                    mr_filter_rate_1_per_s, mr_force_step, mr_max_force_n,
                                    mr_shape, spool_step)
 from sim_backend.params import describe_entry, read_param_table
-from sim_backend.plant import _compiled
+from sim_backend.plant import _compiled, advance_buffer
 
 VEHICLE_PARAMS_PATH = Path(__file__).with_name("vehicle_params.yaml")
 PROVENANCES = ("given", "estimated", "numerical")
@@ -1038,14 +1038,7 @@ class VehiclePlant:
             ``out`` (or a new (3, n_substeps) array): rows body, wheel and road vertical
             acceleration without gravity, m/s^2, one column after each substep.
         """
-        n = int(n_substeps)
-        if n < 1:
-            raise ValueError(f"advance needs n_substeps >= 1, got {n_substeps}")
-        if out is None:
-            out = np.empty((3, n))
-        elif out.dtype != np.float64 or out.ndim != 2 or out.shape[0] != 3 or out.shape[1] < n:
-            raise ValueError(f"advance needs a float64 array of shape (3, >= {n}), "
-                             f"got {out.dtype} {out.shape}")
+        n, out = advance_buffer(n_substeps, out)
         self._kernel(n, self._substep_s, True, self._v, out)
         return out
 
