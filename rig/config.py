@@ -247,7 +247,7 @@ LIMIT_SIGNALS = (
     "body_accel_g", "wheel_accel_g", "road_accel_g",
     "crank_speed_rad_s", "motor_current_a", "motor_torque_nm",
     "strut_position_m", "strut_velocity_mps", "strut_force_n", "strut_tracking_error_m",
-    "suspension_travel_m", "vertical_force_n",
+    "suspension_travel_m", "vertical_force_n", "body_travel_m",
     "loop_lateness_s", "can_bad_frames",
 )
 

@@ -117,6 +117,7 @@ safety:                       # the safety supervisor (docs/safety.md): limits, 
     strut_velocity_mps: {soft: 1.0, hard: 2.0, debounce_samples: 3}
     strut_force_n:      {soft: 1000.0, hard: 2000.0, debounce_samples: 3}
     strut_tracking_error_m: {soft: 0.0005, hard: 0.001, debounce_samples: 5}  # locked strut vs its lock command
+    body_travel_m:      {soft: 0.08, hard: 0.12, debounce_samples: 5}    # estimated from the body accelerometer (docs/safety.md); fault-free: sine 1.3 cm, drop 5 cm
     loop_lateness_s:    {soft: 0.01, hard: 0.025, debounce_samples: 1}
     can_bad_frames:     {soft: 5, hard: 100, debounce_samples: 1}        # unknown + malformed frames per window
   sensors:                    # per accelerometer channel

@@ -179,6 +179,45 @@ class _Level:
         self.active = False
 
 
+
+#: Corner frequency and damping ratio of the body-travel estimate (:class:`BodyTravelEstimator`).
+TRAVEL_CORNER_HZ = 0.5
+TRAVEL_DAMPING_RATIO = 0.7
+
+
+class BodyTravelEstimator:
+    """The body's dynamic travel from its accelerometer, for the ``body_travel_m`` limit.
+
+    The 1:10 rig has no displacement sensor on the body, and integrating its accelerometer twice
+    drifts. This estimate is the band-limited double integral
+    ``x = a / (s^2 + 2 zeta w0 s + w0^2)`` (``w0 = 2 pi`` :data:`TRAVEL_CORNER_HZ`, bilinear
+    discretisation at the DAQ rate): the travel itself well above the corner (within 10 % from
+    1.6 Hz, the sine test's crank frequency), blind to slow and static offsets (a held lift),
+    and a constant accelerometer bias ``b`` becomes a constant ``b / w0^2`` (1 mm per mg). It
+    bounds resonant or runaway motion; it is no substitute for a travel sensor.
+
+    Parameters
+    ----------
+    sample_rate_hz : float
+        DAQ sample rate, Hz.
+    """
+
+    def __init__(self, sample_rate_hz: float):
+        from scipy import signal
+
+        w0 = 2.0 * math.pi * TRAVEL_CORNER_HZ
+        self._b, self._a = signal.bilinear([1.0], [1.0, 2.0 * TRAVEL_DAMPING_RATIO * w0, w0 * w0],
+                                           fs=float(sample_rate_hz))
+        self._zi = np.zeros(max(len(self._a), len(self._b)) - 1)
+        self._lfilter = signal.lfilter
+
+    def update(self, accel_g: np.ndarray) -> float:
+        """Filter one DAQ block of the body channel (g); return the estimate of largest
+        magnitude in it, m (a non-finite sample counts as 0 g: the NaN check reports it)."""
+        a = np.where(np.isfinite(accel_g), accel_g, 0.0) * 9.80665
+        x, self._zi = self._lfilter(self._b, self._a, a, zi=self._zi)
+        return float(x[np.argmax(np.abs(x))])
+
 class Supervisor:
     """Limits, sensor checks, watchdogs and loop checks of one run.
 
@@ -206,6 +245,7 @@ class Supervisor:
 
     def __init__(self, config: RigConfig):
         safety = config.safety
+        self._travel = None
         self.config = config
         self.safety = safety
         self.startup_grace_s = safety.startup_grace_s
@@ -223,6 +263,9 @@ class Supervisor:
         self._accel_hi = np.array([min(hi) if hi else math.inf for hi in highs])[:, None]
         self._tick_levels = {s: self._levels(s) for s in LIMIT_SIGNALS
                              if not s.endswith(ACCEL_SUFFIX) and self._levels(s)}
+        if "body_travel_m" in self._tick_levels and "body" in self.channel_names:
+            self._travel = BodyTravelEstimator(config.daq.sample_rate_hz)
+            self._travel_row = self.channel_names.index("body")
         # the tightest bounds of each signal: a value inside them with no run going needs no work
         self._tick_bounds = {s: (max(lv.lo for lv in levels), min(lv.hi for lv in levels))
                              for s, levels in self._tick_levels.items()}
@@ -374,6 +417,9 @@ class Supervisor:
         self.exceeding = False
         if daq_block_g is not None and daq_block_g.shape[1]:
             self._check_block(out, time_s, daq_block_g)
+            if self._travel is not None:
+                self._check_scalar(out, time_s, "body_travel_m",
+                                   self._travel.update(daq_block_g[self._travel_row]))
         nan = math.nan
         get = measurements.get
         for signal in ("crank_speed_rad_s", "motor_current_a", "motor_torque_nm", "strut_position_m",

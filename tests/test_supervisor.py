@@ -174,7 +174,7 @@ def test_tracking_error_is_armed_only_once_the_strut_locked():
 
 
 @pytest.mark.parametrize("safety, message", [
-    ({"limits": {"body_travel_m": {"hard": 0.1}}}, "safety.limits: unknown signal(s) ['body_travel_m']"),
+    ({"limits": {"strut_current_a": {"hard": 0.1}}}, "safety.limits: unknown signal(s) ['strut_current_a']"),
     ({"limits": {"body_accel_g": {"soft": 9.0}}}, "soft limit 9.0 must lie inside the hard limit 5.0"),
     ({"limits": {"strut_position_m": {"soft": [0.4, 0.3]}}}, "min < max"),
     ({"limits": {"crank_speed_rad_s": {"soft_action": "controlled_stop", "hard_action": "hold"}}},
@@ -329,3 +329,47 @@ def test_ctrl_c_ramps_down_and_a_second_one_powers_off(tmp_path):
     after = torque["time_s"] >= 0.805
     assert np.all(torque["torque_nm"][after] == 0.0)
     assert state == (0.0, "disabled", "released", "fault")
+
+
+def test_body_travel_estimate_follows_the_motion_above_its_corner_and_ignores_bias():
+    import numpy as np
+
+    from rig.supervisor import BodyTravelEstimator
+
+    rate = 5000.0
+    t = np.arange(0.0, 20.0, 1.0 / rate)
+    w = 2 * np.pi * 1.6
+    accel_g = -(w ** 2) * 0.01 * np.sin(w * t) / 9.80665      # a 1 cm body motion at 1.6 Hz
+    est = BodyTravelEstimator(rate)
+    x = np.array([est.update(accel_g[i:i + 5]) for i in range(0, t.size, 5)])
+    assert np.max(np.abs(x[x.size // 2:])) == pytest.approx(0.01, rel=0.05)
+    est = BodyTravelEstimator(rate)
+    bias = np.full(5, 0.001)                                  # 1 mg of bias, for 20 s
+    y = [est.update(bias) for _ in range(20000)]
+    assert abs(y[-1]) == pytest.approx(0.001 * 9.80665 / (2 * np.pi * 0.5) ** 2, rel=0.02)  # ~1 mm, bounded
+    assert np.isfinite(est.update(np.array([np.nan, 0.0, 0.0])))
+
+
+def test_body_travel_limit_trips_on_a_growing_body_motion():
+    import numpy as np
+
+    from rig.config import load_config
+    from rig.supervisor import DeviceHealth, LoopHealth, Supervisor
+
+    sup = Supervisor(load_config())
+    health = {"road_motor": DeviceHealth(0.0, 0.006, 0, "enabled_torque"),
+              "control_strut": DeviceHealth(0.0, 0.003, 0, "locked")}
+    loop = LoopHealth(0.0, False, 0, 0, 0)
+    rate, w = 5000.0, 2 * np.pi * 1.6
+    tripped = None
+    for tick in range(20000):
+        t = (tick * 5 + np.arange(5)) / rate
+        amplitude_m = 0.01 * (1 + t)                          # a resonance growing 1 cm per second
+        accel_g = -(w ** 2) * amplitude_m * np.sin(w * t) / 9.80665
+        block = np.vstack([accel_g, np.zeros(5), np.zeros(5)])
+        events = sup.check(tick / 1000, {}, block, health, loop)
+        hard = [e for e in events if e.signal == "body_travel_m" and e.level == "hard"]
+        if hard:
+            tripped = tick / 1000
+            break
+    assert tripped is not None and 9.0 < tripped < 13.0      # the 12 cm hard limit, reached at ~11 s

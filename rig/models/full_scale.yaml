@@ -35,3 +35,4 @@ safety:
     strut_tracking_error_m: {soft: 0.002, hard: 0.01, debounce_samples: 5}
     suspension_travel_m: {soft: [-0.12, 0.12], hard: [-0.15, 0.15], debounce_samples: 3}   # bump stops at +-0.10 m
     vertical_force_n:   {soft: 8000.0, hard: 15000.0, debounce_samples: 3}
+    body_travel_m:      {soft: null, hard: null}     # the car rides over the road: its travel is the suspension travel above

@@ -35,3 +35,4 @@ safety:
     strut_tracking_error_m: {soft: null, hard: null}
     suspension_travel_m: {soft: [-0.25, 0.25], hard: [-0.30, 0.30], debounce_samples: 3}   # linear car: no bump stops; the hump reaches 0.20 m
     vertical_force_n:   {soft: 8000.0, hard: 15000.0, debounce_samples: 3}
+    body_travel_m:      {soft: null, hard: null}     # the car rides over the road: its travel is the suspension travel above
