@@ -201,22 +201,22 @@ class DropTestConfig(_Strict):
     record_s: float = Field(gt=0, le=600)
 
 
-class BumpTestConfig(_Strict):
+class _ProfileTestConfig(_Strict):
+    """A road profile driven over at a speed: what the bump and the hump share."""
+
     height_m: float = Field(gt=0, le=0.5)
+    speed_mps: float = Field(gt=0, le=60)
+    settle_s: float = Field(ge=0.1, le=60)
+    lock_s: float = Field(ge=0, le=10)
+    record_s: float = Field(gt=0, le=600)
+
+
+class BumpTestConfig(_ProfileTestConfig):
     length_m: float = Field(gt=0, le=50)
-    speed_mps: float = Field(gt=0, le=60)
-    settle_s: float = Field(ge=0.1, le=60)
-    lock_s: float = Field(ge=0, le=10)
-    record_s: float = Field(gt=0, le=600)
 
 
-class HumpTestConfig(_Strict):
-    height_m: float = Field(gt=0, le=0.5)
+class HumpTestConfig(_ProfileTestConfig):
     spread_m: float = Field(gt=0, le=50)
-    speed_mps: float = Field(gt=0, le=60)
-    settle_s: float = Field(ge=0.1, le=60)
-    lock_s: float = Field(ge=0, le=10)
-    record_s: float = Field(gt=0, le=600)
 
 
 class RoadSineTestConfig(_Strict):

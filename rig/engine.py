@@ -453,9 +453,10 @@ class RunEngine:
                         self._safe_torque_nm = self._torque_sent_nm if self._motor_enabled else None
                         self._safe_strut = self._strut_sent
                         self._safe_setpoint = self._setpoint_sent
-                # what the estimator assumes next tick: the setpoint in force (after a hold)
-                applied = self._setpoint_sent if self._setpoint_sent != "none" else None
-                self._last_commands = Commands(strut=self._strut_sent, setpoint=applied)
+                if self.estimator is not None:
+                    # what the estimator assumes next tick: the setpoint in force (after a hold)
+                    applied = self._setpoint_sent if self._setpoint_sent != "none" else None
+                    self._last_commands = Commands(strut=self._strut_sent, setpoint=applied)
                 truth = backend.truth()
                 if truth is not None:
                     self._record("/sim/truth", t, {"time_s": t, **truth})

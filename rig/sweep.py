@@ -16,7 +16,8 @@ Variance gain, equation (4-84)
 ------------------------------
 The road is excited with ``r = A sin(w t)`` for ``N`` whole cycles and the gain of a response
 ``z`` is ``G(w) = sqrt( integral z^2 dt / integral A^2 sin^2(w t) dt )`` over the record; see
-:func:`variance_gain`. ``G`` has the units of ``z`` per metre of road: (m/s^2)/m for body
+:func:`rig.road_analysis.variance_gain` (what ``rig sweep``'s points compute from the plant's
+true state). ``G`` has the units of ``z`` per metre of road: (m/s^2)/m for body
 acceleration, m/m for suspension and tire deflection.
 
 Value names
@@ -199,78 +200,6 @@ def parse_frequency_spec(text: str) -> np.ndarray:
 
 
 # -- variance gain (4-84) -------------------------------------------------------------------------
-
-def variance_gain(time_s, signal, amplitude: float, frequency_hz: float, start_time_s: float) -> float:
-    """Variance gain of equation (4-84) over the whole cycles of a record.
-
-    ``G = sqrt( integral z^2 dt / integral A^2 sin^2(w t) dt )`` over the window
-    ``[start_time_s, start_time_s + n T]``, ``T = 1 / frequency_hz`` and ``n`` the largest number
-    of whole cycles that fits in the record after ``start_time_s`` (a trailing partial cycle is
-    left out). The numerator is the trapezoid integral of ``z^2`` with ``z^2`` linearly
-    interpolated at the window ends; the denominator is the exact ``A^2 n T / 2`` (the integral of
-    ``sin^2`` over whole cycles does not depend on phase). Start the window after the transient
-    (the dissertation integrates from the start of the excitation, assuming ``N`` cycles make the
-    transient negligible).
-
-    Parameters
-    ----------
-    time_s : array_like, shape (n_samples,)
-        Sample times in s, strictly increasing (non-uniform spacing allowed).
-    signal : array_like, shape (n_samples,)
-        Response ``z`` at those times, any unit (m/s^2, m).
-    amplitude : float
-        Road amplitude ``A`` in m (> 0).
-    frequency_hz : float
-        Excitation frequency in Hz (> 0).
-    start_time_s : float
-        Start of the integration window in s, inside ``[time_s[0], time_s[-1])``.
-
-    Returns
-    -------
-    float
-        The gain in signal units per metre of road: (m/s^2)/m for an acceleration, m/m for a
-        deflection. For ``z = B sin(w t + phi)`` it is ``|B| / A``.
-
-    Raises
-    ------
-    ValueError
-        Bad shapes, non-finite samples, non-increasing times, non-positive amplitude or
-        frequency, or less than one whole cycle after ``start_time_s``.
-    """
-    t = np.asarray(time_s, dtype=float)
-    z = np.asarray(signal, dtype=float)
-    if t.ndim != 1 or t.size < 2:
-        raise ValueError(f"time_s must be 1-D with at least 2 samples, got shape {t.shape}")
-    if z.shape != t.shape:
-        raise ValueError(f"signal shape {z.shape} must equal time_s shape {t.shape}")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(z))):
-        raise ValueError("time_s and signal must be finite")
-    if not np.all(np.diff(t) > 0):
-        raise ValueError("time_s must be strictly increasing")
-    if not (math.isfinite(amplitude) and amplitude > 0):
-        raise ValueError(f"amplitude must be a finite value > 0 m, got {amplitude!r}")
-    if not (math.isfinite(frequency_hz) and frequency_hz > 0):
-        raise ValueError(f"frequency_hz must be a finite value > 0 Hz, got {frequency_hz!r}")
-    if not (math.isfinite(start_time_s) and t[0] <= start_time_s < t[-1]):
-        raise ValueError(f"start_time_s {start_time_s!r} must lie in [{t[0]!r}, {t[-1]!r}) s")
-    period_s = 1.0 / frequency_hz
-    # A record of exactly n cycles built with arange/linspace can end a rounding error short.
-    n_cycles = math.floor((t[-1] - start_time_s) / period_s + 1e-9)
-    if n_cycles < 1:
-        raise ValueError(f"the record holds {(t[-1] - start_time_s) / period_s:.3g} cycles of "
-                         f"{frequency_hz!r} Hz after start_time_s {start_time_s!r} s; need >= 1")
-    begin_s = start_time_s
-    end_s = min(start_time_s + n_cycles * period_s, float(t[-1]))
-    z2 = z * z
-    inside = (t > begin_s) & (t < end_s)
-    t_window = np.concatenate(([begin_s], t[inside], [end_s]))
-    z2_window = np.concatenate(([np.interp(begin_s, t, z2)], z2[inside], [np.interp(end_s, t, z2)]))
-    response_integral = float(np.trapezoid(z2_window, t_window))
-    reference_integral = amplitude * amplitude * (n_cycles * period_s) / 2.0
-    return math.sqrt(response_integral / reference_integral)
-
-
-# -- points and seeds -----------------------------------------------------------------------------
 
 def derive_seed(base_seed: int, case: str, frequency_hz: float) -> int:
     """Deterministic seed of one sweep point from a base seed, the case and the frequency.
@@ -1192,5 +1121,5 @@ __all__ = [
     "SweepPoint", "SweepResults", "SweepSummary",
     "benchmark_sweep_scaling", "derive_seed", "evaluate_point", "run_batch",
     "load_sweep_json", "make_points", "parse_frequency_spec", "read_cache", "run_sweep",
-    "start_local_cluster", "unit_of", "value_names", "variance_gain", "write_sweep_outputs",
+    "start_local_cluster", "unit_of", "value_names", "write_sweep_outputs",
 ]

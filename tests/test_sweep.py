@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from rig import sweep
-from sweep_reference import LinearQuarterCar, linear_quarter_car_point
+from sweep_reference import LinearQuarterCar, linear_quarter_car_point, variance_gain
 from rig.sweep import (CACHE_FILENAME, GAIN_NAMES, SweepPoint, benchmark_sweep_scaling,
                        derive_seed, load_sweep_json, make_points,
-                       parse_frequency_spec, read_cache, run_sweep, variance_gain, write_sweep_outputs)
+                       parse_frequency_spec, read_cache, run_sweep, write_sweep_outputs)
 
 NATURAL_HZ = 2.0
 DAMPING_RATIO = {"soft": 0.1, "firm": 0.5, "flaky": 0.3}
@@ -379,3 +379,14 @@ def test_run_batch_keeps_the_order_and_raises_the_first_error(workers):
         run_batch(_square_or_fail, [1, -2, 3], workers=workers)
     with pytest.raises(ValueError, match="workers or scheduler"):
         run_batch(_square_or_fail, [1], workers=2, scheduler="tcp://127.0.0.1:1")
+
+
+def test_the_analysis_variance_gain_agrees_with_the_analytic_reference():
+    """rig.road_analysis integrates the road numerically; the reference uses A^2 n T / 2."""
+    from rig.road_analysis import variance_gain as numeric
+
+    f_hz, amplitude_m, b = 2.5, 0.01, 0.037
+    t = np.arange(0.0, 8.0 + 1e-9, 1e-3)                  # 20 whole cycles
+    road = amplitude_m * np.sin(2 * np.pi * f_hz * t)
+    z = b * np.sin(2 * np.pi * f_hz * t + 0.4)
+    assert numeric(t, z, road) == pytest.approx(variance_gain(t, z, amplitude_m, f_hz, 0.0), rel=1e-4)
