@@ -41,6 +41,7 @@ STRUT_STATUS = "StrutStatus"
 MOTOR_COMMAND = "MotorCommand"
 STRUT_COMMAND = "StrutCommand"
 STRUT_TRAVEL = "StrutTravel"
+STRUT_DRIVE = "StrutDrive"
 STRUT_SETPOINT = "StrutSetpoint"
 PC_HEARTBEAT = "PcHeartbeat"
 

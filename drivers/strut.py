@@ -8,7 +8,9 @@ while the strut is locked (:meth:`ControlStrutDriver.resend` repeats the last on
 Struts with force elements (the simulated full-scale and two-DOF vehicle plants) also take a
 ``StrutSetpoint`` frame (:meth:`ControlStrutDriver.setpoint`: hydraulic valve currents, MR
 damper currents or modulated coefficients) and send a ``StrutTravel`` status
-(:class:`StrutTravelMonitor`: suspension travel and the force elements' forces).
+(:class:`StrutTravelMonitor`: suspension travel and the force elements' forces). The 1:10
+rig's strut also sends a ``StrutDrive`` status (:class:`StrutDriveMonitor`: its actuator's
+current).
 """
 
 from __future__ import annotations
@@ -213,6 +215,51 @@ class StrutTravelMonitor(StatusDevice):
             suspension_travel_m=signals["SuspensionTravel"],
             vertical_force_n=signals["VerticalForce"],
             horizontal_force_n=signals["HorizontalForce"],
+            counter=signals["Counter"],
+            received_s=received_s,
+        )
+
+
+@dataclass(frozen=True)
+class StrutDriveStatus:
+    """One decoded ``StrutDrive`` frame.
+
+    Attributes
+    ----------
+    current_a : float
+        Current of the actuator that holds and moves the top mount B, A (0.01 A steps; zero
+        while the strut is released), signed like the force it produces.
+    counter : int
+        Rolling counter of the frame.
+    received_s : float
+        Time of the poll that received it, s (network clock).
+    """
+
+    current_a: float
+    counter: int
+    received_s: float
+    fault_code: int = 0
+    state: str = "ok"
+
+
+class StrutDriveMonitor(StatusDevice):
+    """The ``StrutDrive`` status of the control strut's actuator (the 1:10 rig's strut).
+
+    Parameters
+    ----------
+    network : CanNetwork
+        The rig PC's network.
+    node_id : int
+        Node id of the strut.
+    status_timeout_s : float, optional
+        Status age beyond which the drive current is stale, s (default three periods, 15 ms).
+    """
+
+    status_message = protocol.STRUT_DRIVE
+
+    def _make_status(self, signals: Mapping, received_s: float) -> StrutDriveStatus:
+        return StrutDriveStatus(
+            current_a=signals["DriveCurrent"],
             counter=signals["Counter"],
             received_s=received_s,
         )

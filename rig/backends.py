@@ -22,7 +22,7 @@ from drivers.can_bus import open_bus
 from drivers.daq.accel import AccelerometerScaling
 from drivers.motor import RoadMotorDriver
 from drivers.network import CanNetwork
-from drivers.strut import ControlStrutDriver, StrutTravelMonitor
+from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutTravelMonitor
 from rig.config import FORCE_ELEMENTS, RigConfig
 from rig.errors import BackendUnavailable
 from rig.registry import Registry
@@ -71,6 +71,8 @@ class Backend(ABC):
     has_road_motor = True
     has_control_mass = True
     has_strut_travel = False
+    #: The control strut reports its actuator current (``StrutDrive``): the 1:10 rig's strut.
+    has_strut_drive = True
     #: Hydraulic actuators fitted (``"vertical"``, ``"horizontal"``).
     fitted_valves: tuple[str, ...] = ()
 
@@ -78,6 +80,7 @@ class Backend(ABC):
         self.config = config
         self.motor = None
         self.strut_travel = None
+        self.strut_drive = None
         self.channel_names = tuple(c.name for c in config.daq.channels)
         self.scalings = tuple(
             AccelerometerScaling(c.sensitivity_v_per_g, c.bias_v) for c in config.daq.channels
@@ -103,6 +106,10 @@ class Backend(ABC):
                 self.strut_travel = StrutTravelMonitor(
                     self.network, node_id=dev.control_strut.node_id,
                     status_timeout_s=dev.control_strut.status_timeout_s)
+            if self.has_strut_drive:
+                self.strut_drive = StrutDriveMonitor(
+                    self.network, node_id=dev.control_strut.node_id,
+                    status_timeout_s=dev.control_strut.drive_status_timeout_s)
             self.daq = self._open_daq()
             self.daq.start()
         except BaseException:
@@ -222,6 +229,7 @@ class SimBackend(Backend):
             self.has_road_motor = False
             self.has_control_mass = sim.model != "two_dof"
             self.has_strut_travel = True
+            self.has_strut_drive = False
             measurements = STANDARD_MEASUREMENTS + VEHICLE_MEASUREMENTS
             if not self.has_control_mass:
                 measurements = tuple(m for m in measurements if not m.startswith("strut_"))
@@ -251,7 +259,8 @@ class SimBackend(Backend):
             motor=SimDeviceSettings(dev.road_motor.node_id, dev.road_motor.status_period_s,
                                     dev.road_motor.command_timeout_s),
             strut=SimDeviceSettings(dev.control_strut.node_id, dev.control_strut.status_period_s,
-                                    dev.control_strut.command_timeout_s),
+                                    dev.control_strut.command_timeout_s,
+                                    dev.control_strut.drive_status_period_s),
             daq_channel_names=self.channel_names,
             daq_sample_rate_hz=cfg.daq.sample_rate_hz,
             sensors=sensors,

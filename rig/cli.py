@@ -145,16 +145,17 @@ def cmd_run(args) -> int:
         print(make_experiment(args.test, config.tests).describe())
         return EXIT_OK
     from rig.runner import default_log_path
-    from rig.supervisor import check_no_latched_fault, reset_latched_faults
+    from rig.supervisor import check_no_latched_fault, latch_folder, reset_latched_faults
 
     log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent
+    latch_dir = latch_folder(config, log_dir)
     if args.reset_faults:
-        cleared = reset_latched_faults(log_dir)
+        cleared = reset_latched_faults(latch_dir)
         if cleared:
-            print(f"rig: cleared the latched fault of {log_dir}: {cleared.get('reason', cleared)}",
+            print(f"rig: cleared the latched fault of {latch_dir}: {cleared.get('reason', cleared)}",
                   file=sys.stderr)
     else:
-        check_no_latched_fault(log_dir)
+        check_no_latched_fault(latch_dir)
     progress = Progress(f"{args.test} {args.case}")
     try:
         report = run_experiment(config, args.test, args.case, args.out, progress=progress,
@@ -278,7 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="pace the simulated rig to the wall clock")
     run.add_argument("--dry-run", action="store_true", help="list the phases, run nothing")
     run.add_argument("--reset-faults", action="store_true",
-                     help="clear a safety fault latched by an earlier run in the log folder, then run")
+                     help="clear the safety fault latched by an earlier run (the rig's latch: safety.latch_dir, on the simulated rig the log folder), then run")
     run.set_defaults(func=cmd_run)
 
     ctl = sub.add_parser("controllers", help="list every control law with its parameters, units and defaults")

@@ -49,11 +49,14 @@ class DeviceConfig(_Strict):
     status_period_s: float = Field(gt=0, le=1.0)
     status_timeout_s: float = Field(gt=0, le=10.0)
     command_timeout_s: float = Field(gt=0, le=10.0)
+    #: (timeout, period) field pairs: each status timeout must cover its frame's period.
+    _timeouts = (("status_timeout_s", "status_period_s"),)
 
     @model_validator(mode="after")
     def _timeout_covers_period(self):
-        if self.status_timeout_s < self.status_period_s:
-            raise ValueError("status_timeout_s must be at least status_period_s")
+        for timeout, period in self._timeouts:
+            if getattr(self, timeout) < getattr(self, period):
+                raise ValueError(f"{timeout} must be at least {period}")
         return self
 
 
@@ -61,10 +64,16 @@ class MotorConfig(DeviceConfig):
     max_torque_nm: float = Field(gt=0, le=10.0)
 
 
+class StrutConfig(DeviceConfig):
+    drive_status_period_s: float = Field(gt=0, le=1.0)
+    drive_status_timeout_s: float = Field(gt=0, le=10.0)
+    _timeouts = (("status_timeout_s", "status_period_s"), ("drive_status_timeout_s", "drive_status_period_s"))
+
+
 class DevicesConfig(_Strict):
     heartbeat_period_s: float = Field(gt=0, le=10.0)
     road_motor: MotorConfig
-    control_strut: DeviceConfig
+    control_strut: StrutConfig
 
     @model_validator(mode="after")
     def _distinct_nodes(self):
@@ -123,6 +132,7 @@ class SimFaultConfig(_Strict):
     n_samples_lost: int | None = Field(default=None, ge=0, le=10_000_000)
     error_frames_per_s: float | None = Field(default=None, gt=0, le=100_000)
     level: Literal["high", "low"] | None = None
+    force_n: float | None = Field(default=None, gt=0, le=1e6)
 
     @model_validator(mode="after")
     def _fields_fit_the_kind(self):
@@ -247,7 +257,7 @@ LIMIT_SIGNALS = (
     "body_accel_g", "wheel_accel_g", "road_accel_g",
     "crank_speed_rad_s", "motor_current_a", "motor_torque_nm",
     "strut_position_m", "strut_velocity_mps", "strut_force_n", "strut_tracking_error_m",
-    "suspension_travel_m", "vertical_force_n", "body_travel_m",
+    "strut_current_a", "suspension_travel_m", "vertical_force_n", "body_travel_m",
     "loop_lateness_s", "can_bad_frames",
 )
 
@@ -324,6 +334,7 @@ class SafetyConfig(_Strict):
     stop_ramp_s: float = Field(ge=0, le=10)
     stop_confirm_s: float = Field(ge=0, le=60)
     latch_faults: bool
+    latch_dir: str | None = Field(default=None, min_length=1)
     limits: dict[str, LimitConfig]
     sensors: SensorChecksConfig
     daq: DaqChecksConfig

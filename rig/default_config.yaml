@@ -23,6 +23,8 @@ devices:
     status_period_s: 0.001
     status_timeout_s: 0.003
     command_timeout_s: 0.05
+    drive_status_period_s: 0.005   # StrutDrive (actuator current) frame period (1:10 rig)
+    drive_status_timeout_s: 0.015  # three periods
 
 daq:
   device: Dev1                # NI USB-6251 device name (hardware backend)
@@ -106,6 +108,8 @@ safety:                       # the safety supervisor (docs/safety.md): limits, 
   stop_confirm_s: 0.2         # after a stop, keep commanding the safe state until both devices
                               # report it (crank at rest), at most this long
   latch_faults: true          # a run stopped by the supervisor latches; next run needs --reset-faults
+  latch_dir: null             # where the latch lives; null: with the rig (hardware: the user's state
+                              # folder ~/.local/state/quarter-car-rig; sim: the run log's folder)
   limits:                     # soft/hard: |value| above a number, or outside a [min, max] range
     body_accel_g:       {soft: 2.0, hard: 5.0, debounce_samples: 5}      # DAQ samples (5 = 1 ms)
     wheel_accel_g:      {soft: 5.0, hard: 15.0, debounce_samples: 5}
@@ -117,6 +121,7 @@ safety:                       # the safety supervisor (docs/safety.md): limits, 
     strut_velocity_mps: {soft: 1.0, hard: 2.0, debounce_samples: 3}
     strut_force_n:      {soft: 1000.0, hard: 2000.0, debounce_samples: 3}
     strut_tracking_error_m: {soft: 0.0005, hard: 0.001, debounce_samples: 5}  # locked strut vs its lock command
+    strut_current_a:    {soft: 8.0, hard: 12.0, debounce_samples: 10}   # control ticks (2 StrutDrive frames); fault-free: sine 1.3 A, drop 2.2 A (fixed)
     body_travel_m:      {soft: 0.08, hard: 0.12, debounce_samples: 5}    # estimated from the body accelerometer (docs/safety.md); fault-free: sine 1.3 cm, drop 5 cm
     loop_lateness_s:    {soft: 0.01, hard: 0.025, debounce_samples: 1}
     can_bad_frames:     {soft: 5, hard: 100, debounce_samples: 1}        # unknown + malformed frames per window

@@ -38,7 +38,8 @@ from controllers.base import SETPOINT_KINDS, Commands, StrutCommand
 from drivers.daq.accel import scale_block
 from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop
 from rig.experiments import Experiment, Phase
-from rig.supervisor import STOP_ACTIONS, DeviceHealth, LoopHealth, SafetyEvent, Supervisor, write_latch
+from rig.supervisor import (STOP_ACTIONS, DeviceHealth, LoopHealth, SafetyEvent, Supervisor, latch_folder,
+                            write_latch)
 
 #: Topic of every supervisor decision in the run log.
 SAFETY_TOPIC = "/safety/event"
@@ -167,6 +168,7 @@ class RunEngine:
         self._setpoint_sent = None
         self._safe_setpoint = None
         self._last_travel_status = None
+        self._last_drive_status = None
 
     # -- helpers ----------------------------------------------------------------------------
     def _record(self, topic: str, time_s: float, record: dict) -> None:
@@ -220,6 +222,14 @@ class RunEngine:
                 "force_n": strut.force_n, "state": str(strut.state),
                 "fault_code": int(strut.fault_code), "counter": int(strut.counter),
                 "age_s": self.backend.strut.status_age_s(t)})
+        drive_monitor = self.backend.strut_drive
+        drive = drive_monitor.status if drive_monitor is not None else None
+        meas["strut_current_a"] = drive.current_a if drive else nan
+        if drive is not None and drive is not self._last_drive_status:
+            self._last_drive_status = drive
+            self._record("/strut/drive", t, {
+                "time_s": t, "current_a": drive.current_a, "counter": int(drive.counter),
+                "age_s": drive_monitor.status_age_s(t)})
         monitor = self.backend.strut_travel
         if monitor is not None:
             travel = monitor.status
@@ -250,13 +260,14 @@ class RunEngine:
             "strut_position_m": meas["strut_position_m"],
             "strut_velocity_mps": meas["strut_velocity_mps"],
             "strut_force_n": meas["strut_force_n"],
+            "strut_current_a": meas["strut_current_a"],
             "strut_lock_command_m": lock_m,
             "suspension_travel_m": meas.get("suspension_travel_m", math.nan),
             "vertical_force_n": meas.get("vertical_force_n", math.nan),
         }
         statuses = {}
         for device, driver in (("road_motor", backend.motor), ("control_strut", backend.strut),
-                               ("strut_travel", backend.strut_travel)):
+                               ("strut_travel", backend.strut_travel), ("strut_drive", backend.strut_drive)):
             if driver is None:
                 continue
             status = driver.status
@@ -513,12 +524,12 @@ class RunEngine:
             for f in self.backend.network.drain_frame_log()]})
 
     def _latch(self, t: float, event: SafetyEvent) -> None:
-        """A run the supervisor stopped latches its fault in the run-log folder."""
+        """A run the supervisor stopped latches its fault (``rig.supervisor.latch_folder``)."""
         path = getattr(self.recorder, "path", None)
         if not self.supervisor.safety.latch_faults or path is None:
             return
         try:
-            write_latch(Path(path).parent, event, path)
+            write_latch(latch_folder(self.backend.config, Path(path).parent), event, path)
         except OSError as err:
             self._event(t, "latch", "indicate", f"the fault could not be latched: {err}")
 

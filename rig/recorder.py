@@ -235,6 +235,13 @@ TOPIC_SCHEMAS: dict[str, tuple[str, dict]] = {
             "counter": _INT, "age_s": _NUM,
         }, ["suspension_travel_m"]),
     ),
+    "/strut/drive": (
+        "rig.StrutDrive",
+        _object("rig.StrutDrive", "A decoded StrutDrive status (the 1:10 rig's control strut).", {
+            "current_a": {**_NUM, "description": "strut actuator current, A (0 while released)"},
+            "counter": _INT, "age_s": _NUM,
+        }, ["current_a"]),
+    ),
     "/controller/state": (
         "rig.ControllerState",
         _object("rig.ControllerState", "Per tick: the estimator's outputs and the controller's "

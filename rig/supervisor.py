@@ -42,7 +42,8 @@ STOP_ACTIONS = ("controlled_stop", "power_off")
 LATCH_FILE_NAME = ".rig-latched-fault.json"
 #: Accelerometer channels checked per DAQ sample (limit name = ``<channel>_accel_g``).
 ACCEL_SUFFIX = "_accel_g"
-DEVICE_LABELS = {"road_motor": "road motor", "control_strut": "control strut"}
+DEVICE_LABELS = {"road_motor": "road motor", "control_strut": "control strut",
+                 "strut_travel": "strut travel sensor", "strut_drive": "control strut drive"}
 _TIME_EPS_S = 1e-9
 
 
@@ -398,7 +399,8 @@ class Supervisor:
         measurements : mapping of str to float
             ``crank_speed_rad_s`` (rad/s), ``motor_current_a`` (A), ``motor_torque_nm``
             (requested shaft torque, N m), ``strut_position_m`` (m), ``strut_velocity_mps``
-            (m/s), ``strut_force_n`` (N), ``strut_lock_command_m`` (the lock position commanded,
+            (m/s), ``strut_force_n`` (N), ``strut_current_a`` (the strut actuator's current, A),
+            ``strut_lock_command_m`` (the lock position commanded,
             m; NaN when the strut is commanded to release), on the vehicle models
             ``suspension_travel_m`` (m) and ``vertical_force_n`` (N). Missing or NaN values are
             not checked.
@@ -406,7 +408,8 @@ class Supervisor:
             The DAQ block of this tick, g, shape ``(n_channels, n_samples)`` in the config's
             channel order.
         statuses : mapping of str to DeviceHealth
-            ``"road_motor"`` and ``"control_strut"``.
+            Per status source the backend has: ``"road_motor"``, ``"control_strut"``,
+            ``"strut_drive"`` (the rig strut's actuator current), ``"strut_travel"`` (vehicles).
         loop : LoopHealth
 
         Returns
@@ -423,7 +426,8 @@ class Supervisor:
         nan = math.nan
         get = measurements.get
         for signal in ("crank_speed_rad_s", "motor_current_a", "motor_torque_nm", "strut_position_m",
-                       "strut_velocity_mps", "strut_force_n", "suspension_travel_m", "vertical_force_n"):
+                       "strut_velocity_mps", "strut_force_n", "strut_current_a", "suspension_travel_m",
+                       "vertical_force_n"):
             self._check_scalar(out, time_s, signal, float(get(signal, nan)))
         self._check_tracking(out, time_s, float(get("strut_lock_command_m", nan)),
                              float(get("strut_position_m", nan)), statuses.get("control_strut"))
@@ -589,18 +593,35 @@ class Supervisor:
 
 
 # -- latched faults ----------------------------------------------------------------------------
+def latch_folder(config: RigConfig, log_dir: str | os.PathLike) -> Path:
+    """The folder whose latch file guards a run (docs/safety.md, "Latched faults and reset").
+
+    ``safety.latch_dir`` when set (``~`` expanded); otherwise the latch belongs to the rig: on
+    the hardware backend the user's state folder (``$XDG_STATE_HOME/quarter-car-rig``, default
+    ``~/.local/state/quarter-car-rig``), so that a run logged to another folder still sees it; on
+    the simulated backend, where every run has its own rig, the run log's folder ``log_dir``.
+    """
+    chosen = config.safety.latch_dir
+    if chosen is not None:
+        return Path(chosen).expanduser()
+    if config.backend == "hardware":
+        state = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
+        return Path(state) / "quarter-car-rig"
+    return Path(log_dir)
+
+
 def latch_path(log_dir: str | os.PathLike) -> Path:
     """The latch file of a run-log folder (``<log_dir>/.rig-latched-fault.json``)."""
     return Path(log_dir) / LATCH_FILE_NAME
 
 
 def write_latch(log_dir: str | os.PathLike, event: SafetyEvent, log_file: str | os.PathLike | None = None) -> Path:
-    """Latch a fault: write the event that stopped a run into the run-log folder.
+    """Latch a fault: write the event that stopped a run into the latch folder.
 
     Parameters
     ----------
     log_dir : path
-        Folder of the run log.
+        The latch folder (:func:`latch_folder`; created if missing).
     event : SafetyEvent
         The event that stopped the run.
     log_file : path, optional
@@ -612,6 +633,7 @@ def write_latch(log_dir: str | os.PathLike, event: SafetyEvent, log_file: str | 
         The latch file (written atomically).
     """
     path = latch_path(log_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
     data = {"latched": True, **event.record(),
             "log": os.fspath(log_file) if log_file is not None else None,
             "reset": "rig run ... --reset-faults"}
@@ -736,6 +758,7 @@ CAMPAIGN: tuple[CampaignCase, ...] = (
                  ("body_accel_g", "body_accel_g.saturated")),
     CampaignCase({"kind": "accel_nan", "channel": "road"}, "passive", ("road_accel_g.nan",)),
     CampaignCase({"kind": "daq_overrun"}, "passive", ("daq.gap_count", "daq.overrun_count")),
+    CampaignCase({"kind": "strut_drive_overload"}, "fixed", ("strut_current_a",)),
     CampaignCase({"kind": "strut_not_following"}, "fixed",
                  ("strut_tracking_error_m", "strut_position_m", "strut_velocity_mps"), strut="free",
                  budget="drift"),

@@ -30,6 +30,13 @@ from drivers.errors import CanBusError, ProtocolError
 from drivers.protocol import FaultCode
 
 _TIME_EPS_S = 1e-9
+
+
+def _next_due(due_s: float | None, now_s: float, period_s: float) -> float:
+    """When a periodic frame sent at ``now_s`` (due at ``due_s``) is due next, s: on the period's
+    grid, never at or before ``now_s``."""
+    due_s = (now_s if due_s is None else due_s) + period_s
+    return due_s if due_s > now_s + _TIME_EPS_S else now_s + period_s
 _CRANK_COUNTS = 1 << 16
 _CRANK_SCALE = 2.0 * math.pi / _CRANK_COUNTS
 
@@ -124,11 +131,7 @@ class _SimEcu:
         if due is None or now_s >= due - _TIME_EPS_S:
             if not self.muted:
                 self._send_status(now_s)
-            due = now_s if due is None else due
-            due += self.status_period_s
-            if due <= now_s + _TIME_EPS_S:
-                due = now_s + self.status_period_s
-            self._next_status_s = due
+            self._next_status_s = _next_due(due, now_s, self.status_period_s)
 
     def _receive(self, msg: can.Message, now_s: float) -> None:
         self.rx_count += 1
@@ -189,17 +192,16 @@ class _SimEcu:
         signals = self._status_signals()
         signals[protocol.COUNTER_SIGNAL] = self._status_counter.next()
         signals[protocol.FAULT_SIGNAL] = self.fault_code
-        msg = can.Message(
-            timestamp=now_s,
-            arbitration_id=self._status_id,
-            is_extended_id=False,
-            data=protocol.encode(self.status_message, signals, self._status_id),
-        )
+        self._send_frame(self.status_message, self._status_id, signals, now_s)
+        self.status_count += 1
+
+    def _send_frame(self, message_name: str, frame_id: int, signals: dict, now_s: float) -> None:
+        msg = can.Message(timestamp=now_s, arbitration_id=frame_id, is_extended_id=False,
+                          data=protocol.encode(message_name, signals, frame_id))
         try:
             self.bus.send(msg)
         except can.CanError as e:
             raise CanBusError(f"simulated ECU node {self.node_id}: send failed: {e}") from e
-        self.status_count += 1
 
 
 class SimMotorEcu(_SimEcu):
@@ -363,10 +365,24 @@ class SimStrutEcu(_SimEcu):
         Position error within which a lock counts as reached, m.
     settle_speed_mps : float
         Speed below which a lock counts as reached, m/s.
+    drive_period_s : float or None
+        Period of the ``StrutDrive`` frame, s (default: the DBC's 5 ms); the vehicle struts do
+        not send it.
+    drive_force_constant_n_per_a : float
+        Force per ampere of the actuator that holds and moves the top mount, N/A (estimated:
+        a 2 mm-lead ball screw, 0.053 N m/A motor, 90 % efficiency: 2 pi 0.9 0.053 / 0.002).
+
+    The drive's current (``StrutDrive``) is the force the actuator carries over its force
+    constant while it holds or moves the mount (the plant's lock force, ``strut_force_n``),
+    plus :attr:`drive_extra_load_n` (a mechanical overload injected by
+    :mod:`sim_backend.faults`, acting with the force); zero while released, when the passive
+    horizontal strut carries the force and the actuator is unpowered.
     """
 
     command_message = protocol.STRUT_COMMAND
     status_message = protocol.STRUT_STATUS
+    #: Whether this strut has the drive-current frame (the 1:10 rig's strut).
+    sends_drive = True
 
     def __init__(
         self,
@@ -378,10 +394,25 @@ class SimStrutEcu(_SimEcu):
         heartbeat_timeout_s: float = 0.35,
         lock_tolerance_m: float = 2e-4,
         settle_speed_mps: float = 2e-3,
+        drive_period_s: float | None = None,
+        drive_force_constant_n_per_a: float = 150.0,
     ):
         super().__init__(bus, plant, node_id, status_period_s, command_timeout_s, heartbeat_timeout_s)
         self.lock_tolerance_m = float(lock_tolerance_m)
         self.settle_speed_mps = float(settle_speed_mps)
+        if drive_period_s is None:
+            drive_period_s = protocol.cycle_time_s(protocol.STRUT_DRIVE)
+        for name, value in (("drive_period_s", drive_period_s),
+                            ("drive_force_constant_n_per_a", drive_force_constant_n_per_a)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        self.drive_period_s = float(drive_period_s)
+        self.drive_force_constant_n_per_a = float(drive_force_constant_n_per_a)
+        self.drive_extra_load_n = 0.0
+        self._drive_id = protocol.frame_id(protocol.STRUT_DRIVE, node_id)
+        self._drive_counter = protocol.RollingCounter()
+        self._next_drive_s: float | None = None
+        self.drive_count = 0
         self.target_position_m: float | None = None
         self._faulted = False
         self._applied: float | None = None
@@ -448,6 +479,27 @@ class SimStrutEcu(_SimEcu):
             "StrutState": self.state,
         }
 
+    @property
+    def drive_current_a(self) -> float:
+        """Current of the strut's actuator now, A (see the class notes)."""
+        if self.target_position_m is None:
+            return 0.0
+        force_n = float(self.plant.strut_force_n)
+        return (force_n + math.copysign(self.drive_extra_load_n, force_n)) / self.drive_force_constant_n_per_a
+
+    def _send_status(self, now_s: float) -> None:
+        super()._send_status(now_s)
+        if not self.sends_drive:
+            return
+        due = self._next_drive_s
+        if due is None or now_s >= due - _TIME_EPS_S:
+            name = protocol.STRUT_DRIVE
+            self._send_frame(name, self._drive_id, {
+                "DriveCurrent": protocol.saturate(name, "DriveCurrent", self.drive_current_a),
+                protocol.COUNTER_SIGNAL: self._drive_counter.next()}, now_s)
+            self._next_drive_s = _next_due(due, now_s, self.drive_period_s)
+            self.drive_count += 1
+
 
 class SimVehicleStrutEcu(SimStrutEcu):
     """The strut of a simulated vehicle plant: the control strut plus the force elements.
@@ -470,6 +522,7 @@ class SimVehicleStrutEcu(SimStrutEcu):
     """
 
     extra_command_messages = (protocol.STRUT_SETPOINT,)
+    sends_drive = False
 
     def __init__(self, bus: can.BusABC, plant: Any, **kwargs):
         super().__init__(bus, plant, **kwargs)
@@ -566,9 +619,4 @@ class SimVehicleStrutEcu(SimStrutEcu):
             "HorizontalForce": protocol.saturate(name, "HorizontalForce", plant.strut_force_n),
             protocol.COUNTER_SIGNAL: self._travel_counter.next(),
         }
-        msg = can.Message(timestamp=now_s, arbitration_id=self._travel_id, is_extended_id=False,
-                          data=protocol.encode(name, signals, self._travel_id))
-        try:
-            self.bus.send(msg)
-        except can.CanError as e:
-            raise CanBusError(f"simulated ECU node {self.node_id}: send failed: {e}") from e
+        self._send_frame(name, self._travel_id, signals, now_s)

@@ -30,6 +30,10 @@ kind                      what happens from ``start_s`` on
 ``strut_not_following``   the control strut's actuator loses its hold: the top mount is free and
                           lock commands have no effect, while the strut controller still believes
                           it holds (it reports ``moving`` once the mount drifts)
+``strut_drive_overload``  the control strut's actuator works against an extra mechanical load of
+                          ``force_n`` (default 2000 N: a jammed screw, a dragging brake, a seized
+                          bearing): the mount still follows, but the drive current (StrutDrive)
+                          rises by ``force_n`` over the force constant while the actuator holds
 ========================  =====================================================================
 
 CAN faults wrap the device's own bus object (the ECU side of the ``virtual`` bus): the rig PC's
@@ -69,12 +73,15 @@ FAULT_KINDS: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
     "accel_nan": (("channel",), {}),
     "daq_overrun": ((), {"n_samples_lost": 50}),
     "strut_not_following": ((), {}),
+    "strut_drive_overload": ((), {"force_n": 2000.0}),
 }
 
 DEVICES = ("road_motor", "control_strut")
+#: Faults of the control strut's actuator (no ``device`` parameter: the strut is the target).
+STRUT_ACTUATOR_FAULTS = ("strut_not_following", "strut_drive_overload")
 BUS_OFF_ERROR_FRAMES = 16
 _PARAMETERS = ("device", "channel", "direction", "probability", "delay_s", "noise_g_rms",
-               "fault_code", "n_samples_lost", "error_frames_per_s", "level")
+               "fault_code", "n_samples_lost", "error_frames_per_s", "level", "force_n")
 _TIME_EPS_S = 1e-9
 
 
@@ -124,6 +131,7 @@ class FaultSpec:
     n_samples_lost: int | None = None
     error_frames_per_s: float | None = None
     level: str | None = None
+    force_n: float | None = None
 
     def __post_init__(self):
         given = {p for p in _PARAMETERS if getattr(self, p) is not None}
@@ -139,6 +147,8 @@ class FaultSpec:
             raise ValueError(f"direction must be tx, rx or both, got {self.direction!r}")
         if self.probability is not None and not 0 < self.probability <= 1:
             raise ValueError(f"probability must be in (0, 1], got {self.probability!r}")
+        if self.force_n is not None and not (math.isfinite(self.force_n) and self.force_n > 0):
+            raise ValueError(f"force_n must be finite and > 0, got {self.force_n!r}")
         if self.level is not None and self.level not in ("high", "low"):
             raise ValueError(f"level must be high or low, got {self.level!r}")
         if self.fault_code is not None:
@@ -151,7 +161,7 @@ class FaultSpec:
     @property
     def target(self) -> str:
         """What the fault acts on: the device, the channel, ``daq`` or ``control_strut``."""
-        if self.kind == "strut_not_following":
+        if self.kind in STRUT_ACTUATOR_FAULTS:
             return "control_strut"
         return self.device or self.channel or "daq"
 
@@ -309,7 +319,7 @@ class FaultInjector:
             if kind.startswith("can_") or kind == "bus_off":
                 self._bus(ecus[spec.device], spec.device).faults.append(
                     (spec, self._rngs[i], self.records[i]))
-            elif kind in ("device_silent", "device_fault", "strut_not_following"):
+            elif kind in ("device_silent", "device_fault", *STRUT_ACTUATOR_FAULTS):
                 device_faults.setdefault(spec.target, []).append(i)
             elif kind.startswith("accel_"):
                 accel.append(i)
@@ -359,6 +369,8 @@ class FaultInjector:
             plant = ecu.plant
             plant.set_strut_lock(None)
             ecu.plant = _FreePlant(plant)
+        elif spec.kind == "strut_drive_overload":
+            ecu.drive_extra_load_n = spec.force_n
 
     # -- DAQ --------------------------------------------------------------------------------
     def _wrap_daq_read(self, daq, indices: list[int]) -> None:

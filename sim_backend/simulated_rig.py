@@ -37,11 +37,13 @@ _ADVANCE_ROWS = {"body_accel_mps2": 0, "wheel_accel_mps2": 1, "road_accel_mps2":
 
 @dataclass(frozen=True)
 class SimDeviceSettings:
-    """Node id and timing of one simulated ECU."""
+    """Node id and timing of one simulated ECU (``drive_period_s``: the rig strut's StrutDrive
+    frame, s; ``None``: the DBC's period)."""
 
     node_id: int
     status_period_s: float
     command_timeout_s: float
+    drive_period_s: float | None = None
 
 
 class VirtualClock:
@@ -142,7 +144,8 @@ class SimulatedRig:
             strut_ecu_class = SimVehicleStrutEcu
         self.strut_ecu = strut_ecu_class(
             self._bus(can_channel), self.plant, node_id=strut.node_id,
-            status_period_s=strut.status_period_s, command_timeout_s=strut.command_timeout_s)
+            status_period_s=strut.status_period_s, command_timeout_s=strut.command_timeout_s,
+            drive_period_s=strut.drive_period_s)
         self._ecus = tuple(e for e in (self.motor_ecu, self.strut_ecu) if e is not None)
 
     def _bus(self, channel: str):

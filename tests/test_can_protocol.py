@@ -61,6 +61,7 @@ def test_dbc_defines_the_frames_nodes_and_senders():
         "MotorCommand": (0x201, "RIG_PC", 0.001, 1),
         "StrutCommand": (0x202, "RIG_PC", 0.001, 2),
         "StrutTravel": (0x282, "CONTROL_STRUT", 0.001, 2),
+        "StrutDrive": (0x2A2, "CONTROL_STRUT", 0.005, 2),
         "StrutSetpoint": (0x302, "RIG_PC", 0.001, 2),
         "PcHeartbeat": (0x700, "RIG_PC", 0.1, 0),
     }
@@ -366,10 +367,10 @@ def test_bus_load_at_1_khz_stays_under_60_percent_with_worst_case_stuffing():
     bits_per_frame = 98 + (98 - 1) // 4 + 13
     assert bits_per_frame == 135
     # the 1:10 rig: motor and strut; the vehicle models: the strut with travel and setpoints, no motor
-    rig = ("MotorStatus", "StrutStatus", "MotorCommand", "StrutCommand", "PcHeartbeat")
+    rig = ("MotorStatus", "StrutStatus", "StrutDrive", "MotorCommand", "StrutCommand", "PcHeartbeat")
     vehicle = ("StrutStatus", "StrutTravel", "StrutCommand", "StrutSetpoint", "PcHeartbeat")
     assert set(rig) | set(vehicle) == set(protocol.message_names())
-    for names, expected_fps, expected_load in ((rig, 3510, 0.474), (vehicle, 4010, 0.541)):
+    for names, expected_fps, expected_load in ((rig, 3710, 0.501), (vehicle, 4010, 0.541)):
         frames_per_s = sum(1.0 / protocol.cycle_time_s(name) for name in names)
         assert frames_per_s == pytest.approx(expected_fps)
         load = frames_per_s * bits_per_frame / 1_000_000

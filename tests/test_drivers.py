@@ -22,7 +22,7 @@ from drivers.can_bus import open_bus
 from drivers.errors import DeviceFaultError, DeviceStaleError, ProtocolError
 from drivers.motor import MotorStatus, RoadMotorDriver
 from drivers.network import CanNetwork, RawFrame
-from drivers.strut import ControlStrutDriver, StrutStatus
+from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutStatus
 from sim_backend.ecus import SimMotorEcu, SimStrutEcu
 from independent_crc import crc8_autosar, with_crc  # noqa: E402
 
@@ -161,6 +161,7 @@ class Rig:
         self.network = CanNetwork(self.bus(), self.clock)
         self.motor = RoadMotorDriver(self.network, node_id=motor_node)
         self.strut = ControlStrutDriver(self.network, node_id=strut_node)
+        self.drive = StrutDriveMonitor(self.network, node_id=strut_node)
         motor_kwargs = {k[6:]: v for k, v in ecu_kwargs.items() if k.startswith("motor_")}
         strut_kwargs = {k[6:]: v for k, v in ecu_kwargs.items() if k.startswith("strut_")}
         self.motor_ecu = SimMotorEcu(self.bus(), self.plant, node_id=motor_node, **motor_kwargs)
@@ -527,7 +528,9 @@ def test_corrupted_statuses_are_counted_and_the_device_goes_stale():
         r.network.poll()
         assert r.strut.status is good and r.strut.status_count == count
         assert not r.strut.is_fresh(r.now_s)
-        assert r.network.crc_error_count == r.network.malformed_count == flip.flipped == 11
+        assert r.network.crc_error_count == r.network.malformed_count == flip.flipped
+        assert flip.flipped_ids.count(0x182) == 11 and flip.flipped_ids.count(0x2A2) == 3
+        assert not r.drive.is_fresh(r.now_s + 0.001)  # the last intact one was received at 16 ms
         assert r.motor.is_fresh(r.now_s)  # the motor's statuses are intact
     finally:
         r.close()
@@ -550,7 +553,8 @@ def test_raw_frame_log_has_every_frame_in_both_directions(rig):
     tx = [f for f in log if f.direction == "tx"]
     rx = [f for f in log if f.direction == "rx"]
     assert len(tx) == rig.network.tx_count == 30 + 30 + 1  # motor, strut, one heartbeat
-    assert len(rx) == rig.network.rx_count == rig.motor_ecu.status_count + rig.strut_ecu.status_count
+    assert len(rx) == rig.network.rx_count == (rig.motor_ecu.status_count + rig.strut_ecu.status_count
+                                               + rig.strut_ecu.drive_count)
     assert sorted((m.arbitration_id, bytes(m.data)) for m in seen) == sorted(
         (f.arbitration_id, f.data) for f in log
     )
@@ -602,7 +606,7 @@ def test_node_ids_from_config_shift_every_frame():
         ids = set()
         while (msg := sniffer.recv(0.0)) is not None:
             ids.add(msg.arbitration_id)
-        assert ids == {0x185, 0x189, 0x205, 0x209, 0x700}
+        assert ids == {0x185, 0x189, 0x2A9, 0x205, 0x209, 0x700}
         assert r.plant.motor_torque_nm == pytest.approx(0.1)
         assert r.motor.status.state == "enabled_torque"
         assert r.strut.status.state == "moving"
@@ -626,6 +630,26 @@ def test_same_calls_give_the_same_frames():
     first, second = scenario(), scenario()
     assert len(first) > 500
     assert first == second
+
+
+def test_strut_drive_current_follows_the_lock_force_and_is_zero_when_released(rig):
+    """StrutDrive: every 5 ms, the lock force over the actuator's force constant while the strut
+    holds; nothing flows while released; stale after three periods of silence."""
+    drive = rig.drive
+    assert drive.status_timeout_s == pytest.approx(0.015)
+    rig.run(0.02, rig.strut.release)
+    assert drive.status.current_a == 0.0 and drive.status_count == 4
+    rig.run(2.0, lambda: rig.strut.lock(0.33))
+    force_n = rig.plant.strut_force_n
+    assert force_n == pytest.approx(5000 * (0.34 - 0.33), abs=1.0)
+    assert drive.status.current_a == pytest.approx(force_n / 150.0, abs=0.006)
+    assert drive.counter_gap_count == 0
+    rig.strut_ecu.drive_extra_load_n = 900.0  # an overload acting with the force: +6 A
+    rig.run(0.01, rig.strut.resend)
+    assert drive.status.current_a == pytest.approx((force_n + 900.0) / 150.0, abs=0.006)
+    rig.strut_ecu.muted = True
+    rig.run(0.016, rig.strut.resend)
+    assert not drive.is_fresh(rig.now_s)
 
 
 # ------------------------------------------------------------------------------ independent peers
@@ -757,9 +781,12 @@ def test_ecus_against_hand_built_frames():
         frames = {}
         while (msg := pc.recv(0.0)) is not None:
             frames[msg.arbitration_id] = (bytes(msg.data), msg.timestamp)
-        assert set(frames) == {0x181, 0x182}
+        assert set(frames) == {0x181, 0x182, 0x2A2}
         for fid, (data, _) in frames.items():
             assert data == with_crc(fid, data[:7])
+        # StrutDrive 0x2A2: current s12 in 0.01 A steps; the lock carries 100 N at 150 N/A
+        word = int.from_bytes(frames[0x2A2][0][:7], "little")
+        assert word & 0xFFF == round(100.0 / 150.0 / 0.01) and (word >> 52) & 0xF == 0
         angle_raw, speed_raw, tail = struct.unpack("<Hh3s", frames[0x181][0][:7])
         tail = int.from_bytes(tail, "little")  # bits 32..55: current s12, state u2, fault u6, counter u4
         assert angle_raw == 32768  # pi is half a turn of 65536 counts

@@ -25,7 +25,8 @@ from drivers.network import CanNetwork
 from independent_crc import crc8_autosar, crc_right  # noqa: E402
 
 _CHANNELS = itertools.count()
-STATUS_NODES = {protocol.MOTOR_STATUS: 1, protocol.STRUT_STATUS: 2, protocol.STRUT_TRAVEL: 2}
+STATUS_NODES = {protocol.MOTOR_STATUS: 1, protocol.STRUT_STATUS: 2, protocol.STRUT_TRAVEL: 2,
+                protocol.STRUT_DRIVE: 2}
 RIG_IDS = sorted({protocol.frame_id(n) for n in protocol.message_names()})
 #: Enumerated fields as (start bit, bits, number of labels): an independent oracle from
 #: docs/can-protocol.md. The status states are 2 bits with 4 labels: every raw value is valid.
@@ -35,7 +36,7 @@ ENUM_FIELDS = {
     protocol.STRUT_SETPOINT: (0, 4, 4),   # the multiplexer SetpointKind: none, valve, damper, modulation
 }
 #: Messages without an enumerated field (every raw value of every signal decodes).
-PLAIN_MESSAGES = (protocol.STRUT_TRAVEL,)
+PLAIN_MESSAGES = (protocol.STRUT_TRAVEL, protocol.STRUT_DRIVE)
 
 
 def carried_signals(name: str, data: bytes) -> set[str]:
@@ -142,7 +143,7 @@ def test_any_frame_is_handled_or_counted_and_poll_never_raises(rig, batch):
     for name, signals in handled:  # what reaches a handler is a complete, typed decode
         assert set(signals) == carried_signals(name, bytes(8))
         assert isinstance(signals["Counter"], int) and 0 <= signals["Counter"] <= 15
-        if name != protocol.STRUT_TRAVEL:  # the travel frame carries no fault code
+        if name not in PLAIN_MESSAGES:  # the travel and drive frames carry no fault code
             assert isinstance(signals["FaultCode"], int) and 0 <= signals["FaultCode"] <= 63
         assert "Crc" not in signals
     assert net.poll() == 0  # everything was drained

@@ -42,6 +42,8 @@ def _write_all_topics(path, ticks: int = 300):
                                             "state": "run", "fault_code": 0, "counter": k % 16, "age_s": 0.0005})
             rec.write("/strut/status", t, {"position_m": 0.12, "velocity_mps": 0.0, "force_n": -3.0 * k,
                                             "state": "locked", "fault_code": 0, "counter": k % 16, "age_s": 0.0})
+            if k % 5 == 0:
+                rec.write("/strut/drive", t, {"current_a": 0.01 * k, "counter": (k // 5) % 16, "age_s": 0.001})
             rec.write("/can/frames", t, {"frames": [{"time_s": t, "id": 0x181, "data": "0a0b", "dir": "rx"},
                                                      {"time_s": t, "id": 0x201, "data": "ff", "dir": "tx"}]})
             rec.write("/loop/timing", t, {"tick": k, "lateness_s": 1e-5 * k, "compute_s": 2e-4, "overrun": k == 5})
@@ -65,7 +67,7 @@ class _JsonDecoderFactory:
 def test_round_trip_of_every_topic(tmp_path):
     path = tmp_path / "run.mcap"
     rec = _write_all_topics(path, ticks=300)
-    assert rec.written_count == 2 + 300 * 7 + 1 + 1 and rec.dropped_count == 0
+    assert rec.written_count == 2 + 300 * 7 + 300 // 5 + 1 + 1 and rec.dropped_count == 0
     with RunLog.open(path) as log:
         assert log.metadata["rig_log_version"] == RIG_LOG_VERSION
         assert log.metadata["seed"] == "7" and log.metadata["test"] == "sine"
@@ -128,7 +130,7 @@ def test_plain_mcap_library_reads_it_without_our_code(tmp_path):
             validators[channel.id].validate(decoded)
             assert message.log_time == START_NS + round(decoded["time_s"] * 1e9)
             n += 1
-        assert n == 2 + 50 * 7 + 1 + 1
+        assert n == 2 + 50 * 7 + 50 // 5 + 1 + 1
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         assert metadata["run"]["rig_log_version"] == "1"
         assert metadata["run"]["start_time_ns"] == str(START_NS)

@@ -58,6 +58,24 @@ def test_soft_then_hard_limit_with_debounce_and_graded_actions():
     assert set(event.record()) == {"time_s", "action", "reason", "signal", "value", "threshold", "level"}
 
 
+def test_strut_current_limit_and_drive_freshness_defaults():
+    """The strut actuator's current (StrutDrive, every 5 ms) trips on its own, with the force at
+    the mount quiet: 8 A indicates, 12 A stops after 10 ticks; a stale StrutDrive stops too."""
+    sup = supervisor()
+    drive = {**FRESH, "strut_drive": DeviceHealth(0.002, 0.015, 0, "ok")}
+    got = []
+    for i, current in enumerate([2.0] * 5 + [9.0] * 12 + [13.0] * 12):
+        got += [(i, e.signal, e.level, e.action) for e in
+                sup.check(i * 0.001, {**QUIET, "strut_current_a": current}, None, drive, LoopHealth())]
+    assert got == [(14, "strut_current_a", "soft", "indicate"), (26, "strut_current_a", "hard", "controlled_stop")]
+    assert sup.stop_event.value == 13.0 and sup.stop_event.threshold == 12.0
+    sup = supervisor()
+    stale = {**FRESH, "strut_drive": DeviceHealth(0.016, 0.015, 0, "ok")}
+    events = sup.check(1.0, QUIET, None, stale, LoopHealth())
+    assert [(e.signal, e.action) for e in events] == [("strut_drive.status_age_s", "controlled_stop")]
+    assert "control strut drive status is stale (16.0 ms old" in events[0].reason
+
+
 def test_a_soft_condition_clears_and_a_short_excursion_does_not_trip():
     sup = supervisor(limits={"motor_current_a": {"soft": 12.0, "debounce_samples": 2}})
     seq = [13, 5, 13, 13, 13, 5]  # one-sample excursion (debounced away), then a real one
@@ -174,7 +192,7 @@ def test_tracking_error_is_armed_only_once_the_strut_locked():
 
 
 @pytest.mark.parametrize("safety, message", [
-    ({"limits": {"strut_current_a": {"hard": 0.1}}}, "safety.limits: unknown signal(s) ['strut_current_a']"),
+    ({"limits": {"strut_temperature_c": {"hard": 0.1}}}, "safety.limits: unknown signal(s) ['strut_temperature_c']"),
     ({"limits": {"body_accel_g": {"soft": 9.0}}}, "soft limit 9.0 must lie inside the hard limit 5.0"),
     ({"limits": {"strut_position_m": {"soft": [0.4, 0.3]}}}, "min < max"),
     ({"limits": {"crank_speed_rad_s": {"soft_action": "controlled_stop", "hard_action": "hold"}}},
@@ -302,6 +320,30 @@ def test_a_hard_trip_stops_safely_latches_and_blocks_the_next_run(tmp_path):
     assert reset_latched_faults(tmp_path)["signal"] == "crank_speed_rad_s"
     check_no_latched_fault(tmp_path)
     assert read_latch(tmp_path) is None
+
+
+def test_the_latch_belongs_to_the_rig_not_to_the_log_folder(tmp_path, monkeypatch):
+    """On the hardware backend the latch lives in the user's state folder, so a run logged
+    elsewhere still sees it; ``safety.latch_dir`` names another folder; the simulated rig keeps
+    it with the run log (every simulated run is its own rig)."""
+    from rig.supervisor import latch_folder
+
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
+    hardware = load_config(overrides={"backend": "hardware"})
+    assert latch_folder(hardware, tmp_path / "a") == latch_folder(hardware, tmp_path / "b") == \
+        tmp_path / "state" / "quarter-car-rig"
+    shared = load_config(overrides={"safety": {"latch_dir": str(tmp_path / "lab")}})
+    assert latch_folder(shared, tmp_path / "a") == tmp_path / "lab"
+    assert latch_folder(load_config(), tmp_path / "a") == tmp_path / "a"
+    # a stop with a shared latch folder blocks runs into any log folder
+    limits = {"crank_speed_rad_s": {"soft": 3.0, "hard": 4.0, "debounce_samples": 3}}
+    (tmp_path / "logs").mkdir()
+    error, *_ = run(tmp_path / "logs", {"safety": {"limits": limits, "latch_dir": str(tmp_path / "lab")}})
+    assert isinstance(error, SafetyStop)
+    assert not (tmp_path / "logs" / LATCH_FILE_NAME).exists()
+    assert read_latch(tmp_path / "lab")["signal"] == "crank_speed_rad_s"
+    with pytest.raises(LatchedFaultError, match="lab"):
+        check_no_latched_fault(latch_folder(shared, tmp_path / "elsewhere"))
 
 
 def test_power_off_action_disables_the_drives_at_once(tmp_path):

@@ -22,3 +22,7 @@ daq:
 devices:
   road_motor:
     max_torque_nm: 1.0        # keep the software limit close to the test torque on the real rig
+
+safety:
+  latch_dir: null             # null: the latch lives in ~/.local/state/quarter-car-rig on this PC;
+                              # name a shared folder if several PCs drive this rig
