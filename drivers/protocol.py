@@ -251,6 +251,39 @@ def function_code(message_name: str) -> int:
     return _info(message_name).function_code
 
 
+#: Frames of one node whose ids share the low byte by design (version 2.1; docs/can-protocol.md,
+#: "End-to-end check"): the CRC-8 does not tell these pairs apart, the CAN CRC-15 does.
+SHARED_LOW_BYTE_PAIRS = frozenset({frozenset({STRUT_STATUS, STRUT_TRAVEL}),
+                                   frozenset({STRUT_COMMAND, STRUT_SETPOINT})})
+
+
+def low_byte_clashes(node_ids: Mapping[int, int]) -> list[tuple[str, int, str, int]]:
+    """Frames whose ids share the low byte the CRC-8 covers, for devices at other node ids.
+
+    Parameters
+    ----------
+    node_ids : mapping of int to int
+        The configured node id of the device of each DBC default node id (e.g. ``{0: 0, 1: 5,
+        2: 9}``: the road motor at 5, the control strut at 9); missing defaults stay as they are.
+
+    Returns
+    -------
+    list of (str, int, str, int)
+        ``(message, frame id, other message, its frame id)`` for every clashing pair, besides
+        :data:`SHARED_LOW_BYTE_PAIRS` on one node; empty when the CRC tells every frame apart.
+    """
+    seen: dict[int, tuple[str, int]] = {}
+    clashes = []
+    for name in message_names():
+        default = default_node_id(name)
+        fid = frame_id(name, node_ids.get(default, default) if name != PC_HEARTBEAT else None)
+        other = seen.get(fid & 0xFF)
+        if other is not None and frozenset({name, other[0]}) not in SHARED_LOW_BYTE_PAIRS:
+            clashes.append((other[0], other[1], name, fid))
+        seen.setdefault(fid & 0xFF, (name, fid))
+    return clashes
+
+
 def frame_id(message_name: str, node_id: int | None = None) -> int:
     """11-bit frame id of ``message_name`` for a device at ``node_id``.
 

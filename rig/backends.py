@@ -106,7 +106,7 @@ class Backend(ABC):
                 self.strut_travel = StrutTravelMonitor(
                     self.network, node_id=dev.control_strut.node_id,
                     status_timeout_s=dev.control_strut.status_timeout_s)
-            if self.has_strut_drive:
+            if self.has_strut_drive and dev.control_strut.reports_current:
                 self.strut_drive = StrutDriveMonitor(
                     self.network, node_id=dev.control_strut.node_id,
                     status_timeout_s=dev.control_strut.drive_status_timeout_s)
@@ -355,8 +355,9 @@ class HardwareBackend(Backend):
     def _start_clock_internal(self) -> None:
         # Statuses received during the set-up carry times of the old time base: forget them.
         self._pacer.restart()
-        self.motor.status = None
-        self.strut.status = None
+        for device in (self.motor, self.strut, self.strut_drive, self.strut_travel):
+            if device is not None:
+                device.status = None
 
     def fixture(self, action: str, **params) -> None:
         """The drop test's fixture is the operator: prompts go to stderr, the loop keeps running

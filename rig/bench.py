@@ -378,12 +378,17 @@ def _tick_records(tick: int, period_s: float, daq_per_tick: int, rng: np.random.
     recs.append(("/strut/status", t, {
         "time_s": t, "position_m": 0.0612 + 1e-4 * math.sin(t), "velocity_mps": 1e-3 * math.cos(t),
         "force_n": 3.2, "state": "released", "fault_code": 0, "counter": tick % 16, "age_s": 0.0002}))
+    drive_due = tick % 5 == 0  # StrutDrive every 5 ms at 1 kHz
+    if drive_due:
+        recs.append(("/strut/drive", t, {"time_s": t, "current_a": 0.0, "counter": tick % 16, "age_s": 0.0003}))
     recs.append(("/motor/command", t, {"time_s": t, "mode": "torque", "torque_nm": 1.0}))
     recs.append(("/strut/command", t, {"time_s": t, "mode": "release", "position_m": math.nan}))
     frames = [{"time_s": t, "id": 0x181, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
               {"time_s": t, "id": 0x182, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
               {"time_s": t, "id": 0x201, "data": "0a1b2c3d4e5f", "dir": "tx"},
               {"time_s": t, "id": 0x202, "data": "0a1b2c3d4e5f", "dir": "tx"}]
+    if drive_due:
+        frames.append({"time_s": t, "id": 0x2A2, "data": "0000000000000071", "dir": "rx"})
     recs.append(("/can/frames", t, {"time_s": t, "frames": frames}))
     recs.append(("/loop/timing", t, {"time_s": t, "tick": tick, "lateness_s": 1.2e-5,
                                      "compute_s": 3.1e-4, "overrun": False}))

@@ -279,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="pace the simulated rig to the wall clock")
     run.add_argument("--dry-run", action="store_true", help="list the phases, run nothing")
     run.add_argument("--reset-faults", action="store_true",
-                     help="clear the safety fault latched by an earlier run (the rig's latch: safety.latch_dir, on the simulated rig the log folder), then run")
+                     help="clear the safety fault latched by an earlier run (hardware: the state folder "
+                          "~/.local/state/quarter-car-rig or safety.latch_dir; simulated rig: the log folder), then run")
     run.set_defaults(func=cmd_run)
 
     ctl = sub.add_parser("controllers", help="list every control law with its parameters, units and defaults")

@@ -65,6 +65,7 @@ class MotorConfig(DeviceConfig):
 
 
 class StrutConfig(DeviceConfig):
+    reports_current: bool = True
     drive_status_period_s: float = Field(gt=0, le=1.0)
     drive_status_timeout_s: float = Field(gt=0, le=10.0)
     _timeouts = (("status_timeout_s", "status_period_s"), ("drive_status_timeout_s", "drive_status_period_s"))
@@ -77,8 +78,15 @@ class DevicesConfig(_Strict):
 
     @model_validator(mode="after")
     def _distinct_nodes(self):
-        if self.road_motor.node_id == self.control_strut.node_id:
+        motor, strut = self.road_motor.node_id, self.control_strut.node_id
+        if motor == strut:
             raise ValueError("road_motor and control_strut need different node_id values")
+        from drivers.protocol import low_byte_clashes
+
+        for a, fa, b, fb in low_byte_clashes({1: motor, 2: strut})[:1]:
+            raise ValueError(
+                f"node ids {motor} (road_motor) and {strut} (control_strut) give {a} 0x{fa:03X} and {b} "
+                f"0x{fb:03X} the same low id byte, which the frames' CRC-8 covers; choose other node ids")
         return self
 
 
@@ -184,6 +192,9 @@ class SimConfig(_Strict):
         for i, fault in enumerate(self.faults):
             if fault.device == "road_motor" and self.model != "rig":
                 raise ValueError(f"sim.faults.{i}.device: the {self.model} model has no road motor")
+            if fault.kind == "strut_drive_overload" and self.model != "rig":
+                raise ValueError(f"sim.faults.{i}.kind: the {self.model} model's strut reports no "
+                                 "drive current (StrutDrive); strut_drive_overload needs sim.model rig")
         return self
 
     @model_validator(mode="after")

@@ -23,6 +23,7 @@ devices:
     status_period_s: 0.001
     status_timeout_s: 0.003
     command_timeout_s: 0.05
+    reports_current: true          # the strut sends StrutDrive (protocol 2.2); false: no current supervision
     drive_status_period_s: 0.005   # StrutDrive (actuator current) frame period (1:10 rig)
     drive_status_timeout_s: 0.015  # three periods
 

@@ -596,18 +596,20 @@ class Supervisor:
 def latch_folder(config: RigConfig, log_dir: str | os.PathLike) -> Path:
     """The folder whose latch file guards a run (docs/safety.md, "Latched faults and reset").
 
-    ``safety.latch_dir`` when set (``~`` expanded); otherwise the latch belongs to the rig: on
-    the hardware backend the user's state folder (``$XDG_STATE_HOME/quarter-car-rig``, default
-    ``~/.local/state/quarter-car-rig``), so that a run logged to another folder still sees it; on
-    the simulated backend, where every run has its own rig, the run log's folder ``log_dir``.
+    The latch belongs to the rig. Hardware backend: ``safety.latch_dir`` when set (``~``
+    expanded), else the user's state folder (``$XDG_STATE_HOME/quarter-car-rig``, default
+    ``~/.local/state/quarter-car-rig``), so that a run logged to another folder still sees it.
+    Simulated backend, where every run has its own rig: the run log's folder ``log_dir``, always
+    (``safety.latch_dir`` is ignored, so that a simulated stop can never latch, nor a simulated
+    ``--reset-faults`` clear, the real rig's latch).
     """
+    if config.backend != "hardware":
+        return Path(log_dir)
     chosen = config.safety.latch_dir
     if chosen is not None:
         return Path(chosen).expanduser()
-    if config.backend == "hardware":
-        state = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
-        return Path(state) / "quarter-car-rig"
-    return Path(log_dir)
+    state = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
+    return Path(state) / "quarter-car-rig"
 
 
 def latch_path(log_dir: str | os.PathLike) -> Path:

@@ -113,6 +113,9 @@ class _SimEcu:
     def _apply_extra_command(self, message_name: str, signals: dict, now_s: float) -> None:
         raise NotImplementedError
 
+    def _send_other_frames(self, now_s: float) -> None:
+        """Send the device's further periodic frames that are due (none by default)."""
+
     # -- the cycle --------------------------------------------------------------------------
     def process(self, now_s: float) -> None:
         """Advance the ECU to ``now_s``: take received frames, watch the watchdogs, drive the
@@ -132,6 +135,8 @@ class _SimEcu:
             if not self.muted:
                 self._send_status(now_s)
             self._next_status_s = _next_due(due, now_s, self.status_period_s)
+        if not self.muted:
+            self._send_other_frames(now_s)
 
     def _receive(self, msg: can.Message, now_s: float) -> None:
         self.rx_count += 1
@@ -487,8 +492,7 @@ class SimStrutEcu(_SimEcu):
         force_n = float(self.plant.strut_force_n)
         return (force_n + math.copysign(self.drive_extra_load_n, force_n)) / self.drive_force_constant_n_per_a
 
-    def _send_status(self, now_s: float) -> None:
-        super()._send_status(now_s)
+    def _send_other_frames(self, now_s: float) -> None:
         if not self.sends_drive:
             return
         due = self._next_drive_s

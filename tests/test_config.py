@@ -50,6 +50,12 @@ def test_resolved_config_round_trips_through_yaml():
         ("daq:\n  channels:\n    - {name: body, physical_channel: a, sensitivity_v_per_g: 0.1, bias_v: 0}\n",
          "daq.channels: missing accelerometer channel(s) ['wheel', 'road']"),
         ("devices:\n  road_motor:\n    status_timeout_s: 0.001\n", "status_timeout_s must be at least status_period_s"),
+        ("devices:\n  road_motor:\n    node_id: 34\n",
+         "devices: node ids 34 (road_motor) and 2 (control_strut) give MotorStatus 0x1A2 and StrutDrive 0x2A2 "
+         "the same low id byte"),
+        ("devices:\n  control_strut:\n    node_id: 97\n", "StrutDrive 0x301"),
+        ("sim:\n  model: full_scale\n  faults:\n    - {kind: strut_drive_overload, start_s: 1.0}\n",
+         "sim.faults.0.kind: the full_scale model's strut reports no drive current"),
         ("devices:\n  control_strut:\n    drive_status_timeout_s: 0.004\n",
          "devices.control_strut: drive_status_timeout_s must be at least drive_status_period_s"),
         ("tests:\n  drop:\n    height_m: 5\n", "tests.drop.height_m: Input should be less than or equal to 0.2"),

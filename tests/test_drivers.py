@@ -647,6 +647,19 @@ def test_strut_drive_current_follows_the_lock_force_and_is_zero_when_released(ri
     rig.strut_ecu.drive_extra_load_n = 900.0  # an overload acting with the force: +6 A
     rig.run(0.01, rig.strut.resend)
     assert drive.status.current_a == pytest.approx((force_n + 900.0) / 150.0, abs=0.006)
+    # a lock force towards smaller d: a negative current (s12 two's complement on the wire)
+    sniffer = rig.bus()
+    rig.strut_ecu.drive_extra_load_n = 0.0
+    rig.run(2.0, lambda: rig.strut.lock(0.35))
+    force_n = rig.plant.strut_force_n
+    assert force_n == pytest.approx(-50.0, abs=1.0)
+    rig.strut_ecu.drive_extra_load_n = 900.0  # the overload adds to the magnitude
+    rig.run(0.01, rig.strut.resend)
+    expected_a = (force_n - 900.0) / 150.0
+    assert drive.status.current_a == pytest.approx(expected_a, abs=0.006)
+    raw = [bytes(m.data) for m in iter(lambda: sniffer.recv(0.0), None) if m.arbitration_id == 0x2A2][-1]
+    word = int.from_bytes(raw[:2], "little") & 0xFFF
+    assert word - 4096 == round(expected_a / 0.01) and raw == with_crc(0x2A2, raw[:7])
     rig.strut_ecu.muted = True
     rig.run(0.016, rig.strut.resend)
     assert not drive.is_fresh(rig.now_s)

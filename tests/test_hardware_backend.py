@@ -65,6 +65,40 @@ def test_hardware_backend_opens_the_configured_bus_and_daq(fake_nidaqmx, capsys)
         peer.shutdown()
 
 
+def test_hardware_statuses_from_the_set_up_are_forgotten_at_tick_0(fake_nidaqmx):
+    """Every status received before the run's clock starts (motor, strut, StrutDrive) carries the
+    old time base: start_clock forgets them, so a device silent from the start is stale at once;
+    a strut without StrutDrive firmware (reports_current false) has no drive monitor."""
+    channel = f"lab-{uuid.uuid4().hex}"
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        with make_backend(lab_config(channel)) as backend:
+            for name, node, signals in (
+                    (protocol.STRUT_STATUS, 2, {"Position": 0.34, "Velocity": 0.0, "Force": 0.0,
+                                                "StrutState": "released", "FaultCode": 0}),
+                    (protocol.STRUT_DRIVE, 2, {"DriveCurrent": 0.5}),
+                    (protocol.MOTOR_STATUS, 1, {"CrankAngle": 0.0, "CrankSpeed": 0.0, "MotorCurrent": 0.0,
+                                                "DriveState": "disabled", "FaultCode": 0})):
+                fid = protocol.frame_id(name, node)
+                peer.send(can.Message(arbitration_id=fid, is_extended_id=False,
+                                      data=protocol.encode(name, {**signals, "Counter": 0}, fid)))
+            deadline = backend.now_s() + 1.0
+            while backend.strut_drive.status is None or backend.motor.status is None \
+                    or backend.strut.status is None:
+                assert backend.now_s() < deadline, "the peer's frames did not arrive"
+                backend.network.poll()
+            assert backend.strut_drive.status.current_a == 0.5
+            backend.start_clock()
+            for device in (backend.motor, backend.strut, backend.strut_drive):
+                assert device.status is None and not device.is_fresh(backend.now_s())
+        quiet = load_config(overrides={**lab_config(channel).model_dump(mode="json"),
+                                       "devices": {"control_strut": {"reports_current": False}}})
+        with make_backend(quiet) as backend:
+            assert backend.strut_drive is None
+    finally:
+        peer.shutdown()
+
+
 def test_missing_nidaq_driver_is_a_clear_error_and_releases_the_bus(monkeypatch):
     FakeNidaqmx(driver_installed=False).install(monkeypatch)
     channel = f"lab-{uuid.uuid4().hex}"

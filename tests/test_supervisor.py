@@ -323,27 +323,32 @@ def test_a_hard_trip_stops_safely_latches_and_blocks_the_next_run(tmp_path):
 
 
 def test_the_latch_belongs_to_the_rig_not_to_the_log_folder(tmp_path, monkeypatch):
-    """On the hardware backend the latch lives in the user's state folder, so a run logged
-    elsewhere still sees it; ``safety.latch_dir`` names another folder; the simulated rig keeps
-    it with the run log (every simulated run is its own rig)."""
+    """On the hardware backend the latch lives in the user's state folder (or
+    ``safety.latch_dir``), so a run logged elsewhere still sees it; the simulated rig keeps it
+    with the run log whatever ``latch_dir`` says (a simulation never touches the rig's latch)."""
     from rig.supervisor import latch_folder
 
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
     hardware = load_config(overrides={"backend": "hardware"})
     assert latch_folder(hardware, tmp_path / "a") == latch_folder(hardware, tmp_path / "b") == \
         tmp_path / "state" / "quarter-car-rig"
-    shared = load_config(overrides={"safety": {"latch_dir": str(tmp_path / "lab")}})
-    assert latch_folder(shared, tmp_path / "a") == tmp_path / "lab"
-    assert latch_folder(load_config(), tmp_path / "a") == tmp_path / "a"
-    # a stop with a shared latch folder blocks runs into any log folder
+    monkeypatch.delenv("XDG_STATE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert latch_folder(hardware, tmp_path / "a") == tmp_path / "home" / ".local" / "state" / "quarter-car-rig"
+    shared = {"latch_dir": str(tmp_path / "lab")}
+    assert latch_folder(load_config(overrides={"backend": "hardware", "safety": shared}), "x") == tmp_path / "lab"
+    assert latch_folder(load_config(overrides={"safety": shared}), tmp_path / "a") == tmp_path / "a"
+    # the engine latches where latch_folder says: a hardware-config stop (here driven on the
+    # simulated plant) writes the state folder, not the log folder, and blocks any log folder
     limits = {"crank_speed_rad_s": {"soft": 3.0, "hard": 4.0, "debounce_samples": 3}}
     (tmp_path / "logs").mkdir()
-    error, *_ = run(tmp_path / "logs", {"safety": {"limits": limits, "latch_dir": str(tmp_path / "lab")}})
+    error, *_ = run(tmp_path / "logs", {"backend": "hardware", "safety": {"limits": limits}})
     assert isinstance(error, SafetyStop)
     assert not (tmp_path / "logs" / LATCH_FILE_NAME).exists()
-    assert read_latch(tmp_path / "lab")["signal"] == "crank_speed_rad_s"
-    with pytest.raises(LatchedFaultError, match="lab"):
-        check_no_latched_fault(latch_folder(shared, tmp_path / "elsewhere"))
+    state = tmp_path / "home" / ".local" / "state" / "quarter-car-rig"
+    assert read_latch(state)["signal"] == "crank_speed_rad_s"
+    with pytest.raises(LatchedFaultError, match="quarter-car-rig"):
+        check_no_latched_fault(latch_folder(hardware, tmp_path / "elsewhere"))
 
 
 def test_power_off_action_disables_the_drives_at_once(tmp_path):
