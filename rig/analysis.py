@@ -357,8 +357,8 @@ class RunResult:
         Whole crank revolutions in the window (sine test).
     crank_frequency_hz : float or None
         Mean crank frequency over the window, Hz (sine test).
-    seed : str
-        The run's seed (metadata).
+    seed : int or None
+        The run's seed (``sim.seed``; ``None`` when the log has none).
     n_samples : int
         Accelerometer samples in the window.
     sample_rate_hz : float
@@ -376,7 +376,7 @@ class RunResult:
     window_s: list[float]
     n_cycles: int | None = None
     crank_frequency_hz: float | None = None
-    seed: str = ""
+    seed: int | None = None
     n_samples: int = 0
     sample_rate_hz: float = float("nan")
 
@@ -528,7 +528,7 @@ def _analyze(log, skip_fraction: float) -> RunResult:
         window_s=[start_s, end_s],
         n_cycles=n_cycles,
         crank_frequency_hz=crank_hz,
-        seed=log.metadata.get("seed", ""),
+        seed=log.seed,
         n_samples=n_samples,
         sample_rate_hz=float(accel.sample_rate_hz),
     )

@@ -188,7 +188,7 @@ TOPIC_SCHEMAS: dict[str, tuple[str, dict]] = {
                 "signal": {**_STR, "description": "the checked signal, e.g. body_accel_g"},
                 "value": {"type": ["number", "null"], "description": "the value that tripped (unit of the signal)"},
                 "threshold": {"description": "the threshold crossed: a number or [min, max]"},
-                "level": {**_STR, "description": "soft or hard"},
+                "level": {**_STR, "description": "soft or hard; clear when a condition ends; operator for Ctrl-C or SIGTERM"},
             },
             ["action", "reason"],
         ),

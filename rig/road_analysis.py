@@ -98,8 +98,10 @@ class RoadResult:
 
     Attributes
     ----------
-    file, test, case, model, force_elements, seed : str
+    file, test, case, model, force_elements : str
         The run and its set-up (from the log's metadata).
+    seed : int or None
+        The run's ``sim.seed``.
     window_s : list of float
         ``[start, end]`` of the analysed window, s.
     gains : dict of str to float
@@ -126,7 +128,7 @@ class RoadResult:
     case: str
     model: str
     force_elements: str
-    seed: str
+    seed: int | None
     window_s: list[float]
     gains: dict[str, float]
     peak: dict[str, float]
@@ -218,7 +220,7 @@ def analyze_road_run(path) -> RoadResult:
             sine = test == "road_sine"
             return RoadResult(
                 file=str(log.path), test=test, case=meta.get("case", ""), model=meta.get("model", ""),
-                force_elements=meta.get("force_elements", ""), seed=meta.get("seed", ""),
+                force_elements=meta.get("force_elements", ""), seed=log.seed,
                 window_s=[start_s, end_s], gains=gains, peak=peak, rms=rms, performance_index=j,
                 vertical_force_rms_n=v_rms, vertical_force_peak_n=v_peak,
                 horizontal_force_rms_n=h_rms, horizontal_force_peak_n=h_peak,

@@ -680,6 +680,9 @@ class RunLog:
         self.metadata: dict[str, str] = metadata
         self.config_yaml: str = config_yaml
         self.start_time_ns: int = int(metadata.get("start_time_ns", "0") or 0)
+        seed = metadata.get("seed", "")
+        #: The run's ``sim.seed`` (``None`` when the metadata has none: hardware runs).
+        self.seed: int | None = int(seed) if seed.isdigit() else None
         self._extra_metadata: dict[str, dict[str, str]] = {}
         self._cache: dict[str, tuple[np.ndarray, list[dict]]] = {}
         self._accel: AccelSeries | None = None

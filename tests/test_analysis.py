@@ -164,7 +164,7 @@ def test_crank_boundaries_ignore_backlash_ripple():
 def test_analyze_sine_run_gives_the_known_gains(sine_log):
     result = analyze_run(sine_log)
     start, end, n_cycles = _expected_boundaries(1.0, 1.3, 2.0, 10.0)
-    assert result.test == "sine" and result.case == "fixed" and result.seed == "3"
+    assert result.test == "sine" and result.case == "fixed" and result.seed == 3
     assert result.window_s == pytest.approx([start, end], abs=1e-9)
     assert result.n_cycles == n_cycles
     assert result.crank_frequency_hz == pytest.approx(1.3, rel=1e-9)
@@ -179,6 +179,7 @@ def test_analyze_run_keys(sine_log):
     d = analyze_run(sine_log).to_dict()
     promised = {"file", "test", "case", "road_rms_g", "cba_rms_g", "tda_rms_g", "cba_gain", "tda_gain", "window_s"}
     assert promised <= set(d) and {"n_cycles", "crank_frequency_hz", "seed"} <= set(d)
+    assert d["seed"] == 3  # the config's integer, not the metadata's string
     json.dumps(d)
 
 
