@@ -357,17 +357,20 @@ def main(argv=None) -> int:
         from rig.errors import (CanBusError, DaqError, DeviceFaultError, DeviceStaleError, ProtocolError,
                                 RigError, RunAborted, RunInterrupted, SafetyStop)
 
+        text = "; ".join([str(err), *getattr(err, "__notes__", ())])  # notes: e.g. the log failed too
         if isinstance(err, RunInterrupted):
-            print(f"rig: interrupted: {err}", file=sys.stderr)
+            print(f"rig: interrupted: {text}", file=sys.stderr)
             return EXIT_INTERRUPTED
         if isinstance(err, (DeviceStaleError, DeviceFaultError, SafetyStop)):
-            print(f"rig: error: run stopped safely: {err}", file=sys.stderr)
+            how = ("run stopped, its safe stop INCOMPLETE" if getattr(err, "stop_result", None) == "incomplete"
+                   else "run stopped safely")
+            print(f"rig: error: {how}: {text}", file=sys.stderr)
             return EXIT_FAILED
         if isinstance(err, (RunAborted, CanBusError, DaqError, ProtocolError)):
-            print(f"rig: error: {err}", file=sys.stderr)  # a failure of the rig, not of the input
+            print(f"rig: error: {text}", file=sys.stderr)  # a failure of the rig, not of the input
             return EXIT_FAILED
         if isinstance(err, RigError):
-            print(f"rig: error: {err}", file=sys.stderr)
+            print(f"rig: error: {text}", file=sys.stderr)
             return EXIT_USAGE
         print(f"rig: error: internal error ({type(err).__name__}: {err}); "
               "rerun with RIG_DEBUG=1 for the traceback", file=sys.stderr)

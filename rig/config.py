@@ -261,6 +261,9 @@ SAFETY_ACTIONS = ("indicate", "hold", "controlled_stop", "power_off")
 """The supervisor's graded actions, least severe first (docs/safety.md)."""
 
 SafetyAction = Literal["indicate", "hold", "controlled_stop", "power_off"]
+#: Actions of the checks that fire once (a DAQ gap or overrun, N consecutive loop overruns):
+#: no ``hold``, which lasts only while a condition does.
+EventAction = Literal["indicate", "controlled_stop", "power_off"]
 
 #: Signals a limit can be declared on (``safety.limits.<signal>``): per DAQ sample for the
 #: accelerometers, per control tick for the others.
@@ -318,15 +321,21 @@ class SensorChecksConfig(_Strict):
     saturation_samples: int = Field(ge=1, le=1_000_000)
     saturation_action: SafetyAction
 
+    @model_validator(mode="after")
+    def _stuck_needs_two_samples(self):
+        if self.stuck_samples == 1:
+            raise ValueError("stuck_samples must be 0 (off) or at least 2 (identical consecutive samples)")
+        return self
+
 
 class DaqChecksConfig(_Strict):
-    gap_action: SafetyAction
-    overrun_action: SafetyAction
+    gap_action: EventAction
+    overrun_action: EventAction
 
 
 class LoopChecksConfig(_Strict):
     max_consecutive_overruns: int = Field(ge=1, le=1_000_000)
-    overrun_action: SafetyAction
+    overrun_action: EventAction
 
 
 class DeviceChecksConfig(_Strict):

@@ -169,15 +169,17 @@ class RunEngine:
         self._safe_setpoint = None
         self._last_travel_status = None
         self._last_drive_status = None
+        self._stopping = False  # a safe stop is under way: nothing may interrupt it
+        self._stop_read_failed = False
 
     # -- helpers ----------------------------------------------------------------------------
     def _record(self, topic: str, time_s: float, record: dict) -> None:
         if self.recorder is not None:
             if self.recorder.error is not None and not self._log_failed:
-                # never run the rig without its log: stop (the safe stop still records nothing)
                 self._log_failed = True
-                raise RunAborted(f"the run log cannot be written ({self.recorder.error}); "
-                                 "the rig was stopped safely")
+                if not self._stopping:
+                    # never run the rig without its log: stop (a stop under way goes on unlogged)
+                    raise RunAborted(f"the run log cannot be written ({self.recorder.error})")
             self.recorder.write(topic, time_s, record)
 
     def _read(self, t: float) -> dict:
@@ -486,36 +488,46 @@ class RunEngine:
                 tick += 1
             self._record("/phase", t, {"time_s": t, "name": schedule[phase_index][1].name, "event": "end"})
         except KeyboardInterrupt:
+            self._stopping = True
             self._event(t, "operator", "controlled_stop", "operator interrupt (Ctrl-C or SIGTERM)",
                         level="operator")
             final = self._stop(t, tick, "controlled_stop")
             self._outcome(t, wall0, "interrupt")
             extra = "; a second interrupt powered the drives off" if final == "power_off" else ""
-            raise RunInterrupted(f"run interrupted at t = {t:.3f} s; the rig was stopped safely{extra}") from None
+            raise _stopped(RunInterrupted(f"run interrupted at t = {t:.3f} s; {_STOP_RESULT[final]}{extra}"),
+                           final) from None
         except _SupervisorTrip as trip:
+            self._stopping = True
             event = trip.event
             final = self._stop(t, tick, event.action)
             self._latch(t, event)
             self._outcome(t, wall0, f"supervisor: {event.reason}")
-            how = "the drives were powered off" if final == "power_off" else "the rig was stopped safely"
-            message = f"supervisor: {event.reason} at t = {event.time_s:.3f} s; {how}"
-            if event.signal.endswith(".status_age_s"):
-                raise DeviceStaleError(message) from None
-            if event.signal.endswith(".fault_code"):
-                raise DeviceFaultError(message) from None
-            raise SafetyStop(message) from None
-        except RigError as err:
+            message = f"supervisor: {event.reason} at t = {event.time_s:.3f} s; {_STOP_RESULT[final]}"
+            kind = (DeviceStaleError if event.signal.endswith(".status_age_s") else
+                    DeviceFaultError if event.signal.endswith(".fault_code") else SafetyStop)
+            raise _stopped(kind(message), final) from None
+        except RunAborted as err:
+            self._stopping = True
             self._event(t, "engine", "controlled_stop", str(err))
-            self._stop(t, tick, "controlled_stop")
+            final = self._stop(t, tick, "controlled_stop")
             self._outcome(t, wall0, str(err))
-            raise
+            raise _stopped(RunAborted(f"{err}; {_STOP_RESULT[final]}"), final) from None
+        except RigError as err:
+            self._stopping = True
+            self._event(t, "engine", "controlled_stop", str(err))
+            final = self._stop(t, tick, "controlled_stop")
+            self._outcome(t, wall0, str(err))
+            if final == "incomplete":
+                err.add_note(_STOP_RESULT[final])
+            raise _stopped(err, final)
         except Exception as err:
+            self._stopping = True
             reason = f"{type(err).__name__}: {err}"
             self._event(t, "engine", "controlled_stop", reason)
-            self._stop(t, tick, "controlled_stop")
+            final = self._stop(t, tick, "controlled_stop")
             self._outcome(t, wall0, reason)
-            raise RunAborted(f"run aborted at t = {t:.3f} s ({reason}); "
-                             "the rig was stopped safely") from err
+            raise _stopped(RunAborted(f"run aborted at t = {t:.3f} s ({reason}); {_STOP_RESULT[final]}"),
+                           final) from err
         return self._finish(t, tick, wall0)
 
     def _record_frames(self, t: float) -> None:
@@ -552,14 +564,13 @@ class RunEngine:
         try:
             if action == "controlled_stop":
                 try:
-                    n_ramp = max(1, int(math.ceil(self.stop_ramp_s / dt - 1e-9)))
+                    n_ramp = int(math.ceil(self.stop_ramp_s / dt - 1e-9))  # 0: torque off at once
                     torque0 = self._torque_sent_nm if self._motor_enabled else 0.0
                     for i in range(n_ramp + 1):
                         ts = (tick + i) * dt
                         if i:
                             backend.advance_to(ts)
-                            meas = self._read(ts)
-                            if self._supervise(ts, meas, None, None, 0.0, False) == "power_off":
+                            if self._read_and_supervise_during_stop(ts) == "power_off":
                                 action = "power_off"
                                 break
                         if i < n_ramp and self._motor_enabled:
@@ -582,7 +593,7 @@ class RunEngine:
                 ts = (tick + extra) * dt
                 try:
                     backend.advance_to(ts)
-                    self._read(ts)
+                    self._read_during_stop(ts)
                     if action == "power_off":
                         self._power_off_commands(ts)
                     else:
@@ -602,10 +613,42 @@ class RunEngine:
                 self._power_off_commands((tick + k) * dt)
             except Exception:  # noqa: BLE001 - the devices stop on stale commands anyway
                 pass
-        except Exception as err:  # noqa: BLE001 - the devices stop on stale commands anyway
+        except Exception as err:  # noqa: BLE001 - the commands could not be sent
             self._event(t, "engine", "safe_stop_incomplete",
                         f"{type(err).__name__}: {err}; the devices stop on their command timeout")
+            try:  # last resort: the drives off at once, the PC heartbeat says fault
+                self._power_off_commands((tick + k) * dt)
+            except Exception:  # noqa: BLE001 - nothing reaches the devices: their watchdogs act
+                pass
+            return "incomplete"
         return action
+
+    def _read_during_stop(self, t: float) -> dict | None:
+        """Read the rig during a stop; a failing read (the DAQ unplugged, a broken log) must not
+        end the stop: it is reported once and the stop goes on with the statuses it has."""
+        try:
+            return self._read(t)
+        except KeyboardInterrupt:
+            raise
+        except Exception as err:  # noqa: BLE001 - the stop must go on
+            if not self._stop_read_failed:
+                self._stop_read_failed = True
+                self._event(t, "engine", "indicate", f"reading the rig failed during the stop "
+                            f"({type(err).__name__}: {err}); the stop goes on")
+            self.backend.network.poll()
+            return None
+
+    def _read_and_supervise_during_stop(self, t: float) -> str | None:
+        """The supervisor watches the ramp too (a power_off event during it powers off)."""
+        meas = self._read_during_stop(t)
+        if meas is None:
+            return None
+        try:
+            return self._supervise(t, meas, None, None, 0.0, False)
+        except KeyboardInterrupt:
+            raise
+        except Exception:  # noqa: BLE001 - the stop must go on
+            return None
 
     def _confirmed_safe(self, t: float, action: str) -> bool:
         """Both devices report the safe state in fresh statuses: the drive disabled (or stopped
@@ -639,11 +682,38 @@ class RunEngine:
                 backend.network.tick(ts)
                 backend.network.drain_frame_log()
             except KeyboardInterrupt:
+                self._stopping = True
                 self._event(ts, "operator", "power_off", "interrupt during the final stop: drives powered off",
                             level="operator")
-                self._stop(ts, tick + extra, "power_off")
-                break
+                final = self._stop(ts, tick + extra, "power_off")
+                self._outcome(ts, wall0, "interrupt")
+                raise _stopped(RunInterrupted(f"run interrupted during its final stop at t = {ts:.3f} s; "
+                                              f"{_STOP_RESULT[final]}"), final) from None
+            except Exception as err:
+                self._stopping = True
+                reason = f"{type(err).__name__}: {err}"
+                self._event(ts, "engine", "controlled_stop", reason)
+                final = self._stop(ts, tick + extra, "controlled_stop")
+                self._outcome(ts, wall0, reason)
+                raise _stopped(RunAborted(f"the final stop failed at t = {ts:.3f} s ({reason}); "
+                                          f"{_STOP_RESULT[final]}"), final) from err
         return self._outcome(t, wall0, None)
+
+
+#: How a stop ended, for the one-line messages (``RunEngine._stop``'s results).
+_STOP_RESULT = {
+    "controlled_stop": "the rig was stopped safely",
+    "power_off": "the drives were powered off",
+    "incomplete": "the safe stop could not be completed (the devices stop on their own command "
+                  "timeout; check the rig)",
+}
+
+
+def _stopped(error: BaseException, final: str) -> BaseException:
+    """Tag the error a run ends with by how its stop ended (``stop_result``: a key of
+    :data:`_STOP_RESULT`), for the CLI's one-line message."""
+    error.stop_result = final
+    return error
 
 
 class _SupervisorTrip(Exception):

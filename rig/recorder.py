@@ -649,8 +649,14 @@ class RunRecorder:
     def __enter__(self) -> "RunRecorder":
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc is None:
+            self.close()
+            return
+        try:
+            self.close()
+        except RunLogError as err:  # the run's own error stays the one the caller sees
+            exc.add_note(str(err))
 
     def __del__(self):
         if not getattr(self, "_closed", True):

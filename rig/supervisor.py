@@ -303,7 +303,7 @@ class Supervisor:
         self.stop_event: SafetyEvent | None = None
         self.exceeding = False
         self.events: list[SafetyEvent] = []
-        self._active: dict[str, str] = {}
+        self._active: dict[tuple[str, str], str] = {}  # (signal, level) -> action in force
         self.counts: dict = {"safety_events": 0, **{f"safety_{a}": 0 for a in SAFETY_ACTIONS},
                              "safety_clear": 0, "safety_stop_reason": None}
 
@@ -321,7 +321,9 @@ class Supervisor:
 
     # -- events -----------------------------------------------------------------------------
     def _emit(self, out: list, time_s: float, signal: str, level: str, action: str,
-              value, threshold, reason: str) -> None:
+              value, threshold, reason: str, cleared_level: str = "hard") -> None:
+        """Record one event; a ``clear`` ends the condition of ``(signal, cleared_level)`` only
+        (a soft hold stays while the soft limit is exceeded after the hard one clears)."""
         value = None if value is None or (isinstance(value, float) and not math.isfinite(value)) else float(value)
         event = SafetyEvent(float(time_s), signal, level, action, value, _json_threshold(threshold), reason)
         out.append(event)
@@ -329,14 +331,14 @@ class Supervisor:
         self.counts["safety_events"] += 1
         self.counts[f"safety_{action}"] += 1
         if action == "clear":
-            self._active.pop(signal, None)
+            self._active.pop((signal, cleared_level), None)
             return
         if action in STOP_ACTIONS:
             if self.stop_event is None or severity(action) > severity(self.stop_event.action):
                 self.stop_event = event
                 self.counts["safety_stop_reason"] = reason
-        elif severity(action) > severity(self._active.get(signal)):
-            self._active[signal] = action
+        elif severity(action) > severity(self._active.get((signal, level))):
+            self._active[(signal, level)] = action
 
     def _condition(self, out, time_s, key: str, on: bool, action: str, value, threshold,
                    reason: str) -> None:
@@ -359,7 +361,7 @@ class Supervisor:
             lv.active = False
             if lv.action not in STOP_ACTIONS:
                 self._emit(out, time_s, lv.signal, "clear", "clear", value, lv.threshold,
-                           f"{lv.signal} back within the {lv.level} limit")
+                           f"{lv.signal} back within the {lv.level} limit", cleared_level=lv.level)
 
     def _check_scalar(self, out, time_s: float, signal: str, value: float) -> None:
         bounds = self._tick_bounds.get(signal)

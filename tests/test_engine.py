@@ -124,3 +124,112 @@ def test_a_run_whose_log_cannot_be_written_stops_the_rig(tmp_path):
             recorder.close()
     finally:
         backend.close()
+
+
+def _engine(tmp_path, overrides=None):
+    """A short passive sine run on the simulated rig, the engine not yet started."""
+    from controllers.passive import PassiveController
+
+    config = load_config(overrides={**SHORT, **(overrides or {})})
+    backend = SimBackend(config)
+    backend.open()
+    recorder = RunRecorder(tmp_path / "run.mcap", 0, {"test": "sine", "case": "passive"},
+                           config.to_yaml(), on_full="block")
+    engine = RunEngine(backend, PassiveController(), make_experiment("sine", config.tests), recorder,
+                       control_rate_hz=1000, max_torque_nm=3.0)
+    return backend, recorder, engine
+
+
+def _assert_safe(backend):
+    rig = backend.rig
+    assert rig.motor_ecu.state == "disabled" and rig.plant.motor_torque_nm == 0.0
+    assert rig.plant.crank_speed_rad_s == 0.0 and rig.strut_ecu.state == "locked"
+
+
+def test_a_daq_lost_mid_run_still_ends_in_the_safe_state(tmp_path):
+    """The DAQ fails for good (USB unplugged): every read during the stop fails too, and the
+    stop goes on from the CAN statuses: torque ramped to zero, drive off, strut locked."""
+    from drivers.errors import DaqError
+
+    backend, recorder, engine = _engine(tmp_path)
+    try:
+        read = backend.daq.read
+
+        def failing_read(*args, **kwargs):
+            if backend.rig.now_s() >= 1.0:
+                raise DaqError("DAQmx read failed on Dev1: device removed")
+            return read(*args, **kwargs)
+
+        backend.daq.read = failing_read
+        with pytest.raises(DaqError, match="device removed") as info:
+            engine.run()
+        assert info.value.stop_result == "controlled_stop"
+        _assert_safe(backend)
+        recorder.close()
+        with RunLog.open(tmp_path / "run.mcap") as log:
+            reasons = [e["reason"] for e in log.records("/safety/event")]
+        assert any("reading the rig failed during the stop" in r for r in reasons)
+    finally:
+        backend.close()
+
+
+@pytest.mark.parametrize("how", ["supervisor_stop", "interrupt"])
+def test_a_log_that_dies_during_a_stop_does_not_cut_the_stop_short(tmp_path, how):
+    """The writer dies once a stop is under way (a supervisor trip; Ctrl-C in the sleep): the
+    stop completes unlogged and the run's own error is what comes out."""
+    from rig.errors import RunInterrupted
+
+    backend, recorder, engine = _engine(tmp_path)
+    try:
+        advance, fired = backend._advance_to, []
+
+        def advance_and_fail(time_s):
+            if time_s >= 1.0 and how == "supervisor_stop":
+                backend.rig.strut_ecu.muted = True
+                if engine.supervisor.stop_event is not None and recorder.error is None:
+                    recorder.error = OSError(28, "No space left on device")
+            lateness = advance(time_s)
+            if time_s >= 1.0 and how == "interrupt" and not fired:
+                fired.append(time_s)
+                recorder.error = OSError(28, "No space left on device")
+                raise KeyboardInterrupt
+            return lateness
+
+        backend._advance_to = advance_and_fail
+        expected = DeviceStaleError if how == "supervisor_stop" else RunInterrupted
+        with pytest.raises(expected, match="the rig was stopped safely"):
+            engine.run()
+        _assert_safe(backend)
+        with pytest.raises(RunLogError):
+            recorder.close()
+    finally:
+        backend.close()
+
+
+def test_a_stop_whose_commands_cannot_be_sent_says_so(tmp_path):
+    """A CAN adapter that dies mid-run: nothing reaches the devices, the stop cannot complete,
+    and the message says so (the devices' own command timeout stops them)."""
+    from drivers.errors import CanBusError
+    from rig.cli import main
+
+    backend, recorder, engine = _engine(tmp_path)
+    try:
+        send = backend.network.send
+
+        def dead_adapter(*args, **kwargs):
+            if backend.rig.now_s() >= 1.0:
+                raise CanBusError("socketcan can0: send failed: Network is down")
+            return send(*args, **kwargs)
+
+        backend.network.send = dead_adapter
+        with pytest.raises(CanBusError) as info:
+            engine.run()
+        assert info.value.stop_result == "incomplete"
+        assert any("could not be completed" in note for note in info.value.__notes__)
+        # the drive and the strut stop on their own watchdogs once the commands are stale
+        for _ in range(2):  # the trip, then a plant step under it
+            backend.rig.advance_to(backend.rig.now_s() + 0.06)
+        assert backend.rig.motor_ecu.state == "fault" and backend.rig.plant.motor_torque_nm == 0.0
+        recorder.close()
+    finally:
+        backend.close()

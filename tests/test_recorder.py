@@ -571,3 +571,15 @@ def test_columns_decoded_chunk_by_chunk_equal_columns_of_the_records(tmp_path):
     assert direct["state"][45] == "" and direct["state"][1] == "run" and direct["flag"].dtype == bool
     assert motor["age_s"].dtype.kind == "f" and motor["age_s"][0] == 0 and motor["age_s"][-1] == 0.001
     np.testing.assert_allclose(motor["crank_angle_rad"], 0.1 * np.arange(60))
+
+
+def test_a_run_error_survives_a_failing_log_and_carries_its_note(tmp_path):
+    """The run's own error (here a safety stop) is what leaves the recorder's context even when
+    the log cannot be finished; the log's failure rides along as a note (the CLI prints both)."""
+    from rig.errors import SafetyStop
+
+    with pytest.raises(SafetyStop) as info:
+        with RunRecorder(tmp_path / "run.mcap", START_NS, META, CONFIG) as rec:
+            rec.error = OSError(28, "No space left on device")
+            raise SafetyStop("supervisor: body_accel_g above 5 g; the rig was stopped safely")
+    assert any("writing the run log failed" in note for note in info.value.__notes__)

@@ -76,6 +76,18 @@ def test_strut_current_limit_and_drive_freshness_defaults():
     assert "control strut drive status is stale (16.0 ms old" in events[0].reason
 
 
+def test_a_hard_clear_does_not_end_the_soft_hold():
+    """Both levels hold: after the hard level clears, the soft one is still exceeded and its
+    hold stays in force until the soft level clears too."""
+    sup = supervisor(limits={"strut_force_n": {"soft": 1000.0, "hard": 2000.0, "debounce_samples": 1,
+                                               "soft_action": "hold", "hard_action": "hold"}})
+    actions = []
+    for i, force in enumerate([500.0, 1500.0, 2500.0, 1500.0, 500.0]):
+        sup.check(i * 0.001, {**QUIET, "strut_force_n": force}, None, FRESH, LoopHealth())
+        actions.append(sup.action)
+    assert actions == [None, "hold", "hold", "hold", None]
+
+
 def test_a_soft_condition_clears_and_a_short_excursion_does_not_trip():
     sup = supervisor(limits={"motor_current_a": {"soft": 12.0, "debounce_samples": 2}})
     seq = [13, 5, 13, 13, 13, 5]  # one-sample excursion (debounced away), then a real one
@@ -192,6 +204,9 @@ def test_tracking_error_is_armed_only_once_the_strut_locked():
 
 
 @pytest.mark.parametrize("safety, message", [
+    ({"daq": {"gap_action": "hold"}}, "safety.daq.gap_action: Input should be 'indicate', 'controlled_stop' or 'power_off'"),
+    ({"loop": {"overrun_action": "hold"}}, "safety.loop.overrun_action"),
+    ({"sensors": {"stuck_samples": 1}}, "stuck_samples must be 0 (off) or at least 2"),
     ({"limits": {"strut_temperature_c": {"hard": 0.1}}}, "safety.limits: unknown signal(s) ['strut_temperature_c']"),
     ({"limits": {"body_accel_g": {"soft": 9.0}}}, "soft limit 9.0 must lie inside the hard limit 5.0"),
     ({"limits": {"strut_position_m": {"soft": [0.4, 0.3]}}}, "min < max"),
@@ -349,6 +364,16 @@ def test_the_latch_belongs_to_the_rig_not_to_the_log_folder(tmp_path, monkeypatc
     assert read_latch(state)["signal"] == "crank_speed_rad_s"
     with pytest.raises(LatchedFaultError, match="quarter-car-rig"):
         check_no_latched_fault(latch_folder(hardware, tmp_path / "elsewhere"))
+
+
+def test_a_zero_stop_ramp_takes_the_torque_off_at_the_trip(tmp_path):
+    limits = {"crank_speed_rad_s": {"soft": 3.0, "hard": 4.0, "debounce_samples": 3}}
+    error, events, torque, _, state = run(tmp_path, {"safety": {"limits": limits, "stop_ramp_s": 0.0}})
+    assert isinstance(error, SafetyStop)
+    stop_s = [e for e in events if e["action"] == "controlled_stop"][0]["time_s"]
+    after = torque["time_s"] >= stop_s - 1e-9
+    assert torque["torque_nm"][after][0] == 0.0 and np.all(torque["torque_nm"][after] == 0.0)
+    assert state[1] == "disabled" and state[2] == "locked"
 
 
 def test_power_off_action_disables_the_drives_at_once(tmp_path):
