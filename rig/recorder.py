@@ -454,14 +454,14 @@ class RunRecorder:
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self._last_flush_time_s: float | None = None
-        self.dropped_count = 0
-        """Records dropped because the queue was full."""
+        self._dropped_by_caller = 0  # counted by the loop thread only
+        self._dropped_by_writer = 0  # counted by the writer thread only (no shared counter, no lock)
         self.written_count = 0
         """Records written to the file (by the writer thread)."""
         self.max_queue_depth = 0
         """Largest queue depth the writer thread saw, records."""
         self.encode_errors = 0
-        """Records dropped because they could not be encoded as JSON (counted in dropped_count too)."""
+        """Records dropped because they could not be encoded as JSON or had no valid log time (counted in dropped_count too)."""
         self.first_encode_error: str | None = None
         """Topic, time and message of the first record that could not be encoded."""
         self.error: BaseException | None = None
@@ -495,18 +495,18 @@ class RunRecorder:
             or its writer thread failed).
         """
         if self._closing or self.error is not None:
-            self.dropped_count += 1
+            self._dropped_by_caller += 1
             return False
         queue = self._queue
         if len(queue) >= self.queue_size:
             if self.on_full == "drop" and topic not in BLOCKING_TOPICS:
-                self.dropped_count += 1
+                self._dropped_by_caller += 1
                 return False
             while len(queue) >= self.queue_size and self.error is None and self._thread.is_alive():
                 self._wake.set()
                 time.sleep(0.0005)
             if self.error is not None or not self._thread.is_alive():
-                self.dropped_count += 1
+                self._dropped_by_caller += 1
                 return False
         queue.append((topic, time_s, record))
         return True
@@ -544,8 +544,9 @@ class RunRecorder:
                     self._wake.clear()
         except BaseException as e:  # noqa: BLE001 - reported by close()
             self.error = e
-            self.dropped_count += len(queue)
-            queue.clear()
+            while queue:  # what the loop appends meanwhile is counted too, once
+                queue.popleft()
+                self._dropped_by_writer += 1
 
     def _channel_id(self, topic: str, record: Mapping[str, Any]) -> int:
         channel_id = self._channels.get(topic)
@@ -580,15 +581,17 @@ class RunRecorder:
         if topic == "/run/summary":
             full["recorder"] = self.stats()
         try:
+            log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
+            if log_time_ns < 0:
+                raise ValueError(f"time_s {time_s} is before the Unix epoch")
             data = encode_record(full)
         except (TypeError, ValueError, OverflowError) as e:  # one bad record must not end the log
-            self.dropped_count += 1
+            self._dropped_by_writer += 1
             self.encode_errors += 1
             if self.first_encode_error is None:
                 self.first_encode_error = f"{topic} at {time_s} s: {e}"
             return
         channel_id = self._channel_id(topic, full)
-        log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
         sequence = self._sequence[channel_id] = self._sequence[channel_id] + 1
         self._writer.add_message(channel_id, log_time_ns, data, log_time_ns, sequence)
         self.written_count += 1
@@ -640,6 +643,12 @@ class RunRecorder:
                           f"first: {self.first_encode_error}", RuntimeWarning, stacklevel=2)
         if self.error is not None:
             raise RunLogError(f"{self.path}: writing the run log failed: {self.error}") from self.error
+
+    @property
+    def dropped_count(self) -> int:
+        """Records dropped: the queue was full, the recorder closed or failed, or a record could
+        not be encoded (or had a time before the Unix epoch)."""
+        return self._dropped_by_caller + self._dropped_by_writer
 
     @property
     def closed(self) -> bool:

@@ -196,13 +196,15 @@ def test_a_record_that_cannot_be_encoded_is_dropped_not_fatal(tmp_path):
     rec = RunRecorder(path, 0, {"test": "sine"}, "")
     rec.write("/loop/timing", 0.0, {"tick": 0})
     rec.write("/loop/timing", 0.001, {"tick": object()})
+    rec.write("/loop/timing", float("nan"), {"tick": 1})  # no log time: dropped, the writer lives on
+    rec.write("/loop/timing", -1.0, {"tick": 1})  # before the Unix epoch (start_time_ns 0)
     rec.write("/loop/timing", 0.002, {"tick": 2})
-    with pytest.warns(RuntimeWarning, match="1 record"):
+    with pytest.warns(RuntimeWarning, match="3 record"):
         rec.close()
-    assert rec.encode_errors == 1 and rec.dropped_count == 1
+    assert rec.encode_errors == 3 and rec.dropped_count == 3
     with RunLog.open(path) as log:
         np.testing.assert_array_equal(log.topic_table("/loop/timing", ["tick"])["tick"], [0, 2])
-        assert log.summary()["recorder"]["encode_errors"] == 1
+        assert log.summary()["recorder"]["encode_errors"] == 3
 
 
 def test_chunks_are_closed_every_flush_period_of_log_time(tmp_path):
