@@ -12,6 +12,7 @@ import math
 from typing import Mapping
 
 from controllers.base import Commands, Controller, Parameter, StrutCommand
+from controllers.checks import lock_position
 
 
 class FixedController(Controller):
@@ -81,10 +82,7 @@ class LockedController(Controller):
                             "top-mount position d to lock at (section 4.2.5.1: 0.40, 0.4556, 0.50)"),)
 
     def __init__(self, lock_position_m: float = 0.4556):
-        if not (isinstance(lock_position_m, (int, float)) and math.isfinite(lock_position_m)
-                and 0.0 <= lock_position_m <= 0.65):
-            raise ValueError(f"lock_position_m must be in [0, 0.65] m, got {lock_position_m!r}")
-        self.lock_position_m = float(lock_position_m)
+        self.lock_position_m = lock_position("lock_position_m", lock_position_m)
         self._command = Commands(strut=StrutCommand("lock", self.lock_position_m))
 
     def reset(self) -> None:

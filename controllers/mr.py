@@ -42,7 +42,7 @@ import numpy as np
 
 from controllers.base import (Commands, Controller, DamperCurrentCommand, Parameter,
                               StrutCommand)
-from controllers.checks import finite as _check_finite, non_negative as _check_nonnegative, positive as _check_positive
+from controllers.checks import finite as _check_finite, lock_position, non_negative as _check_nonnegative, positive as _check_positive
 from controllers.nes import mr_nes_force_n
 
 #: Velocity unit of the shape function's coefficients (Table 5-4): inches per second, in m/s.
@@ -453,7 +453,7 @@ class MrSkyhookController(Controller):
                  parameter_bound_n: float = 2000.0):
         self.skyhook_damping_n_s_per_m = _check_nonnegative("skyhook_damping_n_s_per_m",
                                                             skyhook_damping_n_s_per_m)
-        self.lock_position_m = _check_finite("lock_position_m", lock_position_m)
+        self.lock_position_m = lock_position("lock_position_m", lock_position_m)
         model = MrDamperModel(max_current_a=_check_positive("max_current_a", max_current_a))
         self.vertical = AdaptiveCurrentLaw(model, adaptation_gain_per_a4_s, parameter_bound_n)
         self._strut = StrutCommand("lock", self.lock_position_m)

@@ -37,7 +37,7 @@ from typing import ClassVar, Mapping
 
 from controllers.base import (Commands, Controller, DamperCurrentCommand, Parameter,
                               StrutCommand, ValveCommand)
-from controllers.checks import finite as _check_finite, non_negative as _check_nonnegative
+from controllers.checks import finite as _check_finite, lock_position, non_negative as _check_nonnegative
 from controllers.mr import AdaptiveCurrentLaw, MrDamperModel
 from controllers.nes import TRACKER_PARAMETERS, AdaptiveForceTracker, tracker_diagnostics
 
@@ -421,6 +421,6 @@ class SkyhookActiveController(SkyhookController):
 
     def __init__(self, skyhook_damping_n_s_per_m: float = 3000.0, lock_position_m: float = 0.4556,
                  **tracker_options: float):
-        self.lock_position_m = _check_finite("lock_position_m", lock_position_m)
+        self.lock_position_m = lock_position("lock_position_m", lock_position_m)
         self.strut_command = StrutCommand("lock", self.lock_position_m)
         super().__init__(skyhook_damping_n_s_per_m, "hydraulic", **tracker_options)

@@ -26,6 +26,7 @@ import enum
 import functools
 import importlib.resources
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -365,18 +366,24 @@ def encode(message_name: str, signals: Mapping[str, Any], arbitration_id: int | 
     """
     info = _info(message_name)
     ranges = info.ranges
+    values = {}
     for name, value in signals.items():
         if isinstance(value, str) or name == CRC_SIGNAL:
+            values[name] = value
             continue
         bounds = ranges.get(name)
         if bounds is None:
             raise ProtocolError(f"cannot encode {message_name}: it has no signal {name!r}")
         low, high = bounds
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ProtocolError(f"cannot encode {message_name}: {name} = {value!r} is not a number")
         slack = 1e-9 * max(1.0, abs(low), abs(high))  # decoded values re-encode (float rounding)
         if not low - slack <= value <= high + slack:  # also catches NaN
             raise ProtocolError(
                 f"cannot encode {message_name}: {name} = {value!r} is outside [{bounds[0]:g}, {bounds[1]:g}]")
-    values = {**signals, CRC_SIGNAL: 0}
+        # numpy scalars as Python numbers (cantools handles only those)
+        values[name] = int(value) if isinstance(value, numbers.Integral) else float(value)
+    values[CRC_SIGNAL] = 0
     try:
         # Ranges are checked above (cantools' strict check costs more than the encoding).
         data = bytearray(info.message.encode(values, scaling=True, padding=False, strict=False))

@@ -8,6 +8,7 @@ sensor bias must not count towards the rms.
 
 from __future__ import annotations
 
+import json
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -108,7 +109,24 @@ def _analysing(log):
         raise RunLogError(f"{log.path}: cannot analyse the run log ({detail})") from e
 
 
-def _span(log, name: str, end_fallback_s: float | None = None) -> tuple[float, float]:
+#: How far before a phase's planned end a log may stop and still hold the whole phase, s.
+_CUT_TOLERANCE_S = 0.005
+
+
+def _planned_duration_s(log, name: str) -> float | None:
+    """The duration the experiment planned for phase ``name``, s (run metadata ``phases``)."""
+    try:
+        phases = json.loads(log.metadata.get("phases", "[]"))
+        return next(float(p["duration_s"]) for p in phases if p.get("name") == name)
+    except (ValueError, TypeError, KeyError, StopIteration, AttributeError):
+        return None
+
+
+def _span(log, name: str, end_fallback_s: float | None = None, whole: bool = False) -> tuple[float, float]:
+    """``(start, end)`` of phase ``name``, s. A phase without its end marker (the run was
+    stopped, or the log cut and recovered) ends at ``end_fallback_s``; with ``whole`` that is
+    refused when the log ends before the phase's planned end (a window that must be complete,
+    e.g. the drop's release-to-settled, would silently shrink)."""
     span = log.phase_span(name)
     if span is None:
         raise RunLogError(f"{log.path}: the run log has no '{name}' phase")
@@ -116,6 +134,13 @@ def _span(log, name: str, end_fallback_s: float | None = None) -> tuple[float, f
     if end_s is None:
         if end_fallback_s is None:
             raise RunLogError(f"{log.path}: the '{name}' phase has no end marker")
+        planned_s = _planned_duration_s(log, name)
+        if whole and (planned_s is None or start_s + planned_s > end_fallback_s + _CUT_TOLERANCE_S):
+            planned = f" of its {planned_s:g} s" if planned_s is not None else ""
+            raise RunLogError(
+                f"{log.path}: the log ends {end_fallback_s - start_s:.3f} s into the '{name}' phase"
+                f"{planned}: the run was cut short (stopped, or a recovered log), so its analysis "
+                "window is incomplete")
         end_s = end_fallback_s
     return float(start_s), float(end_s)
 
@@ -305,8 +330,9 @@ def _drop_window(log, accel, body_period_s, settled_fraction) -> tuple[float, fl
         raise RunLogError(f"{log.path}: the run log has no accelerometer samples")
     last_s = float(t[-1])
     release_s, _ = _span(log, "release", end_fallback_s=last_s)
-    record = log.phase_span("record")
-    cap_s = min(last_s, record[1]) if record is not None and record[1] is not None else last_s
+    cap_s = last_s
+    if log.phase_span("record") is not None:
+        cap_s = min(last_s, _span(log, "record", end_fallback_s=last_s, whole=True)[1])
     after = (t >= release_s) & (t <= cap_s)
     if np.count_nonzero(after) < 2:
         raise RunLogError(f"{log.path}: no body acceleration samples after the release at {release_s:.3f} s")

@@ -134,8 +134,14 @@ class Backend(ABC):
         self.open()
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, exc, tb):
+        if exc is None:
+            self.close()
+            return
+        try:
+            self.close()
+        except Exception as err:  # noqa: BLE001 - the run's own error stays the one the caller sees
+            exc.add_note(f"closing the backend failed too: {err}")
 
     # -- time -------------------------------------------------------------------------------
     @abstractmethod
@@ -270,13 +276,17 @@ class SimBackend(Backend):
             plant_kind=cfg.sim.model,
             force_elements=cfg.sim.force_elements,
         )
-        if cfg.sim.faults:
-            from sim_backend.faults import install_faults
+        try:
+            if cfg.sim.faults:
+                from sim_backend.faults import install_faults
 
-            self.faults = install_faults(self.rig, [f.spec() for f in cfg.sim.faults], cfg.sim.seed)
-        if self.realtime:
-            self._pacer = _WallPacer()
-        return open_bus("virtual", self.can_channel, None, preserve_timestamps=True)
+                self.faults = install_faults(self.rig, [f.spec() for f in cfg.sim.faults], cfg.sim.seed)
+            if self.realtime:
+                self._pacer = _WallPacer()
+            return open_bus("virtual", self.can_channel, None, preserve_timestamps=True)
+        except BaseException:
+            self.rig.close()  # its virtual buses
+            raise
 
     def _open_daq(self):
         return self.rig.daq

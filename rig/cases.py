@@ -118,6 +118,9 @@ def make_controller(name: str, experiment: Experiment, parameters: dict | None =
         controller = cls(**kwargs)
     except (TypeError, ValueError) as err:
         raise RigConfigError(f"case {name!r}: {err}") from None
+    except ArithmeticError as err:  # an overflow from a huge parameter
+        raise RigConfigError(f"case {name!r}: its parameters {kwargs} are out of the numerical "
+                             f"range of the law ({type(err).__name__})") from None
     missing = [m for m in controller.required_measurements if m not in provided_measurements]
     if controller.estimator is None and missing and model in ESTIMATORS:
         module_name, _, attr = ESTIMATORS[model].partition(":")

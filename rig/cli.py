@@ -140,10 +140,13 @@ def cmd_run(args) -> int:
     from rig.runner import check_test_fits_model
 
     check_test_fits_model(args.test, config.sim.model)
-    parse_parameters(args.param)
-    if args.dry_run:
-        print(make_experiment(args.test, config.tests).describe())
+    if args.dry_run:  # everything a run would refuse before it starts, then the phases
+        from rig.runner import prepare_run
+
+        experiment, *_ = prepare_run(config, args.test, args.case, parse_parameters(args.param))
+        print(experiment.describe())
         return EXIT_OK
+    parse_parameters(args.param)
     from rig.runner import default_log_path
     from rig.supervisor import check_no_latched_fault, latch_folder, reset_latched_faults
 

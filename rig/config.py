@@ -97,10 +97,23 @@ class DaqChannelConfig(_Strict):
     bias_v: float = Field(ge=-10.0, le=10.0)
 
 
+#: The NI USB-6251's analog-input ranges, +-V: any other value would silently select the next
+#: larger one on the device, while the simulated DAQ and the saturation check used the value.
+USB6251_RANGES_V = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
+
+
 class DaqConfig(_Strict):
     device: str = Field(min_length=1)
     sample_rate_hz: float = Field(gt=0, le=250_000)
     range_v: float = Field(gt=0, le=10.0)
+
+    @field_validator("range_v")
+    @classmethod
+    def _a_range_of_the_device(cls, range_v):
+        if range_v not in USB6251_RANGES_V:
+            raise ValueError(f"must be one of the USB-6251's input ranges {list(USB6251_RANGES_V)} V, "
+                             f"got {range_v:g}")
+        return range_v
     terminal_config: Literal["differential", "rse", "nrse", "pseudo_differential"]
     channels: tuple[DaqChannelConfig, ...]
 
@@ -404,6 +417,13 @@ class RigConfig(_Strict):
             if fault.channel is not None and fault.channel not in names:
                 raise ValueError(f"sim.faults.{i}.channel: unknown DAQ channel {fault.channel!r}; "
                                  f"channels: {', '.join(sorted(names))}")
+        if self.controllers:
+            from rig.cases import case_names  # lazily: the registry imports the experiments
+
+            unknown = sorted(set(self.controllers) - set(case_names()))
+            if unknown:
+                raise ValueError(f"controllers: unknown case(s) {unknown} (a typo would silently mean "
+                                 f"the defaults); cases: {', '.join(case_names())}")
         period_s = 1.0 / self.control.rate_hz
         for device in ("road_motor", "control_strut"):
             dev = getattr(self.devices, device)

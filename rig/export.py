@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import os
 import re
-import stat
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from rig.errors import RunLogError
+from rig.files import atomic_output
 from rig.runlog import RunLog
 
 EXPORT_FORMATS = ("csv", "mat")
@@ -137,34 +136,11 @@ def _check_out_path(path: Path, out_path: Path) -> bool:
 
 def _write_replacing(fmt: str, columns: dict[str, np.ndarray], log: RunLog, out_path: Path) -> None:
     """Write to a temporary file next to `out_path`, then rename it onto `out_path`."""
-    tmp = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{out_path.name}.", suffix=".tmp", dir=out_path.parent)
-        with os.fdopen(fd, "wb") as f:
+        with atomic_output(out_path, "the export") as f:
             _write(fmt, columns, log, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _new_file_mode(out_path))
-        os.replace(tmp, out_path)
-        tmp = None
-    except (OSError, ValueError, TypeError) as e:  # scipy's savemat raises ValueError/TypeError too
+    except (ValueError, TypeError) as e:  # scipy's savemat raises ValueError/TypeError too
         raise _cannot_write(out_path, e) from e
-    finally:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-
-
-def _new_file_mode(out_path: Path) -> int:
-    """The mode of the file being replaced, else 0o666 less the umask (mkstemp makes 0o600)."""
-    try:
-        return stat.S_IMODE(out_path.stat().st_mode)
-    except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
 
 
 def _write(fmt: str, columns: dict[str, np.ndarray], log: RunLog, f) -> None:

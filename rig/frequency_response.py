@@ -40,16 +40,10 @@ def run_sweep_point(point, *, config_yaml: str, parameters: dict | None = None,
         ``body_accel`` (1/s^2), ``suspension_deflection``, ``tire_deflection`` (variance gains),
         and the point's ``control_mass_travel_m`` (m).
     """
-    from rig.config import merge, parse_config
     from rig.road_analysis import analyze_road_run
     from rig.runner import run_experiment
 
-    data = merge(yaml.safe_load(config_yaml), {
-        "sim": {"seed": int(point.seed)},
-        "tests": {"road_sine": {"frequency_hz": float(point.frequency_hz),
-                                "amplitude_m": float(point.amplitude_m), "cycles": int(point.cycles)}},
-    })
-    config = parse_config(data, "sweep config")
+    config = point_config(point, config_yaml)
     if keep_logs_dir is not None:
         path = Path(keep_logs_dir) / f"{point.key}.mcap"
         report = run_experiment(config, "road_sine", point.case, path, controller_parameters=parameters)
@@ -60,6 +54,25 @@ def run_sweep_point(point, *, config_yaml: str, parameters: dict | None = None,
                                     controller_parameters=parameters)
             result = analyze_road_run(report.path)
     return {**result.gains, "control_mass_travel_m": result.control_mass_travel_m}
+
+
+def point_config(point, config_yaml: str):
+    """The resolved config of one sweep point: the sweep's, with the point's road frequency,
+    amplitude, cycles and seed (validated like any config).
+
+    Raises
+    ------
+    RigConfigError
+        A point value out of the config's range (e.g. a frequency above 200 Hz).
+    """
+    from rig.config import merge, parse_config
+
+    data = merge(yaml.safe_load(config_yaml), {
+        "sim": {"seed": int(point.seed)},
+        "tests": {"road_sine": {"frequency_hz": float(point.frequency_hz),
+                                "amplitude_m": float(point.amplitude_m), "cycles": int(point.cycles)}},
+    })
+    return parse_config(data, "the sweep's points")
 
 
 def cache_name(config_yaml: str, parameters: dict) -> str:
@@ -82,9 +95,10 @@ def cmd_sweep(args) -> int:
     from rig.cases import case_names
     from rig.cli import _config_from_args, parse_parameters
     from rig.errors import BackendUnavailable, RigConfigError
+    from rig.files import make_folder
     from rig.sweep import check_parallel_flags, make_points, parse_frequency_spec, run_sweep, write_sweep_outputs
 
-    cases = [c.strip() for c in args.case.split(",") if c.strip()]
+    cases = list(dict.fromkeys(c.strip() for c in args.case.split(",") if c.strip()))  # each once
     if not cases:
         raise RigConfigError("--case needs at least one case name (comma-separated to compare)")
     unknown = [c for c in cases if c not in case_names()]
@@ -109,21 +123,28 @@ def cmd_sweep(args) -> int:
         raise RigConfigError(f"--amplitude must be in (0, 0.2] m, got {amplitude_m}")
     if cycles < 1:
         raise RigConfigError(f"--cycles must be >= 1, got {cycles}")
+    stem = args.stem or f"sweep-{'-'.join(cases)}"
+    if Path(stem).name != stem or stem in (".", ".."):
+        raise RigConfigError(f"--stem must be a plain file name stem (no folder), got {stem!r}")
     points = make_points(cases, frequencies_hz, amplitude_m=amplitude_m, cycles=cycles,
                          base_seed=config.sim.seed)
-    out_dir = Path(args.out_dir)
-    keep = str(out_dir / "runs") if args.keep_logs else None
-    if keep:
-        Path(keep).mkdir(parents=True, exist_ok=True)
     parameters = parse_parameters(args.param)
     config_yaml = config.to_yaml()
+    # every input error before the first point runs: the extreme points' configs, each law on the model
+    from rig.runner import prepare_run
+
+    for point in (points[0], points[-1]):
+        point_config(point, config_yaml)
+    for case in cases:
+        prepare_run(point_config(points[0], config_yaml), "road_sine", case, parameters)
+    out_dir = make_folder(args.out_dir, "the sweep's output folder")
+    keep = str(make_folder(out_dir / "runs", "the sweep's log folder")) if args.keep_logs else None
     point_function = functools.partial(run_sweep_point, config_yaml=config_yaml,
                                        parameters=parameters, keep_logs_dir=keep)
     results = run_sweep(points, point_function, out_dir=out_dir, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.quiet,
                         cache_name=cache_name(config_yaml, parameters),
                         description=f"sweep {','.join(cases)}")
-    stem = args.stem or f"sweep-{'-'.join(cases)}"
     paths = write_sweep_outputs(results, out_dir, stem,
                                 title=f"{config.sim.model}: {', '.join(cases)} (A = {amplitude_m:g} m)")
     for path in paths.values():

@@ -24,7 +24,6 @@ import contextlib
 import os
 import shutil
 import struct
-import tempfile
 import zlib
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -32,6 +31,7 @@ from typing import Any, Callable
 from mcap.writer import CompressionType, Writer
 
 from rig.errors import RunLogError
+from rig.files import atomic_output
 from rig.runlog import _fail, open_log_file
 
 try:
@@ -512,35 +512,14 @@ def _same_file(a: str, b: str) -> bool:
         return os.path.realpath(a) == os.path.realpath(b)
 
 
-def _temporary_beside(out: str) -> tuple[int, str]:
+@contextlib.contextmanager
+def _atomic_output(out: str):
+    """``rig.files.atomic_output`` for the recovered log (its folder must exist)."""
     folder = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(folder):
         raise _fail(out, f"cannot write the recovered log: the folder {folder} does not exist")
-    try:
-        return tempfile.mkstemp(prefix=f".{os.path.basename(out)}.", suffix=".tmp", dir=folder)
-    except OSError as e:
-        raise _fail(out, f"cannot write the recovered log: {e.strerror or e}", e) from e
-
-
-@contextlib.contextmanager
-def _atomic_output(out: str):
-    """A file beside ``out`` to write into; fsynced and renamed onto ``out`` only if the block
-    succeeds, deleted otherwise (the output is then left unchanged)."""
-    fd, tmp = _temporary_beside(out)
-    try:
-        with os.fdopen(fd, "wb") as dst:
-            yield dst
-            dst.flush()
-            os.fsync(dst.fileno())
-        os.replace(tmp, out)
-    except BaseException as e:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(e, OSError):
-            raise _fail(out, f"cannot write the recovered log: {e.strerror or e}", e) from e
-        raise
+    with atomic_output(out, "the recovered log") as dst:
+        yield dst
 
 
 def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> RecoveryReport:

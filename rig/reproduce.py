@@ -85,9 +85,9 @@ def reproduce(args) -> int:
         raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"table-4-1-{stamp}"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths, simulated_s, wall_s = run_batch_of(
-        [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS], args)
+    batch = [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS]
+    _check_targets(batch)
+    paths, simulated_s, wall_s = run_batch_of(batch, args)
     results = [analyze_run(path) for path in paths]
     if args.format == "json":
         doc = json.loads(render_comparison(results, TABLE_4_1, "json"))
@@ -184,7 +184,6 @@ def run_vehicle_target(target: str, args) -> tuple[dict, float, float, Path]:
     model, test, runs = VEHICLE_TARGETS[target]
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"{target}-{stamp}"
-    out_dir.mkdir(parents=True, exist_ok=True)
     batch = []
     for run in runs:
         args.test, args.model, args.force_elements = None, model, run.force_elements
@@ -192,9 +191,19 @@ def run_vehicle_target(target: str, args) -> tuple[dict, float, float, Path]:
         if config.backend != "sim":
             raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
         batch.append((config, test, run.case, out_dir / f"{test}-{run.column}.mcap"))
+    _check_targets(batch)
     paths, simulated_s, wall_s = run_batch_of(batch, args)
     results = {run.column: analyze_road_run(path) for run, path in zip(runs, paths)}
     return results, simulated_s, wall_s, out_dir
+
+
+def _check_targets(batch) -> None:
+    """Every log of a reproduction can be written, before any run starts (nothing is
+    overwritten: a second reproduction into the same --out-dir is refused)."""
+    from rig.runner import check_new_log_path
+
+    for *_, path in batch:
+        check_new_log_path(path)
 
 
 def table_rows(results: dict, published: dict | None) -> list[dict]:

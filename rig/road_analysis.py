@@ -187,7 +187,9 @@ def analyze_road_run(path) -> RoadResult:
             if truth["time_s"].size == 0:
                 raise RunLogError(f"{log.path}: no /sim/truth records (road tests are analysed "
                                   "on the simulated backend only)")
-            start_s, end_s = _span(log, ROAD_WINDOWS[test], end_fallback_s=float(truth["time_s"][-1]))
+            # bump and hump: the record phase must be whole; road_sine: whole cycles of what is there
+            start_s, end_s = _span(log, ROAD_WINDOWS[test], end_fallback_s=float(truth["time_s"][-1]),
+                                   whole=test != "road_sine")
             inside = _window(truth, start_s, end_s)
             if inside.sum() < 2:
                 raise RunLogError(f"{log.path}: the {ROAD_WINDOWS[test]} window has no samples")

@@ -67,6 +67,56 @@ def check_test_fits_model(test: str, model: str) -> None:
                              f"not the {model} model")
 
 
+def check_new_log_path(path: str | Path) -> Path:
+    """Make the folder of a new run log and check that the log can be written there without
+    losing anything: not a folder, not an existing file (a run never overwrites a file).
+
+    Raises
+    ------
+    RunLogError
+        One line naming the path and the problem.
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RunLogError(f"{path}: cannot create its folder: {err.strerror or err}") from None
+    if path.is_dir():
+        raise RunLogError(f"{path}: is a folder; --out needs a file name")
+    if path.exists() or path.is_symlink():
+        raise RunLogError(f"{path}: exists; a run never overwrites a file (choose another --out "
+                          "or --out-dir, or remove it)")
+    return path
+
+
+def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: dict | None = None):
+    """Everything a run checks before it touches the rig: the experiment, the backend (not
+    opened), the law with its parameters (config ``controllers.<case>`` and ``controller_parameters``)
+    and their fit to the model.
+
+    Returns
+    -------
+    tuple
+        ``(experiment, backend, controller, parameters)``.
+
+    Raises
+    ------
+    RigError
+        One line: a test the model cannot run, an unknown law or parameter, a law the backend
+        cannot serve.
+    """
+    experiment = make_experiment(test, config.tests)
+    backend = make_backend(config)
+    check_test_fits_model(test, backend.model_name)
+    parameters = dict(config.controllers.get(case, {}))
+    if controller_parameters:
+        parameters.update(controller_parameters)
+    controller = make_controller(case, experiment, parameters, backend.model_name,
+                                 backend.provided_measurements, backend.estimator_options())
+    check_compatible(controller, backend)
+    return experiment, backend, controller, parameters
+
+
 def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
                    progress=None, controller_parameters: dict | None = None) -> RunReport:
     """Run ``test`` ("sine" or "drop") in ``case`` on the configured backend and log it.
@@ -85,22 +135,8 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
     controller_parameters : dict, optional
         Parameters of the law, over those of the config's ``controllers.<case>``.
     """
-    experiment = make_experiment(test, config.tests)
-    backend = make_backend(config)
-    check_test_fits_model(test, backend.model_name)
-    parameters = dict(config.controllers.get(case, {}))
-    if controller_parameters:
-        parameters.update(controller_parameters)
-    controller = make_controller(case, experiment, parameters, backend.model_name,
-                                 backend.provided_measurements, backend.estimator_options())
-    check_compatible(controller, backend)
-    path = Path(out_path) if out_path is not None else default_log_path(test, case, config.sim.seed)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise RunLogError(f"{path}: cannot create its folder: {err.strerror or err}") from None
-    if path.is_dir():
-        raise RunLogError(f"{path}: is a folder; --out needs a file name")
+    experiment, backend, controller, parameters = prepare_run(config, test, case, controller_parameters)
+    path = check_new_log_path(out_path if out_path is not None else default_log_path(test, case, config.sim.seed))
     start_time_ns = time.time_ns()
     metadata = {
         "rig_log_version": LOG_VERSION,

@@ -908,8 +908,9 @@ def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> Cam
     ref = reference[item.case]
     start = CAMPAIGN_FAULT_S
     # every sample recorded before the fault is in the file, identical to the fault-free run
-    n_ref = int(np.count_nonzero(ref.time_s < start - _TIME_EPS_S))
-    n_run = int(np.count_nonzero(accel.time_s < start - _TIME_EPS_S))
+    # (a sample stamped at the onset is the plant's state then, before the fault acted)
+    n_ref = int(np.count_nonzero(ref.time_s <= start + _TIME_EPS_S))
+    n_run = int(np.count_nonzero(accel.time_s <= start + _TIME_EPS_S))
     identical = n_ref == n_run and all(
         np.array_equal(ref.channels[k][:n_ref], accel.channels[k][:n_run]) for k in ref.channels)
     if not identical:

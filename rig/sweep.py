@@ -102,6 +102,11 @@ from typing import Any
 
 import numpy as np
 
+from rig.files import atomic_output, make_folder
+
+#: Most frequencies one ``--freq-hz`` may ask for (each is a whole simulated run).
+MAX_POINTS_PER_CASE = 10_000
+
 GAIN_NAMES: tuple[str, ...] = ("body_accel", "suspension_deflection", "tire_deflection")
 """The three responses of (4-84), in output order."""
 
@@ -180,6 +185,9 @@ def parse_frequency_spec(text: str) -> np.ndarray:
         raise ValueError(f"frequency spec {text!r}: COUNT {fields[2]!r} is not an integer") from None
     if count < 1:
         raise ValueError(f"frequency spec {text!r}: COUNT {count} must be >= 1")
+    if count > MAX_POINTS_PER_CASE:
+        raise ValueError(f"frequency spec {text!r}: COUNT {count} is more than {MAX_POINTS_PER_CASE} "
+                         "points per case")
     if stop_hz < start_hz:
         raise ValueError(f"frequency spec {text!r}: STOP {stop_hz!r} Hz is below START {start_hz!r} Hz")
     if count == 1 and stop_hz != start_hz:
@@ -647,6 +655,21 @@ def check_parallel_flags(workers: int | None, scheduler: str | None) -> None:
         raise RigConfigError(f"--workers must be >= 1, got {workers}")
     if workers is not None and scheduler:
         raise RigConfigError("--workers and --scheduler exclude each other")
+    if scheduler is not None and not re.fullmatch(r"[a-z][a-z0-9+.-]*://\S+", scheduler):
+        raise RigConfigError(f"--scheduler must be a Dask scheduler address like tcp://HOST:PORT, got {scheduler!r}")
+
+
+def _scheduler_client(scheduler: str):
+    """A Dask client on the cluster at ``scheduler``; an address that does not answer within
+    10 s is a one-line :class:`rig.errors.BackendUnavailable`."""
+    from distributed import Client
+
+    from rig.errors import BackendUnavailable
+
+    try:
+        return Client(scheduler, set_as_default=False, timeout="10s")
+    except (OSError, TimeoutError) as err:
+        raise BackendUnavailable(f"cannot reach the Dask scheduler at {scheduler}: {err}") from None
 
 
 def run_batch(function: Callable[[Any], Any], items: Sequence[Any], *, workers: int | None = None,
@@ -690,7 +713,7 @@ def run_batch(function: Callable[[Any], Any], items: Sequence[Any], *, workers: 
     from distributed import Client
 
     if scheduler is not None:
-        client_cm = Client(scheduler)
+        client_cm = _scheduler_client(scheduler)
         cluster = None
     else:
         cluster = start_local_cluster(n)
@@ -781,8 +804,7 @@ def run_sweep(points: Iterable[SweepPoint], point_function: PointFunction, *,
     if not isinstance(cache_name, str) or not cache_name or Path(cache_name).name != cache_name:
         raise ValueError(f"cache_name must be a plain file name, got {cache_name!r}")
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = make_folder(out_dir, "the sweep's output folder")
     cache_path = out_dir / cache_name
     cached = read_cache(cache_path)
     done: dict[str, dict[str, Any]] = {}
@@ -824,7 +846,7 @@ def run_sweep(points: Iterable[SweepPoint], point_function: PointFunction, *,
                 _run_on_client(client, point_function, pending, on_record)
         elif mode == "scheduler":
             from distributed import Client
-            with Client(scheduler, set_as_default=False) as client:
+            with _scheduler_client(scheduler) as client:
                 n_used = len(client.scheduler_info().get("workers", {}))
                 _run_on_client(client, point_function, pending, on_record)
         records = sorted([*done.values(), *computed.values()],
@@ -920,8 +942,7 @@ def write_sweep_outputs(results: Iterable[Mapping[str, Any]], out_dir: str | os.
         raise ValueError(f"stem must be a plain file name stem, got {stem!r}")
     records = _sorted_records(results)
     names = value_names(records)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = make_folder(out_dir, "the sweep's output folder")
     paths = {"csv": out_dir / f"{stem}.csv", "json": out_dir / f"{stem}.json", "png": out_dir / f"{stem}.png"}
 
     buffer = io.StringIO()
@@ -931,7 +952,8 @@ def write_sweep_outputs(results: Iterable[Mapping[str, Any]], out_dir: str | os.
         values = [repr(r["values"][n]) if n in r["values"] else "" for n in names]
         writer.writerow([r["case"], repr(r["frequency_hz"]), repr(r["amplitude_m"]), r["cycles"],
                          r["seed"], *values, r["status"], r["error"] or ""])
-    paths["csv"].write_text(buffer.getvalue(), encoding="utf-8")
+    with atomic_output(paths["csv"], "the sweep table") as f:
+        f.write(buffer.getvalue().encode("utf-8"))
 
     curves = _curves(records, names)
     document = {
@@ -943,13 +965,14 @@ def write_sweep_outputs(results: Iterable[Mapping[str, Any]], out_dir: str | os.
         "points": records,
         "curves": curves,
     }
-    paths["json"].write_text(json.dumps(document, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-
-    _write_plot(paths["png"], curves, names, title=title, loglog=loglog)
+    with atomic_output(paths["json"], "the sweep results") as f:
+        f.write((json.dumps(document, indent=1, allow_nan=False) + "\n").encode("utf-8"))
+    with atomic_output(paths["png"], "the sweep figure") as f:
+        _write_plot(f, curves, names, title=title, loglog=loglog)
     return paths
 
 
-def _write_plot(path: Path, curves: Sequence[Mapping[str, Any]], names: Sequence[str], *,
+def _write_plot(path, curves: Sequence[Mapping[str, Any]], names: Sequence[str], *,
                 title: str | None, loglog: bool) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

@@ -229,7 +229,9 @@ class SimulatedDaq(AnalogInputStream):
             first, _, chunks = self._segments.pop(0)
             volts = chunks[0] if len(chunks) == 1 else np.concatenate(chunks, axis=1)
         else:
-            first, volts = self._write_index, None
+            # nothing to deliver: during a loss, the next sample that will arrive is the one after
+            # it, so one loss is one gap (counted at once), as on the hardware
+            first, volts = self._write_index + self._drop_remaining, None
         overrun = self._overrun_at_index is not None and first >= self._overrun_at_index
         if overrun:
             self._overrun_at_index = None

@@ -129,8 +129,11 @@ class SimulatedRig:
         self._rows = [_ADVANCE_ROWS[ACCEL_SOURCES[n]] for n in daq_channel_names]
         self._daq_rate_hz = float(daq_sample_rate_hz)
         self._samples_taken = 0
+        # sample k is the plant's state after the substep at which the count reaches k + 1
+        # (advance_to), at (k + 1) / rate when the rates divide: its time stamp says so
         self.daq = SimulatedDaq(
-            list(daq_channel_names), daq_sample_rate_hz, list(sensors), seed=seed, range_v=daq_range_v
+            list(daq_channel_names), daq_sample_rate_hz, list(sensors), seed=seed, range_v=daq_range_v,
+            start_time_s=1.0 / daq_sample_rate_hz,
         )
         self._buses = []
         if plant_kind == "rig":

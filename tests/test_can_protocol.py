@@ -403,3 +403,17 @@ def test_setpoint_values_outside_the_dbc_range_are_refused():
     with pytest.raises(ProtocolError, match="Damping"):
         protocol.encode("StrutSetpoint", {"SetpointKind": "modulation", "Counter": 0,
                                           "Damping": -1.0, "Stiffness": 1000.0})
+
+
+def test_encode_takes_numpy_scalars_and_refuses_what_is_not_a_number():
+    import numpy as np
+
+    plain = protocol.encode("MotorCommand", {"DriveMode": "torque", "TorqueCommand": 0.5,
+                                             "VelocityCommand": 0, "Counter": 1})
+    numpy = protocol.encode("MotorCommand", {"DriveMode": "torque", "TorqueCommand": np.float32(0.5),
+                                             "VelocityCommand": np.int64(0), "Counter": np.int64(1)})
+    assert numpy == plain
+    for bad in (None, [0.5], True, "0.5"):
+        with pytest.raises(ProtocolError):
+            protocol.encode("MotorCommand", {"DriveMode": "torque", "TorqueCommand": bad,
+                                             "VelocityCommand": 0.0, "Counter": 1})

@@ -50,6 +50,8 @@ def test_resolved_config_round_trips_through_yaml():
         ("daq:\n  channels:\n    - {name: body, physical_channel: a, sensitivity_v_per_g: 0.1, bias_v: 0}\n",
          "daq.channels: missing accelerometer channel(s) ['wheel', 'road']"),
         ("devices:\n  road_motor:\n    status_timeout_s: 0.001\n", "status_timeout_s must be at least status_period_s"),
+        ("controllers:\n  skyhok: {skyhook_damping_n_s_per_m: 2500}\n", "controllers: unknown case(s) ['skyhok']"),
+        ("daq:\n  range_v: 3.0\n", "daq.range_v: must be one of the USB-6251's input ranges"),
         ("devices:\n  road_motor:\n    node_id: 34\n",
          "devices: node ids 34 (road_motor) and 2 (control_strut) give MotorStatus 0x1A2 and StrutDrive 0x2A2 "
          "the same low id byte"),

@@ -219,6 +219,20 @@ def test_sim_gap_with_every_sample_lost_shows_on_empty_read():
     assert daq.gap_count == 1
 
 
+def test_sim_one_long_loss_is_one_gap_however_often_it_is_read():
+    """A loss spanning several reads (50 samples, 5 per read, as the daq_overrun fault at the
+    1 kHz control rate): every empty read points at the sample after the loss, so the stream
+    counts one gap, as a hardware stream would."""
+    daq = make_daq()
+    daq.append_accel_g(np.zeros((3, 5)))
+    daq.read()
+    daq.inject_gap(50)
+    for _ in range(12):
+        daq.append_accel_g(np.zeros((3, 5)))
+        daq.read()
+    assert daq.gap_count == 1
+
+
 def test_sim_overrun_flags_the_block_after_the_loss():
     daq = make_daq()
     daq.append_accel_g(np.zeros((3, 5)))

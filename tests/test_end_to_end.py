@@ -256,3 +256,17 @@ def test_a_realtime_run_starts_its_clock_at_tick_0(tmp_path, capsys):
     assert ticks["lateness_s"][0] < 0.02
     assert -0.002 < accel.time_s[0] < 0.002 and accel.gaps == 0
     assert accel.time_s[-1] == pytest.approx(ticks["time_s"][-1], abs=0.01)
+
+
+def test_a_run_never_overwrites_a_file_and_dry_run_checks_the_law(tmp_path, capsys):
+    """--out onto an existing file (an earlier log, the config itself) is refused before the run
+    starts, the file untouched; --dry-run refuses what the run would refuse."""
+    victim = tmp_path / "victim.yaml"
+    victim.write_text("sim: {seed: 3}\n")
+    assert main(["run", "sine", "--case", "fixed", "--config", str(victim), "--out", str(victim),
+                 "--duration", "0.5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "exists; a run never overwrites a file" in err and len(err.splitlines()) == 1
+    assert victim.read_text() == "sim: {seed: 3}\n"
+    assert main(["run", "sine", "--case", "fixed", "--param", "foo=1", "--dry-run"]) == 2
+    assert "case 'fixed' has no parameter(s) ['foo']" in capsys.readouterr().err

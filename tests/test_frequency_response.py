@@ -55,11 +55,24 @@ def test_a_rerun_skips_every_computed_point(passive_sweep, capsys):
     (["sweep", "--case", "passive", "--freq-hz", "1:5:3"], "needs a vehicle model"),
     (["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "1:5:3", "--workers", "0"],
      "--workers must be >= 1"),
+    # refused before the first point runs (nothing computed, nothing written)
+    (["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "1:5:2", "--param", "foo=1"],
+     "case 'passive' has no parameter(s) ['foo']"),
+    (["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "150:250:2"],
+     "tests.road_sine.frequency_hz: Input should be less than or equal to 200"),
+    (["sweep", "--case", "skyhook", "--model", "two_dof", "--freq-hz", "1:5:2"], "cannot take"),
+    (["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "1:5:2", "--stem", "a/b"],
+     "--stem must be a plain file name stem"),
+    (["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "1:5:2", "--scheduler", "foo"],
+     "--scheduler must be a Dask scheduler address"),
+    (["sweep", "--case", "passive", "--model", "two_dof", "--freq-hz", "1:2:100000000000"],
+     "is more than 10000 points per case"),
 ])
 def test_bad_sweep_input_is_one_line(argv, message, tmp_path, capsys):
-    assert main(argv + ["--out-dir", str(tmp_path)]) == 2
+    assert main(argv + ["--out-dir", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
 
 
 def test_variable_stiffness_isolates_better_in_4_to_8_hz_on_the_full_scale_car(tmp_path):

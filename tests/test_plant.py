@@ -615,6 +615,29 @@ def test_simulated_rig_samples_the_daq_after_the_right_substeps(monkeypatch, daq
     assert np.ptp(expected[1]) > 0.5            # the fall: a record that is not all zero
 
 
+def test_simulated_daq_time_stamps_are_the_plant_times_of_the_samples():
+    """Sample k is the state after the substep at which the count reaches k + 1: at 5 kHz on
+    the 5 kHz plant, sample k is stamped (k + 1) / 5000 s, so the last sample of a block is the
+    plant's state now (no sample is labelled one period early)."""
+    from sim_backend.daq import SimSensor
+    from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
+
+    rig = SimulatedRig(
+        can_channel="test_plant_daq_time", motor=SimDeviceSettings(1, 0.002, 10.0),
+        strut=SimDeviceSettings(2, 0.001, 10.0), daq_channel_names=["road", "body", "wheel"],
+        daq_sample_rate_hz=RATE_HZ, sensors=[SimSensor(0.1)] * 3, daq_range_v=10.0, seed=1)
+    try:
+        rig.daq.start()
+        for k in (1, 2, 3):
+            rig.advance_to(k * 1e-3)
+            block = rig.daq.read()
+            last_s = block.first_sample_time_s + (block.n_samples - 1) / block.sample_rate_hz
+            assert last_s == pytest.approx(rig.now_s(), abs=1e-12) == pytest.approx(k * 1e-3)
+            assert block.first_sample_time_s == pytest.approx((k - 1) * 1e-3 + 1 / RATE_HZ, abs=1e-12)
+    finally:
+        rig.close()
+
+
 # ---------------------------------------------------------------- the fit's experiment
 @pytest.fixture(scope="module")
 def table():

@@ -381,3 +381,32 @@ def test_a_killed_rig_run_is_recovered_and_analysed(tmp_path):
     assert result.test == "sine" and result.n_cycles >= 2
     assert 6.5 <= result.window_s[0] < result.window_s[1] <= report.last_time_s  # excite starts at 6.5 s
     assert 0.2 < result.cba_gain < 1.0 and 0.5 < result.tda_gain < 1.5
+
+
+def test_a_recovered_drop_cut_before_it_settled_is_refused_not_misanalysed(tmp_path, capsys):
+    """A drop log cut inside its record phase (before the body settled) and recovered: its
+    release-to-settled window would silently shrink to what is left, so analyze refuses it in
+    one line (a sine log cut the same way keeps its whole revolutions: see the test above)."""
+    from rig.analysis import analyze_run
+    from rig.cli import main
+
+    whole = tmp_path / "drop.mcap"
+    assert main(["run", "drop", "--case", "fixed", "--out", str(whole)]) == 0
+    capsys.readouterr()
+    with RunLog.open(whole) as log:
+        release_s = log.phase_span("release")[0]
+    # cut where the log reaches 0.1 s after the release: inside the record phase
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    for fraction in [i / 100 for i in range(40, 100)]:
+        cut.write_bytes(data[: int(len(data) * fraction)])
+        fixed = tmp_path / f"fixed-{fraction:.2f}.mcap"
+        report = recover_log(cut, fixed)
+        if report.last_time_s > release_s + 0.1:
+            break
+    assert release_s + 0.1 < report.last_time_s < release_s + 0.5
+    with pytest.raises(RunLogError, match=r"ends .* into the 'record' phase of its 3 s: the run was cut short"):
+        analyze_run(fixed)
+    assert main(["analyze", str(fixed)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rig: error:") and "cut short" in err and len(err.splitlines()) == 1
