@@ -91,14 +91,20 @@ def _config_from_args(args):
     from rig.errors import RigConfigError
 
     overrides: dict = {}
+    flags: dict[str, str] = {}  # key path -> the flag that set it, for the error message
+
+    def put(section: str, key: str, value, flag: str) -> None:
+        overrides.setdefault(section, {})[key] = value
+        flags[f"{section}.{key}"] = flag
+
     if getattr(args, "seed", None) is not None:
-        overrides.setdefault("sim", {})["seed"] = args.seed
+        put("sim", "seed", args.seed, "--seed")
     if getattr(args, "realtime", False):
-        overrides.setdefault("sim", {})["realtime"] = True
+        put("sim", "realtime", True, "--realtime")
     if getattr(args, "model", None) is not None:
-        overrides.setdefault("sim", {})["model"] = args.model
+        put("sim", "model", args.model, "--model")
     if getattr(args, "force_elements", None) is not None:
-        overrides.setdefault("sim", {})["force_elements"] = args.force_elements
+        put("sim", "force_elements", args.force_elements, "--force-elements")
     test = getattr(args, "test", None)
     if test is not None:
         values = {}
@@ -110,13 +116,23 @@ def _config_from_args(args):
                 raise RigConfigError(f"--{flag} applies to the {' and '.join(flag_tests)} test"
                                      f"{'s' if len(flag_tests) > 1 else ''}, not to {test}")
             values[key] = value
+            flags[f"tests.{test}.{key}"] = f"--{flag.replace('_', '-')}"
         if args.duration is not None:
             if test not in _DURATION_KEY:
                 raise RigConfigError(f"--duration does not apply to {test} (use --cycles)")
             values[_DURATION_KEY[test]] = args.duration
+            flags[f"tests.{test}.{_DURATION_KEY[test]}"] = "--duration"
         if values:
             overrides["tests"] = {test: values}
-    return load_config(args.config, overrides)
+    try:
+        return load_config(args.config, overrides)
+    except RigConfigError as err:  # a bad flag value is the flag's fault, not the file's
+        text = str(err)
+        for key, flag in flags.items():
+            marker = f": {key}: "
+            if marker in text:
+                raise RigConfigError(f"{flag}: {text.split(marker, 1)[1]} ({key})") from None
+        raise
 
 
 def _summary_line(report, outcome) -> str:

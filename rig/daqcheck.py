@@ -72,6 +72,10 @@ def check_daq(config: RigConfig, duration_s: float = 5.0) -> DaqCheck:
         raise RigConfigError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {duration_s!r}")
     blocks = []
     with make_backend(config) as backend:
+        # the clock starts now, as a run's does: the samples of the set-up are read and dropped,
+        # so that the expected count covers exactly the checked time
+        backend.start_clock()
+        backend.daq.read()
         n_reads = max(1, int(round(duration_s / READ_PERIOD_S)))
         for k in range(1, n_reads + 1):
             backend.advance_to(k * READ_PERIOD_S)

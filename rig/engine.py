@@ -421,7 +421,9 @@ class RunEngine:
         backend.start_clock()
         if backend.clock_kind == "wall":
             # The DAQ runs since the backend opened: samples before tick 0 belong to the set-up.
-            # Later blocks are timed from tick 0 (hardware-timed, so the offset stays exact).
+            # Later blocks are timed from tick 0: the offset is the end of what the driver had
+            # transferred at tick 0, so DAQ times run late against the CAN times by the USB
+            # transfer latency (a few ms, constant; the samples stay hardware-timed among themselves).
             block = backend.daq.read()
             self._daq_offset_s = block.first_sample_time_s + block.n_samples / block.sample_rate_hz
         try:

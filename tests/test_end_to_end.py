@@ -150,7 +150,9 @@ def test_cli_run_analyze_export(tmp_path, capsys):
      "case 'passive' has no parameter(s) ['gain']"),
     (["run", "road_sine", "--case", "passive", "--model", "two_dof", "--duration", "3"], "--duration does not apply to road_sine"),
     (["run", "drop", "--case", "fixed", "--torque", "1"], "--torque applies to the sine test, not to drop"),
-    (["run", "sine", "--case", "fixed", "--duration", "nan"], "tests.sine.duration_s: Input should be a finite number"),
+    (["run", "sine", "--case", "fixed", "--duration", "nan"], "--duration: Input should be a finite number (tests.sine.duration_s)"),
+    (["run", "drop", "--case", "fixed", "--height", "5"], "--height: Input should be less than or equal to 0.2 (tests.drop.height_m)"),
+    (["run", "sine", "--case", "fixed", "--seed", "99999999999"], "--seed: Input should be less than or equal to 4294967295"),
     (["daq-check", "--duration", "0"], "--duration must be in (0, 3600] s"),
 ])
 def test_bad_input_is_one_line_and_nonzero(argv, message, capsys):
