@@ -648,7 +648,7 @@ class BodyStateObserver(Estimator):
         """Forget all state, as before the first update."""
         self._x = np.zeros(7)
         self._d_start_m: float | None = None
-        self._last_d = (0.0, 0.0)
+        self._last_d: tuple[float, float] | None = None  # the last valid (d, d'), m and m/s
         self._last_u: np.ndarray | None = None
         self._period_s: float | None = None
         self._skipped_updates = 0
@@ -696,11 +696,14 @@ class BodyStateObserver(Estimator):
             d, d_rate = float(measurements["strut_position_m"]), float(measurements["strut_velocity_mps"])
             if math.isfinite(d) and math.isfinite(d_rate) and abs(d) < IMPLAUSIBLE_TRAVEL_M:
                 self._last_d = (d, d_rate)
-            else:
+            elif self._last_d is not None:
                 d, d_rate = self._last_d
-            if self._d_start_m is None:
-                self._d_start_m = d
-            u[2] -= c * (d - self._d_start_m)
+            if self._last_d is None:
+                d_rate = 0.0  # no valid strut position yet: no correction (d taken as at its start)
+            else:
+                if self._d_start_m is None:
+                    self._d_start_m = d  # the first valid position is the reference
+                u[2] -= c * (d - self._d_start_m)
         limit_mps2 = IMPLAUSIBLE_ACCEL_G * g
         bad = ~(np.abs(u) < np.array([limit_mps2, limit_mps2, IMPLAUSIBLE_TRAVEL_M]))
         if self._last_u is None:

@@ -20,7 +20,7 @@ Units (Table 5-4 states none; chosen so that the damper is a plausible automotiv
   grows to ~20 kN at 1 m/s. In in/s the damper yields at ~5 cm/s, gives 1.88 kN at 1 A and
   0.5 m/s and 2.5 kN at 1 A and 1 m/s;
 - ``P1`` in 1/s (``h0`` 1/s, ``h1`` 1/(s A), ``h2`` 1/(s A^2)): time constants 3.3 ms at 0 A,
-  0.54 ms at 2 A; ``P1 > 0`` for every current (negative discriminant);
+  0.467 ms at 2 A; ``P1 > 0`` for every current (negative discriminant);
 - ``Fbias = 0 N``.
 
 Sign convention of the damper model: ``v`` is the damper's *extension* rate, ``F`` its force

@@ -61,6 +61,9 @@ from scipy.linalg import expm
 from controllers.base import Commands, Controller, Parameter, StrutCommand, ValveCommand
 from controllers.checks import finite as _check_finite, non_negative as _check_nonnegative, positive as _check_positive
 
+#: Largest alpha1 the law takes, 1/m: sinh(alpha1 x) stays finite for |x| up to the 0.65 m of travel.
+MAX_NONLINEAR_RATE_PER_M = 1000.0
+
 
 def nes_spring_force_n(position_m: float, linear_stiffness_n_per_m: float,
                        nonlinear_force_n: float, nonlinear_rate_per_m: float,
@@ -534,6 +537,9 @@ class NesController(Controller):
                                                            linear_stiffness_n_per_m)
         self.nonlinear_force_n = _check_nonnegative("nonlinear_force_n", nonlinear_force_n)
         self.nonlinear_rate_per_m = _check_positive("nonlinear_rate_per_m", nonlinear_rate_per_m)
+        if self.nonlinear_rate_per_m > MAX_NONLINEAR_RATE_PER_M:
+            raise ValueError(f"nonlinear_rate_per_m must be at most {MAX_NONLINEAR_RATE_PER_M:g} 1/m "
+                             f"(sinh overflows over the control mass's travel), got {nonlinear_rate_per_m!r}")
         self.damping_n_s_per_m = _check_nonnegative("damping_n_s_per_m", damping_n_s_per_m)
         self.free_length_m = _check_finite("free_length_m", free_length_m)
         self.tracker = AdaptiveForceTracker(**tracker_options)

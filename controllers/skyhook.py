@@ -278,6 +278,9 @@ class SkyhookOnOffController(VerticalElementController):
         self.on_damping_n_s_per_m = _check_nonnegative("on_damping_n_s_per_m", on_damping_n_s_per_m)
         self.off_damping_n_s_per_m = _check_nonnegative("off_damping_n_s_per_m",
                                                         off_damping_n_s_per_m)
+        if self.off_damping_n_s_per_m > self.on_damping_n_s_per_m:
+            raise ValueError(f"off_damping_n_s_per_m ({off_damping_n_s_per_m!r}) must not exceed "
+                             f"on_damping_n_s_per_m ({on_damping_n_s_per_m!r}): the law would be inverted")
         super().__init__(device, **device_options)
 
     def desired_force_n(self, measurements: Mapping[str, float]) -> float:
@@ -388,6 +391,9 @@ class AddController(VerticalElementController):
                                                         max_damping_n_s_per_m)
         self.min_damping_n_s_per_m = _check_nonnegative("min_damping_n_s_per_m",
                                                         min_damping_n_s_per_m)
+        if self.min_damping_n_s_per_m > self.max_damping_n_s_per_m:
+            raise ValueError(f"min_damping_n_s_per_m ({min_damping_n_s_per_m!r}) must not exceed "
+                             f"max_damping_n_s_per_m ({max_damping_n_s_per_m!r}): the law would be inverted")
         super().__init__(device, **device_options)
 
     def desired_force_n(self, measurements: Mapping[str, float]) -> float:

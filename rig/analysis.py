@@ -249,8 +249,9 @@ def _sine_boundaries(log, skip_fraction: float) -> tuple[np.ndarray, tuple[float
     t_meas = t_rec - np.where(np.isfinite(age), age, 0.0)
     ok = np.isfinite(angle) & np.isfinite(t_meas)
     t_meas, angle = t_meas[ok], angle[ok]
-    # a stale status repeats one measurement: keep each measurement once, in time order
-    keep = np.concatenate(([True], np.diff(t_meas) > 0))
+    # a stale status repeats one measurement: keep each measurement once, in time order (later
+    # than every one kept before it, so jitter in the reported ages cannot step time back)
+    keep = t_meas > np.concatenate(([-np.inf], np.maximum.accumulate(t_meas)[:-1]))
     t_meas, angle = t_meas[keep], angle[keep]
     last_s = float(t_rec[-1])
     start_s, end_s = _span(log, "excite", end_fallback_s=last_s)

@@ -11,7 +11,7 @@ simulated model it runs on (:data:`ESTIMATORS`), unless it brings its own.
 
 from __future__ import annotations
 
-from rig.errors import ControllerMismatch, RigConfigError
+from rig.errors import BackendUnavailable, ControllerMismatch, RigConfigError
 from rig.experiments import Experiment
 from rig.registry import Registry
 
@@ -64,7 +64,12 @@ def describe_cases() -> list[dict]:
     ``name``, ``default``, ``unit``, ``description``)."""
     out = []
     for name in case_names():
-        cls = load_case_class(name)
+        try:
+            cls = load_case_class(name)
+        except BackendUnavailable as err:  # a broken plug-in is listed as such, the rest still
+            out.append({"name": name, "description": f"(cannot be loaded: {err})", "requires": [],
+                        "produces": [], "parameters": []})
+            continue
         out.append({
             "name": name,
             "description": getattr(cls, "description", ""),

@@ -224,7 +224,8 @@ def cmd_analyze(args) -> int:
         print(render_road_table([analyze_road_run(path) for path in args.runs], args.format), end="")
         return EXIT_OK
     results = [analyze_run(path) for path in args.runs]
-    print(render_table(results, args.format))
+    table = render_table(results, args.format)
+    print(table, end="" if table.endswith("\n") else "\n")
     return EXIT_OK
 
 

@@ -286,11 +286,13 @@ def table_rows(sim: Mapping[tuple[str, str, str], float]) -> list[tuple[str, str
 
 def _residuals(sim: Mapping[tuple[str, str, str], float]) -> np.ndarray:
     res = [math.log(sim[k] / v) for k, v in TABLE_4_1.items()]
-    # the direction of Table 4-1: passive below fixed, with a margin of 2 % of the gain
+    # the direction of Table 4-1: passive below fixed by at least half the published margin
+    # (the published values themselves pay no penalty: drop TDA's margin is only 0.8 %)
     for test in ("sine", "drop"):
         for signal in ("CBA", "TDA"):
             ratio = sim[(test, signal, "passive")] / sim[(test, signal, "fixed")]
-            res.append(5.0 * max(0.0, ratio - 0.98))
+            published = TABLE_4_1[(test, signal, "passive")] / TABLE_4_1[(test, signal, "fixed")]
+            res.append(5.0 * max(0.0, ratio - (1.0 - 0.5 * (1.0 - published))))
     return np.asarray(res)
 
 

@@ -49,7 +49,12 @@ class Registry:
         if target is None:
             for ep in entry_points(group=self.group):
                 if ep.name == name:
-                    return ep.load()
+                    try:
+                        return ep.load()
+                    except (ImportError, AttributeError) as err:  # a broken plug-in: one line
+                        raise BackendUnavailable(
+                            f"{self.kind} {name!r} (entry point {ep.value!r} of group {self.group}) "
+                            f"cannot be loaded: {type(err).__name__}: {err}") from None
             raise BackendUnavailable(f"unknown {self.kind} {name!r}; available: {', '.join(self.names())}")
         module_name, _, attr = target.partition(":")
         return getattr(importlib.import_module(module_name), attr)

@@ -83,6 +83,8 @@ def reproduce(args) -> int:
     config = _config_from_args(args)
     if config.backend != "sim":
         raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
+    if config.sim.model != "rig":
+        raise RigConfigError(f"table-4-1 runs on the 1:10 rig (sim.model: rig), not on {config.sim.model!r}")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"table-4-1-{stamp}"
     batch = [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS]
@@ -241,10 +243,11 @@ def claims(target: str, results: dict) -> list[dict]:
                   cba[c] < cba["constant-passive"], f"{cba[c]:.4g} vs {cba['constant-passive']:.4g}")
         nes, sky = results["variable-nes"], results["constant-active"]
         ratio = nes.horizontal_force_rms_n / sky.vertical_force_rms_n
-        claim("the NES actuator force is smaller than the skyhook's (published: about 60 %)",
-              ratio < 1.0, f"rms {nes.horizontal_force_rms_n:.0f} N vs {sky.vertical_force_rms_n:.0f} N "
+        # "about" read as within half the published value either way
+        claim("the NES actuator force is about 60 % of the skyhook's (30-90 %)",
+              0.3 <= ratio <= 0.9, f"rms {nes.horizontal_force_rms_n:.0f} N vs {sky.vertical_force_rms_n:.0f} N "
               f"({100 * ratio:.0f} %)")
-        claim("control mass travel about 7 cm (NES)", nes.control_mass_travel_m < 0.15,
+        claim("control mass travel about 7 cm (NES; 3.5-10.5 cm)", 0.035 <= nes.control_mass_travel_m <= 0.105,
               f"{100 * nes.control_mass_travel_m:.1f} cm")
     elif target == "table-5-5":
         c, v = g["constant"], g["variable"]

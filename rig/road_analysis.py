@@ -16,6 +16,7 @@ acceleration gain in 1/s^2 (m/s^2 per m of road), deflection gains dimensionless
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -114,7 +115,8 @@ class RoadResult:
         ``J = integral(zs''^2 + rho1^2 (zs - zu)^2 + rho2^2 (zu - zr)^2) dt`` with
         ``rho1 = rho2 = 1 s^-2`` over the window (equation 2-3), m^2/s^3.
     vertical_force_rms_n, vertical_force_peak_n : float
-        The vertical force element's force (actuator or MR damper), N (NaN without one).
+        The vertical force element's force (actuator or MR damper), N (0 without one: the
+        strut reports a zero force).
     horizontal_force_rms_n, horizontal_force_peak_n : float
         The horizontal force element's force on the control mass, N.
     control_mass_travel_m : float
@@ -190,6 +192,14 @@ def analyze_road_run(path) -> RoadResult:
             # bump and hump: the record phase must be whole; road_sine: whole cycles of what is there
             start_s, end_s = _span(log, ROAD_WINDOWS[test], end_fallback_s=float(truth["time_s"][-1]),
                                    whole=test != "road_sine")
+            parameters = json.loads(meta.get("experiment", "{}"))
+            if test == "road_sine" and log.phase_span("excite")[1] is None:
+                frequency_hz = float(parameters.get("frequency_hz", 0.0) or 0.0)
+                cycles = math.floor((end_s - start_s) * frequency_hz + 1e-9) if frequency_hz > 0 else 0
+                if cycles < 1:
+                    raise RunLogError(f"{log.path}: the log was cut {end_s - start_s:.3f} s into the "
+                                      "excite phase, before one whole road cycle")
+                end_s = start_s + cycles / frequency_hz  # a cut log: its whole cycles only
             inside = _window(truth, start_s, end_s)
             if inside.sum() < 2:
                 raise RunLogError(f"{log.path}: the {ROAD_WINDOWS[test]} window has no samples")
@@ -218,7 +228,6 @@ def analyze_road_run(path) -> RoadResult:
             d = truth["strut_position_m"][inside]
             d = d[np.isfinite(d)]
             mass_travel = float(np.max(np.abs(d - d[0]))) if d.size else float("nan")
-            parameters = json.loads(meta.get("experiment", "{}"))
             sine = test == "road_sine"
             return RoadResult(
                 file=str(log.path), test=test, case=meta.get("case", ""), model=meta.get("model", ""),

@@ -119,7 +119,7 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
 
 def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
                    progress=None, controller_parameters: dict | None = None) -> RunReport:
-    """Run ``test`` ("sine" or "drop") in ``case`` on the configured backend and log it.
+    """Run ``test`` (one of :data:`rig.experiments.TESTS`) in ``case`` on the configured backend and log it.
 
     Parameters
     ----------

@@ -41,7 +41,7 @@ v0 = 1.6 cm/s, Sb = 1.10 at 0.5 m/s (1.88 kN at 1 A) and 1.47 at 1 m/s. The cons
 those of Table 5-4 converted to SI once (``b1``, ``b2`` per m/s, ``v0`` in m/s), so the formula
 itself is exactly 5-40 with ``v`` in m/s. Note ``Sb(0) = -0.273``: Table 5-4's offset v0 makes
 the damper push with ``-0.273 P2(i)`` at rest (5-51 treats passivity with respect to ``vr``).
-The filter rate ``P1`` reaches 2087 1/s at 2 A; the kernel advances ``Fh`` exactly for the
+The filter rate ``P1`` reaches 2143 1/s at 2 A; the kernel advances ``Fh`` exactly for the
 velocity and current of the substep (:func:`mr_force_step`).
 """
 

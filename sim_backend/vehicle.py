@@ -266,8 +266,8 @@ def load_vehicle_params(overrides: Mapping[str, float] | None = None,
     ValueError
         If an override names no vehicle parameter (the message lists the valid names), a value
         is not finite, a mass, length, stiffness or rate is not positive, a damping is
-        negative, a modulation range is empty, P1(i) (5-43) is not positive over
-        ``[0, imax]`` (5-44), the relief pressure is below the supply pressure, or the
+        negative, a modulation range is empty, P1(i) (5-43) or P2(i) (5-39) is not positive
+        over ``[0, imax]`` (5-44), ``mr_b0 <= 1``, the relief pressure is below the supply pressure, or the
         integration rate is too low for the stiffest modes.
     """
     table = _read_table(path)
@@ -295,6 +295,13 @@ def load_vehicle_params(overrides: Mapping[str, float] | None = None,
         p1 = values["mr_h0"] + values["mr_h1"] * i + values["mr_h2"] * i * i
         if p1 <= 0.0:
             raise ValueError(f"MR filter rate P1({i:.3f} A) = {p1:.4g} 1/s must be > 0 (5-44)")
+        p2 = sum(values[f"mr_a{j}"] * i ** j for j in range(5))
+        if p2 <= 0.0:  # a damper that pushes with the motion: not a passive MR damper
+            raise ValueError(f"MR damper force P2({i:.3f} A) = {p2:.4g} N must be > 0 (5-39); "
+                             "check mr_a0..mr_a4")
+    if not values["mr_b0"] > 1.0:
+        raise ValueError(f"vehicle parameter mr_b0 = {values['mr_b0']} must be > 1 (Sb, 5-40, would "
+                         "not increase with the velocity)")
     params = VehicleParams(**values)
     _check_integration_rate(params)
     return params

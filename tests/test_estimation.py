@@ -350,6 +350,21 @@ def test_observer_no_drift_over_60_s_with_bias_and_nan():
         assert max(windows) < 1.3 * min(windows), (name, windows)
 
 
+def test_observer_at_rest_stays_at_rest_when_the_strut_position_comes_late():
+    """The engine feeds NaN until the first StrutStatus: the control-mass correction must wait
+    for a valid position, not take 0 m as its reference (a 0.14 m step of the travel input)."""
+    observer = BodyStateObserver(control_mass_ratio=0.316)
+    observer.reset()
+    peak = 0.0
+    for k in range(400):
+        meas = {"body_accel_g": 0.0, "wheel_accel_g": 0.0, "suspension_travel_m": 0.0,
+                "strut_position_m": math.nan if k < 3 else 0.4556,
+                "strut_velocity_mps": math.nan if k < 3 else 0.0}
+        out = observer.update(k * 1e-3, 1e-3, meas, None)
+        peak = max(peak, abs(out["suspension_velocity_mps"]))
+    assert peak < 1e-9
+
+
 def unfed_rate_error(freq_hz, crossover_hz=5.0):
     """|ev / V| of the documented strut filter for rate the accelerometers do not see:
     s^2 (s + k1) / (s^3 + k1 s^2 + k2 s + k3), k1 = 2 wc, k2 = 2 wc^2, k3 = wc^3."""

@@ -241,6 +241,8 @@ def test_bad_nes_parameters_raise():
         NesController(nonlinear_rate_per_m=-1.0)
     with pytest.raises(ValueError, match="damping_n_s_per_m"):
         NesController(damping_n_s_per_m=-5.0)
+    with pytest.raises(ValueError, match="nonlinear_rate_per_m must be at most 1000"):
+        NesController(nonlinear_rate_per_m=2000.0)  # sinh would overflow over the travel
     with pytest.raises(TypeError):
         NesController(no_such_option=1.0)
 

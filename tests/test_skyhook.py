@@ -225,6 +225,11 @@ def test_active_parameters_match_the_constructor():
     (lambda: SkyhookOnOffController(off_damping_n_s_per_m=math.nan), "off_damping_n_s_per_m"),
     (lambda: AddController(max_damping_n_s_per_m=-3.0), "max_damping_n_s_per_m"),
     (lambda: SkyhookActiveController(lock_position_m=math.nan), "lock_position_m"),
+    (lambda: SkyhookActiveController(lock_position_m=-1.0), r"lock_position_m must be in \[0, 0.65\]"),
+    (lambda: SkyhookOnOffController(on_damping_n_s_per_m=300.0, off_damping_n_s_per_m=4000.0),
+     "off_damping_n_s_per_m .* must not exceed on_damping_n_s_per_m"),
+    (lambda: AddController(max_damping_n_s_per_m=100.0, min_damping_n_s_per_m=300.0),
+     "min_damping_n_s_per_m .* must not exceed max_damping_n_s_per_m"),
 ])
 def test_bad_parameters_raise(make, name):
     with pytest.raises(ValueError, match=name):

@@ -57,3 +57,21 @@ def test_entry_point_law_is_listed_and_runs(installed_law, tmp_path, capsys):
         stiffness = log.topic_table("/strut/setpoint", ("stiffness_n_per_m",))["stiffness_n_per_m"]
         assert json.loads(log.metadata["controller_parameters"]) == {"stiffness_n_per_m": 18000.0}
     assert stiffness[0] == 18000.0
+
+
+def test_a_broken_plug_in_is_one_line_and_does_not_hide_the_others(tmp_path, monkeypatch, capsys):
+    """An entry point naming a module that is not there: `rig controllers` still lists every
+    built-in law (the broken one marked), and running it is a one-line error naming the plug-in."""
+    info = tmp_path / "broken_laws-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-laws\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[quarter_car_rig.controllers]\nbroken = no_such_module:Law\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert main(["controllers", "--format", "json"]) == 0
+    listed = {c["name"]: c for c in json.loads(capsys.readouterr().out)}
+    assert "skyhook" in listed and "cannot be loaded" in listed["broken"]["description"]
+    assert main(["run", "hump", "--case", "broken", "--model", "two_dof", "--duration", "1.0",
+                 "--out", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "entry point 'no_such_module:Law'" in err and "ModuleNotFoundError" in err
+    assert len(err.splitlines()) == 1 and not (tmp_path / "x.mcap").exists()

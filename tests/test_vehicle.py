@@ -47,6 +47,10 @@ def test_overrides_and_their_errors():
         load_vehicle_params({"no_such_parameter": 1.0})
     with pytest.raises(ValueError, match="body_mass_kg"):
         load_vehicle_params({"body_mass_kg": -1.0})
+    with pytest.raises(ValueError, match=r"MR damper force P2\(0.000 A\) = -500 N must be > 0"):
+        load_vehicle_params({"mr_a0": -500.0})  # an MR damper that pushes with the motion
+    with pytest.raises(ValueError, match="mr_b0 = 0.5 must be > 1"):
+        load_vehicle_params({"mr_b0": 0.5})
     with pytest.raises(ValueError, match="MR damper at imax on the control mass"):
         load_vehicle_params({"integration_rate_hz": 2000.0})
     with pytest.raises(ValueError, match="modulated_damping_min"):
