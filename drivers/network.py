@@ -263,7 +263,7 @@ class CanNetwork:
             raise ValueError(f"unknown PC state {state!r}; expected one of {PC_STATES}")
         self.pc_state = state
 
-    def tick(self, now_s: float | None = None) -> bool:
+    def tick(self, now_s: float | None = None, force: bool = False) -> bool:
         """Send the PC heartbeat if it is due.
 
         The first call sends at once; then one heartbeat per period on a fixed grid (a late
@@ -273,6 +273,8 @@ class CanNetwork:
         ----------
         now_s : float, optional
             Current time, s (the clock's by default).
+        force : bool
+            Send now whether or not it is due (a new state that must not wait, e.g. ``fault``).
 
         Returns
         -------
@@ -282,7 +284,7 @@ class CanNetwork:
         if now_s is None:
             now_s = self.clock()
         due = self._next_heartbeat_s
-        if due is not None and now_s < due - 1e-9:
+        if due is not None and now_s < due - 1e-9 and not force:
             return False
         self.send(protocol.PC_HEARTBEAT, protocol.PC_NODE_ID, {"PcState": self.pc_state})
         due = now_s if due is None else due

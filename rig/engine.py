@@ -170,6 +170,7 @@ class RunEngine:
         self._last_travel_status = None
         self._last_drive_status = None
         self._stopping = False  # a safe stop is under way: nothing may interrupt it
+        self._second_interrupt = False  # a second Ctrl-C during a stop powered the drives off
         self._stop_read_failed = False
 
     # -- helpers ----------------------------------------------------------------------------
@@ -357,24 +358,33 @@ class RunEngine:
 
     def _safe_state(self, t: float, lock_position_m: float | None) -> None:
         """Motor disabled, force elements passive, strut locked at ``lock_position_m`` (where it
-        was when the stop began)."""
-        self._send_motor(t, None)
-        if self._setpoint_sent is not None:
-            self._write_setpoint(t, "none")
-        if lock_position_m is not None:
-            self._write_strut(t, StrutCommand("lock", lock_position_m))
+        was when the stop began); each command is tried even if another fails."""
+        _each(lambda: self._send_motor(t, None),
+              lambda: self._write_setpoint(t, "none") if self._setpoint_sent is not None else None,
+              lambda: self._write_strut(t, StrutCommand("lock", lock_position_m))
+              if lock_position_m is not None else None)
 
     def _power_off_commands(self, t: float) -> None:
-        """Drives de-energised at once: motor disabled (crank held), strut released, and the PC
-        heartbeat says ``fault`` so that every device stops itself should a command be lost."""
-        self.backend.network.set_pc_state("fault")
-        self._send_motor(t, None)
-        if self._setpoint_sent is not None:
-            self._write_setpoint(t, "none")
-        self._write_strut(t, StrutCommand("release"))
+        """Drives de-energised at once: the PC heartbeat says ``fault`` (sent now, so that every
+        device stops itself should a command be lost), motor disabled (crank held), strut
+        released; each step is tried even if another fails."""
+        network = self.backend.network
+        _each(lambda: network.set_pc_state("fault"), lambda: network.tick(t, force=True),
+              lambda: self._send_motor(t, None),
+              lambda: self._write_setpoint(t, "none") if self._setpoint_sent is not None else None,
+              lambda: self._write_strut(t, StrutCommand("release")))
 
     def _event(self, t: float, signal: str, action: str, reason: str, level: str = "hard") -> None:
         self._record(SAFETY_TOPIC, t, SafetyEvent(t, signal, level, action, None, None, reason).record())
+
+    def _event_before_stop(self, t: float, *args, **kwargs) -> None:
+        """Record the event that starts a stop; nothing here may keep the stop from running
+        (an interrupt or a recorder failure while it is written is dropped: the stop is the
+        answer to both)."""
+        try:
+            self._event(t, *args, **kwargs)
+        except BaseException:  # noqa: BLE001 - the stop comes next whatever happened
+            pass
 
     def _lock_position_now(self) -> float | None:
         if not self.backend.has_control_mass:
@@ -491,13 +501,12 @@ class RunEngine:
             self._record("/phase", t, {"time_s": t, "name": schedule[phase_index][1].name, "event": "end"})
         except KeyboardInterrupt:
             self._stopping = True
-            self._event(t, "operator", "controlled_stop", "operator interrupt (Ctrl-C or SIGTERM)",
-                        level="operator")
+            self._event_before_stop(t, "operator", "controlled_stop", "operator interrupt (Ctrl-C or SIGTERM)",
+                                    level="operator")
             final = self._stop(t, tick, "controlled_stop")
             self._outcome(t, wall0, "interrupt")
-            extra = "; a second interrupt powered the drives off" if final == "power_off" else ""
-            raise _stopped(RunInterrupted(f"run interrupted at t = {t:.3f} s; {_STOP_RESULT[final]}{extra}"),
-                           final) from None
+            how = _STOP_RESULT[final] + (" by a second interrupt" if self._second_interrupt else "")
+            raise _stopped(RunInterrupted(f"run interrupted at t = {t:.3f} s; {how}"), final) from None
         except _SupervisorTrip as trip:
             self._stopping = True
             event = trip.event
@@ -510,13 +519,13 @@ class RunEngine:
             raise _stopped(kind(message), final) from None
         except RunAborted as err:
             self._stopping = True
-            self._event(t, "engine", "controlled_stop", str(err))
+            self._event_before_stop(t, "engine", "controlled_stop", str(err))
             final = self._stop(t, tick, "controlled_stop")
             self._outcome(t, wall0, str(err))
             raise _stopped(RunAborted(f"{err}; {_STOP_RESULT[final]}"), final) from None
         except RigError as err:
             self._stopping = True
-            self._event(t, "engine", "controlled_stop", str(err))
+            self._event_before_stop(t, "engine", "controlled_stop", str(err))
             final = self._stop(t, tick, "controlled_stop")
             self._outcome(t, wall0, str(err))
             if final == "incomplete":
@@ -525,7 +534,7 @@ class RunEngine:
         except Exception as err:
             self._stopping = True
             reason = f"{type(err).__name__}: {err}"
-            self._event(t, "engine", "controlled_stop", reason)
+            self._event_before_stop(t, "engine", "controlled_stop", reason)
             final = self._stop(t, tick, "controlled_stop")
             self._outcome(t, wall0, reason)
             raise _stopped(RunAborted(f"run aborted at t = {t:.3f} s ({reason}); {_STOP_RESULT[final]}"),
@@ -587,6 +596,7 @@ class RunEngine:
                         self._record_frames(ts)
                         k = i + 1
                 except KeyboardInterrupt:
+                    self._second_interrupt = True
                     self._event((tick + k) * dt, "operator", "power_off",
                                 "second interrupt: drives powered off at once", level="operator")
                     action = "power_off"
@@ -605,22 +615,24 @@ class RunEngine:
                     if done >= SAFE_STOP_TICKS and self._confirmed_safe(ts, action):
                         break
                 except KeyboardInterrupt:
+                    self._second_interrupt = True
                     self._event(ts, "operator", "power_off", "second interrupt: drives powered off at once",
                                 level="operator")
                     action = "power_off"
                     self._power_off_commands(ts)
         except KeyboardInterrupt:
+            self._second_interrupt = True
             action = "power_off"
             try:
                 self._power_off_commands((tick + k) * dt)
-            except Exception:  # noqa: BLE001 - the devices stop on stale commands anyway
+            except BaseException:  # noqa: BLE001 - the devices stop on stale commands anyway
                 pass
         except Exception as err:  # noqa: BLE001 - the commands could not be sent
             self._event(t, "engine", "safe_stop_incomplete",
                         f"{type(err).__name__}: {err}; the devices stop on their command timeout")
             try:  # last resort: the drives off at once, the PC heartbeat says fault
                 self._power_off_commands((tick + k) * dt)
-            except Exception:  # noqa: BLE001 - nothing reaches the devices: their watchdogs act
+            except BaseException:  # noqa: BLE001 - nothing reaches the devices: their watchdogs act
                 pass
             return "incomplete"
         return action
@@ -637,7 +649,10 @@ class RunEngine:
                 self._stop_read_failed = True
                 self._event(t, "engine", "indicate", f"reading the rig failed during the stop "
                             f"({type(err).__name__}: {err}); the stop goes on")
-            self.backend.network.poll()
+            try:
+                self.backend.network.poll()  # the statuses still tell when the rig is safe
+            except Exception:  # noqa: BLE001 - the commands are what matters now
+                pass
             return None
 
     def _read_and_supervise_during_stop(self, t: float) -> str | None:
@@ -673,6 +688,7 @@ class RunEngine:
         the devices see it (the last phase already ramped the motor down). An interrupt here
         powers the drives off."""
         backend, dt = self.backend, self.period_s
+        self._stopping = True  # the final safe-state ticks are a stop too: nothing cuts them short
         lock_position_m = self._lock_position_now()
         for extra in range(1, SAFE_STOP_TICKS + 1):
             ts = (tick + extra) * dt
@@ -709,6 +725,19 @@ _STOP_RESULT = {
     "incomplete": "the safe stop could not be completed (the devices stop on their own command "
                   "timeout; check the rig)",
 }
+
+
+def _each(*steps) -> None:
+    """Run every step even when one fails (the safe-state commands: a refused motor command
+    must not keep the strut from being locked); then raise the first failure, if any."""
+    first = None
+    for step in steps:
+        try:
+            step()
+        except Exception as err:  # noqa: BLE001 - raised below, after the other steps
+            first = first or err
+    if first is not None:
+        raise first
 
 
 def _stopped(error: BaseException, final: str) -> BaseException:

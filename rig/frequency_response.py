@@ -46,6 +46,7 @@ def run_sweep_point(point, *, config_yaml: str, parameters: dict | None = None,
     config = point_config(point, config_yaml)
     if keep_logs_dir is not None:
         path = Path(keep_logs_dir) / f"{point.key}.mcap"
+        path.unlink(missing_ok=True)  # this point's own earlier log (a failed try, another set-up)
         report = run_experiment(config, "road_sine", point.case, path, controller_parameters=parameters)
         result = analyze_road_run(report.path)
     else:

@@ -373,6 +373,8 @@ class RunRecorder:
     fsync : bool
         Also ``os.fsync`` the file at every flush (survives a power cut, costs disk latency on the
         writer thread only).
+    exclusive : bool
+        Refuse (``RunLogError``) a path that exists (the runs: a log never overwrites a file).
     accel_channels : sequence of str, optional
         Accelerometer channel names (keys of ``/daq/accel`` records). Default: the record keys
         ending in ``_accel_g`` of the first ``/daq/accel`` record.
@@ -400,6 +402,7 @@ class RunRecorder:
         fsync: bool = False,
         accel_channels: Sequence[str] | None = None,
         chunk_size: int = 4 * 1024 * 1024,
+        exclusive: bool = False,
     ):
         if on_full not in ("drop", "block"):
             raise ValueError(f"on_full must be 'drop' or 'block', got {on_full!r}")
@@ -423,7 +426,9 @@ class RunRecorder:
         self.metadata = run_meta
 
         try:
-            self._file = open(self.path, "wb")
+            self._file = open(self.path, "xb" if exclusive else "wb")
+        except FileExistsError:
+            raise RunLogError(f"{self.path}: exists; a run never overwrites a file") from None
         except OSError as e:
             raise RunLogError(f"{self.path}: cannot create the run log: {e.strerror or e}") from e
         try:
@@ -582,8 +587,8 @@ class RunRecorder:
             full["recorder"] = self.stats()
         try:
             log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
-            if log_time_ns < 0:
-                raise ValueError(f"time_s {time_s} is before the Unix epoch")
+            if not 0 <= log_time_ns < 2**64:  # MCAP log times: unsigned 64-bit nanoseconds
+                raise ValueError(f"time_s {time_s} is outside the log's time range")
             data = encode_record(full)
         except (TypeError, ValueError, OverflowError) as e:  # one bad record must not end the log
             self._dropped_by_writer += 1

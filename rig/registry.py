@@ -51,7 +51,7 @@ class Registry:
                 if ep.name == name:
                     try:
                         return ep.load()
-                    except (ImportError, AttributeError) as err:  # a broken plug-in: one line
+                    except Exception as err:  # noqa: BLE001 - a broken plug-in (any import-time error): one line
                         raise BackendUnavailable(
                             f"{self.kind} {name!r} (entry point {ep.value!r} of group {self.group}) "
                             f"cannot be loaded: {type(err).__name__}: {err}") from None

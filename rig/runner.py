@@ -51,9 +51,15 @@ def git_revision() -> str:
 
 
 def default_log_path(test: str, case: str, seed: int) -> Path:
-    """``runs/<test>-<case>-seed<N>-<UTC time>.mcap`` under the current directory."""
+    """``runs/<test>-<case>-seed<N>-<UTC time>.mcap`` under the current directory; a second run
+    of the same in the same second gets ``-2``, ``-3``, ... (never an existing file)."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    return Path("runs") / f"{test}-{case}-seed{seed}-{stamp}.mcap"
+    path = Path("runs") / f"{test}-{case}-seed{seed}-{stamp}.mcap"
+    n = 1
+    while path.exists():
+        n += 1
+        path = Path("runs") / f"{test}-{case}-seed{seed}-{stamp}-{n}.mcap"
+    return path
 
 
 def check_test_fits_model(test: str, model: str) -> None:
@@ -162,7 +168,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         # On the virtual clock the loop may outrun the writer: wait for it rather than lose data.
         # A short queue keeps what a killed process loses small (RECORDER_QUEUE_RECORDS).
         on_full = "block" if backend.clock_kind == "virtual" else "drop"
-        with RunRecorder(path, start_time_ns, metadata, config.to_yaml(), on_full=on_full,
+        with RunRecorder(path, start_time_ns, metadata, config.to_yaml(), on_full=on_full, exclusive=True,
                          flush_period_s=RECORDER_FLUSH_PERIOD_S,
                          queue_size=RECORDER_QUEUE_RECORDS if on_full == "block"
                          else RECORDER_QUEUE_RECORDS_WALL) as recorder:

@@ -351,6 +351,14 @@ class Supervisor:
             self._emit(out, time_s, key, "clear", "clear", value, threshold, f"{key} back to normal")
         self._sensor_active[key] = on
 
+    def _silently_active(self, lv: _Level) -> None:
+        """A soft level that trips with its hard level: active (its clear comes later) and its
+        action in force, without an event of its own."""
+        if not lv.active:
+            lv.active = True
+            if lv.action not in STOP_ACTIONS and severity(lv.action) > severity(self._active.get((lv.signal, lv.level))):
+                self._active[(lv.signal, lv.level)] = lv.action
+
     def _level_result(self, out, time_s, lv: _Level, tripped: bool, still: bool, value, unit: str) -> None:
         if tripped and not lv.active:
             lv.active = True
@@ -382,7 +390,7 @@ class Supervisor:
                 lv.run = 0
             tripped = beyond and lv.run >= lv.debounce
             if lv.level == "soft" and hard_tripped and tripped:
-                lv.active = True  # the hard event says it; no second event
+                self._silently_active(lv)  # the hard event says it; no second event
                 continue
             self._level_result(out, time_s, lv, tripped, beyond, value, "")
             hard_tripped = hard_tripped or (tripped and lv.level == "hard")
@@ -531,7 +539,7 @@ class Supervisor:
                     tripped = trip >= 0 or (lv.run >= lv.debounce)
                     value = float(row[trip]) if trip >= 0 else float(row[-1])
                     if lv.level == "soft" and hard_tripped and tripped:
-                        lv.active = True
+                        self._silently_active(lv)  # the hard event says it; no second event
                         continue
                     self._level_result(out, time_s, lv, tripped, bool(mask[-1]), value, " g")
                     hard_tripped = hard_tripped or (tripped and lv.level == "hard")

@@ -233,3 +233,34 @@ def test_a_stop_whose_commands_cannot_be_sent_says_so(tmp_path):
         recorder.close()
     finally:
         backend.close()
+
+
+def test_a_refused_motor_command_does_not_keep_the_strut_from_its_safe_state(tmp_path):
+    """The motor drive refuses every command from t = 1 s (its gateway answers errors): the stop
+    still sends the PC heartbeat `fault` at once and the strut's commands; the motor drive stops
+    on the fault heartbeat (its own watchdog would too)."""
+    from drivers.errors import CanBusError
+
+    backend, recorder, engine = _engine(tmp_path)
+    try:
+        send = backend.network.send
+
+        def motor_refused(message_name, node_id, signals):
+            if message_name == "MotorCommand" and backend.rig.now_s() >= 1.0:
+                raise CanBusError("gateway refused the MotorCommand")
+            return send(message_name, node_id, signals)
+
+        backend.network.send = motor_refused
+        with pytest.raises(CanBusError) as info:
+            engine.run()
+        assert info.value.stop_result == "incomplete"
+        assert backend.network.pc_state == "fault"
+        frames = [f for f in backend.network.drain_frame_log() if f.direction == "tx"]
+        assert any(f.arbitration_id == 0x700 for f in frames)  # the fault heartbeat went out
+        assert any(f.arbitration_id == 0x202 for f in frames)  # and the strut's command
+        for _ in range(2):
+            backend.rig.advance_to(backend.rig.now_s() + 0.01)
+        assert backend.rig.motor_ecu.state == "fault" and backend.rig.plant.motor_torque_nm == 0.0
+        recorder.close()
+    finally:
+        backend.close()

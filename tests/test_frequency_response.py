@@ -100,3 +100,21 @@ def test_the_resumption_cache_belongs_to_one_set_up(tmp_path, capsys):
     gains = [json.loads(p.read_text().splitlines()[-1])["values"]["body_accel"]
              for p in sorted(tmp_path.glob("sweep-cache-*.jsonl"))]
     assert gains[0] != gains[1]
+
+
+def test_a_kept_point_log_is_replaced_when_its_point_is_recomputed(tmp_path):
+    """--keep-logs: a point recomputed (a retried failure, another set-up) replaces its own old
+    log instead of being refused by the runs' never-overwrite rule."""
+    from rig.config import load_config
+    from rig.frequency_response import run_sweep_point
+    from rig.sweep import SweepPoint
+
+    config_yaml = load_config(overrides={"sim": {"model": "two_dof"},
+                                         "tests": {"road_sine": {"settle_cycles": 1}}}).to_yaml()
+    point = SweepPoint.create("passive", 4.0, 0.01, 2, base_seed=0)
+    keep = tmp_path / "runs"
+    keep.mkdir()
+    (keep / f"{point.key}.mcap").write_bytes(b"a stale log of this point")
+    first = run_sweep_point(point, config_yaml=config_yaml, keep_logs_dir=str(keep))
+    again = run_sweep_point(point, config_yaml=config_yaml, keep_logs_dir=str(keep))
+    assert first == again and (keep / f"{point.key}.mcap").read_bytes()[:8] != b"a stale "

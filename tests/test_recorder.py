@@ -198,13 +198,14 @@ def test_a_record_that_cannot_be_encoded_is_dropped_not_fatal(tmp_path):
     rec.write("/loop/timing", 0.001, {"tick": object()})
     rec.write("/loop/timing", float("nan"), {"tick": 1})  # no log time: dropped, the writer lives on
     rec.write("/loop/timing", -1.0, {"tick": 1})  # before the Unix epoch (start_time_ns 0)
+    rec.write("/loop/timing", 1e11, {"tick": 1})  # beyond MCAP's 64-bit nanoseconds
     rec.write("/loop/timing", 0.002, {"tick": 2})
-    with pytest.warns(RuntimeWarning, match="3 record"):
+    with pytest.warns(RuntimeWarning, match="4 record"):
         rec.close()
-    assert rec.encode_errors == 3 and rec.dropped_count == 3
+    assert rec.encode_errors == 4 and rec.dropped_count == 4
     with RunLog.open(path) as log:
         np.testing.assert_array_equal(log.topic_table("/loop/timing", ["tick"])["tick"], [0, 2])
-        assert log.summary()["recorder"]["encode_errors"] == 3
+        assert log.summary()["recorder"]["encode_errors"] == 4
 
 
 def test_chunks_are_closed_every_flush_period_of_log_time(tmp_path):
@@ -405,6 +406,19 @@ def _flipped(src, dst, offset, n=64):
     return dst
 
 
+def _same_content(path_a, path_b) -> bool:
+    """Whether two run logs hold the same samples and records on every topic."""
+    with RunLog.open(path_a) as a, RunLog.open(path_b) as b:
+        if a.topics != b.topics:
+            return False
+        accel_a, accel_b = a.accel(), b.accel()
+        if not (np.array_equal(accel_a.time_s, accel_b.time_s) and all(
+                np.array_equal(accel_a.channels[k], accel_b.channels[k], equal_nan=True)
+                for k in accel_b.channels)):
+            return False
+        return all(a.records(t) == b.records(t) for t in b.topics if t != "/daq/accel")
+
+
 def _every_reading_path(path, tmp_path):
     """Call every reading path on `path`; return the RunLogErrors (anything else propagates)."""
     from rig.analysis import analyze_run
@@ -524,7 +538,12 @@ def test_only_run_log_errors_come_out_of_bad_files(real_log, tmp_path):
         for e in errors:
             assert str(path) in str(e) and "\n" not in str(e), (name, str(e))
         refused += bool(errors)
-    assert refused >= len(cases) - 3  # a flip in an unread message index may go unnoticed
+        if not errors:
+            # a flip the readers do not notice (e.g. in a message index's unused time field)
+            # must not have changed a single value they read
+            assert name.startswith("flip"), name
+            assert _same_content(path, real_log), name
+    assert refused >= len(cases) - 4  # most flips land in checked (CRC, zstd, index) bytes
     as_dir = tmp_path / "dir.mcap"
     as_dir.mkdir()
     errors = _every_reading_path(as_dir, tmp_path)

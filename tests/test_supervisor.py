@@ -76,13 +76,17 @@ def test_strut_current_limit_and_drive_freshness_defaults():
     assert "control strut drive status is stale (16.0 ms old" in events[0].reason
 
 
-def test_a_hard_clear_does_not_end_the_soft_hold():
+@pytest.mark.parametrize("forces_n", [
+    [500.0, 1500.0, 2500.0, 1500.0, 500.0],   # soft, then hard, then back through soft
+    [500.0, 2500.0, 1500.0, 1500.0, 500.0],   # both on one tick: the soft hold has no event of its own
+])
+def test_a_hard_clear_does_not_end_the_soft_hold(forces_n):
     """Both levels hold: after the hard level clears, the soft one is still exceeded and its
     hold stays in force until the soft level clears too."""
     sup = supervisor(limits={"strut_force_n": {"soft": 1000.0, "hard": 2000.0, "debounce_samples": 1,
                                                "soft_action": "hold", "hard_action": "hold"}})
     actions = []
-    for i, force in enumerate([500.0, 1500.0, 2500.0, 1500.0, 500.0]):
+    for i, force in enumerate(forces_n):
         sup.check(i * 0.001, {**QUIET, "strut_force_n": force}, None, FRESH, LoopHealth())
         actions.append(sup.action)
     assert actions == [None, "hold", "hold", "hold", None]
