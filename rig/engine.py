@@ -500,11 +500,7 @@ class RunEngine:
                 tick += 1
             self._record("/phase", t, {"time_s": t, "name": schedule[phase_index][1].name, "event": "end"})
         except KeyboardInterrupt:
-            self._stopping = True
-            self._event_before_stop(t, "operator", "controlled_stop", "operator interrupt (Ctrl-C or SIGTERM)",
-                                    level="operator")
-            final = self._stop(t, tick, "controlled_stop")
-            self._outcome(t, wall0, "interrupt")
+            final = self._stop_for(t, tick, "operator", "operator interrupt (Ctrl-C or SIGTERM)", level="operator")
             how = _STOP_RESULT[final] + (" by a second interrupt" if self._second_interrupt else "")
             raise _stopped(RunInterrupted(f"run interrupted at t = {t:.3f} s; {how}"), final) from None
         except _SupervisorTrip as trip:
@@ -512,31 +508,21 @@ class RunEngine:
             event = trip.event
             final = self._stop(t, tick, event.action)
             self._latch(t, event)
-            self._outcome(t, wall0, f"supervisor: {event.reason}")
             message = f"supervisor: {event.reason} at t = {event.time_s:.3f} s; {_STOP_RESULT[final]}"
             kind = (DeviceStaleError if event.signal.endswith(".status_age_s") else
                     DeviceFaultError if event.signal.endswith(".fault_code") else SafetyStop)
             raise _stopped(kind(message), final) from None
         except RunAborted as err:
-            self._stopping = True
-            self._event_before_stop(t, "engine", "controlled_stop", str(err))
-            final = self._stop(t, tick, "controlled_stop")
-            self._outcome(t, wall0, str(err))
+            final = self._stop_for(t, tick, "engine", str(err))
             raise _stopped(RunAborted(f"{err}; {_STOP_RESULT[final]}"), final) from None
         except RigError as err:
-            self._stopping = True
-            self._event_before_stop(t, "engine", "controlled_stop", str(err))
-            final = self._stop(t, tick, "controlled_stop")
-            self._outcome(t, wall0, str(err))
+            final = self._stop_for(t, tick, "engine", str(err))
             if final == "incomplete":
                 err.add_note(_STOP_RESULT[final])
             raise _stopped(err, final)
         except Exception as err:
-            self._stopping = True
             reason = f"{type(err).__name__}: {err}"
-            self._event_before_stop(t, "engine", "controlled_stop", reason)
-            final = self._stop(t, tick, "controlled_stop")
-            self._outcome(t, wall0, reason)
+            final = self._stop_for(t, tick, "engine", reason)
             raise _stopped(RunAborted(f"run aborted at t = {t:.3f} s ({reason}); {_STOP_RESULT[final]}"),
                            final) from err
         return self._finish(t, tick, wall0)
@@ -561,6 +547,14 @@ class RunEngine:
             simulated_s=t, wall_s=time.perf_counter() - wall0, stats=self.stats.summary(),
             stopped_by=stopped_by, lock_position_m=getattr(self.controller, "lock_position_m", None),
             safety=dict(self.supervisor.counts))
+
+    def _stop_for(self, t: float, tick: int, signal: str, reason: str, level: str = "hard",
+                  action: str = "controlled_stop") -> str:
+        """A stop the engine starts itself (an interrupt, an error): its event, then the stop;
+        returns how the stop ended (:meth:`_stop`)."""
+        self._stopping = True
+        self._event_before_stop(t, signal, action, reason, level=level)
+        return self._stop(t, tick, action)
 
     def _stop(self, t: float, tick: int, action: str) -> str:
         """Bring the rig to the safe state from tick ``tick`` (time ``t``) and return how it ended:
@@ -700,19 +694,14 @@ class RunEngine:
                 backend.network.tick(ts)
                 backend.network.drain_frame_log()
             except KeyboardInterrupt:
-                self._stopping = True
-                self._event(ts, "operator", "power_off", "interrupt during the final stop: drives powered off",
-                            level="operator")
-                final = self._stop(ts, tick + extra, "power_off")
-                self._outcome(ts, wall0, "interrupt")
+                final = self._stop_for(ts, tick + extra, "operator",
+                                       "interrupt during the final stop: drives powered off",
+                                       level="operator", action="power_off")
                 raise _stopped(RunInterrupted(f"run interrupted during its final stop at t = {ts:.3f} s; "
                                               f"{_STOP_RESULT[final]}"), final) from None
             except Exception as err:
-                self._stopping = True
                 reason = f"{type(err).__name__}: {err}"
-                self._event(ts, "engine", "controlled_stop", reason)
-                final = self._stop(ts, tick + extra, "controlled_stop")
-                self._outcome(ts, wall0, reason)
+                final = self._stop_for(ts, tick + extra, "engine", reason)
                 raise _stopped(RunAborted(f"the final stop failed at t = {ts:.3f} s ({reason}); "
                                           f"{_STOP_RESULT[final]}"), final) from err
         return self._outcome(t, wall0, None)

@@ -97,7 +97,8 @@ def cmd_sweep(args) -> int:
     from rig.cli import _config_from_args, parse_parameters
     from rig.errors import BackendUnavailable, RigConfigError
     from rig.files import make_folder
-    from rig.sweep import check_parallel_flags, make_points, parse_frequency_spec, run_sweep, write_sweep_outputs
+    from rig.sweep import (check_parallel_flags, is_plain_stem, make_points, parse_frequency_spec, run_sweep,
+                           write_sweep_outputs)
 
     cases = list(dict.fromkeys(c.strip() for c in args.case.split(",") if c.strip()))  # each once
     if not cases:
@@ -125,7 +126,7 @@ def cmd_sweep(args) -> int:
     if cycles < 1:
         raise RigConfigError(f"--cycles must be >= 1, got {cycles}")
     stem = args.stem or f"sweep-{'-'.join(cases)}"
-    if Path(stem).name != stem or stem in (".", ".."):
+    if not is_plain_stem(stem):
         raise RigConfigError(f"--stem must be a plain file name stem (no folder), got {stem!r}")
     points = make_points(cases, frequencies_hz, amplitude_m=amplitude_m, cycles=cycles,
                          base_seed=config.sim.seed)
@@ -134,10 +135,10 @@ def cmd_sweep(args) -> int:
     # every input error before the first point runs: the extreme points' configs, each law on the model
     from rig.runner import prepare_run
 
-    for point in (points[0], points[-1]):
-        point_config(point, config_yaml)
+    lowest = point_config(points[0], config_yaml)
+    point_config(points[-1], config_yaml)
     for case in cases:
-        prepare_run(point_config(points[0], config_yaml), "road_sine", case, parameters)
+        prepare_run(lowest, "road_sine", case, parameters)
     out_dir = make_folder(args.out_dir, "the sweep's output folder")
     keep = str(make_folder(out_dir / "runs", "the sweep's log folder")) if args.keep_logs else None
     point_function = functools.partial(run_sweep_point, config_yaml=config_yaml,

@@ -911,6 +911,11 @@ def unit_of(name: str) -> str:
     return "-"
 
 
+def is_plain_stem(stem) -> bool:
+    """Whether ``stem`` names files in the output folder itself (no folder part, not . or ..)."""
+    return isinstance(stem, str) and bool(stem) and Path(stem).name == stem and stem not in (".", "..")
+
+
 def write_sweep_outputs(results: Iterable[Mapping[str, Any]], out_dir: str | os.PathLike, stem: str,
                         *, title: str | None = None, loglog: bool = True) -> dict[str, Path]:
     """Write a sweep's curves as CSV, JSON and a PNG figure.
@@ -938,7 +943,7 @@ def write_sweep_outputs(results: Iterable[Mapping[str, Any]], out_dir: str | os.
     -----
     Formats are in the module docstring. Output is byte-identical for the same results.
     """
-    if not isinstance(stem, str) or not stem or Path(stem).name != stem or stem in (".", ".."):
+    if not is_plain_stem(stem):
         raise ValueError(f"stem must be a plain file name stem, got {stem!r}")
     records = _sorted_records(results)
     names = value_names(records)
