@@ -392,7 +392,7 @@ class RigConfig(_Strict):
     @field_validator("backend")
     @classmethod
     def _known_backend(cls, name):
-        from rig.backends import backend_names
+        from rig.run.backends import backend_names
 
         names = backend_names()
         if name not in names:
@@ -418,7 +418,7 @@ class RigConfig(_Strict):
                 raise ValueError(f"sim.faults.{i}.channel: unknown DAQ channel {fault.channel!r}; "
                                  f"channels: {', '.join(sorted(names))}")
         if self.controllers:
-            from rig.cases import case_names  # lazily: the registry imports the experiments
+            from rig.run.cases import case_names  # lazily: the registry imports the experiments
 
             unknown = sorted(set(self.controllers) - set(case_names()))
             if unknown:

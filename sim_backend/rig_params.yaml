@@ -113,7 +113,7 @@ horizontal_strut_damping_n_s_per_m:
   bounds: [50.0, 1500.0]
   note: >-
     bu (4-66) of the horizontal strut's damper. Chosen (second pass, a one-parameter scan on the
-    CLI-mirrored experiment of rig/fit.py, 350-966) so that the released control mass visibly
+    CLI-mirrored experiment of rig/studies/fit.py, 350-966) so that the released control mass visibly
     softens the drop impact: drop CBA passive 3.6 % below fixed (at 966: 0.7 %); below about
     200 the passive body rings and drop CBA turns the other way.
 control_mass_friction_n:

@@ -1,5 +1,5 @@
 """Independent peers for the sweep tests: the variance gain of (4-84) with its analytic
-reference integral (against rig.road_analysis's numeric one), and a backend-free point function,
+reference integral (against rig.analysis.road_tests's numeric one), and a backend-free point function,
 the two-DOF linear quarter car simulated in time by exact discretisation (against
 sim_backend's plant)."""
 
@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig.sweep import SweepPoint
+from rig.studies.sweep import SweepPoint
 
 
 

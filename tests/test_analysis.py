@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from rig.analysis import RunResult, analyze_run, crank_cycle_boundaries, drop_window, rms, rms_gain, sine_window
+from rig.analysis.rig_tests import RunResult, analyze_run, crank_cycle_boundaries, drop_window, rms, rms_gain, sine_window
 from rig.errors import RunLogError
-from rig.recorder import RunRecorder
-from rig.runlog import RunLog
-from rig.tables import FORMATS, comparison_rows, render_comparison, render_table
+from rig.log.recorder import RunRecorder
+from rig.log.reader import RunLog
+from rig.analysis.tables import FORMATS, comparison_rows, render_comparison, render_table
 
 DAQ_HZ = 2000.0
 TICK_HZ = 500.0

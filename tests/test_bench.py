@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from rig import bench
-from rig.bench import (BENCHMARK_NAMES, BenchResult, add_bench_parser, can_frame_bits_worst_case,
+from rig.studies import bench
+from rig.studies.bench import (BENCHMARK_NAMES, BenchResult, add_bench_parser, can_frame_bits_worst_case,
                        can_load_from_log, machine_info, render_report, run_benchmarks, write_json)
 
 QUICK = ("plant", "recorder", "can")
@@ -122,7 +122,7 @@ def test_cli_helpers_parse_the_bench_subcommand(tmp_path, capsys):
 
 
 def test_synthetic_log_is_analysable(tmp_path):
-    from rig.analysis import analyze_run
+    from rig.analysis.rig_tests import analyze_run
 
     path = tmp_path / "syn.mcap"
     info = bench.write_synthetic_sine_log(path, minutes=0.15)

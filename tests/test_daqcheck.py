@@ -1,8 +1,8 @@
 """``rig daq-check`` on the simulated rig: healthy, stuck and saturated channels."""
 
-from rig.cli import main
+from rig.cli.main import main
 from rig.config import load_config
-from rig.daqcheck import check_daq
+from rig.run.daqcheck import check_daq
 
 
 def test_healthy_simulated_chain_passes(capsys):

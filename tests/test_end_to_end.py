@@ -8,11 +8,11 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 
-from rig.analysis import analyze_run
-from rig.cli import main
+from rig.analysis.rig_tests import analyze_run
+from rig.cli.main import main
 from rig.config import load_config
-from rig.runlog import RunLog
-from rig.runner import run_experiment
+from rig.log.reader import RunLog
+from rig.run.runner import run_experiment
 
 SHORT_SINE = {"tests": {"sine": {"settle_s": 1.0, "lock_s": 0.3, "runup_s": 2.0, "duration_s": 3.0,
                                  "rampdown_s": 0.3}}}
@@ -192,7 +192,7 @@ def test_sigterm_stops_a_run_safely_and_finishes_its_log(tmp_path):
     import time
 
     out = tmp_path / "term.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "sine", "--case", "passive",
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli.main", "run", "sine", "--case", "passive",
                              "--duration", "60", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60

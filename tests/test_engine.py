@@ -5,13 +5,13 @@ import math
 import pytest
 
 from controllers.base import Commands, Controller, StrutCommand
-from rig.backends import SimBackend
+from rig.run.backends import SimBackend
 from rig.config import load_config
-from rig.engine import RunEngine
+from rig.run.engine import RunEngine
 from rig.errors import DeviceStaleError, RunAborted, RunLogError
-from rig.experiments import make_experiment
-from rig.recorder import RunRecorder
-from rig.runlog import RunLog
+from rig.run.experiments import make_experiment
+from rig.log.recorder import RunRecorder
+from rig.log.reader import RunLog
 
 SHORT = {"tests": {"sine": {"settle_s": 0.3, "lock_s": 0.1, "runup_s": 0.8, "duration_s": 0.5,
                             "rampdown_s": 0.1, "torque_nm": 1.0}}}
@@ -210,7 +210,7 @@ def test_a_stop_whose_commands_cannot_be_sent_says_so(tmp_path):
     """A CAN adapter that dies mid-run: nothing reaches the devices, the stop cannot complete,
     and the message says so (the devices' own command timeout stops them)."""
     from drivers.errors import CanBusError
-    from rig.cli import main
+    from rig.cli.main import main
 
     backend, recorder, engine = _engine(tmp_path)
     try:

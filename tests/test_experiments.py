@@ -3,7 +3,7 @@
 import pytest
 
 from rig.config import load_config
-from rig.experiments import MotorSetpoint, make_experiment
+from rig.run.experiments import MotorSetpoint, make_experiment
 
 
 def test_sine_phases_and_torque_profile():

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.io import loadmat
 
-from rig.analysis import analyze_run
+from rig.analysis.rig_tests import analyze_run
 from rig.errors import RunLogError
-from rig.export import export_run
-from rig.recorder import RunRecorder
+from rig.log.export import export_run
+from rig.log.recorder import RunRecorder
 
 RATE_HZ = 1000.0
 OFFSET_S = 0.5  # the DAQ's first sample is 0.5 s after the start of the run
@@ -147,7 +147,7 @@ def test_bad_output_paths_give_one_line_run_log_errors(run_log, tmp_path):
 
 
 def test_a_failed_export_leaves_no_partial_file(run_log, tmp_path, monkeypatch):
-    import rig.export
+    import rig.log.export
 
     out = tmp_path / "run.csv"
     out.write_text("the previous export\n")
@@ -157,7 +157,7 @@ def test_a_failed_export_leaves_no_partial_file(run_log, tmp_path, monkeypatch):
         f.write(b"time_s,body_accel_g\n0.0,")
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(rig.export, "_write_csv", half_then_full)
+    monkeypatch.setattr(rig.log.export, "_write_csv", half_then_full)
     with pytest.raises(RunLogError, match=r"run\.csv: cannot write the export: No space left on device"):
         export_run(run_log, "csv", out)
     assert out.read_text() == "the previous export\n"

@@ -3,8 +3,8 @@ deadline, the decision is in the log, and no sample recorded before the fault is
 
 import pytest
 
-from rig.runlog import RunLog
-from rig.supervisor import CAMPAIGN, CAMPAIGN_FAULT_S, STOP_ACTIONS, observed_run, campaign_config, run_fault
+from rig.log.reader import RunLog
+from rig.run.supervisor import CAMPAIGN, CAMPAIGN_FAULT_S, STOP_ACTIONS, observed_run, campaign_config, run_fault
 from sim_backend.faults import FAULT_KINDS
 
 

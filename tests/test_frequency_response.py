@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from rig.cli import main
+from rig.cli.main import main
 from sim_backend.vehicle import load_vehicle_params, two_dof_frequency_response
 
 
@@ -106,8 +106,8 @@ def test_a_kept_point_log_is_replaced_when_its_point_is_recomputed(tmp_path):
     """--keep-logs: a point recomputed (a retried failure, another set-up) replaces its own old
     log instead of being refused by the runs' never-overwrite rule."""
     from rig.config import load_config
-    from rig.frequency_response import run_sweep_point
-    from rig.sweep import SweepPoint
+    from rig.studies.frequency_response import run_sweep_point
+    from rig.studies.sweep import SweepPoint
 
     config_yaml = load_config(overrides={"sim": {"model": "two_dof"},
                                          "tests": {"road_sine": {"settle_cycles": 1}}}).to_yaml()

@@ -642,7 +642,7 @@ def test_simulated_daq_time_stamps_are_the_plant_times_of_the_samples():
 @pytest.fixture(scope="module")
 def table():
     """The eight cells and the records, on the CLI's experiment (config tests section)."""
-    from rig import fit
+    from rig.studies import fit
 
     return fit.evaluate(detail=True)
 
@@ -671,8 +671,9 @@ def test_fit_runs_the_config_experiment(table):
 
 
 def test_drop_window_mirror_matches_analysis(table):
-    """rig.fit.drop_window_s is a mirror of rig.analysis's drop window: same answer."""
-    from rig import analysis, fit
+    """rig.studies.fit.drop_window_s is a mirror of rig.analysis.rig_tests's drop window: same answer."""
+    from rig.studies import fit
+    from rig.analysis import rig_tests as analysis
 
     _, records = table
     rec = records[("drop", "fixed")]
@@ -717,7 +718,7 @@ def test_table_4_1_direction_tda(table, test):
 def test_table_4_1_cells_near_published(table):
     """Known answer of the fitted parameter set: the cells the model reaches stay within 25 %;
     drop TDA (+30 %) and sine TDA fixed (-29 %) are the documented gaps (within 35 %)."""
-    from rig.reproduce import TABLE_4_1
+    from rig.studies.reproduce import TABLE_4_1
 
     cells, _ = table
     gaps = {("drop", "TDA", "fixed"), ("drop", "TDA", "passive"), ("sine", "TDA", "fixed")}

@@ -13,8 +13,8 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from rig.errors import RunLogError
-from rig.recorder import RIG_LOG_VERSION, TOPIC_SCHEMAS, RunRecorder
-from rig.runlog import RunLog
+from rig.log.recorder import RIG_LOG_VERSION, TOPIC_SCHEMAS, RunRecorder
+from rig.log.reader import RunLog
 
 START_NS = 1_700_000_000_123_456_789
 CONFIG = "backend: sim\ncontrol_rate_hz: 1000\n"
@@ -382,7 +382,7 @@ SHORT_DROP = {"tests": {"drop": {"settle_s": 0.2, "lock_s": 0.1, "lift_s": 0.3, 
 def real_log(tmp_path_factory):
     """A short drop run of the simulated rig, as `rig run` writes it (zstd chunks)."""
     from rig.config import load_config
-    from rig.runner import run_experiment
+    from rig.run.runner import run_experiment
 
     path = tmp_path_factory.mktemp("real") / "drop.mcap"
     run_experiment(load_config(overrides=SHORT_DROP), "drop", "passive", path)
@@ -421,8 +421,8 @@ def _same_content(path_a, path_b) -> bool:
 
 def _every_reading_path(path, tmp_path):
     """Call every reading path on `path`; return the RunLogErrors (anything else propagates)."""
-    from rig.analysis import analyze_run
-    from rig.export import export_run
+    from rig.analysis.rig_tests import analyze_run
+    from rig.log.export import export_run
 
     errors = []
     try:
@@ -445,8 +445,8 @@ def _every_reading_path(path, tmp_path):
 
 
 def test_a_flipped_chunk_is_corrupt_on_every_reading_path(real_log, tmp_path):
-    from rig.analysis import analyze_run
-    from rig.export import export_run
+    from rig.analysis.rig_tests import analyze_run
+    from rig.log.export import export_run
 
     spans = _chunk_spans(real_log, "/phase")  # chunks of the phase markers hold every tick topic
     assert len(spans) >= 3
@@ -475,11 +475,11 @@ def test_corrupt_uncompressed_and_lz4_chunks(tmp_path, monkeypatch, compression)
     """Uncompressed data is caught by the chunk CRC, lz4 by the decompressor (or the CRC)."""
     from mcap.writer import CompressionType
 
-    import rig.recorder
+    import rig.log.recorder
 
     good = tmp_path / "good.mcap"
     if compression == "none":
-        monkeypatch.setattr(rig.recorder, "_HAVE_ZSTD", False)
+        monkeypatch.setattr(rig.log.recorder, "_HAVE_ZSTD", False)
         _write_all_topics(good, ticks=300)
     else:
         src = tmp_path / "src.mcap"

@@ -1,4 +1,4 @@
-"""Recovering run logs whose writer died: rig.recover.recover_log and ``rig recover``."""
+"""Recovering run logs whose writer died: rig.log.recover.recover_log and ``rig recover``."""
 
 from __future__ import annotations
 
@@ -21,9 +21,9 @@ from mcap.data_stream import ReadDataStream
 from mcap.stream_reader import breakup_chunk
 
 from rig.errors import RunLogError
-from rig.recorder import RunRecorder
-from rig.recover import RECOVERY_METADATA_NAME, add_recover_parser, cmd_recover, recover_log
-from rig.runlog import RunLog
+from rig.log.recorder import RunRecorder
+from rig.log.recover import RECOVERY_METADATA_NAME, add_recover_parser, cmd_recover, recover_log
+from rig.log.reader import RunLog
 
 REPO = Path(__file__).resolve().parents[1]
 START_NS = 1_700_000_000_000_000_000
@@ -263,9 +263,9 @@ CHILD = r"""
 import sys, time
 sys.path.insert(0, {repo!r})
 from tests.test_recover import START_NS, META, CONFIG, _block
-from rig.recorder import RunRecorder
-from rig.runner import RECORDER_FLUSH_PERIOD_S
-# as rig.runner sets it up on the virtual clock: 50 ms chunks; a queue of about 40 ms of log
+from rig.log.recorder import RunRecorder
+from rig.run.runner import RECORDER_FLUSH_PERIOD_S
+# as rig.run.runner sets it up on the virtual clock: 50 ms chunks; a queue of about 40 ms of log
 rec = RunRecorder({path!r}, START_NS, META, CONFIG, flush_period_s=RECORDER_FLUSH_PERIOD_S,
                   queue_size=40, on_full="block")
 t0 = time.perf_counter()
@@ -344,10 +344,10 @@ def test_a_killed_writer_process_loses_at_most_the_flush_period(tmp_path, kill_a
 
 def test_a_killed_rig_run_is_recovered_and_analysed(tmp_path):
     """SIGKILL the real ``rig run`` CLI mid-excitation; recover; RunLog and analyze_run cope."""
-    from rig.analysis import analyze_run
+    from rig.analysis.rig_tests import analyze_run
 
     broken = tmp_path / "run.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "sine", "--case", "passive", "--duration", "60",
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli.main", "run", "sine", "--case", "passive", "--duration", "60",
                              "--out", str(broken)], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 40
     while time.monotonic() < deadline and proc.poll() is None:
@@ -387,8 +387,8 @@ def test_a_recovered_drop_cut_before_it_settled_is_refused_not_misanalysed(tmp_p
     """A drop log cut inside its record phase (before the body settled) and recovered: its
     release-to-settled window would silently shrink to what is left, so analyze refuses it in
     one line (a sine log cut the same way keeps its whole revolutions: see the test above)."""
-    from rig.analysis import analyze_run
-    from rig.cli import main
+    from rig.analysis.rig_tests import analyze_run
+    from rig.cli.main import main
 
     whole = tmp_path / "drop.mcap"
     assert main(["run", "drop", "--case", "fixed", "--out", str(whole)]) == 0

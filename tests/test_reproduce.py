@@ -5,9 +5,9 @@ import re
 
 import pytest
 
-from rig.analysis import analyze_run
-from rig.cli import main
-from rig.published import TABLE_4_1
+from rig.analysis.rig_tests import analyze_run
+from rig.cli.main import main
+from rig.studies.published import TABLE_4_1
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,7 @@ def test_reproduce_table_4_1_prints_measured_beside_published(reproduced, capsys
 
 def test_reproduce_text_reports_directions_and_speed(reproduced, capsys):
     # the logs exist from the test above: analyse them the way the text output does
-    from rig.reproduce import direction_lines
+    from rig.studies.reproduce import direction_lines
 
     lines = direction_lines([analyze_run(p) for p in sorted(reproduced.glob("*.mcap"))])
     assert [line.split(":")[0] for line in lines] == ["Drop CBA", "Drop TDA", "Sinusoidal CBA", "Sinusoidal TDA"]

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from controllers.base import Commands, Controller, StrutCommand
-from rig.backends import SimBackend
+from rig.run.backends import SimBackend
 from rig.config import load_config
-from rig.engine import SAFETY_TOPIC, RunEngine
+from rig.run.engine import SAFETY_TOPIC, RunEngine
 from rig.errors import LatchedFaultError, RigConfigError, RunInterrupted, SafetyStop
-from rig.experiments import make_experiment
-from rig.recorder import RunRecorder
-from rig.runlog import RunLog
-from rig.supervisor import (LATCH_FILE_NAME, DeviceHealth, LoopHealth, Supervisor, check_no_latched_fault,
+from rig.run.experiments import make_experiment
+from rig.log.recorder import RunRecorder
+from rig.log.reader import RunLog
+from rig.run.supervisor import (LATCH_FILE_NAME, DeviceHealth, LoopHealth, Supervisor, check_no_latched_fault,
                             read_latch, reset_latched_faults)
 
 NAN = math.nan
@@ -345,7 +345,7 @@ def test_the_latch_belongs_to_the_rig_not_to_the_log_folder(tmp_path, monkeypatc
     """On the hardware backend the latch lives in the user's state folder (or
     ``safety.latch_dir``), so a run logged elsewhere still sees it; the simulated rig keeps it
     with the run log whatever ``latch_dir`` says (a simulation never touches the rig's latch)."""
-    from rig.supervisor import latch_folder
+    from rig.run.supervisor import latch_folder
 
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
     hardware = load_config(overrides={"backend": "hardware"})
@@ -410,7 +410,7 @@ def test_ctrl_c_ramps_down_and_a_second_one_powers_off(tmp_path):
 def test_body_travel_estimate_follows_the_motion_above_its_corner_and_ignores_bias():
     import numpy as np
 
-    from rig.supervisor import BodyTravelEstimator
+    from rig.run.supervisor import BodyTravelEstimator
 
     rate = 5000.0
     t = np.arange(0.0, 20.0, 1.0 / rate)
@@ -430,7 +430,7 @@ def test_body_travel_limit_trips_on_a_growing_body_motion():
     import numpy as np
 
     from rig.config import load_config
-    from rig.supervisor import DeviceHealth, LoopHealth, Supervisor
+    from rig.run.supervisor import DeviceHealth, LoopHealth, Supervisor
 
     sup = Supervisor(load_config())
     health = {"road_motor": DeviceHealth(0.0, 0.006, 0, "enabled_torque"),

@@ -17,9 +17,9 @@ import os
 import numpy as np
 import pytest
 
-from rig import sweep
+from rig.studies import sweep
 from sweep_reference import LinearQuarterCar, linear_quarter_car_point, variance_gain
-from rig.sweep import (CACHE_FILENAME, GAIN_NAMES, SweepPoint, benchmark_sweep_scaling,
+from rig.studies.sweep import (CACHE_FILENAME, GAIN_NAMES, SweepPoint, benchmark_sweep_scaling,
                        derive_seed, load_sweep_json, make_points,
                        parse_frequency_spec, read_cache, run_sweep, write_sweep_outputs)
 
@@ -372,7 +372,7 @@ def _square_or_fail(x):
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_run_batch_keeps_the_order_and_raises_the_first_error(workers):
-    from rig.sweep import run_batch
+    from rig.studies.sweep import run_batch
 
     assert run_batch(_square_or_fail, [3, 1, 2], workers=workers) == [9, 1, 4]
     with pytest.raises(ValueError, match="negative input -2"):
@@ -382,8 +382,8 @@ def test_run_batch_keeps_the_order_and_raises_the_first_error(workers):
 
 
 def test_the_analysis_variance_gain_agrees_with_the_analytic_reference():
-    """rig.road_analysis integrates the road numerically; the reference uses A^2 n T / 2."""
-    from rig.road_analysis import variance_gain as numeric
+    """rig.analysis.road_tests integrates the road numerically; the reference uses A^2 n T / 2."""
+    from rig.analysis.road_tests import variance_gain as numeric
 
     f_hz, amplitude_m, b = 2.5, 0.01, 0.037
     t = np.arange(0.0, 8.0 + 1e-9, 1e-3)                  # 20 whole cycles

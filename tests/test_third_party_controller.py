@@ -7,7 +7,7 @@ import textwrap
 
 import pytest
 
-from rig.cli import main
+from rig.cli.main import main
 
 
 @pytest.fixture
@@ -51,7 +51,7 @@ def test_entry_point_law_is_listed_and_runs(installed_law, tmp_path, capsys):
     out = tmp_path / "acme.mcap"
     assert main(["run", "hump", "--case", "acme-soft", "--model", "two_dof", "--duration", "1.0",
                  "--param", "stiffness_n_per_m=18000", "--out", str(out)]) == 0
-    from rig.runlog import RunLog
+    from rig.log.reader import RunLog
 
     with RunLog.open(out) as log:
         stiffness = log.topic_table("/strut/setpoint", ("stiffness_n_per_m",))["stiffness_n_per_m"]

@@ -10,9 +10,9 @@ import can
 import pytest
 
 from drivers import protocol
-from rig.cli import main
-from rig.published import TABLE_5_3, TABLE_5_5
-from rig.road_analysis import analyze_road_run
+from rig.cli.main import main
+from rig.studies.published import TABLE_5_3, TABLE_5_5
+from rig.analysis.road_tests import analyze_road_run
 
 
 def _reproduce(target, tmp_path, capsys):
@@ -35,7 +35,7 @@ def test_section_2_5_double_beats_single_beats_passive(tmp_path, capsys):
     assert all(c["holds"] for c in doc["claims"]), doc["claims"]
     # the laws really modulated through the bus: the logged setpoints left the nominal values
     for column in ("damper", "spring"):
-        from rig.runlog import RunLog
+        from rig.log.reader import RunLog
 
         with RunLog.open(runs[column]["file"]) as log:
             table = log.topic_table("/strut/setpoint", ("damping_n_s_per_m", "stiffness_n_per_m"))
@@ -100,7 +100,7 @@ def test_mr_skyhook_run_commands_currents_in_range_and_logs_the_estimates(tmp_pa
     out = tmp_path / "mr.mcap"
     assert main(["run", "bump", "--case", "mr-skyhook", "--model", "full_scale", "--force-elements", "mr",
                  "--duration", "1.5", "--out", str(out)]) == 0
-    from rig.runlog import RunLog
+    from rig.log.reader import RunLog
 
     with RunLog.open(out) as log:
         setpoints = log.topic_table("/strut/setpoint", ("vertical_current_a", "horizontal_current_a"))
@@ -177,7 +177,7 @@ def test_suspension_travel_limit_stops_a_vehicle_run_safely(tmp_path, capsys):
                  "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 1 and "suspension_travel_m" in err and "outside the hard limit" in err
-    from rig.runlog import RunLog
+    from rig.log.reader import RunLog
 
     with RunLog.open(out) as log:
         kinds = log.topic_table("/strut/setpoint", ("kind",))["kind"]
@@ -204,7 +204,7 @@ def test_a_setpoint_beyond_the_device_range_is_clipped_and_marked(tmp_path, caps
     out = tmp_path / "clip.mcap"
     assert main(["run", "hump", "--case", "optimal-damper", "--model", "two_dof", "--duration", "1.5",
                  "--param", "max_damping_n_s_per_m=7000", "--out", str(out)]) == 0
-    from rig.runlog import RunLog
+    from rig.log.reader import RunLog
 
     with RunLog.open(out) as log:
         records = [r for r in log.records("/strut/setpoint") if r["kind"] == "modulation"]
@@ -236,7 +236,7 @@ def test_locked_case_holds_the_control_mass_where_section_4_2_5_1_puts_it(tmp_pa
     out = tmp_path / "locked.mcap"
     assert main(["run", "bump", "--case", "locked", "--param", "lock_position_m=0.40", "--height", "0.08",
                  "--model", "full_scale", "--duration", "1.0", "--out", str(out)]) == 0
-    from rig.runlog import RunLog
+    from rig.log.reader import RunLog
 
     with RunLog.open(out) as log:
         status = log.topic_table("/strut/status", ("position_m", "state"))

@@ -437,7 +437,7 @@ class RunRecorder:
                 chunk_size=chunk_size,
                 compression=CompressionType.ZSTD if _HAVE_ZSTD else CompressionType.NONE,
             )
-            self._writer.start(profile=PROFILE, library=f"rig.recorder (rig_log_version {RIG_LOG_VERSION})")
+            self._writer.start(profile=PROFILE, library=f"rig.log.recorder (rig_log_version {RIG_LOG_VERSION})")
             self._writer.add_metadata("run", run_meta)
             self._writer.add_metadata("config", {"yaml": config_yaml})
             self._writer.add_attachment(

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.analysis import _analysing, _open, _span
+from rig.analysis.rig_tests import _analysing, _open, _span
 from rig.errors import RunLogError
 
 #: The responses of a road test: key, ``/sim/truth`` field, unit of the signal.
@@ -163,7 +163,7 @@ def _force_stats(values: np.ndarray) -> tuple[float, float]:
 
 
 def analyze_road_run(path) -> RoadResult:
-    """Analyse one road-test run log (:mod:`rig.road_analysis`).
+    """Analyse one road-test run log (:mod:`rig.analysis.road_tests`).
 
     Parameters
     ----------
@@ -265,7 +265,7 @@ def render_road_table(results, fmt: str = "text") -> str:
     if fmt == "json":
         return json.dumps(json_ready({"runs": [r.to_dict() for r in results]}), indent=2,
                           allow_nan=False) + "\n"
-    from rig.tables import aligned_table, csv_table, markdown_table
+    from rig.analysis.tables import aligned_table, csv_table, markdown_table
 
     if fmt == "csv":
         return csv_table(list(ROAD_COLUMNS), [[row.get(k) for k in ROAD_COLUMNS] for row in rows])

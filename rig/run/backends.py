@@ -25,13 +25,13 @@ from drivers.network import CanNetwork
 from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutTravelMonitor
 from rig.config import FORCE_ELEMENTS, RigConfig
 from rig.errors import BackendUnavailable
-from rig.registry import Registry
+from rig.run.registry import Registry
 
 ENTRY_POINT_GROUP = "quarter_car_rig.backends"
 
 BACKENDS: dict[str, str] = {
-    "sim": "rig.backends:SimBackend",
-    "hardware": "rig.backends:HardwareBackend",
+    "sim": "rig.run.backends:SimBackend",
+    "hardware": "rig.run.backends:HardwareBackend",
 }
 
 #: Measurements every backend provides to controllers (see controllers/base.py).

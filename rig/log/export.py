@@ -17,7 +17,7 @@ import numpy as np
 
 from rig.errors import RunLogError
 from rig.files import atomic_output
-from rig.runlog import RunLog
+from rig.log.reader import RunLog
 
 EXPORT_FORMATS = ("csv", "mat")
 

@@ -145,26 +145,26 @@ def _summary_line(report, outcome) -> str:
 
 
 def cmd_run(args) -> int:
-    from rig.cases import case_names
+    from rig.run.cases import case_names
     from rig.errors import BackendUnavailable
-    from rig.experiments import make_experiment
-    from rig.runner import run_experiment
+    from rig.run.experiments import make_experiment
+    from rig.run.runner import run_experiment
 
     if args.case not in case_names():
         raise BackendUnavailable(f"unknown case {args.case!r}; available: {', '.join(case_names())}")
     config = _config_from_args(args)
-    from rig.runner import check_test_fits_model
+    from rig.run.runner import check_test_fits_model
 
     check_test_fits_model(args.test, config.sim.model)
     if args.dry_run:  # everything a run would refuse before it starts, then the phases
-        from rig.runner import prepare_run
+        from rig.run.runner import prepare_run
 
         experiment, *_ = prepare_run(config, args.test, args.case, parse_parameters(args.param))
         print(experiment.describe())
         return EXIT_OK
     parse_parameters(args.param)
-    from rig.runner import default_log_path
-    from rig.supervisor import check_no_latched_fault, latch_folder, reset_latched_faults
+    from rig.run.runner import default_log_path
+    from rig.run.supervisor import check_no_latched_fault, latch_folder, reset_latched_faults
 
     log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent
     latch_dir = latch_folder(config, log_dir)
@@ -189,7 +189,7 @@ def cmd_run(args) -> int:
 def cmd_controllers(args) -> int:
     import json
 
-    from rig.cases import describe_cases
+    from rig.run.cases import describe_cases
 
     cases = describe_cases()
     if args.format == "json":
@@ -205,12 +205,12 @@ def cmd_controllers(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    from rig.analysis import analyze_run
+    from rig.analysis.rig_tests import analyze_run
     from rig.errors import RigConfigError
-    from rig.experiments import ROAD_TESTS
-    from rig.road_analysis import analyze_road_run, render_road_table
-    from rig.runlog import RunLog
-    from rig.tables import render_table
+    from rig.run.experiments import ROAD_TESTS
+    from rig.analysis.road_tests import analyze_road_run, render_road_table
+    from rig.log.reader import RunLog
+    from rig.analysis.tables import render_table
 
     tests = []
     for path in args.runs:
@@ -230,7 +230,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from rig.export import export_run
+    from rig.log.export import export_run
 
     out = export_run(args.run, args.format, args.out)
     print(out if out is not None else args.out)
@@ -238,14 +238,14 @@ def cmd_export(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from rig.reproduce import reproduce
+    from rig.studies.reproduce import reproduce
 
     return reproduce(args)
 
 
 def cmd_daq_check(args) -> int:
     from rig.config import load_config
-    from rig.daqcheck import check_daq
+    from rig.run.daqcheck import check_daq
 
     result = check_daq(load_config(args.config), args.duration)
     print(result.render())
@@ -336,13 +336,13 @@ def build_parser() -> argparse.ArgumentParser:
     daq.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to read (default 5)")
     daq.set_defaults(func=cmd_daq_check)
 
-    from rig.recover import add_recover_parser
+    from rig.log.recover import add_recover_parser
     add_recover_parser(sub)
 
-    from rig.bench import add_bench_parser
+    from rig.studies.bench import add_bench_parser
     add_bench_parser(sub)
 
-    from rig.frequency_response import add_sweep_parser
+    from rig.studies.frequency_response import add_sweep_parser
     add_sweep_parser(sub)
 
     cfg = sub.add_parser("config", help="print the resolved config (default merged with FILE)")

@@ -12,8 +12,8 @@ simulated model it runs on (:data:`ESTIMATORS`), unless it brings its own.
 from __future__ import annotations
 
 from rig.errors import BackendUnavailable, ControllerMismatch, RigConfigError
-from rig.experiments import Experiment
-from rig.registry import Registry
+from rig.run.experiments import Experiment
+from rig.run.registry import Registry
 
 ENTRY_POINT_GROUP = "quarter_car_rig.controllers"
 

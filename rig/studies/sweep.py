@@ -16,7 +16,7 @@ Variance gain, equation (4-84)
 ------------------------------
 The road is excited with ``r = A sin(w t)`` for ``N`` whole cycles and the gain of a response
 ``z`` is ``G(w) = sqrt( integral z^2 dt / integral A^2 sin^2(w t) dt )`` over the record; see
-:func:`rig.road_analysis.variance_gain` (what ``rig sweep``'s points compute from the plant's
+:func:`rig.analysis.road_tests.variance_gain` (what ``rig sweep``'s points compute from the plant's
 true state). ``G`` has the units of ``z`` per metre of road: (m/s^2)/m for body
 acceleration, m/m for suspension and tire deflection.
 
@@ -40,7 +40,7 @@ of :meth:`SweepPoint.create` / :func:`make_points` is :func:`derive_seed`: the f
 ``[0, 2**32)`` usable by ``numpy.random.default_rng``, ``RandomState`` and ``random.seed``.
 
 Cache format (``OUT_DIR/sweep-cache.jsonl``; ``rig sweep`` names it
-``sweep-cache-<digest>.jsonl`` after its set-up, :func:`rig.frequency_response.cache_name`)
+``sweep-cache-<digest>.jsonl`` after its set-up, :func:`rig.studies.frequency_response.cache_name`)
 ---------------------------------------------
 One JSON object per line, appended, flushed and fsync'ed as each point finishes (a *result
 record*)::

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig.backends import make_backend
+from rig.run.backends import make_backend
 from rig.config import RigConfig
 from rig.errors import RigConfigError
 

@@ -1,5 +1,5 @@
 """The tests of the rig as data: an experiment is a list of phases, executed by one engine
-(:mod:`rig.engine`). ``rig run sine --dry-run`` style listings need nothing but this module.
+(:mod:`rig.run.engine`). ``rig run sine --dry-run`` style listings need nothing but this module.
 
 Sinusoidal test (section 4.2.4): the road generator's motor runs at a constant torque.
     settle   motor disabled (crank held), strut per the controller: the rig comes to rest

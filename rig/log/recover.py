@@ -1,8 +1,8 @@
 """Recovering a run log whose writer died (SIGKILL, power loss, crash): ``rig recover``.
 
-A killed :class:`rig.recorder.RunRecorder` leaves an MCAP file that ends after its last
+A killed :class:`rig.log.recorder.RunRecorder` leaves an MCAP file that ends after its last
 completed chunk (or in the middle of the chunk it was writing) and lacks the summary section
-and footer, so :class:`rig.runlog.RunLog` refuses it. :func:`recover_log` walks the file's
+and footer, so :class:`rig.log.reader.RunLog` refuses it. :func:`recover_log` walks the file's
 records from the start, checks each one (bounds, lengths, the CRC-32 of every chunk and
 attachment) and stops at the first record that is incomplete or corrupt. Every record before
 it is re-written with ``mcap``'s :class:`~mcap.writer.Writer` into a finished, indexed file:
@@ -32,7 +32,7 @@ from mcap.writer import CompressionType, Writer
 
 from rig.errors import RunLogError
 from rig.files import atomic_output
-from rig.runlog import _fail, open_log_file
+from rig.log.reader import _fail, open_log_file
 
 try:
     import zstandard
@@ -311,7 +311,7 @@ class RecoveryReport:
             "last_time_s": s(self.last_time_s),
             "discarded": self.discarded,
             "discarded_end_time_ns": s(self.discarded_end_time_ns),
-            "recovered_by": "rig.recover",
+            "recovered_by": "rig.log.recover",
         }
 
 
@@ -411,7 +411,7 @@ class _Scan:
             self.header = (b.string(), b.string())
             if self.writer is not None:
                 profile, library = self.header
-                self.writer.start(profile=profile, library=f"{library} + recovered by rig.recover".lstrip(" +"))
+                self.writer.start(profile=profile, library=f"{library} + recovered by rig.log.recover".lstrip(" +"))
             return True
         if opcode == OP_CHUNK:
             _start, _end, records = _parse_chunk(b)

@@ -7,7 +7,7 @@ Each control tick (1 kHz by default), in this order (see ../shared/docs/architec
 2. **estimate**: the measurements the controller needs are assembled (no law here needs an
    observer yet);
 3. **update**: the controller computes its commands from time, period and measurements;
-4. **supervise**: the safety supervisor (:mod:`rig.supervisor`) checks limits, sensors, DAQ
+4. **supervise**: the safety supervisor (:mod:`rig.run.supervisor`) checks limits, sensors, DAQ
    continuity, loop timing and device freshness and faults; the engine applies its most severe
    action (indicate: log; hold: keep the last safe command; controlled stop: ramp the motor
    torque to zero and lock the strut, end the run; power off: disable the drives at once, end
@@ -37,8 +37,8 @@ import numpy as np
 from controllers.base import SETPOINT_KINDS, Commands, StrutCommand
 from drivers.daq.accel import scale_block
 from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop
-from rig.experiments import Experiment, Phase
-from rig.supervisor import (STOP_ACTIONS, DeviceHealth, LoopHealth, SafetyEvent, Supervisor, latch_folder,
+from rig.run.experiments import Experiment, Phase
+from rig.run.supervisor import (STOP_ACTIONS, DeviceHealth, LoopHealth, SafetyEvent, Supervisor, latch_folder,
                             write_latch)
 
 #: Topic of every supervisor decision in the run log.
@@ -121,18 +121,18 @@ class RunEngine:
 
     Parameters
     ----------
-    backend : rig.backends.Backend
+    backend : rig.run.backends.Backend
         An opened backend.
     controller : controllers.base.Controller
-    experiment : rig.experiments.Experiment
-    recorder : rig.recorder.RunRecorder or None
+    experiment : rig.run.experiments.Experiment
+    recorder : rig.log.recorder.RunRecorder or None
     control_rate_hz : float
         Control loop rate, Hz.
     max_torque_nm : float
         Software limit on the motor shaft torque command, N m.
     progress : callable(simulated_s, total_s), optional
         Called about every simulated second.
-    supervisor : rig.supervisor.Supervisor, optional
+    supervisor : rig.run.supervisor.Supervisor, optional
         Default: one built from ``backend.config``.
     """
 
@@ -533,7 +533,7 @@ class RunEngine:
             for f in self.backend.network.drain_frame_log()]})
 
     def _latch(self, t: float, event: SafetyEvent) -> None:
-        """A run the supervisor stopped latches its fault (``rig.supervisor.latch_folder``)."""
+        """A run the supervisor stopped latches its fault (``rig.run.supervisor.latch_folder``)."""
         path = getattr(self.recorder, "path", None)
         if not self.supervisor.safety.latch_faults or path is None:
             return

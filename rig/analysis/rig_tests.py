@@ -90,7 +90,7 @@ TWO_PI = 2.0 * np.pi
 
 
 def _open(log_or_path):
-    from rig.runlog import RunLog
+    from rig.log.reader import RunLog
 
     if isinstance(log_or_path, RunLog):
         return log_or_path, False

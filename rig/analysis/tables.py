@@ -30,7 +30,7 @@ import json
 import math
 from typing import Iterable, Mapping, Sequence
 
-from rig.analysis import RunResult
+from rig.analysis.rig_tests import RunResult
 
 FORMATS = ("text", "markdown", "csv", "json")
 TABLE_FORMATS = FORMATS + ("csv-long",)

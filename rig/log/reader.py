@@ -31,7 +31,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from rig.errors import RigError, RunLogError
-from rig.recorder import ACCEL_SUFFIX, RIG_LOG_VERSION
+from rig.log.recorder import ACCEL_SUFFIX, RIG_LOG_VERSION
 
 from mcap.reader import SeekingReader
 
@@ -909,7 +909,7 @@ class RunLog:
         ------
         RunLogError
             If blocks disagree on the sample rate or on the channels, or the log is corrupt.
-            Non-finite samples (JSON null) are NaN here; :func:`rig.analysis.analyze_run`
+            Non-finite samples (JSON null) are NaN here; :func:`rig.analysis.rig_tests.analyze_run`
             refuses a window that holds any.
         """
         if self._accel is None:

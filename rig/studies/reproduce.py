@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from rig.published import TABLE_4_1
+from rig.studies.published import TABLE_4_1
 
 TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
 
@@ -33,7 +33,7 @@ def _one_run(item: tuple[str, str, str, str]) -> tuple[str, float, float]:
     import yaml
 
     from rig.config import parse_config
-    from rig.runner import run_experiment
+    from rig.run.runner import run_experiment
 
     config_yaml, test, case, out_path = item
     report = run_experiment(parse_config(yaml.safe_load(config_yaml), "reproduce config"), test, case, out_path)
@@ -44,7 +44,7 @@ def run_batch_of(runs, args) -> tuple[list[Path], float, float]:
     """Run ``[(config, test, case, out_path), ...]`` on every core (``--workers``, ``--scheduler``)
     and print a line per run; return the log paths (in order), the simulated seconds and the
     elapsed wall seconds."""
-    from rig.sweep import check_parallel_flags, run_batch
+    from rig.studies.sweep import check_parallel_flags, run_batch
 
     workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
     check_parallel_flags(workers, scheduler)
@@ -73,9 +73,9 @@ def reproduce(args) -> int:
     """Run the target, print the comparison; the exit code is 0 when every run completed."""
     if args.target in VEHICLE_TARGETS:
         return reproduce_vehicle(args.target, args)
-    from rig.analysis import analyze_run
-    from rig.cli import _config_from_args
-    from rig.tables import render_comparison
+    from rig.analysis.rig_tests import analyze_run
+    from rig.cli.main import _config_from_args
+    from rig.analysis.tables import render_comparison
 
     from rig.errors import RigConfigError
 
@@ -179,9 +179,9 @@ RESPONSE_LABELS = {"body_accel": "Car body acceleration (1/s^2)",
 def run_vehicle_target(target: str, args) -> tuple[dict, float, float, Path]:
     """Run every run of a full-scale target (in parallel); return ``({column: RoadResult},
     simulated_s, elapsed wall_s, out_dir)``."""
-    from rig.cli import _config_from_args
+    from rig.cli.main import _config_from_args
     from rig.errors import RigConfigError
-    from rig.road_analysis import analyze_road_run
+    from rig.analysis.road_tests import analyze_road_run
 
     model, test, runs = VEHICLE_TARGETS[target]
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
@@ -202,7 +202,7 @@ def run_vehicle_target(target: str, args) -> tuple[dict, float, float, Path]:
 def _check_targets(batch) -> None:
     """Every log of a reproduction can be written, before any run starts (nothing is
     overwritten: a second reproduction into the same --out-dir is refused)."""
-    from rig.runner import check_new_log_path
+    from rig.run.runner import check_new_log_path
 
     for *_, path in batch:
         check_new_log_path(path)
@@ -282,7 +282,7 @@ def claims(target: str, results: dict) -> list[dict]:
 def horizontal_bang_bang_fraction(path, imax_a: float, tolerance_a: float = 0.02) -> float | None:
     """Fraction of the analysed window's setpoints whose horizontal MR current sits within
     ``tolerance_a`` of 0 or ``imax_a`` (None without damper setpoints)."""
-    from rig.runlog import RunLog
+    from rig.log.reader import RunLog
 
     with RunLog.open(path) as log:
         table = log.topic_table("/strut/setpoint", ("horizontal_current_a",))
@@ -303,13 +303,13 @@ def horizontal_bang_bang_fraction(path, imax_a: float, tolerance_a: float = 0.02
 
 def reproduce_vehicle(target: str, args) -> int:
     """``rig reproduce table-5-3 | table-5-5 | section-2-5``."""
-    from rig.published import TABLE_5_3, TABLE_5_5
-    from rig.road_analysis import json_ready
+    from rig.studies.published import TABLE_5_3, TABLE_5_5
+    from rig.analysis.road_tests import json_ready
 
     published = {"table-5-3": TABLE_5_3, "table-5-5": TABLE_5_5}.get(target)
     results, simulated_s, wall_s, out_dir = run_vehicle_target(target, args)
     if target == "table-5-5":
-        from rig.runlog import RunLog
+        from rig.log.reader import RunLog
         from sim_backend.vehicle import load_vehicle_params
 
         result = results["variable"]
@@ -326,7 +326,7 @@ def reproduce_vehicle(target: str, args) -> int:
                          indent=2, allow_nan=False))
         return 0
     if args.format == "csv":
-        from rig.tables import csv_table
+        from rig.analysis.tables import csv_table
 
         columns = ["response", "column", "case", "measured", "published", "ratio"]
         print(csv_table(columns, [[r[k] for k in columns] for r in rows]), end="")
@@ -351,6 +351,6 @@ def reproduce_vehicle(target: str, args) -> int:
 
 
 def _render(header, body, markdown: bool) -> str:
-    from rig.tables import aligned_table, markdown_table
+    from rig.analysis.tables import aligned_table, markdown_table
 
     return (markdown_table if markdown else aligned_table)(header, body).rstrip("\n")

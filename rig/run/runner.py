@@ -10,13 +10,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rig
-from rig.backends import make_backend
-from rig.cases import check_compatible, make_controller
+from rig.run.backends import make_backend
+from rig.run.cases import check_compatible, make_controller
 from rig.config import RigConfig
-from rig.engine import RunEngine, RunOutcome
+from rig.run.engine import RunEngine, RunOutcome
 from rig.errors import RigConfigError, RunLogError
-from rig.experiments import ROAD_TESTS, make_experiment
-from rig.recorder import RunRecorder
+from rig.run.experiments import ROAD_TESTS, make_experiment
+from rig.log.recorder import RunRecorder
 
 LOG_VERSION = "1"
 #: The recorder closes a chunk at least this often (log time), s: a killed writer loses at most
@@ -125,16 +125,16 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
 
 def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
                    progress=None, controller_parameters: dict | None = None) -> RunReport:
-    """Run ``test`` (one of :data:`rig.experiments.TESTS`) in ``case`` on the configured backend and log it.
+    """Run ``test`` (one of :data:`rig.run.experiments.TESTS`) in ``case`` on the configured backend and log it.
 
     Parameters
     ----------
     config : RigConfig
         The resolved configuration (stored in the log).
     test : str
-        One of :data:`rig.experiments.TESTS`.
+        One of :data:`rig.run.experiments.TESTS`.
     case : str
-        A registered case (``rig.cases.case_names()``).
+        A registered case (``rig.run.cases.case_names()``).
     out_path : str or Path, optional
         The MCAP file to write (default :func:`default_log_path`); parent folders are created.
     progress : callable(simulated_s, total_s), optional

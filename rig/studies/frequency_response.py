@@ -1,9 +1,9 @@
 """Frequency-response sweeps on the simulated vehicle models: ``rig sweep``.
 
-One point of a sweep is one ``road_sine`` run (:mod:`rig.experiments`) of a case at one road
+One point of a sweep is one ``road_sine`` run (:mod:`rig.run.experiments`) of a case at one road
 frequency, on the full engine (CAN, DAQ, supervisor, recorder), analysed with
-:func:`rig.road_analysis.analyze_road_run` into the variance gains of equation (4-84) for body
-acceleration, suspension deflection and tire deflection. :mod:`rig.sweep` runs the points in
+:func:`rig.analysis.road_tests.analyze_road_run` into the variance gains of equation (4-84) for body
+acceleration, suspension deflection and tire deflection. :mod:`rig.studies.sweep` runs the points in
 parallel (every core, or a Dask cluster), caches them for resumption and writes the curves.
 """
 
@@ -24,7 +24,7 @@ def run_sweep_point(point, *, config_yaml: str, parameters: dict | None = None,
 
     Parameters
     ----------
-    point : rig.sweep.SweepPoint
+    point : rig.studies.sweep.SweepPoint
         Case, frequency (Hz), amplitude (m), cycles and seed of the point.
     config_yaml : str
         The resolved config of the sweep (:meth:`rig.config.RigConfig.to_yaml`), with the
@@ -40,8 +40,8 @@ def run_sweep_point(point, *, config_yaml: str, parameters: dict | None = None,
         ``body_accel`` (1/s^2), ``suspension_deflection``, ``tire_deflection`` (variance gains),
         and the point's ``control_mass_travel_m`` (m).
     """
-    from rig.road_analysis import analyze_road_run
-    from rig.runner import run_experiment
+    from rig.analysis.road_tests import analyze_road_run
+    from rig.run.runner import run_experiment
 
     config = point_config(point, config_yaml)
     if keep_logs_dir is not None:
@@ -93,11 +93,11 @@ def cmd_sweep(args) -> int:
     import functools
     import sys
 
-    from rig.cases import case_names
-    from rig.cli import _config_from_args, parse_parameters
+    from rig.run.cases import case_names
+    from rig.cli.main import _config_from_args, parse_parameters
     from rig.errors import BackendUnavailable, RigConfigError
     from rig.files import make_folder
-    from rig.sweep import (check_parallel_flags, is_plain_stem, make_points, parse_frequency_spec, run_sweep,
+    from rig.studies.sweep import (check_parallel_flags, is_plain_stem, make_points, parse_frequency_spec, run_sweep,
                            write_sweep_outputs)
 
     cases = list(dict.fromkeys(c.strip() for c in args.case.split(",") if c.strip()))  # each once
@@ -133,7 +133,7 @@ def cmd_sweep(args) -> int:
     parameters = parse_parameters(args.param)
     config_yaml = config.to_yaml()
     # every input error before the first point runs: the extreme points' configs, each law on the model
-    from rig.runner import prepare_run
+    from rig.run.runner import prepare_run
 
     lowest = point_config(points[0], config_yaml)
     point_config(points[-1], config_yaml)

@@ -1,0 +1,7 @@
+"""``python -m rig.cli`` is the ``rig`` command."""
+
+import sys
+
+from rig.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""The run log: topics and schemas, the MCAP record layer, the recorder, the reader, recover, export."""

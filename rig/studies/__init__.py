@@ -1,0 +1,1 @@
+"""Studies of the dissertation: reproduce, fit, sweeps, frequency response, the fault campaign, bench."""

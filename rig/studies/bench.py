@@ -1,0 +1,845 @@
+"""Benchmarks of issue 6: measured on the machine they run on, printed next to their goals.
+
+``python -m rig.bench [--only NAME ...] [--quick] [--json FILE]`` (and ``rig bench`` once the
+CLI wires :func:`add_bench_parser` / :func:`cmd_bench`). The figures, the machine they were
+measured on and what limits the missed goals are in docs/benchmarks.md.
+
+The benchmarks (names for ``--only``):
+
+``plant``
+    Simulated seconds per wall second of :class:`sim_backend.plant.RigPlant` stepped at its
+    integration rate (one ``step`` per substep, as the simulated rig does), crank running.
+``full-stack``
+    :func:`rig.run.runner.run_experiment` of a sine test on the simulated backend at the
+    configured control rate (CAN frames through drivers and simulated ECUs, DAQ blocks,
+    controller, supervisor, recorder writing a real MCAP file in a temporary folder).
+``realtime``
+    The same stack paced to the wall clock (``sim.realtime: true``): loop lateness
+    percentiles and overruns from the run's ``/run/summary`` (60 s, 5 s with ``--quick``).
+``recorder``
+    Time the loop thread spends in :meth:`rig.log.recorder.RunRecorder.write` per control tick
+    for the records the engine writes in a tick, paced at the control rate so the writer
+    thread runs between ticks as it does in a run.
+``analysis``
+    :func:`rig.analysis.rig_tests.analyze_run` on synthetic sine-test logs of the engine's layout
+    (1 kHz ticks, 5 kHz DAQ blocks), each analysed in a fresh subprocess for its peak RSS;
+    time and memory extrapolated linearly to one hour from two lengths.
+``can``
+    Frames per control cycle and worst-case bus load at the configured bit rate, counted
+    from a simulated run's ``/can/frames`` (worst-case bit stuffing).
+``sweep``
+    Runs per second of a parameter sweep: not available until the sweep engine exists.
+
+Benchmarks never assert: a missed goal is a figure with the factor by which it is missed.
+The wall clock is read here on purpose (this module measures it); nothing here runs inside
+the simulated path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import importlib.metadata
+import importlib.util
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+#: Order in which the benchmarks run and are printed.
+BENCHMARK_NAMES = ("plant", "full-stack", "realtime", "recorder", "analysis", "can", "sweep")
+
+#: The command line that reproduces a benchmark (``--quick`` appended when it was quick).
+_BASE_COMMAND = "python -m rig.bench --only {name}"
+
+_PACKAGES = ("numpy", "scipy", "python-can", "cantools", "mcap", "orjson", "zstandard", "pydantic",
+             "PyYAML", "quarter-car-rig")
+
+
+@dataclass
+class BenchResult:
+    """One measured figure and its goal.
+
+    Attributes
+    ----------
+    name : str
+        Benchmark name (one of :data:`BENCHMARK_NAMES`).
+    title : str
+        What is measured, one line.
+    value : float or None
+        The figure, in `unit`; None if the benchmark is not available.
+    unit : str
+        Unit of `value` and `goal_value` (e.g. ``"x real time"``, ``"us"``, ``"%"``).
+    goal : str
+        The goal as text, e.g. ``">= 500 x real time"``.
+    goal_op : str
+        ``">="``, ``"<="`` or ``"<"``.
+    goal_value : float
+        The goal's bound, in `unit`.
+    met : bool
+        True if `value` meets the goal (False if missed or not available).
+    note : str
+        How it was measured, and for a missed goal by how much.
+    command : str
+        The command that reproduces this figure.
+    available : bool
+        False when the thing to measure does not exist yet (no figure).
+    details : dict
+        Further figures (JSON-ready), e.g. percentiles, sizes, counts.
+    """
+
+    name: str
+    title: str
+    value: float | None
+    unit: str
+    goal: str
+    goal_op: str
+    goal_value: float
+    met: bool
+    note: str
+    command: str
+    available: bool = True
+    details: dict = field(default_factory=dict)
+
+    @property
+    def margin(self) -> str:
+        """``"MET (...)"``, ``"MISSED by ...x"`` or ``"NOT AVAILABLE"``."""
+        if not self.available or self.value is None:
+            return "NOT AVAILABLE"
+        v, g = float(self.value), float(self.goal_value)
+        if self.goal_op == ">=":
+            factor = g / v if v > 0 else math.inf
+        else:
+            factor = v / g if g > 0 else math.inf
+        if self.met:
+            return f"MET ({1 / factor:.2f}x margin)" if factor > 0 else "MET"
+        return f"MISSED by {factor:.2f}x"
+
+    def to_dict(self) -> dict:
+        """The result as a JSON-ready dict (the attributes and ``margin``)."""
+        d = asdict(self)
+        d["margin"] = self.margin
+        return d
+
+
+def _result(name, title, value, unit, goal_op, goal_value, note, quick, details=None) -> BenchResult:
+    if goal_op == ">=":
+        met = value >= goal_value
+    elif goal_op == "<=":
+        met = value <= goal_value
+    elif goal_op == "<":
+        met = value < goal_value
+    else:  # pragma: no cover - programming error
+        raise ValueError(goal_op)
+    return BenchResult(name=name, title=title, value=float(value), unit=unit,
+                       goal=f"{goal_op} {goal_value:g} {unit}", goal_op=goal_op,
+                       goal_value=float(goal_value), met=bool(met), note=note,
+                       command=_command(name, quick), details=details or {})
+
+
+def _command(name: str, quick: bool) -> str:
+    return _BASE_COMMAND.format(name=name) + (" --quick" if quick else "")
+
+
+# -- the machine -----------------------------------------------------------------------------
+
+def machine_info() -> dict:
+    """The machine the benchmarks run on.
+
+    Returns
+    -------
+    dict
+        ``nproc`` (CPUs usable by this process), ``cpu_count``, ``cpu_model`` (from
+        /proc/cpuinfo), ``python``, ``platform``, ``load_average`` (1, 5, 15 min at the
+        start), ``packages`` (installed versions) and ``git_revision``.
+    """
+    model = "unknown"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        nproc = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        nproc = os.cpu_count() or 0
+    versions = {}
+    for pkg in _PACKAGES:
+        try:
+            versions[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            versions[pkg] = None
+    try:
+        load = list(os.getloadavg())
+    except OSError:
+        load = []
+    from rig.run.runner import git_revision
+
+    return {
+        "nproc": nproc,
+        "cpu_count": os.cpu_count(),
+        "cpu_model": model,
+        "python": f"{platform.python_implementation()} {platform.python_version()}",
+        "platform": platform.platform(),
+        "load_average": load,
+        "packages": versions,
+        "git_revision": git_revision(),
+    }
+
+
+# -- configurations --------------------------------------------------------------------------
+
+def _sine_overrides(total_s: float, realtime: bool = False) -> dict:
+    """A sine test of about ``total_s`` simulated seconds (settle, lock, runup, excite, rampdown)."""
+    if total_s >= 19.5:
+        phases = {"settle_s": 2.0, "lock_s": 0.5, "runup_s": 4.0, "rampdown_s": 1.0}
+    else:
+        phases = {"settle_s": 0.5, "lock_s": 0.2, "runup_s": 1.0, "rampdown_s": 0.3}
+    phases["duration_s"] = max(0.5, total_s - sum(phases.values()))
+    return {"tests": {"sine": phases}, "sim": {"realtime": bool(realtime)}}
+
+
+def _config(overrides: dict):
+    from rig.config import load_config
+
+    return load_config(overrides=overrides)
+
+
+class _Context:
+    """State shared by the benchmarks of one :func:`run_benchmarks` call (a simulated run's log)."""
+
+    def __init__(self, quick: bool, workdir: Path, log: Callable[[str], None]):
+        self.quick = quick
+        self.workdir = workdir
+        self.log = log
+        self.sim_run = None  # (RunReport, config, total wall s)
+
+    def simulated_run(self):
+        """The full-stack run (done once, reused by ``can``)."""
+        if self.sim_run is None:
+            from rig.run.runner import run_experiment
+
+            total_s = 4.0 if self.quick else 19.5
+            config = _config(_sine_overrides(total_s))
+            path = self.workdir / "full-stack.mcap"
+            gc.collect()
+            wall0 = time.perf_counter()
+            report = run_experiment(config, "sine", "passive", path)
+            total_wall_s = time.perf_counter() - wall0
+            self.sim_run = (report, config, total_wall_s)
+        return self.sim_run
+
+
+# -- 1: plant --------------------------------------------------------------------------------
+
+PLANT_GOAL_X = 500.0
+
+
+def bench_plant(ctx: _Context) -> BenchResult:
+    """Simulated s per wall s of the plant alone at its integration rate, crank running, called
+    as the simulated rig calls it: one ``advance`` per 1 ms control tick returning the
+    accelerations of every substep (the DAQ's samples)."""
+    import numpy as np
+
+    from sim_backend.plant import RigPlant
+
+    plant = RigPlant()
+    plant.set_crank_hold(False)
+    plant.set_motor_torque(1.0)
+    h = 1.0 / plant.integration_rate_hz
+    per_tick = int(round(plant.integration_rate_hz / 1000.0))
+    out = np.empty((3, per_tick))
+    plant.advance(int(0.5 * plant.integration_rate_hz))  # run-up (and warm caches)
+    sim_s = 2.0 if ctx.quick else 20.0
+    n_ticks = int(round(sim_s * 1000.0))
+    advance = plant.advance
+    wall0 = time.perf_counter()
+    for _ in range(n_ticks):
+        advance(per_tick, out)
+    wall_s = time.perf_counter() - wall0
+    ratio = n_ticks * 1e-3 / wall_s
+    # the same plant with one Python call per 200 us substep
+    n = int(round(sim_s / 4 * plant.integration_rate_hz))
+    step = plant.step
+    wall0 = time.perf_counter()
+    for _ in range(n):
+        step(h)
+    per_substep = n * h / (time.perf_counter() - wall0)
+    return _result(
+        "plant", "plant only (RigPlant at its integration rate, crank running)", ratio,
+        "x real time", ">=", PLANT_GOAL_X,
+        f"{n_ticks} advance({per_tick}) calls, one per 1 ms tick ({sim_s:g} s simulated, "
+        f"{per_tick * n_ticks} substeps of {h * 1e6:.0f} us) in {wall_s:.3f} s wall; "
+        f"one step() per substep: {per_substep:.0f}x",
+        ctx.quick,
+        {"integration_rate_hz": plant.integration_rate_hz, "simulated_s": n_ticks * 1e-3, "wall_s": wall_s,
+         "per_substep_step_x_real_time": per_substep,
+         "crank_speed_rad_s": plant.crank_speed_rad_s,
+         "us_per_tick": wall_s / n_ticks * 1e6})
+
+
+# -- 2: full stack ---------------------------------------------------------------------------
+
+FULL_STACK_GOAL_X = 10.0
+
+
+def bench_full_stack(ctx: _Context) -> BenchResult:
+    """run_experiment of a sine test on the simulated backend, speed over the engine's loop."""
+    report, config, total_wall_s = ctx.simulated_run()
+    out = report.outcome
+    size = report.path.stat().st_size
+    return _result(
+        "full-stack", f"full stack on the simulated backend at {config.control.rate_hz:g} Hz", out.speed_ratio,
+        "x real time", ">=", FULL_STACK_GOAL_X,
+        f"sine/passive, {out.simulated_s:.1f} s simulated, engine loop {out.wall_s:.2f} s wall "
+        f"(run_experiment with set-up and log close: {total_wall_s:.2f} s), {size / 1e6:.1f} MB MCAP",
+        ctx.quick,
+        {"simulated_s": out.simulated_s, "loop_wall_s": out.wall_s, "total_wall_s": total_wall_s,
+         "x_real_time_including_setup_and_close": out.simulated_s / total_wall_s,
+         "ticks": out.stats["ticks"], "compute_p50_us": out.stats["compute_p50_s"] * 1e6,
+         "mcap_bytes": size, "control_rate_hz": config.control.rate_hz})
+
+
+# -- 3: real-time pacing ---------------------------------------------------------------------
+
+REALTIME_GOAL_P99_US = 300.0
+
+
+def bench_realtime(ctx: _Context) -> BenchResult:
+    """A sine run paced to the wall clock; lateness figures from the run's /run/summary."""
+    from rig.log.reader import RunLog
+    from rig.run.runner import run_experiment
+
+    total_s = 5.0 if ctx.quick else 60.0
+    overrides = _sine_overrides(total_s, realtime=True)
+    # measure the timing, do not stop on it: the loop checks only indicate here
+    overrides["safety"] = {
+        "loop": {"overrun_action": "indicate"},
+        "limits": {"loop_lateness_s": {"soft": 0.01, "hard": 0.025, "debounce_samples": 1,
+                                       "hard_action": "indicate"}},
+    }
+    config = _config(overrides)
+    path = ctx.workdir / "realtime.mcap"
+    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    ctx.log(f"  realtime: {total_s:g} s paced run ...")
+    gc.collect()
+    report = run_experiment(config, "sine", "passive", path)
+    with RunLog.open(path) as log:
+        summary = log.summary()
+    p99_us = summary["lateness_p99_s"] * 1e6
+    recorder = summary.get("recorder", {})
+    return _result(
+        "realtime", f"real-time pacing over {report.outcome.simulated_s:.0f} s (sim.realtime: true)", p99_us,
+        "us", "<=", REALTIME_GOAL_P99_US,
+        f"lateness p50 {summary['lateness_p50_s'] * 1e6:.0f} us, p99 {p99_us:.0f} us, "
+        f"p99.9 {summary['lateness_p999_s'] * 1e6:.0f} us, max {summary['lateness_max_s'] * 1e6:.0f} us, "
+        f"{summary['overruns']} overruns of {summary['ticks']} ticks; "
+        f"load average before {load_before:.2f}",
+        ctx.quick,
+        {"lateness_p50_us": summary["lateness_p50_s"] * 1e6, "lateness_p99_us": p99_us,
+         "lateness_p999_us": summary["lateness_p999_s"] * 1e6,
+         "lateness_max_us": summary["lateness_max_s"] * 1e6, "overruns": summary["overruns"],
+         "ticks": summary["ticks"], "compute_p50_us": summary["compute_p50_s"] * 1e6,
+         "compute_max_us": summary["compute_max_s"] * 1e6,
+         "dropped_records": recorder.get("dropped_records"), "load_average_before": load_before})
+
+
+# -- 4: recorder cost per tick ---------------------------------------------------------------
+
+RECORDER_GOAL_US = 15.0
+
+
+def _tick_records(tick: int, period_s: float, daq_per_tick: int, rng: np.random.Generator,
+                  status_period_ticks: int = 2) -> list[tuple[str, float, dict]]:
+    """The records the engine writes in one control tick (see rig/run/engine.py), as plain values."""
+    t = tick * period_s
+    first = tick * daq_per_tick
+    samples = rng.standard_normal((3, daq_per_tick)) * 0.1
+    recs = [("/daq/accel", t, {"time_s": t, "first_sample_index": first, "sample_rate_hz": daq_per_tick / period_s,
+                               "overrun": False, "body_accel_g": samples[0].tolist(),
+                               "wheel_accel_g": samples[1].tolist(), "road_accel_g": samples[2].tolist()})]
+    angle = (t * 2.0 * 2 * math.pi) % (2 * math.pi)
+    if tick % status_period_ticks == 0:
+        recs.append(("/motor/status", t, {
+            "time_s": t, "crank_angle_rad": angle, "crank_speed_rad_s": 12.566, "current_a": 0.41,
+            "state": "enabled", "fault_code": 0, "counter": tick % 16, "age_s": 0.0004}))
+    recs.append(("/strut/status", t, {
+        "time_s": t, "position_m": 0.0612 + 1e-4 * math.sin(t), "velocity_mps": 1e-3 * math.cos(t),
+        "force_n": 3.2, "state": "released", "fault_code": 0, "counter": tick % 16, "age_s": 0.0002}))
+    drive_due = tick % 5 == 0  # StrutDrive every 5 ms at 1 kHz
+    if drive_due:
+        recs.append(("/strut/drive", t, {"time_s": t, "current_a": 0.0, "counter": tick % 16, "age_s": 0.0003}))
+    recs.append(("/motor/command", t, {"time_s": t, "mode": "torque", "torque_nm": 1.0}))
+    recs.append(("/strut/command", t, {"time_s": t, "mode": "release", "position_m": math.nan}))
+    frames = [{"time_s": t, "id": 0x181, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
+              {"time_s": t, "id": 0x182, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
+              {"time_s": t, "id": 0x201, "data": "0a1b2c3d4e5f", "dir": "tx"},
+              {"time_s": t, "id": 0x202, "data": "0a1b2c3d4e5f", "dir": "tx"}]
+    if drive_due:
+        frames.append({"time_s": t, "id": 0x2A2, "data": "0000000000000071", "dir": "rx"})
+    recs.append(("/can/frames", t, {"time_s": t, "frames": frames}))
+    recs.append(("/loop/timing", t, {"time_s": t, "tick": tick, "lateness_s": 1.2e-5,
+                                     "compute_s": 3.1e-4, "overrun": False}))
+    return recs
+
+
+def bench_recorder(ctx: _Context) -> BenchResult:
+    """Loop-thread time of RunRecorder.write for one tick's records, paced at 1 kHz."""
+    from rig.log.recorder import RunRecorder
+
+    period_s = 1e-3
+    n_ticks = 1000 if ctx.quick else 10_000
+    rng = np.random.default_rng(0)
+    ticks = [_tick_records(i, period_s, 5, rng) for i in range(n_ticks)]
+    n_records = sum(len(r) for r in ticks)
+    per_tick = np.empty(n_ticks)
+    path = ctx.workdir / "recorder.mcap"
+    clock = time.perf_counter
+    gc.collect()
+    with RunRecorder(path, time.time_ns(), {"test": "bench"}, "bench: true\n", on_full="drop") as rec:
+        write = rec.write
+        t0 = clock()
+        for i, records in enumerate(ticks):
+            deadline = t0 + i * period_s
+            while clock() < deadline:  # pace like the loop: the writer thread runs in between
+                pass
+            c0 = clock()
+            for topic, t, record in records:
+                write(topic, t, record)
+            per_tick[i] = clock() - c0
+        dropped = rec.dropped_count
+    per_tick_us = per_tick * 1e6
+    mean_us = float(per_tick_us.mean())
+    return _result(
+        "recorder", "recorder cost per control tick on the loop thread (RunRecorder.write)", mean_us,
+        "us", "<=", RECORDER_GOAL_US,
+        f"{n_ticks} ticks paced at 1 kHz, {n_records / n_ticks:.1f} records/tick (engine layout); "
+        f"per tick mean {mean_us:.1f} us, p50 {np.percentile(per_tick_us, 50):.1f} us, "
+        f"p99 {np.percentile(per_tick_us, 99):.1f} us, max {per_tick_us.max():.0f} us; {dropped} dropped",
+        ctx.quick,
+        {"ticks": n_ticks, "records_per_tick": n_records / n_ticks, "mean_us": mean_us,
+         "p50_us": float(np.percentile(per_tick_us, 50)), "p99_us": float(np.percentile(per_tick_us, 99)),
+         "max_us": float(per_tick_us.max()), "dropped_records": dropped})
+
+
+# -- 5: analysis read-back -------------------------------------------------------------------
+
+ANALYSIS_GOAL_S = 10.0
+
+
+def write_synthetic_sine_log(path: str | os.PathLike, minutes: float, *, control_rate_hz: float = 1000.0,
+                             daq_rate_hz: float = 5000.0, crank_hz: float = 2.0, seed: int = 0) -> dict:
+    """Write a sine-test run log of the engine's layout, ``minutes`` long, with the RunRecorder.
+
+    Every control tick gets the engine's records (``/daq/accel`` block of the tick's samples,
+    ``/motor/status`` every other tick, ``/strut/status``, commands, ``/can/frames``,
+    ``/loop/timing``); phases ``settle`` (2 s), ``runup`` (4 s), ``excite`` (to 1 s before the
+    end) and ``rampdown``. The accelerations are sines at the crank frequency (road amplitude
+    0.5 g) plus seeded noise; the crank turns at `crank_hz`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The MCAP file to write.
+    minutes : float
+        Length of the log, min.
+    control_rate_hz, daq_rate_hz : float
+        Tick and DAQ sample rates, Hz (``daq_rate_hz`` a multiple of ``control_rate_hz``).
+    crank_hz : float
+        Crank frequency, Hz.
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    dict
+        ``ticks``, ``samples``, ``bytes`` (file size), ``write_s`` (wall time).
+    """
+    from rig.log.recorder import RunRecorder
+
+    period_s = 1.0 / control_rate_hz
+    per_tick = int(round(daq_rate_hz / control_rate_hz))
+    n_ticks = int(round(minutes * 60.0 * control_rate_hz))
+    end_s = n_ticks * period_s
+    rng = np.random.default_rng(seed)
+    phases = [("settle", 0.0), ("runup", 2.0), ("excite", 6.0), ("rampdown", max(6.5, end_s - 1.0))]
+    metadata = {"test": "sine", "case": "synthetic", "seed": str(seed), "backend": "synthetic",
+                "clock": "virtual", "control_rate_hz": repr(control_rate_hz), "daq_rate_hz": repr(daq_rate_hz),
+                "channels": "body,wheel,road"}
+    wall0 = time.perf_counter()
+    omega = 2.0 * math.pi * crank_hz
+    block_ticks = 1000  # generate samples a second at a time
+    with RunRecorder(path, 1_700_000_000_000_000_000, metadata, "synthetic: true\n", on_full="block",
+                     queue_size=20_000) as rec:
+        write = rec.write
+        phase_i = 0
+        for b0 in range(0, n_ticks, block_ticks):
+            nb = min(block_ticks, n_ticks - b0)
+            ts = (b0 * per_tick + np.arange(nb * per_tick)) / daq_rate_hz
+            road = 0.5 * np.sin(omega * ts)
+            body = 0.2 * np.sin(omega * ts - 0.4)
+            wheel = 0.6 * np.sin(omega * ts - 0.1)
+            noise = rng.standard_normal((3, ts.size)) * 0.002
+            chans = np.vstack([body, wheel, road]) + noise
+            for j in range(nb):
+                tick = b0 + j
+                t = tick * period_s
+                while phase_i < len(phases) and phases[phase_i][1] <= t:
+                    if phase_i > 0:
+                        write("/phase", t, {"time_s": t, "name": phases[phase_i - 1][0], "event": "end"})
+                    write("/phase", t, {"time_s": t, "name": phases[phase_i][0], "event": "start"})
+                    phase_i += 1
+                s = slice(j * per_tick, (j + 1) * per_tick)
+                write("/daq/accel", t, {"time_s": t, "first_sample_index": tick * per_tick,
+                                        "sample_rate_hz": daq_rate_hz, "overrun": False,
+                                        "body_accel_g": chans[0, s].tolist(),
+                                        "wheel_accel_g": chans[1, s].tolist(),
+                                        "road_accel_g": chans[2, s].tolist()})
+                if tick % 2 == 0:
+                    write("/motor/status", t, {"time_s": t, "crank_angle_rad": (omega * t) % (2 * math.pi),
+                                               "crank_speed_rad_s": omega, "current_a": 0.4, "state": "enabled",
+                                               "fault_code": 0, "counter": tick % 16, "age_s": 0.0})
+                write("/strut/status", t, {"time_s": t, "position_m": 0.0612, "velocity_mps": 0.0,
+                                           "force_n": 3.2, "state": "released", "fault_code": 0,
+                                           "counter": tick % 16, "age_s": 0.0})
+                write("/motor/command", t, {"time_s": t, "mode": "torque", "torque_nm": 1.0})
+                write("/can/frames", t, {"time_s": t, "frames": [
+                    {"time_s": t, "id": 0x181, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
+                    {"time_s": t, "id": 0x182, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
+                    {"time_s": t, "id": 0x201, "data": "0a1b2c3d4e5f", "dir": "tx"}]})
+                write("/loop/timing", t, {"time_s": t, "tick": tick, "lateness_s": 0.0,
+                                          "compute_s": 3e-4, "overrun": False})
+        t = n_ticks * period_s
+        write("/phase", t, {"time_s": t, "name": phases[phase_i - 1][0], "event": "end"})
+        write("/run/summary", t, {"ticks": n_ticks})
+    return {"ticks": n_ticks, "samples": n_ticks * per_tick, "bytes": os.path.getsize(path),
+            "write_s": time.perf_counter() - wall0}
+
+
+_ANALYZE_CHILD = r"""
+import json, resource, sys, time
+t0 = time.perf_counter()
+from rig.analysis.rig_tests import analyze_run
+t1 = time.perf_counter()
+r = analyze_run(sys.argv[1])
+t2 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "analyze_s": t2 - t1, "n_samples": r.n_samples,
+                  "cba_gain": r.cba_gain, "n_cycles": r.n_cycles,
+                  "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
+_BASELINE_CHILD = r"""
+import json, resource
+import rig.analysis.rig_tests, rig.log.reader, numpy
+print(json.dumps({"maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
+
+def _project_env() -> dict:
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def _child_json(code: str, *args: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                         env=_project_env(), timeout=3600)
+    if out.returncode != 0:
+        raise RuntimeError(f"benchmark subprocess failed: {out.stderr.strip()[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def bench_analysis(ctx: _Context) -> BenchResult:
+    """analyze_run on synthetic logs of two lengths, in subprocesses; extrapolated to one hour."""
+    lengths_min = (0.25, 0.5) if ctx.quick else (5.0, 20.0)
+    points = []
+    base = _child_json(_BASELINE_CHILD)["maxrss_kib"]
+    for minutes in lengths_min:
+        path = ctx.workdir / f"analysis-{minutes:g}min.mcap"
+        ctx.log(f"  analysis: writing a {minutes:g} min synthetic log ...")
+        info = write_synthetic_sine_log(path, minutes)
+        ctx.log(f"  analysis: analysing it ({info['bytes'] / 1e6:.0f} MB) ...")
+        child = _child_json(_ANALYZE_CHILD, str(path))
+        points.append({"minutes": minutes, **info, **child})
+        path.unlink()
+    (m1, a1, r1), (m2, a2, r2) = ((p["minutes"], p["analyze_s"], p["maxrss_kib"]) for p in points)
+    slope_s = (a2 - a1) / (m2 - m1)
+    hour_s = a2 + slope_s * (60.0 - m2)
+    hour_s_prop = a2 * 60.0 / m2  # proportional extrapolation, for comparison
+    rss_slope_mib = (r2 - r1) / 1024.0 / (m2 - m1)
+    arrays_mib_per_min = 4 * 5000 * 60 * 8 / 2 ** 20  # time + 3 channels, float64
+    hour_rss_mib = (r2 + rss_slope_mib * 1024.0 * (60.0 - m2)) / 1024.0
+    mb_per_min = points[-1]["bytes"] / 1e6 / m2
+    return _result(
+        "analysis", "analysis read-back (analyze_run) of a one-hour log, extrapolated", hour_s,
+        "s", "<=", ANALYSIS_GOAL_S,
+        f"{m1:g} min log: {a1:.2f} s, {r1 / 1024:.0f} MiB peak RSS; {m2:g} min: {a2:.2f} s, "
+        f"{r2 / 1024:.0f} MiB; linear to 60 min: {hour_s:.1f} s, ~{hour_rss_mib:.0f} MiB peak RSS "
+        f"(+{rss_slope_mib:.1f} MiB/min vs {arrays_mib_per_min:.1f} MiB/min of returned arrays; "
+        f"interpreter+imports {base / 1024:.0f} MiB); log {mb_per_min:.0f} MB/min",
+        ctx.quick,
+        {"points": points, "hour_s_linear": hour_s, "hour_s_proportional": hour_s_prop,
+         "rss_slope_mib_per_min": rss_slope_mib, "arrays_mib_per_min": arrays_mib_per_min,
+         "hour_peak_rss_mib": hour_rss_mib, "baseline_rss_mib": base / 1024.0,
+         "log_mb_per_min": mb_per_min})
+
+
+# -- 6: CAN ----------------------------------------------------------------------------------
+
+CAN_GOAL_LOAD_PCT = 60.0
+
+
+def can_frame_bits_worst_case(n_data_bytes: int) -> int:
+    """Bits on the wire of a classic CAN 2.0A data frame with worst-case bit stuffing.
+
+    Parameters
+    ----------
+    n_data_bytes : int
+        Data length, 0-8 bytes.
+
+    Returns
+    -------
+    int
+        ``47 + 8 n + floor((34 + 8 n - 1) / 4)`` bits (frame incl. 3-bit interframe space;
+        the 34 + 8n stuffable bits stuffed every 4 in the worst case): 135 for 8 bytes.
+    """
+    if not 0 <= n_data_bytes <= 8:
+        raise ValueError(f"a classic CAN frame holds 0-8 data bytes, got {n_data_bytes}")
+    return 47 + 8 * n_data_bytes + (34 + 8 * n_data_bytes - 1) // 4
+
+
+def can_load_from_log(path: str | os.PathLike, bitrate_bps: float, window_s: float = 0.1) -> dict:
+    """Frames per control cycle and worst-case bus load from a run log's ``/can/frames``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The run log.
+    bitrate_bps : float
+        Bus bit rate, bit/s.
+    window_s : float
+        Window of the peak load, s.
+
+    Returns
+    -------
+    dict
+        ``frames``, ``ticks``, ``duration_s``, ``frames_per_cycle``, ``frames_per_s``,
+        ``rx_frames``, ``tx_frames``, ``bits_per_s`` (worst-case stuffing, each frame's own
+        length), ``load_pct`` (mean over the run), ``peak_load_pct`` (busiest `window_s`),
+        ``load_pct_8byte`` (every frame counted as 135 bits).
+    """
+    from rig.log.reader import RunLog
+
+    with RunLog.open(path) as log:
+        records = log.records("/can/frames")
+    ticks = len(records)
+    if ticks < 2:
+        raise ValueError(f"{path}: too few /can/frames records to measure the bus load")
+    times, bits, rx = [], [], 0
+    for rec in records:
+        for f in rec["frames"]:
+            times.append(float(f.get("time_s", rec["time_s"])))
+            bits.append(can_frame_bits_worst_case(len(f["data"]) // 2))
+            rx += f["dir"] == "rx"
+    times_a = np.asarray(times)
+    bits_a = np.asarray(bits, dtype=float)
+    t0, t1 = float(records[0]["time_s"]), float(records[-1]["time_s"])
+    period_s = (t1 - t0) / (ticks - 1)
+    duration_s = ticks * period_s
+    n = times_a.size
+    bits_per_s = bits_a.sum() / duration_s
+    edges = np.arange(t0, t1 + window_s, window_s)
+    per_window, _ = np.histogram(times_a, bins=edges, weights=bits_a)
+    full = per_window[:-1] if per_window.size > 1 else per_window  # the last window may be partial
+    return {"frames": n, "ticks": ticks, "duration_s": duration_s, "frames_per_cycle": n / ticks,
+            "frames_per_s": n / duration_s, "rx_frames": rx, "tx_frames": n - rx, "bits_per_s": bits_per_s,
+            "load_pct": 100.0 * bits_per_s / bitrate_bps,
+            "peak_load_pct": 100.0 * float(full.max()) / window_s / bitrate_bps,
+            "load_pct_8byte": 100.0 * n * 135 / duration_s / bitrate_bps,
+            "bitrate_bps": bitrate_bps}
+
+
+def bench_can(ctx: _Context) -> BenchResult:
+    """Bus load of the full-stack run at the configured bit rate."""
+    report, config, _ = ctx.simulated_run()
+    bitrate = float(config.can.bitrate)
+    c = can_load_from_log(report.path, bitrate)
+    worst = max(c["peak_load_pct"], c["load_pct_8byte"])
+    return _result(
+        "can", f"CAN worst-case bus load at {bitrate / 1e6:g} Mbit/s", worst, "%", "<", CAN_GOAL_LOAD_PCT,
+        f"{c['frames_per_cycle']:.2f} frames per control cycle ({c['rx_frames']} rx, {c['tx_frames']} tx "
+        f"in {c['duration_s']:.1f} s); worst-case stuffing: mean {c['load_pct']:.1f} %, busiest 0.1 s "
+        f"{c['peak_load_pct']:.1f} %, all frames as 8-byte (135 bit) {c['load_pct_8byte']:.1f} %; "
+        "figure = the larger of the last two",
+        ctx.quick, c)
+
+
+# -- 7: sweep --------------------------------------------------------------------------------
+
+SWEEP_GOAL_SPEEDUP = 1.8
+
+
+def bench_sweep(ctx: _Context) -> BenchResult:
+    """A 40-point sweep of the passive two-DOF car (each point a full road_sine run through the
+    engine), serial in-process against a 2-worker LocalCluster: the speed-up."""
+    import functools
+
+    from rig.studies.frequency_response import run_sweep_point
+    from rig.studies.sweep import benchmark_sweep_scaling
+
+    n_points, cycles = (8, 4) if ctx.quick else (40, 10)
+    config = _config({"sim": {"model": "two_dof"}, "tests": {"road_sine": {"settle_cycles": 5}}})
+    point = functools.partial(run_sweep_point, config_yaml=config.to_yaml())
+    frequencies_hz = list(np.linspace(2.0, 20.0, n_points))
+    b = benchmark_sweep_scaling(point, n_points, case="passive", frequencies_hz=frequencies_hz,
+                                cycles=cycles, out_dir=ctx.workdir / "sweep", progress=False)
+    return _result(
+        "sweep", f"{n_points}-point sweep, 2 workers vs 1", b["speedup"], "x", ">=", SWEEP_GOAL_SPEEDUP,
+        f"passive two-DOF car, {n_points} road_sine runs 2-20 Hz ({cycles} cycles after 5 settling): "
+        f"serial {b['serial_s']:.1f} s, 2-worker LocalCluster {b['two_workers_s']:.1f} s (start "
+        f"{b['cluster_start_s']:.2f} s included); results identical: {b['results_match']}; "
+        f"load average before {b['load_average_before']}",
+        ctx.quick, {k: v for k, v in b.items() if isinstance(v, (int, float, bool, str, list))})
+
+
+BENCHMARKS: dict[str, Callable[[_Context], BenchResult]] = {
+    "plant": bench_plant,
+    "full-stack": bench_full_stack,
+    "realtime": bench_realtime,
+    "recorder": bench_recorder,
+    "analysis": bench_analysis,
+    "can": bench_can,
+    "sweep": bench_sweep,
+}
+
+
+# -- running and reporting -------------------------------------------------------------------
+
+def run_benchmarks(selected: Sequence[str] | None = None, quick: bool = False,
+                   log: Callable[[str], None] | None = None) -> list[BenchResult]:
+    """Run benchmarks and return their results (in :data:`BENCHMARK_NAMES` order).
+
+    Parameters
+    ----------
+    selected : sequence of str, optional
+        Benchmark names (default: all).
+    quick : bool
+        Shorter runs (a few seconds each; the real-time run 5 s instead of 60 s).
+    log : callable(str), optional
+        Progress messages (default: none).
+
+    Returns
+    -------
+    list of BenchResult
+
+    Raises
+    ------
+    ValueError
+        For an unknown benchmark name.
+    """
+    names = list(BENCHMARK_NAMES) if not selected else list(dict.fromkeys(selected))
+    unknown = [n for n in names if n not in BENCHMARKS]
+    if unknown:
+        raise ValueError(f"unknown benchmark(s) {unknown}; available: {', '.join(BENCHMARK_NAMES)}")
+    names.sort(key=BENCHMARK_NAMES.index)
+    log = log or (lambda _msg: None)
+    results = []
+    with tempfile.TemporaryDirectory(prefix="rig-bench-") as tmp:
+        ctx = _Context(quick, Path(tmp), log)
+        for name in names:
+            log(f"running {name} ...")
+            results.append(BENCHMARKS[name](ctx))
+    return results
+
+
+def _fmt_value(r: BenchResult) -> str:
+    if r.value is None:
+        return "-"
+    v = r.value
+    digits = 0 if abs(v) >= 100 else (1 if abs(v) >= 10 else 2)
+    return f"{v:.{digits}f} {r.unit}"
+
+
+def render_report(results: Sequence[BenchResult], machine: dict | None = None) -> str:
+    """The results as text: one block per benchmark, figure next to goal, MET / MISSED by how much."""
+    lines = []
+    if machine:
+        lines.append(f"machine: {machine['cpu_model']}, {machine['nproc']} CPUs, {machine['python']}, "
+                     f"load {', '.join(f'{x:.2f}' for x in machine.get('load_average', []))}")
+        pk = machine.get("packages", {})
+        lines.append("packages: " + ", ".join(f"{k} {v}" for k, v in pk.items() if v))
+        lines.append("")
+    for i, r in enumerate(results, 1):
+        if r.available:
+            lines.append(f"{r.name:<11} {_fmt_value(r):>16}   goal {r.goal:<20} {r.margin}")
+        else:
+            lines.append(f"{r.name:<11} {'-':>16}   {r.note}")
+        lines.append(f"{'':<11} {r.title}")
+        if r.available:
+            lines.append(f"{'':<11} {r.note}")
+        lines.append(f"{'':<11} reproduce: {r.command}")
+    return "\n".join(lines)
+
+
+def write_json(results: Sequence[BenchResult], machine: dict, path: str | os.PathLike) -> None:
+    """Write ``{"machine": ..., "results": [...]}`` to ``path`` (JSON)."""
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump({"machine": machine, "results": [r.to_dict() for r in results]}, f, indent=2,
+                  default=lambda o: None if isinstance(o, float) and not math.isfinite(o) else str(o))
+        f.write("\n")
+
+
+# -- command line ----------------------------------------------------------------------------
+
+def _add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--only", action="append", choices=BENCHMARK_NAMES, metavar="NAME",
+                        help=f"run only this benchmark (repeatable): {', '.join(BENCHMARK_NAMES)}")
+    parser.add_argument("--quick", action="store_true",
+                        help="short runs (seconds each; the real-time run 5 s instead of 60 s)")
+    parser.add_argument("--json", metavar="FILE", help="also write the results and the machine as JSON")
+
+
+def add_bench_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``bench`` subcommand to a ``rig`` CLI's subparsers (``sub.add_parser``)."""
+    bench = subparsers.add_parser("bench", help="measure speed and timing on this machine against the goals")
+    _add_arguments(bench)
+    bench.set_defaults(func=cmd_bench)
+    return bench
+
+
+def cmd_bench(args) -> int:
+    """Run the benchmarks named by ``args.only`` (all by default), print the report; exit 0.
+
+    A missed goal is a figure, not a failure: the exit code is 0 whenever the benchmarks ran.
+    """
+    machine = machine_info()
+    results = run_benchmarks(args.only, quick=args.quick,
+                             log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(render_report(results, machine))
+    if args.json:
+        write_json(results, machine, args.json)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m rig.bench [--only NAME ...] [--quick] [--json FILE]``."""
+    parser = argparse.ArgumentParser(prog="python -m rig.bench", description=__doc__.split("\n\n")[0])
+    _add_arguments(parser)
+    return cmd_bench(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
