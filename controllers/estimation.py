@@ -27,7 +27,7 @@ tire deflection then rests on the force balance ``kt (zu - zr) = -(ms zs'' + mu 
 two noisy, biased accelerometers, and the wheel's absolute velocity is anchored by the belief
 that ``zr'`` has zero mean at every frequency (false at 1 Hz, where the road moves as much as
 the body). As a state integrated from the road accelerometer, with its bias a state too, the
-filter also knows ``(zu - zr)'' = zu'' - zr''``. Measured in ``tests/test_estimation.py``
+filter also knows ``(zu - zr)'' = zu'' - zr''``. Measured in ``tests/controllers/test_estimation.py``
 (``test_road_model_choice_...``), same noise and 0.01 g bias: tire deflection rms error
 0.2 % (1, 3 and 10 Hz) against 0.6-0.7 % for the white road, and body velocity error 0.6 %
 against 2.8 % at 1 Hz. That is the default (``road_model="accelerometer"``).
@@ -95,7 +95,7 @@ def _expm(matrix: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     The matrix exponentiated has a 1-norm of at most 0.25, so the truncation error is below
     1e-14 relative. For the small matrices here this is several times faster than
     :func:`scipy.linalg.expm`, which matters when a semi-active law changes the damping every
-    cycle. Checked against scipy in ``tests/test_estimation.py``.
+    cycle. Checked against scipy in ``tests/controllers/test_estimation.py``.
     """
     if scale is not None:
         matrix = matrix * scale[None, :] / scale[:, None]
@@ -217,7 +217,7 @@ class LinearQuarterCarEstimator(Estimator):
     With ``road_model="process_noise"`` the road states, the road bias and the anchor are
     dropped (6 states, 3 measurements) and ``zr'`` is white noise on ``(zu - zr)'``.
 
-    Accuracy (``tests/test_estimation.py``: 1 kHz, 1e-3 g noise and 0.01 g bias on every
+    Accuracy (``tests/controllers/test_estimation.py``: 1 kHz, 1e-3 g noise and 0.01 g bias on every
     accelerometer, 1e-5 m travel noise, relative rms error after 8 s): suspension deflection
     0.06-0.25 %, tire deflection 0.2 %, suspension velocity 0.2-0.6 %, wheel velocity
     0.6-1 % at 1, 3 and 10 Hz; body velocity 0.6 % at 1 Hz, 2 % at 3 Hz, 8 % at 10 Hz (where

@@ -112,7 +112,7 @@ def drop_window_s(time_s: np.ndarray, body: np.ndarray, release_s: float, record
     release to the last time the envelope ``|body - median(body before release)|`` exceeds
     `settled_fraction` of its peak after the release, plus one period of the largest spectral
     peak of the body between those times, capped at the end of the record.
-    ``tests/test_plant.py`` checks it against the analysis' own function.
+    ``tests/sim_backend/test_plant.py`` checks it against the analysis' own function.
 
     Parameters
     ----------

@@ -26,7 +26,7 @@ from drivers.can_bus import open_bus
 from drivers.errors import CanBusError, ProtocolError
 from independent_crc import crc8_autosar as crc8_autosar_bitwise, with_crc  # noqa: E402
 
-DBC_PATH = Path(__file__).resolve().parents[1] / "drivers" / "rig.dbc"
+DBC_PATH = Path(__file__).resolve().parents[2] / "drivers" / "rig.dbc"
 
 
 

@@ -18,7 +18,7 @@ from drivers.daq.stream import DaqBlock
 from drivers.errors import DaqError, DaqOverrunError, DaqUnavailable, RigError
 from sim_backend.daq import SimSensor, SimulatedDaq
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 # ------------------------------------------------------------------------------------------

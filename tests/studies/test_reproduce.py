@@ -41,7 +41,7 @@ def test_reproduce_table_4_1_prints_measured_beside_published(reproduced, capsys
         assert d["passive_below_fixed"] == (passive < fixed)
     assert doc["simulated_s"] > 50 and doc["speed_ratio"] > 0
     # Table 4-1's direction on the path users run: reached for CBA in both tests (the TDA
-    # direction is not reached by this model: tests/test_plant.py keeps it as a strict xfail)
+    # direction is not reached by this model: tests/sim_backend/test_plant.py keeps it as a strict xfail)
     below = {(d["test"], d["signal"]): d["passive_vs_fixed"] for d in doc["directions"]}
     assert below[("sine", "CBA")] < -0.02 and below[("drop", "CBA")] < -0.02
 

@@ -669,7 +669,7 @@ def test_strut_drive_current_follows_the_lock_force_and_is_zero_when_released(ri
 def _independent_db():
     from pathlib import Path
 
-    return cantools.database.load_file(Path(__file__).resolve().parents[1] / "drivers" / "rig.dbc")
+    return cantools.database.load_file(Path(__file__).resolve().parents[2] / "drivers" / "rig.dbc")
 
 
 def _signals_with_crc(db, name, signals):

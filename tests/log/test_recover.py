@@ -25,7 +25,7 @@ from rig.log.recorder import RunRecorder
 from rig.log.recover import RECOVERY_METADATA_NAME, add_recover_parser, cmd_recover, recover_log
 from rig.log.reader import RunLog
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 START_NS = 1_700_000_000_000_000_000
 CONFIG = "backend: sim\n"
 META = {"test": "sine", "case": "passive", "seed": 3, "clock": "virtual", "control_rate_hz": 1000, "daq_rate_hz": 5000}
@@ -262,7 +262,7 @@ def test_the_command_prints_the_output_and_a_one_line_report(finished, tmp_path,
 CHILD = r"""
 import sys, time
 sys.path.insert(0, {repo!r})
-from tests.test_recover import START_NS, META, CONFIG, _block
+from tests.log.test_recover import START_NS, META, CONFIG, _block
 from rig.log.recorder import RunRecorder
 from rig.run.runner import RECORDER_FLUSH_PERIOD_S
 # as rig.run.runner sets it up on the virtual clock: 50 ms chunks; a queue of about 40 ms of log
