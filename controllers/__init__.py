@@ -1,4 +1,4 @@
 """Control laws: pure functions of time, period, measurements and their own state.
 
-Imports numpy, scipy, filterpy and its own modules only (see ../shared/docs/architecture.md).
+Imports numpy, scipy, filterpy and its own modules only (see docs/architecture.md).
 """

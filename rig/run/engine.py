@@ -1,6 +1,6 @@
 """The run engine: one loop executes every experiment.
 
-Each control tick (1 kHz by default), in this order (see ../shared/docs/architecture.md):
+Each control tick (1 kHz by default), in this order (docs/architecture.md):
 
 1. **read**: the CAN network is polled (statuses decoded, ages known) and the DAQ block of all
    samples since the last tick is read and scaled to g;
