@@ -1,8 +1,8 @@
 # Parameters of the simulated 1:10 quarter-car rig (sim_backend/plant.py), SI units.
 #
 # Every entry: value, unit, provenance and a note.
-#   given      quoted from the dissertation (seed/variable-stiffness-suspension-dissertation.txt,
-#              line numbers of that text file) or a physical constant
+#   given      quoted from the dissertation (docs/references.md; line numbers of its plain-text
+#              extraction) or a physical constant
 #   estimated  chosen from the hardware named in section 4.2.4, with the reasoning in `note`
 #   fitted     adjusted by `python -m rig.fit` to Table 4-1, only inside `bounds` (physical limits)
 #   numerical  a property of the simulation, not of the rig

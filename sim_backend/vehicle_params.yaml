@@ -2,8 +2,8 @@
 # sim_backend/actuators.py), SI units unless a note says otherwise.
 #
 # Every entry: value, unit, provenance and a note.
-#   given      quoted from the dissertation (seed/variable-stiffness-suspension-dissertation.txt,
-#              line numbers of that text file) or a physical constant
+#   given      quoted from the dissertation (docs/references.md; line numbers of its plain-text
+#              extraction) or a physical constant
 #   estimated  chosen with the reasoning in `note` (the text does not give it)
 #   numerical  a property of the simulation, not of the car
 # Numbers are written with a decimal point and an explicit exponent sign (1.0e+5): YAML 1.1 reads
