@@ -18,6 +18,8 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationI
                       model_validator)
 
 from rig.errors import RigConfigError
+from sim_backend.params import load_rig_params, rig_param_names
+from sim_backend.vehicle_params import load_vehicle_params, vehicle_param_names
 
 REQUIRED_CHANNELS = ("body", "wheel", "road")
 
@@ -184,12 +186,8 @@ class SimConfig(_Strict):
     def _known_plant_parameters(cls, plant, info: ValidationInfo):
         model = info.data.get("model", "rig")
         if model == "rig":
-            from sim_backend.params import load_rig_params, rig_param_names
-
             names, load, table = rig_param_names(), load_rig_params, "sim_backend/rig_params.yaml"
         else:
-            from sim_backend.vehicle import load_vehicle_params, vehicle_param_names
-
             names, load, table = vehicle_param_names(), load_vehicle_params, "sim_backend/vehicle_params.yaml"
         unknown = sorted(set(plant) - set(names))
         if unknown:

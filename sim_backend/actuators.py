@@ -1,8 +1,8 @@
 """Force elements of the full-scale vehicle plant: hydraulic actuator and MR damper.
 
-Scalar functions compiled with numba (through :func:`sim_backend.plant._compiled`) that the
-vehicle kernel (:mod:`sim_backend.vehicle`) calls inside its substep loop, and two thin Python
-classes, :class:`HydraulicActuator` and :class:`MRDamper`, that integrate one element alone
+Scalar functions compiled with numba (through :func:`sim_backend.jit.compiled`) that the
+vehicle kernel (:func:`sim_backend.kernels.integrate_full_scale`) calls inside its substep loop,
+and two thin Python classes, :class:`HydraulicActuator` and :class:`MRDamper`, that integrate one element alone
 (tests, design checks).
 
 Hydraulic actuator (section 5.2.1, equations 5-4..5-6, Table 5-2)::
@@ -52,17 +52,12 @@ from typing import Any
 
 import numpy as np
 
-from sim_backend.plant import _compiled
-
-#: Layout of the hydraulic constants array (:func:`hydraulic_constants`).
-HYDRAULIC_CONSTANTS = ("alpha", "beta", "gamma", "tau", "ps", "area", "gain", "relief")
-#: Layout of the MR constants array (:func:`mr_constants`), SI.
-MR_CONSTANTS = ("a0", "a1", "a2", "a3", "a4", "b0", "b1", "b2", "v0", "h0", "h1", "h2",
-                "fbias", "imax")
+from sim_backend.jit import compiled
+from sim_backend.vehicle_params import hydraulic_constants, load_vehicle_params, mr_constants
 
 
 # ---------------------------------------------------------------- hydraulic actuator
-@_compiled
+@compiled
 def hydraulic_pressure_rate(pl, xv, vp, hyd):
     """Right-hand side of 5-4: the load pressure rate, Pa/s.
 
@@ -75,7 +70,7 @@ def hydraulic_pressure_rate(pl, xv, vp, hyd):
     vp : float
         Piston velocity, m/s (positive in the direction of the actuator force).
     hyd : numpy.ndarray
-        Constants in the order of :data:`HYDRAULIC_CONSTANTS` (SI).
+        Constants in the order of :data:`~sim_backend.vehicle_params.HYDRAULIC_CONSTANTS` (SI).
 
     Returns
     -------
@@ -91,7 +86,7 @@ def hydraulic_pressure_rate(pl, xv, vp, hyd):
     return -alpha * area * vp - beta * pl + flow
 
 
-@_compiled
+@compiled
 def spool_rate(xv, current_a, hyd):
     """Right-hand side of 5-5: the spool velocity, m/s.
 
@@ -102,7 +97,7 @@ def spool_rate(xv, current_a, hyd):
     current_a : float
         Valve current u, A.
     hyd : numpy.ndarray
-        Constants (:data:`HYDRAULIC_CONSTANTS`).
+        Constants (:data:`~sim_backend.vehicle_params.HYDRAULIC_CONSTANTS`).
 
     Returns
     -------
@@ -112,7 +107,7 @@ def spool_rate(xv, current_a, hyd):
     return (hyd[6] * current_a - xv) / hyd[3]
 
 
-@_compiled
+@compiled
 def spool_step(xv, current_a, decay, hyd):
     """Advance 5-5 exactly over one step at constant current.
 
@@ -125,7 +120,7 @@ def spool_step(xv, current_a, decay, hyd):
     decay : float
         ``exp(-h / tau)`` for the step length h.
     hyd : numpy.ndarray
-        Constants (:data:`HYDRAULIC_CONSTANTS`).
+        Constants (:data:`~sim_backend.vehicle_params.HYDRAULIC_CONSTANTS`).
 
     Returns
     -------
@@ -136,7 +131,7 @@ def spool_step(xv, current_a, decay, hyd):
     return target + (xv - target) * decay
 
 
-@_compiled
+@compiled
 def hydraulic_pressure_step(pl, xv, vp, h, hyd):
     """Advance 5-4 by one backward-Euler step of ``h`` s (``xv`` and ``vp`` held), in closed form.
 
@@ -158,7 +153,7 @@ def hydraulic_pressure_step(pl, xv, vp, h, hyd):
     h : float
         Step length, s.
     hyd : numpy.ndarray
-        Constants (:data:`HYDRAULIC_CONSTANTS`).
+        Constants (:data:`~sim_backend.vehicle_params.HYDRAULIC_CONSTANTS`).
 
     Returns
     -------
@@ -194,7 +189,7 @@ def hydraulic_steady_pressure_pa(current_a: float, hyd: np.ndarray) -> float:
     current_a : float
         Valve current, A.
     hyd : numpy.ndarray
-        Constants (:data:`HYDRAULIC_CONSTANTS`).
+        Constants (:data:`~sim_backend.vehicle_params.HYDRAULIC_CONSTANTS`).
 
     Returns
     -------
@@ -210,7 +205,7 @@ def hydraulic_steady_pressure_pa(current_a: float, hyd: np.ndarray) -> float:
 
 
 # ---------------------------------------------------------------- MR damper
-@_compiled
+@compiled
 def mr_max_force_n(current_a, mr):
     """P2(i) of 5-39, N.
 
@@ -219,7 +214,7 @@ def mr_max_force_n(current_a, mr):
     current_a : float
         Coil current i, A (used as given; callers clamp it to ``[0, imax]``).
     mr : numpy.ndarray
-        Constants in the order of :data:`MR_CONSTANTS` (SI).
+        Constants in the order of :data:`~sim_backend.vehicle_params.MR_CONSTANTS` (SI).
 
     Returns
     -------
@@ -230,7 +225,7 @@ def mr_max_force_n(current_a, mr):
     return mr[0] + i * (mr[1] + i * (mr[2] + i * (mr[3] + i * mr[4])))
 
 
-@_compiled
+@compiled
 def mr_shape(velocity_mps, mr):
     """Shape function Sb(v) of 5-40, 5-41 (dimensionless).
 
@@ -242,7 +237,8 @@ def mr_shape(velocity_mps, mr):
     velocity_mps : float
         Damper extension velocity v, m/s.
     mr : numpy.ndarray
-        Constants (:data:`MR_CONSTANTS`, ``b1``, ``b2`` in s/m, ``v0`` in m/s).
+        Constants (:data:`~sim_backend.vehicle_params.MR_CONSTANTS`, ``b1``, ``b2`` in s/m,
+        ``v0`` in m/s).
 
     Returns
     -------
@@ -255,7 +251,7 @@ def mr_shape(velocity_mps, mr):
     return math.sinh(a * math.log(b0 + b1 * abs(vr))) / math.cosh(a * math.log(b0))
 
 
-@_compiled
+@compiled
 def mr_filter_rate_1_per_s(current_a, mr):
     """P1(i) of 5-43, 1/s (positive over ``[0, imax]`` for Table 5-4, condition 5-44).
 
@@ -264,7 +260,7 @@ def mr_filter_rate_1_per_s(current_a, mr):
     current_a : float
         Coil current, A.
     mr : numpy.ndarray
-        Constants (:data:`MR_CONSTANTS`).
+        Constants (:data:`~sim_backend.vehicle_params.MR_CONSTANTS`).
 
     Returns
     -------
@@ -275,7 +271,7 @@ def mr_filter_rate_1_per_s(current_a, mr):
     return mr[9] + i * (mr[10] + i * mr[11])
 
 
-@_compiled
+@compiled
 def mr_force_rate(hysteretic_force_n, velocity_mps, current_a, mr):
     """Right-hand side of 5-46: the rate of the hysteretic force Fh, N/s.
 
@@ -288,7 +284,7 @@ def mr_force_rate(hysteretic_force_n, velocity_mps, current_a, mr):
     current_a : float
         Coil current, A.
     mr : numpy.ndarray
-        Constants (:data:`MR_CONSTANTS`).
+        Constants (:data:`~sim_backend.vehicle_params.MR_CONSTANTS`).
 
     Returns
     -------
@@ -299,7 +295,7 @@ def mr_force_rate(hysteretic_force_n, velocity_mps, current_a, mr):
     return p1 * (mr_shape(velocity_mps, mr) * mr_max_force_n(current_a, mr) - hysteretic_force_n)
 
 
-@_compiled
+@compiled
 def mr_force_step(hysteretic_force_n, velocity_mps, current_a, decay, mr):
     """Advance 5-46 exactly over one step at constant velocity and current.
 
@@ -314,7 +310,7 @@ def mr_force_step(hysteretic_force_n, velocity_mps, current_a, decay, mr):
     decay : float
         ``exp(-P1(i) h)`` for the step length h.
     mr : numpy.ndarray
-        Constants (:data:`MR_CONSTANTS`).
+        Constants (:data:`~sim_backend.vehicle_params.MR_CONSTANTS`).
 
     Returns
     -------
@@ -335,7 +331,7 @@ def mr_steady_force_n(velocity_mps: float, current_a: float, mr: np.ndarray) -> 
     current_a : float
         Coil current, A (clamped to ``[0, imax]``).
     mr : numpy.ndarray
-        Constants (:data:`MR_CONSTANTS`).
+        Constants (:data:`~sim_backend.vehicle_params.MR_CONSTANTS`).
 
     Returns
     -------
@@ -346,54 +342,6 @@ def mr_steady_force_n(velocity_mps: float, current_a: float, mr: np.ndarray) -> 
     return float(mr_shape(float(velocity_mps), mr) * mr_max_force_n(i, mr) + mr[12])
 
 
-# ---------------------------------------------------------------- constants from parameters
-def hydraulic_constants(params: Any) -> np.ndarray:
-    """The hydraulic constants array (:data:`HYDRAULIC_CONSTANTS`) of a parameter set.
-
-    Parameters
-    ----------
-    params : VehicleParams or any object with the hydraulic attributes of
-        ``sim_backend/vehicle_params.yaml`` (``hydraulic_*``, ``valve_*``, ``supply_pressure_pa``,
-        ``piston_area_m2``, ``relief_pressure_pa``).
-
-    Returns
-    -------
-    numpy.ndarray
-        float64 ``[alpha, beta, gamma, tau, Ps, A, K, relief pressure]`` (SI).
-    """
-    p = params
-    return np.array([p.hydraulic_alpha_n_per_m5, p.hydraulic_beta_1_per_s,
-                     p.hydraulic_gamma_n_per_m2_5_kg0_5, p.valve_time_constant_s,
-                     p.supply_pressure_pa, p.piston_area_m2, p.valve_gain_m_per_a,
-                     p.relief_pressure_pa], dtype=np.float64)
-
-
-def mr_constants(params: Any) -> np.ndarray:
-    """The MR constants array (:data:`MR_CONSTANTS`) of a parameter set, converted to SI.
-
-    Table 5-4's numbers are stored as given; ``mr_force_unit_n`` scales the ``A`` coefficients
-    and ``Fbias`` to N, ``mr_velocity_unit_m_per_s`` converts ``b1``, ``b2`` (per velocity unit)
-    and ``v0`` (velocity unit) to m/s.
-
-    Parameters
-    ----------
-    params : VehicleParams or any object with the ``mr_*`` attributes of
-        ``sim_backend/vehicle_params.yaml``.
-
-    Returns
-    -------
-    numpy.ndarray
-        float64 ``[A0..A4 (N), b0, b1 (s/m), b2 (s/m), v0 (m/s), h0, h1, h2 (1/s per A^k),
-        Fbias (N), imax (A)]``.
-    """
-    p = params
-    f, u = p.mr_force_unit_n, p.mr_velocity_unit_m_per_s
-    return np.array([p.mr_a0 * f, p.mr_a1 * f, p.mr_a2 * f, p.mr_a3 * f, p.mr_a4 * f,
-                     p.mr_b0, p.mr_b1 / u, p.mr_b2 / u, p.mr_v0 * u,
-                     p.mr_h0, p.mr_h1, p.mr_h2, p.mr_force_bias * f, p.mr_max_current_a],
-                    dtype=np.float64)
-
-
 # ---------------------------------------------------------------- one element alone
 class HydraulicActuator:
     """One hydraulic actuator (5-4..5-6) integrated on its own.
@@ -401,7 +349,7 @@ class HydraulicActuator:
     Parameters
     ----------
     params : VehicleParams, optional
-        Parameter set (default: :func:`sim_backend.vehicle.load_vehicle_params`).
+        Parameter set (default: :func:`sim_backend.vehicle_params.load_vehicle_params`).
 
     Notes
     -----
@@ -412,8 +360,6 @@ class HydraulicActuator:
 
     def __init__(self, params: Any = None):
         if params is None:
-            from sim_backend.vehicle import load_vehicle_params
-
             params = load_vehicle_params()
         self.constants = hydraulic_constants(params)
         self.pressure_pa = 0.0
@@ -457,7 +403,7 @@ class MRDamper:
     Parameters
     ----------
     params : VehicleParams, optional
-        Parameter set (default: :func:`sim_backend.vehicle.load_vehicle_params`).
+        Parameter set (default: :func:`sim_backend.vehicle_params.load_vehicle_params`).
 
     Notes
     -----
@@ -467,8 +413,6 @@ class MRDamper:
 
     def __init__(self, params: Any = None):
         if params is None:
-            from sim_backend.vehicle import load_vehicle_params
-
             params = load_vehicle_params()
         self.constants = mr_constants(params)
         self.max_current_a = float(self.constants[13])

@@ -8,13 +8,12 @@ attribute names carry their units (``body_mass_kg``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
+from sim_backend.param_files import ParamFile, check_integration_rate
 
 RIG_PARAMS_PATH = Path(__file__).with_name("rig_params.yaml")
 PROVENANCES = ("given", "estimated", "fitted", "numerical")
@@ -114,7 +113,9 @@ class RigParams:
         }
 
 
-_FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RigParams))
+#: The rig's parameter file (its reader is shared with the vehicle's, :mod:`sim_backend.param_files`).
+RIG_PARAM_FILE = ParamFile(RIG_PARAMS_PATH, RigParams, PROVENANCES, label="rig",
+                           unknown_error=KeyError, names_word="known")
 
 
 def rig_param_names() -> tuple[str, ...]:
@@ -126,62 +127,7 @@ def rig_param_names() -> tuple[str, ...]:
         Valid keys for the ``overrides`` of :func:`load_rig_params` (``sim.plant`` in the
         rig's config).
     """
-    return _FIELD_NAMES
-
-
-def read_param_table(path: Path, field_names: tuple[str, ...],
-                     provenances: tuple[str, ...] = PROVENANCES) -> dict[str, dict[str, Any]]:
-    """Read and check a parameter file of the ``rig_params.yaml`` layout.
-
-    Each entry is a mapping with ``value`` (SI), ``unit``, ``provenance`` (one of
-    `provenances`), ``note`` and, for ``fitted`` parameters, ``bounds`` holding the value.
-
-    Parameters
-    ----------
-    path : Path
-        The YAML file.
-    field_names : tuple of str
-        The names the file must define, no more, no fewer.
-    provenances : tuple of str
-        Allowed provenance labels.
-
-    Raises
-    ------
-    ValueError
-        Not a mapping, names missing or unknown, a bad provenance, a fitted value outside its
-        bounds.
-    """
-    label = Path(path).name
-    with open(path, encoding="utf-8") as f:
-        table = yaml.safe_load(f)
-    if not isinstance(table, dict):
-        raise ValueError(f"{path}: expected a mapping of parameters")
-    missing = [n for n in field_names if n not in table]
-    extra = [n for n in table if n not in field_names]
-    if missing or extra:
-        raise ValueError(f"{label}: missing {missing}, unknown {extra}")
-    for name, entry in table.items():
-        if entry.get("provenance") not in provenances:
-            raise ValueError(f"{label}: {name}: provenance must be one of {provenances}")
-        if entry["provenance"] == "fitted":
-            lo, hi = (float(b) for b in entry["bounds"])
-            if not lo <= float(entry["value"]) <= hi:
-                raise ValueError(f"{label}: {name}: value outside its bounds [{lo}, {hi}]")
-    return table
-
-
-def describe_entry(entry: Mapping[str, Any]) -> dict[str, Any]:
-    """One entry of a parameter table as ``value`` (float), ``unit``, ``provenance``, ``note``
-    and, where given, ``bounds`` (lo, hi)."""
-    out = {"value": float(entry["value"]), "unit": str(entry["unit"]),
-           "provenance": entry["provenance"], "note": str(entry.get("note", ""))}
-    if "bounds" in entry:
-        out["bounds"] = tuple(float(b) for b in entry["bounds"])
-    return out
-
-
-def _read_table(path: Path | None = None) -> dict[str, dict[str, Any]]:
-    return read_param_table(path or RIG_PARAMS_PATH, _FIELD_NAMES)
+    return RIG_PARAM_FILE.names
 
 
 def describe(name: str | None = None, path: Path | None = None) -> dict[str, Any]:
@@ -205,25 +151,36 @@ def describe(name: str | None = None, path: Path | None = None) -> dict[str, Any
     KeyError
         If `name` is not a rig parameter.
     """
-    table = _read_table(path)
-    if name is None:
-        return {n: describe_entry(table[n]) for n in _FIELD_NAMES}
-    if name not in table:
-        raise KeyError(f"unknown rig parameter {name!r}; known: {', '.join(_FIELD_NAMES)}")
-    return describe_entry(table[name])
+    return RIG_PARAM_FILE.describe(name, path)
 
 
 def fitted_bounds(path: Path | None = None) -> dict[str, tuple[float, float]]:
     """Bounds of the parameters marked ``fitted``.
+
+    Parameters
+    ----------
+    path : Path, optional
+        Another parameter file of the same layout (default ``rig_params.yaml``).
 
     Returns
     -------
     dict
         ``{name: (lower, upper)}`` in the parameter's SI unit.
     """
-    table = _read_table(path)
+    table = RIG_PARAM_FILE.read(path)
     return {n: tuple(float(b) for b in table[n]["bounds"])
-            for n in _FIELD_NAMES if table[n]["provenance"] == "fitted"}
+            for n in RIG_PARAM_FILE.names if table[n]["provenance"] == "fitted"}
+
+
+def _check_sign(name: str, value: float) -> None:
+    """Refuse a value of the wrong sign: most parameters are positive; friction, clearance and
+    angle parameters may be zero (angles of any sign)."""
+    positive = not (name.endswith(("_friction_n", "_clearance_m", "_rad", "_error_rad"))
+                    or "friction_nm" in name)
+    if positive and value <= 0.0:
+        raise ValueError(f"rig parameter {name} = {value} must be > 0")
+    if not positive and value < 0.0 and not name.endswith("_rad"):
+        raise ValueError(f"rig parameter {name} = {value} must be >= 0")
 
 
 def load_rig_params(overrides: Mapping[str, float] | None = None,
@@ -250,45 +207,20 @@ def load_rig_params(overrides: Mapping[str, float] | None = None,
         If a value is not a finite number, or a mass, length, stiffness or rate is not
         positive.
     """
-    table = _read_table(path)
-    values = {n: float(table[n]["value"]) for n in _FIELD_NAMES}
-    for name, value in (overrides or {}).items():
-        if name not in values:
-            raise KeyError(f"unknown rig parameter {name!r}; known: {', '.join(_FIELD_NAMES)}")
-        values[name] = float(value)
-    for name, value in values.items():
-        if not math.isfinite(value):
-            raise ValueError(f"rig parameter {name} = {value} is not finite")
-        positive = not (name.endswith(("_friction_n", "_clearance_m", "_rad", "_error_rad"))
-                        or "friction_nm" in name)
-        if positive and value <= 0.0:
-            raise ValueError(f"rig parameter {name} = {value} must be > 0")
-        if not positive and value < 0.0 and not name.endswith("_rad"):
-            raise ValueError(f"rig parameter {name} = {value} must be >= 0")
+    values = RIG_PARAM_FILE.values(overrides, path, check=_check_sign)
     if values["rod_length_m"] <= values["crank_radius_m"]:
         raise ValueError("rod_length_m must exceed crank_radius_m (slider-crank)")
     _check_integration_rate(values)
     return RigParams(**values)
 
 
-#: Largest omega * h accepted for the stiffest local modes (the semi-implicit Euler step is
-#: stable below 2; below 0.5 its frequency error stays under 1 %).
-MAX_OMEGA_STEP = 0.5
-
-
 def _check_integration_rate(values: Mapping[str, float]) -> None:
     """Refuse parameters whose stiffest modes the fixed integration step cannot follow."""
-    h = 1.0 / values["integration_rate_hz"]
     modes = {
         "tire on the wheel": (values["tire_stiffness_n_per_m"], values["wheel_mass_kg"]),
         "strut end stop on the wheel": (values["strut_stop_stiffness_n_per_m"], values["wheel_mass_kg"]),
         "tire and platform mounts on the platform": (
             values["tire_stiffness_n_per_m"] + values["platform_stiffness_n_per_m"], values["platform_mass_kg"]),
     }
-    for label, (stiffness, mass) in modes.items():
-        omega_h = math.sqrt(stiffness / mass) * h
-        if omega_h > MAX_OMEGA_STEP:
-            needed_hz = math.sqrt(stiffness / mass) / MAX_OMEGA_STEP
-            raise ValueError(
-                f"integration_rate_hz {values['integration_rate_hz']:g} is too low for the {label} "
-                f"(omega h = {omega_h:.2f} > {MAX_OMEGA_STEP}); it needs at least {needed_hz:.0f} Hz")
+    check_integration_rate(values["integration_rate_hz"],
+                           {label: math.sqrt(stiffness / mass) for label, (stiffness, mass) in modes.items()})

@@ -19,21 +19,22 @@ Coordinates (all vertical positions up positive, absolute, m):
 Only the simulated ECUs and DAQ read this object's true state. Nothing here is random and
 nothing reads a clock: two plants built from equal parameters and driven alike are bit-identical.
 
-The substep kernel :func:`_integrate` is the one implementation of the equations; it is compiled
-with numba (cached on disk, see :func:`_compiled`) and takes the parameters as an array, so every
-plant of any parameters shares one compiled kernel.
+The substep kernel :func:`sim_backend.kernels.integrate_rig` is the one implementation of the
+equations; it is compiled with numba (cached on disk, see :func:`sim_backend.jit.compiled`) and
+takes the parameters as an array, so every plant of any parameters shares one compiled kernel.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from sim_backend.kernels import (RIG_CONSTANTS, RIG_HOLD, RIG_LIFT_M, RIG_LIFTED, RIG_LOCK_M,
+                                 RIG_LOCKED, RIG_OUTPUTS, RIG_STATE, RIG_TIME, RIG_TORQUE,
+                                 RIG_VECTOR_LEN, TWO_PI, integrate_rig)
 from sim_backend.params import RigParams, load_rig_params
-
-TWO_PI = 2.0 * math.pi
+from sim_backend.plant_base import SteppedPlant
 
 
 def slider_height_m(crank_angle_rad: float, crank_radius_m: float, rod_length_m: float) -> float:
@@ -70,7 +71,7 @@ def slider_height_slope_m_per_rad(crank_angle_rad: float, crank_radius_m: float,
     return -crank_radius_m * s * (1.0 + crank_radius_m * math.cos(crank_angle_rad) / root)
 
 
-class RigPlant:
+class RigPlant(SteppedPlant):
     """The simulated rig's mechanics, advanced in fixed steps.
 
     Parameters
@@ -93,18 +94,18 @@ class RigPlant:
     def __init__(self, params: RigParams | None = None):
         self.params = params if params is not None else load_rig_params()
         p = self.params
-        self.integration_rate_hz = float(p.integration_rate_hz)
+        super().__init__(p.integration_rate_hz, RIG_VECTOR_LEN, RIG_TIME)
         self._derived = p.derived()
         self._prm = self._kernel_constants()
-        self._substep_s = 1.0 / self.integration_rate_hz
-        self._no_samples = np.empty((3, 0))
-        self._v = np.zeros(_VECTOR_LEN)
-        self._x = self._v[_X]        # views of the vector the kernel works on
-        self._out = self._v[_OUT]
+        self._x = self._v[RIG_STATE]        # views of the vector the kernel works on
+        self._out = self._v[RIG_OUTPUTS]
         self._eq = self._solve_passive_equilibrium()
         self.reset_to_equilibrium()
-        # compile or load the kernel now, not inside the first step of a run (a scratch vector)
-        _integrate(1, self._substep_s, True, self._v.copy(), self._prm, np.empty((3, 1)))
+        self._load_kernel()
+
+    def _run_kernel(self, n: int, dt_s: float, each: bool, v: np.ndarray,
+                    accel: np.ndarray) -> None:
+        integrate_rig(n, dt_s, each, v, self._prm, accel)
 
     # ------------------------------------------------------------------ commands
     def set_motor_torque(self, torque_nm: float) -> None:
@@ -117,7 +118,7 @@ class RigPlant:
         torque_nm = float(torque_nm)
         if not math.isfinite(torque_nm):
             raise ValueError(f"motor torque must be finite, got {torque_nm}")
-        self._v[_TORQUE] = torque_nm
+        self._v[RIG_TORQUE] = torque_nm
 
     def set_crank_hold(self, hold: bool) -> None:
         """Disable the drive and hold the crank stationary (True), or enable torque mode (False).
@@ -125,7 +126,7 @@ class RigPlant:
         A 49:1 planetary gearhead with the motor's holding brake / position hold is modelled as
         not back-drivable: while held the crank speed is exactly zero whatever the tire load.
         """
-        self._v[_HOLD] = 1.0 if hold else 0.0
+        self._v[RIG_HOLD] = 1.0 if hold else 0.0
         if hold:
             self._x[9] = 0.0
 
@@ -138,13 +139,13 @@ class RigPlant:
         passive spring-damper u = -bu d' - ku (d - l0d) of (4-66) plus carriage friction.
         """
         if position_m is None:
-            self._v[_LOCKED] = 0.0
+            self._v[RIG_LOCKED] = 0.0
             return
         position_m = float(position_m)
         if not math.isfinite(position_m):
             raise ValueError(f"strut lock position must be finite, got {position_m}")
-        self._v[_LOCKED] = 1.0
-        self._v[_LOCK_M] = position_m
+        self._v[RIG_LOCKED] = 1.0
+        self._v[RIG_LOCK_M] = position_m
 
     def hold_lifted(self, height_m: float) -> None:
         """Engage the drop fixture: lift the body until the tire hangs ``height_m`` above the road.
@@ -157,12 +158,12 @@ class RigPlant:
         height_m = float(height_m)
         if not (math.isfinite(height_m) and height_m >= 0.0):
             raise ValueError(f"lift height must be finite and >= 0, got {height_m}")
-        self._v[_LIFTED] = 1.0
-        self._v[_LIFT_M] = height_m
+        self._v[RIG_LIFTED] = 1.0
+        self._v[RIG_LIFT_M] = height_m
 
     def release(self) -> None:
         """Release the drop fixture: the body falls freely (on its guides) from where it is held."""
-        self._v[_LIFTED] = 0.0
+        self._v[RIG_LIFTED] = 0.0
 
     def reset_to_equilibrium(self) -> None:
         """Put the rig in its start state (see the class notes); ``time_s`` keeps running."""
@@ -175,54 +176,6 @@ class RigPlant:
         self.release()
         self._out[:] = [0.0, 0.0, 0.0, eq["tire_force_n"], 0.0,
                         eq["strut_force_n"], 0.0]
-
-    # ------------------------------------------------------------------ time
-    def step(self, dt_s: float) -> None:
-        """Advance the plant by ``dt_s`` seconds in fixed internal substeps.
-
-        Parameters
-        ----------
-        dt_s : float
-            Time to advance, s (> 0). Taken as ``n = max(1, round(dt_s * integration_rate_hz))``
-            substeps of ``dt_s / n``.
-        """
-        if not dt_s > 0.0:
-            raise ValueError(f"step needs dt_s > 0, got {dt_s}")
-        n = int(dt_s * self.integration_rate_hz + 0.5) or 1
-        _integrate(n, dt_s, False, self._v, self._prm, self._no_samples)
-
-    def advance(self, n_substeps: int, out: np.ndarray | None = None) -> np.ndarray:
-        """Run ``n_substeps`` substeps of ``1 / integration_rate_hz`` s in one call.
-
-        Bit-identical to ``n_substeps`` calls of ``step(1 / integration_rate_hz)`` (the commands
-        stay as set for all of them), readouts afterwards included.
-
-        Parameters
-        ----------
-        n_substeps : int
-            Number of substeps (>= 1).
-        out : numpy.ndarray, optional
-            float64 array of shape (3, >= n_substeps) to write into (columns ``0 .. n - 1``);
-            a C-contiguous array avoids a second compilation of the kernel for other layouts.
-
-        Returns
-        -------
-        numpy.ndarray
-            ``out`` (or a new (3, n_substeps) array): rows body, wheel and road vertical
-            acceleration without gravity, m/s^2, one column after each substep.
-        """
-        n, out = advance_buffer(n_substeps, out)
-        _integrate(n, self._substep_s, True, self._v, self._prm, out)
-        return out
-
-    @property
-    def time_s(self) -> float:
-        """Simulated time, s: the sum of the steps taken (``reset_to_equilibrium`` keeps it)."""
-        return float(self._v[_TIME])
-
-    @time_s.setter
-    def time_s(self, value_s: float) -> None:
-        self._v[_TIME] = float(value_s)
 
     # ------------------------------------------------------------------ readouts
     @property
@@ -309,7 +262,7 @@ class RigPlant:
     @property
     def crank_held(self) -> bool:
         """True while the drive is disabled and the crank held."""
-        return bool(self._v[_HOLD])
+        return bool(self._v[RIG_HOLD])
 
     def state(self) -> dict[str, float]:
         """The full mechanical state (for tests and the fit), SI units."""
@@ -400,7 +353,8 @@ class RigPlant:
 
     # ------------------------------------------------------------------ the inner loop
     def _kernel_constants(self) -> np.ndarray:
-        """The constants of :func:`_integrate` in its unpacking order (``_KERNEL_CONSTANTS``)."""
+        """The constants of :func:`sim_backend.kernels.integrate_rig` in its unpacking order
+        (``RIG_CONSTANTS``)."""
         p, dv = self.params, self._derived
         g = p.gravity_m_per_s2
         ms, mu, md, mp = p.body_mass_kg, p.wheel_mass_kg, p.control_mass_kg, p.platform_mass_kg
@@ -436,221 +390,4 @@ class RigPlant:
             "v_lock": p.strut_lock_speed_m_per_s, "v_lift": p.lift_speed_m_per_s,
             "z_mesh": z_mesh, "te_amp": te_amp, "te_z": te_amp * z_mesh,
         }
-        return np.array([float(values[name]) for name in _KERNEL_CONSTANTS], dtype=np.float64)
-
-
-#: Order of the constants array of :func:`_integrate` (must match its unpacking line).
-_KERNEL_CONSTANTS = (
-    "g", "md", "mp", "mt", "ld", "la", "hh", "mld", "jarm", "ks", "bs", "l0s", "ls_max", "ls_min",
-    "kstop", "ku", "bu", "l0d", "f_cm", "f_bg", "f_pg", "vs", "ws", "kt", "bt", "rc", "lc", "rc2",
-    "lc2", "kp", "bp", "gap", "mpg", "ngear", "eta", "jeq", "kt_m", "r_w", "v_bus", "t_peak", "bc",
-    "tcc", "k_servo", "v_lock", "v_lift", "z_mesh", "te_amp", "te_z",
-)
-
-
-def advance_buffer(n_substeps: int, out: np.ndarray | None) -> tuple[int, np.ndarray]:
-    """The checked substep count and output array of a plant's ``advance(n_substeps, out)``.
-
-    Parameters
-    ----------
-    n_substeps : int
-        Number of substeps (>= 1).
-    out : numpy.ndarray or None
-        float64 array of shape (3, >= n_substeps), or None for a new (3, n_substeps) one.
-
-    Raises
-    ------
-    ValueError
-        A count below 1 or an array of another dtype or shape.
-    """
-    n = int(n_substeps)
-    if n < 1:
-        raise ValueError(f"advance needs n_substeps >= 1, got {n_substeps}")
-    if out is None:
-        return n, np.empty((3, n))
-    if out.dtype != np.float64 or out.ndim != 2 or out.shape[0] != 3 or out.shape[1] < n:
-        raise ValueError(f"advance needs a float64 array of shape (3, >= {n}), "
-                         f"got {out.dtype} {out.shape}")
-    return n, out
-
-
-def _compiled(func):
-    """``numba.njit`` with an on-disk cache, or without one where no cache directory is writable.
-
-    numba keeps the cache in ``__pycache__`` beside this file, else in the user's cache directory
-    (``NUMBA_CACHE_DIR`` overrides both); it raises ``RuntimeError`` at decoration time when none
-    of them is writable, and then the kernel is compiled in memory on first use of each process.
-    ``NUMBA_DISABLE_JIT=1`` runs the same function interpreted.
-    """
-    try:
-        return numba.njit(cache=True)(func)
-    except RuntimeError:
-        return numba.njit(cache=False)(func)
-
-
-# layout of the plant's float64 vector (one array, so a kernel call marshals few arguments)
-_X = slice(0, 10)        # ys, ys', theta, theta', d, d', yp, yp', phi, phi'
-_OUT = slice(10, 17)     # body, wheel, road accel; tire, drive, strut force; motor torque
-_HOLD, _TORQUE, _LOCKED, _LOCK_M, _LIFTED, _LIFT_M, _TIME = range(17, 24)
-_VECTOR_LEN = 24
-
-
-@_compiled
-def _integrate(n, dt, each, v, prm, accel):
-    """Run ``n`` semi-implicit Euler substeps on the plant vector ``v`` (in place).
-
-    ``v`` holds the state, the outputs of the last substep, the commands and the time (layout
-    ``_X``, ``_OUT``, ``_HOLD`` ...); ``prm`` the constants (``_KERNEL_CONSTANTS``). With
-    ``each`` false: substeps of ``dt / n``, the crank angle wrapped once at the end, the time
-    advanced by ``dt``, ``accel`` not touched (one ``step(dt)``). With ``each`` true: substeps of
-    ``dt``, the angle wrapped and the time advanced by ``dt`` after every substep, and columns
-    ``0 .. n - 1`` of the (3, >= n) array ``accel`` receive the body, wheel and road accelerations
-    after each substep (exactly ``n`` calls of ``step(dt)``).
-    """
-    (g, md, mp, mt, ld, la, hh, mld, jarm, ks, bs, l0s, ls_max, ls_min, kstop, ku, bu, l0d, f_cm,
-     f_bg, f_pg, vs, ws, kt, bt, rc, lc, rc2, lc2, kp, bp, gap, mpg, ngear, eta, jeq, kt_m, r_w,
-     v_bus, t_peak, bc, tcc, k_servo, v_lock, v_lift, z_mesh, te_amp, te_z) = prm
-    sin, cos, sqrt = math.sin, math.cos, math.sqrt
-    ys, vys, th, vth, d, vd, yp, vyp, phi, om = (v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7],
-                                                 v[8], v[9])
-    hold = v[_HOLD] != 0.0
-    torque_cmd = v[_TORQUE]
-    locked = v[_LOCKED] != 0.0
-    lock_target = v[_LOCK_M]
-    lifted = v[_LIFTED] != 0.0
-    lift_height = v[_LIFT_M]
-    t = v[_TIME]
-    h = dt if each else dt / n
-    ays = ath = ap = ft = fc = fu = tm = 0.0
-    # sin and cos of the wishbone angle, carried from the end of one substep to the next
-    s = sin(th)
-    c = cos(th)
-    # the motor torque (without the speed-dependent limit) is constant over the step
-    if hold:
-        om = 0.0
-        tcmd = 0.0
-    else:
-        tcmd = t_peak if torque_cmd > t_peak else (-t_peak if torque_cmd < -t_peak else torque_cmd)
-    for i in range(n):
-        # vertical strut A-B: length, its partial derivatives, tension (positive pulls)
-        dx = d - la * c
-        dy = hh - la * s
-        ls = sqrt(dx * dx + dy * dy)
-        lsth = la * (d * s - hh * c) / ls
-        lsd = dx / ls
-        ten = ks * (ls - l0s) + bs * (lsth * vth + lsd * vd)
-        if ls > ls_max:
-            ten += kstop * (ls - ls_max)
-        elif ls < ls_min:
-            ten += kstop * (ls - ls_min)
-        # unilateral tire between the wheel and the platform
-        delta = yp - ys - ld * s
-        if delta > 0.0:
-            ft = kt * delta + bt * (vyp - vys - ld * c * vth)
-            if ft < 0.0:
-                ft = 0.0
-        else:
-            ft = 0.0
-        # control mass
-        if locked:
-            err = lock_target - d
-            vnew = k_servo * err
-            if vnew > v_lock:
-                vnew = v_lock
-            elif vnew < -v_lock:
-                vnew = -v_lock
-            ad = (vnew - vd) / h
-            fu = md * ad + ten * lsd
-        else:
-            fu = -bu * vd - ku * (d - l0d)
-            # Coulomb friction as a velocity-dependent damper, implicit in d'
-            vnew = (vd + h * (fu - ten * lsd) / md) / (1.0 + h * f_cm / ((abs(vd) + vs) * md))
-            ad = (vnew - vd) / h
-        # body and wishbone: M(theta) [ys'', theta''] = [f1, f2]
-        mc = mld * c
-        f2 = ld * c * ft - mc * g - ten * lsth
-        if lifted:
-            err = yp + lift_height - ld * s - ys
-            vnew = k_servo * err
-            if vnew > v_lift:
-                vnew = v_lift
-            elif vnew < -v_lift:
-                vnew = -v_lift
-            ays = (vnew - vys) / h
-            ath = (f2 - mc * ays) / jarm
-        else:
-            f1 = ft - f_bg * vys / (abs(vys) + vs) - mt * g + mld * s * vth * vth
-            det = mt * jarm - mc * mc
-            ays = (jarm * f1 - mc * f2) / det
-            ath = (mt * f2 - mc * f1) / det
-        # slider-crank kinematics and the compliant, clearance-afflicted platform drive
-        # psi = phi + te sin(z phi): the gearhead's transmission error at its output
-        # mesh (z tooth meshes per crank revolution) shifts the effective crank angle
-        zphi = z_mesh * phi
-        psi = phi + te_amp * sin(zphi)
-        dpsi = 1.0 + te_z * cos(zphi)
-        sp = sin(psi)
-        cp = cos(psi)
-        root = sqrt(lc2 - rc2 * sp * sp)
-        drdphi = -rc * sp * (1.0 + rc * cp / root) * dpsi
-        e = rc * cp + root - lc - yp
-        if e > gap:
-            fc = kp * (e - gap) + bp * (drdphi * om - vyp)
-        elif e < -gap:
-            fc = kp * (e + gap) + bp * (drdphi * om - vyp)
-        else:
-            fc = 0.0
-        vnew = (vyp + h * (fc - ft - mpg) / mp) / (1.0 + h * f_pg / ((abs(vyp) + vs) * mp))
-        ap = (vnew - vyp) / h
-        # crank: torque mode with the back-EMF limit, friction, the platform load
-        if hold:
-            aom = 0.0
-            tm = 0.0
-        else:
-            wm = ngear * om
-            tmax = kt_m * (v_bus - kt_m * wm) / r_w
-            tmin = -kt_m * (v_bus + kt_m * wm) / r_w
-            tm = tmax if tcmd > tmax else (tmin if tcmd < tmin else tcmd)
-            aom = (eta * ngear * tm - tcc * om / (abs(om) + ws) - bc * om - fc * drdphi) / jeq
-        # semi-implicit Euler: velocities first, positions with the new velocities
-        vys += ays * h
-        ys += vys * h
-        vth += ath * h
-        th += vth * h
-        vd += ad * h
-        d += vd * h
-        vyp += ap * h
-        yp += vyp * h
-        om += aom * h
-        phi += om * h
-        s = sin(th)
-        c = cos(th)
-        if each:
-            if phi >= TWO_PI or phi < 0.0:
-                phi %= TWO_PI
-            t += dt
-            accel[0, i] = ays
-            accel[1, i] = ays + ld * (c * ath - s * vth * vth)
-            accel[2, i] = ap
-    if phi >= TWO_PI or phi < 0.0:
-        phi %= TWO_PI
-    if not each:
-        t += dt
-    v[0] = ys
-    v[1] = vys
-    v[2] = th
-    v[3] = vth
-    v[4] = d
-    v[5] = vd
-    v[6] = yp
-    v[7] = vyp
-    v[8] = phi
-    v[9] = om
-    v[10] = ays
-    v[11] = ays + ld * (c * ath - s * vth * vth)
-    v[12] = ap
-    v[13] = ft
-    v[14] = fc
-    v[15] = fu
-    v[16] = tm
-    v[_TIME] = t
+        return np.array([float(values[name]) for name in RIG_CONSTANTS], dtype=np.float64)

@@ -16,6 +16,9 @@ from sim_backend.daq import SimSensor, SimulatedDaq
 from sim_backend.ecus import SimMotorEcu, SimStrutEcu, SimVehicleStrutEcu
 from sim_backend.params import load_rig_params
 from sim_backend.plant import RigPlant
+from sim_backend.roads import RoadProfile
+from sim_backend.vehicle import VehiclePlant
+from sim_backend.vehicle_params import load_vehicle_params
 
 STANDARD_GRAVITY_MPS2 = 9.80665
 
@@ -120,8 +123,6 @@ class SimulatedRig:
             self.params = load_rig_params(dict(plant_overrides or {}))
             self.plant = RigPlant(self.params)
         else:
-            from sim_backend.vehicle import VehiclePlant, load_vehicle_params
-
             self.params = load_vehicle_params(dict(plant_overrides or {}))
             self.plant = VehiclePlant(self.params, kind=plant_kind, force_elements=force_elements)
         self.plant.reset_to_equilibrium()
@@ -197,8 +198,6 @@ class SimulatedRig:
             if self.plant_kind == "rig":
                 raise ValueError("the 1:10 rig's road is its slider-crank: road profiles need a "
                                  "vehicle model (sim.model: full_scale or two_dof)")
-            from sim_backend.vehicle import RoadProfile
-
             self.plant.set_road(RoadProfile(**params), self.plant.time_s)
         elif action == "lift":
             self.plant.hold_lifted(float(params["height_m"]))

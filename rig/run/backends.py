@@ -315,7 +315,7 @@ class SimBackend(Backend):
     def estimator_options(self) -> dict[str, float]:
         if self.model_name != "full_scale":
             return {}
-        from sim_backend.vehicle import design_control_mass_ratio, design_motion_ratio, load_vehicle_params
+        from sim_backend.vehicle_params import design_control_mass_ratio, design_motion_ratio, load_vehicle_params
 
         # the travel sensor measures along the strut: ls' = ratio (zs' - zu') + dls/dd d' at the
         # design point

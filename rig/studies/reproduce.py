@@ -310,7 +310,7 @@ def reproduce_vehicle(target: str, args) -> int:
     results, simulated_s, wall_s, out_dir = run_vehicle_target(target, args)
     if target == "table-5-5":
         from rig.log.reader import RunLog
-        from sim_backend.vehicle import load_vehicle_params
+        from sim_backend.vehicle_params import load_vehicle_params
 
         result = results["variable"]
         with RunLog.open(result.file) as log:   # the imax of the plant the run had

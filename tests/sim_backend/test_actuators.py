@@ -12,12 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from sim_backend.actuators import (HydraulicActuator, MRDamper, hydraulic_constants,
-                                   hydraulic_pressure_rate, hydraulic_pressure_step,
-                                   hydraulic_steady_pressure_pa, mr_constants, mr_force_rate,
-                                   mr_force_step, mr_shape, mr_steady_force_n, spool_rate,
-                                   spool_step)
-from sim_backend.vehicle import load_vehicle_params
+from sim_backend.actuators import (HydraulicActuator, MRDamper, hydraulic_pressure_rate,
+                                   hydraulic_pressure_step, hydraulic_steady_pressure_pa,
+                                   mr_force_rate, mr_force_step, mr_shape, mr_steady_force_n,
+                                   spool_rate, spool_step)
+from sim_backend.vehicle_params import hydraulic_constants, load_vehicle_params, mr_constants
 
 # Table 5-2 (line 4667)
 ALPHA, BETA, GAMMA, TAU, PS, AREA = 4.515e13, 1.0, 1.545e9, 1.0 / 30.0, 10342500.0, 3.35e-4

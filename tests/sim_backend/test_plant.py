@@ -500,8 +500,8 @@ def test_compiled_kernel_matches_interpreted_kernel_bit_for_bit(monkeypatch):
         return np.concatenate([a.ravel(), b.ravel(), plant._v])
 
     compiled = trajectory()
-    assert plant_module._integrate.signatures      # it really ran compiled
-    monkeypatch.setattr(plant_module, "_integrate", plant_module._integrate.py_func)
+    assert plant_module.integrate_rig.signatures      # it really ran compiled
+    monkeypatch.setattr(plant_module, "integrate_rig", plant_module.integrate_rig.py_func)
     interpreted = trajectory()
     assert compiled.tobytes() == interpreted.tobytes()
 
@@ -561,7 +561,7 @@ def test_kernel_compiles_without_a_writable_cache(monkeypatch):
     """No cache directory numba can write to: the kernel is still compiled (in memory)."""
     import numba.core.caching as caching
 
-    from sim_backend.plant import _compiled
+    from sim_backend.jit import compiled
 
     def twice(a):
         return 2.0 * a
@@ -570,7 +570,7 @@ def test_kernel_compiles_without_a_writable_cache(monkeypatch):
     with pytest.raises(RuntimeError, match="no locator"):
         import numba
         numba.njit(cache=True)(twice)
-    kernel = _compiled(twice)
+    kernel = compiled(twice)
     assert kernel(1.5) == 3.0
     assert type(kernel._cache).__name__ == "NullCache"
 

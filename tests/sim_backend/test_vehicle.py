@@ -11,9 +11,10 @@ import pytest
 from scipy.optimize import curve_fit
 
 from sim_backend.actuators import hydraulic_steady_pressure_pa
-from sim_backend.vehicle import (SPEED_40_MPH_MPS, RoadProfile, VehiclePlant, describe_vehicle_params,
-                                 load_vehicle_params, two_dof_frequency_response,
-                                 vehicle_param_names)
+from sim_backend.roads import SPEED_40_MPH_MPS, RoadProfile
+from sim_backend.two_dof_response import two_dof_frequency_response
+from sim_backend.vehicle import VehiclePlant
+from sim_backend.vehicle_params import describe_vehicle_params, load_vehicle_params, vehicle_param_names
 
 G = 9.81
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from rig.cli.main import main
-from sim_backend.vehicle import load_vehicle_params, two_dof_frequency_response
+from sim_backend.two_dof_response import two_dof_frequency_response
+from sim_backend.vehicle_params import load_vehicle_params
 
 
 @pytest.fixture(scope="module")
