@@ -288,10 +288,10 @@ def integrate_rig(n, dt, each, v, prm, accel):
     ``v`` holds the state, the outputs of the last substep, the commands and the time (layout
     ``RIG_STATE``, ``RIG_OUTPUTS``, ``RIG_HOLD`` ...); ``prm`` the constants (``RIG_CONSTANTS``).
     With ``each`` false: substeps of ``dt / n``, the crank angle wrapped once at the end, the
-    time advanced by ``dt``, ``accel`` not touched (one ``step(dt)``). With ``each`` true: substeps of
-    ``dt``, the angle wrapped and the time advanced by ``dt`` after every substep, and columns
-    ``0 .. n - 1`` of the (3, >= n) array ``accel`` receive the body, wheel and road accelerations
-    after each substep (exactly ``n`` calls of ``step(dt)``).
+    time advanced by ``dt``, ``accel`` not touched (one ``step(dt)``). With ``each`` true:
+    substeps of ``dt``, the angle wrapped and the time advanced by ``dt`` after every substep,
+    and columns ``0 .. n - 1`` of the (3, >= n) array ``accel`` receive the body, wheel and road
+    accelerations after each substep (exactly ``n`` calls of ``step(dt)``).
     """
     (g, md, mp, mt, ld, la, hh, mld, jarm, ks, bs, l0s, ls_max, ls_min, kstop, ku, bu, l0d, f_cm,
      f_bg, f_pg, vs, ws, kt, bt, rc, lc, rc2, lc2, kp, bp, gap, mpg, ngear, eta, jeq, kt_m, r_w,

@@ -113,7 +113,8 @@ class RigParams:
         }
 
 
-#: The rig's parameter file (its reader is shared with the vehicle's, :mod:`sim_backend.param_files`).
+#: The rig's parameter file (the reader is shared with the vehicle's:
+#: :mod:`sim_backend.param_files`).
 RIG_PARAM_FILE = ParamFile(RIG_PARAMS_PATH, RigParams, PROVENANCES, label="rig",
                            unknown_error=KeyError, names_word="known")
 
@@ -223,4 +224,5 @@ def _check_integration_rate(values: Mapping[str, float]) -> None:
             values["tire_stiffness_n_per_m"] + values["platform_stiffness_n_per_m"], values["platform_mass_kg"]),
     }
     check_integration_rate(values["integration_rate_hz"],
-                           {label: math.sqrt(stiffness / mass) for label, (stiffness, mass) in modes.items()})
+                           {label: math.sqrt(stiffness / mass)
+                            for label, (stiffness, mass) in modes.items()})

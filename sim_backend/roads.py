@@ -27,7 +27,8 @@ HUMP_LEAD_SIGMAS = 5.0
 
 @dataclass(frozen=True)
 class RoadProfile:
-    """A road profile played at the tire from a start time (:meth:`sim_backend.vehicle.VehiclePlant.set_road`).
+    """A road profile played at the tire from a start time
+    (:meth:`sim_backend.vehicle.VehiclePlant.set_road`).
 
     Parameters
     ----------

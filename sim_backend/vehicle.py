@@ -259,10 +259,12 @@ class VehiclePlant(SteppedPlant):
                             ("stiffness_n_per_m", stiffness_n_per_m)):
             if not math.isfinite(float(value)):
                 raise ValueError(f"modulation {name} must be finite, got {value}")
-        self._v[TWO_DOF_DAMPING] = min(max(float(damping_n_s_per_m), p.modulated_damping_min_n_s_per_m),
-                               p.modulated_damping_max_n_s_per_m)
-        self._v[TWO_DOF_STIFFNESS] = min(max(float(stiffness_n_per_m), p.modulated_stiffness_min_n_per_m),
-                                p.modulated_stiffness_max_n_per_m)
+        self._v[TWO_DOF_DAMPING] = min(max(float(damping_n_s_per_m),
+                                           p.modulated_damping_min_n_s_per_m),
+                                       p.modulated_damping_max_n_s_per_m)
+        self._v[TWO_DOF_STIFFNESS] = min(max(float(stiffness_n_per_m),
+                                             p.modulated_stiffness_min_n_per_m),
+                                         p.modulated_stiffness_max_n_per_m)
 
     def set_passive_elements(self) -> None:
         """Put the force elements in their passive state: valve and damper currents zero, the
@@ -317,11 +319,11 @@ class VehiclePlant(SteppedPlant):
         eq = self._eq
         v = self._v
         if self.kind == "full_scale":
-            v[FULL_STATE] = [eq["body_position_m"], 0.0, eq["theta_rad"], 0.0, eq["strut_position_m"],
-                       0.0, eq["_e0"], 0.0, eq["_e2"], 0.0]
+            v[FULL_STATE] = [eq["body_position_m"], 0.0, eq["theta_rad"], 0.0,
+                             eq["strut_position_m"], 0.0, eq["_e0"], 0.0, eq["_e2"], 0.0]
             v[FULL_OUTPUTS] = [0.0, 0.0, 0.0, eq["tire_force_n"], eq["strut_tension_n"],
-                         eq["vertical_element_force_n"], eq["horizontal_element_force_n"],
-                         eq["horizontal_strut_force_n"], 0.0]
+                               eq["vertical_element_force_n"], eq["horizontal_element_force_n"],
+                               eq["horizontal_strut_force_n"], 0.0]
             v[FULL_LOCKED] = 0.0
             v[FULL_LOCK_M] = eq["strut_position_m"]
         else:

@@ -129,7 +129,8 @@ class VehicleParams:
         }
 
 
-#: The vehicle's parameter file (its reader is shared with the rig's, :mod:`sim_backend.param_files`).
+#: The vehicle's parameter file (the reader is shared with the rig's:
+#: :mod:`sim_backend.param_files`).
 VEHICLE_PARAM_FILE = ParamFile(VEHICLE_PARAMS_PATH, VehicleParams, PROVENANCES, label="vehicle",
                                unknown_error=ValueError, names_word="valid")
 #: Parameters that may take any sign (polynomial coefficients, the velocity offset, the bias).
@@ -178,7 +179,8 @@ def describe_vehicle_params(name: str | None = None, path: Path | None = None) -
 
 
 def _check_sign(name: str, value: float) -> None:
-    """Refuse a value of the wrong sign (most are positive; see ``_ANY_SIGN``, ``_NON_NEGATIVE``)."""
+    """Refuse a value of the wrong sign (most are positive; see ``_ANY_SIGN`` and
+    ``_NON_NEGATIVE``)."""
     if name in _NON_NEGATIVE and value < 0.0:
         raise ValueError(f"vehicle parameter {name} = {value} must be >= 0")
     if name not in _ANY_SIGN and name not in _NON_NEGATIVE and value <= 0.0:
