@@ -31,7 +31,8 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from rig.errors import RigError, RunLogError
-from rig.log.recorder import ACCEL_SUFFIX, RIG_LOG_VERSION
+from rig.log.recorder import RIG_LOG_VERSION
+from rig.log.topics import ACCEL_SUFFIX, DAQ_ACCEL, PHASE, RUN_SUMMARY
 
 from mcap.reader import SeekingReader
 
@@ -282,7 +283,7 @@ class _AccelSink:
         if not names:
             names = self.names = tuple(k for k in blocks[0] if k.endswith(ACCEL_SUFFIX))
             if not names:
-                raise _fail(self.path, f"a /daq/accel block has no channel (no field ending in {ACCEL_SUFFIX})")
+                raise _fail(self.path, f"a {DAQ_ACCEL} block has no channel (no field ending in {ACCEL_SUFFIX})")
         try:
             getter = itemgetter(*names) if len(names) > 1 else (lambda b, _n=names[0]: (b[_n],))
             try:  # every block of the chunk has the same length: one conversion for the chunk
@@ -299,7 +300,7 @@ class _AccelSink:
                 for name in names:
                     flat = list(chain.from_iterable(b[name] for b in blocks))
                     if len(flat) != total:
-                        raise _fail(self.path, f"/daq/accel channel {name} has blocks of another length than {names[0]}")
+                        raise _fail(self.path, f"{DAQ_ACCEL} channel {name} has blocks of another length than {names[0]}")
                     try:
                         channels[name] = np.array(flat, dtype=float)
                     except TypeError:  # nulls (non-finite samples)
@@ -310,13 +311,13 @@ class _AccelSink:
             rates = set(map(itemgetter("sample_rate_hz"), blocks))
             overruns = sum(1 for b in blocks if b.get("overrun"))
         except KeyError as e:
-            raise _fail(self.path, f"a /daq/accel block lacks the field {e.args[0]}", e) from e
+            raise _fail(self.path, f"a {DAQ_ACCEL} block lacks the field {e.args[0]}", e) from e
         return names, channels, first, lengths, block_t, rates, overruns
 
     def combine(self, pieces: list) -> tuple:
         names = pieces[0][0]
         if any(p[0] != names for p in pieces):
-            raise _fail(self.path, "/daq/accel blocks disagree on the channels")
+            raise _fail(self.path, f"{DAQ_ACCEL} blocks disagree on the channels")
         return (names, {n: np.concatenate([p[1][n] for p in pieces]) for n in names},
                 *(np.concatenate([p[k] for p in pieces]) for k in (2, 3, 4)),
                 set().union(*(p[5] for p in pieces)), sum(p[6] for p in pieces))
@@ -325,7 +326,7 @@ class _AccelSink:
         names, channels, first, lengths, block_t, rates, overruns = piece
         if names != self.names:
             if self.out is not None or self.first:
-                raise _fail(self.path, f"/daq/accel blocks disagree on the channels ({', '.join(names)} vs {', '.join(self.names)})")
+                raise _fail(self.path, f"{DAQ_ACCEL} blocks disagree on the channels ({', '.join(names)} vs {', '.join(self.names)})")
             self.names = names
         n_new = int(lengths.sum())
         need = self.n + n_new
@@ -354,7 +355,7 @@ class _AccelSink:
         if not self.first:
             return AccelSeries(np.array([], dtype=float), {n: np.array([], dtype=float) for n in names}, float("nan"))
         if len(self.rates) != 1:
-            raise _fail(self.path, f"/daq/accel blocks disagree on the sample rate ({sorted(self.rates)} Hz)")
+            raise _fail(self.path, f"{DAQ_ACCEL} blocks disagree on the sample rate ({sorted(self.rates)} Hz)")
         rate = float(next(iter(self.rates)))
         first = np.concatenate(self.first)
         lengths = np.concatenate(self.lengths)
@@ -809,8 +810,8 @@ class RunLog:
             Python object, so long status topics cost only their columns.
         """
         topics = list(topics)
-        want_accel = "/daq/accel" in topics and self._accel is None
-        records = [t for t in topics if t != "/daq/accel" and t not in self._cache]
+        want_accel = DAQ_ACCEL in topics and self._accel is None
+        records = [t for t in topics if t != DAQ_ACCEL and t not in self._cache]
         todo_tables = {}
         for topic, fields in (tables or {}).items():
             names = _table_fields(fields)
@@ -863,12 +864,12 @@ class RunLog:
         """
         specs: dict[int, list[tuple]] = {}
         if accel:
-            names_meta = self.channel_metadata("/daq/accel").get("accel_channels", "")
-            cid = self._topic_ids.get("/daq/accel")
+            names_meta = self.channel_metadata(DAQ_ACCEL).get("accel_channels", "")
+            cid = self._topic_ids.get(DAQ_ACCEL)
             counts = self._summary.statistics.channel_message_counts if self._summary.statistics else {}
             names = tuple(names_meta.split(",")) if names_meta else ()
             hint = int(counts.get(cid, 0)) if cid is not None else 0
-            specs.setdefault(cid, []).append(("accel", "/daq/accel", names, hint))
+            specs.setdefault(cid, []).append(("accel", DAQ_ACCEL, names, hint))
         for topic in records:
             specs.setdefault(self._topic_ids.get(topic), []).append(("records", topic))
         for topic, names in (tables or {}).items():
@@ -919,7 +920,7 @@ class RunLog:
     @_reading
     def phases(self) -> list[PhaseMarker]:
         """The phase markers of the run, in time order."""
-        return [PhaseMarker(float(r["time_s"]), str(r["name"]), str(r["event"])) for r in self.records("/phase")]
+        return [PhaseMarker(float(r["time_s"]), str(r["name"]), str(r["event"])) for r in self.records(PHASE)]
 
     @_reading
     def phase_span(self, name: str) -> tuple[float, float | None] | None:
@@ -984,7 +985,7 @@ class RunLog:
             The summary record, empty if the run wrote none. Its ``recorder`` entry holds the
             recorder's final ``written_records``, ``dropped_records`` and ``max_queue_depth``.
         """
-        records = self.records("/run/summary")
+        records = self.records(RUN_SUMMARY)
         result = dict(records[-1]) if records else {}
         final = self._extra_metadata.get("recorder")
         if final:

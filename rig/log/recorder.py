@@ -7,8 +7,8 @@ counted (``on_full="drop"``, for wall-clock runs), or the caller waits for room
 (``on_full="block"``, for virtual-clock runs, where nothing must be lost and there is no
 deadline to miss).
 
-Every channel has a named jsonschema schema (the table :data:`TOPIC_SCHEMAS`, keyed by
-topic), message encoding ``json``; chunks are zstd-compressed when :mod:`zstandard` is
+Every channel has a named jsonschema schema (the table :data:`rig.log.topics.TOPIC_SCHEMAS`,
+keyed by topic), message encoding ``json``; chunks are zstd-compressed when :mod:`zstandard` is
 importable (else uncompressed) and closed at least every ``flush_period_s`` of log time, so a
 killed process loses at most about that much of the log.
 """
@@ -25,6 +25,15 @@ import warnings
 from typing import Any, Mapping, Sequence
 
 from rig.errors import RunLogError
+from rig.log.topics import (
+    ACCEL_SUFFIX,
+    DAQ_ACCEL,
+    DEFAULT_ACCEL_CHANNELS,
+    RUN_SUMMARY,
+    TOPIC_SCHEMAS,
+    accel_schema,
+    generic_schema,
+)
 
 try:  # the mcap writer needs zstandard for ZSTD chunks; fall back to uncompressed chunks
     import zstandard  # noqa: F401
@@ -44,236 +53,12 @@ PROFILE = "quarter-car-rig"
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
 
-DEFAULT_ACCEL_CHANNELS: tuple[str, ...] = ("body_accel_g", "wheel_accel_g", "road_accel_g")
-"""Accelerometer channels of the rig when neither the record nor the caller names them."""
-
-ACCEL_SUFFIX = "_accel_g"
-"""Keys of a ``/daq/accel`` record ending with this suffix are accelerometer channels."""
-
 CONFIG_ATTACHMENT_NAME = "config.yaml"
 CONFIG_MEDIA_TYPE = "application/yaml"
 
 #: Topics whose records wait for room in a full queue even with ``on_full="drop"``: they
 #: are written after the control loop has ended, so waiting cannot make a tick late.
-BLOCKING_TOPICS = frozenset({"/run/summary"})
-
-_NUM = {"type": "number"}
-_INT = {"type": "integer"}
-_STR = {"type": "string"}
-_BOOL = {"type": "boolean"}
-_TIME = {"type": "number", "description": "seconds since the start of the run (log time)"}
-
-
-def _object(title: str, description: str, properties: dict, required: Sequence[str]) -> dict:
-    return {
-        "$schema": "http://json-schema.org/draft-07/schema#",
-        "title": title,
-        "description": description,
-        "type": "object",
-        "properties": {"time_s": _TIME, **properties},
-        "required": ["time_s", *required],
-        "additionalProperties": True,
-    }
-
-
-def accel_schema(channel_names: Sequence[str]) -> dict:
-    """The jsonschema of ``/daq/accel`` records for the given accelerometer channels.
-
-    Parameters
-    ----------
-    channel_names : sequence of str
-        Record keys of the channels, each ending in ``_accel_g`` (samples in g).
-
-    Returns
-    -------
-    dict
-        A draft-07 jsonschema object.
-    """
-    samples = {"type": "array", "items": _NUM, "description": "samples, g, at sample_rate_hz"}
-    return _object(
-        "rig.DaqAccel",
-        "One DAQ block: every sample of every accelerometer channel since the last block.",
-        {
-            "first_sample_index": {**_INT, "description": "index of the block's first sample"},
-            "sample_rate_hz": {**_NUM, "description": "DAQ sample clock, Hz"},
-            "overrun": {**_BOOL, "description": "the DAQ lost samples before this block"},
-            **{name: samples for name in channel_names},
-        },
-        ["first_sample_index", "sample_rate_hz", *channel_names],
-    )
-
-
-_COMMAND = {
-    "mode": {**_STR, "description": "command mode, e.g. torque, lock, hold, off"},
-    "torque_nm": {**_NUM, "description": "motor torque command, N m"},
-    "position_m": {**_NUM, "description": "strut top-mount position command, m"},
-}
-
-TOPIC_SCHEMAS: dict[str, tuple[str, dict]] = {
-    "/daq/accel": ("rig.DaqAccel", accel_schema(DEFAULT_ACCEL_CHANNELS)),
-    "/motor/command": (
-        "rig.MotorCommand",
-        _object("rig.MotorCommand", "A command sent to the road-generator motor.", _COMMAND, ["mode"]),
-    ),
-    "/strut/command": (
-        "rig.StrutCommand",
-        _object("rig.StrutCommand", "A command sent to the control strut.", _COMMAND, ["mode"]),
-    ),
-    "/motor/status": (
-        "rig.MotorStatus",
-        _object(
-            "rig.MotorStatus",
-            "The latest decoded status of the road-generator motor at a control tick.",
-            {
-                "crank_angle_rad": {**_NUM, "description": "crank angle, rad"},
-                "crank_speed_rad_s": {**_NUM, "description": "crank speed, rad/s"},
-                "current_a": {**_NUM, "description": "motor current, A"},
-                "state": _STR,
-                "fault_code": _INT,
-                "counter": _INT,
-                "age_s": {**_NUM, "description": "age of the status frame at the tick, s"},
-            },
-            [],
-        ),
-    ),
-    "/strut/status": (
-        "rig.StrutStatus",
-        _object(
-            "rig.StrutStatus",
-            "The latest decoded status of the control strut at a control tick.",
-            {
-                "position_m": {**_NUM, "description": "top-mount position, m"},
-                "velocity_mps": {**_NUM, "description": "top-mount velocity, m/s"},
-                "force_n": {**_NUM, "description": "actuator force, N"},
-                "state": _STR,
-                "fault_code": _INT,
-                "counter": _INT,
-                "age_s": {**_NUM, "description": "age of the status frame at the tick, s"},
-            },
-            [],
-        ),
-    ),
-    "/can/frames": (
-        "rig.CanFrames",
-        _object(
-            "rig.CanFrames",
-            "The raw CAN frames received and sent during one control tick.",
-            {
-                "frames": {
-                    "type": "array",
-                    "items": {
-                        "type": "object",
-                        "properties": {
-                            "time_s": _TIME,
-                            "id": {**_INT, "description": "arbitration id"},
-                            "data": {**_STR, "description": "payload as hex, e.g. 0a1b"},
-                            "dir": {"type": "string", "enum": ["rx", "tx"]},
-                        },
-                        "required": ["id", "data", "dir"],
-                        "additionalProperties": True,
-                    },
-                }
-            },
-            ["frames"],
-        ),
-    ),
-    "/safety/event": (
-        "rig.SafetyEvent",
-        _object(
-            "rig.SafetyEvent",
-            "A decision of the safety supervisor (docs/safety.md).",
-            {
-                "action": {**_STR, "description": "indicate, hold, controlled_stop, power_off, clear, ..."},
-                "reason": {**_STR, "description": "what tripped, in words"},
-                "signal": {**_STR, "description": "the checked signal, e.g. body_accel_g"},
-                "value": {"type": ["number", "null"], "description": "the value that tripped (unit of the signal)"},
-                "threshold": {"description": "the threshold crossed: a number or [min, max]"},
-                "level": {**_STR, "description": "soft or hard; clear when a condition ends; operator for Ctrl-C or SIGTERM"},
-            },
-            ["action", "reason"],
-        ),
-    ),
-    "/loop/timing": (
-        "rig.LoopTiming",
-        _object(
-            "rig.LoopTiming",
-            "Timing of one control tick.",
-            {
-                "tick": _INT,
-                "lateness_s": {**_NUM, "description": "start of the tick after its deadline, s"},
-                "compute_s": {**_NUM, "description": "time spent in the tick, s"},
-                "overrun": _BOOL,
-            },
-            ["tick"],
-        ),
-    ),
-    "/phase": (
-        "rig.PhaseMarker",
-        _object(
-            "rig.PhaseMarker",
-            "Start or end of a phase of the test.",
-            {"name": _STR, "event": {"type": "string", "enum": ["start", "end"]}},
-            ["name", "event"],
-        ),
-    ),
-    "/strut/setpoint": (
-        "rig.StrutSetpoint",
-        _object("rig.StrutSetpoint", "A setpoint sent to the strut's force elements (StrutSetpoint frame).", {
-            "kind": {"type": "string", "enum": ["none", "valve", "damper", "modulation"]},
-            "vertical_current_a": {**_NUM, "description": "valve or MR damper current of the vertical element, A"},
-            "horizontal_current_a": {**_NUM, "description": "valve or MR damper current of the horizontal element, A"},
-            "damping_n_s_per_m": {**_NUM, "description": "modulated damping coefficient, N s/m"},
-            "stiffness_n_per_m": {**_NUM, "description": "modulated stiffness, N/m"},
-        }, ["kind"]),
-    ),
-    "/strut/travel": (
-        "rig.StrutTravel",
-        _object("rig.StrutTravel", "A decoded StrutTravel status (vehicle models).", {
-            "suspension_travel_m": {**_NUM, "description": "suspension deflection from static, extension +, m"},
-            "vertical_force_n": {**_NUM, "description": "vertical force element's force on the body, N"},
-            "horizontal_force_n": {**_NUM, "description": "horizontal force element's force, N"},
-            "counter": _INT, "age_s": _NUM,
-        }, ["suspension_travel_m"]),
-    ),
-    "/strut/drive": (
-        "rig.StrutDrive",
-        _object("rig.StrutDrive", "A decoded StrutDrive status (the 1:10 rig's control strut).", {
-            "current_a": {**_NUM, "description": "strut actuator current, A (0 while released)"},
-            "counter": _INT, "age_s": _NUM,
-        }, ["current_a"]),
-    ),
-    "/controller/state": (
-        "rig.ControllerState",
-        _object("rig.ControllerState", "Per tick: the estimator's outputs and the controller's "
-                "diagnostics (desired forces, adaptive parameters), units in the key names.", {}, []),
-    ),
-    "/sim/truth": (
-        "rig.SimTruth",
-        _object("rig.SimTruth", "Per tick, simulated backend only: the plant's true state, for the "
-                "analysis of simulated runs (no controller ever reads it). Units in the key names.", {}, []),
-    ),
-    "/run/summary": (
-        "rig.RunSummary",
-        _object("rig.RunSummary", "Summary of the run, written once at its end.", {}, []),
-    ),
-}
-"""Schema name and jsonschema of every known topic. Other topics get :func:`generic_schema`."""
-
-
-def generic_schema(topic: str) -> tuple[str, dict]:
-    """Schema name and jsonschema for a topic that is not in :data:`TOPIC_SCHEMAS`.
-
-    Parameters
-    ----------
-    topic : str
-        The topic, e.g. ``/safety/event``.
-
-    Returns
-    -------
-    tuple of (str, dict)
-        ``("rig.Record", schema)``: any object with a ``time_s`` field.
-    """
-    return "rig.Record", _object("rig.Record", f"Records of topic {topic}.", {}, [])
+BLOCKING_TOPICS = frozenset({RUN_SUMMARY})
 
 
 def _to_json_default(value: Any) -> Any:
@@ -484,8 +269,8 @@ class RunRecorder:
         Parameters
         ----------
         topic : str
-            The topic, e.g. ``/daq/accel`` (see :data:`TOPIC_SCHEMAS`; other topics get a
-            generic schema).
+            The topic, e.g. ``/daq/accel`` (see :data:`rig.log.topics.TOPIC_SCHEMAS`; other
+            topics get a generic schema).
         time_s : float
             Time of the record, s since the start of the run (the virtual or wall clock of the
             run). It becomes the message's log time and the record's ``time_s`` field.
@@ -558,12 +343,12 @@ class RunRecorder:
         if channel_id is not None:
             return channel_id
         channel_metadata: dict[str, str] = {}
-        if topic == "/daq/accel":
+        if topic == DAQ_ACCEL:
             names = self.accel_channels or tuple(k for k in record if k.endswith(ACCEL_SUFFIX))
             if not names:
                 names = DEFAULT_ACCEL_CHANNELS
             self.accel_channels = tuple(names)
-            name, schema = "rig.DaqAccel", accel_schema(names)
+            name, schema = TOPIC_SCHEMAS[DAQ_ACCEL][0], accel_schema(names)
             channel_metadata["accel_channels"] = ",".join(names)
         elif topic in TOPIC_SCHEMAS:
             name, schema = TOPIC_SCHEMAS[topic]
@@ -583,7 +368,7 @@ class RunRecorder:
         full = {"time_s": time_s}
         full.update(record)
         full["time_s"] = time_s
-        if topic == "/run/summary":
+        if topic == RUN_SUMMARY:
             full["recorder"] = self.stats()
         try:
             log_time_ns = self.start_time_ns + int(round(time_s * 1e9))

@@ -13,7 +13,8 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from rig.errors import RunLogError
-from rig.log.recorder import RIG_LOG_VERSION, TOPIC_SCHEMAS, RunRecorder
+from rig.log.recorder import RIG_LOG_VERSION, RunRecorder
+from rig.log.topics import TOPIC_SCHEMAS
 from rig.log.reader import RunLog
 
 START_NS = 1_700_000_000_123_456_789
