@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rig.errors import RigError, RunLogError
+from rig.log.topics import DAQ_ACCEL, MOTOR_STATUS, PHASE
 
 
 def rms(x: ArrayLike) -> float:
@@ -240,7 +241,7 @@ _STATUS_FIELDS = ("crank_angle_rad", "age_s")
 
 
 def _sine_boundaries(log, skip_fraction: float) -> tuple[np.ndarray, tuple[float, float]]:
-    status = log.topic_table("/motor/status", _STATUS_FIELDS)
+    status = log.topic_table(MOTOR_STATUS, _STATUS_FIELDS)
     t_rec = status["time_s"].astype(float)
     angle = status["crank_angle_rad"].astype(float)
     if t_rec.size < 2:
@@ -508,7 +509,7 @@ def analyze_run(path, skip_fraction: float = 0.0) -> RunResult:
 def _analyze(log, skip_fraction: float) -> RunResult:
     test = log.metadata.get("test", "")
     # one pass over the chunks: samples, phases and (sine) the crank angle columns
-    log.preload(["/daq/accel", "/phase"], tables={"/motor/status": _STATUS_FIELDS} if test == "sine" else None)
+    log.preload([DAQ_ACCEL, PHASE], tables={MOTOR_STATUS: _STATUS_FIELDS} if test == "sine" else None)
     accel = log.accel()
     missing = [c for c in ("body_accel_g", "wheel_accel_g", "road_accel_g") if c not in accel.channels]
     if missing:

@@ -25,6 +25,7 @@ import numpy as np
 
 from rig.analysis.rig_tests import _analysing, _open, _span
 from rig.errors import RunLogError
+from rig.log.topics import SIM_TRUTH, STRUT_TRAVEL
 
 #: The responses of a road test: key, ``/sim/truth`` field, unit of the signal.
 RESPONSES = (
@@ -183,9 +184,9 @@ def analyze_road_run(path) -> RoadResult:
             if test not in ROAD_WINDOWS:
                 raise RunLogError(f"{log.path}: a {test or 'unknown'} test, not a road test "
                                   f"({', '.join(ROAD_WINDOWS)})")
-            log.preload(tables={"/sim/truth": TRUTH_FIELDS,
-                                "/strut/travel": ("vertical_force_n", "horizontal_force_n")})
-            truth = log.topic_table("/sim/truth", TRUTH_FIELDS)
+            log.preload(tables={SIM_TRUTH: TRUTH_FIELDS,
+                                STRUT_TRAVEL: ("vertical_force_n", "horizontal_force_n")})
+            truth = log.topic_table(SIM_TRUTH, TRUTH_FIELDS)
             if truth["time_s"].size == 0:
                 raise RunLogError(f"{log.path}: no /sim/truth records (road tests are analysed "
                                   "on the simulated backend only)")
@@ -221,7 +222,7 @@ def analyze_road_run(path) -> RoadResult:
             j = _integral(t, responses["body_accel_mps2"] ** 2
                           + responses["suspension_deflection_m"] ** 2
                           + responses["tire_deflection_m"] ** 2)
-            travel = log.topic_table("/strut/travel", ("vertical_force_n", "horizontal_force_n"))
+            travel = log.topic_table(STRUT_TRAVEL, ("vertical_force_n", "horizontal_force_n"))
             in_travel = _window(travel, start_s, end_s)
             v_rms, v_peak = _force_stats(travel["vertical_force_n"][in_travel])
             h_rms, h_peak = _force_stats(travel["horizontal_force_n"][in_travel])

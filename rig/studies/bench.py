@@ -55,6 +55,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from rig.log.topics import (CAN_FRAMES, DAQ_ACCEL, LOOP_TIMING, MOTOR_COMMAND, MOTOR_STATUS, PHASE, RUN_SUMMARY,
+                            STRUT_COMMAND, STRUT_DRIVE, STRUT_STATUS)
+
 #: Order in which the benchmarks run and are printed.
 BENCHMARK_NAMES = ("plant", "full-stack", "realtime", "recorder", "analysis", "can", "sweep")
 
@@ -367,30 +370,30 @@ def _tick_records(tick: int, period_s: float, daq_per_tick: int, rng: np.random.
     t = tick * period_s
     first = tick * daq_per_tick
     samples = rng.standard_normal((3, daq_per_tick)) * 0.1
-    recs = [("/daq/accel", t, {"time_s": t, "first_sample_index": first, "sample_rate_hz": daq_per_tick / period_s,
+    recs = [(DAQ_ACCEL, t, {"time_s": t, "first_sample_index": first, "sample_rate_hz": daq_per_tick / period_s,
                                "overrun": False, "body_accel_g": samples[0].tolist(),
                                "wheel_accel_g": samples[1].tolist(), "road_accel_g": samples[2].tolist()})]
     angle = (t * 2.0 * 2 * math.pi) % (2 * math.pi)
     if tick % status_period_ticks == 0:
-        recs.append(("/motor/status", t, {
+        recs.append((MOTOR_STATUS, t, {
             "time_s": t, "crank_angle_rad": angle, "crank_speed_rad_s": 12.566, "current_a": 0.41,
             "state": "enabled", "fault_code": 0, "counter": tick % 16, "age_s": 0.0004}))
-    recs.append(("/strut/status", t, {
+    recs.append((STRUT_STATUS, t, {
         "time_s": t, "position_m": 0.0612 + 1e-4 * math.sin(t), "velocity_mps": 1e-3 * math.cos(t),
         "force_n": 3.2, "state": "released", "fault_code": 0, "counter": tick % 16, "age_s": 0.0002}))
     drive_due = tick % 5 == 0  # StrutDrive every 5 ms at 1 kHz
     if drive_due:
-        recs.append(("/strut/drive", t, {"time_s": t, "current_a": 0.0, "counter": tick % 16, "age_s": 0.0003}))
-    recs.append(("/motor/command", t, {"time_s": t, "mode": "torque", "torque_nm": 1.0}))
-    recs.append(("/strut/command", t, {"time_s": t, "mode": "release", "position_m": math.nan}))
+        recs.append((STRUT_DRIVE, t, {"time_s": t, "current_a": 0.0, "counter": tick % 16, "age_s": 0.0003}))
+    recs.append((MOTOR_COMMAND, t, {"time_s": t, "mode": "torque", "torque_nm": 1.0}))
+    recs.append((STRUT_COMMAND, t, {"time_s": t, "mode": "release", "position_m": math.nan}))
     frames = [{"time_s": t, "id": 0x181, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
               {"time_s": t, "id": 0x182, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
               {"time_s": t, "id": 0x201, "data": "0a1b2c3d4e5f", "dir": "tx"},
               {"time_s": t, "id": 0x202, "data": "0a1b2c3d4e5f", "dir": "tx"}]
     if drive_due:
         frames.append({"time_s": t, "id": 0x2A2, "data": "0000000000000071", "dir": "rx"})
-    recs.append(("/can/frames", t, {"time_s": t, "frames": frames}))
-    recs.append(("/loop/timing", t, {"time_s": t, "tick": tick, "lateness_s": 1.2e-5,
+    recs.append((CAN_FRAMES, t, {"time_s": t, "frames": frames}))
+    recs.append((LOOP_TIMING, t, {"time_s": t, "tick": tick, "lateness_s": 1.2e-5,
                                      "compute_s": 3.1e-4, "overrun": False}))
     return recs
 
@@ -498,32 +501,32 @@ def write_synthetic_sine_log(path: str | os.PathLike, minutes: float, *, control
                 t = tick * period_s
                 while phase_i < len(phases) and phases[phase_i][1] <= t:
                     if phase_i > 0:
-                        write("/phase", t, {"time_s": t, "name": phases[phase_i - 1][0], "event": "end"})
-                    write("/phase", t, {"time_s": t, "name": phases[phase_i][0], "event": "start"})
+                        write(PHASE, t, {"time_s": t, "name": phases[phase_i - 1][0], "event": "end"})
+                    write(PHASE, t, {"time_s": t, "name": phases[phase_i][0], "event": "start"})
                     phase_i += 1
                 s = slice(j * per_tick, (j + 1) * per_tick)
-                write("/daq/accel", t, {"time_s": t, "first_sample_index": tick * per_tick,
+                write(DAQ_ACCEL, t, {"time_s": t, "first_sample_index": tick * per_tick,
                                         "sample_rate_hz": daq_rate_hz, "overrun": False,
                                         "body_accel_g": chans[0, s].tolist(),
                                         "wheel_accel_g": chans[1, s].tolist(),
                                         "road_accel_g": chans[2, s].tolist()})
                 if tick % 2 == 0:
-                    write("/motor/status", t, {"time_s": t, "crank_angle_rad": (omega * t) % (2 * math.pi),
+                    write(MOTOR_STATUS, t, {"time_s": t, "crank_angle_rad": (omega * t) % (2 * math.pi),
                                                "crank_speed_rad_s": omega, "current_a": 0.4, "state": "enabled",
                                                "fault_code": 0, "counter": tick % 16, "age_s": 0.0})
-                write("/strut/status", t, {"time_s": t, "position_m": 0.0612, "velocity_mps": 0.0,
+                write(STRUT_STATUS, t, {"time_s": t, "position_m": 0.0612, "velocity_mps": 0.0,
                                            "force_n": 3.2, "state": "released", "fault_code": 0,
                                            "counter": tick % 16, "age_s": 0.0})
-                write("/motor/command", t, {"time_s": t, "mode": "torque", "torque_nm": 1.0})
-                write("/can/frames", t, {"time_s": t, "frames": [
+                write(MOTOR_COMMAND, t, {"time_s": t, "mode": "torque", "torque_nm": 1.0})
+                write(CAN_FRAMES, t, {"time_s": t, "frames": [
                     {"time_s": t, "id": 0x181, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
                     {"time_s": t, "id": 0x182, "data": "0a1b2c3d4e5f6071", "dir": "rx"},
                     {"time_s": t, "id": 0x201, "data": "0a1b2c3d4e5f", "dir": "tx"}]})
-                write("/loop/timing", t, {"time_s": t, "tick": tick, "lateness_s": 0.0,
+                write(LOOP_TIMING, t, {"time_s": t, "tick": tick, "lateness_s": 0.0,
                                           "compute_s": 3e-4, "overrun": False})
         t = n_ticks * period_s
-        write("/phase", t, {"time_s": t, "name": phases[phase_i - 1][0], "event": "end"})
-        write("/run/summary", t, {"ticks": n_ticks})
+        write(PHASE, t, {"time_s": t, "name": phases[phase_i - 1][0], "event": "end"})
+        write(RUN_SUMMARY, t, {"ticks": n_ticks})
     return {"ticks": n_ticks, "samples": n_ticks * per_tick, "bytes": os.path.getsize(path),
             "write_s": time.perf_counter() - wall0}
 
@@ -644,7 +647,7 @@ def can_load_from_log(path: str | os.PathLike, bitrate_bps: float, window_s: flo
     from rig.log.reader import RunLog
 
     with RunLog.open(path) as log:
-        records = log.records("/can/frames")
+        records = log.records(CAN_FRAMES)
     ticks = len(records)
     if ticks < 2:
         raise ValueError(f"{path}: too few /can/frames records to measure the bus load")
