@@ -159,7 +159,7 @@ def _write_csv(columns: dict[str, np.ndarray], f) -> None:
 
 
 def _write_mat(columns: dict[str, np.ndarray], log: RunLog, f) -> None:
-    from scipy.io import savemat
+    from scipy.io import savemat  # lazy: scipy is heavy and only the MAT export needs it (keeps `rig --help` fast)
 
     variables: dict[str, object] = {_mat_name(k): np.asarray(v, dtype=float) for k, v in columns.items()}
     variables["run"] = {_mat_name(k): str(v) for k, v in log.metadata.items()}

@@ -22,7 +22,6 @@ import json
 import os
 import shlex
 import struct
-import zlib
 from dataclasses import dataclass
 from itertools import chain
 from operator import itemgetter
@@ -30,8 +29,27 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from rig.errors import RigError, RunLogError
+from rig.errors import RigError
 from rig.log.recorder import RIG_LOG_VERSION
+from rig.log.records import (
+    CHUNK_HEAD,
+    MCAP_MAGIC,
+    MESSAGE_HEAD,
+    MESSAGE_INDEX_HEAD,
+    MESSAGE_RECORD_DTYPE,
+    OP_CHUNK,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    RECORD_HEAD,
+    CompressionUnavailable,
+    CorruptRecord,
+    check_footer,
+    chunk_data,
+    iter_records,
+    open_log_file,
+    run_log_error,
+    zstd_decompressor,
+)
 from rig.log.topics import ACCEL_SUFFIX, DAQ_ACCEL, PHASE, RUN_SUMMARY
 
 from mcap.reader import SeekingReader
@@ -42,57 +60,24 @@ try:  # optional: decodes JSON several times faster than the stdlib
     _loads = orjson.loads
 except ImportError:  # pragma: no cover
     _loads = json.loads
-try:
-    import zstandard
-except ImportError:  # pragma: no cover
-    zstandard = None
-try:
-    import lz4.frame as lz4_frame
-except ImportError:  # pragma: no cover
-    lz4_frame = None
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_OP_FOOTER = 0x02
-_OP_MESSAGE = 0x05
-_OP_CHUNK = 0x06
-_OP_MESSAGE_INDEX = 0x07
-_HEAD = struct.Struct("<BQ")  # opcode, record length
-_MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_CHUNK_HEAD = struct.Struct("<QQQII")  # start time, end time, uncompressed size, uncompressed crc, compression length
-_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, summary crc
-
-
-# a Message record's head: opcode, record length, channel id, sequence, log time, publish time
-_MESSAGE_HEAD = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                          ("log_time", "<u8"), ("publish_time", "<u8")])
-_HEAD_BYTES = np.arange(_MESSAGE_HEAD.itemsize)
-
-
-class _Corrupt(Exception):
-    """A check of the file's structure failed (turned into a RunLogError naming the file)."""
+_HEAD_BYTES = np.arange(MESSAGE_RECORD_DTYPE.itemsize)  # byte positions of a message record's head
 
 
 def _messages_by_walk(data: bytes, channel_id: int) -> tuple[list[int], list[bytes]]:
     """Log times and payloads of one channel's messages in a chunk, walking every record."""
     times: list[int] = []
     parts: list[bytes] = []
-    pos, end = 0, len(data)
-    unpack_head, unpack_msg = _HEAD.unpack_from, _MSG.unpack_from
-    while pos < end:
-        if pos + 9 > end:
-            raise _Corrupt(f"a record header at {pos} runs past the end of the chunk")
-        opcode, length = unpack_head(data, pos)
-        body = pos + 9
-        pos = body + length
-        if pos > end:
-            raise _Corrupt(f"a record at {body - 9} runs past the end of the chunk (length {length})")
-        if opcode == _OP_MESSAGE:
-            if length < 22:
-                raise _Corrupt(f"a message record at {body - 9} is too short ({length} bytes)")
+    unpack_msg = MESSAGE_HEAD.unpack_from
+    for opcode, body, end in iter_records(data):
+        if opcode == OP_MESSAGE:
+            length = end - body
+            if length < MESSAGE_HEAD.size:
+                raise CorruptRecord(f"a message record at {body - RECORD_HEAD.size} is too short ({length} bytes)")
             cid, _seq, log_time, _pub = unpack_msg(data, body)
             if cid == channel_id:
                 times.append(log_time)
-                parts.append(data[body + 22 : pos])
+                parts.append(data[body + MESSAGE_HEAD.size : end])
     return times, parts
 
 
@@ -109,20 +94,20 @@ def _messages_by_index_many(data: bytes, index_bytes: bytes, wanted: Sequence[tu
 
     Raises
     ------
-    _Corrupt
+    CorruptRecord
         If an index record or an offset in it is bad.
     """
     entry_offsets, entry_channels, counts = [], [], []
     for channel_id, at_abs in wanted:
         at = at_abs - base
         if at < 0 or at + 15 > len(index_bytes):
-            raise _Corrupt(f"message index at {at} lies outside the chunk's index records")
-        opcode, length = _HEAD.unpack_from(index_bytes, at)
-        (index_channel, entries_length) = struct.unpack_from("<HI", index_bytes, at + 9)
-        if opcode != _OP_MESSAGE_INDEX or index_channel != channel_id:
-            raise _Corrupt(f"expected a message index of channel {channel_id}, found opcode {opcode:#x} channel {index_channel}")
+            raise CorruptRecord(f"message index at {at} lies outside the chunk's index records")
+        opcode, length = RECORD_HEAD.unpack_from(index_bytes, at)
+        (index_channel, entries_length) = MESSAGE_INDEX_HEAD.unpack_from(index_bytes, at + 9)
+        if opcode != OP_MESSAGE_INDEX or index_channel != channel_id:
+            raise CorruptRecord(f"expected a message index of channel {channel_id}, found opcode {opcode:#x} channel {index_channel}")
         if entries_length % 16 or at + 15 + entries_length > len(index_bytes) or length != 6 + entries_length:
-            raise _Corrupt(f"message index of channel {channel_id} has a bad length ({entries_length} bytes)")
+            raise CorruptRecord(f"message index of channel {channel_id} has a bad length ({entries_length} bytes)")
         entries = np.frombuffer(index_bytes, dtype="<u8", count=entries_length // 8, offset=at + 15)
         entry_offsets.append(entries[1::2])
         entry_channels.append(channel_id)
@@ -134,20 +119,20 @@ def _messages_by_index_many(data: bytes, index_bytes: bytes, wanted: Sequence[tu
     n = len(data)
     offsets_u = np.concatenate(entry_offsets) if len(entry_offsets) > 1 else entry_offsets[0]
     if n < 31 or np.any(offsets_u > np.uint64(n - 31)):
-        raise _Corrupt("a message index points outside the chunk")
+        raise CorruptRecord("a message index points outside the chunk")
     offsets = offsets_u.astype(np.int64)
     raw = np.frombuffer(data, dtype=np.uint8)
-    heads = raw[offsets[:, None] + _HEAD_BYTES].view(_MESSAGE_HEAD).ravel()
+    heads = raw[offsets[:, None] + _HEAD_BYTES].view(MESSAGE_RECORD_DTYPE).ravel()
     expected = np.repeat(np.array(entry_channels, dtype=np.uint16), counts)
-    if not (np.array_equal(heads["opcode"], np.full(total, _OP_MESSAGE, dtype=np.uint8))
+    if not (np.array_equal(heads["opcode"], np.full(total, OP_MESSAGE, dtype=np.uint8))
             and np.array_equal(heads["channel"], expected)):
-        raise _Corrupt("a message index points at a record that is not a message of its channel")
+        raise CorruptRecord("a message index points at a record that is not a message of its channel")
     lengths = heads["length"]
     if lengths.min() < 22 or lengths.max() > np.uint64(n):
-        raise _Corrupt("a message has a bad record length")
+        raise CorruptRecord("a message has a bad record length")
     ends = offsets + 9 + lengths.astype(np.int64)
     if ends.max() > n:
-        raise _Corrupt("a message has a bad record length")
+        raise CorruptRecord("a message has a bad record length")
     log_times = heads["log_time"].astype(np.int64)
     starts_l = (offsets + 31).tolist()
     ends_l = ends.tolist()
@@ -283,7 +268,7 @@ class _AccelSink:
         if not names:
             names = self.names = tuple(k for k in blocks[0] if k.endswith(ACCEL_SUFFIX))
             if not names:
-                raise _fail(self.path, f"a {DAQ_ACCEL} block has no channel (no field ending in {ACCEL_SUFFIX})")
+                raise run_log_error(self.path, f"a {DAQ_ACCEL} block has no channel (no field ending in {ACCEL_SUFFIX})")
         try:
             getter = itemgetter(*names) if len(names) > 1 else (lambda b, _n=names[0]: (b[_n],))
             try:  # every block of the chunk has the same length: one conversion for the chunk
@@ -300,7 +285,7 @@ class _AccelSink:
                 for name in names:
                     flat = list(chain.from_iterable(b[name] for b in blocks))
                     if len(flat) != total:
-                        raise _fail(self.path, f"{DAQ_ACCEL} channel {name} has blocks of another length than {names[0]}")
+                        raise run_log_error(self.path, f"{DAQ_ACCEL} channel {name} has blocks of another length than {names[0]}")
                     try:
                         channels[name] = np.array(flat, dtype=float)
                     except TypeError:  # nulls (non-finite samples)
@@ -311,13 +296,13 @@ class _AccelSink:
             rates = set(map(itemgetter("sample_rate_hz"), blocks))
             overruns = sum(1 for b in blocks if b.get("overrun"))
         except KeyError as e:
-            raise _fail(self.path, f"a {DAQ_ACCEL} block lacks the field {e.args[0]}", e) from e
+            raise run_log_error(self.path, f"a {DAQ_ACCEL} block lacks the field {e.args[0]}", e) from e
         return names, channels, first, lengths, block_t, rates, overruns
 
     def combine(self, pieces: list) -> tuple:
         names = pieces[0][0]
         if any(p[0] != names for p in pieces):
-            raise _fail(self.path, f"{DAQ_ACCEL} blocks disagree on the channels")
+            raise run_log_error(self.path, f"{DAQ_ACCEL} blocks disagree on the channels")
         return (names, {n: np.concatenate([p[1][n] for p in pieces]) for n in names},
                 *(np.concatenate([p[k] for p in pieces]) for k in (2, 3, 4)),
                 set().union(*(p[5] for p in pieces)), sum(p[6] for p in pieces))
@@ -326,7 +311,7 @@ class _AccelSink:
         names, channels, first, lengths, block_t, rates, overruns = piece
         if names != self.names:
             if self.out is not None or self.first:
-                raise _fail(self.path, f"{DAQ_ACCEL} blocks disagree on the channels ({', '.join(names)} vs {', '.join(self.names)})")
+                raise run_log_error(self.path, f"{DAQ_ACCEL} blocks disagree on the channels ({', '.join(names)} vs {', '.join(self.names)})")
             self.names = names
         n_new = int(lengths.sum())
         need = self.n + n_new
@@ -355,7 +340,7 @@ class _AccelSink:
         if not self.first:
             return AccelSeries(np.array([], dtype=float), {n: np.array([], dtype=float) for n in names}, float("nan"))
         if len(self.rates) != 1:
-            raise _fail(self.path, f"{DAQ_ACCEL} blocks disagree on the sample rate ({sorted(self.rates)} Hz)")
+            raise run_log_error(self.path, f"{DAQ_ACCEL} blocks disagree on the sample rate ({sorted(self.rates)} Hz)")
         rate = float(next(iter(self.rates)))
         first = np.concatenate(self.first)
         lengths = np.concatenate(self.lengths)
@@ -414,59 +399,31 @@ def _read_chunk(fd: int, size: int, chunk: tuple, dctx) -> tuple[bytes, bytes]:
 
     Raises
     ------
-    _Corrupt
+    CorruptRecord
         If the chunk record does not match its index, lies outside the file, does not
         decompress, or its data has another size or CRC-32 than the chunk declares.
     """
     start, length, index_length = chunk[0], chunk[1], chunk[2]
-    if start < 0 or length < 9 + _CHUNK_HEAD.size + 8 or start + length + index_length > size:
-        raise _Corrupt("its index points outside the file")
+    if start < 0 or length < 9 + CHUNK_HEAD.size + 8 or start + length + index_length > size:
+        raise CorruptRecord("its index points outside the file")
     raw = os.pread(fd, length + index_length, start)  # the message indexes follow the chunk
     if len(raw) != length + index_length:
-        raise _Corrupt("the file ends inside the chunk")
-    opcode, record_length = _HEAD.unpack_from(raw, 0)
-    if opcode != _OP_CHUNK or 9 + record_length != length:
-        raise _Corrupt(f"no chunk record of {length} bytes there (opcode {opcode:#x}, length {record_length})")
-    _t0, _t1, uncompressed_size, crc, compression_length = _CHUNK_HEAD.unpack_from(raw, 9)
-    at = 9 + _CHUNK_HEAD.size
+        raise CorruptRecord("the file ends inside the chunk")
+    opcode, record_length = RECORD_HEAD.unpack_from(raw, 0)
+    if opcode != OP_CHUNK or 9 + record_length != length:
+        raise CorruptRecord(f"no chunk record of {length} bytes there (opcode {opcode:#x}, length {record_length})")
+    _t0, _t1, uncompressed_size, crc, compression_length = CHUNK_HEAD.unpack_from(raw, 9)
+    at = 9 + CHUNK_HEAD.size
     if at + compression_length + 8 > length:
-        raise _Corrupt(f"bad compression name length {compression_length}")
+        raise CorruptRecord(f"bad compression name length {compression_length}")
     compression = raw[at : at + compression_length].decode("utf-8")
     at += compression_length
     (data_length,) = struct.unpack_from("<Q", raw, at)
     at += 8
     if at + data_length != length:
-        raise _Corrupt(f"its records length {data_length} does not fill the chunk record")
-    data = _decompress(compression, memoryview(raw)[at:length], uncompressed_size, dctx)
-    if len(data) != uncompressed_size:
-        raise _Corrupt(f"its data decompress to {len(data)} bytes, not the {uncompressed_size} it declares")
-    if crc and zlib.crc32(data) != crc:
-        raise _Corrupt("CRC mismatch of its data")
+        raise CorruptRecord(f"its records length {data_length} does not fill the chunk record")
+    data = chunk_data(compression, memoryview(raw)[at:length], uncompressed_size, crc, dctx)
     return data, (raw[length:] if index_length else b"")
-
-
-class _NeedsPackage(Exception):
-    """A chunk compression whose package is not installed (or unknown): a RunLogError, not corruption."""
-
-
-def _decompress(compression: str, data, uncompressed_size: int, dctx=None) -> bytes:
-    if compression == "zstd":
-        if zstandard is None:
-            raise _NeedsPackage("needs the zstandard package to read its zstd chunks")
-        try:
-            return (dctx or zstandard.ZstdDecompressor()).decompress(data, max_output_size=uncompressed_size)
-        except (zstandard.ZstdError, MemoryError) as e:
-            raise _Corrupt(f"zstd decompression failed: {e}") from e
-    if compression == "lz4":
-        if lz4_frame is None:
-            raise _NeedsPackage("needs the lz4 package to read its lz4 chunks")
-        try:
-            return lz4_frame.decompress(bytes(data))
-        except (RuntimeError, MemoryError, ValueError) as e:
-            raise _Corrupt(f"lz4 decompression failed: {e}") from e
-    if compression == "":
-        return bytes(data)
-    raise _NeedsPackage(f"unsupported chunk compression {compression!r}")
 
 
 def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks: Mapping[int, list], emit) -> None:
@@ -477,7 +434,7 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
     RunLogError
         ``"<path>: the run log is corrupt (chunk at offset N: ...)"`` for any failure of a chunk.
     """
-    dctx = zstandard.ZstdDecompressor() if zstandard is not None else None
+    dctx = zstd_decompressor()
     for chunk in chunks:
         try:
             data, index_bytes = _read_chunk(fd, size, chunk, dctx)
@@ -492,16 +449,23 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
                 decoded = _loads(b"[" + b",".join(parts) + b"]")
                 del parts
                 if set(map(type, decoded)) != {dict}:
-                    raise _Corrupt(f"a message of channel {cid} is not a JSON object")
+                    raise CorruptRecord(f"a message of channel {cid} is not a JSON object")
                 for sink in sinks[cid]:
                     emit(cid, sink.decode(log_times, decoded), sink)
         except RigError:
             raise
-        except _NeedsPackage as e:
-            raise _fail(path, str(e), e) from e
+        except CompressionUnavailable as e:
+            raise run_log_error(path, _unreadable(e), e) from e
         except Exception as e:  # bad lengths, JSON, ...: the chunk is corrupt
-            detail = str(e) if isinstance(e, _Corrupt) else f"{type(e).__name__}: {e}"
-            raise _fail(path, f"the run log is corrupt (chunk at offset {chunk[0]}: {detail})", e) from e
+            detail = str(e) if isinstance(e, CorruptRecord) else f"{type(e).__name__}: {e}"
+            raise run_log_error(path, f"the run log is corrupt (chunk at offset {chunk[0]}: {detail})", e) from e
+
+
+def _unreadable(e: CompressionUnavailable) -> str:
+    """What :meth:`RunLog` says about chunks it cannot decompress here."""
+    if e.package is None:
+        return f"unsupported chunk compression {e.compression!r}"
+    return f"needs the {e.package} package to read its {e.compression} chunks"
 
 
 def _reading(method):
@@ -514,13 +478,13 @@ def _reading(method):
         except RigError:
             raise
         except Exception as e:  # a file that is not as documented must give a RunLogError, nothing else
-            raise _fail(self.path, _corrupt(e), e) from e
+            raise run_log_error(self.path, _corrupt(e), e) from e
 
     return wrapper
 
 
 def _corrupt(e: BaseException) -> str:
-    detail = str(e) if isinstance(e, _Corrupt) else f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+    detail = str(e) if isinstance(e, CorruptRecord) else f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
     return f"the run log is corrupt ({detail})"
 
 
@@ -592,31 +556,6 @@ class AccelSeries:
         return int(self.time_s.size)
 
 
-def _fail(path: str, problem: str, cause: BaseException | None = None) -> RunLogError:
-    problem = " ".join(str(problem).split())  # one line, whatever the cause's message holds
-    err = RunLogError(f"{path}: {problem}")
-    err.__cause__ = cause
-    return err
-
-
-def open_log_file(path: str):
-    """Open a run log's file for reading (binary).
-
-    Raises
-    ------
-    RunLogError
-        One line naming the file: missing, a directory, or unreadable.
-    """
-    try:
-        return open(path, "rb")
-    except FileNotFoundError as e:
-        raise _fail(path, "no such run log", e) from e
-    except IsADirectoryError as e:
-        raise _fail(path, "is a directory, not a run log", e) from e
-    except OSError as e:
-        raise _fail(path, f"cannot open the run log: {e.strerror or e}", e) from e
-
-
 def _column(values: list) -> np.ndarray:
     """A numpy column from JSON values; None (JSON null, or a missing field) becomes NaN."""
     if not values:
@@ -632,30 +571,6 @@ def _column(values: list) -> np.ndarray:
         arr = np.empty(len(values), dtype=object)
         arr[:] = values
     return arr
-
-
-def _check_summary_crc(stream, size: int) -> None:
-    """Check the summary section against the footer's CRC-32 (0 means the writer wrote none).
-
-    Raises
-    ------
-    _Corrupt
-        If the footer is malformed or the CRC differs.
-    """
-    footer_at = size - len(MCAP_MAGIC) - _FOOTER.size
-    if footer_at < len(MCAP_MAGIC):
-        raise _Corrupt("the file is too short for an MCAP footer")
-    stream.seek(footer_at)
-    opcode, length, summary_start, _offsets_start, crc = _FOOTER.unpack(stream.read(_FOOTER.size))
-    if opcode != _OP_FOOTER or length != _FOOTER.size - 9:
-        raise _Corrupt(f"no footer record before the closing magic (opcode {opcode:#x})")
-    if summary_start and not len(MCAP_MAGIC) <= summary_start <= footer_at:
-        raise _Corrupt(f"the footer points at a summary at {summary_start}, outside the file")
-    if crc and summary_start:
-        stream.seek(summary_start)
-        summary_bytes = stream.read(footer_at + _FOOTER.size - 4 - summary_start)
-        if zlib.crc32(summary_bytes) != crc:
-            raise _Corrupt("CRC mismatch of the summary section")
 
 
 class RunLog:
@@ -724,31 +639,31 @@ class RunLog:
     def _open_stream(cls, path: str, stream) -> "RunLog":
         size = os.fstat(stream.fileno()).st_size
         if size == 0:
-            raise _fail(path, "is empty, not a run log")
+            raise run_log_error(path, "is empty, not a run log")
         head = stream.read(len(MCAP_MAGIC))
         if head != MCAP_MAGIC:
-            raise _fail(path, "is not an MCAP file (no MCAP magic at its start)")
+            raise run_log_error(path, "is not an MCAP file (no MCAP magic at its start)")
         stream.seek(-len(MCAP_MAGIC), io.SEEK_END)
         if size < 2 * len(MCAP_MAGIC) or stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             # the mcap reader would fail with a misleading RecordLengthLimitExceeded
-            raise _fail(
+            raise run_log_error(
                 path,
                 "the log is truncated (the writer did not finish it); "
                 f"rebuild it with: rig recover {shlex.quote(path)} --out FIXED.mcap",
             )
         try:
-            _check_summary_crc(stream, size)
+            check_footer(stream, size)
             stream.seek(0)
             reader = SeekingReader(stream, record_size_limit=size)
             summary = reader.get_summary()
             if summary is None:
-                raise _Corrupt("the file has no summary section")
+                raise CorruptRecord("the file has no summary section")
             metadata_records = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             run = metadata_records.get("run")
             if run is None or "rig_log_version" not in run:
-                raise _fail(path, "is an MCAP file but not a run log of this project (no 'run' metadata with rig_log_version)")
+                raise run_log_error(path, "is an MCAP file but not a run log of this project (no 'run' metadata with rig_log_version)")
             if run["rig_log_version"] != RIG_LOG_VERSION:
-                raise _fail(
+                raise run_log_error(
                     path,
                     f"run log version {run['rig_log_version']!r} is not supported (this version reads {RIG_LOG_VERSION!r})",
                 )
@@ -759,7 +674,7 @@ class RunLog:
         except RigError:
             raise
         except Exception as e:  # McapError, struct.error, EOFError, UnicodeDecodeError, ...: all corruption
-            raise _fail(path, _corrupt(e), e) from e
+            raise run_log_error(path, _corrupt(e), e) from e
         return log
 
     _size: int = 0

@@ -32,33 +32,36 @@ from mcap.writer import CompressionType, Writer
 
 from rig.errors import RunLogError
 from rig.files import atomic_output
-from rig.log.reader import _fail, open_log_file
+from rig.log.records import (
+    FOOTER,
+    MCAP_MAGIC,
+    MESSAGE_HEAD,
+    OP_ATTACHMENT,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_HEADER,
+    OP_MESSAGE,
+    OP_METADATA,
+    OP_SCHEMA,
+    RECORD_HEAD,
+    SUMMARY_OPCODES,
+    ZSTD_AVAILABLE,
+    CompressionUnavailable,
+    CorruptRecord,
+    check_footer,
+    chunk_data,
+    iter_records,
+    open_log_file,
+    run_log_error,
+)
 
-try:
-    import zstandard
-except ImportError:  # pragma: no cover - installed with the recorder's dependencies
-    zstandard = None
-try:
-    import lz4.frame as lz4_frame
-except ImportError:  # pragma: no cover
-    lz4_frame = None
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 RECOVERY_METADATA_NAME = "recovery"
 """Name of the metadata record :func:`recover_log` adds to a rebuilt file."""
 
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-OP_MESSAGE_INDEX, OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x07, 0x09, 0x0C, 0x0F
-_SUMMARY_OPCODES = frozenset({0x08, 0x0A, 0x0B, 0x0D, 0x0E})  # indexes, statistics, summary offsets
-
-_HEAD = struct.Struct("<BQ")
-_FOOTER = struct.Struct("<BQQQI")
 _MAX_CHUNK_BYTES = 1 << 34
 """A chunk claiming more uncompressed data than this (16 GiB) is corrupt, not decompressed."""
-
-
-class _Bad(Exception):
-    """A record does not parse or does not check out."""
 
 
 class _Body:
@@ -72,7 +75,7 @@ class _Body:
 
     def take(self, n: int) -> bytes:
         if n < 0 or self.pos + n > len(self.data):
-            raise _Bad(f"a field of {n} bytes runs past the end of the record")
+            raise CorruptRecord(f"a field of {n} bytes runs past the end of the record")
         out = self.data[self.pos : self.pos + n]
         self.pos += n
         return out
@@ -90,7 +93,7 @@ class _Body:
         try:
             return self.take(self.u32()).decode("utf-8")
         except UnicodeDecodeError as e:
-            raise _Bad(f"a string is not UTF-8 ({e})") from e
+            raise CorruptRecord(f"a string is not UTF-8 ({e})") from e
 
     def string_map(self) -> dict[str, str]:
         inner = _Body(self.take(self.u32()))
@@ -137,7 +140,7 @@ def _parse_schema(b: _Body) -> _Schema:
     name, encoding = b.string(), b.string()
     data = b.take(b.u32())
     if sid == 0:
-        raise _Bad("a schema record has the reserved id 0")
+        raise CorruptRecord("a schema record has the reserved id 0")
     return _Schema(sid, name, encoding, data)
 
 
@@ -148,30 +151,8 @@ def _parse_channel(b: _Body) -> _Channel:
 
 
 def _parse_message(b: _Body) -> _Message:
-    cid, seq, log_time, publish_time = struct.unpack("<HIQQ", b.take(22))
+    cid, seq, log_time, publish_time = MESSAGE_HEAD.unpack(b.take(MESSAGE_HEAD.size))
     return _Message(cid, seq, log_time, publish_time, b.rest())
-
-
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if size > _MAX_CHUNK_BYTES:
-        raise _Bad(f"it declares {size} bytes of uncompressed data")
-    if compression == "":
-        return data
-    if compression == "zstd":
-        if zstandard is None:
-            raise RunLogError("recovering zstd chunks needs the zstandard package")
-        try:
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-        except (zstandard.ZstdError, MemoryError) as e:
-            raise _Bad(f"zstd decompression failed: {e}") from e
-    if compression == "lz4":
-        if lz4_frame is None:
-            raise RunLogError("recovering lz4 chunks needs the lz4 package")
-        try:
-            return lz4_frame.decompress(data)
-        except (RuntimeError, MemoryError, ValueError) as e:
-            raise _Bad(f"lz4 decompression failed: {e}") from e
-    raise _Bad(f"unsupported compression {compression!r}")
 
 
 def _parse_chunk(b: _Body) -> tuple[int, int, list[tuple[int, Any]]]:
@@ -179,22 +160,17 @@ def _parse_chunk(b: _Body) -> tuple[int, int, list[tuple[int, Any]]]:
     start, end, size, crc = b.u64(), b.u64(), b.u64(), b.u32()
     compression = b.string()
     payload = b.take(b.u64())
-    data = _decompress(compression, payload, size)
-    if len(data) != size:
-        raise _Bad(f"its data decompress to {len(data)} bytes, not the {size} it declares")
-    if crc and zlib.crc32(data) != crc:
-        raise _Bad("CRC mismatch of its data")
+    if size > _MAX_CHUNK_BYTES:
+        raise CorruptRecord(f"it declares {size} bytes of uncompressed data")
+    try:
+        data = chunk_data(compression, payload, size, crc)
+    except CompressionUnavailable as e:
+        if e.package is None:
+            raise CorruptRecord(f"unsupported compression {e.compression!r}") from e
+        raise RunLogError(f"recovering {e.compression} chunks needs the {e.package} package") from e
     records: list[tuple[int, Any]] = []
-    pos = 0
-    while pos < len(data):
-        if pos + 9 > len(data):
-            raise _Bad(f"a record header at {pos} of its data runs past its end")
-        opcode, length = _HEAD.unpack_from(data, pos)
-        body_at = pos + 9
-        pos = body_at + length
-        if pos > len(data):
-            raise _Bad(f"a record at {body_at - 9} of its data runs past its end (length {length})")
-        body = _Body(data[body_at:pos])
+    for opcode, body_at, body_end in iter_records(data, past_end="of its data runs past its end"):
+        body = _Body(data[body_at:body_end])
         if opcode == OP_SCHEMA:
             records.append((opcode, _parse_schema(body)))
         elif opcode == OP_CHANNEL:
@@ -212,7 +188,7 @@ def _parse_attachment(b: _Body) -> dict[str, Any]:
     covered = b.pos
     crc = b.u32()
     if crc and zlib.crc32(b.data[:covered]) != crc:
-        raise _Bad("CRC mismatch of the attachment")
+        raise CorruptRecord("CRC mismatch of the attachment")
     return {"log_time": log_time, "create_time": create_time, "name": name, "media_type": media_type, "data": data}
 
 
@@ -339,7 +315,7 @@ class _Scan:
         known = self.schemas.get(s.id)
         if known is not None:
             if known != s:
-                raise _Bad(f"schema {s.id} is defined twice, differently")
+                raise CorruptRecord(f"schema {s.id} is defined twice, differently")
             return
         self.schemas[s.id] = s
         if self.writer is not None:
@@ -349,10 +325,10 @@ class _Scan:
         known = self.channels.get(c.id)
         if known is not None:
             if known != c:
-                raise _Bad(f"channel {c.id} is defined twice, differently")
+                raise CorruptRecord(f"channel {c.id} is defined twice, differently")
             return
         if c.schema_id and c.schema_id not in self.schemas:
-            raise _Bad(f"channel {c.id} ({c.topic}) uses schema {c.schema_id}, defined nowhere before it")
+            raise CorruptRecord(f"channel {c.id} ({c.topic}) uses schema {c.schema_id}, defined nowhere before it")
         self.channels[c.id] = c
         if self.writer is not None:
             self.channel_map[c.id] = self.writer.register_channel(
@@ -362,7 +338,7 @@ class _Scan:
 
     def _check_message(self, m: _Message, known_channels) -> None:
         if m.channel_id not in known_channels:
-            raise _Bad(f"a message of channel {m.channel_id}, defined nowhere before it")
+            raise CorruptRecord(f"a message of channel {m.channel_id}, defined nowhere before it")
 
     def _message(self, m: _Message) -> None:
         if self.writer is not None:
@@ -380,14 +356,14 @@ class _Scan:
             if opcode == OP_SCHEMA:
                 known = self.schemas.get(rec.id)
                 if known is not None and known != rec:
-                    raise _Bad(f"schema {rec.id} is defined twice, differently")
+                    raise CorruptRecord(f"schema {rec.id} is defined twice, differently")
                 schemas.add(rec.id)
             elif opcode == OP_CHANNEL:
                 known = self.channels.get(rec.id)
                 if known is not None and known != rec:
-                    raise _Bad(f"channel {rec.id} is defined twice, differently")
+                    raise CorruptRecord(f"channel {rec.id} is defined twice, differently")
                 if rec.schema_id and rec.schema_id not in schemas:
-                    raise _Bad(f"channel {rec.id} ({rec.topic}) uses schema {rec.schema_id}, defined nowhere before it")
+                    raise CorruptRecord(f"channel {rec.id} ({rec.topic}) uses schema {rec.schema_id}, defined nowhere before it")
                 channels.add(rec.id)
             else:
                 self._check_message(rec, channels)
@@ -407,7 +383,7 @@ class _Scan:
         b = _Body(body)
         if self.header is None:
             if opcode != OP_HEADER:
-                raise _Bad(f"the first record is not a header (opcode {opcode:#x})")
+                raise CorruptRecord(f"the first record is not a header (opcode {opcode:#x})")
             self.header = (b.string(), b.string())
             if self.writer is not None:
                 profile, library = self.header
@@ -442,9 +418,9 @@ class _Scan:
             self.data_end = True
             return False
         elif opcode == OP_FOOTER or opcode == OP_HEADER:
-            raise _Bad(f"a {'footer' if opcode == OP_FOOTER else 'second header'} inside the data section")
-        elif opcode in _SUMMARY_OPCODES:
-            raise _Bad(f"a summary record (opcode {opcode:#x}) before the data end")
+            raise CorruptRecord(f"a {'footer' if opcode == OP_FOOTER else 'second header'} inside the data section")
+        elif opcode in SUMMARY_OPCODES:
+            raise CorruptRecord(f"a summary record (opcode {opcode:#x}) before the data end")
         # message indexes are rebuilt by the writer; unknown opcodes are skipped (MCAP spec)
         return True
 
@@ -459,12 +435,12 @@ def _walk(f, size: int, scan: _Scan) -> None:
             if scan.good_end == pos:
                 scan.stop = "the file ends without data end, summary or footer (after its last complete record)"
             return
-        if size - pos < _HEAD.size:
+        if size - pos < RECORD_HEAD.size:
             scan.stop = f"an incomplete record header at offset {pos} ({size - pos} of 9 bytes)"
             return
-        opcode, length = _HEAD.unpack(f.read(_HEAD.size))
-        if length > size - pos - _HEAD.size:
-            have = size - pos - _HEAD.size
+        opcode, length = RECORD_HEAD.unpack(f.read(RECORD_HEAD.size))
+        if length > size - pos - RECORD_HEAD.size:
+            have = size - pos - RECORD_HEAD.size
             what = "chunk" if opcode == OP_CHUNK else f"record (opcode {opcode:#x})"
             scan.stop = f"an incomplete {what} at offset {pos} ({have} of {length} bytes on disk)"
             if opcode == OP_CHUNK and have >= 16:
@@ -474,11 +450,11 @@ def _walk(f, size: int, scan: _Scan) -> None:
         body = f.read(length)
         try:
             more = scan.record(opcode, body)
-        except _Bad as e:
+        except CorruptRecord as e:
             what = "chunk" if opcode == OP_CHUNK else f"record (opcode {opcode:#x})"
             scan.stop = f"a corrupt {what} at offset {pos} ({e})"
             return
-        pos += _HEAD.size + length
+        pos += RECORD_HEAD.size + length
         scan.good_end = pos
         if not more:
             return
@@ -486,22 +462,15 @@ def _walk(f, size: int, scan: _Scan) -> None:
 
 def _footer_ok(f, size: int) -> bool:
     """True if the file ends with a footer and magic and its summary CRC (if any) checks out."""
-    footer_at = size - len(MCAP_MAGIC) - _FOOTER.size
-    if footer_at < 2 * len(MCAP_MAGIC):
+    if size - len(MCAP_MAGIC) - FOOTER.size < 2 * len(MCAP_MAGIC):
         return False
     f.seek(size - len(MCAP_MAGIC))
     if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
         return False
-    f.seek(footer_at)
-    opcode, length, summary_start, _offsets, crc = _FOOTER.unpack(f.read(_FOOTER.size))
-    if opcode != OP_FOOTER or length != _FOOTER.size - 9:
+    try:
+        check_footer(f, size)
+    except CorruptRecord:
         return False
-    if summary_start and not len(MCAP_MAGIC) <= summary_start <= footer_at:
-        return False
-    if crc and summary_start:
-        f.seek(summary_start)
-        if zlib.crc32(f.read(footer_at + _FOOTER.size - 4 - summary_start)) != crc:
-            return False
     return True
 
 
@@ -517,7 +486,7 @@ def _atomic_output(out: str):
     """``rig.files.atomic_output`` for the recovered log (its folder must exist)."""
     folder = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(folder):
-        raise _fail(out, f"cannot write the recovered log: the folder {folder} does not exist")
+        raise run_log_error(out, f"cannot write the recovered log: the folder {folder} does not exist")
     with atomic_output(out, "the recovered log") as dst:
         yield dst
 
@@ -550,11 +519,11 @@ def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> 
     with open_log_file(src) as f:
         size = os.fstat(f.fileno()).st_size
         if size < len(MCAP_MAGIC) or f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise _fail(src, "is not an MCAP file (no MCAP magic at its start); nothing to recover")
+            raise run_log_error(src, "is not an MCAP file (no MCAP magic at its start); nothing to recover")
         if os.path.exists(out) and _same_file(src, out):
-            raise _fail(out, f"the recovered log would overwrite the log being recovered {src}; choose another --out")
+            raise run_log_error(out, f"the recovered log would overwrite the log being recovered {src}; choose another --out")
         if os.path.isdir(out):
-            raise _fail(out, "is a directory; --out must name the recovered MCAP file")
+            raise run_log_error(out, "is a directory; --out must name the recovered MCAP file")
 
         if _footer_ok(f, size):
             check = _Scan(None)
@@ -564,13 +533,13 @@ def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> 
 
         with _atomic_output(out) as dst:
             writer = Writer(dst, chunk_size=1 << 40,
-                            compression=CompressionType.ZSTD if zstandard is not None else CompressionType.NONE)
+                            compression=CompressionType.ZSTD if ZSTD_AVAILABLE else CompressionType.NONE)
             scan = _Scan(writer)
             _walk(f, size, scan)
             if scan.header is None:
-                raise _fail(src, f"is not a readable MCAP file ({scan.stop}); nothing to recover")
+                raise run_log_error(src, f"is not a readable MCAP file ({scan.stop}); nothing to recover")
             if scan.n_chunks == 0 and scan.n_messages == 0 and not scan.data_end:
-                raise _fail(src, f"holds no complete chunk, nothing to recover ({scan.stop})")
+                raise run_log_error(src, f"holds no complete chunk, nothing to recover ({scan.stop})")
             report = _report(src, out, size, scan)
             writer.add_metadata(RECOVERY_METADATA_NAME, report.to_metadata())
             writer.finish()

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.io import loadmat
 
+import rig.log.export
 from rig.analysis.rig_tests import analyze_run
 from rig.errors import RunLogError
 from rig.log.export import export_run
@@ -147,8 +148,6 @@ def test_bad_output_paths_give_one_line_run_log_errors(run_log, tmp_path):
 
 
 def test_a_failed_export_leaves_no_partial_file(run_log, tmp_path, monkeypatch):
-    import rig.log.export
-
     out = tmp_path / "run.csv"
     out.write_text("the previous export\n")
     out.chmod(0o640)

@@ -10,12 +10,17 @@ import time
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
-from rig.errors import RunLogError
+import rig.log.recorder
+from rig.analysis.rig_tests import analyze_run
+from rig.config import load_config
+from rig.errors import RunLogError, SafetyStop
+from rig.log.export import export_run
 from rig.log.recorder import RIG_LOG_VERSION, RunRecorder
-from rig.log.topics import TOPIC_SCHEMAS
 from rig.log.reader import RunLog
+from rig.log.topics import TOPIC_SCHEMAS
+from rig.run.runner import run_experiment
 
 START_NS = 1_700_000_000_123_456_789
 CONFIG = "backend: sim\ncontrol_rate_hz: 1000\n"
@@ -382,9 +387,6 @@ SHORT_DROP = {"tests": {"drop": {"settle_s": 0.2, "lock_s": 0.1, "lift_s": 0.3, 
 @pytest.fixture(scope="module")
 def real_log(tmp_path_factory):
     """A short drop run of the simulated rig, as `rig run` writes it (zstd chunks)."""
-    from rig.config import load_config
-    from rig.run.runner import run_experiment
-
     path = tmp_path_factory.mktemp("real") / "drop.mcap"
     run_experiment(load_config(overrides=SHORT_DROP), "drop", "passive", path)
     return path
@@ -422,9 +424,6 @@ def _same_content(path_a, path_b) -> bool:
 
 def _every_reading_path(path, tmp_path):
     """Call every reading path on `path`; return the RunLogErrors (anything else propagates)."""
-    from rig.analysis.rig_tests import analyze_run
-    from rig.log.export import export_run
-
     errors = []
     try:
         with RunLog.open(path) as log:
@@ -446,9 +445,6 @@ def _every_reading_path(path, tmp_path):
 
 
 def test_a_flipped_chunk_is_corrupt_on_every_reading_path(real_log, tmp_path):
-    from rig.analysis.rig_tests import analyze_run
-    from rig.log.export import export_run
-
     spans = _chunk_spans(real_log, "/phase")  # chunks of the phase markers hold every tick topic
     assert len(spans) >= 3
     start, length, compression = spans[len(spans) // 2]
@@ -474,10 +470,6 @@ def test_a_flipped_chunk_is_corrupt_on_every_reading_path(real_log, tmp_path):
 @pytest.mark.parametrize("compression", ["none", "lz4"])
 def test_corrupt_uncompressed_and_lz4_chunks(tmp_path, monkeypatch, compression):
     """Uncompressed data is caught by the chunk CRC, lz4 by the decompressor (or the CRC)."""
-    from mcap.writer import CompressionType
-
-    import rig.log.recorder
-
     good = tmp_path / "good.mcap"
     if compression == "none":
         monkeypatch.setattr(rig.log.recorder, "_HAVE_ZSTD", False)
@@ -598,8 +590,6 @@ def test_columns_decoded_chunk_by_chunk_equal_columns_of_the_records(tmp_path):
 def test_a_run_error_survives_a_failing_log_and_carries_its_note(tmp_path):
     """The run's own error (here a safety stop) is what leaves the recorder's context even when
     the log cannot be finished; the log's failure rides along as a note (the CLI prints both)."""
-    from rig.errors import SafetyStop
-
     with pytest.raises(SafetyStop) as info:
         with RunRecorder(tmp_path / "run.mcap", START_NS, META, CONFIG) as rec:
             rec.error = OSError(28, "No space left on device")

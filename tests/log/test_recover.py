@@ -20,6 +20,8 @@ from mcap.records import Chunk
 from mcap.data_stream import ReadDataStream
 from mcap.stream_reader import breakup_chunk
 
+from rig.analysis.rig_tests import analyze_run
+from rig.cli.main import main
 from rig.errors import RunLogError
 from rig.log.recorder import RunRecorder
 from rig.log.recover import RECOVERY_METADATA_NAME, add_recover_parser, cmd_recover, recover_log
@@ -344,8 +346,6 @@ def test_a_killed_writer_process_loses_at_most_the_flush_period(tmp_path, kill_a
 
 def test_a_killed_rig_run_is_recovered_and_analysed(tmp_path):
     """SIGKILL the real ``rig run`` CLI mid-excitation; recover; RunLog and analyze_run cope."""
-    from rig.analysis.rig_tests import analyze_run
-
     broken = tmp_path / "run.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli.main", "run", "sine", "--case", "passive", "--duration", "60",
                              "--out", str(broken)], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -387,9 +387,6 @@ def test_a_recovered_drop_cut_before_it_settled_is_refused_not_misanalysed(tmp_p
     """A drop log cut inside its record phase (before the body settled) and recovered: its
     release-to-settled window would silently shrink to what is left, so analyze refuses it in
     one line (a sine log cut the same way keeps its whole revolutions: see the test above)."""
-    from rig.analysis.rig_tests import analyze_run
-    from rig.cli.main import main
-
     whole = tmp_path / "drop.mcap"
     assert main(["run", "drop", "--case", "fixed", "--out", str(whole)]) == 0
     capsys.readouterr()
