@@ -24,7 +24,10 @@ import time
 import warnings
 from typing import Any, Mapping, Sequence
 
+from mcap.writer import CompressionType, Writer
+
 from rig.errors import RunLogError
+from rig.log.records import ZSTD_AVAILABLE
 from rig.log.topics import (
     ACCEL_SUFFIX,
     DAQ_ACCEL,
@@ -35,14 +38,7 @@ from rig.log.topics import (
     generic_schema,
 )
 
-try:  # the mcap writer needs zstandard for ZSTD chunks; fall back to uncompressed chunks
-    import zstandard  # noqa: F401
-
-    _HAVE_ZSTD = True
-except ImportError:  # pragma: no cover - zstandard is installed with the test extras
-    _HAVE_ZSTD = False
-
-from mcap.writer import CompressionType, Writer
+_HAVE_ZSTD = ZSTD_AVAILABLE  # the mcap writer needs zstandard for ZSTD chunks; else uncompressed chunks
 
 RIG_LOG_VERSION = "1"
 """Version of the run-log format written by this module (metadata ``run.rig_log_version``)."""
