@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from rig.analysis.rig_tests import _analysing, _open, _span
+from rig.analysis.logs import analysing, phase_window_s
+from rig.analysis.tables import aligned_table, csv_table, markdown_table
 from rig.errors import RunLogError
 
 #: The responses of a road test: key, ``/sim/truth`` field, unit of the signal.
@@ -175,73 +176,68 @@ def analyze_road_run(path) -> RoadResult:
     RunLogError
         Not a road test, no ``/sim/truth`` (not simulated), or the window is missing or empty.
     """
-    log, owned = _open(path)
-    try:
-        with _analysing(log):
-            meta = log.metadata
-            test = meta.get("test", "")
-            if test not in ROAD_WINDOWS:
-                raise RunLogError(f"{log.path}: a {test or 'unknown'} test, not a road test "
-                                  f"({', '.join(ROAD_WINDOWS)})")
-            log.preload(tables={"/sim/truth": TRUTH_FIELDS,
-                                "/strut/travel": ("vertical_force_n", "horizontal_force_n")})
-            truth = log.topic_table("/sim/truth", TRUTH_FIELDS)
-            if truth["time_s"].size == 0:
-                raise RunLogError(f"{log.path}: no /sim/truth records (road tests are analysed "
-                                  "on the simulated backend only)")
-            # bump and hump: the record phase must be whole; road_sine: whole cycles of what is there
-            start_s, end_s = _span(log, ROAD_WINDOWS[test], end_fallback_s=float(truth["time_s"][-1]),
-                                   whole=test != "road_sine")
-            parameters = json.loads(meta.get("experiment", "{}"))
-            if test == "road_sine" and log.phase_span("excite")[1] is None:
-                frequency_hz = float(parameters.get("frequency_hz", 0.0) or 0.0)
-                cycles = math.floor((end_s - start_s) * frequency_hz + 1e-9) if frequency_hz > 0 else 0
-                if cycles < 1:
-                    raise RunLogError(f"{log.path}: the log was cut {end_s - start_s:.3f} s into the "
-                                      "excite phase, before one whole road cycle")
-                end_s = start_s + cycles / frequency_hz  # a cut log: its whole cycles only
-            inside = _window(truth, start_s, end_s)
-            if inside.sum() < 2:
-                raise RunLogError(f"{log.path}: the {ROAD_WINDOWS[test]} window has no samples")
-            t = truth["time_s"][inside]
-            road = truth["road_height_m"][inside]
-            road_start = log.phase_span(ROAD_START_PHASES[test])
-            at_rest = int(np.searchsorted(truth["time_s"], road_start[0] if road_start else start_s))
-            at_rest = min(at_rest, truth["time_s"].size - 1)
-            static = {name: (0.0 if name == "body_accel_mps2" else float(truth[name][at_rest]))
-                      for _key, name, _unit in RESPONSES}
-            gains, peak, rms = {}, {}, {}
-            responses = {}
-            for key, name, _unit in RESPONSES:
-                z = truth[name][inside] - static[name]
-                responses[name] = z
-                gains[key] = variance_gain(t, z, road)
-                peak[key] = float(np.max(np.abs(z)))
-                rms[key] = float(np.sqrt(_integral(t, z * z) / (t[-1] - t[0])))
-            j = _integral(t, responses["body_accel_mps2"] ** 2
-                          + responses["suspension_deflection_m"] ** 2
-                          + responses["tire_deflection_m"] ** 2)
-            travel = log.topic_table("/strut/travel", ("vertical_force_n", "horizontal_force_n"))
-            in_travel = _window(travel, start_s, end_s)
-            v_rms, v_peak = _force_stats(travel["vertical_force_n"][in_travel])
-            h_rms, h_peak = _force_stats(travel["horizontal_force_n"][in_travel])
-            d = truth["strut_position_m"][inside]
-            d = d[np.isfinite(d)]
-            mass_travel = float(np.max(np.abs(d - d[0]))) if d.size else float("nan")
-            sine = test == "road_sine"
-            return RoadResult(
-                file=str(log.path), test=test, case=meta.get("case", ""), model=meta.get("model", ""),
-                force_elements=meta.get("force_elements", ""), seed=log.seed,
-                window_s=[start_s, end_s], gains=gains, peak=peak, rms=rms, performance_index=j,
-                vertical_force_rms_n=v_rms, vertical_force_peak_n=v_peak,
-                horizontal_force_rms_n=h_rms, horizontal_force_peak_n=h_peak,
-                control_mass_travel_m=mass_travel,
-                frequency_hz=parameters.get("frequency_hz") if sine else None,
-                amplitude_m=parameters.get("amplitude_m") if sine else None,
-            )
-    finally:
-        if owned:
-            log.close()
+    with analysing(path) as log:
+        meta = log.metadata
+        test = meta.get("test", "")
+        if test not in ROAD_WINDOWS:
+            raise RunLogError(f"{log.path}: a {test or 'unknown'} test, not a road test "
+                              f"({', '.join(ROAD_WINDOWS)})")
+        log.preload(tables={"/sim/truth": TRUTH_FIELDS,
+                            "/strut/travel": ("vertical_force_n", "horizontal_force_n")})
+        truth = log.topic_table("/sim/truth", TRUTH_FIELDS)
+        if truth["time_s"].size == 0:
+            raise RunLogError(f"{log.path}: no /sim/truth records (road tests are analysed "
+                              "on the simulated backend only)")
+        # bump and hump: the record phase must be whole; road_sine: whole cycles of what is there
+        start_s, end_s = phase_window_s(log, ROAD_WINDOWS[test], end_fallback_s=float(truth["time_s"][-1]),
+                                        whole=test != "road_sine")
+        parameters = json.loads(meta.get("experiment", "{}"))
+        if test == "road_sine" and log.phase_span("excite")[1] is None:
+            frequency_hz = float(parameters.get("frequency_hz", 0.0) or 0.0)
+            cycles = math.floor((end_s - start_s) * frequency_hz + 1e-9) if frequency_hz > 0 else 0
+            if cycles < 1:
+                raise RunLogError(f"{log.path}: the log was cut {end_s - start_s:.3f} s into the "
+                                  "excite phase, before one whole road cycle")
+            end_s = start_s + cycles / frequency_hz  # a cut log: its whole cycles only
+        inside = _window(truth, start_s, end_s)
+        if inside.sum() < 2:
+            raise RunLogError(f"{log.path}: the {ROAD_WINDOWS[test]} window has no samples")
+        t = truth["time_s"][inside]
+        road = truth["road_height_m"][inside]
+        road_start = log.phase_span(ROAD_START_PHASES[test])
+        at_rest = int(np.searchsorted(truth["time_s"], road_start[0] if road_start else start_s))
+        at_rest = min(at_rest, truth["time_s"].size - 1)
+        static = {name: (0.0 if name == "body_accel_mps2" else float(truth[name][at_rest]))
+                  for _key, name, _unit in RESPONSES}
+        gains, peak, rms = {}, {}, {}
+        responses = {}
+        for key, name, _unit in RESPONSES:
+            z = truth[name][inside] - static[name]
+            responses[name] = z
+            gains[key] = variance_gain(t, z, road)
+            peak[key] = float(np.max(np.abs(z)))
+            rms[key] = float(np.sqrt(_integral(t, z * z) / (t[-1] - t[0])))
+        j = _integral(t, responses["body_accel_mps2"] ** 2
+                      + responses["suspension_deflection_m"] ** 2
+                      + responses["tire_deflection_m"] ** 2)
+        travel = log.topic_table("/strut/travel", ("vertical_force_n", "horizontal_force_n"))
+        in_travel = _window(travel, start_s, end_s)
+        v_rms, v_peak = _force_stats(travel["vertical_force_n"][in_travel])
+        h_rms, h_peak = _force_stats(travel["horizontal_force_n"][in_travel])
+        d = truth["strut_position_m"][inside]
+        d = d[np.isfinite(d)]
+        mass_travel = float(np.max(np.abs(d - d[0]))) if d.size else float("nan")
+        sine = test == "road_sine"
+        return RoadResult(
+            file=str(log.path), test=test, case=meta.get("case", ""), model=meta.get("model", ""),
+            force_elements=meta.get("force_elements", ""), seed=log.seed,
+            window_s=[start_s, end_s], gains=gains, peak=peak, rms=rms, performance_index=j,
+            vertical_force_rms_n=v_rms, vertical_force_peak_n=v_peak,
+            horizontal_force_rms_n=h_rms, horizontal_force_peak_n=h_peak,
+            control_mass_travel_m=mass_travel,
+            frequency_hz=parameters.get("frequency_hz") if sine else None,
+            amplitude_m=parameters.get("amplitude_m") if sine else None,
+        )
 
 
 ROAD_COLUMNS = ("file", "test", "case", "model", "force_elements", "body_accel", "suspension_deflection",
@@ -265,8 +261,6 @@ def render_road_table(results, fmt: str = "text") -> str:
     if fmt == "json":
         return json.dumps(json_ready({"runs": [r.to_dict() for r in results]}), indent=2,
                           allow_nan=False) + "\n"
-    from rig.analysis.tables import aligned_table, csv_table, markdown_table
-
     if fmt == "csv":
         return csv_table(list(ROAD_COLUMNS), [[row.get(k) for k in ROAD_COLUMNS] for row in rows])
     header = ["File", "Test", "Case", "Model", "CBA (1/s^2)", "SD (m/m)", "TD (m/m)", "J (m^2/s^3)",

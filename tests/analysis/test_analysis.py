@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from rig.analysis.rig_tests import RunResult, analyze_run, crank_cycle_boundaries, drop_window, rms, rms_gain, sine_window
+from rig.analysis.rig_tests import RunResult, analyze_run, drop_window, sine_window
+from rig.analysis.signals import crank_cycle_boundaries, rms, rms_gain
 from rig.errors import RunLogError
 from rig.log.recorder import RunRecorder
 from rig.log.reader import RunLog
