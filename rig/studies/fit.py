@@ -1,15 +1,13 @@
 """Fit of the simulated rig's ``fitted`` parameters to Table 4-1 of the dissertation.
 
-Runs the plant directly (no CAN, no DAQ noise or quantization) through the same experiments as
-``rig reproduce table-4-1``: the phases come from :func:`rig.run.experiments.make_experiment` with
-the ``tests`` section of :func:`rig.config.load_config` (torque, phase durations, drop height),
-the motor command follows each phase's setpoint at the control rate with the configured torque
-limit, the fixed case locks the strut at the mean strut position measured over the second half
-of the ``settle`` phase (as :class:`controllers.fixed.FixedController` does), and the gains use
-the analysis' windows and definitions (:mod:`rig.analysis.rig_tests`): sine = the whole crank revolutions
-inside ``excite`` (:func:`rig.analysis.rig_tests.crank_cycle_boundaries`), drop = release to settled
-(:func:`drop_window_s`, a mirror of the analysis' drop window), rms with each signal's window
-mean removed, CBA = body, TDA = wheel - road. Only the parameters marked ``fitted`` in
+Every evaluation runs the four experiments of ``rig reproduce table-4-1`` (sine and drop, fixed
+and passive) through the one way a test is assembled and run, :func:`rig.run.runner.run_experiment`
+on the simulated backend (CAN frames through the drivers and simulated ECUs, the DAQ's noise and
+quantization, the safety supervisor, the recorder), and analyses the logs with
+:func:`rig.analysis.rig_tests.analyze_run` (its windows and gains are the array functions of
+:mod:`rig.analysis.signals`). An evaluation of the file's values therefore gives the numbers of
+``rig reproduce table-4-1 --seed 0`` to the last digit. The parameters under test go in as the
+config's plant overrides (``sim.plant``); only the parameters marked ``fitted`` in
 ``sim_backend/rig_params.yaml`` are varied, inside their bounds.
 
     python -m rig.fit              # fit from the file's values, print, do not write
@@ -22,224 +20,134 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+import yaml
 
-from rig.analysis.rig_tests import (DROP_SETTLED_FRACTION, crank_cycle_boundaries, rms_gain,
-                          window_samples)
-from rig.config import load_config
-from rig.run.experiments import Experiment, make_experiment
+from rig.analysis.rig_tests import RunResult, analyze_run
+from rig.config import RigConfig, load_config, parse_config
+from rig.errors import RigConfigError
+from rig.log.reader import RunLog
+from rig.run.runner import run_experiment
 from rig.studies.published import TABLE_4_1
+from rig.studies.sweep import run_batch
 from sim_backend.params import RIG_PARAMS_PATH, fitted_bounds, load_rig_params
-from sim_backend.plant import RigPlant
 
 CASES = ("fixed", "passive")
 TESTS = ("sine", "drop")
+#: The runs of an evaluation, in the order of ``rig reproduce table-4-1``.
+RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
 
 
 @dataclass(frozen=True)
 class Record:
-    """The samples of one simulated run (one per plant step, like the DAQ's 5 kHz).
+    """One simulated run of an evaluation and its analysis.
 
     Attributes
     ----------
-    time_s : numpy.ndarray
-        Sample times, s since the run's start (the time after each plant step).
-    body_mps2, wheel_mps2, road_mps2 : numpy.ndarray
-        Accelerometer truths (no gravity), m/s^2.
-    crank_angle_rad : numpy.ndarray
-        Crank angle, rad, wrapped.
+    result : rig.analysis.rig_tests.RunResult
+        The analysis of the run's log (gains, window, crank frequency).
     phases : dict
-        ``{phase name: (start_s, end_s)}`` of the experiment.
-    window_s : tuple of float
-        The analysis window ``(start_s, end_s)``.
-    sample_rate_hz : float
-        Sample rate, Hz.
+        ``{phase name: (start_s, end_s)}``, s, from the log's phase markers.
     lock_position_m : float or None
-        The fixed case's lock position, m.
+        The fixed case's lock position (the run summary's ``lock_position_m``), m; None for
+        the passive case.
+    path : str
+        The run log (removed after the evaluation unless it was given an ``out_dir``).
     """
 
-    time_s: np.ndarray
-    body_mps2: np.ndarray
-    wheel_mps2: np.ndarray
-    road_mps2: np.ndarray
-    crank_angle_rad: np.ndarray
+    result: RunResult
     phases: dict
-    window_s: tuple[float, float]
-    sample_rate_hz: float
-    lock_position_m: float | None = None
+    lock_position_m: float | None
+    path: str
 
-    def mask(self) -> np.ndarray:
-        """Samples of the window (:func:`rig.analysis.rig_tests.window_samples`, half-open)."""
-        return window_samples(self.time_s, self.window_s[0], self.window_s[1], self.sample_rate_hz)
+    @property
+    def window_s(self) -> tuple[float, float]:
+        """The analysis window ``(start_s, end_s)``, s."""
+        return float(self.result.window_s[0]), float(self.result.window_s[1])
 
     def gains(self) -> dict[str, float]:
-        """CBA and TDA rms gains over the window (equation 4-83)."""
-        m = self.mask()
-        road = self.road_mps2[m]
-        return {"CBA": rms_gain(self.body_mps2[m], road),
-                "TDA": rms_gain(self.wheel_mps2[m] - road, road)}
+        """CBA and TDA rms gains over the window (equation 4-83), dimensionless."""
+        return {"CBA": self.result.cba_gain, "TDA": self.result.tda_gain}
 
     def crank_frequency_hz(self) -> float | None:
         """Mean crank frequency over the window (whole revolutions), Hz; None for a drop."""
-        if "excite" not in self.phases:
-            return None
-        b = crank_cycle_boundaries(self.time_s, self.crank_angle_rad, *self.phases["excite"])
-        return (b.size - 1) / (b[-1] - b[0])
+        return self.result.crank_frequency_hz
 
 
-def _dominant_period_s(t: np.ndarray, x: np.ndarray) -> float:
-    # mirror of rig.analysis.rig_tests._dominant_period_s: period of the largest spectral peak (Hann, no DC)
-    n = x.size
-    if n < 8:
-        return float("nan")
-    dt = float(np.median(np.diff(t)))
-    spectrum = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(n)))
-    freqs = np.fft.rfftfreq(n, dt)
-    spectrum[0] = 0.0
-    k = int(np.argmax(spectrum))
-    return 1.0 / freqs[k] if freqs[k] > 0 else float("nan")
+def run_one(item: tuple[str, str, str, str]) -> str:
+    """One run of an evaluation, ``(config_yaml, test, case, out_path)`` -> the log's path.
 
-
-def drop_window_s(time_s: np.ndarray, body: np.ndarray, release_s: float, record_end_s: float,
-                  settled_fraction: float = DROP_SETTLED_FRACTION) -> tuple[float, float]:
-    """The drop test's window from in-memory arrays, s.
-
-    A mirror of ``rig.analysis.rig_tests._drop_window`` (which reads a run log, not arrays): from the
-    release to the last time the envelope ``|body - median(body before release)|`` exceeds
-    `settled_fraction` of its peak after the release, plus one period of the largest spectral
-    peak of the body between those times, capped at the end of the record.
-    ``tests/sim_backend/test_plant.py`` checks it against the analysis' own function.
-
-    Parameters
-    ----------
-    time_s, body : numpy.ndarray
-        Sample times, s, and body acceleration (any unit).
-    release_s, record_end_s : float
-        Release time and end of the ``record`` phase, s.
-    settled_fraction : float
-        Envelope threshold, fraction of its peak.
-
-    Returns
-    -------
-    tuple of float
-        ``(start_s, end_s)``.
+    At module level so that the worker processes of :func:`rig.studies.sweep.run_batch` can
+    import it; the config travels as YAML text. The log is analysed by the caller, in its own
+    process, as ``rig reproduce`` and ``rig analyze`` do (:func:`record_of`).
     """
-    t = np.asarray(time_s, dtype=float)
-    body = np.asarray(body, dtype=float)
-    cap_s = min(float(t[-1]), record_end_s)
-    after = (t >= release_s) & (t <= cap_s)
-    before = t < release_s
-    baseline = float(np.median(body[before])) if np.any(before) else 0.0
-    ta, envelope = t[after], np.abs(body[after] - baseline)
-    peak = float(envelope.max())
-    last_exceed_s = float(ta[np.flatnonzero(envelope > settled_fraction * peak)[-1]])
-    response = ta <= last_exceed_s
-    period_s = _dominant_period_s(ta[response], body[after][response])
-    if not np.isfinite(period_s):
-        period_s = 0.0
-    return float(release_s), float(min(last_exceed_s + period_s, cap_s))
+    config_yaml, test, case, out_path = item
+    config = parse_config(yaml.safe_load(config_yaml), "fit config")
+    return str(run_experiment(config, test, case, out_path).path)
 
 
-def run_on_plant(plant: RigPlant, experiment: Experiment, case: str, control_rate_hz: float = 1000.0,
-                 max_torque_nm: float = 3.0) -> Record:
-    """Run an experiment on the plant alone, as the engine runs it on the simulated rig.
+def record_of(path: str | Path) -> Record:
+    """The :class:`Record` of a run log: its analysis, phases and lock position.
 
     Parameters
     ----------
-    plant : RigPlant
-        The plant; it is reset to its start state first.
-    experiment : rig.run.experiments.Experiment
-        The phases (:func:`rig.run.experiments.make_experiment`).
-    case : {'fixed', 'passive'}
-        Fixed: the strut released during ``settle``, then locked at the mean strut position
-        over the second half of ``settle`` (the measured passive equilibrium). Passive:
-        released throughout.
-    control_rate_hz : float
-        Rate at which commands change (the engine's control loop), Hz.
-    max_torque_nm : float
-        The engine's software limit on the torque command, N m.
-
-    Returns
-    -------
-    Record
-        Every plant sample of the run and the analysis window.
+    path : str or Path
+        A sine or drop run log.
 
     Raises
     ------
-    ValueError
-        For an unknown case.
-    RuntimeError
-        If a sine run holds no whole crank revolution in ``excite``.
+    RunLogError
+        As :func:`rig.analysis.rig_tests.analyze_run`.
     """
-    if case not in CASES:
-        raise ValueError(f"case must be one of {CASES}, got {case!r}")
-    plant.reset_to_equilibrium()
-    rate = plant.integration_rate_hz
-    dt = 1.0 / rate
-    per_tick = max(1, int(round(rate / control_rate_hz)))
-    n_total = sum(int(round(p.duration_s * control_rate_hz)) for p in experiment.phases) * per_tick
-    t = np.empty(n_total)
-    body = np.empty(n_total)
-    wheel = np.empty(n_total)
-    road = np.empty(n_total)
-    angle = np.empty(n_total)
-    settle_s = experiment.phase_start_s("lock")
-    lock_sum, lock_n, lock_m = 0.0, 0, None
-    phases: dict[str, tuple[float, float]] = {}
-    step = plant.step
-    i = 0
-    tick = 0
-    for phase in experiment.phases:
-        ticks = int(round(phase.duration_s * control_rate_hz))
-        start_s = tick / control_rate_hz
-        phases[phase.name] = (start_s, start_s + ticks / control_rate_hz)
-        if phase.fixture == "lift":
-            plant.hold_lifted(float(phase.fixture_params["height_m"]))
-        elif phase.fixture == "release":
-            plant.release()
-        for k in range(ticks):
-            now_s = tick / control_rate_hz
-            if case == "fixed":
-                if lock_m is None and now_s < settle_s:
-                    if now_s >= 0.5 * settle_s:
-                        lock_sum += plant.strut_position_m
-                        lock_n += 1
-                elif lock_m is None:
-                    lock_m = lock_sum / lock_n
-                    plant.set_strut_lock(lock_m)
-            if phase.motor.mode == "torque":
-                torque = phase.motor.torque_at(k / control_rate_hz, phase.duration_s)
-                plant.set_crank_hold(False)
-                plant.set_motor_torque(max(-max_torque_nm, min(max_torque_nm, torque)))
-            else:
-                plant.set_motor_torque(0.0)
-                plant.set_crank_hold(True)
-            for _ in range(per_tick):
-                step(dt)
-                body[i] = plant.body_accel_mps2
-                wheel[i] = plant.wheel_accel_mps2
-                road[i] = plant.road_accel_mps2
-                angle[i] = plant.crank_angle_rad
-                i += 1
-                t[i - 1] = i * dt
-            tick += 1
-    if experiment.test == "sine":
-        b = crank_cycle_boundaries(t, angle, *phases["excite"])
-        if b.size < 2:
-            raise RuntimeError(f"the crank made no whole revolution in the excite phase "
-                               f"({experiment.parameters.get('torque_nm')} N m)")
-        window = (float(b[0]), float(b[-1]))
-    else:
-        window = drop_window_s(t, body, phases["release"][0], phases["record"][1])
-    return Record(t, body, wheel, road, angle, phases, window, rate, lock_m)
+    result = analyze_run(path)
+    with RunLog.open(path) as log:
+        markers = log.phases()
+        lock_position_m = log.summary().get("lock_position_m")
+    starts = {m.name: m.time_s for m in markers if m.event == "start"}
+    ends = {m.name: m.time_s for m in markers if m.event == "end"}
+    phases = {name: (start_s, ends.get(name)) for name, start_s in starts.items()}
+    return Record(result, phases, lock_position_m, str(path))
+
+
+def fit_config(overrides: Mapping[str, float] | None = None, tests: Mapping | None = None,
+               config_path: str | Path | None = None) -> RigConfig:
+    """The config of an evaluation: the default, a user file, the tests and plant overrides.
+
+    Parameters
+    ----------
+    overrides : mapping, optional
+        Rig parameter overrides ``{name: SI value}``, merged into the config's ``sim.plant``.
+    tests : mapping, optional
+        Overrides of the config's ``tests`` section (e.g. ``{"sine": {"duration_s": 5.0}}``).
+    config_path : path, optional
+        A user config file (as ``rig ... --config``).
+
+    Raises
+    ------
+    RigConfigError
+        An unknown or invalid parameter, or a config that is not the simulated 1:10 rig.
+    """
+    layer: dict = {}
+    if tests:
+        layer["tests"] = dict(tests)
+    if overrides:
+        layer["sim"] = {"plant": {name: float(value) for name, value in overrides.items()}}
+    config = load_config(config_path, layer or None)
+    if config.backend != "sim":
+        raise RigConfigError(f"the fit runs on the simulated rig (backend: sim), not on {config.backend!r}")
+    if config.sim.model != "rig":
+        raise RigConfigError(f"the fit runs on the 1:10 rig (sim.model: rig), not on {config.sim.model!r}")
+    return config
 
 
 def evaluate(overrides: Mapping[str, float] | None = None, tests: Mapping | None = None,
-             config_path: str | Path | None = None, detail: bool = False):
+             config_path: str | Path | None = None, detail: bool = False, *,
+             workers: int | None = None, out_dir: str | Path | None = None):
     """The eight Table 4-1 cells simulated with the given parameter overrides.
 
     Parameters
@@ -252,6 +160,11 @@ def evaluate(overrides: Mapping[str, float] | None = None, tests: Mapping | None
         A user config file (as ``rig ... --config``).
     detail : bool
         Also return the records.
+    workers : int, optional
+        Worker processes for the four runs (default: one per core; 1: in this process).
+    out_dir : path, optional
+        Keep the run logs there (``<test>-<case>.mcap``; the folder must not hold them yet);
+        default: a temporary folder, removed afterwards.
 
     Returns
     -------
@@ -260,18 +173,18 @@ def evaluate(overrides: Mapping[str, float] | None = None, tests: Mapping | None
         {'CBA', 'TDA'}, case in {'fixed', 'passive'}; with `detail`, ``(cells, records)``
         where records is ``{(test, case): Record}``.
     """
-    config = load_config(config_path, {"tests": dict(tests)} if tests else None)
-    params = load_rig_params({**config.sim.plant, **(overrides or {})})
+    config = fit_config(overrides, tests, config_path)
+    with tempfile.TemporaryDirectory(prefix="rig-fit-") as tmp:
+        folder = Path(out_dir) if out_dir is not None else Path(tmp)
+        items = [(config.to_yaml(), test, case, str(folder / f"{test}-{case}.mcap")) for test, case in RUNS]
+        paths = run_batch(run_one, items, workers=workers)
+        # analysed here, not in the workers: a worker process runs numpy's BLAS on one thread,
+        # which sums the rms of a long window in another order (different last digits)
+        records = {(test, case): record_of(path) for (test, case), path in zip(RUNS, paths)}
     out: dict[tuple[str, str, str], float] = {}
-    records = {}
-    plant = RigPlant(params)
     for test in TESTS:
-        experiment = make_experiment(test, config.tests)
         for case in CASES:
-            rec = run_on_plant(plant, experiment, case, config.control.rate_hz,
-                               config.devices.road_motor.max_torque_nm)
-            records[(test, case)] = rec
-            for signal, gain in rec.gains().items():
+            for signal, gain in records[(test, case)].gains().items():
                 out[(test, signal, case)] = gain
     return (out, records) if detail else out
 
@@ -305,7 +218,8 @@ def fit_table_4_1(names: Sequence[str] | None = None, max_evaluations: int = 150
     names : sequence of str, optional
         Parameters to vary (default: every parameter marked ``fitted``).
     max_evaluations : int
-        Budget of plant evaluations (each one: the four experiments).
+        Budget of evaluations (each one: the four runs of :func:`evaluate`, through the
+        whole simulated stack).
     start : mapping, optional
         Starting values (default: the file's values).
     verbose : bool
@@ -323,6 +237,7 @@ def fit_table_4_1(names: Sequence[str] | None = None, max_evaluations: int = 150
     (log-scaled) coordinates. The rms gains are not smooth in the parameters (contact events,
     the crank's revolution count), which is why a derivative-free method is used.
     """
+    # lazy: scipy is a heavy import that only the fit itself needs (not --evaluate, not the tests)
     from scipy.optimize import minimize
 
     bounds = fitted_bounds()
