@@ -7,7 +7,7 @@ Nothing here reads the wall clock: for a given seed a run is bit-for-bit repeata
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -150,6 +150,10 @@ class SimulatedRig:
             status_period_s=strut.status_period_s, command_timeout_s=strut.command_timeout_s,
             drive_period_s=strut.drive_period_s)
         self._ecus = tuple(e for e in (self.motor_ecu, self.strut_ecu) if e is not None)
+        #: Called with the rig after every :meth:`advance_to` that let time pass, once the ECUs
+        #: have sent their statuses: a test or the fault campaign reads the plant's truth and
+        #: the ECUs' states from outside (an observer must not change the simulated world).
+        self.step_observers: list[Callable[[SimulatedRig], None]] = []
 
     def _bus(self, channel: str):
         bus = open_bus("virtual", channel, None, preserve_timestamps=True)
@@ -162,7 +166,8 @@ class SimulatedRig:
 
     def advance_to(self, time_s: float) -> None:
         """Run the simulated world up to ``time_s``: the ECUs take the commands on the bus,
-        the plant integrates, the DAQ device samples, the ECUs send their statuses."""
+        the plant integrates, the DAQ device samples, the ECUs send their statuses; then each
+        of :attr:`step_observers` is called with the rig (not when ``time_s`` is not ahead)."""
         target_steps = int(round(time_s * self.clock.step_rate_hz))
         if target_steps <= self.clock.steps:
             return
@@ -187,6 +192,8 @@ class SimulatedRig:
         now = self.clock.now_s()
         for ecu in self._ecus:
             ecu.process(now)
+        for observer in self.step_observers:
+            observer(self)
 
     # -- the drop-test fixture --------------------------------------------------------------
     def fixture(self, action: str, **params) -> None:

@@ -191,6 +191,11 @@ class Backend(ABC):
         """A fixture action of the drop test (``"lift"``, ``"release"``)."""
         raise BackendUnavailable(f"the {self.name} backend cannot perform the fixture action {action!r}")
 
+    def observe_steps(self, observer) -> None:
+        """Call ``observer`` after every step of simulated time (simulated backends only: see
+        :meth:`SimBackend.observe_steps`)."""
+        raise BackendUnavailable(f"the {self.name} backend has no simulated time to observe")
+
 
 class _WallPacer:
     """Absolute-deadline pacing on the monotonic clock."""
@@ -229,6 +234,7 @@ class SimBackend(Backend):
         self._pacer = None
         self.rig = None
         self.faults = None
+        self._step_observers = []
         sim = config.sim
         self.model_name = sim.model
         if sim.model != "rig":
@@ -276,6 +282,7 @@ class SimBackend(Backend):
             plant_kind=cfg.sim.model,
             force_elements=cfg.sim.force_elements,
         )
+        self.rig.step_observers.extend(self._step_observers)
         try:
             if cfg.sim.faults:
                 from sim_backend.faults import install_faults
@@ -290,6 +297,22 @@ class SimBackend(Backend):
 
     def _open_daq(self):
         return self.rig.daq
+
+    def observe_steps(self, observer) -> None:
+        """Call ``observer(rig)`` after every step of simulated time, before the engine reads the
+        rig: ``rig`` is the :class:`sim_backend.simulated_rig.SimulatedRig` (its plant's truth,
+        its ECUs' states, its clock ``rig.now_s()`` in s).
+
+        Parameters
+        ----------
+        observer : callable(SimulatedRig)
+            Called after each advance of simulated time (see
+            :attr:`sim_backend.simulated_rig.SimulatedRig.step_observers`); it must not change
+            the simulated world. May be added before or after :meth:`open`.
+        """
+        self._step_observers.append(observer)
+        if self.rig is not None:
+            self.rig.step_observers.append(observer)
 
     def now_s(self) -> float:
         return self.rig.now_s()

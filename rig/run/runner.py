@@ -8,6 +8,7 @@ import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Sequence
 
 import rig
 from rig.run.backends import make_backend
@@ -124,7 +125,8 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
 
 
 def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
-                   progress=None, controller_parameters: dict | None = None) -> RunReport:
+                   progress=None, controller_parameters: dict | None = None,
+                   step_observers: Sequence[Callable] = ()) -> RunReport:
     """Run ``test`` (one of :data:`rig.run.experiments.TESTS`) in ``case`` on the configured backend and log it.
 
     Parameters
@@ -140,8 +142,28 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
     progress : callable(simulated_s, total_s), optional
     controller_parameters : dict, optional
         Parameters of the law, over those of the config's ``controllers.<case>``.
+    step_observers : sequence of callable(rig), optional
+        Called after every step of simulated time with the simulated rig (its plant's truth and
+        ECUs, seen from outside: :meth:`rig.run.backends.SimBackend.observe_steps`); the fault
+        campaign (:mod:`rig.studies.campaign`) judges its runs with them. Simulated backend only.
+
+    Returns
+    -------
+    RunReport
+        The log written and the run's outcome.
+
+    Raises
+    ------
+    RigError
+        What :func:`prepare_run` refuses, a log path that cannot be written, ``step_observers``
+        on a backend without simulated time (:class:`rig.errors.BackendUnavailable`).
+    Exception
+        Whatever stopped the run (:class:`rig.errors.SafetyStop`, a device's stale or fault
+        error, :class:`rig.errors.RunInterrupted`), once the log and the backend are closed.
     """
     experiment, backend, controller, parameters = prepare_run(config, test, case, controller_parameters)
+    for observer in step_observers:
+        backend.observe_steps(observer)
     path = check_new_log_path(out_path if out_path is not None else default_log_path(test, case, config.sim.seed))
     start_time_ns = time.time_ns()
     metadata = {
