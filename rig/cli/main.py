@@ -164,7 +164,7 @@ def cmd_run(args) -> int:
         return EXIT_OK
     parse_parameters(args.param)
     from rig.run.runner import default_log_path
-    from rig.run.supervisor import check_no_latched_fault, latch_folder, reset_latched_faults
+    from rig.run.latch import check_no_latched_fault, latch_folder, reset_latched_faults
 
     log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent
     latch_dir = latch_folder(config, log_dir)

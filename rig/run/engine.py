@@ -38,8 +38,8 @@ from controllers.base import SETPOINT_KINDS, Commands, StrutCommand
 from drivers.daq.accel import scale_block
 from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop
 from rig.run.experiments import Experiment, Phase
-from rig.run.supervisor import (STOP_ACTIONS, DeviceHealth, LoopHealth, SafetyEvent, Supervisor, latch_folder,
-                            write_latch)
+from rig.run.latch import latch_folder, write_latch
+from rig.run.supervisor import STOP_ACTIONS, DeviceHealth, LoopHealth, SafetyEvent, Supervisor
 
 #: Topic of every supervisor decision in the run log.
 SAFETY_TOPIC = "/safety/event"

@@ -14,32 +14,25 @@ the most severe action in force:
 
 The same code runs on the simulated and on the real backend; it reads nothing of the plant.
 
-Latched faults: a run the supervisor stopped leaves :data:`LATCH_FILE_NAME` in its log folder;
-:func:`check_no_latched_fault` refuses the next run there until :func:`reset_latched_faults`.
-
-``python -m rig.supervisor --campaign`` runs the fault campaign (every injected fault on the
-simulated rig) and rewrites its table in docs/safety.md.
+The latch file a stopped run leaves is :mod:`rig.run.latch`; the fault campaign that proves these
+checks on the simulated rig is :mod:`rig.studies.campaign` (``python -m rig.supervisor
+--campaign``).
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from collections import deque
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import numpy as np
 
+from drivers.protocol import fault_name
 from rig.config import LIMIT_SIGNALS, SAFETY_ACTIONS, RigConfig
-from rig.errors import LatchedFaultError
 
 #: Actions that end the run.
 STOP_ACTIONS = ("controlled_stop", "power_off")
-#: Name of the latch file in the run-log folder.
-LATCH_FILE_NAME = ".rig-latched-fault.json"
 #: Accelerometer channels checked per DAQ sample (limit name = ``<channel>_accel_g``).
 ACCEL_SUFFIX = "_accel_g"
 DEVICE_LABELS = {"road_motor": "road motor", "control_strut": "control strut",
@@ -180,7 +173,6 @@ class _Level:
         self.active = False
 
 
-
 #: Corner frequency and damping ratio of the body-travel estimate (:class:`BodyTravelEstimator`).
 TRAVEL_CORNER_HZ = 0.5
 TRAVEL_DAMPING_RATIO = 0.7
@@ -204,6 +196,8 @@ class BodyTravelEstimator:
     """
 
     def __init__(self, sample_rate_hz: float):
+        # lazy: scipy.signal takes about a second to import and only a run with a body_travel_m
+        # limit needs it (``rig --help`` and runs without that limit do not wait for it)
         from scipy import signal
 
         w0 = 2.0 * math.pi * TRAVEL_CORNER_HZ
@@ -218,6 +212,7 @@ class BodyTravelEstimator:
         a = np.where(np.isfinite(accel_g), accel_g, 0.0) * 9.80665
         x, self._zi = self._lfilter(self._b, self._a, a, zi=self._zi)
         return float(x[np.argmax(np.abs(x))])
+
 
 class Supervisor:
     """Limits, sensor checks, watchdogs and loop checks of one run.
@@ -595,445 +590,6 @@ class Supervisor:
             faulted = bool(health.fault_code) or health.state == "fault"
             key = f"{device}.fault_code"
             if faulted or self._sensor_active.get(key):
-                from drivers.protocol import fault_name
-
                 self._condition(out, time_s, key, faulted, cfg.fault_action, health.fault_code, 0,
                                 f"{label} reports fault code {health.fault_code} "
                                 f"({fault_name(health.fault_code)})")
-
-
-# -- latched faults ----------------------------------------------------------------------------
-def latch_folder(config: RigConfig, log_dir: str | os.PathLike) -> Path:
-    """The folder whose latch file guards a run (docs/safety.md, "Latched faults and reset").
-
-    The latch belongs to the rig. Hardware backend: ``safety.latch_dir`` when set (``~``
-    expanded), else the user's state folder (``$XDG_STATE_HOME/quarter-car-rig``, default
-    ``~/.local/state/quarter-car-rig``), so that a run logged to another folder still sees it.
-    Simulated backend, where every run has its own rig: the run log's folder ``log_dir``, always
-    (``safety.latch_dir`` is ignored, so that a simulated stop can never latch, nor a simulated
-    ``--reset-faults`` clear, the real rig's latch).
-    """
-    if config.backend != "hardware":
-        return Path(log_dir)
-    chosen = config.safety.latch_dir
-    if chosen is not None:
-        return Path(chosen).expanduser()
-    state = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
-    return Path(state) / "quarter-car-rig"
-
-
-def latch_path(log_dir: str | os.PathLike) -> Path:
-    """The latch file of a run-log folder (``<log_dir>/.rig-latched-fault.json``)."""
-    return Path(log_dir) / LATCH_FILE_NAME
-
-
-def write_latch(log_dir: str | os.PathLike, event: SafetyEvent, log_file: str | os.PathLike | None = None) -> Path:
-    """Latch a fault: write the event that stopped a run into the latch folder.
-
-    Parameters
-    ----------
-    log_dir : path
-        The latch folder (:func:`latch_folder`; created if missing).
-    event : SafetyEvent
-        The event that stopped the run.
-    log_file : path, optional
-        The run log it is recorded in.
-
-    Returns
-    -------
-    Path
-        The latch file (written atomically).
-    """
-    path = latch_path(log_dir)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = {"latched": True, **event.record(),
-            "log": os.fspath(log_file) if log_file is not None else None,
-            "reset": "rig run ... --reset-faults"}
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
-    return path
-
-
-def read_latch(log_dir: str | os.PathLike) -> dict | None:
-    """The latched fault of a run-log folder, or ``None``. An unreadable latch file counts as a
-    latched fault (``{"reason": "unreadable latch file ..."}``)."""
-    path = latch_path(log_dir)
-    if not os.path.isdir(log_dir):
-        return None  # no such folder yet (or not a folder: the run itself reports that)
-    try:
-        text = path.read_text("utf-8")
-    except FileNotFoundError:
-        return None
-    except OSError as err:
-        return {"reason": f"unreadable latch file {path}: {err}"}
-    try:
-        data = json.loads(text)
-    except ValueError:
-        return {"reason": f"unreadable latch file {path}"}
-    return data if isinstance(data, dict) else {"reason": f"unreadable latch file {path}"}
-
-
-def check_no_latched_fault(log_dir: str | os.PathLike = "runs") -> None:
-    """Refuse to start a run while a fault is latched in ``log_dir``.
-
-    Raises
-    ------
-    LatchedFaultError
-        One line: what tripped, when, in which log, and how to reset.
-    """
-    data = read_latch(log_dir)
-    if data is None:
-        return
-    when = f" at t = {data['time_s']:.3f} s" if isinstance(data.get("time_s"), (int, float)) else ""
-    log = f" in {data['log']}" if data.get("log") else ""
-    raise LatchedFaultError(
-        f"a latched safety fault blocks new runs: {data.get('reason', 'unknown')}{when}{log}; "
-        f"check the rig, then rerun with --reset-faults (latch: {latch_path(log_dir)})")
-
-
-def reset_latched_faults(log_dir: str | os.PathLike = "runs") -> dict | None:
-    """Clear the latch of ``log_dir`` (the operator's explicit reset); return what was latched."""
-    data = read_latch(log_dir)
-    try:
-        latch_path(log_dir).unlink()
-    except FileNotFoundError:
-        pass
-    return data
-
-
-# -- the campaign ------------------------------------------------------------------------------
-#: The short sine test of the campaign (s): the motor is ramping up when the faults begin.
-CAMPAIGN_TEST = {"settle_s": 0.3, "lock_s": 0.2, "runup_s": 0.6, "duration_s": 0.5, "rampdown_s": 0.1,
-                 "torque_nm": 1.0}
-CAMPAIGN_FAULT_S = 1.0
-CAMPAIGN_SEED = 3
-
-
-@dataclass(frozen=True)
-class CampaignCase:
-    """One fault of the campaign and what must come of it.
-
-    Attributes
-    ----------
-    fault : dict
-        The ``sim.faults[]`` entry (``start_s`` is set by the campaign).
-    case : str
-        Control case of the run (``passive``: strut released; ``fixed``: strut locked).
-    detectors : tuple of str
-        Signals allowed to trip first (``SafetyEvent.signal``).
-    strut : str
-        Expected strut state once safe: ``"locked"`` (the PC locked it), ``"released"`` (the
-        strut's own stop), ``"free"`` (its actuator is the fault: it cannot hold).
-    budget : str
-        How the deadline (from the fault's onset) is made up: ``"check"`` 50 ms (issue 5's
-        watchdog figure); ``"device"`` the device's own command timeout + the stop ramp + 3
-        ticks (the PC learns of lost commands only from the device's own stop);
-        ``"stuck"`` the stuck-sample count at the DAQ rate + the stop ramp + 3 ticks;
-        ``"drift"`` the detection time + the stop ramp + 3 ticks (the fault shows only once the
-        strut has drifted beyond its tracking limit, at the plant's pace).
-    """
-
-    fault: dict
-    case: str
-    detectors: tuple[str, ...]
-    strut: str = "locked"
-    budget: str = "check"
-
-
-CAMPAIGN: tuple[CampaignCase, ...] = (
-    CampaignCase({"kind": "can_drop", "device": "road_motor", "direction": "tx"}, "passive",
-                 ("road_motor.status_age_s",)),
-    CampaignCase({"kind": "can_drop", "device": "road_motor", "direction": "rx"}, "passive",
-                 ("road_motor.fault_code",), budget="device"),
-    CampaignCase({"kind": "can_drop", "device": "control_strut", "direction": "rx"}, "fixed",
-                 ("control_strut.fault_code",), budget="device"),
-    CampaignCase({"kind": "can_delay", "device": "control_strut", "delay_s": 0.02}, "passive",
-                 ("control_strut.status_age_s",), budget="check"),
-    CampaignCase({"kind": "can_corrupt", "device": "road_motor"}, "passive",
-                 ("road_motor.status_age_s", "can_bad_frames"), budget="check"),
-    CampaignCase({"kind": "can_corrupt", "device": "road_motor", "direction": "rx"}, "passive",
-                 ("road_motor.fault_code",), budget="device"),
-    CampaignCase({"kind": "can_error_frames", "device": "control_strut"}, "passive",
-                 ("can_bad_frames",)),
-    CampaignCase({"kind": "bus_off", "device": "road_motor"}, "passive",
-                 ("road_motor.status_age_s",), budget="device"),
-    CampaignCase({"kind": "device_silent", "device": "control_strut"}, "fixed",
-                 ("control_strut.status_age_s",), budget="check"),
-    CampaignCase({"kind": "device_fault", "device": "road_motor"}, "passive",
-                 ("road_motor.fault_code",)),
-    CampaignCase({"kind": "accel_stuck", "channel": "body"}, "passive",
-                 ("body_accel_g.stuck",), budget="stuck"),
-    CampaignCase({"kind": "accel_saturated", "channel": "wheel"}, "passive",
-                 ("wheel_accel_g.saturated",)),
-    CampaignCase({"kind": "accel_noise", "channel": "body"}, "passive",
-                 ("body_accel_g", "body_accel_g.saturated")),
-    CampaignCase({"kind": "accel_nan", "channel": "road"}, "passive", ("road_accel_g.nan",)),
-    CampaignCase({"kind": "daq_overrun"}, "passive", ("daq.gap_count", "daq.overrun_count")),
-    CampaignCase({"kind": "strut_drive_overload"}, "fixed", ("strut_current_a",)),
-    CampaignCase({"kind": "strut_not_following"}, "fixed",
-                 ("strut_tracking_error_m", "strut_position_m", "strut_velocity_mps"), strut="free",
-                 budget="drift"),
-)
-
-
-@dataclass
-class CampaignResult:
-    """What one fault run gave (see :func:`run_fault`)."""
-
-    label: str
-    case: str
-    start_s: float
-    detector: str | None
-    detection_s: float | None
-    action: str | None
-    error: str
-    safe_after_s: float | None
-    deadline_s: float
-    strut: str
-    pre_fault_samples: int
-    pre_fault_identical: bool
-    problems: list
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
-
-
-def campaign_config(fault: dict | None = None, seed: int = CAMPAIGN_SEED):
-    """The campaign's config: the short sine test, ``fault`` (if any) at :data:`CAMPAIGN_FAULT_S`."""
-    from rig.config import load_config
-
-    overrides = {"tests": {"sine": dict(CAMPAIGN_TEST)}, "sim": {"seed": seed}}
-    if fault is not None:
-        overrides["sim"]["faults"] = [{**fault, "start_s": CAMPAIGN_FAULT_S}]
-    return load_config(overrides=overrides)
-
-
-def _deadline_s(config, budget: str, detection_s: float | None) -> float:
-    period_s = 1.0 / config.control.rate_hz
-    ramp_s = config.safety.stop_ramp_s
-    if budget == "device":
-        timeout = max(config.devices.road_motor.command_timeout_s, config.devices.control_strut.command_timeout_s)
-        return timeout + ramp_s + 3 * period_s
-    if budget == "stuck":
-        return config.safety.sensors.stuck_samples / config.daq.sample_rate_hz + ramp_s + 3 * period_s
-    if budget == "drift":
-        return (detection_s if detection_s is not None else 0.0) + ramp_s + 3 * period_s
-    return 0.05
-
-
-def observed_run(config, case: str, path):
-    """Run the short sine test on the simulated rig, watching the plant and the ECUs from
-    outside after every step of simulated time.
-
-    Returns
-    -------
-    (error or None, list of (time_s, motor_torque_nm, motor_state, strut_state, strut_target_m, crank_speed_rad_s))
-    """
-    from rig.run.backends import SimBackend
-    from rig.run.cases import make_controller
-    from rig.run.experiments import make_experiment
-    from rig.run.engine import RunEngine
-    from rig.log.recorder import RunRecorder
-
-    experiment = make_experiment("sine", config.tests)
-    controller = make_controller(case, experiment)
-    backend = SimBackend(config)
-    backend.open()
-    trace = []
-    try:
-        advance = backend._advance_to
-
-        def watched(time_s):
-            lateness = advance(time_s)
-            rig = backend.rig
-            trace.append((rig.now_s(), rig.plant.motor_torque_nm, rig.motor_ecu.state, rig.strut_ecu.state,
-                          rig.strut_ecu.target_position_m, rig.plant.crank_speed_rad_s))
-            return lateness
-
-        backend._advance_to = watched
-        error = None
-        with RunRecorder(path, 0, {"test": "sine", "case": case}, config.to_yaml(), on_full="block") as recorder:
-            engine = RunEngine(backend, controller, experiment, recorder,
-                               control_rate_hz=config.control.rate_hz,
-                               max_torque_nm=config.devices.road_motor.max_torque_nm)
-            try:
-                engine.run()
-            except Exception as err:  # noqa: BLE001 - the campaign reports what stopped the run
-                error = err
-    finally:
-        backend.close()
-    return error, trace
-
-
-def _strut_kind(state: str, target) -> str:
-    # "fault" with a target: the strut stopped itself by holding where it was (docs/can-protocol.md)
-    if state in ("locked", "moving", "fault") and target is not None:
-        return "locked"
-    return "released"
-
-
-def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> CampaignResult:
-    """Run one fault of the campaign and judge it.
-
-    Parameters
-    ----------
-    item : CampaignCase
-    out_dir : path
-        Folder for the run logs (and the latch file the stop leaves).
-    reference : dict, optional
-        ``{case: AccelSeries}`` of fault-free runs with the same seed (made if missing).
-
-    Returns
-    -------
-    CampaignResult
-        ``problems`` lists every failed criterion (empty: the fault was handled safely).
-    """
-    from sim_backend.faults import FaultSpec
-
-    from rig.log.reader import RunLog
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    config = campaign_config(item.fault)
-    spec = FaultSpec(**{**item.fault, "start_s": CAMPAIGN_FAULT_S})
-    path = out_dir / f"{spec.kind}-{spec.target}-{spec.direction or 'x'}.mcap"
-    error, trace = observed_run(config, item.case, path)
-    reset_latched_faults(out_dir)
-    problems = []
-    if reference is None or item.case not in reference:
-        reference = dict(reference or {})
-        ref_path = out_dir / f"reference-{item.case}.mcap"
-        ref_error, _ = observed_run(campaign_config(None), item.case, ref_path)
-        if ref_error is not None:
-            problems.append(f"the fault-free run failed: {ref_error}")
-        with RunLog.open(ref_path) as log:
-            reference[item.case] = log.accel()
-    with RunLog.open(path) as log:
-        events = log.records("/safety/event")
-        accel = log.accel()
-    ref = reference[item.case]
-    start = CAMPAIGN_FAULT_S
-    # every sample recorded before the fault is in the file, identical to the fault-free run
-    # (a sample stamped at the onset is the plant's state then, before the fault acted)
-    n_ref = int(np.count_nonzero(ref.time_s <= start + _TIME_EPS_S))
-    n_run = int(np.count_nonzero(accel.time_s <= start + _TIME_EPS_S))
-    identical = n_ref == n_run and all(
-        np.array_equal(ref.channels[k][:n_ref], accel.channels[k][:n_run]) for k in ref.channels)
-    if not identical:
-        problems.append(f"pre-fault samples differ from the fault-free run ({n_run} vs {n_ref})")
-    stops = [e for e in events if e.get("action") in STOP_ACTIONS]
-    first = stops[0] if stops else None
-    detector = first["signal"] if first else None
-    if first is None:
-        problems.append("no controlled_stop/power_off event in the log")
-    elif detector not in item.detectors:
-        problems.append(f"tripped by {detector}, expected one of {list(item.detectors)}")
-    if error is None:
-        problems.append("the run ended normally")
-    incomplete = [e["reason"] for e in events if e.get("action") == "safe_stop_incomplete"]
-    if incomplete:
-        problems.append(f"the safe stop was incomplete: {incomplete[0]}")
-    # safe from when on: motor torque zero and drive de-energised, strut as expected
-    def safe(sample) -> bool:
-        _, torque, motor_state, strut_state, target, _ = sample
-        if torque != 0.0 or motor_state not in ("disabled", "fault"):
-            return False
-        if item.strut == "locked":
-            return _strut_kind(strut_state, target) == "locked"
-        if item.strut == "released":
-            return strut_state in ("released", "fault")
-        return True
-    safe_after = None
-    index = len(trace)
-    while index > 0 and safe(trace[index - 1]) and trace[index - 1][0] >= start - _TIME_EPS_S:
-        index -= 1
-    if index < len(trace) and (index == 0 or trace[index - 1][0] >= start - 0.5):
-        safe_after = trace[index][0] - start
-    deadline = _deadline_s(config, item.budget, (first["time_s"] - start) if first else None)
-    if safe_after is None:
-        problems.append("the rig never reached the safe state")
-    elif safe_after > deadline + _TIME_EPS_S:
-        problems.append(f"safe after {safe_after * 1000:.1f} ms, deadline {deadline * 1000:.1f} ms")
-    if trace and trace[-1][5] != 0.0:
-        problems.append(f"the crank still turns at the end ({trace[-1][5]:.3f} rad/s)")
-    strut_seen = item.strut if safe_after is not None else _strut_kind(trace[-1][3], trace[-1][4]) if trace else "?"
-    return CampaignResult(
-        label=spec.label(), case=item.case, start_s=start, detector=detector,
-        detection_s=(first["time_s"] - start) if first else None, action=first["action"] if first else None,
-        error=type(error).__name__ if error is not None else "none", safe_after_s=safe_after,
-        deadline_s=deadline, strut=strut_seen, pre_fault_samples=n_run, pre_fault_identical=identical,
-        problems=problems)
-
-
-def run_campaign(out_dir, cases: Sequence[CampaignCase] = CAMPAIGN) -> list[CampaignResult]:
-    """Run every fault of the campaign (fault-free references made once per control case)."""
-    from rig.log.reader import RunLog
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    reference = {}
-    for case in sorted({c.case for c in cases}):
-        ref_path = out_dir / f"reference-{case}.mcap"
-        error, _ = observed_run(campaign_config(None), case, ref_path)
-        if error is not None:
-            raise RuntimeError(f"the fault-free {case} run failed: {error}")
-        with RunLog.open(ref_path) as log:
-            reference[case] = log.accel()
-    return [run_fault(item, out_dir, reference) for item in cases]
-
-
-_TABLE_BEGIN = "<!-- campaign-table:begin (python -m rig.supervisor --campaign --write-docs) -->"
-_TABLE_END = "<!-- campaign-table:end -->"
-
-
-def campaign_table(results: Sequence[CampaignResult]) -> str:
-    """The campaign's results as a markdown table (fault, detection, action, outcome)."""
-    rows = ["| fault (from t = 1.000 s) | case | detected by | detection | action | error | safe after (deadline) | strut | pre-fault samples | outcome |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in results:
-        det = f"{r.detection_s * 1000:.1f} ms" if r.detection_s is not None else "-"
-        safe = f"{r.safe_after_s * 1000:.1f} ms" if r.safe_after_s is not None else "never"
-        pre = f"{r.pre_fault_samples} {'identical' if r.pre_fault_identical else 'DIFFER'}"
-        outcome = "safe" if r.ok else "UNSAFE: " + "; ".join(r.problems)
-        rows.append(f"| `{r.label}` | {r.case} | `{r.detector}` | {det} | {r.action} | {r.error} | "
-                    f"{safe} ({r.deadline_s * 1000:.0f} ms) | {r.strut} | {pre} | {outcome} |")
-    return "\n".join(rows)
-
-
-def write_table_into(path, table: str) -> None:
-    """Replace the campaign table between its markers in ``path`` (docs/safety.md)."""
-    path = Path(path)
-    text = path.read_text("utf-8")
-    a, b = text.find(_TABLE_BEGIN), text.find(_TABLE_END)
-    if a < 0 or b < a:
-        raise ValueError(f"{path}: no campaign-table markers")
-    path.write_text(text[:a + len(_TABLE_BEGIN)] + "\n" + table + "\n" + text[b:], "utf-8")
-
-
-def _main(argv: Sequence[str] | None = None) -> int:
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m rig.supervisor",
-                                     description="Run the fault campaign on the simulated rig.")
-    parser.add_argument("--campaign", action="store_true", help="run every injected fault")
-    parser.add_argument("--write-docs", metavar="FILE", nargs="?", const="docs/safety.md",
-                        help="rewrite the campaign table in FILE (default docs/safety.md)")
-    args = parser.parse_args(argv)
-    if not args.campaign:
-        parser.print_help()
-        return 2
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        results = run_campaign(Path(tmp))
-    table = campaign_table(results)
-    print(table)
-    if args.write_docs:
-        write_table_into(Path(args.write_docs), table)
-    return 0 if all(r.ok for r in results) else 1
-
-
-if __name__ == "__main__":
-    raise SystemExit(_main())

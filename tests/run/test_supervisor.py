@@ -15,8 +15,8 @@ from rig.errors import LatchedFaultError, RigConfigError, RunInterrupted, Safety
 from rig.run.experiments import make_experiment
 from rig.log.recorder import RunRecorder
 from rig.log.reader import RunLog
-from rig.run.supervisor import (LATCH_FILE_NAME, DeviceHealth, LoopHealth, Supervisor, check_no_latched_fault,
-                            read_latch, reset_latched_faults)
+from rig.run.latch import LATCH_FILE_NAME, check_no_latched_fault, latch_folder, read_latch, reset_latched_faults
+from rig.run.supervisor import BodyTravelEstimator, DeviceHealth, LoopHealth, Supervisor
 
 NAN = math.nan
 FRESH = {"road_motor": DeviceHealth(0.001, 0.006, 0, "enabled_torque"),
@@ -345,8 +345,6 @@ def test_the_latch_belongs_to_the_rig_not_to_the_log_folder(tmp_path, monkeypatc
     """On the hardware backend the latch lives in the user's state folder (or
     ``safety.latch_dir``), so a run logged elsewhere still sees it; the simulated rig keeps it
     with the run log whatever ``latch_dir`` says (a simulation never touches the rig's latch)."""
-    from rig.run.supervisor import latch_folder
-
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
     hardware = load_config(overrides={"backend": "hardware"})
     assert latch_folder(hardware, tmp_path / "a") == latch_folder(hardware, tmp_path / "b") == \
@@ -408,10 +406,6 @@ def test_ctrl_c_ramps_down_and_a_second_one_powers_off(tmp_path):
 
 
 def test_body_travel_estimate_follows_the_motion_above_its_corner_and_ignores_bias():
-    import numpy as np
-
-    from rig.run.supervisor import BodyTravelEstimator
-
     rate = 5000.0
     t = np.arange(0.0, 20.0, 1.0 / rate)
     w = 2 * np.pi * 1.6
@@ -427,11 +421,6 @@ def test_body_travel_estimate_follows_the_motion_above_its_corner_and_ignores_bi
 
 
 def test_body_travel_limit_trips_on_a_growing_body_motion():
-    import numpy as np
-
-    from rig.config import load_config
-    from rig.run.supervisor import DeviceHealth, LoopHealth, Supervisor
-
     sup = Supervisor(load_config())
     health = {"road_motor": DeviceHealth(0.0, 0.006, 0, "enabled_torque"),
               "control_strut": DeviceHealth(0.0, 0.003, 0, "locked")}

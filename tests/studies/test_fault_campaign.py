@@ -3,8 +3,10 @@ deadline, the decision is in the log, and no sample recorded before the fault is
 
 import pytest
 
+from rig.errors import RunLogError
 from rig.log.reader import RunLog
-from rig.run.supervisor import CAMPAIGN, CAMPAIGN_FAULT_S, STOP_ACTIONS, observed_run, campaign_config, run_fault
+from rig.run.supervisor import STOP_ACTIONS
+from rig.studies.campaign import CAMPAIGN, CAMPAIGN_FAULT_S, campaign_config, observed_run, run_fault
 from sim_backend.faults import FAULT_KINDS
 
 
@@ -62,3 +64,13 @@ def test_corrupted_commands_never_reach_the_plant_and_the_drive_stops_on_its_tim
     period_s = 1.0 / config.control.rate_hz
     assert timeout_s - period_s <= tripped_s - CAMPAIGN_FAULT_S <= timeout_s + period_s + 1e-9
     assert all(s[1] == 0.0 for s in after if s[0] > tripped_s + period_s / 2)
+
+
+def test_a_run_refused_before_it_starts_is_raised_not_judged(tmp_path):
+    """The campaign runs through the runner: what it refuses (here an existing log) is an error
+    of the campaign's set-up, raised, not an outcome of the fault."""
+    path = tmp_path / "taken.mcap"
+    path.write_bytes(b"")
+    with pytest.raises(RunLogError, match="exists"):
+        observed_run(campaign_config(None), "passive", path)
+    assert path.read_bytes() == b""

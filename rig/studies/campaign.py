@@ -1,0 +1,383 @@
+"""The fault campaign: every injected fault on the simulated rig must end in the safe state.
+
+Each :data:`CAMPAIGN` entry injects one fault (:mod:`sim_backend.faults`) at
+:data:`CAMPAIGN_FAULT_S` into a short sine test, run the one way every test is run
+(:func:`rig.run.runner.run_experiment`), with a step observer
+(:meth:`rig.run.backends.SimBackend.observe_steps`) that reads the plant's truth and the ECUs
+after every step of simulated time. :func:`run_fault` judges the run from that truth and from the
+log: the expected check tripped, the rig was safe within the deadline, and no sample recorded
+before the fault differs from a fault-free run. docs/safety.md, "Fault campaign", holds the table.
+
+``python -m rig.studies.campaign --campaign`` (or ``python -m rig.supervisor --campaign``) runs it
+and prints the table; ``--write-docs`` rewrites it in docs/safety.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from rig.config import load_config
+from rig.errors import BackendUnavailable, ControllerMismatch, RigConfigError, RunLogError
+from rig.log.reader import RunLog
+from rig.run.latch import reset_latched_faults
+from rig.run.runner import run_experiment
+from rig.run.supervisor import STOP_ACTIONS
+from sim_backend.faults import FaultSpec
+
+#: The short sine test of the campaign (s): the motor is ramping up when the faults begin.
+CAMPAIGN_TEST = {"settle_s": 0.3, "lock_s": 0.2, "runup_s": 0.6, "duration_s": 0.5, "rampdown_s": 0.1,
+                 "torque_nm": 1.0}
+CAMPAIGN_FAULT_S = 1.0
+CAMPAIGN_SEED = 3
+#: Tolerance of time comparisons, s (times are sums of plant steps and control periods).
+_TIME_EPS_S = 1e-9
+#: What :func:`rig.run.runner.run_experiment` refuses before a run starts (they propagate).
+_SETUP_ERRORS = (RigConfigError, RunLogError, ControllerMismatch, BackendUnavailable)
+
+
+@dataclass(frozen=True)
+class CampaignCase:
+    """One fault of the campaign and what must come of it.
+
+    Attributes
+    ----------
+    fault : dict
+        The ``sim.faults[]`` entry (``start_s`` is set by the campaign).
+    case : str
+        Control case of the run (``passive``: strut released; ``fixed``: strut locked).
+    detectors : tuple of str
+        Signals allowed to trip first (``SafetyEvent.signal``).
+    strut : str
+        Expected strut state once safe: ``"locked"`` (the PC locked it), ``"released"`` (the
+        strut's own stop), ``"free"`` (its actuator is the fault: it cannot hold).
+    budget : str
+        How the deadline (from the fault's onset) is made up: ``"check"`` 50 ms (issue 5's
+        watchdog figure); ``"device"`` the device's own command timeout + the stop ramp + 3
+        ticks (the PC learns of lost commands only from the device's own stop);
+        ``"stuck"`` the stuck-sample count at the DAQ rate + the stop ramp + 3 ticks;
+        ``"drift"`` the detection time + the stop ramp + 3 ticks (the fault shows only once the
+        strut has drifted beyond its tracking limit, at the plant's pace).
+    """
+
+    fault: dict
+    case: str
+    detectors: tuple[str, ...]
+    strut: str = "locked"
+    budget: str = "check"
+
+
+CAMPAIGN: tuple[CampaignCase, ...] = (
+    CampaignCase({"kind": "can_drop", "device": "road_motor", "direction": "tx"}, "passive",
+                 ("road_motor.status_age_s",)),
+    CampaignCase({"kind": "can_drop", "device": "road_motor", "direction": "rx"}, "passive",
+                 ("road_motor.fault_code",), budget="device"),
+    CampaignCase({"kind": "can_drop", "device": "control_strut", "direction": "rx"}, "fixed",
+                 ("control_strut.fault_code",), budget="device"),
+    CampaignCase({"kind": "can_delay", "device": "control_strut", "delay_s": 0.02}, "passive",
+                 ("control_strut.status_age_s",), budget="check"),
+    CampaignCase({"kind": "can_corrupt", "device": "road_motor"}, "passive",
+                 ("road_motor.status_age_s", "can_bad_frames"), budget="check"),
+    CampaignCase({"kind": "can_corrupt", "device": "road_motor", "direction": "rx"}, "passive",
+                 ("road_motor.fault_code",), budget="device"),
+    CampaignCase({"kind": "can_error_frames", "device": "control_strut"}, "passive",
+                 ("can_bad_frames",)),
+    CampaignCase({"kind": "bus_off", "device": "road_motor"}, "passive",
+                 ("road_motor.status_age_s",), budget="device"),
+    CampaignCase({"kind": "device_silent", "device": "control_strut"}, "fixed",
+                 ("control_strut.status_age_s",), budget="check"),
+    CampaignCase({"kind": "device_fault", "device": "road_motor"}, "passive",
+                 ("road_motor.fault_code",)),
+    CampaignCase({"kind": "accel_stuck", "channel": "body"}, "passive",
+                 ("body_accel_g.stuck",), budget="stuck"),
+    CampaignCase({"kind": "accel_saturated", "channel": "wheel"}, "passive",
+                 ("wheel_accel_g.saturated",)),
+    CampaignCase({"kind": "accel_noise", "channel": "body"}, "passive",
+                 ("body_accel_g", "body_accel_g.saturated")),
+    CampaignCase({"kind": "accel_nan", "channel": "road"}, "passive", ("road_accel_g.nan",)),
+    CampaignCase({"kind": "daq_overrun"}, "passive", ("daq.gap_count", "daq.overrun_count")),
+    CampaignCase({"kind": "strut_drive_overload"}, "fixed", ("strut_current_a",)),
+    CampaignCase({"kind": "strut_not_following"}, "fixed",
+                 ("strut_tracking_error_m", "strut_position_m", "strut_velocity_mps"), strut="free",
+                 budget="drift"),
+)
+
+
+@dataclass
+class CampaignResult:
+    """What one fault run gave (see :func:`run_fault`)."""
+
+    label: str
+    case: str
+    start_s: float
+    detector: str | None
+    detection_s: float | None
+    action: str | None
+    error: str
+    safe_after_s: float | None
+    deadline_s: float
+    strut: str
+    pre_fault_samples: int
+    pre_fault_identical: bool
+    problems: list
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def campaign_config(fault: dict | None = None, seed: int = CAMPAIGN_SEED):
+    """The campaign's config: the short sine test, ``fault`` (if any) at :data:`CAMPAIGN_FAULT_S`.
+
+    Parameters
+    ----------
+    fault : dict, optional
+        A ``sim.faults[]`` entry without ``start_s``; ``None``: the fault-free reference.
+    seed : int
+        ``sim.seed``.
+
+    Returns
+    -------
+    RigConfig
+    """
+    overrides = {"tests": {"sine": dict(CAMPAIGN_TEST)}, "sim": {"seed": seed}}
+    if fault is not None:
+        overrides["sim"]["faults"] = [{**fault, "start_s": CAMPAIGN_FAULT_S}]
+    return load_config(overrides=overrides)
+
+
+def _deadline_s(config, budget: str, detection_s: float | None) -> float:
+    period_s = 1.0 / config.control.rate_hz
+    ramp_s = config.safety.stop_ramp_s
+    if budget == "device":
+        timeout = max(config.devices.road_motor.command_timeout_s, config.devices.control_strut.command_timeout_s)
+        return timeout + ramp_s + 3 * period_s
+    if budget == "stuck":
+        return config.safety.sensors.stuck_samples / config.daq.sample_rate_hz + ramp_s + 3 * period_s
+    if budget == "drift":
+        return (detection_s if detection_s is not None else 0.0) + ramp_s + 3 * period_s
+    return 0.05
+
+
+def observed_run(config, case: str, path):
+    """Run the short sine test on the simulated rig, watching the plant and the ECUs from
+    outside after every step of simulated time (:func:`rig.run.runner.run_experiment` with a
+    step observer).
+
+    Parameters
+    ----------
+    config : RigConfig
+        The campaign's config (:func:`campaign_config`).
+    case : str
+        Control case (``passive``, ``fixed``).
+    path : path
+        The run log to write (a new file).
+
+    Returns
+    -------
+    (error or None, list of (time_s, motor_torque_nm, motor_state, strut_state, strut_target_m, crank_speed_rad_s))
+        What stopped the run (``None``: it ended normally) and the plant's truth after every
+        step: time in s, the motor's shaft torque in N m, the ECUs' states, the strut's target
+        in m (``None``: released) and the crank's speed in rad/s.
+    """
+    trace = []
+
+    def watch(rig) -> None:
+        trace.append((rig.now_s(), rig.plant.motor_torque_nm, rig.motor_ecu.state, rig.strut_ecu.state,
+                      rig.strut_ecu.target_position_m, rig.plant.crank_speed_rad_s))
+
+    try:
+        run_experiment(config, "sine", case, path, step_observers=[watch])
+    except _SETUP_ERRORS:
+        raise  # a run refused before it started is no outcome of the fault
+    except Exception as err:  # noqa: BLE001 - the campaign reports what stopped the run
+        return err, trace
+    return None, trace
+
+
+def _strut_kind(state: str, target) -> str:
+    # "fault" with a target: the strut stopped itself by holding where it was (docs/can-protocol.md)
+    if state in ("locked", "moving", "fault") and target is not None:
+        return "locked"
+    return "released"
+
+
+def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> CampaignResult:
+    """Run one fault of the campaign and judge it.
+
+    Parameters
+    ----------
+    item : CampaignCase
+    out_dir : path
+        Folder for the run logs (and the latch file the stop leaves).
+    reference : dict, optional
+        ``{case: AccelSeries}`` of fault-free runs with the same seed (made if missing).
+
+    Returns
+    -------
+    CampaignResult
+        ``problems`` lists every failed criterion (empty: the fault was handled safely).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config = campaign_config(item.fault)
+    spec = FaultSpec(**{**item.fault, "start_s": CAMPAIGN_FAULT_S})
+    path = out_dir / f"{spec.kind}-{spec.target}-{spec.direction or 'x'}.mcap"
+    error, trace = observed_run(config, item.case, path)
+    reset_latched_faults(out_dir)
+    problems = []
+    if reference is None or item.case not in reference:
+        reference = dict(reference or {})
+        ref_path = out_dir / f"reference-{item.case}.mcap"
+        ref_error, _ = observed_run(campaign_config(None), item.case, ref_path)
+        if ref_error is not None:
+            problems.append(f"the fault-free run failed: {ref_error}")
+        with RunLog.open(ref_path) as log:
+            reference[item.case] = log.accel()
+    with RunLog.open(path) as log:
+        events = log.records("/safety/event")
+        accel = log.accel()
+    ref = reference[item.case]
+    start = CAMPAIGN_FAULT_S
+    # every sample recorded before the fault is in the file, identical to the fault-free run
+    # (a sample stamped at the onset is the plant's state then, before the fault acted)
+    n_ref = int(np.count_nonzero(ref.time_s <= start + _TIME_EPS_S))
+    n_run = int(np.count_nonzero(accel.time_s <= start + _TIME_EPS_S))
+    identical = n_ref == n_run and all(
+        np.array_equal(ref.channels[k][:n_ref], accel.channels[k][:n_run]) for k in ref.channels)
+    if not identical:
+        problems.append(f"pre-fault samples differ from the fault-free run ({n_run} vs {n_ref})")
+    stops = [e for e in events if e.get("action") in STOP_ACTIONS]
+    first = stops[0] if stops else None
+    detector = first["signal"] if first else None
+    if first is None:
+        problems.append("no controlled_stop/power_off event in the log")
+    elif detector not in item.detectors:
+        problems.append(f"tripped by {detector}, expected one of {list(item.detectors)}")
+    if error is None:
+        problems.append("the run ended normally")
+    incomplete = [e["reason"] for e in events if e.get("action") == "safe_stop_incomplete"]
+    if incomplete:
+        problems.append(f"the safe stop was incomplete: {incomplete[0]}")
+    # safe from when on: motor torque zero and drive de-energised, strut as expected
+    def safe(sample) -> bool:
+        _, torque, motor_state, strut_state, target, _ = sample
+        if torque != 0.0 or motor_state not in ("disabled", "fault"):
+            return False
+        if item.strut == "locked":
+            return _strut_kind(strut_state, target) == "locked"
+        if item.strut == "released":
+            return strut_state in ("released", "fault")
+        return True
+    safe_after = None
+    index = len(trace)
+    while index > 0 and safe(trace[index - 1]) and trace[index - 1][0] >= start - _TIME_EPS_S:
+        index -= 1
+    if index < len(trace) and (index == 0 or trace[index - 1][0] >= start - 0.5):
+        safe_after = trace[index][0] - start
+    deadline = _deadline_s(config, item.budget, (first["time_s"] - start) if first else None)
+    if safe_after is None:
+        problems.append("the rig never reached the safe state")
+    elif safe_after > deadline + _TIME_EPS_S:
+        problems.append(f"safe after {safe_after * 1000:.1f} ms, deadline {deadline * 1000:.1f} ms")
+    if trace and trace[-1][5] != 0.0:
+        problems.append(f"the crank still turns at the end ({trace[-1][5]:.3f} rad/s)")
+    strut_seen = item.strut if safe_after is not None else _strut_kind(trace[-1][3], trace[-1][4]) if trace else "?"
+    return CampaignResult(
+        label=spec.label(), case=item.case, start_s=start, detector=detector,
+        detection_s=(first["time_s"] - start) if first else None, action=first["action"] if first else None,
+        error=type(error).__name__ if error is not None else "none", safe_after_s=safe_after,
+        deadline_s=deadline, strut=strut_seen, pre_fault_samples=n_run, pre_fault_identical=identical,
+        problems=problems)
+
+
+def run_campaign(out_dir, cases: Sequence[CampaignCase] = CAMPAIGN) -> list[CampaignResult]:
+    """Run every fault of the campaign (fault-free references made once per control case).
+
+    Parameters
+    ----------
+    out_dir : path
+        Folder for the run logs (created if missing).
+    cases : sequence of CampaignCase
+        The faults to run (default :data:`CAMPAIGN`).
+
+    Returns
+    -------
+    list of CampaignResult
+        One per case, in order.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    reference = {}
+    for case in sorted({c.case for c in cases}):
+        ref_path = out_dir / f"reference-{case}.mcap"
+        error, _ = observed_run(campaign_config(None), case, ref_path)
+        if error is not None:
+            raise RuntimeError(f"the fault-free {case} run failed: {error}")
+        with RunLog.open(ref_path) as log:
+            reference[case] = log.accel()
+    return [run_fault(item, out_dir, reference) for item in cases]
+
+
+_TABLE_BEGIN = "<!-- campaign-table:begin (python -m rig.supervisor --campaign --write-docs) -->"
+_TABLE_END = "<!-- campaign-table:end -->"
+
+
+def campaign_table(results: Sequence[CampaignResult]) -> str:
+    """The campaign's results as a markdown table (fault, detection, action, outcome)."""
+    rows = ["| fault (from t = 1.000 s) | case | detected by | detection | action | error | safe after (deadline) | strut | pre-fault samples | outcome |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        det = f"{r.detection_s * 1000:.1f} ms" if r.detection_s is not None else "-"
+        safe = f"{r.safe_after_s * 1000:.1f} ms" if r.safe_after_s is not None else "never"
+        pre = f"{r.pre_fault_samples} {'identical' if r.pre_fault_identical else 'DIFFER'}"
+        outcome = "safe" if r.ok else "UNSAFE: " + "; ".join(r.problems)
+        rows.append(f"| `{r.label}` | {r.case} | `{r.detector}` | {det} | {r.action} | {r.error} | "
+                    f"{safe} ({r.deadline_s * 1000:.0f} ms) | {r.strut} | {pre} | {outcome} |")
+    return "\n".join(rows)
+
+
+def write_table_into(path, table: str) -> None:
+    """Replace the campaign table between its markers in ``path`` (docs/safety.md)."""
+    path = Path(path)
+    text = path.read_text("utf-8")
+    a, b = text.find(_TABLE_BEGIN), text.find(_TABLE_END)
+    if a < 0 or b < a:
+        raise ValueError(f"{path}: no campaign-table markers")
+    path.write_text(text[:a + len(_TABLE_BEGIN)] + "\n" + table + "\n" + text[b:], "utf-8")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m rig.studies.campaign`` (alias ``python -m rig.supervisor``): ``--campaign``
+    runs the campaign and prints its table, ``--write-docs [FILE]`` also rewrites it in FILE.
+
+    Returns
+    -------
+    int
+        Exit status: 0 every fault handled safely, 1 one was not, 2 no ``--campaign``.
+    """
+    parser = argparse.ArgumentParser(prog="python -m rig.supervisor",
+                                     description="Run the fault campaign on the simulated rig.")
+    parser.add_argument("--campaign", action="store_true", help="run every injected fault")
+    parser.add_argument("--write-docs", metavar="FILE", nargs="?", const="docs/safety.md",
+                        help="rewrite the campaign table in FILE (default docs/safety.md)")
+    args = parser.parse_args(argv)
+    if not args.campaign:
+        parser.print_help()
+        return 2
+    with tempfile.TemporaryDirectory() as tmp:
+        results = run_campaign(Path(tmp))
+    table = campaign_table(results)
+    print(table)
+    if args.write_docs:
+        write_table_into(Path(args.write_docs), table)
+    return 0 if all(r.ok for r in results) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
