@@ -180,6 +180,10 @@ class Controller(ABC):
     required_measurements: ClassVar[tuple[str, ...]] = ()
     produced_commands: ClassVar[tuple[str, ...]] = ()
     parameters: ClassVar[tuple[Parameter, ...]] = ()
+    #: Keyword arguments the law takes from the experiment's timing: keyword -> the phase whose
+    #: start time, s from the run's start, it gets unless the user sets it (the fixed case
+    #: finds its lock position while the rig settles, until the ``lock`` phase starts).
+    phase_start_arguments: ClassVar[Mapping[str, str]] = {}
 
     @abstractmethod
     def reset(self) -> None:

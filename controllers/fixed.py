@@ -30,6 +30,8 @@ class FixedController(Controller):
     description = "control strut locked at the passive case's unexcited equilibrium position"
     required_measurements = ("strut_position_m",)
     produced_commands = ("strut.mode", "strut.position_m")
+    #: the rig settles until the ``lock`` phase: that is how long the position is averaged
+    phase_start_arguments = {"settle_s": "lock"}
 
     def __init__(self, settle_s: float = 2.0):
         if not (settle_s > 0 and math.isfinite(settle_s)):

@@ -17,7 +17,9 @@ import yaml
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator,
                       model_validator)
 
-from rig.errors import RigConfigError
+from drivers.protocol import low_byte_clashes
+from rig.errors import RigConfigError, UnknownName
+from sim_backend.faults import FaultSpec, check_fault_fields
 
 REQUIRED_CHANNELS = ("body", "wheel", "road")
 
@@ -81,8 +83,6 @@ class DevicesConfig(_Strict):
         motor, strut = self.road_motor.node_id, self.control_strut.node_id
         if motor == strut:
             raise ValueError("road_motor and control_strut need different node_id values")
-        from drivers.protocol import low_byte_clashes
-
         for a, fa, b, fb in low_byte_clashes({1: motor, 2: strut})[:1]:
             raise ValueError(
                 f"node ids {motor} (road_motor) and {strut} (control_strut) give {a} 0x{fa:03X} and {b} "
@@ -157,16 +157,12 @@ class SimFaultConfig(_Strict):
 
     @model_validator(mode="after")
     def _fields_fit_the_kind(self):
-        from sim_backend.faults import check_fault_fields
-
         given = {k for k, v in self.model_dump().items() if v is not None and k not in ("kind", "start_s")}
         check_fault_fields(self.kind, given)
         return self
 
     def spec(self):
         """The :class:`sim_backend.faults.FaultSpec` this entry describes."""
-        from sim_backend.faults import FaultSpec
-
         return FaultSpec(**self.model_dump(exclude_none=True))
 
 
@@ -385,19 +381,13 @@ class SafetyConfig(_Strict):
 
 
 class RigConfig(_Strict):
-    """The whole, validated configuration of a run."""
+    """The whole, validated configuration of a run.
+
+    The names it refers to (``backend``, the cases under ``controllers``) are registered by
+    plug-ins above this module: :func:`rig.run.names.check_names` checks them.
+    """
 
     backend: str = Field(min_length=1)
-
-    @field_validator("backend")
-    @classmethod
-    def _known_backend(cls, name):
-        from rig.run.backends import backend_names
-
-        names = backend_names()
-        if name not in names:
-            raise ValueError(f"unknown backend {name!r}; available: {', '.join(names)}")
-        return name
     can: CanConfig
     devices: DevicesConfig
     daq: DaqConfig
@@ -417,13 +407,6 @@ class RigConfig(_Strict):
             if fault.channel is not None and fault.channel not in names:
                 raise ValueError(f"sim.faults.{i}.channel: unknown DAQ channel {fault.channel!r}; "
                                  f"channels: {', '.join(sorted(names))}")
-        if self.controllers:
-            from rig.run.cases import case_names  # lazily: the registry imports the experiments
-
-            unknown = sorted(set(self.controllers) - set(case_names()))
-            if unknown:
-                raise ValueError(f"controllers: unknown case(s) {unknown} (a typo would silently mean "
-                                 f"the defaults); cases: {', '.join(case_names())}")
         period_s = 1.0 / self.control.rate_hz
         for device in ("road_motor", "control_strut"):
             dev = getattr(self.devices, device)
@@ -472,11 +455,29 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
 
 
 def parse_config(data: Any, source: str = "config") -> RigConfig:
-    """Validate a config mapping (already merged with the default)."""
+    """Validate a config mapping (already merged with the default).
+
+    Parameters
+    ----------
+    data : mapping
+        The merged config.
+    source : str
+        What the message of an error starts with (the user's file, or ``"config"``).
+
+    Raises
+    ------
+    UnknownName
+        ``sim.model`` names no simulated model (the message lists them).
+    RigConfigError
+        Any other invalid key or value (the message names its key path).
+    """
     try:
         return RigConfig.model_validate(data)
     except ValidationError as err:
-        raise RigConfigError(_format_validation_error(err, source)) from None
+        first = err.errors()[0]
+        error = UnknownName if tuple(first["loc"]) == ("sim", "model") and first["type"] == "literal_error" \
+            else RigConfigError
+        raise error(_format_validation_error(err, source)) from None
 
 
 def load_config(path: str | Path | None = None, overrides: dict | None = None) -> RigConfig:
@@ -493,6 +494,8 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     ------
     RigConfigError
         The file is missing or not YAML, or a key or value is invalid (the message names its path).
+    UnknownName
+        ``sim.model`` names no simulated model.
     """
     data = yaml.safe_load(default_config_text())
     source = "config"

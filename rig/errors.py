@@ -6,7 +6,8 @@ class                      builtin         raised when
 ``RigConfigError``         ``ValueError``  a config file or value is invalid (names the key path)
 ``RunLogError``            ``ValueError``  a run log is missing, truncated, corrupt or foreign
 ``ControllerMismatch``     ``ValueError``  a controller needs a measurement/command the backend lacks
-``BackendUnavailable``     ``LookupError`` no backend or controller is registered under a name
+``UnknownName``            ``LookupError`` a name (case, backend, model) is not registered; lists the known ones
+``BackendUnavailable``     ``LookupError`` a registered backend, controller or service cannot be loaded or reached
 ``RunInterrupted``         ``RuntimeError`` a run was stopped by the operator (Ctrl-C / SIGTERM)
 ``RunAborted``             ``RuntimeError`` a run failed mid-way (controller, command or I/O error)
 ``SafetyStop``             ``RuntimeError`` the safety supervisor stopped a run (a limit or check tripped)
@@ -46,8 +47,17 @@ class ControllerMismatch(RigError, ValueError):
     """A controller needs a measurement or command the backend does not provide."""
 
 
+class UnknownName(RigError, LookupError):
+    """A case, backend or model name is not one of the registered ones; the message lists them.
+
+    The one error of every name look-up (the case and backend registries, ``sim.model``), so
+    that ``except LookupError`` catches a typo wherever a name is resolved.
+    """
+
+
 class BackendUnavailable(RigError, LookupError):
-    """No backend or controller is registered under the requested name."""
+    """A registered backend or controller cannot be loaded (a broken plug-in), or a backend or
+    service cannot do what was asked (a fixture action, an unreachable Dask scheduler)."""
 
 
 class RunInterrupted(RigError, RuntimeError):

@@ -6,7 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rig.config import RigConfig, default_config_text, load_config, merge
-from rig.errors import RigConfigError
+from rig.errors import RigConfigError, UnknownName
+from rig.run.names import check_names
 
 
 def write(tmp_path, text, name="user.yaml"):
@@ -50,7 +51,6 @@ def test_resolved_config_round_trips_through_yaml():
         ("daq:\n  channels:\n    - {name: body, physical_channel: a, sensitivity_v_per_g: 0.1, bias_v: 0}\n",
          "daq.channels: missing accelerometer channel(s) ['wheel', 'road']"),
         ("devices:\n  road_motor:\n    status_timeout_s: 0.001\n", "status_timeout_s must be at least status_period_s"),
-        ("controllers:\n  skyhok: {skyhook_damping_n_s_per_m: 2500}\n", "controllers: unknown case(s) ['skyhok']"),
         ("daq:\n  range_v: 3.0\n", "daq.range_v: must be one of the USB-6251's input ranges"),
         ("devices:\n  road_motor:\n    node_id: 34\n",
          "devices: node ids 34 (road_motor) and 2 (control_strut) give MotorStatus 0x1A2 and StrutDrive 0x2A2 "
@@ -71,6 +71,30 @@ def test_invalid_values_are_rejected_with_their_key_path(tmp_path, text, expecte
     assert message.startswith(str(path) + ": ")
     assert expected in message
     assert "\n" not in message
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("controllers:\n  skyhok: {skyhook_damping_n_s_per_m: 2500}\n", "controllers: unknown case(s) ['skyhok']"),
+    ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, sim"),
+])
+def test_unknown_names_are_one_lookup_error_with_their_key_path(tmp_path, text, expected):
+    """The backend and the cases are registered above the config: their names are checked
+    where the registries are known (rig.run.names, which the CLI calls on every config), with
+    the one error of unknown names, a LookupError."""
+    path = write(tmp_path, text)
+    with pytest.raises(UnknownName) as info:
+        check_names(load_config(path), str(path))
+    message = str(info.value)
+    assert isinstance(info.value, LookupError)
+    assert message.startswith(str(path) + ": ")
+    assert expected in message
+    assert "\n" not in message
+
+
+def test_an_unknown_model_is_the_lookup_error_with_its_key_path(tmp_path):
+    path = write(tmp_path, "sim:\n  model: three_dof\n")
+    with pytest.raises(UnknownName, match=r": sim\.model: Input should be 'rig', 'full_scale' or 'two_dof'$"):
+        load_config(path)
 
 
 def test_missing_file_and_bad_yaml_and_non_mapping(tmp_path):
@@ -107,10 +131,11 @@ _scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_na
 @given(section=st.sampled_from(["can", "devices", "daq", "control", "sim", "tests", "backend"]),
        key=_keys, value=_scalars)
 def test_random_overrides_either_validate_or_fail_cleanly(section, key, value):
-    """Whatever a user writes, the loader returns a config or raises RigConfigError naming a path."""
+    """Whatever a user writes, the loader and the name check return a config or raise
+    RigConfigError / UnknownName naming a path."""
     try:
-        load_config(overrides={section: {key: value}} if section != "backend" else {"backend": value})
-    except RigConfigError as err:
+        check_names(load_config(overrides={section: {key: value}} if section != "backend" else {"backend": value}))
+    except (RigConfigError, UnknownName) as err:
         assert str(err).startswith("config: ")
         assert "\n" not in str(err)
 
@@ -123,7 +148,6 @@ def test_default_text_is_what_ships():
     ("sim:\n  plant:\n    body_mass_kg: .nan\n", "sim.plant.body_mass_kg: Input should be a finite number"),
     ("sim:\n  plant:\n    body_mass_kg: -4\n", "sim.plant: rig parameter body_mass_kg = -4.0 must be > 0"),
     ("control:\n  rate_hz: 1\n", "control.rate_hz: the control period 1000 ms must be shorter than"),
-    ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, sim"),
     ("sim:\n  plant:\n    tire_stiffness_n_per_m: 1.0e12\n",
      "sim.plant: integration_rate_hz 5000 is too low for the tire on the wheel"),
     ("tests:\n  sine:\n    duration_s: .inf\n", "tests.sine.duration_s: Input should be a finite number"),

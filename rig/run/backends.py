@@ -26,6 +26,7 @@ from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutTravelMoni
 from rig.config import FORCE_ELEMENTS, RigConfig
 from rig.errors import BackendUnavailable
 from rig.run.registry import Registry
+from sim_backend.vehicle import design_control_mass_ratio, design_motion_ratio, load_vehicle_params
 
 ENTRY_POINT_GROUP = "quarter_car_rig.backends"
 
@@ -49,6 +50,13 @@ STANDARD_COMMANDS = ("strut.mode", "strut.position_m")
 
 #: What each simulated model adds to (or takes from) the standard interfaces.
 VEHICLE_MEASUREMENTS = ("suspension_travel_m", "vertical_force_n")
+
+#: The estimator each simulated vehicle model offers for the quantities its sensors do not
+#: measure (``Backend.estimator``; built by :func:`rig.run.cases.make_controller`).
+SIM_ESTIMATORS: dict[str, str] = {
+    "two_dof": "controllers.estimation:LinearQuarterCarEstimator",
+    "full_scale": "controllers.estimation:BodyStateObserver",
+}
 
 
 class Backend(ABC):
@@ -75,6 +83,9 @@ class Backend(ABC):
     has_strut_drive = True
     #: Hydraulic actuators fitted (``"vertical"``, ``"horizontal"``).
     fitted_valves: tuple[str, ...] = ()
+    #: The estimator (``"package.module:Class"``) the backend offers a law that needs
+    #: quantities no sensor measures, built with :meth:`estimator_options`; ``None``: none.
+    estimator: str | None = None
 
     def __init__(self, config: RigConfig):
         self.config = config
@@ -231,6 +242,7 @@ class SimBackend(Backend):
         self.faults = None
         sim = config.sim
         self.model_name = sim.model
+        self.estimator = SIM_ESTIMATORS.get(sim.model)
         if sim.model != "rig":
             self.has_road_motor = False
             self.has_control_mass = sim.model != "two_dof"
@@ -314,11 +326,9 @@ class SimBackend(Backend):
 
     def estimator_options(self) -> dict[str, float]:
         if self.model_name != "full_scale":
-            return {}
-        from sim_backend.vehicle import design_control_mass_ratio, design_motion_ratio, load_vehicle_params
-
-        # the travel sensor measures along the strut: ls' = ratio (zs' - zu') + dls/dd d' at the
-        # design point
+            return {}  # the two-DOF car's travel sensor measures the deflection itself
+        # the full-scale car's travel sensor measures along its inclined strut:
+        # ls' = ratio (zs' - zu') + dls/dd d' at the design point
         params = load_vehicle_params(dict(self.config.sim.plant))
         return {"motion_ratio": design_motion_ratio(params),
                 "control_mass_ratio": design_control_mass_ratio(params)}

@@ -5,15 +5,21 @@ group ``quarter_car_rig.controllers`` (``name = "package.module:Class"``: a subc
 :class:`controllers.base.Controller` whose keyword arguments are its :attr:`parameters`).
 Classes are imported lazily, only when asked for.
 
-A law that needs estimated quantities (velocities, deflections) gets the estimator of the
-simulated model it runs on (:data:`ESTIMATORS`), unless it brings its own.
+What a law is built with is data on both sides: the law declares what it needs
+(:attr:`~controllers.base.Controller.required_measurements`, and in
+:attr:`~controllers.base.Controller.phase_start_arguments` the keyword arguments it takes from the
+experiment's timing), the backend what it offers (``provided_measurements``, and in
+``estimator`` / ``estimator_options()`` the estimator of quantities it does not measure). A law
+needing estimated quantities (velocities, deflections) gets the backend's estimator, unless it
+brings its own.
 """
 
 from __future__ import annotations
 
+from rig.config import FORCE_ELEMENTS
 from rig.errors import BackendUnavailable, ControllerMismatch, RigConfigError
 from rig.run.experiments import Experiment
-from rig.run.registry import Registry
+from rig.run.registry import Registry, load_target
 
 ENTRY_POINT_GROUP = "quarter_car_rig.controllers"
 
@@ -39,12 +45,6 @@ CASES: dict[str, str] = {
     "mr-nes": "controllers.mr:MrNesController",
 }
 
-#: The estimator each model's laws get when they need quantities no sensor measures.
-ESTIMATORS: dict[str, str] = {
-    "two_dof": "controllers.estimation:LinearQuarterCarEstimator",
-    "full_scale": "controllers.estimation:BodyStateObserver",
-}
-
 _REGISTRY = Registry("case", CASES, ENTRY_POINT_GROUP)
 
 
@@ -54,8 +54,21 @@ def case_names() -> list[str]:
 
 
 def load_case_class(name: str):
-    """Import the controller class registered under ``name``."""
+    """Import the controller class registered under ``name``.
+
+    Raises
+    ------
+    UnknownName
+        No case is registered under ``name`` (the message lists the cases).
+    BackendUnavailable
+        A plug-in registered under ``name`` cannot be loaded.
+    """
     return _REGISTRY.load(name)
+
+
+def unknown_cases(names) -> list[str]:
+    """The names of ``names`` that are no registered case, in their order (each once)."""
+    return _REGISTRY.unknown(names)
 
 
 def describe_cases() -> list[dict]:
@@ -82,39 +95,38 @@ def describe_cases() -> list[dict]:
     return out
 
 
-def make_controller(name: str, experiment: Experiment, parameters: dict | None = None,
-                    model: str = "rig", provided_measurements: tuple[str, ...] = (),
-                    estimator_options: dict | None = None):
-    """Build the controller of a case for an experiment.
+def make_controller(name: str, experiment: Experiment, parameters: dict | None = None, backend=None):
+    """Build the controller of a case for an experiment, with the estimator it needs.
 
     Parameters
     ----------
     name : str
         A registered case.
     experiment : Experiment
-        The fixed case finds its lock position while the rig settles, so it is told how long
-        the ``settle`` phase lasts.
+        What the law takes from its timing: each keyword of the law's
+        ``phase_start_arguments`` that ``parameters`` leaves unset gets the start time of its
+        phase, s (the fixed case: how long the rig settles before the ``lock`` phase).
     parameters : dict, optional
         Keyword arguments of the law (its :attr:`~controllers.base.Controller.parameters`).
-    model : str
-        The simulated model (``sim.model``) or ``"rig"``: picks the estimator of a law that
-        needs one.
-    provided_measurements : tuple of str
-        What the backend measures; a law needing anything else gets the model's estimator.
-    estimator_options : dict, optional
-        Keyword arguments of that estimator (``Backend.estimator_options``).
+    backend : Backend, optional
+        What the law runs on: a law needing measurements the backend's ``provided_measurements``
+        lack gets the backend's ``estimator`` (a ``"module:Class"`` target), built with the
+        backend's ``estimator_options()``, provided that estimator supplies some of them.
+        ``None``: no estimator is attached.
 
     Raises
     ------
+    UnknownName
+        No case is registered under ``name``.
     RigConfigError
         A parameter the law does not have, or a value it refuses.
     """
     cls = load_case_class(name)
     kwargs = dict(parameters or {})
     known = {p.name for p in getattr(cls, "parameters", ())}
-    if name == "fixed":
-        kwargs.setdefault("settle_s", experiment.phase_start_s("lock"))
-        known.add("settle_s")
+    for keyword, phase in getattr(cls, "phase_start_arguments", {}).items():
+        kwargs.setdefault(keyword, experiment.phase_start_s(phase))
+        known.add(keyword)
     unknown = sorted(set(kwargs) - known)
     if unknown:
         listed = ", ".join(sorted(known)) or "none"
@@ -126,14 +138,13 @@ def make_controller(name: str, experiment: Experiment, parameters: dict | None =
     except ArithmeticError as err:  # an overflow from a huge parameter
         raise RigConfigError(f"case {name!r}: its parameters {kwargs} are out of the numerical "
                              f"range of the law ({type(err).__name__})") from None
-    missing = [m for m in controller.required_measurements if m not in provided_measurements]
-    if controller.estimator is None and missing and model in ESTIMATORS:
-        module_name, _, attr = ESTIMATORS[model].partition(":")
-        import importlib
-
-        estimator_cls = getattr(importlib.import_module(module_name), attr)
-        if any(m in estimator_cls.provided_measurements for m in missing):
-            options = dict(estimator_options or {})
+    offered = getattr(backend, "estimator", None)
+    if controller.estimator is None and offered is not None:
+        provided = backend.provided_measurements
+        missing = [m for m in controller.required_measurements if m not in provided]
+        estimator_cls = load_target(offered) if missing else None
+        if estimator_cls is not None and any(m in estimator_cls.provided_measurements for m in missing):
+            options = dict(backend.estimator_options())
             if "strut.position_m" in controller.produced_commands:
                 # the law locks the top mount: d' is nil, its measurement would add only its
                 # quantisation to the strut-rate estimate
@@ -165,8 +176,6 @@ def check_compatible(controller, backend) -> None:
     fitted = set(getattr(backend, "fitted_valves", ()))
     driven = set(getattr(controller, "driven_valves", ()))
     if fitted != driven and fitted:
-        from rig.config import FORCE_ELEMENTS
-
         hint = next((name for name, (valves, _) in FORCE_ELEMENTS.items()
                      if set(valves) == driven and name != "mr"), "none")
         idle = sorted(fitted - driven)

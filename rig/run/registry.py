@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 from importlib.metadata import entry_points
 
-from rig.errors import BackendUnavailable
+from rig.errors import BackendUnavailable, UnknownName
 
 
 class Registry:
@@ -42,8 +42,10 @@ class Registry:
 
         Raises
         ------
-        BackendUnavailable
+        UnknownName
             Nothing is registered under ``name`` (the message lists what is).
+        BackendUnavailable
+            An entry point registered under ``name`` cannot be loaded (one line naming it).
         """
         target = self.builtins.get(name)
         if target is None:
@@ -55,6 +57,20 @@ class Registry:
                         raise BackendUnavailable(
                             f"{self.kind} {name!r} (entry point {ep.value!r} of group {self.group}) "
                             f"cannot be loaded: {type(err).__name__}: {err}") from None
-            raise BackendUnavailable(f"unknown {self.kind} {name!r}; available: {', '.join(self.names())}")
-        module_name, _, attr = target.partition(":")
-        return getattr(importlib.import_module(module_name), attr)
+            raise UnknownName(f"unknown {self.kind} {name!r}; available: {', '.join(self.names())}")
+        return load_target(target)
+
+    def unknown(self, names) -> list[str]:
+        """The names of ``names`` that are not registered, in their order (each once)."""
+        known = set(self.names())
+        return [n for n in dict.fromkeys(names) if n not in known]
+
+
+def load_target(target: str):
+    """Import the module of a ``"package.module:Attribute"`` target and return the attribute.
+
+    The one lazy import of the plug-ins: a law's or an estimator's module (filterpy, scipy) or a
+    backend's is imported only when a run asks for it, so that ``rig --help`` stays fast.
+    """
+    module_name, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module_name), attr)

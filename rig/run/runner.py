@@ -117,8 +117,7 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
     parameters = dict(config.controllers.get(case, {}))
     if controller_parameters:
         parameters.update(controller_parameters)
-    controller = make_controller(case, experiment, parameters, backend.model_name,
-                                 backend.provided_measurements, backend.estimator_options())
+    controller = make_controller(case, experiment, parameters, backend)
     check_compatible(controller, backend)
     return experiment, backend, controller, parameters
 

@@ -38,6 +38,7 @@ the simulated path.
 from __future__ import annotations
 
 import argparse
+import functools
 import gc
 import importlib.metadata
 import importlib.util
@@ -54,6 +55,14 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+
+from rig.config import load_config
+from rig.log.reader import RunLog
+from rig.log.recorder import RunRecorder
+from rig.run.runner import git_revision, run_experiment
+from rig.studies.frequency_response import run_sweep_point
+from rig.studies.sweep import benchmark_sweep_scaling
+from sim_backend.plant import RigPlant
 
 #: Order in which the benchmarks run and are printed.
 BENCHMARK_NAMES = ("plant", "full-stack", "realtime", "recorder", "analysis", "can", "sweep")
@@ -185,7 +194,6 @@ def machine_info() -> dict:
         load = list(os.getloadavg())
     except OSError:
         load = []
-    from rig.run.runner import git_revision
 
     return {
         "nproc": nproc,
@@ -212,8 +220,6 @@ def _sine_overrides(total_s: float, realtime: bool = False) -> dict:
 
 
 def _config(overrides: dict):
-    from rig.config import load_config
-
     return load_config(overrides=overrides)
 
 
@@ -229,8 +235,6 @@ class _Context:
     def simulated_run(self):
         """The full-stack run (done once, reused by ``can``)."""
         if self.sim_run is None:
-            from rig.run.runner import run_experiment
-
             total_s = 4.0 if self.quick else 19.5
             config = _config(_sine_overrides(total_s))
             path = self.workdir / "full-stack.mcap"
@@ -251,10 +255,6 @@ def bench_plant(ctx: _Context) -> BenchResult:
     """Simulated s per wall s of the plant alone at its integration rate, crank running, called
     as the simulated rig calls it: one ``advance`` per 1 ms control tick returning the
     accelerations of every substep (the DAQ's samples)."""
-    import numpy as np
-
-    from sim_backend.plant import RigPlant
-
     plant = RigPlant()
     plant.set_crank_hold(False)
     plant.set_motor_torque(1.0)
@@ -319,9 +319,6 @@ REALTIME_GOAL_P99_US = 300.0
 
 def bench_realtime(ctx: _Context) -> BenchResult:
     """A sine run paced to the wall clock; lateness figures from the run's /run/summary."""
-    from rig.log.reader import RunLog
-    from rig.run.runner import run_experiment
-
     total_s = 5.0 if ctx.quick else 60.0
     overrides = _sine_overrides(total_s, realtime=True)
     # measure the timing, do not stop on it: the loop checks only indicate here
@@ -397,8 +394,6 @@ def _tick_records(tick: int, period_s: float, daq_per_tick: int, rng: np.random.
 
 def bench_recorder(ctx: _Context) -> BenchResult:
     """Loop-thread time of RunRecorder.write for one tick's records, paced at 1 kHz."""
-    from rig.log.recorder import RunRecorder
-
     period_s = 1e-3
     n_ticks = 1000 if ctx.quick else 10_000
     rng = np.random.default_rng(0)
@@ -467,8 +462,6 @@ def write_synthetic_sine_log(path: str | os.PathLike, minutes: float, *, control
     dict
         ``ticks``, ``samples``, ``bytes`` (file size), ``write_s`` (wall time).
     """
-    from rig.log.recorder import RunRecorder
-
     period_s = 1.0 / control_rate_hz
     per_tick = int(round(daq_rate_hz / control_rate_hz))
     n_ticks = int(round(minutes * 60.0 * control_rate_hz))
@@ -641,8 +634,6 @@ def can_load_from_log(path: str | os.PathLike, bitrate_bps: float, window_s: flo
         length), ``load_pct`` (mean over the run), ``peak_load_pct`` (busiest `window_s`),
         ``load_pct_8byte`` (every frame counted as 135 bits).
     """
-    from rig.log.reader import RunLog
-
     with RunLog.open(path) as log:
         records = log.records("/can/frames")
     ticks = len(records)
@@ -695,10 +686,7 @@ SWEEP_GOAL_SPEEDUP = 1.8
 def bench_sweep(ctx: _Context) -> BenchResult:
     """A 40-point sweep of the passive two-DOF car (each point a full road_sine run through the
     engine), serial in-process against a 2-worker LocalCluster: the speed-up."""
-    import functools
 
-    from rig.studies.frequency_response import run_sweep_point
-    from rig.studies.sweep import benchmark_sweep_scaling
 
     n_points, cycles = (8, 4) if ctx.quick else (40, 10)
     config = _config({"sim": {"model": "two_dof"}, "tests": {"road_sine": {"settle_cycles": 5}}})

@@ -9,6 +9,10 @@ over a 10 cm bump) on the simulated full-scale model, each column a run of its c
 ``section-2-5``: the speed-hump simulation of section 2.5.1 on the linear two-DOF model (passive,
 the single and double modulation laws). Each prints the measured figures beside the published
 ones (with their ratio) and checks the published qualitative claims.
+
+The studies take resolved configs (the ``rig reproduce`` command, :mod:`rig.cli.studies`, makes
+them from its flags): one for Table 4-1, one per run of a full-scale target
+(:data:`VEHICLE_TARGETS` says which model and force elements each run needs).
 """
 
 from __future__ import annotations
@@ -22,7 +26,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from rig.studies.published import TABLE_4_1
+from rig.analysis.rig_tests import analyze_run
+from rig.analysis.road_tests import analyze_road_run, json_ready
+from rig.analysis.tables import aligned_table, csv_table, markdown_table, render_comparison
+from rig.config import RigConfig, parse_config
+from rig.errors import RigConfigError
+from rig.log.reader import RunLog
+from rig.run.runner import check_new_log_path, run_experiment
+from rig.studies.published import TABLE_4_1, TABLE_5_3, TABLE_5_5
+from rig.studies.sweep import check_parallel_flags, run_batch
+from sim_backend.vehicle import load_vehicle_params
 
 TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
 
@@ -30,23 +43,15 @@ TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("d
 def _one_run(item: tuple[str, str, str, str]) -> tuple[str, float, float]:
     """One run of a batch (module level: Dask workers import it): ``(config_yaml, test, case,
     out_path)`` -> ``(path, simulated_s, engine_wall_s)``."""
-    import yaml
-
-    from rig.config import parse_config
-    from rig.run.runner import run_experiment
-
     config_yaml, test, case, out_path = item
     report = run_experiment(parse_config(yaml.safe_load(config_yaml), "reproduce config"), test, case, out_path)
     return str(report.path), report.outcome.simulated_s, report.outcome.wall_s
 
 
-def run_batch_of(runs, args) -> tuple[list[Path], float, float]:
-    """Run ``[(config, test, case, out_path), ...]`` on every core (``--workers``, ``--scheduler``)
-    and print a line per run; return the log paths (in order), the simulated seconds and the
-    elapsed wall seconds."""
-    from rig.studies.sweep import check_parallel_flags, run_batch
-
-    workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
+def run_batch_of(runs, workers: int | None = None, scheduler: str | None = None) -> tuple[list[Path], float, float]:
+    """Run ``[(config, test, case, out_path), ...]`` on every core (or ``workers`` local
+    processes, or the Dask cluster at ``scheduler``) and print a line per run; return the log
+    paths (in order), the simulated seconds and the elapsed wall seconds."""
     check_parallel_flags(workers, scheduler)
     items = [(config.to_yaml(), test, case, str(path)) for config, test, case, path in runs]
     if scheduler:
@@ -64,46 +69,53 @@ def run_batch_of(runs, args) -> tuple[list[Path], float, float]:
     return [Path(p) for p, _, _ in done], sum(d[1] for d in done), elapsed_s
 
 
-def _wall_label(args) -> str:
-    return "serially" if getattr(args, "workers", None) == 1 and not getattr(args, "scheduler", None) \
-        else "runs in parallel"
+def _wall_label(workers: int | None, scheduler: str | None) -> str:
+    return "serially" if workers == 1 and not scheduler else "runs in parallel"
 
 
-def reproduce(args) -> int:
-    """Run the target, print the comparison; the exit code is 0 when every run completed."""
-    if args.target in VEHICLE_TARGETS:
-        return reproduce_vehicle(args.target, args)
-    from rig.analysis.rig_tests import analyze_run
-    from rig.cli.main import _config_from_args
-    from rig.analysis.tables import render_comparison
+def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None, fmt: str = "text",
+                        workers: int | None = None, scheduler: str | None = None) -> int:
+    """``rig reproduce table-4-1``: run its four experiments, print the comparison.
 
-    from rig.errors import RigConfigError
+    Parameters
+    ----------
+    config : RigConfig
+        The resolved config of the runs (backend ``sim``, ``sim.model`` rig).
+    out_dir : str or Path, optional
+        Where the run logs go (default ``runs/table-4-1-<UTC time>``); nothing is overwritten.
+    fmt : str
+        ``"text"``, ``"markdown"``, ``"csv"`` or ``"json"``.
+    workers, scheduler
+        Local worker processes, or a Dask scheduler address (:func:`rig.studies.sweep.run_batch`).
 
-    args.test = None
-    config = _config_from_args(args)
+    Returns
+    -------
+    int
+        The exit code: 0 when every run completed.
+    """
     if config.backend != "sim":
         raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
     if config.sim.model != "rig":
         raise RigConfigError(f"table-4-1 runs on the 1:10 rig (sim.model: rig), not on {config.sim.model!r}")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"table-4-1-{stamp}"
+    out_dir = Path(out_dir) if out_dir else Path("runs") / f"table-4-1-{stamp}"
     batch = [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS]
     _check_targets(batch)
-    paths, simulated_s, wall_s = run_batch_of(batch, args)
+    paths, simulated_s, wall_s = run_batch_of(batch, workers, scheduler)
     results = [analyze_run(path) for path in paths]
-    if args.format == "json":
+    if fmt == "json":
         doc = json.loads(render_comparison(results, TABLE_4_1, "json"))
         doc["directions"] = directions(results)
         doc["simulated_s"], doc["wall_s"] = simulated_s, wall_s
         doc["speed_ratio"] = simulated_s / wall_s if wall_s > 0 else None
         print(json.dumps(doc, indent=2))
         return 0
-    print(render_comparison(results, TABLE_4_1, args.format).rstrip("\n"))
-    if args.format == "text":
+    print(render_comparison(results, TABLE_4_1, fmt).rstrip("\n"))
+    if fmt == "text":
         print()
         for line in direction_lines(results):
             print(line)
-        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(args)}): "
+        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(workers, scheduler)}): "
               f"{simulated_s / wall_s:.1f}x real time; logs in {out_dir}/")
     return 0
 
@@ -176,25 +188,25 @@ RESPONSE_LABELS = {"body_accel": "Car body acceleration (1/s^2)",
                    "tire_deflection": "Tire deflection (-)"}
 
 
-def run_vehicle_target(target: str, args) -> tuple[dict, float, float, Path]:
+def run_vehicle_target(target: str, configs, out_dir: str | Path | None = None, workers: int | None = None,
+                       scheduler: str | None = None) -> tuple[dict, float, float, Path]:
     """Run every run of a full-scale target (in parallel); return ``({column: RoadResult},
-    simulated_s, elapsed wall_s, out_dir)``."""
-    from rig.cli.main import _config_from_args
-    from rig.errors import RigConfigError
-    from rig.analysis.road_tests import analyze_road_run
+    simulated_s, elapsed wall_s, out_dir)``.
 
+    ``configs`` holds the resolved config of each run of ``VEHICLE_TARGETS[target]``, in order
+    (its model, its run's force elements)."""
     model, test, runs = VEHICLE_TARGETS[target]
+    if len(configs) != len(runs):
+        raise ValueError(f"{target} has {len(runs)} runs, got {len(configs)} configs")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    out_dir = Path(args.out_dir) if args.out_dir else Path("runs") / f"{target}-{stamp}"
+    out_dir = Path(out_dir) if out_dir else Path("runs") / f"{target}-{stamp}"
     batch = []
-    for run in runs:
-        args.test, args.model, args.force_elements = None, model, run.force_elements
-        config = _config_from_args(args)
+    for run, config in zip(runs, configs):
         if config.backend != "sim":
             raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
         batch.append((config, test, run.case, out_dir / f"{test}-{run.column}.mcap"))
     _check_targets(batch)
-    paths, simulated_s, wall_s = run_batch_of(batch, args)
+    paths, simulated_s, wall_s = run_batch_of(batch, workers, scheduler)
     results = {run.column: analyze_road_run(path) for run, path in zip(runs, paths)}
     return results, simulated_s, wall_s, out_dir
 
@@ -202,8 +214,6 @@ def run_vehicle_target(target: str, args) -> tuple[dict, float, float, Path]:
 def _check_targets(batch) -> None:
     """Every log of a reproduction can be written, before any run starts (nothing is
     overwritten: a second reproduction into the same --out-dir is refused)."""
-    from rig.run.runner import check_new_log_path
-
     for *_, path in batch:
         check_new_log_path(path)
 
@@ -282,8 +292,6 @@ def claims(target: str, results: dict) -> list[dict]:
 def horizontal_bang_bang_fraction(path, imax_a: float, tolerance_a: float = 0.02) -> float | None:
     """Fraction of the analysed window's setpoints whose horizontal MR current sits within
     ``tolerance_a`` of 0 or ``imax_a`` (None without damper setpoints)."""
-    from rig.log.reader import RunLog
-
     with RunLog.open(path) as log:
         table = log.topic_table("/strut/setpoint", ("horizontal_current_a",))
         span = log.phase_span("record")
@@ -301,17 +309,27 @@ def horizontal_bang_bang_fraction(path, imax_a: float, tolerance_a: float = 0.02
     return float(np.mean(at_bound))
 
 
-def reproduce_vehicle(target: str, args) -> int:
-    """``rig reproduce table-5-3 | table-5-5 | section-2-5``."""
-    from rig.studies.published import TABLE_5_3, TABLE_5_5
-    from rig.analysis.road_tests import json_ready
+def reproduce_vehicle(target: str, configs, *, out_dir: str | Path | None = None, fmt: str = "text",
+                      workers: int | None = None, scheduler: str | None = None) -> int:
+    """``rig reproduce table-5-3 | table-5-5 | section-2-5``: run the target, print the comparison.
 
+    Parameters
+    ----------
+    target : str
+        A key of :data:`VEHICLE_TARGETS`.
+    configs : sequence of RigConfig
+        The resolved config of each of the target's runs, in order (:func:`run_vehicle_target`).
+    out_dir, fmt, workers, scheduler
+        As for :func:`reproduce_table_4_1`.
+
+    Returns
+    -------
+    int
+        The exit code: 0 when every run completed.
+    """
     published = {"table-5-3": TABLE_5_3, "table-5-5": TABLE_5_5}.get(target)
-    results, simulated_s, wall_s, out_dir = run_vehicle_target(target, args)
+    results, simulated_s, wall_s, out_dir = run_vehicle_target(target, configs, out_dir, workers, scheduler)
     if target == "table-5-5":
-        from rig.log.reader import RunLog
-        from sim_backend.vehicle import load_vehicle_params
-
         result = results["variable"]
         with RunLog.open(result.file) as log:   # the imax of the plant the run had
             plant = yaml.safe_load(log.config_yaml)["sim"]["plant"]
@@ -319,19 +337,17 @@ def reproduce_vehicle(target: str, args) -> int:
             result.file, imax_a=load_vehicle_params(plant).mr_max_current_a)
     rows = table_rows(results, published)
     found = claims(target, results)
-    if args.format == "json":
+    if fmt == "json":
         print(json.dumps(json_ready({"target": target, "rows": rows, "claims": found,
                                      "runs": {c: r.to_dict() for c, r in results.items()},
                                      "simulated_s": simulated_s, "wall_s": wall_s}),
                          indent=2, allow_nan=False))
         return 0
-    if args.format == "csv":
-        from rig.analysis.tables import csv_table
-
+    if fmt == "csv":
         columns = ["response", "column", "case", "measured", "published", "ratio"]
         print(csv_table(columns, [[r[k] for k in columns] for r in rows]), end="")
         return 0
-    md = args.format == "markdown"
+    md = fmt == "markdown"
     header = ["Response", "Column", "Case", "Measured", "Published", "Ratio"]
     body = [[RESPONSE_LABELS[r["response"]], r["column"], r["case"], f"{r['measured']:.4f}",
              "-" if r["published"] is None else f"{r['published']:.4f}",
@@ -346,11 +362,9 @@ def reproduce_vehicle(target: str, args) -> int:
     print()
     for c in found:
         print(f"{'yes' if c['holds'] else 'NO '}  {c['claim']}: {c['detail']}")
-    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(args)}); logs in {out_dir}/")
+    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(workers, scheduler)}); logs in {out_dir}/")
     return 0
 
 
 def _render(header, body, markdown: bool) -> str:
-    from rig.analysis.tables import aligned_table, markdown_table
-
     return (markdown_table if markdown else aligned_table)(header, body).rstrip("\n")

@@ -102,6 +102,7 @@ from typing import Any
 
 import numpy as np
 
+from rig.errors import BackendUnavailable, RigConfigError
 from rig.files import atomic_output, make_folder
 
 #: Most frequencies one ``--freq-hz`` may ask for (each is a whole simulated run).
@@ -567,6 +568,7 @@ class _Progress:
         self.skipped = skipped
         if not enabled:
             return
+        # lazily: rich is needed only with a progress bar
         from rich.console import Console
         from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                    TimeElapsedColumn)
@@ -611,7 +613,7 @@ def start_local_cluster(n_workers: int):
     """
     if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"n_workers must be an integer >= 1, got {n_workers!r}")
-    from distributed import LocalCluster
+    from distributed import LocalCluster  # lazily: dask costs a second at start-up, needed only in parallel
     return LocalCluster(
         n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
         dashboard_address=None, worker_dashboard_address=None,
@@ -621,7 +623,7 @@ def start_local_cluster(n_workers: int):
 
 def _run_on_client(client, point_function: PointFunction, pending: Sequence[SweepPoint],
                    on_record: Callable[[dict[str, Any]], None]) -> None:
-    from distributed import as_completed
+    from distributed import as_completed  # lazily: dask, only in parallel
     # Longest first (a run lasts about cycles / frequency): the last tasks are short, so the
     # workers finish together. Dask runs tasks roughly in submission order.
     order = sorted(pending, key=lambda p: (-p.cycles / p.frequency_hz, p.sort_key()))
@@ -649,8 +651,6 @@ def check_parallel_flags(workers: int | None, scheduler: str | None) -> None:
     RigConfigError
         One line naming the flag.
     """
-    from rig.errors import RigConfigError
-
     if workers is not None and workers < 1:
         raise RigConfigError(f"--workers must be >= 1, got {workers}")
     if workers is not None and scheduler:
@@ -662,9 +662,7 @@ def check_parallel_flags(workers: int | None, scheduler: str | None) -> None:
 def _scheduler_client(scheduler: str):
     """A Dask client on the cluster at ``scheduler``; an address that does not answer within
     10 s is a one-line :class:`rig.errors.BackendUnavailable`."""
-    from distributed import Client
-
-    from rig.errors import BackendUnavailable
+    from distributed import Client  # lazily: dask, only on a cluster
 
     try:
         return Client(scheduler, set_as_default=False, timeout="10s")
@@ -710,7 +708,7 @@ def run_batch(function: Callable[[Any], Any], items: Sequence[Any], *, workers: 
     n = min(len(items), workers if workers is not None else _default_workers())
     if scheduler is None and n <= 1:
         return [function(item) for item in items]
-    from distributed import Client
+    from distributed import Client  # lazily: dask, only in parallel
 
     if scheduler is not None:
         client_cm = _scheduler_client(scheduler)
@@ -841,11 +839,11 @@ def run_sweep(points: Iterable[SweepPoint], point_function: PointFunction, *,
             for p in pending:
                 on_record(evaluate_point(point_function, p))
         elif mode == "local-cluster":
-            from distributed import Client
+            from distributed import Client  # lazily: dask, only in parallel
             with start_local_cluster(n_used) as cluster, Client(cluster, set_as_default=False) as client:
                 _run_on_client(client, point_function, pending, on_record)
         elif mode == "scheduler":
-            from distributed import Client
+            from distributed import Client  # lazily: dask, only in parallel
             with _scheduler_client(scheduler) as client:
                 n_used = len(client.scheduler_info().get("workers", {}))
                 _run_on_client(client, point_function, pending, on_record)
@@ -979,6 +977,7 @@ def write_sweep_outputs(results: Iterable[Mapping[str, Any]], out_dir: str | os.
 
 def _write_plot(path, curves: Sequence[Mapping[str, Any]], names: Sequence[str], *,
                 title: str | None, loglog: bool) -> None:
+    # lazily: matplotlib costs about a second at start-up and draws only this figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -1080,7 +1079,7 @@ def benchmark_sweep_scaling(point_function: PointFunction, n_points: int = 40, *
         ``load_average_before`` / ``load_average_after`` (1-minute load average: other work on
         the machine makes the figures meaningless when it exceeds about 0.5).
     """
-    from distributed import Client
+    from distributed import Client  # lazily: dask, only for this benchmark
 
     if isinstance(n_points, bool) or not isinstance(n_points, int) or n_points < 1:
         raise ValueError(f"n_points must be an integer >= 1, got {n_points!r}")

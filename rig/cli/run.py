@@ -1,0 +1,171 @@
+"""``rig run``, ``rig controllers``, ``rig daq-check`` and ``rig config``: one run, the laws, the
+DAQ chain, the resolved config."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from rig.cli.args import EXIT_FAILED, EXIT_OK, config_from_args, parse_parameters
+from rig.config import FORCE_ELEMENTS, MODELS
+from rig.run.cases import describe_cases
+from rig.run.daqcheck import check_daq
+from rig.run.experiments import TESTS
+from rig.run.runner import default_log_path, prepare_run, run_experiment
+from rig.run.supervisor import check_no_latched_fault, latch_folder, reset_latched_faults
+
+
+class Progress:
+    """A one-line progress display on stderr for runs longer than a second.
+
+    Redraws in place on a terminal; elsewhere (logs, CI) prints nothing.
+    """
+
+    def __init__(self, label: str, stream=None):
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._wall0 = time.perf_counter()
+        self._drawn = False
+
+    def __call__(self, simulated_s: float, total_s: float) -> None:
+        wall = time.perf_counter() - self._wall0
+        if not self.enabled or wall < 1.0:
+            return
+        ratio = simulated_s / wall if wall > 0 else 0.0
+        pct = 100.0 * simulated_s / total_s if total_s else 100.0
+        self.stream.write(f"\r{self.label}: {simulated_s:6.1f}/{total_s:.1f} s ({pct:3.0f} %), "
+                          f"{ratio:4.1f}x real time ")
+        self.stream.flush()
+        self._drawn = True
+
+    def done(self) -> None:
+        if self._drawn:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+
+
+def _summary_line(report, outcome) -> str:
+    stats = outcome.stats
+    speed = f"{outcome.speed_ratio:.1f}x real time"
+    lock = f", strut locked at {outcome.lock_position_m * 1000:.2f} mm" if outcome.lock_position_m else ""
+    return (f"{report.test} {report.case}: {outcome.simulated_s:.2f} s simulated in "
+            f"{outcome.wall_s:.2f} s ({speed}), {stats['ticks']} ticks, "
+            f"{stats['overruns']} overruns{lock}")
+
+
+def cmd_run(args) -> int:
+    """``rig run TEST --case NAME``: one run, one log. The run's assembly checks the case, the
+    test against the model and the law against the backend (:func:`rig.run.runner.prepare_run`)."""
+    config = config_from_args(args, test=args.test)
+    parameters = parse_parameters(args.param)
+    if args.dry_run:  # everything a run would refuse before it starts, then the phases
+        experiment, *_ = prepare_run(config, args.test, args.case, parameters)
+        print(experiment.describe())
+        return EXIT_OK
+    log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent
+    latch_dir = latch_folder(config, log_dir)
+    if args.reset_faults:
+        cleared = reset_latched_faults(latch_dir)
+        if cleared:
+            print(f"rig: cleared the latched fault of {latch_dir}: {cleared.get('reason', cleared)}",
+                  file=sys.stderr)
+    else:
+        check_no_latched_fault(latch_dir)
+    progress = Progress(f"{args.test} {args.case}")
+    try:
+        report = run_experiment(config, args.test, args.case, args.out, progress=progress,
+                                controller_parameters=parameters)
+    finally:
+        progress.done()
+    print(report.path)
+    print(_summary_line(report, report.outcome))
+    return EXIT_OK
+
+
+def cmd_controllers(args) -> int:
+    """``rig controllers``: every law with its interfaces and parameters."""
+    cases = describe_cases()
+    if args.format == "json":
+        print(json.dumps(cases, indent=2))
+        return EXIT_OK
+    for case in cases:
+        print(f"{case['name']}: {case['description']}")
+        print(f"  needs:    {', '.join(case['requires']) or '-'}")
+        print(f"  commands: {', '.join(case['produces']) or '-'}")
+        for p in case["parameters"]:
+            print(f"  --param {p['name']}={p['default']:g}  [{p['unit'] or '-'}]  {p['description']}")
+    return EXIT_OK
+
+
+def cmd_daq_check(args) -> int:
+    """``rig daq-check``: read the accelerometers at rest; exit 1 when the chain fails a check."""
+    result = check_daq(config_from_args(args), args.duration)
+    print(result.render())
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def cmd_config(args) -> int:
+    """``rig config``: print the resolved config."""
+    sys.stdout.write(config_from_args(args).to_yaml())
+    return EXIT_OK
+
+
+def add_run_parser(sub) -> None:
+    """Add ``rig run`` to the ``rig`` sub-commands."""
+    run = sub.add_parser("run", help="run one experiment and write one MCAP run log")
+    run.add_argument("test", choices=TESTS,
+                     help="sinusoidal or drop test (the 1:10 rig); bump, hump or road_sine "
+                          "(a vehicle model: --model full_scale or two_dof)")
+    run.add_argument("--case", required=True, help="control case (rig controllers lists them)")
+    run.add_argument("--param", action="append", metavar="NAME=VALUE",
+                     help="a parameter of the control law (repeatable; rig controllers lists them)")
+    run.add_argument("--model", choices=MODELS,
+                     help="simulated plant (default from config: the 1:10 rig)")
+    run.add_argument("--force-elements", choices=tuple(FORCE_ELEMENTS),
+                     help="full_scale model: the strut's force elements (hydraulic actuators, both or "
+                          "one, or MR dampers)")
+    run.add_argument("--speed", type=float, metavar="MPS", help="bump, hump: vehicle speed, m/s")
+    run.add_argument("--length", type=float, metavar="M", help="bump: length along the road, m")
+    run.add_argument("--frequency", type=float, metavar="HZ", help="road_sine: road frequency, Hz")
+    run.add_argument("--amplitude", type=float, metavar="M", help="road_sine: road amplitude, m")
+    run.add_argument("--cycles", type=int, metavar="N", help="road_sine: whole cycles analysed")
+    run.add_argument("--torque", type=float, metavar="NM",
+                     help="sine: constant motor shaft torque, N m (default from config)")
+    run.add_argument("--height", type=float, metavar="M",
+                     help="drop: lift of the tire above the road; bump, hump: height, m (default from config)")
+    run.add_argument("--duration", type=float, metavar="S",
+                     help="sine: excitation analysed, s; drop: record after release; bump, hump: record, s")
+    run.add_argument("--seed", type=int, metavar="N", help="seed of the simulated rig's noise")
+    run.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    run.add_argument("--out", metavar="PATH", help="MCAP file to write (default runs/...)")
+    run.add_argument("--realtime", action="store_true", help="pace the simulated rig to the wall clock")
+    run.add_argument("--dry-run", action="store_true", help="list the phases, run nothing")
+    run.add_argument("--reset-faults", action="store_true",
+                     help="clear the safety fault latched by an earlier run (hardware: the state folder "
+                          "~/.local/state/quarter-car-rig or safety.latch_dir; simulated rig: the log folder), then run")
+    run.set_defaults(func=cmd_run)
+
+
+def add_controllers_parser(sub) -> None:
+    """Add ``rig controllers``."""
+    ctl = sub.add_parser("controllers", help="list every control law with its parameters, units and defaults")
+    ctl.add_argument("--format", choices=("text", "json"), default="text")
+    ctl.set_defaults(func=cmd_controllers)
+
+
+def add_daq_check_parser(sub) -> None:
+    """Add ``rig daq-check``."""
+    daq = sub.add_parser("daq-check", help="read the accelerometers at rest and check the DAQ chain")
+    daq.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    daq.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to read (default 5)")
+    daq.set_defaults(func=cmd_daq_check)
+
+
+def add_config_parser(sub) -> None:
+    """Add ``rig config``."""
+    cfg = sub.add_parser("config", help="print the resolved config (default merged with FILE)")
+    cfg.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    cfg.set_defaults(func=cmd_config)
