@@ -272,3 +272,20 @@ def test_a_run_never_overwrites_a_file_and_dry_run_checks_the_law(tmp_path, caps
     assert victim.read_text() == "sim: {seed: 3}\n"
     assert main(["run", "sine", "--case", "fixed", "--param", "foo=1", "--dry-run"]) == 2
     assert "case 'fixed' has no parameter(s) ['foo']" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, message", [
+    ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, sim"),
+    ("controllers:\n  skyhok: {skyhook_damping_n_s_per_m: 2500}\n", "controllers: unknown case(s) ['skyhok']"),
+    ("sim:\n  model: three_dof\n", "sim.model: Input should be 'rig', 'full_scale' or 'two_dof'"),
+])
+@pytest.mark.parametrize("command", [["config"], ["run", "sine", "--case", "fixed", "--dry-run"]])
+def test_an_unknown_name_in_a_config_file_is_one_line(tmp_path, capsys, text, message, command):
+    """A name no registry knows (checked where the names are known, not by rig.config) fails
+    `rig config` and `rig run` alike: one line naming the file and the key, exit 2."""
+    config = tmp_path / "names.yaml"
+    config.write_text(text)
+    assert main([*command, "--config", str(config)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"rig: error: {config}: {err.split(f'{config}: ', 1)[1]}" and message in err
+    assert len(err.splitlines()) == 1
