@@ -143,7 +143,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         Parameters of the law, over those of the config's ``controllers.<case>``.
     step_observers : sequence of callable(rig), optional
         Called after every step of simulated time with the simulated rig (its plant's truth and
-        ECUs, seen from outside: :meth:`rig.run.backends.SimBackend.observe_steps`); the fault
+        ECUs, seen from outside: :meth:`rig.run.backend_sim.SimBackend.observe_steps`); the fault
         campaign (:mod:`rig.studies.campaign`) judges its runs with them. Simulated backend only.
 
     Returns

@@ -3,7 +3,7 @@
 Each :data:`CAMPAIGN` entry injects one fault (:mod:`sim_backend.faults`) at
 :data:`CAMPAIGN_FAULT_S` into a short sine test, run the one way every test is run
 (:func:`rig.run.runner.run_experiment`), with a step observer
-(:meth:`rig.run.backends.SimBackend.observe_steps`) that reads the plant's truth and the ECUs
+(:meth:`rig.run.backend_sim.SimBackend.observe_steps`) that reads the plant's truth and the ECUs
 after every step of simulated time. :func:`run_fault` judges the run from that truth and from the
 log: the expected check tripped, the rig was safe within the deadline, and no sample recorded
 before the fault differs from a fault-free run. docs/safety.md, "Fault campaign", holds the table.

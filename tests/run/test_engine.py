@@ -5,7 +5,7 @@ import math
 import pytest
 
 from controllers.base import Commands, Controller, StrutCommand
-from rig.run.backends import SimBackend
+from rig.run.backend_sim import SimBackend
 from rig.config import load_config
 from rig.run.engine import RunEngine
 from rig.errors import DeviceStaleError, RunAborted, RunLogError

@@ -10,7 +10,8 @@ import pytest
 from drivers import protocol
 from drivers.daq.nidaq import NidaqmxStream
 from nidaqmx_fake import FakeNidaqmx
-from rig.run.backends import HardwareBackend, make_backend
+from rig.run.backend_hardware import HardwareBackend
+from rig.run.backends import make_backend
 from rig.config import load_config
 from rig.errors import BackendUnavailable, DaqUnavailable
 

@@ -5,7 +5,8 @@ import pytest
 
 from rig.config import load_config
 from rig.errors import BackendUnavailable
-from rig.run.backends import HardwareBackend, SimBackend
+from rig.run.backend_hardware import HardwareBackend
+from rig.run.backend_sim import SimBackend
 from rig.run.runner import run_experiment
 
 

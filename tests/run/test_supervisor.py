@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controllers.base import Commands, Controller, StrutCommand
-from rig.run.backends import SimBackend
+from rig.run.backend_sim import SimBackend
 from rig.config import load_config
 from rig.run.engine import SAFETY_TOPIC, RunEngine
 from rig.errors import LatchedFaultError, RigConfigError, RunInterrupted, SafetyStop
