@@ -239,8 +239,10 @@ def test_a_realtime_run_starts_its_clock_at_tick_0(tmp_path, capsys):
     config = tmp_path / "rt.yaml"
     config.write_text(yaml.safe_dump({
         "tests": {"drop": {"settle_s": 0.2, "lock_s": 0.0, "lift_s": 0.3, "record_s": 0.2}},
-        # the set-up took about 80 ms before the clock started at tick 0; 50 ms catches that
-        "safety": {"limits": {"loop_lateness_s": {"soft": 0.02, "hard": 0.05, "debounce_samples": 1}},
+        # the set-up took about 80 ms before the clock started at tick 0: the first tick's own
+        # lateness (below) catches that; a loaded 2-core machine can be late by tens of ms
+        # later in the run, which is not what this test checks, so the limit only indicates
+        "safety": {"limits": {"loop_lateness_s": {"soft": 0.02, "hard": 5.0, "debounce_samples": 1}},
                    # a loaded 2-core machine overruns ticks now and then: what this test checks is
                    # the start of the clock, so overruns are only logged here
                    "loop": {"max_consecutive_overruns": 60, "overrun_action": "indicate"}},
