@@ -11,6 +11,7 @@ last one).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from drivers import protocol
@@ -72,6 +73,8 @@ class RoadMotorDriver(StatusDevice):
     """
 
     status_message = protocol.MOTOR_STATUS
+    #: The measurement keys :meth:`measure_into` gives (docs/controllers.md, section 1).
+    measurement_names = ("crank_angle_rad", "crank_speed_rad_s", "motor_current_a")
 
     def __init__(self, network: CanNetwork, node_id: int = 1, status_timeout_s: float | None = None):
         super().__init__(network, node_id, status_timeout_s)
@@ -90,6 +93,37 @@ class RoadMotorDriver(StatusDevice):
             counter=signals["Counter"],
             received_s=received_s,
         )
+
+    def measure_into(self, measurements: dict) -> None:
+        """Put the latest status's measurements into ``measurements``: ``crank_angle_rad``
+        (rad), ``crank_speed_rad_s`` (rad/s), ``motor_current_a`` (A); NaN before the first
+        status."""
+        status = self.status
+        if status is None:
+            measurements.update(_NO_MEASUREMENTS)
+            return
+        measurements["crank_angle_rad"] = status.crank_angle_rad
+        measurements["crank_speed_rad_s"] = status.crank_speed_rad_s
+        measurements["motor_current_a"] = status.current_a
+
+    def status_record(self, now_s: float) -> dict | None:
+        """The run-log record of the latest status at ``now_s`` (s), ``None`` before the first.
+
+        Returns
+        -------
+        dict or None
+            ``time_s`` (``now_s``), ``crank_angle_rad`` (rad), ``crank_speed_rad_s`` (rad/s),
+            ``current_a`` (A), ``state``, ``fault_code``, ``counter`` and ``age_s`` (the
+            status's age at ``now_s``, s): the ``/motor/status`` record of
+            docs/run-log-format.md.
+        """
+        status = self.status
+        if status is None:
+            return None
+        return {"time_s": now_s, "crank_angle_rad": status.crank_angle_rad,
+                "crank_speed_rad_s": status.crank_speed_rad_s, "current_a": status.current_a,
+                "state": str(status.state), "fault_code": int(status.fault_code),
+                "counter": int(status.counter), "age_s": self.status_age_s(now_s)}
 
     def _send(self, enabled: bool, mode: str, torque_nm: float, speed_rad_s: float) -> RawFrame:
         frame = self.network.send(
@@ -139,3 +173,7 @@ class RoadMotorDriver(StatusDevice):
         """Send the last command again (with a new counter): keeps the drive's watchdog alive."""
         mode = self.mode if self.enabled else "torque"
         return self._send(self.enabled, mode, self.torque_nm, self.speed_rad_s)
+
+
+#: :meth:`RoadMotorDriver.measure_into` before the first status.
+_NO_MEASUREMENTS = dict.fromkeys(RoadMotorDriver.measurement_names, math.nan)

@@ -15,6 +15,7 @@ current).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -84,6 +85,8 @@ class ControlStrutDriver(StatusDevice):
     """
 
     status_message = protocol.STRUT_STATUS
+    #: The measurement keys :meth:`measure_into` gives (docs/controllers.md, section 1).
+    measurement_names = ("strut_position_m", "strut_velocity_mps", "strut_force_n")
 
     def __init__(self, network: CanNetwork, node_id: int = 2, status_timeout_s: float | None = None):
         super().__init__(network, node_id, status_timeout_s)
@@ -101,6 +104,37 @@ class ControlStrutDriver(StatusDevice):
             counter=signals["Counter"],
             received_s=received_s,
         )
+
+    def measure_into(self, measurements: dict) -> None:
+        """Put the latest status's measurements into ``measurements``: ``strut_position_m``
+        (m), ``strut_velocity_mps`` (m/s), ``strut_force_n`` (N); NaN before the first status.
+        On the vehicle models :meth:`StrutTravelMonitor.measure_into` replaces
+        ``strut_force_n``."""
+        status = self.status
+        if status is None:
+            measurements.update(_NO_STRUT_MEASUREMENTS)
+            return
+        measurements["strut_position_m"] = status.position_m
+        measurements["strut_velocity_mps"] = status.velocity_mps
+        measurements["strut_force_n"] = status.force_n
+
+    def status_record(self, now_s: float) -> dict | None:
+        """The run-log record of the latest status at ``now_s`` (s), ``None`` before the first.
+
+        Returns
+        -------
+        dict or None
+            ``time_s`` (``now_s``), ``position_m`` (m), ``velocity_mps`` (m/s), ``force_n``
+            (N), ``state``, ``fault_code``, ``counter`` and ``age_s`` (the status's age at
+            ``now_s``, s): the ``/strut/status`` record of docs/run-log-format.md.
+        """
+        status = self.status
+        if status is None:
+            return None
+        return {"time_s": now_s, "position_m": status.position_m, "velocity_mps": status.velocity_mps,
+                "force_n": status.force_n, "state": str(status.state),
+                "fault_code": int(status.fault_code), "counter": int(status.counter),
+                "age_s": self.status_age_s(now_s)}
 
     def _send(self, mode: str, position_m: float) -> RawFrame:
         frame = self.network.send(
@@ -209,6 +243,8 @@ class StrutTravelMonitor(StatusDevice):
     """
 
     status_message = protocol.STRUT_TRAVEL
+    #: The measurement keys :meth:`measure_into` gives (docs/controllers.md, section 1).
+    measurement_names = ("suspension_travel_m", "vertical_force_n", "strut_force_n")
 
     def _make_status(self, signals: Mapping, received_s: float) -> StrutTravelStatus:
         return StrutTravelStatus(
@@ -218,6 +254,42 @@ class StrutTravelMonitor(StatusDevice):
             counter=signals["Counter"],
             received_s=received_s,
         )
+
+    def measure_into(self, measurements: dict) -> None:
+        """Put the latest status's measurements into ``measurements``: ``suspension_travel_m``
+        (m), ``vertical_force_n`` (N), and ``strut_force_n`` (N), the horizontal force
+        element's force; NaN before the first status.
+
+        ``strut_force_n`` replaces the control strut's (:meth:`ControlStrutDriver.measure_into`,
+        so call this one after it): the force elements' range (+-16 kN) is wider than
+        ``StrutStatus.Force``'s (+-3 kN), which saturates below the actuator's force
+        (docs/vehicle-models.md, section 8).
+        """
+        status = self.status
+        if status is None:
+            measurements.update(_NO_TRAVEL_MEASUREMENTS)
+            return
+        measurements["suspension_travel_m"] = status.suspension_travel_m
+        measurements["vertical_force_n"] = status.vertical_force_n
+        measurements["strut_force_n"] = status.horizontal_force_n
+
+    def status_record(self, now_s: float) -> dict | None:
+        """The run-log record of the latest status at ``now_s`` (s), ``None`` before the first.
+
+        Returns
+        -------
+        dict or None
+            ``time_s`` (``now_s``), ``suspension_travel_m`` (m), ``vertical_force_n`` (N),
+            ``horizontal_force_n`` (N), ``counter`` and ``age_s`` (the status's age at
+            ``now_s``, s): the ``/strut/travel`` record of docs/run-log-format.md.
+        """
+        status = self.status
+        if status is None:
+            return None
+        return {"time_s": now_s, "suspension_travel_m": status.suspension_travel_m,
+                "vertical_force_n": status.vertical_force_n,
+                "horizontal_force_n": status.horizontal_force_n,
+                "counter": int(status.counter), "age_s": self.status_age_s(now_s)}
 
 
 @dataclass(frozen=True)
@@ -256,6 +328,8 @@ class StrutDriveMonitor(StatusDevice):
     """
 
     status_message = protocol.STRUT_DRIVE
+    #: The measurement keys :meth:`measure_into` gives.
+    measurement_names = ("strut_current_a",)
 
     def _make_status(self, signals: Mapping, received_s: float) -> StrutDriveStatus:
         return StrutDriveStatus(
@@ -263,3 +337,30 @@ class StrutDriveMonitor(StatusDevice):
             counter=signals["Counter"],
             received_s=received_s,
         )
+
+    def measure_into(self, measurements: dict) -> None:
+        """Put the latest status's measurement into ``measurements``: ``strut_current_a`` (A);
+        NaN before the first status."""
+        status = self.status
+        measurements["strut_current_a"] = status.current_a if status is not None else math.nan
+
+    def status_record(self, now_s: float) -> dict | None:
+        """The run-log record of the latest status at ``now_s`` (s), ``None`` before the first.
+
+        Returns
+        -------
+        dict or None
+            ``time_s`` (``now_s``), ``current_a`` (A), ``counter`` and ``age_s`` (the status's
+            age at ``now_s``, s): the ``/strut/drive`` record of docs/run-log-format.md.
+        """
+        status = self.status
+        if status is None:
+            return None
+        return {"time_s": now_s, "current_a": status.current_a, "counter": int(status.counter),
+                "age_s": self.status_age_s(now_s)}
+
+
+#: :meth:`ControlStrutDriver.measure_into` before the first status.
+_NO_STRUT_MEASUREMENTS = dict.fromkeys(ControlStrutDriver.measurement_names, math.nan)
+#: :meth:`StrutTravelMonitor.measure_into` before the first status.
+_NO_TRAVEL_MEASUREMENTS = dict.fromkeys(StrutTravelMonitor.measurement_names, math.nan)

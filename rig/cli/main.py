@@ -27,7 +27,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 class Progress:
-    """A one-line progress display on stderr for runs longer than a second.
+    """A one-line progress display on stderr for runs longer than a second: a subscriber of the
+    run (:mod:`rig.run.subscribers`), told about every simulated second.
 
     Redraws in place on a terminal; elsewhere (logs, CI) prints nothing.
     """
@@ -39,7 +40,7 @@ class Progress:
         self._wall0 = time.perf_counter()
         self._drawn = False
 
-    def __call__(self, simulated_s: float, total_s: float) -> None:
+    def on_progress(self, simulated_s: float, total_s: float) -> None:
         wall = time.perf_counter() - self._wall0
         if not self.enabled or wall < 1.0:
             return
@@ -177,7 +178,7 @@ def cmd_run(args) -> int:
         check_no_latched_fault(latch_dir)
     progress = Progress(f"{args.test} {args.case}")
     try:
-        report = run_experiment(config, args.test, args.case, args.out, progress=progress,
+        report = run_experiment(config, args.test, args.case, args.out, subscribers=[progress],
                                 controller_parameters=parse_parameters(args.param))
     finally:
         progress.done()

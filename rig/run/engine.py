@@ -1,9 +1,10 @@
 """The run engine: one loop executes every experiment.
 
-Each control tick (1 kHz by default), in this order (see ../shared/docs/architecture.md):
+Each control tick (1 kHz by default), in this order:
 
 1. **read**: the CAN network is polled (statuses decoded, ages known) and the DAQ block of all
-   samples since the last tick is read and scaled to g;
+   samples since the last tick is read and scaled to g; each device's driver gives its
+   measurements and the log record of a new status;
 2. **estimate**: the measurements the controller needs are assembled (no law here needs an
    observer yet);
 3. **update**: the controller computes its commands from time, period and measurements;
@@ -13,7 +14,9 @@ Each control tick (1 kHz by default), in this order (see ../shared/docs/architec
    torque to zero and lock the strut, end the run; power off: disable the drives at once, end
    the run); the motor torque is clamped to the configured limit;
 5. **write**: the commands go out as CAN frames, the PC heartbeat when due;
-6. **record**: everything read, commanded and decided goes to the recorder (its own thread);
+6. **record**: everything read, commanded and decided is published to the run's subscribers
+   (:mod:`rig.run.subscribers`: the run log, whose recorder writes on its own thread; the
+   progress display; ...);
 
 then time advances to the next tick: on the simulated backend the plant integrates in
 lock-step; with ``realtime`` or on hardware the loop sleeps to the tick's absolute deadline and
@@ -30,19 +33,34 @@ import time
 from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Sequence
 
 import numpy as np
 
 from controllers.base import SETPOINT_KINDS, Commands, StrutCommand
 from drivers.daq.accel import scale_block
+from drivers.motor import RoadMotorDriver
+from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutTravelMonitor
 from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop
+from rig.log import topics
 from rig.run.experiments import Experiment, Phase
+from rig.run.subscribers import RecorderSubscriber, fan_out
 from rig.run.supervisor import (STOP_ACTIONS, DeviceHealth, LoopHealth, SafetyEvent, Supervisor, latch_folder,
                             write_latch)
 
-#: Topic of every supervisor decision in the run log.
-SAFETY_TOPIC = "/safety/event"
+#: The devices the engine reads every tick, in this order (the order of their measurement keys
+#: and of their status records in the log): the backend's attribute, the driver's class, the
+#: topic of its status records, and whether a backend without the device still gives its
+#: measurement keys (NaN). The road motor's and the strut drive's are always there (the
+#: supervisor checks them on every model); the travel monitor's only where it is fitted (the
+#: vehicle models: a law tells them by these keys). The travel monitor comes after the strut:
+#: its horizontal force is ``strut_force_n`` (``StrutTravelMonitor.measure_into``).
+DEVICES = (
+    ("motor", RoadMotorDriver, topics.MOTOR_STATUS, True),
+    ("strut", ControlStrutDriver, topics.STRUT_STATUS, True),
+    ("strut_drive", StrutDriveMonitor, topics.STRUT_DRIVE, True),
+    ("strut_travel", StrutTravelMonitor, topics.STRUT_TRAVEL, False),
+)
 #: Ticks the engine keeps commanding the safe state after the run, so the devices see it.
 SAFE_STOP_TICKS = 20
 #: GIL switch interval in wall-clock runs, s (Python's default is 5 ms).
@@ -107,6 +125,18 @@ def _realtime_interpreter():
         sys.setswitchinterval(interval)
 
 
+class _Device:
+    """A device the engine reads each tick: its driver, the topic of its status records and the
+    status last recorded (a new one is recorded once)."""
+
+    __slots__ = ("driver", "topic", "recorded")
+
+    def __init__(self, driver, topic: str):
+        self.driver = driver
+        self.topic = topic
+        self.recorded = None
+
+
 def _phase_schedule(experiment: Experiment, period_s: float):
     """(start tick, phase) for every phase, the ticks rounded to the control period."""
     schedule, t = [], 0.0
@@ -117,7 +147,8 @@ def _phase_schedule(experiment: Experiment, period_s: float):
 
 
 class RunEngine:
-    """Execute an experiment on a backend with a controller, recording everything.
+    """Execute an experiment on a backend with a controller, publishing every record of the run
+    to its subscribers (:mod:`rig.run.subscribers`).
 
     Parameters
     ----------
@@ -126,34 +157,47 @@ class RunEngine:
     controller : controllers.base.Controller
     experiment : rig.run.experiments.Experiment
     recorder : rig.log.recorder.RunRecorder or None
+        The run log: the first subscriber (a :class:`~rig.run.subscribers.RecorderSubscriber`:
+        a log that fails stops the run), and the folder where a supervisor stop latches its
+        fault. ``None``: no log.
     control_rate_hz : float
         Control loop rate, Hz.
     max_torque_nm : float
         Software limit on the motor shaft torque command, N m.
-    progress : callable(simulated_s, total_s), optional
-        Called about every simulated second.
+    subscribers : sequence, optional
+        More listeners, after the log, in order: objects with ``on_record(topic, time_s,
+        record)`` (every record) and/or ``on_progress(simulated_s, total_s)`` (about every
+        simulated second), e.g. the CLI's progress display.
     supervisor : rig.run.supervisor.Supervisor, optional
         Default: one built from ``backend.config``.
     """
 
-    def __init__(self, backend, controller, experiment: Experiment, recorder, *,
-                 control_rate_hz: float, max_torque_nm: float,
-                 progress: Callable[[float, float], None] | None = None,
+    def __init__(self, backend, controller, experiment: Experiment, recorder=None, *,
+                 control_rate_hz: float, max_torque_nm: float, subscribers: Sequence = (),
                  supervisor: Supervisor | None = None):
         self.backend = backend
         self.controller = controller
         self.experiment = experiment
         self.recorder = recorder
+        self.subscribers = ([RecorderSubscriber(recorder)] if recorder is not None else []) + list(subscribers)
+        # looked up once: the loop calls the hooks, never getattr
+        self._publish = fan_out([s.on_record for s in self.subscribers if hasattr(s, "on_record")])
+        self._progress_hooks = tuple(s.on_progress for s in self.subscribers if hasattr(s, "on_progress"))
         self.period_s = 1.0 / control_rate_hz
         self.max_torque_nm = max_torque_nm
-        self.progress = progress
         self.stats = LoopStats()
         self._channel_keys = [f"{n}_accel_g" for n in backend.channel_names]
         self._daq_offset_s = 0.0  # DAQ clock time of tick 0 (wall-clock runs), s
-        self._log_failed = False
-        self._latest_g = {k: math.nan for k in self._channel_keys}
-        self._last_motor_status = None
-        self._last_strut_status = None
+        # each tick's measurements start as a copy of this: the latest DAQ sample of every
+        # channel, then every device's keys (NaN; a present device's driver fills its own)
+        self._measurements = {k: math.nan for k in self._channel_keys}
+        self._devices = []
+        for attribute, driver_class, topic, always in DEVICES:
+            driver = getattr(backend, attribute, None)
+            if driver is not None or always:
+                self._measurements.update(dict.fromkeys(driver_class.measurement_names, math.nan))
+            if driver is not None:
+                self._devices.append(_Device(driver, topic))
         self._motor_enabled = False
         self.supervisor = supervisor if supervisor is not None else Supervisor(backend.config)
         self.stats.safety = self.supervisor.counts
@@ -167,26 +211,25 @@ class RunEngine:
         self._last_commands: Commands | None = None
         self._setpoint_sent = None
         self._safe_setpoint = None
-        self._last_travel_status = None
-        self._last_drive_status = None
         self._stopping = False  # a safe stop is under way: nothing may interrupt it
         self._second_interrupt = False  # a second Ctrl-C during a stop powered the drives off
         self._stop_read_failed = False
 
     # -- helpers ----------------------------------------------------------------------------
     def _record(self, topic: str, time_s: float, record: dict) -> None:
-        if self.recorder is not None:
-            if self.recorder.error is not None and not self._log_failed:
-                self._log_failed = True
-                if not self._stopping:
-                    # never run the rig without its log: stop (a stop under way goes on unlogged)
-                    raise RunAborted(f"the run log cannot be written ({self.recorder.error})")
-            self.recorder.write(topic, time_s, record)
+        """Publish one record to every subscriber. A subscriber that fails (the run log) stops
+        the run; once a stop is under way it is passed over: the stop goes on (unlogged)."""
+        try:
+            self._publish(topic, time_s, record)
+        except Exception:
+            if not self._stopping:
+                raise
 
     def _read(self, t: float) -> dict:
         network = self.backend.network
         network.poll()
         block = self.backend.daq.read()
+        latest = self._measurements
         if block.n_samples:
             accel_g = scale_block(block, self.backend.scalings)
             self._block_g = accel_g
@@ -196,57 +239,18 @@ class RunEngine:
                       "sample_rate_hz": block.sample_rate_hz, "overrun": bool(block.overrun)}
             for key, row in zip(self._channel_keys, accel_g):
                 record[key] = row.tolist()
-                self._latest_g[key] = float(row[-1])
-            self._record("/daq/accel", block_time_s, record)
+                latest[key] = float(row[-1])
+            self._record(topics.DAQ_ACCEL, block_time_s, record)
         else:
             self._block_g = None
-        meas = dict(self._latest_g)
-        motor_driver = self.backend.motor
-        motor = motor_driver.status if motor_driver is not None else None
-        strut = self.backend.strut.status
-        nan = math.nan
-        meas["crank_angle_rad"] = motor.crank_angle_rad if motor else nan
-        meas["crank_speed_rad_s"] = motor.crank_speed_rad_s if motor else nan
-        meas["motor_current_a"] = motor.current_a if motor else nan
-        meas["strut_position_m"] = strut.position_m if strut else nan
-        meas["strut_velocity_mps"] = strut.velocity_mps if strut else nan
-        meas["strut_force_n"] = strut.force_n if strut else nan
-        if motor is not None and motor is not self._last_motor_status:
-            self._last_motor_status = motor
-            self._record("/motor/status", t, {
-                "time_s": t, "crank_angle_rad": motor.crank_angle_rad,
-                "crank_speed_rad_s": motor.crank_speed_rad_s, "current_a": motor.current_a,
-                "state": str(motor.state), "fault_code": int(motor.fault_code),
-                "counter": int(motor.counter), "age_s": self.backend.motor.status_age_s(t)})
-        if strut is not None and strut is not self._last_strut_status:
-            self._last_strut_status = strut
-            self._record("/strut/status", t, {
-                "time_s": t, "position_m": strut.position_m, "velocity_mps": strut.velocity_mps,
-                "force_n": strut.force_n, "state": str(strut.state),
-                "fault_code": int(strut.fault_code), "counter": int(strut.counter),
-                "age_s": self.backend.strut.status_age_s(t)})
-        drive_monitor = self.backend.strut_drive
-        drive = drive_monitor.status if drive_monitor is not None else None
-        meas["strut_current_a"] = drive.current_a if drive else nan
-        if drive is not None and drive is not self._last_drive_status:
-            self._last_drive_status = drive
-            self._record("/strut/drive", t, {
-                "time_s": t, "current_a": drive.current_a, "counter": int(drive.counter),
-                "age_s": drive_monitor.status_age_s(t)})
-        monitor = self.backend.strut_travel
-        if monitor is not None:
-            travel = monitor.status
-            meas["suspension_travel_m"] = travel.suspension_travel_m if travel else nan
-            meas["vertical_force_n"] = travel.vertical_force_n if travel else nan
-            # the force elements' range (+-16 kN) is wider than StrutStatus.Force's (+-3 kN)
-            meas["strut_force_n"] = travel.horizontal_force_n if travel else nan
-            if travel is not None and travel is not self._last_travel_status:
-                self._last_travel_status = travel
-                self._record("/strut/travel", t, {
-                    "time_s": t, "suspension_travel_m": travel.suspension_travel_m,
-                    "vertical_force_n": travel.vertical_force_n,
-                    "horizontal_force_n": travel.horizontal_force_n,
-                    "counter": int(travel.counter), "age_s": monitor.status_age_s(t)})
+        meas = dict(latest)
+        for device in self._devices:
+            driver = device.driver
+            driver.measure_into(meas)
+            status = driver.status
+            if status is not None and status is not device.recorded:
+                device.recorded = status
+                self._record(device.topic, t, driver.status_record(t))
         return meas
 
     def _supervise(self, t: float, meas: dict, torque_request_nm: float | None,
@@ -282,7 +286,7 @@ class RunEngine:
         loop = LoopHealth(lateness_s, overrun, daq.gap_count, daq.overrun_count,
                           getattr(network, "unknown_count", 0) + getattr(network, "malformed_count", 0))
         for event in self.supervisor.check(t, checked, self._block_g, statuses, loop):
-            self._record(SAFETY_TOPIC, t, event.record())
+            self._record(topics.SAFETY_EVENT, t, event.record())
         return self.supervisor.action
 
     def _motor_request(self, t: float, phase: Phase, elapsed_s: float) -> float | None:
@@ -308,12 +312,12 @@ class RunEngine:
                 self._motor_enabled = True
             motor.command_torque(torque)
             self._torque_sent_nm = torque
-            self._record("/motor/command", t, {"time_s": t, "mode": "torque", "torque_nm": torque})
+            self._record(topics.MOTOR_COMMAND, t, {"time_s": t, "mode": "torque", "torque_nm": torque})
         else:
             motor.disable()
             self._motor_enabled = False
             self._torque_sent_nm = 0.0
-            self._record("/motor/command", t, {"time_s": t, "mode": "disabled", "torque_nm": 0.0})
+            self._record(topics.MOTOR_COMMAND, t, {"time_s": t, "mode": "disabled", "torque_nm": 0.0})
 
     def _write_strut(self, t: float, command: StrutCommand | None) -> None:
         if command is None:
@@ -325,8 +329,8 @@ class RunEngine:
         else:
             self.backend.strut.release()
         self._strut_sent = command
-        self._record("/strut/command", t, {"time_s": t, "mode": command.mode,
-                                           "position_m": command.position_m})
+        self._record(topics.STRUT_COMMAND, t, {"time_s": t, "mode": command.mode,
+                                               "position_m": command.position_m})
 
     def _write_setpoint(self, t: float, setpoint) -> None:
         """Send the force elements' setpoint (``None``: nothing new this tick; ``"none"``: make
@@ -337,7 +341,7 @@ class RunEngine:
         if setpoint == "none":
             strut.passive_setpoint()
             self._setpoint_sent = "none"
-            self._record("/strut/setpoint", t, {"time_s": t, "kind": "none"})
+            self._record(topics.STRUT_SETPOINT, t, {"time_s": t, "kind": "none"})
             return
         kind = SETPOINT_KINDS.get(type(setpoint), "").partition(".")[2]
         if kind == "modulation":
@@ -354,7 +358,7 @@ class RunEngine:
         self._setpoint_sent = setpoint
         if strut.last_setpoint_clipped:
             record["clipped"] = True   # the law asked for more than the device's range
-        self._record("/strut/setpoint", t, {"time_s": t, "kind": kind, **record})
+        self._record(topics.STRUT_SETPOINT, t, {"time_s": t, "kind": kind, **record})
 
     def _safe_state(self, t: float, lock_position_m: float | None) -> None:
         """Motor disabled, force elements passive, strut locked at ``lock_position_m`` (where it
@@ -375,7 +379,7 @@ class RunEngine:
               lambda: self._write_strut(t, StrutCommand("release")))
 
     def _event(self, t: float, signal: str, action: str, reason: str, level: str = "hard") -> None:
-        self._record(SAFETY_TOPIC, t, SafetyEvent(t, signal, level, action, None, None, reason).record())
+        self._record(topics.SAFETY_EVENT, t, SafetyEvent(t, signal, level, action, None, None, reason).record())
 
     def _event_before_stop(self, t: float, *args, **kwargs) -> None:
         """Record the event that starts a stop; nothing here may keep the stop from running
@@ -443,11 +447,11 @@ class RunEngine:
                 c0 = time.perf_counter()
                 while phase_index + 1 < len(schedule) and schedule[phase_index + 1][0] <= tick:
                     if phase_index >= 0:
-                        self._record("/phase", t, {"time_s": t, "name": schedule[phase_index][1].name,
-                                                   "event": "end"})
+                        self._record(topics.PHASE, t, {"time_s": t, "name": schedule[phase_index][1].name,
+                                                       "event": "end"})
                     phase_index += 1
                     phase_start_tick, phase = schedule[phase_index]
-                    self._record("/phase", t, {"time_s": t, "name": phase.name, "event": "start"})
+                    self._record(topics.PHASE, t, {"time_s": t, "name": phase.name, "event": "start"})
                     if phase.fixture:
                         backend.fixture(phase.fixture, **phase.fixture_params)
                 phase = schedule[phase_index][1]
@@ -459,8 +463,8 @@ class RunEngine:
                     estimates = None
                 commands: Commands = self.controller.update(t, dt, measurements)
                 if estimates or commands.diagnostics:
-                    self._record("/controller/state", t, {"time_s": t, **(estimates or {}),
-                                                          **commands.diagnostics})
+                    self._record(topics.CONTROLLER_STATE, t, {"time_s": t, **(estimates or {}),
+                                                              **commands.diagnostics})
                 torque = self._motor_request(t, phase, (tick - phase_start_tick) * dt)
                 overrun = backend.clock_kind == "wall" and lateness > dt
                 action = self._supervise(t, measurements, torque, commands.strut, lateness, overrun)
@@ -484,7 +488,7 @@ class RunEngine:
                     self._last_commands = Commands(strut=self._strut_sent, setpoint=applied)
                 truth = backend.truth()
                 if truth is not None:
-                    self._record("/sim/truth", t, {"time_s": t, **truth})
+                    self._record(topics.SIM_TRUTH, t, {"time_s": t, **truth})
                 backend.network.tick(t)
                 compute_s = time.perf_counter() - c0
                 self.stats.ticks += 1
@@ -492,13 +496,14 @@ class RunEngine:
                 self.stats.lateness_s.append(lateness)
                 self.stats.compute_s.append(compute_s)
                 self._record_frames(t)
-                self._record("/loop/timing", t, {"time_s": t, "tick": tick, "lateness_s": lateness,
-                                                 "compute_s": compute_s, "overrun": overrun})
-                if self.progress is not None and t >= next_progress:
-                    self.progress(t, end_tick * dt)
+                self._record(topics.LOOP_TIMING, t, {"time_s": t, "tick": tick, "lateness_s": lateness,
+                                                     "compute_s": compute_s, "overrun": overrun})
+                if self._progress_hooks and t >= next_progress:
+                    for hook in self._progress_hooks:
+                        hook(t, end_tick * dt)
                     next_progress += 1.0
                 tick += 1
-            self._record("/phase", t, {"time_s": t, "name": schedule[phase_index][1].name, "event": "end"})
+            self._record(topics.PHASE, t, {"time_s": t, "name": schedule[phase_index][1].name, "event": "end"})
         except KeyboardInterrupt:
             final = self._stop_for(t, tick, "operator", "operator interrupt (Ctrl-C or SIGTERM)", level="operator")
             how = _STOP_RESULT[final] + (" by a second interrupt" if self._second_interrupt else "")
@@ -528,7 +533,7 @@ class RunEngine:
         return self._finish(t, tick, wall0)
 
     def _record_frames(self, t: float) -> None:
-        self._record("/can/frames", t, {"time_s": t, "frames": [
+        self._record(topics.CAN_FRAMES, t, {"time_s": t, "frames": [
             {"time_s": f.time_s, "id": f.arbitration_id, "data": f.data.hex(), "dir": f.direction}
             for f in self.backend.network.drain_frame_log()]})
 

@@ -124,7 +124,7 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
 
 
 def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
-                   progress=None, controller_parameters: dict | None = None) -> RunReport:
+                   subscribers=(), controller_parameters: dict | None = None) -> RunReport:
     """Run ``test`` (one of :data:`rig.run.experiments.TESTS`) in ``case`` on the configured backend and log it.
 
     Parameters
@@ -137,7 +137,10 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         A registered case (``rig.run.cases.case_names()``).
     out_path : str or Path, optional
         The MCAP file to write (default :func:`default_log_path`); parent folders are created.
-    progress : callable(simulated_s, total_s), optional
+    subscribers : sequence, optional
+        Listeners of the run besides its log (e.g. a progress display): objects with
+        ``on_record(topic, time_s, record)`` and/or ``on_progress(simulated_s, total_s)``
+        (:mod:`rig.run.subscribers`).
     controller_parameters : dict, optional
         Parameters of the law, over those of the config's ``controllers.<case>``.
     """
@@ -175,7 +178,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
             engine = RunEngine(backend, controller, experiment, recorder,
                                control_rate_hz=config.control.rate_hz,
                                max_torque_nm=config.devices.road_motor.max_torque_nm,
-                               progress=progress)
+                               subscribers=subscribers)
             try:
                 outcome = engine.run()
             finally:

@@ -10,7 +10,8 @@ import pytest
 from controllers.base import Commands, Controller, StrutCommand
 from rig.run.backends import SimBackend
 from rig.config import load_config
-from rig.run.engine import SAFETY_TOPIC, RunEngine
+from rig.log import topics
+from rig.run.engine import RunEngine
 from rig.errors import LatchedFaultError, RigConfigError, RunInterrupted, SafetyStop
 from rig.run.experiments import make_experiment
 from rig.log.recorder import RunRecorder
@@ -293,7 +294,7 @@ def run(tmp_path, overrides, controller=None, second_interrupt_at_s=None):
     finally:
         backend.close()
     with RunLog.open(path) as log:
-        events = log.records(SAFETY_TOPIC)
+        events = log.records(topics.SAFETY_EVENT)
         torque = log.topic_table("/motor/command", ["time_s", "torque_nm"])
         summary = log.records("/run/summary")[-1]
     return error, events, torque, summary, state
