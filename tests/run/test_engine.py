@@ -5,11 +5,14 @@ import math
 import pytest
 
 from controllers.base import Commands, Controller, StrutCommand
+from controllers.passive import PassiveController
 from rig.run.backends import SimBackend
 from rig.config import load_config
 from rig.run.engine import RunEngine
 from rig.errors import DeviceStaleError, RunAborted, RunLogError
-from rig.run.experiments import make_experiment
+from rig.run.experiments import Experiment, Phase, make_experiment
+from rig.run.subscribers import fan_out
+from rig.log import topics
 from rig.log.recorder import RunRecorder
 from rig.log.reader import RunLog
 
@@ -76,20 +79,18 @@ def test_a_failing_controller_aborts_the_run_into_the_safe_state(tmp_path, how):
     assert plant.motor_torque_nm == 0.0
     assert plant.crank_speed_rad_s == 0.0
     with RunLog.open(path) as log:
-        events = log.topic_table("/safety/event", ["time_s"])
-        commands = log.topic_table("/motor/command", ["time_s", "torque_nm"])
+        events = log.topic_table(topics.SAFETY_EVENT, ["time_s"])
+        commands = log.topic_table(topics.MOTOR_COMMAND, ["time_s", "torque_nm"])
     assert len(events["time_s"]) == 1 and events["time_s"][0] == pytest.approx(1.0)
     assert commands["torque_nm"][-1] == 0.0
 
 
 def test_a_silent_device_stops_the_run_within_its_timeout(tmp_path):
-    from controllers.passive import PassiveController
-
     err, plant, path, motor_state = run_engine(tmp_path, PassiveController(), mute_strut_at_s=1.0)
     assert isinstance(err, DeviceStaleError)
     assert "control strut status is stale" in str(err)
     with RunLog.open(path) as log:
-        stop_s = log.topic_table("/safety/event", ["time_s"])["time_s"][0]
+        stop_s = log.topic_table(topics.SAFETY_EVENT, ["time_s"])["time_s"][0]
     timeout_s = load_config().devices.control_strut.status_timeout_s
     assert 1.0 < stop_s <= 1.0 + timeout_s + 0.002
     assert motor_state == "disabled" and plant.motor_torque_nm == 0.0
@@ -97,8 +98,6 @@ def test_a_silent_device_stops_the_run_within_its_timeout(tmp_path):
 
 def test_a_run_whose_log_cannot_be_written_stops_the_rig(tmp_path):
     """The rig never runs on without its log: a writer failure mid-run is a safe stop."""
-    from controllers.passive import PassiveController
-
     config = load_config(overrides=SHORT)
     experiment = make_experiment("sine", config.tests)
     backend = SimBackend(config)
@@ -126,17 +125,15 @@ def test_a_run_whose_log_cannot_be_written_stops_the_rig(tmp_path):
         backend.close()
 
 
-def _engine(tmp_path, overrides=None):
+def _engine(tmp_path, overrides=None, subscribers=()):
     """A short passive sine run on the simulated rig, the engine not yet started."""
-    from controllers.passive import PassiveController
-
     config = load_config(overrides={**SHORT, **(overrides or {})})
     backend = SimBackend(config)
     backend.open()
     recorder = RunRecorder(tmp_path / "run.mcap", 0, {"test": "sine", "case": "passive"},
                            config.to_yaml(), on_full="block")
     engine = RunEngine(backend, PassiveController(), make_experiment("sine", config.tests), recorder,
-                       control_rate_hz=1000, max_torque_nm=3.0)
+                       control_rate_hz=1000, max_torque_nm=3.0, subscribers=subscribers)
     return backend, recorder, engine
 
 
@@ -167,7 +164,7 @@ def test_a_daq_lost_mid_run_still_ends_in_the_safe_state(tmp_path):
         _assert_safe(backend)
         recorder.close()
         with RunLog.open(tmp_path / "run.mcap") as log:
-            reasons = [e["reason"] for e in log.records("/safety/event")]
+            reasons = [e["reason"] for e in log.records(topics.SAFETY_EVENT)]
         assert any("reading the rig failed during the stop" in r for r in reasons)
     finally:
         backend.close()
@@ -264,3 +261,154 @@ def test_a_refused_motor_command_does_not_keep_the_strut_from_its_safe_state(tmp
         recorder.close()
     finally:
         backend.close()
+
+
+# ------------------------------------------------------------------------------ subscribers
+class Listener:
+    """A subscriber of both kinds: every record, and the per-second progress."""
+
+    def __init__(self, fail_at_s=None):
+        self.records, self.progress, self.fail_at_s = [], [], fail_at_s
+
+    def on_record(self, topic, time_s, record):
+        self.records.append((topic, time_s, record))
+        if self.fail_at_s is not None and time_s >= self.fail_at_s:
+            raise ValueError("the live view lost its window")
+
+    def on_progress(self, simulated_s, total_s):
+        self.progress.append((simulated_s, total_s))
+
+
+def test_every_subscriber_gets_every_record_the_log_gets_and_the_progress_each_second(tmp_path):
+    """The log is one subscriber among others: a second one sees the same records in the same
+    order; the progress comes at every whole simulated second with the run's length."""
+    config = load_config(overrides={"tests": {"sine": {**SHORT["tests"]["sine"], "duration_s": 1.5}}})
+    experiment = make_experiment("sine", config.tests)
+    backend = SimBackend(config)
+    listener = Listener()
+    path = tmp_path / "run.mcap"
+    with backend:
+        with RunRecorder(path, 0, {"test": "sine", "case": "passive"}, config.to_yaml(), on_full="block") as rec:
+            engine = RunEngine(backend, PassiveController(), experiment, rec, control_rate_hz=1000,
+                               max_torque_nm=3.0, subscribers=[listener])
+            engine.run()
+    total_s = experiment.duration_s
+    assert [s for s, _ in listener.progress] == [1.0, 2.0]
+    assert all(t == pytest.approx(total_s, abs=1e-9) for _, t in listener.progress)
+    seen = {}
+    for topic, time_s, record in listener.records:
+        assert record["time_s"] == time_s
+        seen.setdefault(topic, []).append(record)
+    with RunLog.open(path) as log:
+        assert log.topics == {topic: len(records) for topic, records in seen.items()}
+        for topic, records in seen.items():
+            assert log.records(topic) == records, topic
+    assert listener.records[0][0] == topics.PHASE and listener.records[0][2]["event"] == "start"
+    assert seen[topics.PHASE][-1]["event"] == "end"
+
+
+def test_a_failing_subscriber_stops_the_run_safely_and_is_passed_over_during_the_stop(tmp_path):
+    """A listener that raises mid-run stops the rig (the run never goes on with a listener
+    silently gone); it goes on failing during the stop, which completes and is logged."""
+    listener = Listener(fail_at_s=1.0)
+    backend, recorder, engine = _engine(tmp_path, subscribers=[listener])
+    try:
+        with pytest.raises(RunAborted, match="the live view lost its window") as info:
+            engine.run()
+        assert info.value.stop_result == "controlled_stop"
+        _assert_safe(backend)
+        recorder.close()
+        with RunLog.open(tmp_path / "run.mcap") as log:
+            events = log.records(topics.SAFETY_EVENT)
+            torque = log.topic_table(topics.MOTOR_COMMAND, ["time_s", "torque_nm"])
+        assert len(events) == 1 and "the live view lost its window" in events[0]["reason"]
+        assert events[0]["time_s"] == pytest.approx(1.0)
+        # the stop's records reached the log and the failing listener alike
+        assert torque["torque_nm"][-1] == 0.0 and torque["time_s"][-1] > 1.0
+        assert listener.records[-1][1] > 1.0
+    finally:
+        backend.close()
+
+
+def test_fan_out_hands_each_record_to_every_hook_then_raises_the_first_failure():
+    assert fan_out([])("/phase", 0.0, {"time_s": 0.0}) is None
+    got = []
+
+    def hook(topic, time_s, record):
+        got.append((topic, time_s, record))
+
+    assert fan_out([hook]) is hook  # one listener: nothing between the loop and it
+
+    def broken(topic, time_s, record):
+        raise OSError("disk full")
+
+    record = {"time_s": 0.5}
+    with pytest.raises(OSError, match="disk full"):
+        fan_out([broken, hook])(topics.LOOP_TIMING, 0.5, record)
+    assert got == [(topics.LOOP_TIMING, 0.5, record)]
+
+
+# ------------------------------------------------------------------------------ the devices
+class MeasurementsSeen(Controller):
+    """Releases the strut and keeps the measurements of every tick."""
+
+    name = "seen"
+    required_measurements = ()
+    produced_commands = ("strut.mode",)
+
+    def __init__(self):
+        self.seen = []
+
+    def reset(self):
+        pass
+
+    def update(self, time_s, period_s, measurements):
+        self.seen.append(dict(measurements))
+        return Commands(strut=StrutCommand("release"))
+
+
+@pytest.mark.parametrize("model", ["rig", "full_scale"])
+def test_the_engine_reads_every_device_through_its_driver(tmp_path, model):
+    """The measurement keys each model gives a law, in order, NaN before a device's first
+    status; a missing road motor or strut drive still gives its keys (NaN), the travel keys
+    exist only on a vehicle model, whose strut_force_n is the travel monitor's horizontal
+    force. Every new status is logged once, on its device's topic."""
+    config = load_config(overrides={"sim": {"model": model}})
+    backend = SimBackend(config)
+    law = MeasurementsSeen()
+    experiment = Experiment("short", (Phase("hold", 0.05),), {})
+    path = tmp_path / "run.mcap"
+    with backend:
+        with RunRecorder(path, 0, {"test": "short", "case": "seen"}, config.to_yaml(), on_full="block") as rec:
+            RunEngine(backend, law, experiment, rec, control_rate_hz=1000, max_torque_nm=3.0).run()
+        channels = [f"{name}_accel_g" for name in backend.channel_names]
+        devices = ["crank_angle_rad", "crank_speed_rad_s", "motor_current_a",
+                   "strut_position_m", "strut_velocity_mps", "strut_force_n", "strut_current_a"]
+        if model != "rig":
+            devices += ["suspension_travel_m", "vertical_force_n"]
+        assert all(list(m) == channels + devices for m in law.seen)
+        assert all(math.isnan(law.seen[0][k]) for k in devices)  # no status before the first poll
+        last = law.seen[-1]
+        with RunLog.open(path) as log:
+            strut = log.records(topics.STRUT_STATUS)
+            assert last["strut_position_m"] == strut[-1]["position_m"]
+            if model == "rig":
+                motor = log.records(topics.MOTOR_STATUS)
+                assert last["crank_angle_rad"] == motor[-1]["crank_angle_rad"]
+                assert last["strut_current_a"] == log.records(topics.STRUT_DRIVE)[-1]["current_a"]
+                assert last["strut_force_n"] == strut[-1]["force_n"]
+                assert topics.STRUT_TRAVEL not in log.topics
+                assert list(motor[-1]) == ["time_s", "crank_angle_rad", "crank_speed_rad_s", "current_a",
+                                           "state", "fault_code", "counter", "age_s"]
+                # a new status is recorded once, not at every tick
+                assert all(a["counter"] != b["counter"] for a, b in zip(motor, motor[1:]))
+            else:
+                travel = log.records(topics.STRUT_TRAVEL)
+                assert last["strut_force_n"] == travel[-1]["horizontal_force_n"]
+                assert last["suspension_travel_m"] == travel[-1]["suspension_travel_m"]
+                assert math.isnan(last["crank_angle_rad"]) and math.isnan(last["strut_current_a"])
+                assert topics.MOTOR_STATUS not in log.topics and topics.STRUT_DRIVE not in log.topics
+                assert list(travel[-1]) == ["time_s", "suspension_travel_m", "vertical_force_n",
+                                            "horizontal_force_n", "counter", "age_s"]
+            assert list(strut[-1]) == ["time_s", "position_m", "velocity_mps", "force_n", "state",
+                                       "fault_code", "counter", "age_s"]
