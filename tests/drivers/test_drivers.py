@@ -22,7 +22,8 @@ from drivers.can_bus import open_bus
 from drivers.errors import DeviceFaultError, DeviceStaleError, ProtocolError
 from drivers.motor import MotorStatus, RoadMotorDriver
 from drivers.network import CanNetwork, RawFrame
-from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutStatus
+from drivers.strut import (ControlStrutDriver, StrutDriveMonitor, StrutStatus, StrutTravelMonitor,
+                           StrutTravelStatus)
 from sim_backend.ecus import SimMotorEcu, SimStrutEcu
 from independent_crc import crc8_autosar, with_crc  # noqa: E402
 
@@ -418,6 +419,84 @@ def test_no_status_yet_is_stale():
         r.motor.check_fault()  # no status, no fault
     finally:
         r.close()
+
+
+# ------------------------------------------------------------------------------ measurements
+def test_each_driver_gives_its_measurements_and_the_log_record_of_its_status(rig):
+    """What the engine asks every driver each tick: its measurement keys (NaN before the first
+    status) and the log record of its latest status (docs/run-log-format.md)."""
+    drivers = (rig.motor, rig.strut, rig.drive)
+    measurements = {}
+    for driver in drivers:
+        assert driver.status_record(0.0) is None
+        driver.measure_into(measurements)
+    assert list(measurements) == ["crank_angle_rad", "crank_speed_rad_s", "motor_current_a", "strut_position_m",
+                                  "strut_velocity_mps", "strut_force_n", "strut_current_a"]
+    assert list(measurements) == [k for d in drivers for k in d.measurement_names]
+    assert all(math.isnan(v) for v in measurements.values())
+
+    def command():
+        rig.motor.command_torque(0.1)
+        rig.strut.lock(0.33)
+
+    rig.cycle(rig.motor.enable)
+    rig.run(0.3, command)
+    rig.cycle()
+    now_s = rig.now_s + 0.0005
+    for driver in drivers:
+        driver.measure_into(measurements)
+    motor, strut, drive = rig.motor.status, rig.strut.status, rig.drive.status
+    assert measurements == {"crank_angle_rad": motor.crank_angle_rad, "crank_speed_rad_s": motor.crank_speed_rad_s,
+                            "motor_current_a": motor.current_a, "strut_position_m": strut.position_m,
+                            "strut_velocity_mps": strut.velocity_mps, "strut_force_n": strut.force_n,
+                            "strut_current_a": drive.current_a}
+    assert measurements["crank_speed_rad_s"] > 0.5 and measurements["strut_current_a"] != 0.0
+    record = rig.motor.status_record(now_s)
+    assert record == {"time_s": now_s, "crank_angle_rad": motor.crank_angle_rad,
+                      "crank_speed_rad_s": motor.crank_speed_rad_s, "current_a": motor.current_a,
+                      "state": "enabled_torque", "fault_code": 0, "counter": motor.counter,
+                      "age_s": rig.motor.status_age_s(now_s)}
+    assert list(record) == ["time_s", "crank_angle_rad", "crank_speed_rad_s", "current_a", "state",
+                            "fault_code", "counter", "age_s"]
+    assert type(record["state"]) is str and type(record["fault_code"]) is int and type(record["counter"]) is int
+    record = rig.strut.status_record(now_s)
+    assert record == {"time_s": now_s, "position_m": strut.position_m, "velocity_mps": strut.velocity_mps,
+                      "force_n": strut.force_n, "state": str(strut.state), "fault_code": 0, "counter": strut.counter,
+                      "age_s": rig.strut.status_age_s(now_s)}
+    assert list(record) == ["time_s", "position_m", "velocity_mps", "force_n", "state", "fault_code",
+                            "counter", "age_s"]
+    assert type(record["state"]) is str and record["state"] in ("moving", "locked")
+    record = rig.drive.status_record(now_s)
+    assert record == {"time_s": now_s, "current_a": drive.current_a, "counter": drive.counter,
+                      "age_s": rig.drive.status_age_s(now_s)}
+    assert list(record) == ["time_s", "current_a", "counter", "age_s"]
+    assert 0.0 < record["age_s"] < rig.drive.status_timeout_s
+
+
+def test_the_travel_monitor_gives_the_horizontal_force_as_the_strut_force(rig):
+    """On the vehicle models the StrutTravel frame's horizontal force (+-16 kN) replaces the
+    StrutStatus force (+-3 kN) as strut_force_n: read after the strut, it wins."""
+    travel = StrutTravelMonitor(rig.network, node_id=2)
+    measurements = {}
+    rig.strut.measure_into(measurements)
+    travel.measure_into(measurements)
+    assert list(measurements) == ["strut_position_m", "strut_velocity_mps", "strut_force_n",
+                                  "suspension_travel_m", "vertical_force_n"]
+    assert all(math.isnan(v) for v in measurements.values()) and travel.status_record(0.0) is None
+    rig.strut.status = StrutStatus(0.33, 0.01, 3000.0, "locked", 0, 5, 0.010)  # saturated on the wire
+    travel.status = StrutTravelStatus(0.012, -250.5, 3465.0, 9, 0.011)
+    rig.strut.measure_into(measurements)
+    travel.measure_into(measurements)
+    assert measurements == {"strut_position_m": 0.33, "strut_velocity_mps": 0.01, "strut_force_n": 3465.0,
+                            "suspension_travel_m": 0.012, "vertical_force_n": -250.5}
+    record = travel.status_record(0.0115)
+    assert record == {"time_s": 0.0115, "suspension_travel_m": 0.012, "vertical_force_n": -250.5,
+                      "horizontal_force_n": 3465.0, "counter": 9, "age_s": pytest.approx(0.0005)}
+    assert list(record) == ["time_s", "suspension_travel_m", "vertical_force_n", "horizontal_force_n",
+                            "counter", "age_s"]
+    travel.status = None  # no StrutTravel yet: the force is unknown, whatever StrutStatus says
+    travel.measure_into(measurements)
+    assert math.isnan(measurements["strut_force_n"]) and measurements["strut_position_m"] == 0.33
 
 
 # ------------------------------------------------------------------------------ bad frames
