@@ -18,7 +18,8 @@ from rig.run.latch import check_no_latched_fault, latch_folder, reset_latched_fa
 
 
 class Progress:
-    """A one-line progress display on stderr for runs longer than a second.
+    """A one-line progress display on stderr for runs longer than a second: a subscriber of the
+    run (:mod:`rig.run.subscribers`), told about every simulated second.
 
     Redraws in place on a terminal; elsewhere (logs, CI) prints nothing.
     """
@@ -30,7 +31,7 @@ class Progress:
         self._wall0 = time.perf_counter()
         self._drawn = False
 
-    def __call__(self, simulated_s: float, total_s: float) -> None:
+    def on_progress(self, simulated_s: float, total_s: float) -> None:
         wall = time.perf_counter() - self._wall0
         if not self.enabled or wall < 1.0:
             return
@@ -76,7 +77,7 @@ def cmd_run(args) -> int:
         check_no_latched_fault(latch_dir)
     progress = Progress(f"{args.test} {args.case}")
     try:
-        report = run_experiment(config, args.test, args.case, args.out, progress=progress,
+        report = run_experiment(config, args.test, args.case, args.out, subscribers=[progress],
                                 controller_parameters=parameters)
     finally:
         progress.done()
