@@ -5,7 +5,8 @@ import pytest
 from controllers.estimation import BodyStateObserver, LinearQuarterCarEstimator
 from rig.config import load_config
 from rig.errors import UnknownName
-from rig.run.backends import SimBackend, make_backend
+from rig.run.backend_sim import SimBackend
+from rig.run.backends import make_backend
 from rig.run.cases import load_case_class, make_controller, unknown_cases
 from rig.run.experiments import make_experiment
 

@@ -207,7 +207,6 @@ def test_a_stop_whose_commands_cannot_be_sent_says_so(tmp_path):
     """A CAN adapter that dies mid-run: nothing reaches the devices, the stop cannot complete,
     and the message says so (the devices' own command timeout stops them)."""
     from drivers.errors import CanBusError
-    from rig.cli.main import main
 
     backend, recorder, engine = _engine(tmp_path)
     try:

@@ -3,7 +3,6 @@ the estimators, the supervisor and the recorder; the published claims of section
 and 5.3.4 on the CLI path (`rig reproduce`)."""
 
 import json
-import math
 import uuid
 
 import can
