@@ -127,6 +127,7 @@ _keys = st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12)
 _scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_nan=True), st.text(max_size=8))
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(section=st.sampled_from(["can", "devices", "daq", "control", "sim", "tests", "backend"]),
        key=_keys, value=_scalars)

@@ -33,6 +33,7 @@ def drop_runs(tmp_path_factory):
     return {case: run_experiment(config, "drop", case, out / f"drop-{case}.mcap") for case in ("fixed", "passive")}
 
 
+@pytest.mark.slow
 def test_sine_log_is_self_describing_and_complete(sine_runs):
     report = sine_runs["passive"]
     with open(report.path, "rb") as f:
@@ -52,6 +53,7 @@ def test_sine_log_is_self_describing_and_complete(sine_runs):
     assert "config.yaml" in attachments
 
 
+@pytest.mark.slow
 def test_full_rate_samples_and_log_times_on_the_virtual_clock(sine_runs):
     report = sine_runs["fixed"]
     config = load_config(overrides=SHORT_SINE)
@@ -68,6 +70,7 @@ def test_full_rate_samples_and_log_times_on_the_virtual_clock(sine_runs):
     assert times[-1] - times[0] == pytest.approx(report.outcome.simulated_s * 1e9, abs=1e3)
 
 
+@pytest.mark.slow
 def test_fixed_case_locks_at_the_passive_equilibrium_it_measured(sine_runs):
     from sim_backend.params import load_rig_params
     from sim_backend.plant import RigPlant
@@ -81,6 +84,7 @@ def test_fixed_case_locks_at_the_passive_equilibrium_it_measured(sine_runs):
     assert np.all(np.abs(status["position_m"][late] - lock) < 1e-3)
 
 
+@pytest.mark.slow
 def test_sine_analysis_gives_gains_over_whole_cycles(sine_runs):
     for case, report in sine_runs.items():
         result = analyze_run(report.path)
@@ -91,6 +95,7 @@ def test_sine_analysis_gives_gains_over_whole_cycles(sine_runs):
         assert 3.3 <= start < end <= 6.3 + 1e-9
 
 
+@pytest.mark.slow
 def test_drop_analysis_window_starts_at_release(drop_runs):
     for report in drop_runs.values():
         result = analyze_run(report.path)
@@ -100,6 +105,7 @@ def test_drop_analysis_window_starts_at_release(drop_runs):
         assert math.isfinite(result.cba_gain) and math.isfinite(result.tda_gain)
 
 
+@pytest.mark.slow
 def test_same_seed_same_data_other_seed_other_noise(tmp_path):
     config = load_config(overrides={"tests": {"drop": {"settle_s": 0.2, "lock_s": 0.0, "lift_s": 0.2,
                                                        "record_s": 0.3}}})
@@ -114,6 +120,7 @@ def test_same_seed_same_data_other_seed_other_noise(tmp_path):
     assert not np.array_equal(xa.body_accel_g, xc.body_accel_g)
 
 
+@pytest.mark.slow
 def test_cli_run_analyze_export(tmp_path, capsys):
     out = tmp_path / "run.mcap"
     config = tmp_path / "short.yaml"
@@ -184,6 +191,7 @@ def test_unusable_out_paths_are_one_line_errors(tmp_path, capsys):
         assert message in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_run_safely_and_finishes_its_log(tmp_path):
     """A real `rig run` process stopped with SIGTERM exits 130 with a complete, readable log."""
     import signal
@@ -209,6 +217,7 @@ def test_sigterm_stops_a_run_safely_and_finishes_its_log(tmp_path):
     assert commands["torque_nm"][-1] == 0.0
 
 
+@pytest.mark.slow
 def test_a_safety_trip_latches_until_reset(tmp_path, capsys):
     """A supervisor stop exits 1, latches; the next run in that folder is refused until reset."""
     config = tmp_path / "faulty.yaml"

@@ -42,6 +42,7 @@ def installed_law(tmp_path, monkeypatch):
     sys.modules.pop("acme_laws", None)
 
 
+@pytest.mark.slow
 def test_entry_point_law_is_listed_and_runs(installed_law, tmp_path, capsys):
     assert main(["controllers", "--format", "json"]) == 0
     listed = {c["name"]: c for c in json.loads(capsys.readouterr().out)}

@@ -147,6 +147,7 @@ KF_LIMITS = {1.0: (0.005, 0.02, 0.005, 0.03, 0.015),
              10.0: (0.01, 0.2, 0.005, 0.02, 0.01)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("freq", sorted(SINES))
 def test_kalman_filter_tracks_sine_with_bias_and_noise(sine_errors, freq):
     errors = sine_errors[freq, "accelerometer"]
@@ -154,6 +155,7 @@ def test_kalman_filter_tracks_sine_with_bias_and_noise(sine_errors, freq):
         assert errors[name] < limit, (freq, name, errors[name])
 
 
+@pytest.mark.slow
 def test_road_model_choice_accelerometer_beats_process_noise_on_tire_deflection(sine_errors):
     for freq in SINES:
         driven = sine_errors[freq, "accelerometer"]["tire_deflection_m"]
@@ -173,6 +175,7 @@ def bump_road(n, start_s, height_m=0.05, length_s=0.25):
     return np.where(inside, 0.5 * height_m * w * w * (np.cos(w * t) - np.cos(2 * w * t)), 0.0)
 
 
+@pytest.mark.slow
 def test_kalman_filter_tracks_a_bump():
     n = 16000
     road = bump_road(n, start_s=12.0)
@@ -193,6 +196,7 @@ def test_kalman_filter_tracks_a_bump():
         assert np.max(np.abs(out[name][rest] - truth[name][rest])) < 2e-5, name
 
 
+@pytest.mark.slow
 def test_no_drift_over_60_s_with_bias():
     truth = sine_truth(1.0, 0.01, 60.0)
     meas = measure(truth, seed=3)
@@ -210,6 +214,7 @@ def test_no_drift_over_60_s_with_bias():
     assert abs(naive[-1] - truth["body_velocity_mps"][-1]) > 5.0
 
 
+@pytest.mark.slow
 def test_nan_sample_does_not_poison_the_state():
     """NaN, inf and absurd samples are skipped; 1 s later the estimate equals the clean run's."""
     truth = sine_truth(3.0, 0.005, 14.0)
@@ -246,6 +251,7 @@ def test_first_sample_nan_and_reset():
         np.testing.assert_array_equal(first[name], again[name])
 
 
+@pytest.mark.slow
 def test_filter_uses_the_commanded_modulation():
     soft = (900.0, 17000.0)
     truth = sine_truth(3.0, 0.005, 12.0, *soft)
@@ -260,6 +266,7 @@ def test_filter_uses_the_commanded_modulation():
         assert good < 0.05 and bad > 5 * good, (name, good, bad)
 
 
+@pytest.mark.slow
 def test_filter_follows_a_switched_modulation():
     """Coefficients switch every 0.5 s (a semi-active law); the filter is told each cycle."""
     n = 12000

@@ -402,6 +402,7 @@ def test_value_identity_2_21_and_active_value_2_14_in_closed_loop():
     assert za[4] + za[:4] @ P_REF @ za[:4] == pytest.approx(v0, rel=1e-4)
 
 
+@pytest.mark.slow
 def test_speed_hump_double_beats_best_single_beats_passive_section_2_5():
     laws = {
         "passive": lambda x: (BS, KS),

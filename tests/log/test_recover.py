@@ -103,6 +103,7 @@ def test_an_intact_finished_log_is_copied_unchanged(finished, tmp_path):
 # -- cut at many offsets: what a killed writer or a lost disk cache leaves ------------------------
 
 
+@pytest.mark.slow
 def test_a_log_cut_anywhere_recovers_exactly_its_complete_chunks(finished, tmp_path):
     data = finished.read_bytes()
     original = _messages(finished)
@@ -300,6 +301,7 @@ def _kill_child_writer(path: Path, kill_after_ticks: int) -> tuple[int, int]:
     return handed, written
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kill_after_ticks", [2500, 4321, 6007])
 def test_a_killed_writer_process_loses_at_most_the_flush_period(tmp_path, kill_after_ticks):
     """SIGKILL a real writer process and recover its log.
@@ -343,6 +345,7 @@ def test_a_killed_writer_process_loses_at_most_the_flush_period(tmp_path, kill_a
     assert report.last_time_s == pytest.approx(last_recovered_s)
 
 
+@pytest.mark.slow
 def test_a_killed_rig_run_is_recovered_and_analysed(tmp_path):
     """SIGKILL the real ``rig run`` CLI mid-excitation; recover; RunLog and analyze_run cope."""
     broken = tmp_path / "run.mcap"
@@ -382,6 +385,7 @@ def test_a_killed_rig_run_is_recovered_and_analysed(tmp_path):
     assert 0.2 < result.cba_gain < 1.0 and 0.5 < result.tda_gain < 1.5
 
 
+@pytest.mark.slow
 def test_a_recovered_drop_cut_before_it_settled_is_refused_not_misanalysed(tmp_path, capsys):
     """A drop log cut inside its record phase (before the body settled) and recovered: its
     release-to-settled window would silently shrink to what is left, so analyze refuses it in

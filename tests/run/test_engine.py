@@ -278,6 +278,7 @@ class Listener:
         self.progress.append((simulated_s, total_s))
 
 
+@pytest.mark.slow
 def test_every_subscriber_gets_every_record_the_log_gets_and_the_progress_each_second(tmp_path):
     """The log is one subscriber among others: a second one sees the same records in the same
     order; the progress comes at every whole simulated second with the run's length."""

@@ -19,6 +19,7 @@ def _reproduce(target, tmp_path, capsys):
     return json.loads(capsys.readouterr().out)
 
 
+@pytest.mark.slow
 def test_section_2_5_double_beats_single_beats_passive(tmp_path, capsys):
     doc = _reproduce("section-2-5", tmp_path, capsys)
     runs = doc["runs"]
@@ -44,6 +45,7 @@ def test_section_2_5_double_beats_single_beats_passive(tmp_path, capsys):
         assert values.min() == pytest.approx(bounds[0]) and values.max() == pytest.approx(bounds[1])
 
 
+@pytest.mark.slow
 def test_table_5_3_ordering_of_body_acceleration(tmp_path, capsys):
     doc = _reproduce("table-5-3", tmp_path, capsys)
     gains = {(r["response"], r["column"]): r["measured"] for r in doc["rows"]}
@@ -59,6 +61,7 @@ def test_table_5_3_ordering_of_body_acceleration(tmp_path, capsys):
     assert 0.02 < nes["control_mass_travel_m"] < 0.15   # published: about 7 cm
 
 
+@pytest.mark.slow
 def test_table_5_5_variable_stiffness_lowers_body_acceleration(tmp_path, capsys):
     doc = _reproduce("table-5-5", tmp_path, capsys)
     gains = {(r["response"], r["column"]): r["measured"] for r in doc["rows"]}
@@ -95,6 +98,7 @@ def test_a_law_the_model_cannot_serve_is_refused_before_the_run(argv, message, t
     assert not (tmp_path / "x.mcap").exists()
 
 
+@pytest.mark.slow
 def test_mr_skyhook_run_commands_currents_in_range_and_logs_the_estimates(tmp_path, capsys):
     out = tmp_path / "mr.mcap"
     assert main(["run", "bump", "--case", "mr-skyhook", "--model", "full_scale", "--force-elements", "mr",
@@ -163,6 +167,7 @@ def test_setpoint_watchdog_makes_the_elements_passive_and_holds_the_control_mass
         pc.shutdown()
 
 
+@pytest.mark.slow
 def test_suspension_travel_limit_stops_a_vehicle_run_safely(tmp_path, capsys):
     """On the vehicle models the measured suspension travel (StrutTravel) is supervised: a hard
     limit stops the run, the force elements are made passive (setpoint kind none)."""
@@ -185,6 +190,7 @@ def test_suspension_travel_limit_stops_a_vehicle_run_safely(tmp_path, capsys):
     assert events[0]["signal"] == "suspension_travel_m"
 
 
+@pytest.mark.slow
 def test_rig_analyze_prints_the_variance_gains_of_road_runs(tmp_path, capsys):
     out = tmp_path / "hump.mcap"
     assert main(["run", "hump", "--case", "passive", "--model", "two_dof", "--duration", "2", "--out", str(out)]) == 0
@@ -199,6 +205,7 @@ def test_rig_analyze_prints_the_variance_gains_of_road_runs(tmp_path, capsys):
     assert row["test"] == "hump" and row["model"] == "two_dof"
 
 
+@pytest.mark.slow
 def test_a_setpoint_beyond_the_device_range_is_clipped_and_marked(tmp_path, capsys):
     out = tmp_path / "clip.mcap"
     assert main(["run", "hump", "--case", "optimal-damper", "--model", "two_dof", "--duration", "1.5",
@@ -231,6 +238,7 @@ def test_the_force_element_table_of_rig_matches_the_plant():
         assert FORCE_ELEMENTS[name][0] == fitted
 
 
+@pytest.mark.slow
 def test_locked_case_holds_the_control_mass_where_section_4_2_5_1_puts_it(tmp_path):
     out = tmp_path / "locked.mcap"
     assert main(["run", "bump", "--case", "locked", "--param", "lock_position_m=0.40", "--height", "0.08",

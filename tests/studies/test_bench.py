@@ -17,6 +17,7 @@ def quick_results():
     return run_benchmarks(list(QUICK), quick=True)
 
 
+@pytest.mark.slow
 def test_quick_results_are_well_formed_and_positive(quick_results):
     assert [r.name for r in quick_results] == list(QUICK)
     for r in quick_results:
@@ -34,6 +35,7 @@ def test_quick_results_are_well_formed_and_positive(quick_results):
         assert r.margin.startswith("MET" if r.met else "MISSED by")
 
 
+@pytest.mark.slow
 def test_can_figures_are_consistent(quick_results):
     can = next(r for r in quick_results if r.name == "can")
     d = can.details
@@ -48,6 +50,7 @@ def test_can_figures_are_consistent(quick_results):
     assert d["load_pct_8byte"] == pytest.approx(100 * d["frames_per_s"] * 135 / d["bitrate_bps"])
 
 
+@pytest.mark.slow
 def test_recorder_details(quick_results):
     rec = next(r for r in quick_results if r.name == "recorder")
     assert rec.details["ticks"] == 1000
@@ -56,6 +59,7 @@ def test_recorder_details(quick_results):
     assert rec.value == pytest.approx(rec.details["mean_us"])
 
 
+@pytest.mark.slow
 def test_report_names_each_goal(quick_results):
     text = render_report(quick_results, machine_info())
     for r in quick_results:
@@ -66,6 +70,7 @@ def test_report_names_each_goal(quick_results):
     assert "CPUs" in text
 
 
+@pytest.mark.slow
 def test_json_output(quick_results, tmp_path):
     out = tmp_path / "bench.json"
     machine = machine_info()
@@ -78,6 +83,7 @@ def test_json_output(quick_results, tmp_path):
         assert {"name", "value", "unit", "goal", "met", "note", "command", "margin"} <= set(r)
 
 
+@pytest.mark.slow
 def test_sweep_benchmark_runs_the_same_points_serially_and_on_two_workers():
     (r,) = run_benchmarks(["sweep"], quick=True)
     assert r.available and r.value > 0 and r.unit == "x"
@@ -106,6 +112,7 @@ def test_margin_texts():
     assert met.margin == "MET (2.00x margin)"
 
 
+@pytest.mark.slow
 def test_cli_helpers_parse_the_bench_subcommand(tmp_path, capsys):
     import argparse
 

@@ -32,6 +32,7 @@ def test_the_campaign_covers_every_fault_kind():
     assert {c.fault["kind"] for c in CAMPAIGN} == set(FAULT_KINDS)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("item", CAMPAIGN, ids=lambda c: "-".join(str(v) for v in c.fault.values()))
 def test_fault_is_handled_safely(item, campaign_dir, reference):
     result = run_fault(item, campaign_dir / item.fault["kind"], reference)

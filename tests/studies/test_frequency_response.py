@@ -22,6 +22,7 @@ def passive_sweep(tmp_path_factory):
     return out, argv
 
 
+@pytest.mark.slow
 def test_sweep_matches_the_analytic_transfer_function_within_1_percent(passive_sweep):
     out, _ = passive_sweep
     doc = json.loads((out / "sweep-passive.json").read_text())
@@ -40,6 +41,7 @@ def test_sweep_matches_the_analytic_transfer_function_within_1_percent(passive_s
     assert (out / "sweep-passive.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_a_rerun_skips_every_computed_point(passive_sweep, capsys):
     out, argv = passive_sweep
     (cache,) = out.glob("sweep-cache-*.jsonl")   # one set-up, one cache
@@ -76,6 +78,7 @@ def test_bad_sweep_input_is_one_line(argv, message, tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_variable_stiffness_isolates_better_in_4_to_8_hz_on_the_full_scale_car(tmp_path):
     """Section 4.2.5.2: the passive variable-stiffness car (control mass released) has a lower
     body-acceleration variance gain than the constant-stiffness one (locked at its equilibrium)
@@ -88,6 +91,7 @@ def test_variable_stiffness_isolates_better_in_4_to_8_hz_on_the_full_scale_car(t
         assert gains[("passive", f)] < gains[("fixed", f)], f
 
 
+@pytest.mark.slow
 def test_the_resumption_cache_belongs_to_one_set_up(tmp_path, capsys):
     """A rerun in the same folder with another model must not take the other's points."""
     base = ["sweep", "--case", "passive", "--freq-hz", "5:5:1", "--cycles", "2", "--workers", "1",
@@ -103,6 +107,7 @@ def test_the_resumption_cache_belongs_to_one_set_up(tmp_path, capsys):
     assert gains[0] != gains[1]
 
 
+@pytest.mark.slow
 def test_a_kept_point_log_is_replaced_when_its_point_is_recomputed(tmp_path):
     """--keep-logs: a point recomputed (a retried failure, another set-up) replaces its own old
     log instead of being refused by the runs' never-overwrite rule."""

@@ -16,6 +16,7 @@ def reproduced(tmp_path_factory):
     return out_dir
 
 
+@pytest.mark.slow
 def test_reproduce_table_4_1_prints_measured_beside_published(reproduced, capsys):
     assert main(["reproduce", "table-4-1", "--out-dir", str(reproduced), "--format", "json"]) == 0
     doc = json.loads(capsys.readouterr().out)

@@ -250,6 +250,7 @@ def test_workers_none_uses_every_core(tmp_path, points, monkeypatch):
     check_results(results, points)
 
 
+@pytest.mark.slow
 def test_sweep_on_a_local_dask_cluster_matches_serial(tmp_path, points, monkeypatch):
     from distributed import LocalCluster
 
@@ -300,6 +301,7 @@ def test_bad_return_values_are_failures(tmp_path):
 
 # -- outputs --------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_outputs_are_written_parseable_and_deterministic(tmp_path, points):
     results = run_sweep(points, sdof_point, out_dir=tmp_path, workers=1, progress=False)
     paths = write_sweep_outputs(results, tmp_path / "figs", "cmp", title="three cases")
@@ -352,6 +354,7 @@ def test_linear_quarter_car_simulation_matches_its_frequency_response():
     assert low["suspension_deflection"] < 1e-3 and low["tire_deflection"] < 1e-4
 
 
+@pytest.mark.slow
 def test_benchmark_reports_consistent_figures(tmp_path):
     fn = functools.partial(sdof_point)
     with pytest.raises(ValueError, match="n_points"):
@@ -370,6 +373,7 @@ def _square_or_fail(x):
     return x * x
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", [1, 2])
 def test_run_batch_keeps_the_order_and_raises_the_first_error(workers):
     from rig.studies.sweep import run_batch
