@@ -3,8 +3,8 @@
 :mod:`rig.config` validates values but cannot know the plug-ins' names: the backends and the
 control cases are registered above it (:mod:`rig.run.backends`, :mod:`rig.run.cases`, and entry
 points). :func:`check_names` is the one check of those names, called where a config is read
-for use (the CLI's ``args -> config``); a run's assembly looks each name up in its registry
-anyway (``make_backend``, ``make_controller``), with the same error type.
+for use (the CLI's ``args -> config``, naming the user's file) and where a run is assembled
+(:func:`rig.run.runner.prepare_run`, for configs built in code).
 """
 
 from __future__ import annotations

@@ -16,6 +16,7 @@ from rig.run.cases import check_compatible, make_controller
 from rig.config import RigConfig
 from rig.run.engine import RunEngine, RunOutcome
 from rig.errors import RigConfigError, RunLogError
+from rig.run.names import check_names
 from rig.run.experiments import ROAD_TESTS, make_experiment
 from rig.log.recorder import RunRecorder
 
@@ -112,6 +113,7 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
         One line: a test the model cannot run, an unknown law or parameter, a law the backend
         cannot serve.
     """
+    check_names(config)  # a config built in code, not read by the CLI, is checked here
     experiment = make_experiment(test, config.tests)
     backend = make_backend(config)
     check_test_fits_model(test, backend.model_name)

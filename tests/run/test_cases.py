@@ -9,6 +9,7 @@ from rig.run.backend_sim import SimBackend
 from rig.run.backends import make_backend
 from rig.run.cases import load_case_class, make_controller, unknown_cases
 from rig.run.experiments import make_experiment
+from rig.run.runner import prepare_run
 
 
 def test_the_fixed_case_takes_the_settle_time_its_class_declares():
@@ -49,3 +50,11 @@ def test_an_unknown_backend_is_the_lookup_error():
     config = load_config().model_copy(update={"backend": "nope"})
     with pytest.raises(UnknownName, match="unknown backend 'nope'; available: hardware, sim"):
         make_backend(config)
+
+
+def test_a_config_built_in_code_with_an_unknown_case_is_refused_at_assembly():
+    """Library callers (the fit, the studies) do not go through the CLI's check: the runner's
+    assembly refuses a ``controllers`` typo the same way, before anything is built."""
+    config = load_config(overrides={"controllers": {"pasive": {}}})
+    with pytest.raises(UnknownName, match=r"controllers: unknown case\(s\) \['pasive'\]"):
+        prepare_run(config, "sine", "passive")
