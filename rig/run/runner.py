@@ -11,14 +11,15 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import rig
+from rig.config import RigConfig
+from rig.errors import RigConfigError, RunLogError
+from rig.log.recorder import RunRecorder
+from rig.log.topics import RUN_SUMMARY
 from rig.run.backends import make_backend
 from rig.run.cases import check_compatible, make_controller
-from rig.config import RigConfig
 from rig.run.engine import RunEngine, RunOutcome
-from rig.errors import RigConfigError, RunLogError
-from rig.run.names import check_names
 from rig.run.experiments import ROAD_TESTS, make_experiment
-from rig.log.recorder import RunRecorder
+from rig.run.names import check_names
 
 LOG_VERSION = "1"
 #: The recorder closes a chunk at least this often (log time), s: a killed writer loses at most
@@ -213,5 +214,5 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
                     "daq_gaps": backend.daq.gap_count,
                     "daq_overruns": backend.daq.overrun_count,
                 })
-                recorder.write("/run/summary", engine.stats.ticks * engine.period_s, summary)
+                recorder.write(RUN_SUMMARY, engine.stats.ticks * engine.period_s, summary)
     return RunReport(path, test, case, outcome)

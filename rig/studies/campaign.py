@@ -23,8 +23,14 @@ from typing import Sequence
 import numpy as np
 
 from rig.config import load_config
-from rig.errors import BackendUnavailable, ControllerMismatch, RigConfigError, RunLogError
+from rig.errors import (
+    BackendUnavailable,
+    ControllerMismatch,
+    RigConfigError,
+    RunLogError,
+)
 from rig.log.reader import RunLog
+from rig.log.topics import SAFETY_EVENT
 from rig.run.latch import reset_latched_faults
 from rig.run.runner import run_experiment
 from rig.run.supervisor import STOP_ACTIONS
@@ -240,7 +246,7 @@ def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> Cam
         with RunLog.open(ref_path) as log:
             reference[item.case] = log.accel()
     with RunLog.open(path) as log:
-        events = log.records("/safety/event")
+        events = log.records(SAFETY_EVENT)
         accel = log.accel()
     ref = reference[item.case]
     start = CAMPAIGN_FAULT_S

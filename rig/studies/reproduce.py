@@ -28,10 +28,16 @@ import yaml
 
 from rig.analysis.rig_tests import analyze_run
 from rig.analysis.road_tests import analyze_road_run, json_ready
-from rig.analysis.tables import aligned_table, csv_table, markdown_table, render_comparison
+from rig.analysis.tables import (
+    aligned_table,
+    csv_table,
+    markdown_table,
+    render_comparison,
+)
 from rig.config import RigConfig, parse_config
 from rig.errors import RigConfigError
 from rig.log.reader import RunLog
+from rig.log.topics import STRUT_SETPOINT
 from rig.run.runner import check_new_log_path, run_experiment
 from rig.studies.published import TABLE_4_1, TABLE_5_3, TABLE_5_5
 from rig.studies.sweep import check_parallel_flags, run_batch
@@ -293,7 +299,7 @@ def horizontal_bang_bang_fraction(path, imax_a: float, tolerance_a: float = 0.02
     """Fraction of the analysed window's setpoints whose horizontal MR current sits within
     ``tolerance_a`` of 0 or ``imax_a`` (None without damper setpoints)."""
     with RunLog.open(path) as log:
-        table = log.topic_table("/strut/setpoint", ("horizontal_current_a",))
+        table = log.topic_table(STRUT_SETPOINT, ("horizontal_current_a",))
         span = log.phase_span("record")
     current = table["horizontal_current_a"]
     if span is not None:
