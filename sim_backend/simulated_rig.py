@@ -199,7 +199,7 @@ class SimulatedRig:
     # -- the drop-test fixture --------------------------------------------------------------
     def fixture(self, action: str, **params) -> None:
         """Act on the rig as the operator would: ``"lift"`` (``height_m``) or ``"release"``;
-        on a vehicle plant ``"road"`` (the fields of a :class:`sim_backend.vehicle.RoadProfile`)
+        on a vehicle plant ``"road"`` (the fields of a :class:`sim_backend.roads.RoadProfile`)
         starts that road profile now."""
         if action == "road":
             if self.plant_kind == "rig":

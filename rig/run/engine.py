@@ -538,7 +538,7 @@ class RunEngine:
             for f in self.backend.network.drain_frame_log()]})
 
     def _latch(self, t: float, event: SafetyEvent) -> None:
-        """A run the supervisor stopped latches its fault (``rig.run.supervisor.latch_folder``)."""
+        """A run the supervisor stopped latches its fault (``rig.run.latch.latch_folder``)."""
         path = getattr(self.recorder, "path", None)
         if not self.supervisor.safety.latch_faults or path is None:
             return
