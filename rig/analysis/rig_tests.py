@@ -6,9 +6,7 @@ accelerometers are AC-coupled, so the DC part of a record carries no meaning and
 sensor bias must not count towards the rms.
 
 The analysis of a log reads the arrays from the log and calls the array functions of
-:mod:`rig.analysis.signals` (rms, crank cycles, the sine and drop windows); the names
-``rms``, ``rms_gain``, ``crank_cycle_boundaries``, ``window_samples`` and
-``DROP_SETTLED_FRACTION`` are also reachable here.
+:mod:`rig.analysis.signals` (rms, crank cycles, the sine and drop windows).
 """
 
 from __future__ import annotations
@@ -20,15 +18,12 @@ from typing import Any
 import numpy as np
 
 from rig.analysis.logs import analysing, phase_window_s
-from rig.analysis.signals import (DROP_SETTLED_FRACTION, SignalError, crank_cycle_boundaries,
-                                  drop_window_s, measurement_samples, rms, rms_gain,
-                                  rms_of_finite, sine_cycle_boundaries, window_samples,
-                                  window_slice)
+from rig.analysis.signals import (DROP_SETTLED_FRACTION, SignalError, drop_window_s, measurement_samples,
+                                  rms_of_finite, sine_cycle_boundaries, window_slice)
 from rig.errors import RunLogError
 from rig.log.topics import DAQ_ACCEL, MOTOR_STATUS, PHASE
 
-__all__ = ["DROP_SETTLED_FRACTION", "RunResult", "analyze_run", "crank_cycle_boundaries",
-           "drop_window", "rms", "rms_gain", "sine_window", "window_samples"]
+__all__ = ["RunResult", "analyze_run", "drop_window", "sine_window"]
 
 
 def sine_window(log, skip_fraction: float = 0.0) -> tuple[float, float]:

@@ -62,8 +62,10 @@ def cmd_run(args) -> int:
     test against the model and the law against the backend (:func:`rig.run.runner.prepare_run`)."""
     config = config_from_args(args, test=args.test)
     parameters = parse_parameters(args.param)
-    if args.dry_run:  # everything a run would refuse before it starts, then the phases
-        experiment, *_ = prepare_run(config, args.test, args.case, parameters)
+    # everything the run would refuse (case, test and model, law and backend) is refused
+    # before the latch is looked at or cleared
+    experiment, *_ = prepare_run(config, args.test, args.case, parameters)
+    if args.dry_run:
         print(experiment.describe())
         return EXIT_OK
     log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent

@@ -13,7 +13,7 @@ from typing import Callable, Sequence
 import rig
 from rig.config import RigConfig
 from rig.errors import RigConfigError, RunLogError
-from rig.log.recorder import RunRecorder
+from rig.log.recorder import RIG_LOG_VERSION, RunRecorder
 from rig.log.topics import RUN_SUMMARY
 from rig.run.backends import make_backend
 from rig.run.cases import check_compatible, make_controller
@@ -21,7 +21,6 @@ from rig.run.engine import RunEngine, RunOutcome
 from rig.run.experiments import ROAD_TESTS, make_experiment
 from rig.run.names import check_names
 
-LOG_VERSION = "1"
 #: The recorder closes a chunk at least this often (log time), s: a killed writer loses at most
 #: this much of the log plus what is still queued.
 RECORDER_FLUSH_PERIOD_S = 0.05
@@ -172,7 +171,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
     path = check_new_log_path(out_path if out_path is not None else default_log_path(test, case, config.sim.seed))
     start_time_ns = time.time_ns()
     metadata = {
-        "rig_log_version": LOG_VERSION,
+        "rig_log_version": RIG_LOG_VERSION,
         "test": test,
         "case": case,
         "seed": str(config.sim.seed),

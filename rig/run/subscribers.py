@@ -12,14 +12,13 @@ when it is built):
     About every simulated second of the run: the time reached and the run's length, s.
 
 The run log is one subscriber (:class:`RecorderSubscriber`), the CLI's progress display another
-(``rig.cli.main.Progress``), a live view would be a third. A subscriber that raises stops the run
+(``rig.cli.run.Progress``), a live view would be a third. A subscriber that raises stops the run
 safely (the rig never runs on with a listener silently gone); once a stop is under way, a failing
 subscriber is passed over and the stop goes on.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Callable
 
 from rig.errors import RunAborted
@@ -48,12 +47,6 @@ class RecorderSubscriber:
     def __init__(self, recorder):
         self.recorder = recorder
         self.failed = False
-
-    @property
-    def path(self) -> Path | None:
-        """The log's file (``None`` when the recorder has none)."""
-        path = getattr(self.recorder, "path", None)
-        return Path(path) if path is not None else None
 
     def on_record(self, topic: str, time_s: float, record: dict) -> None:
         """Queue one record for the log (see ``RunRecorder.write``).

@@ -26,21 +26,18 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from rig.analysis.rig_tests import RunResult, analyze_run
-from rig.config import RigConfig, load_config, parse_config
+from rig.config import RigConfig, load_config
 from rig.errors import RigConfigError
 from rig.log.reader import RunLog
-from rig.run.runner import run_experiment
 from rig.studies.published import TABLE_4_1
+from rig.studies.reproduce import TABLE_4_1_RUNS, run_one
 from rig.studies.sweep import run_batch
 from sim_backend.params import RIG_PARAMS_PATH, fitted_bounds, load_rig_params
 
 CASES = ("fixed", "passive")
 TESTS = ("sine", "drop")
-#: The runs of an evaluation, in the order of ``rig reproduce table-4-1``.
-RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
 
 
 @dataclass(frozen=True)
@@ -77,18 +74,6 @@ class Record:
     def crank_frequency_hz(self) -> float | None:
         """Mean crank frequency over the window (whole revolutions), Hz; None for a drop."""
         return self.result.crank_frequency_hz
-
-
-def run_one(item: tuple[str, str, str, str]) -> str:
-    """One run of an evaluation, ``(config_yaml, test, case, out_path)`` -> the log's path.
-
-    At module level so that the worker processes of :func:`rig.studies.sweep.run_batch` can
-    import it; the config travels as YAML text. The log is analysed by the caller, in its own
-    process, as ``rig reproduce`` and ``rig analyze`` do (:func:`record_of`).
-    """
-    config_yaml, test, case, out_path = item
-    config = parse_config(yaml.safe_load(config_yaml), "fit config")
-    return str(run_experiment(config, test, case, out_path).path)
 
 
 def record_of(path: str | Path) -> Record:
@@ -176,11 +161,12 @@ def evaluate(overrides: Mapping[str, float] | None = None, tests: Mapping | None
     config = fit_config(overrides, tests, config_path)
     with tempfile.TemporaryDirectory(prefix="rig-fit-") as tmp:
         folder = Path(out_dir) if out_dir is not None else Path(tmp)
-        items = [(config.to_yaml(), test, case, str(folder / f"{test}-{case}.mcap")) for test, case in RUNS]
-        paths = run_batch(run_one, items, workers=workers)
+        items = [(config.to_yaml(), test, case, str(folder / f"{test}-{case}.mcap")) for test, case in TABLE_4_1_RUNS]
+        # each run in a worker process, its log analysed here (reproduce's run_one)
+        paths = [path for path, _, _ in run_batch(run_one, items, workers=workers)]
         # analysed here, not in the workers: a worker process runs numpy's BLAS on one thread,
         # which sums the rms of a long window in another order (different last digits)
-        records = {(test, case): record_of(path) for (test, case), path in zip(RUNS, paths)}
+        records = {(test, case): record_of(path) for (test, case), path in zip(TABLE_4_1_RUNS, paths)}
     out: dict[tuple[str, str, str], float] = {}
     for test in TESTS:
         for case in CASES:

@@ -5,7 +5,7 @@ frequency, on the full engine (CAN, DAQ, supervisor, recorder), analysed with
 :func:`rig.analysis.road_tests.analyze_road_run` into the variance gains of equation (4-84) for body
 acceleration, suspension deflection and tire deflection. :mod:`rig.studies.sweep` runs the points in
 parallel (every core, or a Dask cluster), caches them for resumption and writes the curves;
-the ``rig sweep`` command itself (its flags, its checks of the input) is :mod:`rig.cli.sweep`.
+the ``rig sweep`` command itself (its flags, its checks of the input) is :mod:`rig.cli.studies`.
 """
 
 from __future__ import annotations

@@ -46,7 +46,7 @@ from sim_backend.vehicle_params import load_vehicle_params
 TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
 
 
-def _one_run(item: tuple[str, str, str, str]) -> tuple[str, float, float]:
+def run_one(item: tuple[str, str, str, str]) -> tuple[str, float, float]:
     """One run of a batch (module level: Dask workers import it): ``(config_yaml, test, case,
     out_path)`` -> ``(path, simulated_s, engine_wall_s)``."""
     config_yaml, test, case, out_path = item
@@ -68,7 +68,7 @@ def run_batch_of(runs, workers: int | None = None, scheduler: str | None = None)
         where = f"{workers} worker processes" if workers else "one worker process per core"
     print(f"running {len(items)} simulated runs on {where} ...", file=sys.stderr, flush=True)
     wall0 = time.perf_counter()
-    done = run_batch(_one_run, items, workers=workers, scheduler=scheduler or None)
+    done = run_batch(run_one, items, workers=workers, scheduler=scheduler or None)
     elapsed_s = time.perf_counter() - wall0
     for path, simulated_s, wall_s in done:
         print(f"{path}: {simulated_s:.1f} s simulated in {wall_s:.1f} s", file=sys.stderr)

@@ -237,6 +237,13 @@ def test_a_safety_trip_latches_until_reset(tmp_path, capsys):
     assert main(["run", "sine", "--case", "passive", "--duration", "0.5", "--out", str(again)]) == 2
     err = capsys.readouterr().err.strip()
     assert "latched" in err and len(err.splitlines()) == 1 and not again.exists()
+    # a run that would be refused anyway neither clears the latch nor hides it behind the latch
+    assert main(["run", "sine", "--case", "pasive", "--duration", "0.5", "--out", str(again),
+                 "--reset-faults"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown case 'pasive'" in err and "latched" not in err and not again.exists()
+    assert main(["run", "sine", "--case", "passive", "--duration", "0.5", "--out", str(again)]) == 2
+    assert "latched" in capsys.readouterr().err
     assert main(["run", "sine", "--case", "passive", "--duration", "0.5", "--out", str(again),
                  "--reset-faults"]) == 0
     assert again.exists()
