@@ -18,10 +18,12 @@ from rig.log.reader import RunLog
 from tests.analysis.test_analysis import DAQ_HZ, _write_drop_log, _write_sine_log
 
 
-def test_the_log_analysis_reexports_the_array_functions():
-    assert rig_tests.rms is rms and rig_tests.crank_cycle_boundaries is crank_cycle_boundaries
-    assert rig_tests.window_samples is window_samples
-    assert rig_tests.DROP_SETTLED_FRACTION == DROP_SETTLED_FRACTION == 0.02
+def test_the_log_analysis_settles_the_drop_at_the_signals_fraction():
+    """One definition of "settled" (2 % of the peak envelope) for the log analysis and the arrays."""
+    import inspect
+
+    default = inspect.signature(rig_tests.drop_window).parameters["settled_fraction"].default
+    assert default == DROP_SETTLED_FRACTION == 0.02
 
 
 def test_rms_of_finite_equals_rms_and_subtracts():
