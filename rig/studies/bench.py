@@ -61,10 +61,10 @@ from rig.log.reader import RunLog
 from rig.log.recorder import RunRecorder
 from rig.log.topics import (CAN_FRAMES, DAQ_ACCEL, LOOP_TIMING, MOTOR_COMMAND, MOTOR_STATUS, PHASE, RUN_SUMMARY,
                             STRUT_COMMAND, STRUT_DRIVE, STRUT_STATUS)
+from rig.run.registry import load_target
 from rig.run.runner import git_revision, run_experiment
 from rig.studies.frequency_response import run_sweep_point
 from rig.studies.sweep import benchmark_sweep_scaling
-from sim_backend.plant import RigPlant
 
 #: Order in which the benchmarks run and are printed.
 BENCHMARK_NAMES = ("plant", "full-stack", "realtime", "recorder", "analysis", "can", "sweep")
@@ -251,13 +251,17 @@ class _Context:
 # -- 1: plant --------------------------------------------------------------------------------
 
 PLANT_GOAL_X = 500.0
+#: The plant measured by :func:`bench_plant` (``module:Class``, see :func:`rig.run.registry.load_target`).
+PLANT_TARGET = "sim_backend.plant:RigPlant"
 
 
 def bench_plant(ctx: _Context) -> BenchResult:
     """Simulated s per wall s of the plant alone at its integration rate, crank running, called
     as the simulated rig calls it: one ``advance`` per 1 ms control tick returning the
     accelerations of every substep (the DAQ's samples)."""
-    plant = RigPlant()
+    # The plant's module compiles with numba: it is loaded the way a backend is (the registry's
+    # lazy target), when this benchmark runs, so that `rig --help` never imports numba.
+    plant = load_target(PLANT_TARGET)()
     plant.set_crank_hold(False)
     plant.set_motor_torque(1.0)
     h = 1.0 / plant.integration_rate_hz
