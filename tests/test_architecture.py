@@ -206,3 +206,15 @@ def test_no_private_name_is_imported_from_another_module():
                     and isinstance(node.value, ast.Name) and node.value.id in aliases):
                 offenders.append(f"{module}:{node.lineno} uses {aliases[node.value.id]}.{node.attr}")
     assert not offenders, "\n".join(offenders)
+
+
+def test_the_cli_starts_without_the_compiled_plant():
+    """``rig --help`` imports every room at module level, but not numba or scipy: the plant, the
+    laws' filters and the backends are loaded by name (the registry) when a run asks for them."""
+    import subprocess
+    import sys
+
+    code = "import sys, rig.cli.main; print(sorted(m for m in ('numba', 'scipy', 'nidaqmx', 'dask') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
