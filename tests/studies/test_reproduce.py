@@ -8,6 +8,7 @@ import pytest
 from rig.analysis.rig_tests import analyze_run
 from rig.cli.main import main
 from rig.studies.published import TABLE_4_1
+from rig.studies.reproduce import direction_lines
 
 
 @pytest.fixture(scope="module")
@@ -47,9 +48,9 @@ def test_reproduce_table_4_1_prints_measured_beside_published(reproduced, capsys
     assert below[("sine", "CBA")] < -0.02 and below[("drop", "CBA")] < -0.02
 
 
+@pytest.mark.slow  # it reads the logs the test above writes: it runs with it, or not at all
 def test_reproduce_text_reports_directions_and_speed(reproduced, capsys):
     # the logs exist from the test above: analyse them the way the text output does
-    from rig.studies.reproduce import direction_lines
 
     lines = direction_lines([analyze_run(p) for p in sorted(reproduced.glob("*.mcap"))])
     assert [line.split(":")[0] for line in lines] == ["Drop CBA", "Drop TDA", "Sinusoidal CBA", "Sinusoidal TDA"]
