@@ -33,8 +33,8 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_export(args) -> int:
-    """``rig export RUN.mcap --format csv|mat --out FILE``."""
-    out = export_run(args.run, args.format, args.out)
+    """``rig export RUN.mcap --format csv|mat --out FILE [--force]``."""
+    out = export_run(args.run, args.format, args.out, force=args.force)
     print(out if out is not None else args.out)
     return EXIT_OK
 
@@ -53,5 +53,7 @@ def add_export_parser(sub) -> None:
     export = sub.add_parser("export", help="write a run's time series as CSV or MATLAB .mat")
     export.add_argument("run", metavar="RUN.mcap")
     export.add_argument("--format", choices=("csv", "mat"), required=True)
-    export.add_argument("--out", required=True, metavar="FILE")
+    export.add_argument("--out", required=True, metavar="FILE",
+                        help="the file to write: a new path, or an existing regular file with --force")
+    export.add_argument("--force", action="store_true", help="replace an existing --out file")
     export.set_defaults(func=cmd_export)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import RunLogError
-from rig.files import atomic_output
+from rig.files import atomic_output, check_output_path
 from rig.log.reader import RunLog
 
 EXPORT_FORMATS = ("csv", "mat")
@@ -51,7 +51,7 @@ def _mat_name(key: str) -> str:
     return name[:63]
 
 
-def export_run(path: str | os.PathLike, fmt: str, out_path: str | os.PathLike) -> Path:
+def export_run(path: str | os.PathLike, fmt: str, out_path: str | os.PathLike, force: bool = False) -> Path:
     """Write a run's accelerometer time series to a CSV or MAT file.
 
     Parameters
@@ -65,11 +65,13 @@ def export_run(path: str | os.PathLike, fmt: str, out_path: str | os.PathLike) -
         (N x 1, double) per column, a struct ``run`` of the run metadata (all strings) and the
         string ``config_yaml``.
     out_path : str or os.PathLike
-        The file to write, exactly this name (no extension is added). An existing file is
-        replaced only once the export is complete: the data go to a temporary file in the
-        same folder, renamed onto `out_path` at the end (``os.replace``), so a failed export
-        leaves `out_path` as it was and no partial file. An existing non-regular file (a
-        device such as ``/dev/stdout``, a FIFO) is written directly.
+        The file to write, exactly this name (no extension is added): a new path, or with
+        `force` an existing regular file, replaced only once the export is complete: the data
+        go to a temporary file in the same folder, renamed onto `out_path` at the end
+        (``os.replace``), so a failed export leaves `out_path` as it was and no partial file.
+        A device node (``/dev/stdout``, ``/dev/null``), a FIFO or a socket is refused.
+    force : bool
+        Replace an existing `out_path` (``rig export --force``); else it is refused.
 
     Returns
     -------
@@ -80,7 +82,8 @@ def export_run(path: str | os.PathLike, fmt: str, out_path: str | os.PathLike) -
     ------
     RunLogError
         If the log cannot be read or is corrupt; if `out_path` is the run log itself (it is
-        never overwritten), a directory, or in a folder that does not exist; or if the output
+        never overwritten), a directory, not a regular file, an existing file without `force`,
+        or in a folder that does not exist; or if the output
         cannot be written (permission, disk full, ...). The message is one line naming the
         file(s).
     ValueError
@@ -89,17 +92,10 @@ def export_run(path: str | os.PathLike, fmt: str, out_path: str | os.PathLike) -
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {fmt!r} (expected one of {', '.join(EXPORT_FORMATS)})")
     out_path = Path(out_path)
-    direct = _check_out_path(Path(path), out_path)
+    _check_out_path(Path(path), out_path, force)
     with RunLog.open(path) as log:
         columns = export_columns(log)
-        if direct:
-            try:
-                with open(out_path, "wb") as f:
-                    _write(fmt, columns, log, f)
-            except (OSError, ValueError, TypeError) as e:
-                raise _cannot_write(out_path, e) from e
-        else:
-            _write_replacing(fmt, columns, log, out_path)
+        _write_replacing(fmt, columns, log, out_path, force)
     return out_path
 
 
@@ -108,22 +104,15 @@ def _cannot_write(out_path: Path, e: BaseException) -> RunLogError:
     return RunLogError(" ".join(f"{out_path}: cannot write the export: {reason}".split()))
 
 
-def _check_out_path(path: Path, out_path: Path) -> bool:
-    """Refuse an output that is the run log, a directory or in no folder; True: write it directly.
-
-    Returns
-    -------
-    bool
-        True if `out_path` exists and is not a regular file (a device, a FIFO): it is opened
-        and written, not replaced.
-    """
+def _check_out_path(path: Path, out_path: Path, force: bool) -> None:
+    """Refuse an output that is the run log, a directory, not a regular file, an existing file
+    without `force`, or in no folder (before the log is read)."""
     try:
         if out_path.exists() and path.exists() and os.path.samefile(out_path, path):
             raise RunLogError(f"{out_path}: the export would overwrite the run log {path}; choose another output file")
         if out_path.is_dir():
             raise RunLogError(f"{out_path}: is a directory; give the export a file name")
-        if out_path.exists():
-            return not out_path.is_file()
+        check_output_path(out_path, "the export", overwrite=force)
         parent = out_path.parent
         if not parent.exists():
             raise RunLogError(f"{out_path}: cannot write the export: the folder {parent} does not exist")
@@ -131,13 +120,12 @@ def _check_out_path(path: Path, out_path: Path) -> bool:
             raise RunLogError(f"{out_path}: cannot write the export: {parent} is not a folder")
     except OSError as e:  # e.g. a path component that cannot be searched
         raise _cannot_write(out_path, e) from e
-    return False
 
 
-def _write_replacing(fmt: str, columns: dict[str, np.ndarray], log: RunLog, out_path: Path) -> None:
+def _write_replacing(fmt: str, columns: dict[str, np.ndarray], log: RunLog, out_path: Path, force: bool) -> None:
     """Write to a temporary file next to `out_path`, then rename it onto `out_path`."""
     try:
-        with atomic_output(out_path, "the export") as f:
+        with atomic_output(out_path, "the export", overwrite=force) as f:
             _write(fmt, columns, log, f)
     except (ValueError, TypeError) as e:  # scipy's savemat raises ValueError/TypeError too
         raise _cannot_write(out_path, e) from e

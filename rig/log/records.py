@@ -21,7 +21,12 @@ from typing import BinaryIO, Iterator
 import numpy as np
 
 from rig.errors import RunLogError
+from rig.files import non_regular_kind
 
+try:  # POSIX: to clear O_NONBLOCK after opening a log (see open_log_file)
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None
 try:  # optional: run logs are zstd-compressed when it is installed (it is, with the recorder)
     import zstandard
 except ImportError:  # pragma: no cover
@@ -54,6 +59,12 @@ FOOTER = struct.Struct("<BQQQI")
 MESSAGE_RECORD_DTYPE = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
                                  ("log_time", "<u8"), ("publish_time", "<u8")])
 """A Message record's head (:data:`RECORD_HEAD` then :data:`MESSAGE_HEAD`) as a numpy dtype, 31 bytes."""
+
+MAX_CHUNK_UNCOMPRESSED_BYTES = 64 * 1024 * 1024
+"""The largest uncompressed size a chunk may declare, bytes (64 MiB); a chunk declaring more is
+refused as corrupt before anything is decompressed. The recorder closes a chunk every 50 ms of
+log time or at 4 MiB, whichever comes first; the largest chunk of a normal run log is about
+92 KB (docs/run-log-format.md, section Chunks)."""
 
 ZSTD_AVAILABLE = zstandard is not None
 """True if zstd chunks can be read (and written) here."""
@@ -149,10 +160,15 @@ def chunk_data(compression: str, data, uncompressed_size: int, crc: int, dctx=No
     Raises
     ------
     CorruptRecord
-        If the data do not decompress, or decompress to another size or CRC-32 than declared.
+        If the chunk declares more than :data:`MAX_CHUNK_UNCOMPRESSED_BYTES` (checked before
+        decompressing), the data do not decompress, or decompress to another size or CRC-32
+        than declared.
     CompressionUnavailable
         As for :func:`decompress`.
     """
+    if uncompressed_size > MAX_CHUNK_UNCOMPRESSED_BYTES:
+        raise CorruptRecord(f"it declares {uncompressed_size} bytes of uncompressed data, beyond the cap of "
+                            f"{MAX_CHUNK_UNCOMPRESSED_BYTES} bytes (64 MiB) of a run log's chunk")
     records = decompress(compression, data, uncompressed_size, dctx)
     if len(records) != uncompressed_size:
         raise CorruptRecord(f"its data decompress to {len(records)} bytes, not the {uncompressed_size} it declares")
@@ -267,13 +283,27 @@ def open_log_file(path: str | os.PathLike):
     Raises
     ------
     RunLogError
-        One line naming the file: missing, a directory, or unreadable.
+        One line naming the file: missing, a directory, not a regular file (a FIFO, a device,
+        a socket: refused at once, never waited on), or unreadable.
     """
     try:
-        return open(path, "rb")
+        # O_NONBLOCK: opening a FIFO without a writer returns at once instead of hanging
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
     except FileNotFoundError as e:
         raise run_log_error(path, "no such run log", e) from e
     except IsADirectoryError as e:
         raise run_log_error(path, "is a directory, not a run log", e) from e
     except OSError as e:
         raise run_log_error(path, f"cannot open the run log: {e.strerror or e}", e) from e
+    try:
+        kind = non_regular_kind(os.fstat(fd))
+        if kind == "a directory":
+            raise run_log_error(path, "is a directory, not a run log")
+        if kind is not None:
+            raise run_log_error(path, f"is {kind}, not a regular file; a run log is read only from a regular file")
+        if fcntl is not None and hasattr(os, "O_NONBLOCK"):
+            fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~os.O_NONBLOCK)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise

@@ -14,7 +14,8 @@ section Recovery).
 
 A finished file whose every record checks out is copied byte for byte; its report says
 nothing was lost. The output is written to a temporary file next to it and renamed onto it
-(``os.replace``) only when complete.
+(``os.replace``) only when complete; it must be a new path, or an existing regular file with
+``--force`` (a device node, a FIFO or a socket is refused).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from typing import Any, Callable
 from mcap.writer import CompressionType, Writer
 
 from rig.errors import RunLogError
-from rig.files import atomic_output
+from rig.files import atomic_output, check_output_path
 from rig.log.records import (
     FOOTER,
     MCAP_MAGIC,
@@ -59,9 +60,6 @@ from rig.log.records import (
 
 RECOVERY_METADATA_NAME = "recovery"
 """Name of the metadata record :func:`recover_log` adds to a rebuilt file."""
-
-_MAX_CHUNK_BYTES = 1 << 34
-"""A chunk claiming more uncompressed data than this (16 GiB) is corrupt, not decompressed."""
 
 
 class _Body:
@@ -160,8 +158,6 @@ def _parse_chunk(b: _Body) -> tuple[int, int, list[tuple[int, Any]]]:
     start, end, size, crc = b.u64(), b.u64(), b.u64(), b.u32()
     compression = b.string()
     payload = b.take(b.u64())
-    if size > _MAX_CHUNK_BYTES:
-        raise CorruptRecord(f"it declares {size} bytes of uncompressed data")
     try:
         data = chunk_data(compression, payload, size, crc)
     except CompressionUnavailable as e:
@@ -481,17 +477,21 @@ def _same_file(a: str, b: str) -> bool:
         return os.path.realpath(a) == os.path.realpath(b)
 
 
-@contextlib.contextmanager
-def _atomic_output(out: str):
-    """``rig.files.atomic_output`` for the recovered log (its folder must exist)."""
+def _check_folder(out: str) -> None:
     folder = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(folder):
         raise run_log_error(out, f"cannot write the recovered log: the folder {folder} does not exist")
-    with atomic_output(out, "the recovered log") as dst:
+
+
+@contextlib.contextmanager
+def _atomic_output(out: str, force: bool):
+    """``rig.files.atomic_output`` for the recovered log (its folder must exist)."""
+    _check_folder(out)
+    with atomic_output(out, "the recovered log", overwrite=force) as dst:
         yield dst
 
 
-def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> RecoveryReport:
+def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike, force: bool = False) -> RecoveryReport:
     """Rebuild a finished, indexed run log from every complete record of a broken one.
 
     Parameters
@@ -500,7 +500,10 @@ def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> 
         An MCAP file whose writer died (it ends mid-record or lacks its summary and footer),
         or a finished one.
     out_path : str or os.PathLike
-        The file to write (replaced if it exists; never the source).
+        The file to write: a new path, or with `force` an existing regular file (never the
+        source, a device node, a FIFO or a socket).
+    force : bool
+        Replace an existing `out_path` (``rig recover --force``); else it is refused.
 
     Returns
     -------
@@ -511,8 +514,9 @@ def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> 
     Raises
     ------
     RunLogError
-        One line naming the file: the source is missing, a directory, not MCAP, holds no
-        complete chunk (and is not finished), or is the output itself; or the output cannot be
+        One line naming the file: the source is missing, a directory, not a regular file, not
+        MCAP, holds no complete chunk (and is not finished), or is the output itself; the
+        output is not a regular file or a new path, exists without `force`, or cannot be
         written. The output is then left unchanged.
     """
     src, out = os.fspath(broken_path), os.fspath(out_path)
@@ -524,14 +528,16 @@ def recover_log(broken_path: str | os.PathLike, out_path: str | os.PathLike) -> 
             raise run_log_error(out, f"the recovered log would overwrite the log being recovered {src}; choose another --out")
         if os.path.isdir(out):
             raise run_log_error(out, "is a directory; --out must name the recovered MCAP file")
+        check_output_path(out, "the recovered log", overwrite=force)
+        _check_folder(out)
 
         if _footer_ok(f, size):
             check = _Scan(None)
             _walk(f, size, check)
             if check.data_end and check.header is not None:
-                return _copy_intact(f, src, out, size, check)
+                return _copy_intact(f, src, out, size, check, force)
 
-        with _atomic_output(out) as dst:
+        with _atomic_output(out, force) as dst:
             writer = Writer(dst, chunk_size=1 << 40,
                             compression=CompressionType.ZSTD if ZSTD_AVAILABLE else CompressionType.NONE)
             scan = _Scan(writer)
@@ -572,8 +578,8 @@ def _report(src: str, out: str, size: int, scan: _Scan) -> RecoveryReport:
     )
 
 
-def _copy_intact(f, src: str, out: str, size: int, scan: _Scan) -> RecoveryReport:
-    with _atomic_output(out) as dst:
+def _copy_intact(f, src: str, out: str, size: int, scan: _Scan, force: bool) -> RecoveryReport:
+    with _atomic_output(out, force) as dst:
         f.seek(0)
         shutil.copyfileobj(f, dst, 1 << 20)
     return RecoveryReport(
@@ -586,7 +592,7 @@ def _copy_intact(f, src: str, out: str, size: int, scan: _Scan) -> RecoveryRepor
 
 # -- command line ------------------------------------------------------------------------------
 def add_recover_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``rig recover BROKEN.mcap --out FIXED.mcap`` to the ``rig`` subcommands.
+    """Add ``rig recover BROKEN.mcap --out FIXED.mcap [--force]`` to the ``rig`` subcommands.
 
     Parameters
     ----------
@@ -604,7 +610,9 @@ def add_recover_parser(subparsers) -> argparse.ArgumentParser:
                     "writer was killed or lost power. The broken file is left unchanged.",
     )
     p.add_argument("broken", metavar="BROKEN.mcap", help="the log to recover")
-    p.add_argument("--out", required=True, metavar="FIXED.mcap", help="the recovered log to write")
+    p.add_argument("--out", required=True, metavar="FIXED.mcap",
+                   help="the recovered log to write: a new path, or an existing regular file with --force")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.set_defaults(func=cmd_recover)
     return p
 
@@ -617,7 +625,7 @@ def cmd_recover(args, print_fn: Callable[[str], None] = print) -> int:
     RunLogError
         From :func:`recover_log` (the CLI prints it as one line).
     """
-    report = recover_log(args.broken, args.out)
+    report = recover_log(args.broken, args.out, force=args.force)
     print_fn(report.output)
     print_fn(report.line())
     return 0

@@ -132,8 +132,8 @@ def test_bad_output_paths_give_one_line_run_log_errors(run_log, tmp_path):
     a_file.write_text("x")
     cases = [(tmp_path, "is a directory"), (a_file / "x.csv", "afile is not a folder"),
              (tmp_path / "none" / "x.csv", "the folder .*none does not exist")]
-    if os.path.exists("/dev/full"):
-        cases.append(("/dev/full", "cannot write the export: No space left on device"))
+    if os.path.exists("/dev/full"):  # a device node is refused, not written (nor replaced)
+        cases.append(("/dev/full", "is a character device, not a regular file; the export is written only"))
     if os.geteuid() != 0:  # root writes anywhere
         ro = tmp_path / "ro"
         ro.mkdir()
@@ -158,11 +158,11 @@ def test_a_failed_export_leaves_no_partial_file(run_log, tmp_path, monkeypatch):
 
     monkeypatch.setattr(rig.log.export, "_write_csv", half_then_full)
     with pytest.raises(RunLogError, match=r"run\.csv: cannot write the export: No space left on device"):
-        export_run(run_log, "csv", out)
+        export_run(run_log, "csv", out, force=True)
     assert out.read_text() == "the previous export\n"
     assert _tmp_files(tmp_path) == []
     monkeypatch.undo()
-    export_run(run_log, "csv", out)  # now it works, replacing the old file, keeping its mode
+    export_run(run_log, "csv", out, force=True)  # now it works, replacing the old file, keeping its mode
     assert out.read_text().startswith("time_s,body_accel_g,")
     assert (out.stat().st_mode & 0o777) == 0o640
     assert _tmp_files(tmp_path) == []

@@ -435,8 +435,8 @@ def _every_reading_path(path, tmp_path):
                     errors.append(e)
     except RunLogError as e:
         errors.append(e)
-    for call in (lambda: analyze_run(path), lambda: export_run(path, "csv", tmp_path / "out.csv"),
-                 lambda: export_run(path, "mat", tmp_path / "out.mat")):
+    for call in (lambda: analyze_run(path), lambda: export_run(path, "csv", tmp_path / "out.csv", force=True),
+                 lambda: export_run(path, "mat", tmp_path / "out.mat", force=True)):
         try:
             call()
         except RunLogError as e:
