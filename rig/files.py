@@ -77,7 +77,7 @@ def check_output_path(out_path: str | os.PathLike, what: str, overwrite: bool = 
     out_path = Path(out_path)
     try:
         st = os.stat(out_path)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # a new path (a missing folder is the writer's to report)
         if not overwrite and os.path.lexists(out_path):  # a dangling symbolic link
             raise RunLogError(f"{out_path}: exists (a symbolic link); {what} does not overwrite it "
                               f"without {force_hint}") from None

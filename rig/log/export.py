@@ -112,12 +112,12 @@ def _check_out_path(path: Path, out_path: Path, force: bool) -> None:
             raise RunLogError(f"{out_path}: the export would overwrite the run log {path}; choose another output file")
         if out_path.is_dir():
             raise RunLogError(f"{out_path}: is a directory; give the export a file name")
-        check_output_path(out_path, "the export", overwrite=force)
         parent = out_path.parent
         if not parent.exists():
             raise RunLogError(f"{out_path}: cannot write the export: the folder {parent} does not exist")
         if not parent.is_dir():
             raise RunLogError(f"{out_path}: cannot write the export: {parent} is not a folder")
+        check_output_path(out_path, "the export", overwrite=force)
     except OSError as e:  # e.g. a path component that cannot be searched
         raise _cannot_write(out_path, e) from e
 
