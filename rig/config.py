@@ -11,11 +11,14 @@ from __future__ import annotations
 import copy
 import importlib.resources
 from pathlib import Path
-from typing import Any, Literal
+import errno
+import os
+import stat
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator,
-                      model_validator)
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, ValidationInfo,
+                      field_validator, model_validator)
 
 from drivers.protocol import low_byte_clashes
 from rig.errors import RigConfigError, UnknownName
@@ -39,7 +42,20 @@ FORCE_ELEMENTS = {
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
+    """Every config section: unknown keys refused, and each value taken as its own type only
+    (pydantic's strict mode: no bool as a number, no string as a number or a bool; an int is
+    still a float, since YAML writes ``10`` for ten)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+def _list_as_tuple(value):
+    """A YAML list where the model keeps a tuple (strict mode takes only a tuple as one)."""
+    return tuple(value) if isinstance(value, list) else value
+
+
+#: A YAML list stored as a tuple; its items stay strict.
+AsTuple = BeforeValidator(_list_as_tuple)
 
 
 class CanConfig(_Strict):
@@ -117,7 +133,7 @@ class DaqConfig(_Strict):
                              f"got {range_v:g}")
         return range_v
     terminal_config: Literal["differential", "rse", "nrse", "pseudo_differential"]
-    channels: tuple[DaqChannelConfig, ...]
+    channels: Annotated[tuple[DaqChannelConfig, ...], AsTuple]
 
     @field_validator("channels")
     @classmethod
@@ -175,7 +191,7 @@ class SimConfig(_Strict):
     force_elements: Literal[tuple(FORCE_ELEMENTS)] = "none"
     plant: dict[str, float]
     sensors: dict[str, SimSensorConfig]
-    faults: tuple[SimFaultConfig, ...] = ()
+    faults: Annotated[tuple[SimFaultConfig, ...], AsTuple] = ()
 
     @field_validator("plant")
     @classmethod
@@ -282,7 +298,7 @@ LIMIT_SIGNALS = (
     "loop_lateness_s", "can_bad_frames",
 )
 
-Threshold = float | tuple[float, float] | None
+Threshold = Annotated[float | tuple[float, float] | None, AsTuple]
 
 
 def _threshold_ok(value, name: str) -> None:
@@ -405,6 +421,11 @@ class RigConfig(_Strict):
             if fault.channel is not None and fault.channel not in names:
                 raise ValueError(f"sim.faults.{i}.channel: unknown DAQ channel {fault.channel!r}; "
                                  f"channels: {', '.join(sorted(names))}")
+        torque, limit = self.tests.sine.torque_nm, self.devices.road_motor.max_torque_nm
+        if torque > limit:  # the engine would clamp it: the run would not be the one asked for
+            raise ValueError(f"tests.sine.torque_nm: {torque:g} N m is beyond the configured limit "
+                             f"devices.road_motor.max_torque_nm ({limit:g} N m), to which every command "
+                             "is clamped; ask for less or raise the limit")
         period_s = 1.0 / self.control.rate_hz
         for device in ("road_motor", "control_strut"):
             dev = getattr(self.devices, device)
@@ -447,6 +468,9 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
         msg = "unknown key"
     elif msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
+    elif first["type"].endswith("_type") and "input" in first:  # strict mode: say what was given
+        given = repr(first["input"])
+        msg = f"{msg}, got {given if len(given) <= 40 else given[:37] + '...'} ({type(first['input']).__name__})"
     more = len(err.errors()) - 1
     tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
     return f"{source}: {path}: {msg}{tail}" if path else f"{source}: {msg}{tail}"
@@ -500,18 +524,15 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     user = {}
     if path is not None:
         path = Path(path)
-        try:
-            text = path.read_text("utf-8")
-        except FileNotFoundError:
-            raise RigConfigError(f"config file not found: {path}") from None
-        except (OSError, UnicodeDecodeError) as err:
-            raise RigConfigError(f"cannot read config file {path}: {err}") from None
+        text = read_config_text(path)
         try:
             user = yaml.safe_load(text)
         except yaml.YAMLError as err:
             mark = getattr(err, "problem_mark", None)
             where = f" at line {mark.line + 1}" if mark is not None else ""
             raise RigConfigError(f"{path}: not valid YAML{where}") from None
+        except RecursionError:
+            raise RigConfigError(f"{path}: not a config: nested too deeply for the YAML reader") from None
         if user is None:
             user = {}
         if not isinstance(user, dict):
@@ -525,9 +546,46 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
             model = sim["model"]
     if isinstance(model, str) and model in MODEL_CONFIGS:
         data = merge(data, yaml.safe_load(model_config_text(model)))
-    for layer in layers:
-        data = merge(data, layer)
-    return parse_config(data, source)
+    try:
+        for layer in layers:
+            data = merge(data, layer)
+        return parse_config(data, source)
+    except RecursionError:
+        raise RigConfigError(f"{source}: not a config: nested too deeply") from None
+
+
+def read_config_text(path: Path) -> str:
+    """The text of a user config file, which must be a regular file.
+
+    A FIFO, a socket or a device node is refused before it is opened: reading one would block
+    (a FIFO without a writer) or never end (``/dev/zero``).
+
+    Parameters
+    ----------
+    path : Path
+        The file given with ``--config``.
+
+    Raises
+    ------
+    RigConfigError
+        The file is missing, not a regular file, has a name too long for the file system, or
+        cannot be read or decoded as UTF-8 (one line naming the file).
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise RigConfigError(f"config file not found: {path}") from None
+    except OSError as err:
+        if err.errno == errno.ENAMETOOLONG:
+            raise RigConfigError(f"config file name too long for the file system: {str(path)[:60]}...") from None
+        raise RigConfigError(f"cannot read config file {path}: {err.strerror}") from None
+    if not stat.S_ISREG(mode):
+        raise RigConfigError(f"config file {path} is not a regular file (a FIFO, socket, device or "
+                             "directory); give a file")
+    try:
+        return path.read_text("utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise RigConfigError(f"cannot read config file {path}: {err}") from None
 
 
 #: The vehicle models' shipped config layers (``rig/models/<model>.yaml``), merged between the
