@@ -4,6 +4,7 @@ the one ``args -> config`` function (:func:`config_from_args`)."""
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from rig.config import RigConfig, load_config
@@ -32,6 +33,45 @@ TEST_FLAGS = {
 }
 #: The key ``--duration`` sets, per test.
 DURATION_KEY = {"sine": "duration_s", "drop": "record_s", "bump": "record_s", "hump": "record_s"}
+
+
+def _name_limits(path: Path) -> tuple[int, int]:
+    """``(NAME_MAX, PATH_MAX)`` of the file system the path would land on (255, 4096 if unknown)."""
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX"), os.pathconf(folder, "PC_PATH_MAX")
+    except (OSError, ValueError):
+        return 255, 4096
+
+
+def check_output_name(path, flag: str = "--out") -> None:
+    """Refuse an output path the file system cannot hold, before anything runs.
+
+    Parameters
+    ----------
+    path : str or path or None
+        The path given with ``flag``; ``None``: nothing to check.
+    flag : str
+        The flag that named it, for the message.
+
+    Raises
+    ------
+    RigConfigError
+        A component of the path is longer than the file system's ``NAME_MAX`` (255 bytes on
+        most), or the whole path longer than its ``PATH_MAX``: one line naming the flag.
+    """
+    if path is None:
+        return
+    path = Path(path)
+    name_max, path_max = _name_limits(path.absolute())
+    for part in path.parts:
+        if len(os.fsencode(part)) > name_max:
+            raise RigConfigError(f"{flag}: the name {part[:40]}... is {len(os.fsencode(part))} bytes, longer than "
+                                 f"the file system allows ({name_max})")
+    if len(os.fsencode(path.absolute())) >= path_max:
+        raise RigConfigError(f"{flag}: the path is longer than the file system allows ({path_max} bytes)")
 
 
 def parse_parameters(items) -> dict[str, float]:

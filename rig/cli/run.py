@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from rig.cli.args import EXIT_FAILED, EXIT_OK, config_from_args, parse_parameters
+from rig.cli.args import EXIT_FAILED, EXIT_OK, check_output_name, config_from_args, parse_parameters
 from rig.config import FORCE_ELEMENTS, MODELS
 from rig.run.cases import describe_cases
 from rig.run.daqcheck import check_daq
@@ -57,16 +57,26 @@ def _summary_line(report, outcome) -> str:
             f"{stats['overruns']} overruns{lock}")
 
 
+def _torque_line(config) -> str:
+    """What the road motor is really commanded in a sine test (``--dry-run``)."""
+    motor = config.devices.road_motor
+    return (f"commanded: motor torque {config.tests.sine.torque_nm:g} N m, within the software limit "
+            f"+-{motor.max_torque_nm:g} N m (devices.road_motor.max_torque_nm; a larger request is refused)")
+
+
 def cmd_run(args) -> int:
     """``rig run TEST --case NAME``: one run, one log. The run's assembly checks the case, the
     test against the model and the law against the backend (:func:`rig.run.runner.prepare_run`)."""
     config = config_from_args(args, test=args.test)
     parameters = parse_parameters(args.param)
+    check_output_name(args.out)
     # everything the run would refuse (case, test and model, law and backend) is refused
     # before the latch is looked at or cleared
     experiment, *_ = prepare_run(config, args.test, args.case, parameters)
     if args.dry_run:
         print(experiment.describe())
+        if args.test == "sine":
+            print(_torque_line(config))
         return EXIT_OK
     log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent
     latch_dir = latch_folder(config, log_dir)
