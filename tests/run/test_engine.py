@@ -10,7 +10,7 @@ from rig.run.backend_sim import SimBackend
 from rig.config import load_config
 from rig.run.engine import RunEngine
 from rig.errors import DeviceStaleError, RunAborted, RunLogError
-from rig.run.experiments import Experiment, Phase, make_experiment
+from rig.run.experiments import Experiment, MotorSetpoint, Phase, make_experiment
 from rig.run.subscribers import fan_out
 from rig.log import topics
 from rig.log.recorder import RunRecorder
@@ -412,3 +412,33 @@ def test_the_engine_reads_every_device_through_its_driver(tmp_path, model):
                                             "horizontal_force_n", "counter", "age_s"]
             assert list(strut[-1]) == ["time_s", "position_m", "velocity_mps", "force_n", "state",
                                        "fault_code", "counter", "age_s"]
+
+
+def test_the_torque_sent_never_exceeds_max_torque_nm_either_sign(tmp_path):
+    """An experiment asking for +-5 N m with ``max_torque_nm`` 3: the drive is told, and the log
+    records, at most 3 N m each way (the engine's clamp, not the config check, is under test)."""
+    config = load_config(overrides=SHORT)
+    phases = (Phase("settle", 0.3), Phase("up", 0.2, MotorSetpoint("torque", 5.0, 5.0)),
+              Phase("down", 0.2, MotorSetpoint("torque", -5.0, -5.0)), Phase("rampdown", 0.1))
+    experiment = Experiment("sine", phases, {})
+    backend = SimBackend(config)
+    backend.open()
+    sent = []
+    try:
+        command_torque = backend.motor.command_torque
+
+        def spy(torque_nm, *args, **kwargs):
+            sent.append(torque_nm)
+            return command_torque(torque_nm, *args, **kwargs)
+
+        backend.motor.command_torque = spy
+        with RunRecorder(tmp_path / "run.mcap", 0, {"test": "sine", "case": "passive"}, config.to_yaml(),
+                         on_full="block") as recorder:
+            RunEngine(backend, PassiveController(), experiment, recorder, control_rate_hz=1000,
+                      max_torque_nm=3.0).run()
+    finally:
+        backend.close()
+    assert max(sent) == 3.0 and min(sent) == -3.0
+    with RunLog.open(tmp_path / "run.mcap") as log:
+        logged = log.topic_table(topics.MOTOR_COMMAND, ["torque_nm"])["torque_nm"]
+    assert logged.max() == 3.0 and logged.min() == -3.0

@@ -439,3 +439,38 @@ def test_body_travel_limit_trips_on_a_growing_body_motion():
             tripped = tick / 1000
             break
     assert tripped is not None and 9.0 < tripped < 13.0      # the 12 cm hard limit, reached at ~11 s
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_magnitude_limit_trips_on_either_side(sign):
+    """``hard: 15`` means ``|value| > 15``: a negative excursion trips like a positive one, on a
+    tick signal and on an accelerometer (a limit that checked only ``value > x`` fails here)."""
+    sup = supervisor(limits={"crank_speed_rad_s": {"hard": 15.0, "debounce_samples": 2}})
+    got = []
+    for i in range(4):
+        got += [(i, e.signal, e.action) for e in
+                sup.check(i * 0.001, {**QUIET, "crank_speed_rad_s": sign * 16.0}, None, FRESH, LoopHealth())]
+    assert got == [(1, "crank_speed_rad_s", "controlled_stop")]
+    assert sup.stop_event.value == sign * 16.0 and sup.stop_event.threshold == 15.0
+
+    sup = supervisor()
+    block = np.tile(np.linspace(-0.01, 0.01, 10), (3, 1))  # quiet, every sample distinct
+    # the body accelerometer beyond its hard 5 g for 8 samples (debounce 5), each sample its
+    # own value (no stuck-sensor path: the block must be seen through the limit itself)
+    block[0, 2:] = sign * (6.0 + 0.01 * np.arange(8))
+    events = sup.check(0.0, QUIET, block, FRESH, LoopHealth())
+    hard = [e for e in events if e.level == "hard"]
+    assert [(e.signal, e.action) for e in hard] == [("body_accel_g", "controlled_stop")]
+    assert abs(hard[0].value) > 5.0 and math.copysign(1.0, hard[0].value) == sign
+
+
+def test_a_device_in_state_fault_is_a_fault_even_with_fault_code_0():
+    """A status saying ``fault`` with no code (firmware that sets the state only) still trips the
+    device-fault action; a code with a normal state does too."""
+    for health in (DeviceHealth(0.001, 0.006, 0, "fault"), DeviceHealth(0.001, 0.006, 3, "enabled_torque")):
+        sup = supervisor()
+        events = sup.check(1.0, QUIET, None, {**FRESH, "road_motor": health}, LoopHealth())
+        assert [(e.signal, e.action) for e in events] == [("road_motor.fault_code", "controlled_stop")]
+        assert sup.action == "controlled_stop"
+    sup = supervisor()
+    assert sup.check(1.0, QUIET, None, FRESH, LoopHealth()) == []
