@@ -2,8 +2,9 @@
 
 The complete default for the simulated rig ships in ``rig/default_config.yaml``. A user file
 overrides parts of it (mappings merge key by key; scalars and lists replace). Files are read with
-``yaml.safe_load`` (data, never code) and validated with pydantic: unknown keys and out-of-range
-values are rejected with the key path, e.g. ``daq.sample_rate_hz: must be > 0``.
+a ``yaml.SafeLoader`` (data, never code; :class:`ConfigLoader`) and validated with pydantic in
+strict mode: unknown keys, out-of-range values and values of another type (``true`` or ``"1e1"``
+for a number) are rejected with the key path, e.g. ``daq.sample_rate_hz: must be > 0``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import importlib.resources
 from pathlib import Path
 import errno
 import os
+import re
 import stat
 from typing import Annotated, Any, Literal
 
@@ -444,6 +446,30 @@ class RigConfig(_Strict):
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
 
 
+class ConfigLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` (data, never code) that also reads ``1e3`` and ``1.0e12`` as numbers.
+
+    PyYAML follows YAML 1.1, whose floats need a dot and a signed exponent (``1.0e+12``); the
+    rest load as strings, which the strict config would then refuse. A quoted ``"1e3"`` stays a
+    string (and is refused where a number is expected).
+    """
+
+
+ConfigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"))
+
+
+def load_yaml(text: str):
+    """Parse config YAML text with :class:`ConfigLoader` (what ``yaml.safe_load`` does, with it)."""
+    loader = ConfigLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
 def default_config_text() -> str:
     """The YAML text of the embedded default config."""
     return importlib.resources.files("rig").joinpath("default_config.yaml").read_text("utf-8")
@@ -519,14 +545,14 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     UnknownName
         ``sim.model`` names no simulated model.
     """
-    data = yaml.safe_load(default_config_text())
+    data = load_yaml(default_config_text())
     source = "config"
     user = {}
     if path is not None:
         path = Path(path)
         text = read_config_text(path)
         try:
-            user = yaml.safe_load(text)
+            user = load_yaml(text)
         except yaml.YAMLError as err:
             mark = getattr(err, "problem_mark", None)
             where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -545,7 +571,7 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
         if isinstance(sim, dict) and "model" in sim:
             model = sim["model"]
     if isinstance(model, str) and model in MODEL_CONFIGS:
-        data = merge(data, yaml.safe_load(model_config_text(model)))
+        data = merge(data, load_yaml(model_config_text(model)))
     try:
         for layer in layers:
             data = merge(data, layer)

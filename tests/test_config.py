@@ -166,3 +166,99 @@ def test_the_documented_lab_example_is_a_valid_config():
     example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "lab.yaml"
     config = load_config(example)
     assert config.backend == "hardware" and config.can.interface == "socketcan"
+
+
+# -- values taken as their own type only (pydantic strict mode) ---------------------------------
+
+@pytest.mark.parametrize("text, expected", [
+    ("tests:\n  sine:\n    torque_nm: true\n", "tests.sine.torque_nm: Input should be a valid number, got True"),
+    ("safety:\n  latch_faults: \"no\"\n", "safety.latch_faults: Input should be a valid boolean, got 'no'"),
+    ("tests:\n  sine:\n    duration_s: \"1e1\"\n", "tests.sine.duration_s: Input should be a valid number, got '1e1'"),
+    ("sim:\n  seed: 1.5\n", "sim.seed: Input should be a valid integer"),
+    ("sim:\n  realtime: 1\n", "sim.realtime: Input should be a valid boolean"),
+    ("safety:\n  limits:\n    crank_speed_rad_s: {hard: true}\n", "safety.limits.crank_speed_rad_s.hard"),
+    ("controllers:\n  skyhook:\n    skyhook_damping_n_s_per_m: \"2500\"\n",
+     "controllers.skyhook.skyhook_damping_n_s_per_m: Input should be a valid number"),
+])
+def test_a_value_of_another_type_is_refused(tmp_path, text, expected):
+    with pytest.raises(RigConfigError) as info:
+        load_config(write(tmp_path, text))
+    assert expected in str(info.value) and str(tmp_path) in str(info.value)
+
+
+def test_unquoted_exponents_are_numbers_quoted_ones_strings(tmp_path):
+    """PyYAML (YAML 1.1) reads ``1e1`` and ``1.0e12`` as strings; the config's loader reads them
+    as the numbers they look like, and only a quoted ``"1e1"`` stays a string (refused above)."""
+    config = load_config(write(tmp_path, "tests:\n  sine:\n    duration_s: 1e1\nsim:\n  plant:\n"
+                                         "    tire_stiffness_n_per_m: 1.0e5\n"))
+    assert config.tests.sine.duration_s == 10.0 and config.sim.plant["tire_stiffness_n_per_m"] == 1.0e5
+
+
+def test_an_int_is_still_a_float_and_yaml_lists_are_still_taken(tmp_path):
+    config = load_config(write(tmp_path, "tests:\n  sine:\n    duration_s: 10\nsafety:\n  limits:\n"
+                                         "    strut_position_m: {soft: [0.26, 0.42], hard: [0.2, 0.48]}\n"))
+    assert config.tests.sine.duration_s == 10.0 and isinstance(config.tests.sine.duration_s, float)
+    assert config.safety.limits["strut_position_m"].soft == (0.26, 0.42)
+    assert config == load_config(write(tmp_path, config.to_yaml(), "again.yaml"))
+
+
+def test_every_shipped_config_stays_valid():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    for model in ("full_scale", "two_dof"):
+        assert load_config(overrides={"sim": {"model": model}}).sim.model == model
+    for example in sorted((root / "docs" / "examples").glob("*.yaml")):
+        load_config(example)
+
+
+# -- requests beyond a configured limit -------------------------------------------------------
+
+def test_a_sine_torque_beyond_max_torque_nm_is_refused(tmp_path):
+    assert load_config(overrides={"tests": {"sine": {"torque_nm": 3.0}}}).tests.sine.torque_nm == 3.0
+    with pytest.raises(RigConfigError, match=r"tests\.sine\.torque_nm: 5 N m is beyond the configured limit "
+                                             r"devices\.road_motor\.max_torque_nm \(3 N m\)"):
+        load_config(write(tmp_path, "tests:\n  sine:\n    torque_nm: 5\n"))
+    path = write(tmp_path, "devices:\n  road_motor:\n    max_torque_nm: 6\ntests:\n  sine:\n    torque_nm: 5\n")
+    assert load_config(path).tests.sine.torque_nm == 5.0
+
+
+# -- files that are not config files ----------------------------------------------------------
+
+def test_a_document_nested_too_deeply_is_one_config_error(tmp_path):
+    path = write(tmp_path, "a: " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(RigConfigError, match="nested too deeply") as info:
+        load_config(path)
+    assert str(path) in str(info.value)
+
+
+def test_a_config_that_is_not_a_regular_file_is_refused(tmp_path):
+    # /dev/null reads as an empty (valid) document: only the check refuses it
+    for path in ("/dev/null", tmp_path):
+        with pytest.raises(RigConfigError, match="is not a regular file"):
+            load_config(path)
+
+
+def test_a_fifo_config_is_refused_without_opening_it(tmp_path):
+    import os
+    import threading
+
+    fifo = tmp_path / "config.fifo"
+    os.mkfifo(fifo)
+    outcome = []
+
+    def load():
+        try:
+            load_config(fifo)
+        except RigConfigError as err:
+            outcome.append(str(err))
+
+    thread = threading.Thread(target=load, daemon=True)
+    thread.start()
+    thread.join(30)  # refused at once; a reader that opened the FIFO would wait for a writer
+    if thread.is_alive():  # unblock it before failing
+        with open(fifo, "w"):
+            pass
+        thread.join(5)
+        pytest.fail("load_config opened a FIFO and waited on it")
+    assert outcome and "is not a regular file" in outcome[0]

@@ -38,7 +38,12 @@ DURATION_KEY = {"sine": "duration_s", "drop": "record_s", "bump": "record_s", "h
 def _name_limits(path: Path) -> tuple[int, int]:
     """``(NAME_MAX, PATH_MAX)`` of the file system the path would land on (255, 4096 if unknown)."""
     folder = path.parent
-    while not folder.exists() and folder != folder.parent:
+    while folder != folder.parent:
+        try:
+            if folder.is_dir():
+                break
+        except OSError:  # this very name may be the one too long
+            pass
         folder = folder.parent
     try:
         return os.pathconf(folder, "PC_NAME_MAX"), os.pathconf(folder, "PC_PATH_MAX")
