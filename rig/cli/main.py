@@ -5,7 +5,8 @@ Each sub-command's parser and handler live in a module of this package (:mod:`ri
 command that reads a config reads it through :func:`rig.cli.args.config_from_args`.
 
 Every expected failure (a :class:`rig.errors.RigError`, a bad argument, a missing file) ends in
-one line on stderr, ``rig: error: ...``, and a non-zero exit code: 2 for usage and input errors,
+one line on stderr, ``rig: error: ...``, and a non-zero exit code: 2 for usage and input errors
+(a file name too long for the file system among them, wherever it is first used),
 1 for a run that failed (a device went stale or faulted), 130 for a run the operator
 interrupted. No tracebacks: set ``RIG_DEBUG=1`` to see them.
 """
@@ -13,6 +14,7 @@ interrupted. No tracebacks: set ``RIG_DEBUG=1`` to see them.
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import signal
 import sys
@@ -80,6 +82,11 @@ def main(argv=None) -> int:
             return EXIT_FAILED
         if isinstance(err, RigError):
             print(f"rig: error: {text}", file=sys.stderr)
+            return EXIT_USAGE
+        if isinstance(err, OSError) and err.errno == errno.ENAMETOOLONG:  # a path given on the command line
+            name = str(err.filename or "")
+            print(f"rig: error: file name too long for the file system: "
+                  f"{name[:60] + '...' if len(name) > 60 else name}", file=sys.stderr)
             return EXIT_USAGE
         print(f"rig: error: internal error ({type(err).__name__}: {err}); "
               "rerun with RIG_DEBUG=1 for the traceback", file=sys.stderr)

@@ -74,3 +74,15 @@ def test_dry_run_shows_the_torque_really_commanded(capsys):
     assert "excite" in out and "torque 2.5 -> 2.5 N m" in out
     assert ("commanded: motor torque 2.5 N m, within the software limit +-3 N m "
             "(devices.road_motor.max_torque_nm; a larger request is refused)") in out
+
+
+def test_a_file_name_too_long_anywhere_is_one_line_and_exit_2(monkeypatch, capsys):
+    """The last line of defence: a command that meets ENAMETOOLONG where no check caught it."""
+    import rig.cli.run
+
+    def handler(args):
+        open("y" * 300, "w")
+
+    monkeypatch.setattr(rig.cli.run, "cmd_config", handler)
+    assert main(["config"]) == 2
+    assert "file name too long for the file system: yyy" in one_line_error(capsys)
