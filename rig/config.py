@@ -2,8 +2,9 @@
 
 The complete default for the simulated rig ships in ``rig/default_config.yaml``. A user file
 overrides parts of it (mappings merge key by key; scalars and lists replace). Files are read with
-``yaml.safe_load`` (data, never code) and validated with pydantic: unknown keys and out-of-range
-values are rejected with the key path, e.g. ``daq.sample_rate_hz: must be > 0``.
+a ``yaml.SafeLoader`` (data, never code; :class:`ConfigLoader`) and validated with pydantic in
+strict mode: unknown keys, out-of-range values and values of another type (``true`` or ``"1e1"``
+for a number) are rejected with the key path, e.g. ``daq.sample_rate_hz: must be > 0``.
 """
 
 from __future__ import annotations
@@ -11,11 +12,15 @@ from __future__ import annotations
 import copy
 import importlib.resources
 from pathlib import Path
-from typing import Any, Literal
+import errno
+import os
+import re
+import stat
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator,
-                      model_validator)
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, ValidationInfo,
+                      field_validator, model_validator)
 
 from drivers.protocol import low_byte_clashes
 from rig.errors import RigConfigError, UnknownName
@@ -39,7 +44,20 @@ FORCE_ELEMENTS = {
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
+    """Every config section: unknown keys refused, and each value taken as its own type only
+    (pydantic's strict mode: no bool as a number, no string as a number or a bool; an int is
+    still a float, since YAML writes ``10`` for ten)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+def _list_as_tuple(value):
+    """A YAML list where the model keeps a tuple (strict mode takes only a tuple as one)."""
+    return tuple(value) if isinstance(value, list) else value
+
+
+#: A YAML list stored as a tuple; its items stay strict.
+AsTuple = BeforeValidator(_list_as_tuple)
 
 
 class CanConfig(_Strict):
@@ -117,7 +135,7 @@ class DaqConfig(_Strict):
                              f"got {range_v:g}")
         return range_v
     terminal_config: Literal["differential", "rse", "nrse", "pseudo_differential"]
-    channels: tuple[DaqChannelConfig, ...]
+    channels: Annotated[tuple[DaqChannelConfig, ...], AsTuple]
 
     @field_validator("channels")
     @classmethod
@@ -175,7 +193,7 @@ class SimConfig(_Strict):
     force_elements: Literal[tuple(FORCE_ELEMENTS)] = "none"
     plant: dict[str, float]
     sensors: dict[str, SimSensorConfig]
-    faults: tuple[SimFaultConfig, ...] = ()
+    faults: Annotated[tuple[SimFaultConfig, ...], AsTuple] = ()
 
     @field_validator("plant")
     @classmethod
@@ -282,7 +300,7 @@ LIMIT_SIGNALS = (
     "loop_lateness_s", "can_bad_frames",
 )
 
-Threshold = float | tuple[float, float] | None
+Threshold = Annotated[float | tuple[float, float] | None, AsTuple]
 
 
 def _threshold_ok(value, name: str) -> None:
@@ -405,6 +423,11 @@ class RigConfig(_Strict):
             if fault.channel is not None and fault.channel not in names:
                 raise ValueError(f"sim.faults.{i}.channel: unknown DAQ channel {fault.channel!r}; "
                                  f"channels: {', '.join(sorted(names))}")
+        torque, limit = self.tests.sine.torque_nm, self.devices.road_motor.max_torque_nm
+        if torque > limit:  # the engine would clamp it: the run would not be the one asked for
+            raise ValueError(f"tests.sine.torque_nm: {torque:g} N m is beyond the configured limit "
+                             f"devices.road_motor.max_torque_nm ({limit:g} N m), to which every command "
+                             "is clamped; ask for less or raise the limit")
         period_s = 1.0 / self.control.rate_hz
         for device in ("road_motor", "control_strut"):
             dev = getattr(self.devices, device)
@@ -421,6 +444,30 @@ class RigConfig(_Strict):
     def to_yaml(self) -> str:
         """The resolved config as YAML text (what every run log stores)."""
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+
+class ConfigLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` (data, never code) that also reads ``1e3`` and ``1.0e12`` as numbers.
+
+    PyYAML follows YAML 1.1, whose floats need a dot and a signed exponent (``1.0e+12``); the
+    rest load as strings, which the strict config would then refuse. A quoted ``"1e3"`` stays a
+    string (and is refused where a number is expected).
+    """
+
+
+ConfigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"))
+
+
+def load_yaml(text: str):
+    """Parse config YAML text with :class:`ConfigLoader` (what ``yaml.safe_load`` does, with it)."""
+    loader = ConfigLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 def default_config_text() -> str:
@@ -447,6 +494,9 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
         msg = "unknown key"
     elif msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
+    elif first["type"].endswith("_type") and "input" in first:  # strict mode: say what was given
+        given = repr(first["input"])
+        msg = f"{msg}, got {given if len(given) <= 40 else given[:37] + '...'} ({type(first['input']).__name__})"
     more = len(err.errors()) - 1
     tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
     return f"{source}: {path}: {msg}{tail}" if path else f"{source}: {msg}{tail}"
@@ -495,23 +545,20 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     UnknownName
         ``sim.model`` names no simulated model.
     """
-    data = yaml.safe_load(default_config_text())
+    data = load_yaml(default_config_text())
     source = "config"
     user = {}
     if path is not None:
         path = Path(path)
+        text = read_config_text(path)
         try:
-            text = path.read_text("utf-8")
-        except FileNotFoundError:
-            raise RigConfigError(f"config file not found: {path}") from None
-        except (OSError, UnicodeDecodeError) as err:
-            raise RigConfigError(f"cannot read config file {path}: {err}") from None
-        try:
-            user = yaml.safe_load(text)
+            user = load_yaml(text)
         except yaml.YAMLError as err:
             mark = getattr(err, "problem_mark", None)
             where = f" at line {mark.line + 1}" if mark is not None else ""
             raise RigConfigError(f"{path}: not valid YAML{where}") from None
+        except RecursionError:
+            raise RigConfigError(f"{path}: not a config: nested too deeply for the YAML reader") from None
         if user is None:
             user = {}
         if not isinstance(user, dict):
@@ -524,10 +571,47 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
         if isinstance(sim, dict) and "model" in sim:
             model = sim["model"]
     if isinstance(model, str) and model in MODEL_CONFIGS:
-        data = merge(data, yaml.safe_load(model_config_text(model)))
-    for layer in layers:
-        data = merge(data, layer)
-    return parse_config(data, source)
+        data = merge(data, load_yaml(model_config_text(model)))
+    try:
+        for layer in layers:
+            data = merge(data, layer)
+        return parse_config(data, source)
+    except RecursionError:
+        raise RigConfigError(f"{source}: not a config: nested too deeply") from None
+
+
+def read_config_text(path: Path) -> str:
+    """The text of a user config file, which must be a regular file.
+
+    A FIFO, a socket or a device node is refused before it is opened: reading one would block
+    (a FIFO without a writer) or never end (``/dev/zero``).
+
+    Parameters
+    ----------
+    path : Path
+        The file given with ``--config``.
+
+    Raises
+    ------
+    RigConfigError
+        The file is missing, not a regular file, has a name too long for the file system, or
+        cannot be read or decoded as UTF-8 (one line naming the file).
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise RigConfigError(f"config file not found: {path}") from None
+    except OSError as err:
+        if err.errno == errno.ENAMETOOLONG:
+            raise RigConfigError(f"config file name too long for the file system: {str(path)[:60]}...") from None
+        raise RigConfigError(f"cannot read config file {path}: {err.strerror}") from None
+    if not stat.S_ISREG(mode):
+        raise RigConfigError(f"config file {path} is not a regular file (a FIFO, socket, device or "
+                             "directory); give a file")
+    try:
+        return path.read_text("utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise RigConfigError(f"cannot read config file {path}: {err}") from None
 
 
 #: The vehicle models' shipped config layers (``rig/models/<model>.yaml``), merged between the
