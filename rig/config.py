@@ -10,7 +10,9 @@ for a number) are rejected with the key path, e.g. ``daq.sample_rate_hz: must be
 from __future__ import annotations
 
 import copy
+import functools
 import importlib.resources
+import json
 from pathlib import Path
 import errno
 import os
@@ -380,12 +382,23 @@ class SafetyConfig(_Strict):
     stop_confirm_s: float = Field(ge=0, le=60)
     latch_faults: bool
     latch_dir: str | None = Field(default=None, min_length=1)
+    #: Who weakened the safety settings and why: required on the hardware backend by any setting
+    #: weaker than the embedded default's (:func:`weakened_settings`, :func:`check_weakened`).
+    weakened_by: str | None = Field(default=None, min_length=1)
     limits: dict[str, LimitConfig]
     sensors: SensorChecksConfig
     daq: DaqChecksConfig
     loop: LoopChecksConfig
     devices: DeviceChecksConfig
     can: CanChecksConfig
+
+    @field_validator("weakened_by")
+    @classmethod
+    def _says_who(cls, who):
+        if who is not None and not who.strip():
+            raise ValueError('must name who weakened the safety settings and why, e.g. "A. Lab, bench test of '
+                             'the new strut"')
+        return who
 
     @field_validator("limits")
     @classmethod
@@ -622,3 +635,169 @@ MODEL_CONFIGS = ("full_scale", "two_dof")
 def model_config_text(model: str) -> str:
     """The YAML text of a vehicle model's config layer."""
     return importlib.resources.files("rig").joinpath("models", f"{model}.yaml").read_text("utf-8")
+
+
+#: The count settings of the sensor and loop checks that work as a debounce: more samples (or
+#: overruns) before a check trips is weaker; for ``stuck_samples`` 0 turns the check off.
+_CHECK_COUNTS = (("sensors", "stuck_samples"), ("sensors", "saturation_samples"),
+                 ("loop", "max_consecutive_overruns"))
+
+#: The devices' timeouts: a longer one lets a silent device or a stale command go on longer.
+_DEVICE_TIMEOUTS = (("road_motor", "status_timeout_s"), ("road_motor", "command_timeout_s"),
+                    ("control_strut", "status_timeout_s"), ("control_strut", "command_timeout_s"),
+                    ("control_strut", "drive_status_timeout_s"))
+
+
+@functools.lru_cache(maxsize=1)
+def embedded_default() -> RigConfig:
+    """The embedded default config (``rig/default_config.yaml``), validated, as a model."""
+    return parse_config(load_yaml(default_config_text()), "rig/default_config.yaml")
+
+
+def _as_range(threshold) -> tuple[float, float] | None:
+    """A threshold as the interval it allows: a magnitude ``x`` is ``[-x, x]``; None: no limit."""
+    if threshold is None or isinstance(threshold, tuple):
+        return threshold
+    return (-threshold, threshold)
+
+
+def _show(value) -> str:
+    if isinstance(value, tuple):
+        return f"[{', '.join(f'{v:g}' for v in value)}]"
+    return "off" if value is None else f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
+def weakened_settings(config: RigConfig) -> list[str]:
+    """Every setting of ``config`` weaker than the embedded default's (``rig/default_config.yaml``).
+
+    The rules, each against the default's value of the same key:
+
+    - an action (``safety.limits.<signal>.soft_action``/``hard_action``, ``safety.sensors.*_action``,
+      ``safety.daq.*``, ``safety.loop.overrun_action``, ``safety.devices.*``) earlier in
+      :data:`SAFETY_ACTIONS` (least severe first, the supervisor's order);
+    - a limit's ``soft`` or ``hard`` threshold that allows more: ``null`` (off) where the default
+      has one, or an interval beyond the default's on either side (a magnitude ``x`` is the
+      interval ``[-x, x]``); a larger ``debounce_samples``; limits on signals without a default
+      limit only add checks and are not compared;
+    - a larger ``safety.sensors.stuck_samples`` (0: off), ``saturation_samples`` or
+      ``safety.loop.max_consecutive_overruns``;
+    - ``safety.latch_faults`` false, ``safety.latch_dir`` set (a new folder does not see the latch
+      of the old one);
+    - a longer ``status_timeout_s``, ``command_timeout_s`` or ``drive_status_timeout_s`` of a device.
+
+    Parameters
+    ----------
+    config : RigConfig
+        The resolved config.
+
+    Returns
+    -------
+    list of str
+        One ``"key: default -> value"`` entry per weaker setting, in the order above; empty when
+        nothing is weaker.
+    """
+    default = embedded_default()
+    safety, base = config.safety, default.safety
+    found: list[str] = []
+
+    def weaker_action(key: str, value: str, was: str) -> None:
+        if SAFETY_ACTIONS.index(value) < SAFETY_ACTIONS.index(was):
+            found.append(f"{key}: {was} -> {value}")
+
+    for signal, was in base.limits.items():
+        limit = safety.limits.get(signal)
+        if limit is None:
+            continue
+        key = f"safety.limits.{signal}"
+        for level in ("soft", "hard"):
+            old, new = _as_range(getattr(was, level)), _as_range(getattr(limit, level))
+            if old is not None and (new is None or new[0] < old[0] or new[1] > old[1]):
+                found.append(f"{key}.{level}: {_show(getattr(was, level))} -> {_show(getattr(limit, level))}")
+        if limit.debounce_samples > was.debounce_samples:
+            found.append(f"{key}.debounce_samples: {was.debounce_samples} -> {limit.debounce_samples}")
+        for level in ("soft_action", "hard_action"):
+            weaker_action(f"{key}.{level}", getattr(limit, level), getattr(was, level))
+    for section in ("sensors", "daq", "loop", "devices"):
+        ours, theirs = getattr(safety, section), getattr(base, section)
+        for name in type(theirs).model_fields:
+            if name.endswith("_action"):
+                weaker_action(f"safety.{section}.{name}", getattr(ours, name), getattr(theirs, name))
+    for section, name in _CHECK_COUNTS:
+        new, old = getattr(getattr(safety, section), name), getattr(getattr(base, section), name)
+        if old != 0 and (new == 0 or new > old):
+            found.append(f"safety.{section}.{name}: {old} -> {_show(new if new else None)}")
+    if base.latch_faults and not safety.latch_faults:
+        found.append("safety.latch_faults: true -> false")
+    if safety.latch_dir is not None and safety.latch_dir != base.latch_dir:
+        found.append(f"safety.latch_dir: null -> {safety.latch_dir}")
+    for device, name in _DEVICE_TIMEOUTS:
+        new = getattr(getattr(config.devices, device), name)
+        old = getattr(getattr(default.devices, device), name)
+        if new > old:
+            found.append(f"devices.{device}.{name}: {old:g} -> {new:g}")
+    return found
+
+
+def check_weakened(config: RigConfig) -> list[str]:
+    """Refuse a hardware config that weakens safety without saying who did it and why.
+
+    Parameters
+    ----------
+    config : RigConfig
+        The resolved config.
+
+    Returns
+    -------
+    list of str
+        :func:`weakened_settings` of the config (on the simulated backend, whatever they are).
+
+    Raises
+    ------
+    RigConfigError
+        ``backend: hardware``, a setting weaker than the default's, and no ``safety.weakened_by``
+        (one line listing every weaker setting).
+    """
+    weaker = weakened_settings(config)
+    if weaker and config.backend == "hardware" and config.safety.weakened_by is None:
+        raise RigConfigError(
+            f"safety.weakened_by: the hardware config weakens safety ({'; '.join(weaker)}); set "
+            'safety.weakened_by: "<who and why>" to run it, or restore the defaults')
+    return weaker
+
+
+def weakened_line(config: RigConfig) -> str | None:
+    """The line ``rig run`` prints on stderr for a hardware config that weakens safety.
+
+    Returns
+    -------
+    str or None
+        ``"rig: safety weakened by <who>: <settings>"``; None on the simulated backend or when
+        nothing is weaker.
+
+    Raises
+    ------
+    RigConfigError
+        What :func:`check_weakened` refuses.
+    """
+    weaker = check_weakened(config)
+    if not weaker or config.backend != "hardware":
+        return None
+    return f"rig: safety weakened by {config.safety.weakened_by}: {'; '.join(weaker)}"
+
+
+def weakened_metadata(config: RigConfig) -> dict[str, str]:
+    """The run log's metadata keys ``safety_weakened_by`` and ``safety_weakened``.
+
+    Returns
+    -------
+    dict
+        ``safety_weakened_by``: ``safety.weakened_by`` (empty when not set); ``safety_weakened``:
+        the JSON list of :func:`weakened_settings` (on every backend).
+
+    Raises
+    ------
+    RigConfigError
+        What :func:`check_weakened` refuses.
+    """
+    return {"safety_weakened_by": config.safety.weakened_by or "",
+            "safety_weakened": json.dumps(check_weakened(config))}

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from rig.cli.args import EXIT_FAILED, EXIT_OK, check_output_name, config_from_args, parse_parameters
-from rig.config import FORCE_ELEMENTS, MODELS
+from rig.config import FORCE_ELEMENTS, MODELS, weakened_line, weakened_settings
 from rig.run.cases import describe_cases
 from rig.run.daqcheck import check_daq
 from rig.run.experiments import TESTS
@@ -73,6 +73,9 @@ def cmd_run(args) -> int:
     # everything the run would refuse (case, test and model, law and backend) is refused
     # before the latch is looked at or cleared
     experiment, *_ = prepare_run(config, args.test, args.case, parameters)
+    weakened = weakened_line(config)  # refuses a hardware config that weakens safety unsigned
+    if weakened:
+        print(weakened, file=sys.stderr)
     if args.dry_run:
         print(experiment.describe())
         if args.test == "sine":
@@ -121,8 +124,15 @@ def cmd_daq_check(args) -> int:
 
 
 def cmd_config(args) -> int:
-    """``rig config``: print the resolved config."""
-    sys.stdout.write(config_from_args(args).to_yaml())
+    """``rig config``: print the resolved config, and on stderr what it sets weaker than the
+    embedded default (a hardware config that does so without ``safety.weakened_by`` is refused)."""
+    config = config_from_args(args)
+    weakened = weakened_line(config)
+    sys.stdout.write(config.to_yaml())
+    if weakened:
+        print(weakened, file=sys.stderr)
+    elif weaker := weakened_settings(config):
+        print(f"rig: weaker than the default safety settings: {'; '.join(weaker)}", file=sys.stderr)
     return EXIT_OK
 
 
