@@ -1,11 +1,14 @@
 """The config loader: defaults, merging, validation with key paths, YAML traps."""
 
+from pathlib import Path
+
 import pytest
 import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rig.config import RigConfig, default_config_text, load_config, merge
+from rig.config import (RigConfig, check_weakened, default_config_text, load_config, merge, weakened_metadata,
+                        weakened_settings)
 from rig.errors import RigConfigError, UnknownName
 from rig.run.names import check_names
 
@@ -262,3 +265,68 @@ def test_a_fifo_config_is_refused_without_opening_it(tmp_path):
         thread.join(5)
         pytest.fail("load_config opened a FIFO and waited on it")
     assert outcome and "is not a regular file" in outcome[0]
+
+
+# --- settings weaker than the embedded default (issue 13, "Configs that weaken safety") ---
+
+@pytest.mark.parametrize("overrides, entry", [
+    ({"safety": {"sensors": {"nan_action": "indicate"}}}, "safety.sensors.nan_action: controlled_stop -> indicate"),
+    ({"safety": {"daq": {"gap_action": "indicate"}}}, "safety.daq.gap_action: controlled_stop -> indicate"),
+    ({"safety": {"loop": {"overrun_action": "indicate"}}}, "safety.loop.overrun_action: controlled_stop -> indicate"),
+    ({"safety": {"devices": {"stale_action": "hold"}}}, "safety.devices.stale_action: controlled_stop -> hold"),
+    ({"safety": {"limits": {"crank_speed_rad_s": {"soft": 12.0, "hard": 15.0, "hard_action": "hold"}}}},
+     "safety.limits.crank_speed_rad_s.hard_action: controlled_stop -> hold"),
+    ({"safety": {"limits": {"body_accel_g": {"hard": 6.0}}}}, "safety.limits.body_accel_g.hard: 5 -> 6"),
+    ({"safety": {"limits": {"body_accel_g": {"soft": 2.5}}}}, "safety.limits.body_accel_g.soft: 2 -> 2.5"),
+    ({"safety": {"limits": {"body_accel_g": {"soft": None, "hard": None}}}}, "safety.limits.body_accel_g.hard: 5 -> off"),
+    ({"safety": {"limits": {"strut_position_m": {"hard": [0.19, 0.48]}}}},
+     "safety.limits.strut_position_m.hard: [0.2, 0.48] -> [0.19, 0.48]"),
+    ({"safety": {"limits": {"body_accel_g": {"debounce_samples": 6}}}},
+     "safety.limits.body_accel_g.debounce_samples: 5 -> 6"),
+    ({"safety": {"sensors": {"stuck_samples": 0}}}, "safety.sensors.stuck_samples: 250 -> off"),
+    ({"safety": {"loop": {"max_consecutive_overruns": 61}}}, "safety.loop.max_consecutive_overruns: 60 -> 61"),
+    ({"safety": {"latch_faults": False}}, "safety.latch_faults: true -> false"),
+    ({"safety": {"latch_dir": "/srv/lab"}}, "safety.latch_dir: null -> /srv/lab"),
+    ({"devices": {"road_motor": {"command_timeout_s": 10.0}}}, "devices.road_motor.command_timeout_s: 0.05 -> 10"),
+    ({"devices": {"control_strut": {"status_timeout_s": 0.004}}}, "devices.control_strut.status_timeout_s: 0.003 -> 0.004"),
+    ({"devices": {"control_strut": {"drive_status_timeout_s": 0.02}}},
+     "devices.control_strut.drive_status_timeout_s: 0.015 -> 0.02"),
+])
+def test_each_kind_of_weaker_setting_is_listed(overrides, entry):
+    assert entry in weakened_settings(load_config(overrides=overrides))
+
+
+def test_the_default_and_stricter_settings_weaken_nothing():
+    assert weakened_settings(load_config()) == []
+    stricter = {"safety": {"sensors": {"nan_action": "power_off", "stuck_samples": 100},
+                           "limits": {"body_accel_g": {"soft": 1.0, "hard": 4.0, "debounce_samples": 2},
+                                      "strut_position_m": {"hard": [0.21, 0.47]},
+                                      "motor_torque_nm": {"soft": 3.0, "hard": 3.5}}},
+                "devices": {"road_motor": {"command_timeout_s": 0.02}}}
+    assert weakened_settings(load_config(overrides=stricter)) == []
+
+
+def test_a_hardware_config_that_weakens_safety_needs_weakened_by():
+    weak = {"backend": "hardware", "safety": {"latch_faults": False, "sensors": {"nan_action": "indicate"}}}
+    with pytest.raises(RigConfigError, match=r"safety.weakened_by: .*nan_action: controlled_stop -> indicate; "
+                                             r"safety.latch_faults: true -> false\)"):
+        check_weakened(load_config(overrides=weak))
+    with pytest.raises(RigConfigError):
+        weakened_metadata(load_config(overrides=weak))
+    signed = merge(weak, {"safety": {"weakened_by": "A. Lab: bench test of the new strut"}})
+    assert len(check_weakened(load_config(overrides=signed))) == 2
+    # the simulated backend is not refused (tests and studies loosen limits on purpose)
+    assert check_weakened(load_config(overrides={**weak, "backend": "sim"}))
+    assert check_weakened(load_config(overrides={"backend": "hardware"})) == []
+
+
+def test_weakened_by_must_name_someone():
+    with pytest.raises(RigConfigError, match="safety.weakened_by: must name who"):
+        load_config(overrides={"safety": {"weakened_by": "   "}})
+    with pytest.raises(RigConfigError, match="safety.weakened_by"):
+        load_config(overrides={"safety": {"weakened_by": ""}})
+
+
+def test_the_lab_example_weakens_nothing():
+    config = load_config(Path(__file__).parent.parent / "docs" / "examples" / "lab.yaml")
+    assert config.backend == "hardware" and check_weakened(config) == []
