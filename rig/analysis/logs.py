@@ -12,6 +12,8 @@ from typing import Iterator
 
 from rig.errors import RigError, RunLogError
 from rig.log.reader import RunLog
+from rig.log.topics import SAFETY_EVENT
+from rig.run.supervisor import STOP_ACTIONS
 
 #: How far before a phase's planned end a log may stop and still hold the whole phase, s.
 CUT_TOLERANCE_S = 0.005
@@ -109,3 +111,55 @@ def phase_window_s(log, name: str, end_fallback_s: float | None = None, whole: b
                 "window is incomplete")
         end_s = end_fallback_s
     return float(start_s), float(end_s)
+
+
+def run_completion(log) -> tuple[bool, str | None]:
+    """Whether a run ran to its planned end, and if not why: ``(complete, stop_reason)``.
+
+    Derived from the log alone, in this order:
+
+    1. the first ``/safety/event`` whose action stops the run (``controlled_stop``,
+       ``power_off``): level ``operator`` (Ctrl-C, SIGTERM) gives ``"interrupted: <reason> at
+       t = T s"``, signal ``engine`` (a failure mid-run) ``"aborted: <reason> at t = T s"``, any
+       other ``"supervisor: <reason> at t = T s"``;
+    2. the ``recovery`` metadata of a log rebuilt by ``rig recover`` from a file whose writer
+       died: ``"recovered: the log ends at t = T s (<what was discarded>)"``;
+    3. the phases: every phase of the run metadata ``phases`` (or, without it, every phase the
+       log starts) must have its start and end marker, else ``"incomplete: ..."``.
+
+    Parameters
+    ----------
+    log : RunLog
+        The run log.
+
+    Returns
+    -------
+    tuple of (bool, str or None)
+        ``(True, None)`` for a complete run, ``(False, reason)`` otherwise.
+    """
+    for event in log.records(SAFETY_EVENT):
+        if event.get("action") in STOP_ACTIONS:
+            reason = " ".join(str(event.get("reason") or event.get("signal") or "stop").split())
+            at = f" at t = {float(event.get('time_s', float('nan'))):.3f} s"
+            if event.get("level") == "operator":
+                return False, f"interrupted: {reason}{at}"
+            if event.get("signal") == "engine":
+                return False, f"aborted: {reason}{at}"
+            return False, f"supervisor: {reason}{at}"
+    recovery = log.extra_metadata("recovery")
+    if recovery is not None:
+        last = recovery.get("last_time_s", "")
+        discarded = " ".join(recovery.get("discarded", "").split())
+        return False, f"recovered: the log ends at t = {last} s" + (f" ({discarded})" if discarded else "")
+    try:
+        planned = [p["name"] for p in json.loads(log.metadata.get("phases", "[]"))]
+    except (ValueError, TypeError, KeyError):
+        planned = []
+    names = planned or list(dict.fromkeys(m.name for m in log.phases()))
+    for name in names:
+        span = log.phase_span(name)
+        if span is None:
+            return False, f"incomplete: the log has no '{name}' phase"
+        if span[1] is None:
+            return False, f"incomplete: the '{name}' phase has no end marker"
+    return True, None

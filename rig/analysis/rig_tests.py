@@ -17,13 +17,19 @@ from typing import Any
 
 import numpy as np
 
-from rig.analysis.logs import analysing, phase_window_s
+from rig.analysis.logs import analysing, phase_window_s, run_completion
 from rig.analysis.signals import (DROP_SETTLED_FRACTION, SignalError, drop_window_s, measurement_samples,
                                   rms_of_finite, sine_cycle_boundaries, window_slice)
 from rig.errors import RunLogError
-from rig.log.topics import DAQ_ACCEL, MOTOR_STATUS, PHASE
+from rig.log.topics import DAQ_ACCEL, MOTOR_STATUS, PHASE, SAFETY_EVENT
 
-__all__ = ["RunResult", "analyze_run", "drop_window", "sine_window"]
+__all__ = ["ROAD_NOISE_FLOOR_G", "RunResult", "analyze_run", "drop_window", "sine_window"]
+
+#: The road accelerometer's rms over the window below which it "reads no motion", g: about 5
+#: times the sensor noise of the default config (0.002 g) and 6.5 LSB of the DAQ (16 bits over
+#: +-5 V at 0.1 V/g: 1 LSB = 0.0015 g, what a disconnected channel reads), against 0.14 g (sine)
+#: and 0.69 g (drop) on the default rig.
+ROAD_NOISE_FLOOR_G = 0.01
 
 
 def sine_window(log, skip_fraction: float = 0.0) -> tuple[float, float]:
@@ -163,6 +169,11 @@ class RunResult:
         Accelerometer samples in the window.
     sample_rate_hz : float
         DAQ sample rate, Hz.
+    complete : bool
+        Whether the run ran to its planned end (:func:`rig.analysis.logs.run_completion`).
+    stop_reason : str or None
+        Why it did not (``"supervisor: ..."``, ``"interrupted: ..."``, ``"recovered: ..."``,
+        ...); None when complete.
     """
 
     file: str
@@ -179,6 +190,8 @@ class RunResult:
     seed: int | None = None
     n_samples: int = 0
     sample_rate_hz: float = float("nan")
+    complete: bool = True
+    stop_reason: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a JSON-ready dict (the keys above)."""
@@ -207,7 +220,8 @@ def analyze_run(path, skip_fraction: float = 0.0) -> RunResult:
         If the log is unreadable or corrupt, of an unknown test, lacks what the window needs,
         or holds a non-finite body, wheel or road sample in the window (the message names the
         file and the count: such samples are refused, not skipped, because a gap would bias
-        the rms of whole cycles).
+        the rms of whole cycles), or whose road accelerometer's rms over the window is below
+        :data:`ROAD_NOISE_FLOOR_G` ("the road accelerometer reads no motion").
     ValueError
         If `skip_fraction` is outside ``[0, 1)``.
     """
@@ -220,7 +234,7 @@ def analyze_run(path, skip_fraction: float = 0.0) -> RunResult:
 def _analyze(log, skip_fraction: float) -> RunResult:
     test = log.metadata.get("test", "")
     # one pass over the chunks: samples, phases and (sine) the crank angle columns
-    log.preload([DAQ_ACCEL, PHASE], tables={MOTOR_STATUS: _STATUS_FIELDS} if test == "sine" else None)
+    log.preload([DAQ_ACCEL, PHASE, SAFETY_EVENT], tables={MOTOR_STATUS: _STATUS_FIELDS} if test == "sine" else None)
     accel = log.accel()
     missing = [c for c in ("body_accel_g", "wheel_accel_g", "road_accel_g") if c not in accel.channels]
     if missing:
@@ -252,8 +266,12 @@ def _analyze(log, skip_fraction: float) -> RunResult:
             f"{start_s:.3f}-{end_s:.3f} s are non-finite ({per_channel})"
         )
     road_rms = rms_of_finite(road)
-    if road_rms == 0.0:
-        raise RunLogError(f"{log.path}: the road acceleration has zero rms over the window")
+    if not road_rms >= ROAD_NOISE_FLOOR_G:
+        raise RunLogError(
+            f"{log.path}: the road accelerometer reads no motion (road_accel_g rms {road_rms:.2g} g over "
+            f"the window {start_s:.3f}-{end_s:.3f} s, below the noise floor of {ROAD_NOISE_FLOOR_G:g} g): "
+            "is it disconnected?")
+    complete, stop_reason = run_completion(log)
     cba_rms, tda_rms = rms_of_finite(body), rms_of_finite(wheel, minus=road)
     return RunResult(
         file=str(log.path),
@@ -270,4 +288,6 @@ def _analyze(log, skip_fraction: float) -> RunResult:
         seed=log.seed,
         n_samples=n_samples,
         sample_rate_hz=float(accel.sample_rate_hz),
+        complete=complete,
+        stop_reason=stop_reason,
     )

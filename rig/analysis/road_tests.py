@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from rig.analysis.logs import analysing, phase_window_s
+from rig.analysis.logs import analysing, phase_window_s, run_completion
 from rig.analysis.tables import aligned_table, csv_table, markdown_table
 from rig.errors import RunLogError
-from rig.log.topics import SIM_TRUTH, STRUT_TRAVEL
+from rig.log.topics import SAFETY_EVENT, SIM_TRUTH, STRUT_TRAVEL
 
 #: The responses of a road test: key, ``/sim/truth`` field, unit of the signal.
 RESPONSES = (
@@ -125,6 +125,14 @@ class RoadResult:
         Largest distance of the control mass from its position at the window's start, m.
     frequency_hz, amplitude_m : float or None
         The road sine's (road_sine tests).
+    extra : dict
+        A law's own figures.
+    complete : bool
+        Whether the run ran to its planned end (:func:`rig.analysis.logs.run_completion`).
+    stop_reason : str or None
+        Why it did not; None when complete.
+    n_cycles : int or None
+        Whole road cycles in the window (road_sine); None for bump and hump.
     """
 
     file: str
@@ -146,6 +154,9 @@ class RoadResult:
     frequency_hz: float | None = None
     amplitude_m: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    complete: bool = True
+    stop_reason: str | None = None
+    n_cycles: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a JSON-ready dict (the attributes above)."""
@@ -183,7 +194,7 @@ def analyze_road_run(path) -> RoadResult:
         if test not in ROAD_WINDOWS:
             raise RunLogError(f"{log.path}: a {test or 'unknown'} test, not a road test "
                               f"({', '.join(ROAD_WINDOWS)})")
-        log.preload(tables={SIM_TRUTH: TRUTH_FIELDS,
+        log.preload([SAFETY_EVENT], tables={SIM_TRUTH: TRUTH_FIELDS,
                             STRUT_TRAVEL: ("vertical_force_n", "horizontal_force_n")})
         truth = log.topic_table(SIM_TRUTH, TRUTH_FIELDS)
         if truth["time_s"].size == 0:
@@ -229,6 +240,10 @@ def analyze_road_run(path) -> RoadResult:
         d = d[np.isfinite(d)]
         mass_travel = float(np.max(np.abs(d - d[0]))) if d.size else float("nan")
         sine = test == "road_sine"
+        n_cycles = None
+        if sine and float(parameters.get("frequency_hz", 0.0) or 0.0) > 0:
+            n_cycles = int(math.floor((end_s - start_s) * float(parameters["frequency_hz"]) + 1e-6))
+        complete, stop_reason = run_completion(log)
         return RoadResult(
             file=str(log.path), test=test, case=meta.get("case", ""), model=meta.get("model", ""),
             force_elements=meta.get("force_elements", ""), seed=log.seed,
@@ -238,12 +253,13 @@ def analyze_road_run(path) -> RoadResult:
             control_mass_travel_m=mass_travel,
             frequency_hz=parameters.get("frequency_hz") if sine else None,
             amplitude_m=parameters.get("amplitude_m") if sine else None,
+            complete=complete, stop_reason=stop_reason, n_cycles=n_cycles,
         )
 
 
 ROAD_COLUMNS = ("file", "test", "case", "model", "force_elements", "body_accel", "suspension_deflection",
                 "tire_deflection", "performance_index", "vertical_force_rms_n", "horizontal_force_rms_n",
-                "control_mass_travel_m", "frequency_hz")
+                "control_mass_travel_m", "frequency_hz", "complete", "stop_reason", "n_cycles")
 
 
 def render_road_table(results, fmt: str = "text") -> str:
@@ -265,7 +281,7 @@ def render_road_table(results, fmt: str = "text") -> str:
     if fmt == "csv":
         return csv_table(list(ROAD_COLUMNS), [[row.get(k) for k in ROAD_COLUMNS] for row in rows])
     header = ["File", "Test", "Case", "Model", "CBA (1/s^2)", "SD (m/m)", "TD (m/m)", "J (m^2/s^3)",
-              "F vert rms (N)", "F hor rms (N)", "mass travel (m)"]
+              "F vert rms (N)", "F hor rms (N)", "mass travel (m)", "Cycles", "Complete", "Stop reason"]
 
     def num(v, spec):
         return "-" if v is None or v != v else format(v, spec)
@@ -273,6 +289,8 @@ def render_road_table(results, fmt: str = "text") -> str:
     body = [[Path(row["file"]).name, row["test"], row["case"], row["model"], num(row["body_accel"], ".4g"),
              num(row["suspension_deflection"], ".4g"), num(row["tire_deflection"], ".4g"),
              num(row["performance_index"], ".4g"), num(row["vertical_force_rms_n"], ".0f"),
-             num(row["horizontal_force_rms_n"], ".0f"), num(row["control_mass_travel_m"], ".3f")]
+             num(row["horizontal_force_rms_n"], ".0f"), num(row["control_mass_travel_m"], ".3f"),
+             "-" if row["n_cycles"] is None else str(row["n_cycles"]), "yes" if row["complete"] else "no",
+             row["stop_reason"] or "-"]
             for row in rows]
     return (markdown_table if fmt == "markdown" else aligned_table)(header, body)

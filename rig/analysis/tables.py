@@ -28,6 +28,7 @@ import csv
 import io
 import json
 import math
+from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 from rig.analysis.rig_tests import RunResult
@@ -179,6 +180,33 @@ def render_table(results: Sequence[RunResult], fmt: str = "text") -> str:
             row.append(_fmt(cell[0]) if cell else "-")
         rows.append(row)
     return _aligned(header, rows) if fmt == "text" else _markdown(header, rows)
+
+
+RUN_COLUMNS = ("File", "Test", "Case", "Cycles", "Complete", "Stop reason")
+"""The columns of :func:`render_runs`."""
+
+
+def render_runs(results: Sequence[RunResult], fmt: str = "text") -> str:
+    """The runs behind a table, one row per run: how each ended and its cycle count.
+
+    Parameters
+    ----------
+    results : sequence of RunResult
+        The analysed runs.
+    fmt : {"text", "markdown"}
+        Output format.
+
+    Returns
+    -------
+    str
+        Columns :data:`RUN_COLUMNS`: the file's name, test, case, ``n_cycles`` (``-`` for a
+        drop test), ``complete`` (``yes``/``no``) and ``stop_reason`` (``-`` when complete).
+    """
+    _check_fmt(fmt, ("text", "markdown"))
+    rows = [[Path(r.file).name, r.test, r.case,
+             "-" if r.n_cycles is None else str(r.n_cycles), "yes" if r.complete else "no",
+             r.stop_reason or "-"] for r in results]
+    return _aligned(list(RUN_COLUMNS), rows) if fmt == "text" else _markdown(list(RUN_COLUMNS), rows)
 
 
 def comparison_rows(

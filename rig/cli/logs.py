@@ -3,9 +3,13 @@
 
 from __future__ import annotations
 
+import json
+import sys
+
+from rig.analysis.logs import run_completion
 from rig.analysis.rig_tests import analyze_run
 from rig.analysis.road_tests import analyze_road_run, render_road_table
-from rig.analysis.tables import render_table
+from rig.analysis.tables import render_runs, render_table
 from rig.cli.args import EXIT_OK
 from rig.errors import RigConfigError
 from rig.log.export import export_run
@@ -14,21 +18,44 @@ from rig.run.experiments import ROAD_TESTS
 
 
 def cmd_analyze(args) -> int:
-    """``rig analyze RUN.mcap ...``: one table of rig tests, or one of road tests."""
-    tests = []
+    """``rig analyze RUN.mcap ... [--include-incomplete]``: one table of rig tests, or one of
+    road tests. An incomplete run (:func:`rig.analysis.logs.run_completion`) is left out of the
+    table, with a note on stderr and, in json, an entry of ``left_out``, unless
+    ``--include-incomplete``."""
+    tests, included, left_out = [], [], []
     for path in args.runs:
         with RunLog.open(path) as log:
-            tests.append(log.metadata.get("test", ""))
+            test = log.metadata.get("test", "")
+            tests.append(test)
+            complete, stop_reason = run_completion(log)
+            if complete or args.include_incomplete:
+                included.append(path)
+            else:
+                left_out.append({"file": str(log.path), "test": test, "case": log.metadata.get("case", ""),
+                                 "complete": False, "stop_reason": stop_reason})
     road = [t in ROAD_TESTS for t in tests]
     if any(road) and not all(road):
         raise RigConfigError("rig analyze takes rig tests (sine, drop) or road tests (bump, hump, "
                              "road_sine), not both in one table")
+    for run in left_out:
+        print(f"rig: note: {run['file']} left out of the table: the run is incomplete ({run['stop_reason']}); "
+              "--include-incomplete includes it", file=sys.stderr)
     if all(road):
-        print(render_road_table([analyze_road_run(path) for path in args.runs], args.format), end="")
-        return EXIT_OK
-    results = [analyze_run(path) for path in args.runs]
-    table = render_table(results, args.format)
+        results = [analyze_road_run(path) for path in included]
+        table = render_road_table(results, args.format)
+        extra = ""
+    else:
+        results = [analyze_run(path) for path in included]
+        table = render_table(results, args.format)
+        extra = render_runs(results, args.format) if args.format in ("text", "markdown") else ""
+    if args.format == "json":
+        document = json.loads(table)
+        document["left_out"] = left_out
+        table = json.dumps(document, indent=2, allow_nan=False) + "\n"
     print(table, end="" if table.endswith("\n") else "\n")
+    if extra:
+        print()
+        print(extra, end="")
     return EXIT_OK
 
 
@@ -45,6 +72,10 @@ def add_analyze_parser(sub) -> None:
                              "variance gains of road-test runs (bump, hump, road_sine)")
     analyze.add_argument("runs", nargs="+", metavar="RUN.mcap")
     analyze.add_argument("--format", choices=("text", "markdown", "csv", "json"), default="text")
+    analyze.add_argument("--include-incomplete", action="store_true",
+                         help="put runs that did not run to their planned end (stopped by the supervisor, "
+                         "interrupted, recovered) into the table too; without it they are left out, "
+                         "with a note on stderr")
     analyze.set_defaults(func=cmd_analyze)
 
 
