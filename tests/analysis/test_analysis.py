@@ -10,7 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from rig.analysis.rig_tests import RunResult, analyze_run, drop_window, sine_window
+from rig.analysis.logs import run_completion
+from rig.analysis.rig_tests import ROAD_NOISE_FLOOR_G, RunResult, analyze_run, drop_window, sine_window
+from rig.cli.main import main
+from rig.log.recover import recover_log
 from rig.analysis.signals import crank_cycle_boundaries, rms, rms_gain
 from rig.errors import RunLogError
 from rig.log.recorder import RunRecorder
@@ -70,8 +73,10 @@ def test_rms_gain_rejects_bad_input():
 
 def _write_sine_log(path, *, crank_hz=1.3, theta0=1.0, excite=(2.0, 10.0), end_s=11.0, age_s=0.0,
                     direction=1.0, case="fixed", body_amp=0.5, wheel=(1.2, 0.1), bias=0.3, runup_amp=5.0,
-                    non_finite=()):
+                    non_finite=(), events=()):
     """A sine run: crank angle ramp at `crank_hz`; signals locked to the crank angle.
+
+    `events`: ``/safety/event`` records written at the end (a run stopped at `end_s`).
 
     Outside the excite phase the body amplitude is `runup_amp`, so a window that leaks out of
     the phase changes the gain. `non_finite`: (channel, sample index, value) to overwrite.
@@ -106,6 +111,8 @@ def _write_sine_log(path, *, crank_hz=1.3, theta0=1.0, excite=(2.0, 10.0), end_s
             rec.write("/motor/status", t, {"crank_angle_rad": float(np.mod(angle + np.pi, 2 * np.pi) - np.pi),
                                             "crank_speed_rad_s": omega, "current_a": 1.0, "state": "run",
                                             "fault_code": 0, "counter": k % 256, "age_s": age_s})
+        for event in events:
+            rec.write("/safety/event", event["time_s"], event)
         rec.write("/run/summary", end_s, {})
 
 
@@ -415,3 +422,110 @@ def test_comparison_renders_in_every_format(fmt):
         assert float(rows[0]["rel_diff"]) == pytest.approx((0.60 - 0.6206) / 0.6206)
     else:
         assert "-3.3 %" in out and "Sinusoidal CBA" in out and "0.6181" in out
+
+
+# -- complete and incomplete runs; the road accelerometer's noise floor -----------------------
+
+
+def _stop_event(t, level, signal, reason):
+    return {"time_s": t, "action": "controlled_stop", "reason": reason, "signal": signal, "value": None,
+            "threshold": None, "level": level}
+
+
+@pytest.fixture(scope="module")
+def incomplete_logs(sine_log, tmp_path_factory):
+    """Sine runs cut at 6 s, inside their excite phase (2-10 s), each ended another way."""
+    root = tmp_path_factory.mktemp("incomplete")
+    logs = {"complete": sine_log}
+    logs["supervisor"] = root / "supervisor.mcap"
+    _write_sine_log(logs["supervisor"], end_s=6.0, events=[
+        _stop_event(6.0, "hard", "control_strut.status_age_s", "control_strut status stale")])
+    logs["interrupted"] = root / "interrupted.mcap"
+    _write_sine_log(logs["interrupted"], end_s=6.0, events=[
+        _stop_event(6.0, "operator", "operator", "operator interrupt (Ctrl-C or SIGTERM)")])
+    logs["cut"] = root / "cut.mcap"  # no stop event, no recovery: only its phases tell
+    _write_sine_log(logs["cut"], end_s=6.0)
+    broken = root / "broken.mcap"  # a writer that died: a complete log cut to 60 %, recovered
+    _write_sine_log(broken)
+    with open(broken, "r+b") as f:
+        f.truncate(int(broken.stat().st_size * 0.6))
+    logs["recovered"] = root / "recovered.mcap"
+    recover_log(broken, logs["recovered"])
+    return logs
+
+
+REASONS = {"supervisor": "supervisor: control_strut status stale at t = 6.000 s",
+           "interrupted": "interrupted: operator interrupt (Ctrl-C or SIGTERM) at t = 6.000 s",
+           "cut": "incomplete: the 'excite' phase has no end marker",
+           "recovered": "recovered: the log ends at t = "}
+
+
+def test_a_run_to_its_end_is_complete(incomplete_logs):
+    result = analyze_run(incomplete_logs["complete"])
+    assert (result.complete, result.stop_reason) == (True, None)
+    assert result.to_dict()["complete"] is True and "stop_reason" in result.to_dict()
+
+
+@pytest.mark.parametrize("kind", list(REASONS))
+def test_an_incomplete_run_says_why(incomplete_logs, kind):
+    with RunLog.open(incomplete_logs[kind]) as log:
+        complete, reason = run_completion(log)
+    assert complete is False and reason.startswith(REASONS[kind]), reason
+    result = analyze_run(incomplete_logs[kind])
+    assert (result.complete, result.stop_reason) == (False, reason) and result.n_cycles >= 1
+
+
+@pytest.mark.parametrize("kind", list(REASONS))
+def test_rig_analyze_leaves_an_incomplete_run_out_unless_asked(incomplete_logs, kind, capsys):
+    files = [str(incomplete_logs["complete"]), str(incomplete_logs[kind])]
+    assert main(["analyze", *files, "--format", "json"]) == 0
+    out, err = capsys.readouterr()
+    document = json.loads(out)
+    assert [r["file"] for r in document["runs"]] == files[:1]
+    assert document["table"] and all(cell["n_runs"] == 1 for cell in document["table"])
+    (left,) = document["left_out"]
+    assert (left["file"], left["complete"]) == (files[1], False)
+    assert left["stop_reason"].startswith(REASONS[kind])
+    assert len(err.splitlines()) == 1 and err.startswith(f"rig: note: {files[1]} left out of the table")
+    assert main(["analyze", *files, "--format", "csv"]) == 0
+    rows = list(csv.reader(io.StringIO(capsys.readouterr().out)))
+    assert rows[0] == ["test", "signal", "fixed"] and len(rows) == 3  # one case, the complete run's gains
+
+    assert main(["analyze", *files, "--format", "json", "--include-incomplete"]) == 0
+    out, err = capsys.readouterr()
+    document = json.loads(out)
+    assert [(r["file"], r["complete"]) for r in document["runs"]] == [(files[0], True), (files[1], False)]
+    assert document["runs"][1]["stop_reason"].startswith(REASONS[kind])
+    assert all(cell["n_runs"] == 2 for cell in document["table"]) and document["left_out"] == []
+    assert err == ""
+
+
+def test_the_text_output_lists_cycles_completeness_and_reason(incomplete_logs, capsys):
+    files = [str(incomplete_logs["complete"]), str(incomplete_logs["supervisor"])]
+    assert main(["analyze", *files, "--include-incomplete"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split() == ["Test", "fixed"]
+    header = next(line for line in lines if line.startswith("File"))
+    assert header.split() == ["File", "Test", "Case", "Cycles", "Complete", "Stop", "reason"]
+    rows = {line.split()[0]: line.split(maxsplit=5) for line in lines if ".mcap" in line}
+    assert rows["sine.mcap"][3:] == [str(analyze_run(files[0]).n_cycles), "yes", "-"]
+    assert rows["supervisor.mcap"][4:] == ["no", REASONS["supervisor"]]
+
+
+def test_a_road_accelerometer_below_the_noise_floor_is_refused(tmp_path, capsys):
+    """A disconnected road channel: 0 V plus 1 LSB (0.0015 g) of noise."""
+    rng = np.random.default_rng(1)
+    body_fn = lambda t: np.where(t >= 1.0, np.exp(-1.5 * (t - 1.0)) * np.sin(2 * np.pi * 3.0 * (t - 1.0)), 0.0)
+    flat = tmp_path / "flat.mcap"
+    _write_drop_log(flat, body_fn, road_fn=lambda t: 0.0015 * rng.standard_normal(t.size))
+    with pytest.raises(RunLogError, match="the road accelerometer reads no motion") as info:
+        analyze_run(flat)
+    assert str(flat) in str(info.value)
+    assert main(["analyze", str(flat)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and len(captured.err.splitlines()) == 1
+    assert captured.err.startswith("rig: error: ") and "reads no motion" in captured.err
+    # just above the floor it is analysed
+    moving = tmp_path / "moving.mcap"
+    _write_drop_log(moving, body_fn, road_fn=lambda t: 1.5 * ROAD_NOISE_FLOOR_G * np.sin(2 * np.pi * 40 * t))
+    assert analyze_run(moving).road_rms_g > ROAD_NOISE_FLOOR_G
