@@ -279,7 +279,8 @@ def render_road_table(results, fmt: str = "text") -> str:
         return json.dumps(json_ready({"runs": [r.to_dict() for r in results]}), indent=2,
                           allow_nan=False) + "\n"
     if fmt == "csv":
-        return csv_table(list(ROAD_COLUMNS), [[row.get(k) for k in ROAD_COLUMNS] for row in rows])
+        return csv_table(list(ROAD_COLUMNS), [[str(v).lower() if isinstance(v, bool) else v
+                                               for v in (row.get(k) for k in ROAD_COLUMNS)] for row in rows])
     header = ["File", "Test", "Case", "Model", "CBA (1/s^2)", "SD (m/m)", "TD (m/m)", "J (m^2/s^3)",
               "F vert rms (N)", "F hor rms (N)", "mass travel (m)", "Cycles", "Complete", "Stop reason"]
 

@@ -529,3 +529,23 @@ def test_a_road_accelerometer_below_the_noise_floor_is_refused(tmp_path, capsys)
     moving = tmp_path / "moving.mcap"
     _write_drop_log(moving, body_fn, road_fn=lambda t: 1.5 * ROAD_NOISE_FLOOR_G * np.sin(2 * np.pi * 40 * t))
     assert analyze_run(moving).road_rms_g > ROAD_NOISE_FLOOR_G
+
+
+def test_road_results_carry_completeness_in_new_columns_at_the_end():
+    from rig.analysis.road_tests import ROAD_COLUMNS, RoadResult, render_road_table
+
+    old = ["file", "test", "case", "model", "force_elements", "body_accel", "suspension_deflection",
+           "tire_deflection", "performance_index", "vertical_force_rms_n", "horizontal_force_rms_n",
+           "control_mass_travel_m", "frequency_hz"]
+    assert list(ROAD_COLUMNS) == old + ["complete", "stop_reason", "n_cycles"]
+    responses = {"body_accel": 1.0, "suspension_deflection": 0.5, "tire_deflection": 0.25}
+    result = RoadResult("r.mcap", "road_sine", "passive", "two_dof", "none", 1, [1.0, 3.0], responses,
+                        responses, responses, 2.0, frequency_hz=2.0, amplitude_m=0.01, complete=False,
+                        stop_reason="interrupted: operator interrupt at t = 3.000 s", n_cycles=4)
+    rows = list(csv.reader(io.StringIO(render_road_table([result], "csv"))))
+    assert rows[0] == list(ROAD_COLUMNS) and rows[1][-3:] == ["false", result.stop_reason, "4"]
+    run = json.loads(render_road_table([result], "json"))["runs"][0]
+    assert (run["complete"], run["stop_reason"], run["n_cycles"]) == (False, result.stop_reason, 4)
+    text = render_road_table([result], "text").splitlines()
+    assert text[0].split()[-4:] == ["Cycles", "Complete", "Stop", "reason"]
+    assert text[2].split(maxsplit=13)[-3:] == ["4", "no", result.stop_reason]
