@@ -123,7 +123,8 @@ def run_completion(log) -> tuple[bool, str | None]:
        t = T s"``, signal ``engine`` (a failure mid-run) ``"aborted: <reason> at t = T s"``, any
        other ``"supervisor: <reason> at t = T s"``;
     2. the ``recovery`` metadata of a log rebuilt by ``rig recover`` from a file whose writer
-       died: ``"recovered: the log ends at t = T s (<what was discarded>)"``;
+       died: ``"recovered: the run was cut short, its log ends at t = T s (<what was
+       discarded>)"``;
     3. the phases: every phase of the run metadata ``phases`` (or, without it, every phase the
        log starts) must have its start and end marker, else ``"incomplete: ..."``.
 
@@ -150,7 +151,8 @@ def run_completion(log) -> tuple[bool, str | None]:
     if recovery is not None:
         last = recovery.get("last_time_s", "")
         discarded = " ".join(recovery.get("discarded", "").split())
-        return False, f"recovered: the log ends at t = {last} s" + (f" ({discarded})" if discarded else "")
+        return False, (f"recovered: the run was cut short, its log ends at t = {last} s"
+                       + (f" ({discarded})" if discarded else ""))
     try:
         planned = [p["name"] for p in json.loads(log.metadata.get("phases", "[]"))]
     except (ValueError, TypeError, KeyError):

@@ -11,7 +11,7 @@ from rig.analysis.rig_tests import analyze_run
 from rig.analysis.road_tests import analyze_road_run, render_road_table
 from rig.analysis.tables import render_runs, render_table
 from rig.cli.args import EXIT_OK
-from rig.errors import RigConfigError
+from rig.errors import RigConfigError, RunLogError
 from rig.log.export import export_run
 from rig.log.reader import RunLog
 from rig.run.experiments import ROAD_TESTS
@@ -21,7 +21,7 @@ def cmd_analyze(args) -> int:
     """``rig analyze RUN.mcap ... [--include-incomplete]``: one table of rig tests, or one of
     road tests. An incomplete run (:func:`rig.analysis.logs.run_completion`) is left out of the
     table, with a note on stderr and, in json, an entry of ``left_out``, unless
-    ``--include-incomplete``."""
+    ``--include-incomplete``; when that leaves no run at all it is an error (exit 2)."""
     tests, included, left_out = [], [], []
     for path in args.runs:
         with RunLog.open(path) as log:
@@ -37,6 +37,11 @@ def cmd_analyze(args) -> int:
     if any(road) and not all(road):
         raise RigConfigError("rig analyze takes rig tests (sine, drop) or road tests (bump, hump, "
                              "road_sine), not both in one table")
+    if left_out and not included:
+        first = left_out[0]
+        more = f" (and {len(left_out) - 1} more incomplete run(s))" if len(left_out) > 1 else ""
+        raise RunLogError(f"{first['file']}: the run is incomplete ({first['stop_reason']}){more}: no complete "
+                          "run is left for the table; --include-incomplete analyses what it recorded")
     for run in left_out:
         print(f"rig: note: {run['file']} left out of the table: the run is incomplete ({run['stop_reason']}); "
               "--include-incomplete includes it", file=sys.stderr)

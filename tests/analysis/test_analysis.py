@@ -457,7 +457,7 @@ def incomplete_logs(sine_log, tmp_path_factory):
 REASONS = {"supervisor": "supervisor: control_strut status stale at t = 6.000 s",
            "interrupted": "interrupted: operator interrupt (Ctrl-C or SIGTERM) at t = 6.000 s",
            "cut": "incomplete: the 'excite' phase has no end marker",
-           "recovered": "recovered: the log ends at t = "}
+           "recovered": "recovered: the run was cut short, its log ends at t = "}
 
 
 def test_a_run_to_its_end_is_complete(incomplete_logs):
@@ -498,6 +498,18 @@ def test_rig_analyze_leaves_an_incomplete_run_out_unless_asked(incomplete_logs, 
     assert document["runs"][1]["stop_reason"].startswith(REASONS[kind])
     assert all(cell["n_runs"] == 2 for cell in document["table"]) and document["left_out"] == []
     assert err == ""
+
+
+@pytest.mark.parametrize("kind", list(REASONS))
+def test_rig_analyze_of_incomplete_runs_only_is_an_error_unless_asked(incomplete_logs, kind, capsys):
+    path = str(incomplete_logs[kind])
+    assert main(["analyze", path]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and len(captured.err.splitlines()) == 1
+    assert captured.err.startswith(f"rig: error: {path}: the run is incomplete ({REASONS[kind]}")
+    assert "--include-incomplete" in captured.err
+    assert main(["analyze", path, "--include-incomplete", "--format", "json"]) == 0
+    assert json.loads(capsys.readouterr().out)["runs"][0]["complete"] is False
 
 
 def test_the_text_output_lists_cycles_completeness_and_reason(incomplete_logs, capsys):
