@@ -10,6 +10,7 @@ for a number) are rejected with the key path, e.g. ``daq.sample_rate_hz: must be
 from __future__ import annotations
 
 import copy
+import datetime
 import functools
 import importlib.resources
 import json
@@ -112,11 +113,49 @@ class DevicesConfig(_Strict):
         return self
 
 
+def _iso_date(value):
+    """A calendar date: a YAML date (``2026-03-01``) or its ISO text (``"2026-03-01"``, as a run
+    log's stored config gives it back); a date with a time of day, or any other text, is refused."""
+    if isinstance(value, datetime.datetime):
+        raise ValueError(f"must be a date without a time of day (YYYY-MM-DD), got {value.isoformat()}")
+    if isinstance(value, str):
+        if not re.fullmatch(r"\d{4}-\d{2}-\d{2}", value):
+            raise ValueError(f"must be an ISO date YYYY-MM-DD, got {value[:40]!r}")
+        try:
+            return datetime.date.fromisoformat(value)
+        except ValueError:
+            raise ValueError(f"must be an ISO date YYYY-MM-DD, got {value!r} (no such day)") from None
+    return value
+
+
+#: A calendar date, ISO ``YYYY-MM-DD`` (strict otherwise: no number, no date with a time).
+IsoDate = Annotated[datetime.date, BeforeValidator(_iso_date)]
+
+#: Days past an accelerometer's ``calibration_due`` after which a hardware run is refused unless
+#: ``safety.weakened_by`` says who runs it anyway and why (before that: a warning at start).
+CALIBRATION_GRACE_DAYS = 30
+
+
 class DaqChannelConfig(_Strict):
+    """One DAQ channel (an accelerometer) and its calibration record (docs/daq.md, "Calibration
+    records"): ``serial``, ``calibrated_on`` and ``calibration_due`` are optional; the sensitivity
+    in use is ``sensitivity_v_per_g``."""
+
     name: str = Field(pattern=r"^[a-z][a-z0-9_]*$")
     physical_channel: str = Field(min_length=1)
     sensitivity_v_per_g: float = Field(gt=0, le=100.0)
     bias_v: float = Field(ge=-10.0, le=10.0)
+    serial: str | None = Field(default=None, min_length=1, max_length=64)
+    calibrated_on: IsoDate | None = None
+    calibration_due: IsoDate | None = None
+
+    @model_validator(mode="after")
+    def _due_after_calibration(self):
+        if self.calibrated_on is not None and self.calibration_due is not None \
+                and self.calibration_due < self.calibrated_on:
+            raise ValueError(f"calibration_due ({self.calibration_due}) is before calibrated_on "
+                             f"({self.calibrated_on})")
+        return self
 
 
 #: The NI USB-6251's analog-input ranges, +-V: any other value would silently select the next
@@ -801,3 +840,98 @@ def weakened_metadata(config: RigConfig) -> dict[str, str]:
     """
     return {"safety_weakened_by": config.safety.weakened_by or "",
             "safety_weakened": json.dumps(check_weakened(config))}
+
+
+def calibration_records(config: RigConfig, today: datetime.date | None = None) -> list[dict]:
+    """The calibration in use: one record per DAQ channel (accelerometer), with its state.
+
+    Parameters
+    ----------
+    config : RigConfig
+        The resolved config (``daq.channels[]``).
+    today : datetime.date, optional
+        The date to judge against (default: today's local date).
+
+    Returns
+    -------
+    list of dict
+        Per channel, in ``daq.channels`` order: ``channel``, ``serial`` (or None),
+        ``sensitivity_v_per_g`` (V/g), ``bias_v`` (V), ``calibrated_on`` and ``calibration_due``
+        (ISO dates or None), ``days_overdue`` (days past ``calibration_due``, 0 when in date,
+        None without a due date) and ``state``: ``"in_date"``, ``"overdue"`` (past due, within
+        :data:`CALIBRATION_GRACE_DAYS`), ``"expired"`` (past the grace period) or
+        ``"unrecorded"`` (no due date).
+    """
+    today = today if today is not None else datetime.date.today()
+    records = []
+    for ch in config.daq.channels:
+        due = ch.calibration_due
+        if due is None:
+            overdue, state = None, "unrecorded"
+        else:
+            overdue = max(0, (today - due).days)
+            state = ("in_date" if overdue == 0 else
+                     "overdue" if overdue <= CALIBRATION_GRACE_DAYS else "expired")
+        records.append({
+            "channel": ch.name, "serial": ch.serial, "sensitivity_v_per_g": ch.sensitivity_v_per_g,
+            "bias_v": ch.bias_v,
+            "calibrated_on": ch.calibrated_on.isoformat() if ch.calibrated_on else None,
+            "calibration_due": due.isoformat() if due else None,
+            "days_overdue": overdue, "state": state})
+    return records
+
+
+def _overdue_text(records: list[dict]) -> str:
+    return "; ".join(f"{r['channel']} accelerometer{' ' + r['serial'] if r['serial'] else ''} due "
+                     f"{r['calibration_due']} ({r['days_overdue']} days ago)" for r in records)
+
+
+def calibration_line(config: RigConfig, today: datetime.date | None = None) -> str | None:
+    """The warning a hardware run prints at its start for an overdue calibration.
+
+    Parameters
+    ----------
+    config : RigConfig
+        The resolved config.
+    today : datetime.date, optional
+        The date to judge against (default: today).
+
+    Returns
+    -------
+    str or None
+        ``"rig: warning: calibration overdue: ..."`` naming each overdue accelerometer; None on
+        the simulated backend or when every recorded calibration is in date.
+
+    Raises
+    ------
+    RigConfigError
+        ``backend: hardware``, a calibration more than :data:`CALIBRATION_GRACE_DAYS` days past
+        due, and no ``safety.weakened_by`` (one line naming the accelerometers).
+    """
+    if config.backend != "hardware":
+        return None
+    records = calibration_records(config, today)
+    expired = [r for r in records if r["state"] == "expired"]
+    if expired and config.safety.weakened_by is None:
+        raise RigConfigError(
+            f"daq.channels: calibration expired more than {CALIBRATION_GRACE_DAYS} days ago: "
+            f"{_overdue_text(expired)}; recalibrate and update calibrated_on/calibration_due, or set "
+            'safety.weakened_by: "<who and why>" to run anyway')
+    late = [r for r in records if r["state"] in ("overdue", "expired")]
+    if not late:
+        return None
+    signed = f" (run anyway: {config.safety.weakened_by})" if expired else ""
+    return (f"rig: warning: calibration overdue: {_overdue_text(late)}; runs are refused "
+            f"{CALIBRATION_GRACE_DAYS} days after the due date{signed}")
+
+
+def calibration_metadata(config: RigConfig, today: datetime.date | None = None) -> dict[str, str]:
+    """The run log's metadata key ``calibration``: the JSON list of :func:`calibration_records`.
+
+    Raises
+    ------
+    RigConfigError
+        What :func:`calibration_line` refuses.
+    """
+    calibration_line(config, today)
+    return {"calibration": json.dumps(calibration_records(config, today))}

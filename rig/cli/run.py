@@ -1,5 +1,5 @@
-"""``rig run``, ``rig controllers``, ``rig daq-check`` and ``rig config``: one run, the laws, the
-DAQ chain, the resolved config."""
+"""``rig run``, ``rig controllers``, ``rig daq-check``, ``rig check`` and ``rig config``: one run,
+the laws, the DAQ chain, the pre-run check of every device, the resolved config."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import time
 from pathlib import Path
 
 from rig.cli.args import EXIT_FAILED, EXIT_OK, check_output_name, config_from_args, parse_parameters
-from rig.config import FORCE_ELEMENTS, MODELS, weakened_line, weakened_settings
+from rig.config import FORCE_ELEMENTS, MODELS, calibration_line, weakened_line, weakened_settings
 from rig.run.cases import describe_cases
+from rig.run.checks import render_checks, run_checks
 from rig.run.daqcheck import check_daq
 from rig.run.experiments import TESTS
 from rig.run.runner import default_log_path, prepare_run, run_experiment
@@ -76,6 +77,8 @@ def cmd_run(args) -> int:
     weakened = weakened_line(config)  # refuses a hardware config that weakens safety unsigned
     if weakened:
         print(weakened, file=sys.stderr)
+    if overdue := calibration_line(config):  # refuses a hardware run past the grace period
+        print(overdue, file=sys.stderr)
     if args.dry_run:
         print(experiment.describe())
         if args.test == "sine":
@@ -121,6 +124,17 @@ def cmd_daq_check(args) -> int:
     result = check_daq(config_from_args(args), args.duration)
     print(result.render())
     return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def cmd_check(args) -> int:
+    """``rig check``: the pre-run check of every device, moving nothing; exit 1 on any failure."""
+    config = config_from_args(args)
+    rows = run_checks(config, latch_folder(config, Path("runs")), daq_duration_s=args.duration)
+    if args.format == "json":
+        print(json.dumps({"checks": [r.record() for r in rows], "ok": all(r.ok for r in rows)}, indent=2))
+    else:
+        print(render_checks(rows))
+    return EXIT_OK if all(r.ok for r in rows) else EXIT_FAILED
 
 
 def cmd_config(args) -> int:
@@ -185,6 +199,16 @@ def add_daq_check_parser(sub) -> None:
     daq.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
     daq.add_argument("--duration", type=float, default=5.0, metavar="S", help="seconds to read (default 5)")
     daq.set_defaults(func=cmd_daq_check)
+
+
+def add_check_parser(sub) -> None:
+    """Add ``rig check``."""
+    chk = sub.add_parser("check", help="check every device before a run (moves nothing); exit 1 on a failure")
+    chk.add_argument("--config", metavar="FILE", help="YAML file overriding the default config")
+    chk.add_argument("--format", choices=("text", "json"), default="text")
+    chk.add_argument("--duration", type=float, default=1.0, metavar="S",
+                     help="seconds the accelerometers are read (default 1)")
+    chk.set_defaults(func=cmd_check)
 
 
 def add_config_parser(sub) -> None:

@@ -42,6 +42,20 @@ class HardwareBackend(Backend):
             terminal_config=daq.terminal_config,
         )
 
+    def open_can_only(self) -> None:
+        """Open the CAN adapter and build the drivers; NI-DAQmx stays closed (``rig check``)."""
+        self.open(daq=False)
+
+    def open_daq_only(self) -> None:
+        """Open and start the NI-DAQmx stream alone: ``rig daq-check`` runs with the CAN bus down."""
+        self.daq = self._open_daq()
+        try:
+            self.daq.start()
+        except BaseException:
+            self.daq.close()
+            raise
+        self._opened = True
+
     def now_s(self) -> float:
         return self._pacer.now_s()
 

@@ -78,6 +78,8 @@ class Backend(ABC):
     def __init__(self, config: RigConfig):
         self.config = config
         self.motor = None
+        self.bus = None
+        self.daq = None
         self.strut_travel = None
         self.strut_drive = None
         self.channel_names = tuple(c.name for c in config.daq.channels)
@@ -88,8 +90,9 @@ class Backend(ABC):
         self._closed = False
 
     # -- lifecycle --------------------------------------------------------------------------
-    def open(self) -> None:
-        """Open bus and DAQ, build the drivers, start the acquisition."""
+    def open(self, *, daq: bool = True) -> None:
+        """Open bus and DAQ, build the drivers, start the acquisition (``daq=False``: the bus
+        and the drivers only, as ``rig check`` opens them beside its DAQ check)."""
         dev = self.config.devices
         self.bus = self._open_bus()
         try:
@@ -109,8 +112,9 @@ class Backend(ABC):
                 self.strut_drive = StrutDriveMonitor(
                     self.network, node_id=dev.control_strut.node_id,
                     status_timeout_s=dev.control_strut.drive_status_timeout_s)
-            self.daq = self._open_daq()
-            self.daq.start()
+            if daq:
+                self.daq = self._open_daq()
+                self.daq.start()
         except BaseException:
             self.bus.shutdown()
             self._close_internal()
@@ -124,10 +128,28 @@ class Backend(ABC):
         self._closed = True
         if self._opened:
             try:
-                self.daq.close()
+                if self.daq is not None:
+                    self.daq.close()
             finally:
-                self.bus.shutdown()
+                if self.bus is not None:
+                    self.bus.shutdown()
                 self._close_internal()
+
+    def open_can_only(self) -> None:
+        """Open the CAN bus and build the drivers without starting the DAQ (``rig check``).
+
+        The default opens everything (the simulated rig's DAQ runs with its plant); the hardware
+        backend leaves NI-DAQmx closed.
+        """
+        self.open()
+
+    def open_daq_only(self) -> None:
+        """Open and start the DAQ stream without the CAN bus or the drivers (``rig daq-check``).
+
+        The default opens everything: a backend whose DAQ lives behind its bus (the simulated
+        rig builds both at once) overrides nothing; the hardware backend opens NI-DAQmx alone.
+        """
+        self.open()
 
     def __enter__(self):
         self.open()

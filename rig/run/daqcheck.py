@@ -34,10 +34,14 @@ class ChannelCheck:
     max_v: float
     saturated_fraction: float
     stuck: bool
+    #: The longest run of identical consecutive samples (what the supervisor's stuck check counts).
+    longest_repeat: int = 0
+    #: Samples that are NaN or infinite (left out of the figures above).
+    nonfinite: int = 0
 
     @property
     def ok(self) -> bool:
-        return not self.stuck and self.saturated_fraction <= SATURATION_LIMIT
+        return not self.stuck and self.saturated_fraction <= SATURATION_LIMIT and self.nonfinite == 0
 
 
 @dataclass
@@ -57,7 +61,8 @@ class DaqCheck:
         lines = [f"{'channel':<8} {'mean V':>9} {'mean g':>9} {'ac rms g':>9} {'min V':>8} "
                  f"{'max V':>8} {'sat %':>6}  status"]
         for c in self.channels:
-            status = "ok" if c.ok else ("SATURATED" if c.saturated_fraction > SATURATION_LIMIT else "STUCK")
+            status = "ok" if c.ok else ("NAN" if c.nonfinite else "SATURATED"
+                                        if c.saturated_fraction > SATURATION_LIMIT else "STUCK")
             lines.append(f"{c.name:<8} {c.mean_v:9.4f} {c.mean_g:9.4f} {c.ac_rms_g:9.5f} "
                          f"{c.min_v:8.4f} {c.max_v:8.4f} {100 * c.saturated_fraction:6.2f}  {status}")
         lines.append(f"{self.samples} samples per channel (expected {self.expected_samples}) at "
@@ -66,12 +71,23 @@ class DaqCheck:
         return "\n".join(lines)
 
 
+def longest_repeat(values: np.ndarray) -> int:
+    """The longest run of identical consecutive values in ``values`` (NaN never repeats)."""
+    if values.size == 0:
+        return 0
+    change = np.flatnonzero(values[1:] != values[:-1])
+    edges = np.concatenate(([-1], change, [values.size - 1]))
+    return int(np.diff(edges).max())
+
+
 def check_daq(config: RigConfig, duration_s: float = 5.0) -> DaqCheck:
     """Read the configured DAQ for ``duration_s`` seconds with the rig at rest and check it."""
     if not 0 < duration_s <= MAX_DURATION_S:
         raise RigConfigError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {duration_s!r}")
     blocks = []
-    with make_backend(config) as backend:
+    backend = make_backend(config)
+    backend.open_daq_only()  # no CAN bus: the DAQ chain is checked on its own
+    try:
         # the clock starts now, as a run's does: the samples of the set-up are read and dropped,
         # so that the expected count covers exactly the checked time
         backend.start_clock()
@@ -85,18 +101,24 @@ def check_daq(config: RigConfig, duration_s: float = 5.0) -> DaqCheck:
         gaps, overruns = backend.daq.gap_count, backend.daq.overrun_count
         rate = backend.daq.sample_rate_hz
         scalings = backend.scalings
+    finally:
+        backend.close()
     volts = np.concatenate(blocks, axis=1) if blocks else np.empty((len(scalings), 0))
     limit_v = config.daq.range_v * (1.0 - SATURATION_MARGIN)
     channels = []
-    for name, row, scaling in zip((c.name for c in config.daq.channels), volts, scalings):
+    for name, all_row, scaling in zip((c.name for c in config.daq.channels), volts, scalings):
+        finite = np.isfinite(all_row)
+        row = all_row[finite]
         if row.size == 0:
-            channels.append(ChannelCheck(name, np.nan, np.nan, np.nan, np.nan, np.nan, 0.0, True))
+            channels.append(ChannelCheck(name, np.nan, np.nan, np.nan, np.nan, np.nan, 0.0, True,
+                                         longest_repeat=int(all_row.size), nonfinite=int(all_row.size)))
             continue
         accel_g = scaling.to_g(row)
         channels.append(ChannelCheck(
             name=name, mean_v=float(row.mean()), mean_g=float(accel_g.mean()),
             ac_rms_g=float(accel_g.std()), min_v=float(row.min()), max_v=float(row.max()),
             saturated_fraction=float(np.mean(np.abs(row) >= limit_v)),
-            stuck=bool(row.min() == row.max())))
+            stuck=bool(row.min() == row.max()), longest_repeat=longest_repeat(all_row),
+            nonfinite=int(all_row.size - row.size)))
     expected = int(round(n_reads * READ_PERIOD_S * rate))
     return DaqCheck(channels, int(volts.shape[1]), expected, rate, gaps, overruns)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import rig
-from rig.config import RigConfig, weakened_metadata
+from rig.config import RigConfig, calibration_metadata, weakened_metadata
 from rig.errors import RigConfigError, RunLogError
 from rig.log.recorder import RIG_LOG_VERSION, RunRecorder
 from rig.log.topics import RUN_SUMMARY
@@ -190,6 +190,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         "phases": json.dumps([{"name": p.name, "duration_s": p.duration_s} for p in experiment.phases]),
         "experiment": json.dumps(experiment.parameters),
         **weakened_metadata(config),  # refuses a hardware config that weakens safety unsigned
+        **calibration_metadata(config),  # refuses a hardware run past the calibration's grace period
     }
     with backend:
         # On the virtual clock the loop may outrun the writer: wait for it rather than lose data.
