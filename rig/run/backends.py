@@ -78,6 +78,7 @@ class Backend(ABC):
     def __init__(self, config: RigConfig):
         self.config = config
         self.motor = None
+        self.strut = None
         self.bus = None
         self.daq = None
         self.strut_travel = None
