@@ -37,6 +37,10 @@ daq:
       physical_channel: Dev1/ai0
       sensitivity_v_per_g: 0.1    # conditioned accelerometer output, V/g
       bias_v: 0.0                 # output at 0 g, V
+      # the calibration record (optional; docs/daq.md, "Calibration records"), e.g.
+      # serial: "LW123456"
+      # calibrated_on: 2026-03-01  # ISO dates
+      # calibration_due: 2027-03-01  # hardware runs warn after it, refuse 30 days after it
     - name: wheel
       physical_channel: Dev1/ai1
       sensitivity_v_per_g: 0.1
