@@ -9,7 +9,10 @@ import time
 from pathlib import Path
 
 from rig.cli.args import EXIT_FAILED, EXIT_OK, check_output_name, config_from_args, parse_parameters
-from rig.config import FORCE_ELEMENTS, MODELS, calibration_line, weakened_line, weakened_settings
+from rig.config import (FORCE_ELEMENTS, MODELS, calibration_line, load_yaml, parse_config, weakened_line,
+                        weakened_settings)
+from rig.errors import RunLogError
+from rig.log.reader import RunLog
 from rig.run.cases import describe_cases
 from rig.run.checks import render_checks, run_checks
 from rig.run.daqcheck import check_daq
@@ -137,6 +140,29 @@ def cmd_check(args) -> int:
     return EXIT_OK if all(r.ok for r in rows) else EXIT_FAILED
 
 
+def cmd_replay(args) -> int:
+    """``rig replay RUN.mcap``: the recorded run played back through the drivers, a law and the
+    supervisor (:mod:`rig.run.backend_replay`); a new log with the new commands and events."""
+    source = Path(args.log)
+    with RunLog.open(source) as log:
+        metadata, config_yaml = dict(log.metadata), log.config_yaml
+    if not config_yaml or "test" not in metadata:
+        raise RunLogError(f"{source}: the log stores no config or no test; it cannot be replayed")
+    data = load_yaml(config_yaml)
+    data["backend"] = "replay"
+    config = parse_config(data, f"{source} (its recorded config)")
+    test, case = metadata["test"], args.case or metadata.get("case", "")
+    parameters = json.loads(metadata.get("controller_parameters") or "{}") if case == metadata.get("case") else {}
+    parameters.update(parse_parameters(args.param))
+    check_output_name(args.out)
+    out = Path(args.out) if args.out else default_log_path(f"{test}-replay", case, config.sim.seed)
+    report = run_experiment(config, test, case, out, controller_parameters=parameters,
+                            backend_options={"log_path": source})
+    print(report.path)
+    print(_summary_line(report, report.outcome))
+    return EXIT_OK
+
+
 def cmd_config(args) -> int:
     """``rig config``: print the resolved config, and on stderr what it sets weaker than the
     embedded default (a hardware config that does so without ``safety.weakened_by`` is refused)."""
@@ -209,6 +235,17 @@ def add_check_parser(sub) -> None:
     chk.add_argument("--duration", type=float, default=1.0, metavar="S",
                      help="seconds the accelerometers are read (default 1)")
     chk.set_defaults(func=cmd_check)
+
+
+def add_replay_parser(sub) -> None:
+    """Add ``rig replay``."""
+    rep = sub.add_parser("replay", help="play a recorded run of the rig back through a law and the supervisor")
+    rep.add_argument("log", metavar="RUN.mcap", help="the recorded run log")
+    rep.add_argument("--case", help="control case to run on the recorded data (default: the recorded one)")
+    rep.add_argument("--param", action="append", metavar="NAME=VALUE",
+                     help="a parameter of the control law (repeatable)")
+    rep.add_argument("--out", metavar="PATH", help="MCAP file to write (default runs/<test>-replay-...)")
+    rep.set_defaults(func=cmd_replay)
 
 
 def add_config_parser(sub) -> None:

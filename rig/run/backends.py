@@ -29,6 +29,7 @@ ENTRY_POINT_GROUP = "quarter_car_rig.backends"
 BACKENDS: dict[str, str] = {
     "sim": "rig.run.backend_sim:SimBackend",
     "hardware": "rig.run.backend_hardware:HardwareBackend",
+    "replay": "rig.run.backend_replay:ReplayBackend",
 }
 
 #: Measurements every backend provides to controllers (see controllers/base.py).
@@ -198,6 +199,10 @@ class Backend(ABC):
     def _close_internal(self) -> None:
         """Release the backend's own resources."""
 
+    def run_metadata(self) -> dict[str, str]:
+        """Run-log metadata keys of the backend's own (the replay backend's ``replay_of``)."""
+        return {}
+
     def truth(self) -> dict[str, float] | None:
         """The plant's true state for the run log's ``/sim/truth`` (simulated backends only;
         ``None`` on hardware). Controllers never see it."""
@@ -254,6 +259,7 @@ def load_backend_class(name: str):
     return _REGISTRY.load(name)
 
 
-def make_backend(config: RigConfig) -> Backend:
-    """The (unopened) backend the config names."""
-    return load_backend_class(config.backend)(config)
+def make_backend(config: RigConfig, **options) -> Backend:
+    """The (unopened) backend the config names; ``options`` go to its constructor (the replay
+    backend's ``log_path``)."""
+    return load_backend_class(config.backend)(config, **options)

@@ -97,7 +97,8 @@ def check_new_log_path(path: str | Path) -> Path:
     return path
 
 
-def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: dict | None = None):
+def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: dict | None = None,
+                backend_options: dict | None = None):
     """Everything a run checks before it touches the rig: the experiment, the backend (not
     opened), the law with its parameters (config ``controllers.<case>`` and ``controller_parameters``)
     and their fit to the model.
@@ -115,7 +116,7 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
     """
     check_names(config)  # a config built in code, not read by the CLI, is checked here
     experiment = make_experiment(test, config.tests)
-    backend = make_backend(config)
+    backend = make_backend(config, **(backend_options or {}))
     check_test_fits_model(test, backend.model_name)
     parameters = dict(config.controllers.get(case, {}))
     if controller_parameters:
@@ -127,7 +128,7 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
 
 def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
                    subscribers=(), controller_parameters: dict | None = None,
-                   step_observers: Sequence[Callable] = ()) -> RunReport:
+                   step_observers: Sequence[Callable] = (), backend_options: dict | None = None) -> RunReport:
     """Run ``test`` (one of :data:`rig.run.experiments.TESTS`) in ``case`` on the configured backend and log it.
 
     Parameters
@@ -150,6 +151,8 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         Called after every step of simulated time with the simulated rig (its plant's truth and
         ECUs, seen from outside: :meth:`rig.run.backend_sim.SimBackend.observe_steps`); the fault
         campaign (:mod:`rig.studies.campaign`) judges its runs with them. Simulated backend only.
+    backend_options : dict, optional
+        Keyword arguments of the backend's constructor (``rig replay``: ``log_path``).
 
     Returns
     -------
@@ -165,7 +168,8 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         Whatever stopped the run (:class:`rig.errors.SafetyStop`, a device's stale or fault
         error, :class:`rig.errors.RunInterrupted`), once the log and the backend are closed.
     """
-    experiment, backend, controller, parameters = prepare_run(config, test, case, controller_parameters)
+    experiment, backend, controller, parameters = prepare_run(config, test, case, controller_parameters,
+                                                              backend_options)
     for observer in step_observers:
         backend.observe_steps(observer)
     path = check_new_log_path(out_path if out_path is not None else default_log_path(test, case, config.sim.seed))
@@ -191,6 +195,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         "experiment": json.dumps(experiment.parameters),
         **weakened_metadata(config),  # refuses a hardware config that weakens safety unsigned
         **calibration_metadata(config),  # refuses a hardware run past the calibration's grace period
+        **backend.run_metadata(),
     }
     with backend:
         # On the virtual clock the loop may outrun the writer: wait for it rather than lose data.

@@ -1,0 +1,155 @@
+"""The ``replay`` backend: a recorded run of the 1:10 rig played back at the driver boundary.
+
+Registered under the name ``replay`` in :data:`rig.run.backends.BACKENDS`. It feeds the recorded
+CAN frames the rig PC received (``/can/frames``, ``dir: rx``) onto a python-can ``virtual`` bus
+at their recorded times, and the recorded DAQ blocks (``/daq/accel``, turned back into volts with
+the recorded config's scaling) through an :class:`drivers.daq.stream.AnalogInputStream` when
+their last sample is due, so the drivers decode the same statuses, the estimators and the law
+see the same samples, and the supervisor judges them, on the virtual clock (deterministic).
+The commands the new law or supervisor sends go onto the bus and into the new log; nothing
+answers them: the recorded world does not react (docs/check.md, "Replay").
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from bisect import bisect_right
+
+import can
+import numpy as np
+
+from drivers.can_bus import open_bus
+from drivers.daq.stream import AnalogInputStream, DaqBlock
+from rig.config import RigConfig
+from rig.errors import RunLogError
+from rig.log import topics
+from rig.log.reader import RunLog
+from rig.run.backends import Backend
+
+#: Frames and samples within this of a tick's time belong to it, s (float round-off of times).
+_TIME_EPS_S = 1e-9
+
+
+class ReplayDaq(AnalogInputStream):
+    """The recorded DAQ blocks of a run, in volts, each delivered once its last sample is due.
+
+    Parameters
+    ----------
+    channel_names : sequence of str
+        The channels, in the recorded order.
+    sample_rate_hz : float
+        The recorded sample rate, Hz.
+    blocks : list of (first_sample_index, first_sample_time_s, volts, overrun)
+        The recorded blocks in order; ``volts`` of shape ``(n_channels, n)``.
+    clock : callable
+        The backend's clock, s.
+    """
+
+    def __init__(self, channel_names, sample_rate_hz: float, blocks: list, clock):
+        super().__init__(channel_names, sample_rate_hz)
+        self._blocks = blocks
+        self._due_s = [(first + volts.shape[1] - 1) / sample_rate_hz for first, _, volts, _ in blocks]
+        self._next = 0
+        self._clock = clock
+
+    def _read_internal(self, timeout_s: float) -> DaqBlock:
+        end = bisect_right(self._due_s, self._clock() + _TIME_EPS_S)
+        taken = self._blocks[self._next:end]
+        if not taken:
+            first = self._blocks[self._next][0] if self._next < len(self._blocks) else self._next_index
+            return self.empty_block(first, 0.0)
+        self._next = end
+        first, time_s, _, _ = taken[0]
+        volts = np.concatenate([b[2] for b in taken], axis=1)
+        return DaqBlock(first, self.sample_rate_hz, volts, time_s, overrun=any(b[3] for b in taken))
+
+
+class ReplayBackend(Backend):
+    """A recorded run of the 1:10 rig, played back at the wire (see the module's docstring).
+
+    Parameters
+    ----------
+    config : RigConfig
+        The run's config: the recorded one with ``backend: replay`` (:func:`rig.cli.run.cmd_replay`).
+    log_path : path
+        The recorded run log (MCAP).
+    """
+
+    name = "replay"
+    clock_kind = "virtual"
+
+    def __init__(self, config: RigConfig, log_path: str | os.PathLike | None = None):
+        super().__init__(config)
+        if log_path is None:
+            raise RunLogError("the replay backend needs the recorded run log (rig replay RUN.mcap)")
+        self.log_path = os.fspath(log_path)
+        self.can_channel = f"replay-{uuid.uuid4().hex[:12]}"
+        self._now_s = 0.0
+        self._player = None
+        with RunLog.open(self.log_path) as log:
+            model = log.metadata.get("model", "rig")
+            if model != "rig":
+                raise RunLogError(f"{self.log_path}: a run of the {model} model; replay plays runs of the "
+                                  "1:10 rig (the vehicle models' analysis needs the plant's truth)")
+            self._frames = [(float(f["time_s"]), int(f["id"]), bytes.fromhex(f["data"]))
+                            for record in log.records(topics.CAN_FRAMES)
+                            for f in record["frames"] if f["dir"] == "rx"]
+            self._frames.sort(key=lambda f: f[0])
+            self._blocks = self._recorded_blocks(log)
+            self._rate_hz = float(log.metadata.get("daq_rate_hz", config.daq.sample_rate_hz))
+        self._next_frame = 0
+
+    def _recorded_blocks(self, log: RunLog) -> list:
+        keys = [f"{name}{topics.ACCEL_SUFFIX}" for name in self.channel_names]
+        blocks = []
+        for record in log.records(topics.DAQ_ACCEL):
+            try:
+                g = np.array([record[k] for k in keys], dtype=float)
+            except KeyError as err:
+                raise RunLogError(f"{self.log_path}: /daq/accel has no channel {err}; the config's "
+                                  "daq.channels do not match the recorded ones") from None
+            volts = np.array([s.sensitivity_v_per_g * row + s.bias_v for s, row in zip(self.scalings, g)])
+            blocks.append((int(record["first_sample_index"]), float(record["time_s"]), volts,
+                           bool(record.get("overrun", False))))
+        if not blocks:
+            raise RunLogError(f"{self.log_path}: no DAQ blocks recorded; nothing to replay")
+        return blocks
+
+    def run_metadata(self) -> dict[str, str]:
+        return {"replay_of": self.log_path}
+
+    def _open_bus(self):
+        self._player = can.Bus(interface="virtual", channel=self.can_channel, preserve_timestamps=True)
+        try:
+            return open_bus("virtual", self.can_channel, None, preserve_timestamps=True)
+        except BaseException:
+            self._player.shutdown()
+            raise
+
+    def _open_daq(self):
+        return ReplayDaq(self.channel_names, self._rate_hz, self._blocks, self.now_s)
+
+    def now_s(self) -> float:
+        return self._now_s
+
+    def _advance_to(self, time_s: float) -> float:
+        self._now_s = time_s
+        player = self._player
+        while player.recv(0.0) is not None:  # what the rig PC sent: nobody answers it
+            pass
+        frames, k = self._frames, self._next_frame
+        while k < len(frames) and frames[k][0] <= time_s + _TIME_EPS_S:
+            t, frame_id, data = frames[k]
+            player.send(can.Message(timestamp=t, arbitration_id=frame_id, is_extended_id=False, data=data))
+            k += 1
+        self._next_frame = k
+        return 0.0
+
+    def fixture(self, action: str, **params) -> None:
+        """The recorded run's fixture acted then; nothing acts now."""
+
+    def _close_internal(self) -> None:
+        if self._player is not None:
+            self._player.shutdown()
+            self._player = None
