@@ -40,8 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     for add in (add_run_parser, add_controllers_parser, add_analyze_parser, add_export_parser,
-                add_reproduce_parser, add_daq_check_parser, add_check_parser, add_recover_parser, add_bench_parser,
-                add_sweep_parser, add_config_parser, add_replay_parser):
+                add_reproduce_parser, add_daq_check_parser, add_recover_parser, add_bench_parser,
+                add_sweep_parser, add_config_parser, add_check_parser, add_replay_parser):
         add(sub)
     return parser
 

@@ -7,7 +7,7 @@ the recorded config's scaling) through an :class:`drivers.daq.stream.AnalogInput
 their last sample is due, so the drivers decode the same statuses, the estimators and the law
 see the same samples, and the supervisor judges them, on the virtual clock (deterministic).
 The commands the new law or supervisor sends go onto the bus and into the new log; nothing
-answers them: the recorded world does not react (docs/check.md, "Replay").
+answers them: the recorded world does not react (docs/replay.md).
 """
 
 from __future__ import annotations
