@@ -78,7 +78,7 @@ def test_invalid_values_are_rejected_with_their_key_path(tmp_path, text, expecte
 
 @pytest.mark.parametrize("text, expected", [
     ("controllers:\n  skyhok: {skyhook_damping_n_s_per_m: 2500}\n", "controllers: unknown case(s) ['skyhok']"),
-    ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, sim"),
+    ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, replay, sim"),
 ])
 def test_unknown_names_are_one_lookup_error_with_their_key_path(tmp_path, text, expected):
     """The backend and the cases are registered above the config: their names are checked

@@ -33,7 +33,7 @@ from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutTravelMoni
 from rig.config import CALIBRATION_GRACE_DAYS, RigConfig, calibration_records, check_weakened
 from rig.errors import RigConfigError, RigError
 from rig.run.backends import Backend, make_backend
-from rig.run.daqcheck import DaqCheck, check_daq
+from rig.run.daqcheck import MAX_DURATION_S, DaqCheck, check_daq
 from rig.run.latch import latch_path, read_latch
 
 #: How long the check listens to the bus for the devices' statuses, s.
@@ -313,6 +313,8 @@ def run_checks(config: RigConfig, latch_dir: str | os.PathLike, daq_duration_s: 
     RigConfigError
         ``daq_duration_s`` out of range.
     """
+    if not 0 < daq_duration_s <= MAX_DURATION_S:  # refused before anything opens
+        raise RigConfigError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {daq_duration_s!r}")
     return (can_checks(config) + daq_rows(config, daq_duration_s) + latch_rows(latch_dir)
             + calibration_rows(config, today) + safety_rows(config))
 

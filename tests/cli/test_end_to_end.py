@@ -293,7 +293,7 @@ def test_a_run_never_overwrites_a_file_and_dry_run_checks_the_law(tmp_path, caps
 
 
 @pytest.mark.parametrize("text, message", [
-    ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, sim"),
+    ("backend: nope\n", "backend: unknown backend 'nope'; available: hardware, replay, sim"),
     ("controllers:\n  skyhok: {skyhook_damping_n_s_per_m: 2500}\n", "controllers: unknown case(s) ['skyhok']"),
     ("sim:\n  model: three_dof\n", "sim.model: Input should be 'rig', 'full_scale' or 'two_dof'"),
 ])

@@ -48,7 +48,7 @@ def test_an_unknown_case_is_the_lookup_error():
 
 def test_an_unknown_backend_is_the_lookup_error():
     config = load_config().model_copy(update={"backend": "nope"})
-    with pytest.raises(UnknownName, match="unknown backend 'nope'; available: hardware, sim"):
+    with pytest.raises(UnknownName, match="unknown backend 'nope'; available: hardware, replay, sim"):
         make_backend(config)
 
 
