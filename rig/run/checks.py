@@ -9,7 +9,7 @@ One :class:`Check` row per thing checked, pass or fail, with what to do when it 
   CANopen road motor: NMT state, heartbeat age, identity 0x1018 against the config) adds its
   function there;
 - each DAQ channel reads (finite, not stuck, not saturated) with its bias and noise inside
-  :data:`MAX_BIAS_G` and :data:`MAX_NOISE_G`, from :func:`rig.run.daqcheck.check_daq` (which
+  :data:`MAX_BIAS_FRACTION` and :data:`MAX_NOISE_FRACTION` of its full scale, from :func:`rig.run.daqcheck.check_daq` (which
   needs no CAN bus);
 - no safety fault is latched (:mod:`rig.run.latch`);
 - each accelerometer's calibration is in date (:func:`rig.config.calibration_records`);
@@ -40,12 +40,14 @@ from rig.run.latch import latch_path, read_latch
 LISTEN_S = 0.2
 #: Step of the listening loop (poll the bus, send the PC heartbeat when due), s.
 LISTEN_STEP_S = 0.001
-#: Largest mean of an accelerometer at rest, g (the configured ``bias_v`` removed): more is a
-#: wrong ``bias_v``, a drifting conditioner or a sensor not at rest.
-MAX_BIAS_G = 0.1
-#: Largest rms of an accelerometer's AC part at rest, g: more is a noisy cable, a ground loop or
-#: a loose sensor (the simulated sensors read 0.002 g).
-MAX_NOISE_G = 0.05
+#: Largest mean of an accelerometer at rest (the configured ``bias_v`` removed), as a fraction
+#: of the channel's full scale ``daq.range_v / sensitivity_v_per_g``: more is a wrong ``bias_v``,
+#: a drifting conditioner or a sensor not at rest. The 1:10 rig (+-5 V, 0.1 V/g: +-50 g): 0.1 g.
+MAX_BIAS_FRACTION = 0.002
+#: Largest rms of an accelerometer's AC part at rest, as a fraction of its full scale: more is a
+#: noisy cable, a ground loop or a loose sensor. The 1:10 rig: 0.05 g (its simulated sensors
+#: read 0.002 g).
+MAX_NOISE_FRACTION = 0.001
 
 
 @dataclass(frozen=True)
@@ -204,8 +206,11 @@ def daq_rows(config: RigConfig, duration_s: float) -> list[Check]:
                   f"{result.sample_rate_hz:g} Hz; {result.gaps} gaps, {result.overruns} overruns",
                   "" if lost == 0 else "samples were lost: check the USB connection and the PC's load")]
     stuck_samples = config.safety.sensors.stuck_samples
+    full_scale_g = {ch.name: config.daq.range_v / abs(ch.sensitivity_v_per_g) for ch in config.daq.channels}
     for c in result.channels:
         device = f"{c.name} accelerometer"
+        max_bias_g = MAX_BIAS_FRACTION * full_scale_g[c.name]
+        max_noise_g = MAX_NOISE_FRACTION * full_scale_g[c.name]
         stuck = c.stuck or (stuck_samples and c.longest_repeat >= stuck_samples)
         if c.nonfinite:
             reads, detail = False, f"{c.nonfinite} samples NaN or infinite"
@@ -222,14 +227,14 @@ def daq_rows(config: RigConfig, duration_s: float) -> list[Check]:
                           "daq.channels[].physical_channel"))
         if not reads:
             continue
-        bias_ok = abs(c.mean_g) <= MAX_BIAS_G
+        bias_ok = abs(c.mean_g) <= max_bias_g
         rows.append(Check("bias", device, bias_ok,
-                          f"mean {c.mean_g:+.4f} g ({c.mean_v:+.4f} V) at rest, bound +-{MAX_BIAS_G:g} g",
+                          f"mean {c.mean_g:+.4f} g ({c.mean_v:+.4f} V) at rest, bound +-{max_bias_g:.3g} g",
                           "" if bias_ok else "set daq.channels[].bias_v to the conditioner's output at "
                           "rest, or check that the rig is at rest"))
-        noise_ok = c.ac_rms_g <= MAX_NOISE_G
+        noise_ok = c.ac_rms_g <= max_noise_g
         rows.append(Check("noise", device, noise_ok,
-                          f"rms {c.ac_rms_g:.5f} g at rest, bound {MAX_NOISE_G:g} g",
+                          f"rms {c.ac_rms_g:.5f} g at rest, bound {max_noise_g:.3g} g",
                           "" if noise_ok else "check the cable's shield and grounding and the sensor's "
                           "mounting, and that the rig is at rest"))
     return rows
