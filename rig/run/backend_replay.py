@@ -32,7 +32,8 @@ _TIME_EPS_S = 1e-9
 
 
 class ReplayDaq(AnalogInputStream):
-    """The recorded DAQ blocks of a run, in volts, each delivered once its last sample is due.
+    """The recorded DAQ blocks of a run, in volts, each delivered once its last sample is due
+    (its recorded time plus its length on the sample clock).
 
     Parameters
     ----------
@@ -41,7 +42,8 @@ class ReplayDaq(AnalogInputStream):
     sample_rate_hz : float
         The recorded sample rate, Hz.
     blocks : list of (first_sample_index, first_sample_time_s, volts, overrun)
-        The recorded blocks in order; ``volts`` of shape ``(n_channels, n)``.
+        The recorded blocks in order (times on the log's time base, s); ``volts`` of shape
+        ``(n_channels, n)``.
     clock : callable
         The backend's clock, s.
     """
@@ -49,7 +51,9 @@ class ReplayDaq(AnalogInputStream):
     def __init__(self, channel_names, sample_rate_hz: float, blocks: list, clock):
         super().__init__(channel_names, sample_rate_hz)
         self._blocks = blocks
-        self._due_s = [(first + volts.shape[1] - 1) / sample_rate_hz for first, _, volts, _ in blocks]
+        # a block is due when its last sample is, on the log's time base (a lab log's sample
+        # indices also count the samples of the set-up, before the run's time 0)
+        self._due_s = [time_s + (volts.shape[1] - 1) / sample_rate_hz for _, time_s, volts, _ in blocks]
         self._next = 0
         self._clock = clock
 
