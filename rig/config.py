@@ -163,8 +163,21 @@ class DaqChannelConfig(_Strict):
 USB6251_RANGES_V = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
 
 
+class CalibrationRecord(_Strict):
+    """One accelerometer's entry in the calibration file ``daq.calibration_file`` (every key
+    optional; given ones replace the channel's own in ``daq.channels[]``)."""
+
+    serial: str | None = Field(default=None, min_length=1, max_length=64)
+    sensitivity_v_per_g: float | None = Field(default=None, gt=0, le=100.0)
+    calibrated_on: IsoDate | None = None
+    calibration_due: IsoDate | None = None
+
+
 class DaqConfig(_Strict):
     device: str = Field(min_length=1)
+    #: A YAML file of calibration records by channel name (:func:`apply_calibration_file`),
+    #: relative to the config file that names it.
+    calibration_file: str | None = Field(default=None, min_length=1)
     sample_rate_hz: float = Field(gt=0, le=250_000)
     range_v: float = Field(gt=0, le=10.0)
 
@@ -518,6 +531,8 @@ def load_yaml(text: str):
     loader = ConfigLoader(text)
     try:
         return loader.get_single_data()
+    except ValueError as err:  # a YAML date that does not exist (2026-13-01): the constructor's error
+        raise yaml.constructor.ConstructorError(problem=f"a date that does not exist ({err})") from None
     finally:
         loader.dispose()
 
@@ -607,7 +622,8 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
             user = load_yaml(text)
         except yaml.YAMLError as err:
             mark = getattr(err, "problem_mark", None)
-            where = f" at line {mark.line + 1}" if mark is not None else ""
+            where = f" at line {mark.line + 1}" if mark is not None else f": {err.problem}" if getattr(
+                err, "problem", None) else ""
             raise RigConfigError(f"{path}: not valid YAML{where}") from None
         except RecursionError:
             raise RigConfigError(f"{path}: not a config: nested too deeply for the YAML reader") from None
@@ -627,6 +643,7 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     try:
         for layer in layers:
             data = merge(data, layer)
+        data = apply_calibration_file(data, Path(path).parent if path is not None else Path("."))
         return parse_config(data, source)
     except RecursionError:
         raise RigConfigError(f"{source}: not a config: nested too deeply") from None
@@ -935,3 +952,63 @@ def calibration_metadata(config: RigConfig, today: datetime.date | None = None) 
     """
     calibration_line(config, today)
     return {"calibration": json.dumps(calibration_records(config, today))}
+
+
+def apply_calibration_file(data: dict, base_dir: Path) -> dict:
+    """Merge the calibration file a config names (``daq.calibration_file``) into its channels.
+
+    The file is a YAML mapping from DAQ channel name to a :class:`CalibrationRecord`
+    (``serial``, ``sensitivity_v_per_g``, ``calibrated_on``, ``calibration_due``); each given key
+    replaces the channel's own in ``daq.channels[]``. A relative path is taken from ``base_dir``
+    (the folder of the config file that names it). The merged channels are what the run log
+    stores.
+
+    Parameters
+    ----------
+    data : dict
+        The merged config mapping (before validation).
+    base_dir : Path
+        Folder a relative ``calibration_file`` is relative to.
+
+    Returns
+    -------
+    dict
+        ``data`` with the records merged (unchanged without ``daq.calibration_file``).
+
+    Raises
+    ------
+    RigConfigError
+        The file is missing, not YAML, not a mapping of channel names, names an unknown channel,
+        or a record has an unknown key or an invalid value (one line naming the file and key).
+    """
+    daq = data.get("daq")
+    name = daq.get("calibration_file") if isinstance(daq, dict) else None
+    if not isinstance(name, str) or not name or not isinstance(daq.get("channels"), list):
+        return data  # nothing to merge; the validation reports a wrong type
+    path = Path(name).expanduser()
+    path = path if path.is_absolute() else base_dir / path
+    try:
+        records = load_yaml(read_config_text(path))
+    except yaml.YAMLError as err:
+        why = f": {err.problem}" if getattr(err, "problem", None) and not getattr(err, "problem_mark", None) else ""
+        raise RigConfigError(f"daq.calibration_file: {path}: not valid YAML{why}") from None
+    except RigConfigError as err:
+        raise RigConfigError(f"daq.calibration_file: {str(err).replace('config file', 'calibration file')}") from None
+    if not isinstance(records, dict):
+        raise RigConfigError(f"{path}: a calibration file maps DAQ channel names to records, got "
+                             f"{type(records).__name__}")
+    channels = [dict(c) if isinstance(c, dict) else c for c in daq["channels"]]
+    by_name = {c.get("name"): c for c in channels if isinstance(c, dict)}
+    for channel, record in records.items():
+        if channel not in by_name:
+            raise RigConfigError(f"{path}: {channel}: unknown DAQ channel; channels: "
+                                 f"{', '.join(str(n) for n in by_name)}")
+        try:
+            given = CalibrationRecord.model_validate(record).model_dump(exclude_unset=True)
+        except ValidationError as err:
+            raise RigConfigError(_format_validation_error(err, f"{path}: {channel}")) from None
+        by_name[channel].update(given)
+    out = dict(data)
+    out["daq"] = {**daq, "channels": channels}
+    return out
+

@@ -32,6 +32,7 @@ daq:
   sample_rate_hz: 5000        # per channel
   range_v: 5.0                # input range +-range_v
   terminal_config: differential
+  calibration_file: null      # a YAML file of calibration records by channel name (docs/config.md)
   channels:                   # rows of every DAQ block, in this order
     - name: body
       physical_channel: Dev1/ai0

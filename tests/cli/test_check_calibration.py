@@ -122,3 +122,35 @@ def test_the_run_log_records_the_calibration_in_use(tmp_path):
     assert records[0]["serial"] == "SN 4711" and records[0]["state"] == "in_date"
     assert records[0]["sensitivity_v_per_g"] == 0.1
     assert records[0]["calibration_due"] == (TODAY + datetime.timedelta(days=100)).isoformat()
+
+
+def test_a_calibration_file_named_by_the_config_supplies_the_records(tmp_path):
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    (lab / "calibration.yaml").write_text(
+        "body: {serial: LW123456, sensitivity_v_per_g: 0.1012, calibrated_on: 2026-03-01, "
+        "calibration_due: 2027-03-01}\n")
+    (lab / "rig.yaml").write_text("daq:\n  calibration_file: calibration.yaml\n")  # relative to rig.yaml
+    config = load_config(lab / "rig.yaml")
+    body = config.daq.channels[0]
+    assert (body.serial, body.sensitivity_v_per_g) == ("LW123456", 0.1012)
+    assert body.calibration_due == datetime.date(2027, 3, 1)
+    assert config.daq.channels[1].serial is None  # a channel the file does not name keeps its own
+    record = calibration_records(config, datetime.date(2027, 3, 2))[0]
+    assert record["state"] == "overdue" and record["sensitivity_v_per_g"] == 0.1012
+
+
+@pytest.mark.parametrize("text, message", [
+    ("bogus: {serial: X}\n", "calibration.yaml: bogus: unknown DAQ channel; channels: body, wheel, road"),
+    ("body: {colour: red}\n", "calibration.yaml: body: colour: unknown key"),
+    ("body: {calibration_due: 2026-02-30}\n", "not valid YAML: a date that does not exist"),
+    ('body: {calibrated_on: "2026-3-1"}\n', "body: calibrated_on: must be an ISO date YYYY-MM-DD"),
+    (None, "daq.calibration_file: calibration file not found"),
+])
+def test_a_bad_calibration_file_is_one_line_naming_it(tmp_path, capsys, text, message):
+    if text is not None:
+        (tmp_path / "calibration.yaml").write_text(text)
+    (tmp_path / "rig.yaml").write_text("daq:\n  calibration_file: calibration.yaml\n")
+    assert main(["config", "--config", str(tmp_path / "rig.yaml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("rig: error: ") and message in err
