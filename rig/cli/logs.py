@@ -9,9 +9,11 @@ import sys
 from rig.analysis.logs import run_completion
 from rig.analysis.rig_tests import analyze_run
 from rig.analysis.road_tests import analyze_road_run, render_road_table
+from rig.analysis.spectra import render_spectra, run_spectra
 from rig.analysis.tables import render_runs, render_table
 from rig.cli.args import EXIT_OK
 from rig.errors import RigConfigError, RunLogError
+from rig.files import atomic_output, check_output_path
 from rig.log.export import export_run
 from rig.log.reader import RunLog
 from rig.run.experiments import ROAD_TESTS
@@ -93,3 +95,41 @@ def add_export_parser(sub) -> None:
                         help="the file to write: a new path, or an existing regular file with --force")
     export.add_argument("--force", action="store_true", help="replace an existing --out file")
     export.set_defaults(func=cmd_export)
+
+
+def write_text_output(text: str, out, what: str, force: bool) -> None:
+    """Print `text`, or write it to `out` (a new path, or an existing regular file with
+    `force`: :func:`rig.files.atomic_output`) and print the path."""
+    if out is None:
+        print(text, end="")
+        return
+    with atomic_output(out, what, overwrite=force) as f:
+        f.write(text.encode())
+    print(out)
+
+
+def cmd_spectra(args) -> int:
+    """``rig spectra RUN.mcap [--format csv|json] [--nperseg N] [--out FILE] [--force]``."""
+    if args.out is not None:
+        check_output_path(args.out, "the spectra", overwrite=args.force)  # before the analysis
+    if args.nperseg is not None and args.nperseg < 16:
+        raise RigConfigError(f"--nperseg must be at least 16 samples, got {args.nperseg}")
+    text = render_spectra(run_spectra(args.run, args.nperseg), args.format)
+    write_text_output(text, args.out, "the spectra", args.force)
+    return EXIT_OK
+
+
+def add_spectra_parser(sub) -> None:
+    """Add ``rig spectra``."""
+    spectra = sub.add_parser("spectra", help="Welch PSDs of a run's accelerometers and the transmissibility "
+                             "body/road and wheel/road (H1) with its coherence, over the analysis window")
+    spectra.add_argument("run", metavar="RUN.mcap")
+    spectra.add_argument("--format", choices=("csv", "json"), default="csv")
+    spectra.add_argument("--nperseg", type=int, default=None, metavar="N",
+                         help="samples per Welch segment (default: the largest power of two leaving "
+                         "at least 7 half-overlapping segments in the window, at most 32768)")
+    spectra.add_argument("--out", default=None, metavar="FILE",
+                         help="write to FILE (a new path, or an existing regular file with --force) "
+                         "instead of stdout")
+    spectra.add_argument("--force", action="store_true", help="replace an existing --out file")
+    spectra.set_defaults(func=cmd_spectra)
