@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from rig.analysis.comfort import comfort_figures
 from rig.analysis.logs import analysing, phase_window_s, run_completion
 from rig.analysis.tables import aligned_table, csv_table, markdown_table
 from rig.errors import RunLogError
@@ -133,6 +134,10 @@ class RoadResult:
         Why it did not; None when complete.
     n_cycles : int or None
         Whole road cycles in the window (road_sine); None for bump and hump.
+    iso2631_wk_rms_m_s2, vdv_m_s1_75, crest_factor : float
+        ISO 2631-1 comfort figures of the body acceleration over the window
+        (:mod:`rig.analysis.comfort`): Wk-weighted rms, m/s^2; vibration dose value, m/s^1.75;
+        crest factor, dimensionless.
     """
 
     file: str
@@ -157,6 +162,9 @@ class RoadResult:
     complete: bool = True
     stop_reason: str | None = None
     n_cycles: int | None = None
+    iso2631_wk_rms_m_s2: float = float("nan")
+    vdv_m_s1_75: float = float("nan")
+    crest_factor: float = float("nan")
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a JSON-ready dict (the attributes above)."""
@@ -244,6 +252,7 @@ def analyze_road_run(path) -> RoadResult:
         if sine and float(parameters.get("frequency_hz", 0.0) or 0.0) > 0:
             n_cycles = int(math.floor((end_s - start_s) * float(parameters["frequency_hz"]) + 1e-6))
         complete, stop_reason = run_completion(log)
+        comfort = _comfort(truth, inside)
         return RoadResult(
             file=str(log.path), test=test, case=meta.get("case", ""), model=meta.get("model", ""),
             force_elements=meta.get("force_elements", ""), seed=log.seed,
@@ -253,18 +262,31 @@ def analyze_road_run(path) -> RoadResult:
             control_mass_travel_m=mass_travel,
             frequency_hz=parameters.get("frequency_hz") if sine else None,
             amplitude_m=parameters.get("amplitude_m") if sine else None,
-            complete=complete, stop_reason=stop_reason, n_cycles=n_cycles,
+            complete=complete, stop_reason=stop_reason, n_cycles=n_cycles, **comfort,
         )
+
+
+def _comfort(truth: dict, inside: np.ndarray) -> dict[str, float]:
+    """The ISO 2631-1 figures of the body acceleration over the window (the weighting filter
+    runs from the first record, the car at rest); nan when the record is not evenly sampled."""
+    t = truth["time_s"]
+    a = truth["body_accel_mps2"]
+    step_s = np.diff(t)
+    if t.size < 2 or not np.all(np.isfinite(a)) or not np.allclose(step_s, step_s[0], rtol=1e-6, atol=1e-9):
+        return {"iso2631_wk_rms_m_s2": float("nan"), "vdv_m_s1_75": float("nan"), "crest_factor": float("nan")}
+    return comfort_figures(a, 1.0 / float(step_s[0]), inside)
 
 
 ROAD_COLUMNS = ("file", "test", "case", "model", "force_elements", "body_accel", "suspension_deflection",
                 "tire_deflection", "performance_index", "vertical_force_rms_n", "horizontal_force_rms_n",
-                "control_mass_travel_m", "frequency_hz", "complete", "stop_reason", "n_cycles")
+                "control_mass_travel_m", "frequency_hz", "complete", "stop_reason", "n_cycles",
+                "iso2631_wk_rms_m_s2", "vdv_m_s1_75", "crest_factor")
 
 
 def render_road_table(results, fmt: str = "text") -> str:
     """Road-test results as a table: one row per run, the columns of :data:`ROAD_COLUMNS`
-    (variance gains in 1/s^2, m/m, m/m; J in m^2/s^3; forces in N; travel in m).
+    (variance gains in 1/s^2, m/m, m/m; J in m^2/s^3; forces in N; travel in m; ISO 2631-1
+    Wk rms in m/s^2, VDV in m/s^1.75, crest factor).
 
     Parameters
     ----------
@@ -282,7 +304,8 @@ def render_road_table(results, fmt: str = "text") -> str:
         return csv_table(list(ROAD_COLUMNS), [[str(v).lower() if isinstance(v, bool) else v
                                                for v in (row.get(k) for k in ROAD_COLUMNS)] for row in rows])
     header = ["File", "Test", "Case", "Model", "CBA (1/s^2)", "SD (m/m)", "TD (m/m)", "J (m^2/s^3)",
-              "F vert rms (N)", "F hor rms (N)", "mass travel (m)", "Cycles", "Complete", "Stop reason"]
+              "F vert rms (N)", "F hor rms (N)", "mass travel (m)", "Cycles", "Complete", "Stop reason",
+              "Wk rms (m/s^2)", "VDV (m/s^1.75)", "Crest"]
 
     def num(v, spec):
         return "-" if v is None or v != v else format(v, spec)
@@ -292,6 +315,7 @@ def render_road_table(results, fmt: str = "text") -> str:
              num(row["performance_index"], ".4g"), num(row["vertical_force_rms_n"], ".0f"),
              num(row["horizontal_force_rms_n"], ".0f"), num(row["control_mass_travel_m"], ".3f"),
              "-" if row["n_cycles"] is None else str(row["n_cycles"]), "yes" if row["complete"] else "no",
-             row["stop_reason"] or "-"]
+             row["stop_reason"] or "-", num(row["iso2631_wk_rms_m_s2"], ".4g"), num(row["vdv_m_s1_75"], ".4g"),
+             num(row["crest_factor"], ".3g")]
             for row in rows]
     return (markdown_table if fmt == "markdown" else aligned_table)(header, body)
