@@ -7,6 +7,7 @@ import json
 import sys
 
 from rig.analysis.logs import run_completion
+from rig.analysis.report import write_report
 from rig.analysis.rig_tests import analyze_run
 from rig.analysis.road_tests import analyze_road_run, render_road_table
 from rig.analysis.spectra import render_spectra, run_spectra
@@ -133,3 +134,24 @@ def add_spectra_parser(sub) -> None:
                          "instead of stdout")
     spectra.add_argument("--force", action="store_true", help="replace an existing --out file")
     spectra.set_defaults(func=cmd_spectra)
+
+
+def cmd_report(args) -> int:
+    """``rig report RUN.mcap [RUN.mcap ...] --out report.html [--force] [--nperseg N]``."""
+    if args.nperseg is not None and args.nperseg < 16:
+        raise RigConfigError(f"--nperseg must be at least 16 samples, got {args.nperseg}")
+    print(write_report(args.runs, args.out, force=args.force, nperseg=args.nperseg))
+    return EXIT_OK
+
+
+def add_report_parser(sub) -> None:
+    """Add ``rig report``."""
+    report = sub.add_parser("report", help="one self-contained HTML page of runs: identity, time series with "
+                            "phases and safety events, spectra, the rms-gain table, comfort figures")
+    report.add_argument("runs", nargs="+", metavar="RUN.mcap")
+    report.add_argument("--out", required=True, metavar="FILE",
+                        help="the HTML file to write: a new path, or an existing regular file with --force")
+    report.add_argument("--force", action="store_true", help="replace an existing --out file")
+    report.add_argument("--nperseg", type=int, default=None, metavar="N",
+                        help="samples per Welch segment of the spectra (default as rig spectra)")
+    report.set_defaults(func=cmd_report)

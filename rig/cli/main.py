@@ -22,7 +22,7 @@ import threading
 
 from rig import __version__
 from rig.cli.args import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Parser
-from rig.cli.logs import add_analyze_parser, add_export_parser, add_spectra_parser
+from rig.cli.logs import add_analyze_parser, add_export_parser, add_report_parser, add_spectra_parser
 from rig.cli.run import add_config_parser, add_controllers_parser, add_daq_check_parser, add_run_parser
 from rig.cli.studies import add_reproduce_parser, add_sweep_parser
 from rig.errors import (CanBusError, DaqError, DeviceFaultError, DeviceStaleError, ProtocolError, RigError,
@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     for add in (add_run_parser, add_controllers_parser, add_analyze_parser, add_export_parser,
-                add_spectra_parser, add_reproduce_parser, add_daq_check_parser, add_recover_parser, add_bench_parser,
+                add_spectra_parser, add_report_parser, add_reproduce_parser, add_daq_check_parser, add_recover_parser, add_bench_parser,
                 add_sweep_parser, add_config_parser):
         add(sub)
     return parser
