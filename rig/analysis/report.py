@@ -40,10 +40,12 @@ from rig.log.topics import (DAQ_ACCEL, MOTOR_COMMAND, MOTOR_STATUS, PHASE, SAFET
                             STRUT_DRIVE, STRUT_STATUS, STRUT_TRAVEL)
 from rig.run.experiments import ROAD_TESTS
 
-__all__ = ["MAX_POINTS_PER_LINE", "RunView", "build_report", "envelope", "read_run", "write_report"]
+__all__ = ["MAX_POINTS_PER_LINE", "MAX_POINTS_PER_SPECTRUM", "RunView", "build_report", "envelope", "read_run", "write_report"]
 
-#: The most points one plotted line holds (min/max of half as many time buckets).
+#: The most points one plotted line of a time series holds (min/max of half as many time buckets).
 MAX_POINTS_PER_LINE = 2000
+#: The most points one plotted spectrum holds (min/max of half as many log-spaced frequency buckets).
+MAX_POINTS_PER_SPECTRUM = 800
 
 _TABLES = {
     MOTOR_STATUS: ("crank_angle_rad", "age_s", "crank_speed_rad_s", "current_a"),
@@ -58,7 +60,7 @@ _TABLES = {
 _ROAD_TRUTH = ("body_accel_mps2", "suspension_deflection_m", "tire_deflection_m", "road_height_m", "strut_position_m")
 
 
-def envelope(time_s, values, max_points: int = MAX_POINTS_PER_LINE) -> tuple[np.ndarray, np.ndarray]:
+def envelope(time_s, values, max_points: int = MAX_POINTS_PER_LINE, log: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """A series reduced to at most `max_points` points: the min and max of equal buckets.
 
     Parameters
@@ -67,6 +69,9 @@ def envelope(time_s, values, max_points: int = MAX_POINTS_PER_LINE) -> tuple[np.
         The series (equal length, time increasing).
     max_points : int
         The most points returned (>= 2).
+    log : bool
+        Buckets of equal width on a logarithmic axis (a spectrum over a log frequency axis;
+        `time_s` then positive) instead of equal numbers of samples.
 
     Returns
     -------
@@ -79,9 +84,15 @@ def envelope(time_s, values, max_points: int = MAX_POINTS_PER_LINE) -> tuple[np.
     if t.size <= max_points:
         return t, y
     n_buckets = max(1, max_points // 2)
-    edges = np.linspace(0, t.size, n_buckets + 1).astype(int)
+    if log:
+        edges = np.unique(np.searchsorted(t, np.geomspace(t[0], t[-1], n_buckets + 1)[1:-1]))
+        edges = np.concatenate([[0], edges[(edges > 0) & (edges < t.size)], [t.size]])
+    else:
+        edges = np.linspace(0, t.size, n_buckets + 1).astype(int)
     out_t, out_y = [], []
     for lo, hi in zip(edges[:-1], edges[1:]):
+        if hi <= lo:
+            continue
         chunk = y[lo:hi]
         finite = np.isfinite(chunk)
         if not finite.any():
@@ -318,13 +329,13 @@ def _spectra_figure(runs: list[tuple[str, Spectra]], overlay: bool) -> str:
         colour = _PALETTE[i % len(_PALETTE)]
         signals = (("body", "-"),) if overlay else (("body", "-"), ("wheel", "-"), ("road", "-"), ("tda", "-"))
         for j, (name, style) in enumerate(signals):
-            ff, yy = envelope(f[keep], c[f"psd_{name}_g2_per_hz"][keep])
+            ff, yy = envelope(f[keep], c[f"psd_{name}_g2_per_hz"][keep], MAX_POINTS_PER_SPECTRUM, log=True)
             psd_ax.plot(ff, yy, style, linewidth=0.8, color=colour if overlay else _PALETTE[j],
                         label=f"{label} body" if overlay else name)
         for name, style in (("body", "-"), ("wheel", "--")):
-            ff, yy = envelope(f[keep], c[f"transmissibility_{name}"][keep])
+            ff, yy = envelope(f[keep], c[f"transmissibility_{name}"][keep], MAX_POINTS_PER_SPECTRUM, log=True)
             t_ax.plot(ff, yy, style, linewidth=0.8, color=colour, label=f"{label} {name}/road" if overlay else f"{name}/road")
-            ff, yy = envelope(f[keep], c[f"coherence_{name}"][keep])
+            ff, yy = envelope(f[keep], c[f"coherence_{name}"][keep], MAX_POINTS_PER_SPECTRUM, log=True)
             c_ax.plot(ff, yy, style, linewidth=0.8, color=colour, label=f"{label} {name}" if overlay else name)
     psd_ax.set_yscale("log")
     psd_ax.set_ylabel("PSD [g$^2$/Hz]")
