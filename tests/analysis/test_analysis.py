@@ -549,15 +549,16 @@ def test_road_results_carry_completeness_in_new_columns_at_the_end():
     old = ["file", "test", "case", "model", "force_elements", "body_accel", "suspension_deflection",
            "tire_deflection", "performance_index", "vertical_force_rms_n", "horizontal_force_rms_n",
            "control_mass_travel_m", "frequency_hz"]
-    assert list(ROAD_COLUMNS) == old + ["complete", "stop_reason", "n_cycles"]
+    assert list(ROAD_COLUMNS) == old + ["complete", "stop_reason", "n_cycles",
+                                        "iso2631_wk_rms_m_s2", "vdv_m_s1_75", "crest_factor"]  # comfort: after
     responses = {"body_accel": 1.0, "suspension_deflection": 0.5, "tire_deflection": 0.25}
     result = RoadResult("r.mcap", "road_sine", "passive", "two_dof", "none", 1, [1.0, 3.0], responses,
                         responses, responses, 2.0, frequency_hz=2.0, amplitude_m=0.01, complete=False,
                         stop_reason="interrupted: operator interrupt at t = 3.000 s", n_cycles=4)
     rows = list(csv.reader(io.StringIO(render_road_table([result], "csv"))))
-    assert rows[0] == list(ROAD_COLUMNS) and rows[1][-3:] == ["false", result.stop_reason, "4"]
+    assert rows[0] == list(ROAD_COLUMNS) and rows[1][13:16] == ["false", result.stop_reason, "4"]
     run = json.loads(render_road_table([result], "json"))["runs"][0]
     assert (run["complete"], run["stop_reason"], run["n_cycles"]) == (False, result.stop_reason, 4)
     text = render_road_table([result], "text").splitlines()
-    assert text[0].split()[-4:] == ["Cycles", "Complete", "Stop", "reason"]
-    assert text[2].split(maxsplit=13)[-3:] == ["4", "no", result.stop_reason]
+    assert text[0].split()[-10:-6] == ["Cycles", "Complete", "Stop", "reason"]  # then the 3 comfort columns
+    assert text[2].rsplit(maxsplit=3)[0].split(maxsplit=13)[-3:] == ["4", "no", result.stop_reason]

@@ -106,7 +106,7 @@ def test_each_run_shows_its_identity_and_outcome(page, two_runs):
             assert str(log.seed) in text
     assert "abc123" in text  # git revision
     assert "Stopped: supervisor: body_accel_g above its hard limit at t = 8.000 s" in text
-    assert "outcome complete" in " ".join(text.split()) or "complete" in text
+    assert " ".join(text.split()).count("outcome complete") == 1  # the fixed run; the passive one stopped
     assert "body: 0.1 V/g" not in text  # the synthetic config has no DAQ channels: no made-up calibration
 
 
