@@ -17,7 +17,9 @@ from rig.log.reader import RunLog
 from rig.run.runner import run_experiment
 from test_spectra import write_synthetic_sine_log
 
-STOP = {"time_s": 8.0, "action": "controlled_stop", "reason": "body_accel_g above its hard limit",
+#: 5.5 s of synthetic run at 2 kHz: 11,000 samples a channel, over the 2000 points a line holds.
+SHORT = {"excite": (1.0, 5.0), "end_s": 5.5}
+STOP = {"time_s": 5.0, "action": "controlled_stop", "reason": "body_accel_g above its hard limit",
         "signal": "body_accel_g", "level": "hard", "value": 6.0, "threshold": 5.0}
 
 
@@ -64,8 +66,9 @@ def _parse(page: str) -> _Page:
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report")
-    fixed = write_synthetic_sine_log(folder / "fixed.mcap", case="fixed", seed=4)
-    passive = write_synthetic_sine_log(folder / "passive.mcap", case="passive", crank_hz=1.7, seed=5, events=(STOP,))
+    fixed = write_synthetic_sine_log(folder / "fixed.mcap", case="fixed", seed=4, **SHORT)
+    passive = write_synthetic_sine_log(folder / "passive.mcap", case="passive", crank_hz=1.7, seed=5,
+                                       events=(STOP,), **SHORT)
     return fixed, passive
 
 
@@ -105,7 +108,7 @@ def test_each_run_shows_its_identity_and_outcome(page, two_runs):
             assert digest in text
             assert str(log.seed) in text
     assert "abc123" in text  # git revision
-    assert "Stopped: supervisor: body_accel_g above its hard limit at t = 8.000 s" in text
+    assert "Stopped: supervisor: body_accel_g above its hard limit at t = 5.000 s" in text
     assert " ".join(text.split()).count("outcome complete") == 1  # the fixed run; the passive one stopped
     assert "body: 0.1 V/g" not in text  # the synthetic config has no DAQ channels: no made-up calibration
 
@@ -132,9 +135,9 @@ def test_envelope_bounds_a_series_and_keeps_its_peaks():
 
 
 def test_the_report_size_does_not_grow_with_the_run(page, tmp_path):
-    long_run = write_synthetic_sine_log(tmp_path / "long.mcap", excite=(1.0, 27.0), end_s=28.0)
+    long_run = write_synthetic_sine_log(tmp_path / "long.mcap", excite=(1.0, 14.0), end_s=14.5)
     long_size = len(build_report([long_run]))
-    # one run three times as long against two runs and their overlay
+    # one run more than twice as long against two runs and their overlay
     assert long_size < 0.6 * len(page)
     assert long_size < 1_000_000
 
