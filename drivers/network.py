@@ -108,6 +108,7 @@ class CanNetwork:
         self.heartbeat_period_s = float(heartbeat_period_s)
         self.pc_state = "init"
         self._routes: dict[int, _Route] = {}
+        self._raw_routes: dict[int, Callable[[int, bytes, float], None]] = {}
         self._counters: dict[int, protocol.RollingCounter] = {}
         self._next_heartbeat_s: float | None = None
         self._log: deque[RawFrame] = deque(maxlen=frame_log_limit or None)
@@ -153,6 +154,20 @@ class CanNetwork:
         self._routes[fid] = _Route(message_name, node_id, handler)
         return fid
 
+    def register_raw(self, arbitration_id: int, handler: Callable[[int, bytes, float], None]) -> None:
+        """Route received frames of ``arbitration_id`` undecoded to ``handler(id, data,
+        received_s)``: for devices that do not speak the rig's DBC (the CANopen road motor,
+        :mod:`drivers.canopen_motor`). Such frames carry no CRC and are never counted as unknown.
+
+        Raises
+        ------
+        ProtocolError
+            The id is already routed.
+        """
+        if arbitration_id in self._routes or arbitration_id in self._raw_routes:
+            raise ProtocolError(f"frame id 0x{arbitration_id:03X} is already routed")
+        self._raw_routes[arbitration_id] = handler
+
     # -- receive ----------------------------------------------------------------------------
     def poll(self) -> int:
         """Drain every frame received so far, without blocking, and dispatch it.
@@ -188,6 +203,10 @@ class CanNetwork:
         fid = msg.arbitration_id
         route = self._routes.get(fid)
         if route is None:
+            raw = self._raw_routes.get(fid)
+            if raw is not None:
+                raw(fid, data, now_s)
+                return
             self.unknown_count += 1
             return
         if not protocol.crc_ok(fid, data):
@@ -253,6 +272,28 @@ class CanNetwork:
             counter.next()
         self.tx_count += 1
         frame = RawFrame(now_s, fid, data, "tx")
+        if self._log_enabled:
+            self._append(frame)
+        return frame
+
+    def send_raw(self, arbitration_id: int, data: bytes) -> RawFrame:
+        """Send one frame as given (no DBC, no CRC, no counter), logged and counted like the
+        others: the CANopen road motor's frames (:mod:`drivers.canopen_motor`).
+
+        Raises
+        ------
+        CanBusError
+            The bus refused the frame.
+        """
+        data = bytes(data)
+        now_s = self.clock()
+        msg = can.Message(timestamp=now_s, arbitration_id=arbitration_id, is_extended_id=False, data=data)
+        try:
+            self.bus.send(msg)
+        except can.CanError as e:
+            raise CanBusError(f"sending 0x{arbitration_id:03X} failed: {e}") from e
+        self.tx_count += 1
+        frame = RawFrame(now_s, arbitration_id, data, "tx")
         if self._log_enabled:
             self._append(frame)
         return frame

@@ -21,10 +21,10 @@ import stat
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, ValidationInfo,
-                      field_validator, model_validator)
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, PrivateAttr, ValidationError,
+                      ValidationInfo, field_validator, model_validator)
 
-from drivers.protocol import low_byte_clashes
+from drivers.protocol import frame_id, low_byte_clashes, message_names
 from rig.errors import RigConfigError, UnknownName
 from sim_backend.faults import FaultSpec, check_fault_fields
 from sim_backend.params import load_rig_params, rig_param_names
@@ -84,8 +84,25 @@ class DeviceConfig(_Strict):
         return self
 
 
+#: How the PC talks to the road motor (docs/can-protocol.md): ``rig-dbc``, the rig's own frame
+#: contract (a gateway or custom firmware in front of the motor), or ``canopen``, the stock
+#: SmartMotor as a CiA 402 drive.
+MOTOR_PROTOCOLS = ("rig-dbc", "canopen")
+#: The COB-IDs of a CANopen node (function codes: EMCY, TPDO1, TPDO2, RPDO1, RPDO2, SDO, heartbeat).
+CANOPEN_FUNCTION_CODES = (0x080, 0x180, 0x280, 0x200, 0x300, 0x580, 0x600, 0x700)
+
+
 class MotorConfig(DeviceConfig):
     max_torque_nm: float = Field(gt=0, le=10.0)
+    protocol: Literal[MOTOR_PROTOCOLS] = "rig-dbc"
+    #: ``protocol: canopen``: the drive's EDS (``None``: ``drivers/smartmotor_cia402.eds``), motor
+    #: revolutions per crank revolution, position counts per motor revolution.
+    eds_file: str | None = Field(default=None, min_length=1)
+    gear_ratio: float = Field(default=49.0, gt=0, le=1000.0)
+    encoder_counts_per_rev: int = Field(default=4000, gt=0, le=1 << 24)
+    #: Set by ``rig run --reset-faults`` only (never from a file): the CANopen drive's fault
+    #: reset at start-up (:func:`allow_drive_fault_reset`).
+    _reset_faults: bool = PrivateAttr(default=False)
 
 
 class StrutConfig(DeviceConfig):
@@ -105,6 +122,14 @@ class DevicesConfig(_Strict):
         motor, strut = self.road_motor.node_id, self.control_strut.node_id
         if motor == strut:
             raise ValueError("road_motor and control_strut need different node_id values")
+        if self.road_motor.protocol == "canopen":
+            strut_ids = {frame_id(m, strut): m for m in message_names() if m.startswith("Strut")}
+            for code in CANOPEN_FUNCTION_CODES:
+                if code + motor in strut_ids:
+                    raise ValueError(
+                        f"the CANopen road motor at node {motor} uses COB-ID 0x{code + motor:03X}, the "
+                        f"control strut's {strut_ids[code + motor]} at node {strut}; choose other node ids")
+            return self
         for a, fa, b, fb in low_byte_clashes({1: motor, 2: strut})[:1]:
             raise ValueError(
                 f"node ids {motor} (road_motor) and {strut} (control_strut) give {a} 0x{fa:03X} and {b} "
@@ -665,6 +690,13 @@ def _show(value) -> str:
     if isinstance(value, tuple):
         return f"[{', '.join(f'{v:g}' for v in value)}]"
     return "off" if value is None else f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
+def allow_drive_fault_reset(config: RigConfig) -> RigConfig:
+    """Let the run reset a CANopen road motor's CiA 402 fault at start-up (the operator's
+    ``rig run --reset-faults``; not a config key, so no file can ask for it). Returns ``config``."""
+    config.devices.road_motor._reset_faults = True
+    return config
 
 
 def weakened_settings(config: RigConfig) -> list[str]:

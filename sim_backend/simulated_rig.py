@@ -12,6 +12,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from drivers.can_bus import open_bus
+from sim_backend.canopen_drive import SimCanopenDrive
 from sim_backend.daq import SimSensor, SimulatedDaq
 from sim_backend.ecus import SimMotorEcu, SimStrutEcu, SimVehicleStrutEcu
 from sim_backend.params import load_rig_params
@@ -41,12 +42,18 @@ _ADVANCE_ROWS = {"body_accel_mps2": 0, "wheel_accel_mps2": 1, "road_accel_mps2":
 @dataclass(frozen=True)
 class SimDeviceSettings:
     """Node id and timing of one simulated ECU (``drive_period_s``: the rig strut's StrutDrive
-    frame, s; ``None``: the DBC's period)."""
+    frame, s; ``None``: the DBC's period); the road motor's protocol (``"canopen"``: a CiA 402
+    drive, :class:`~sim_backend.canopen_drive.SimCanopenDrive`, with its EDS, gear ratio and
+    encoder counts)."""
 
     node_id: int
     status_period_s: float
     command_timeout_s: float
     drive_period_s: float | None = None
+    protocol: str = "rig-dbc"
+    eds_file: str | None = None
+    gear_ratio: float = 49.0
+    encoder_counts_per_rev: int = 4000
 
 
 class VirtualClock:
@@ -137,7 +144,13 @@ class SimulatedRig:
             start_time_s=1.0 / daq_sample_rate_hz,
         )
         self._buses = []
-        if plant_kind == "rig":
+        if plant_kind == "rig" and motor.protocol == "canopen":
+            self.motor_ecu = SimCanopenDrive(
+                self._bus(can_channel), self.plant, motor.node_id, eds_path=motor.eds_file,
+                gear_ratio=motor.gear_ratio, encoder_counts_per_rev=motor.encoder_counts_per_rev,
+                peak_torque_nm=self.params.motor_peak_torque_nm)
+            strut_ecu_class = SimStrutEcu
+        elif plant_kind == "rig":
             self.motor_ecu = SimMotorEcu(
                 self._bus(can_channel), self.plant, node_id=motor.node_id,
                 status_period_s=motor.status_period_s, command_timeout_s=motor.command_timeout_s,

@@ -74,7 +74,9 @@ class SimBackend(Backend):
         self.rig = SimulatedRig(
             can_channel=self.can_channel,
             motor=SimDeviceSettings(dev.road_motor.node_id, dev.road_motor.status_period_s,
-                                    dev.road_motor.command_timeout_s),
+                                    dev.road_motor.command_timeout_s, protocol=dev.road_motor.protocol,
+                                    eds_file=dev.road_motor.eds_file, gear_ratio=dev.road_motor.gear_ratio,
+                                    encoder_counts_per_rev=dev.road_motor.encoder_counts_per_rev),
             strut=SimDeviceSettings(dev.control_strut.node_id, dev.control_strut.status_period_s,
                                     dev.control_strut.command_timeout_s,
                                     dev.control_strut.drive_status_period_s),
@@ -119,6 +121,11 @@ class SimBackend(Backend):
 
     def now_s(self) -> float:
         return self.rig.now_s()
+
+    def _service_bus(self) -> None:
+        # the set-up's exchanges (CANopen SDO, boot-up) take no simulated time
+        if self.rig.motor_ecu is not None:
+            self.rig.motor_ecu.process(self.rig.now_s())
 
     def _advance_to(self, time_s: float) -> float:
         self.rig.advance_to(time_s)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 
+from drivers.canopen_motor import CanopenMotorDriver
 from drivers.daq.accel import AccelerometerScaling
 from drivers.motor import RoadMotorDriver
 from drivers.network import CanNetwork
@@ -95,9 +96,7 @@ class Backend(ABC):
         try:
             self.network = CanNetwork(self.bus, self.now_s, heartbeat_period_s=dev.heartbeat_period_s)
             if self.has_road_motor:
-                self.motor = RoadMotorDriver(
-                    self.network, node_id=dev.road_motor.node_id,
-                    status_timeout_s=dev.road_motor.status_timeout_s)
+                self.motor = self._make_motor()
             self.strut = ControlStrutDriver(
                 self.network, node_id=dev.control_strut.node_id,
                 status_timeout_s=dev.control_strut.status_timeout_s)
@@ -109,6 +108,8 @@ class Backend(ABC):
                 self.strut_drive = StrutDriveMonitor(
                     self.network, node_id=dev.control_strut.node_id,
                     status_timeout_s=dev.control_strut.drive_status_timeout_s)
+            if isinstance(self.motor, CanopenMotorDriver):
+                self.motor.start()  # boot-up, SDO set-up, CiA 402 to READY TO SWITCH ON
             self.daq = self._open_daq()
             self.daq.start()
         except BaseException:
@@ -116,6 +117,25 @@ class Backend(ABC):
             self._close_internal()
             raise
         self._opened = True
+
+    def _make_motor(self):
+        """The road motor's driver for ``devices.road_motor.protocol`` (docs/can-protocol.md)."""
+        dev = self.config.devices
+        motor = dev.road_motor
+        if motor.protocol == "canopen":
+            return CanopenMotorDriver(
+                self.network, motor.node_id, eds_path=motor.eds_file, gear_ratio=motor.gear_ratio,
+                encoder_counts_per_rev=motor.encoder_counts_per_rev, status_timeout_s=motor.status_timeout_s,
+                command_timeout_s=motor.command_timeout_s, heartbeat_period_s=dev.heartbeat_period_s,
+                sync_period_s=1.0 / self.config.control.rate_hz, reset_faults=motor._reset_faults,
+                service=self._service_bus)
+        return RoadMotorDriver(self.network, node_id=motor.node_id, status_timeout_s=motor.status_timeout_s)
+
+    def _service_bus(self) -> None:
+        """Let the devices answer while a driver waits during the set-up (a CANopen SDO, the
+        boot-up): real time passes on hardware; the simulated backend lets its devices handle
+        their frames without advancing time."""
+        time.sleep(0.0002)
 
     def close(self) -> None:
         """Release everything (idempotent)."""

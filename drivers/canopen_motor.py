@@ -1,0 +1,584 @@
+"""Driver of the road motor over CANopen: the stock SmartMotor SM3440D (49:1 gearhead) as a CiA 402
+servo drive in profile torque mode, the rig PC its CANopen master (docs/can-protocol.md,
+"CANopen road motor").
+
+The master is the ``canopen`` library's :class:`canopen.RemoteNode` on a :class:`canopen.Network`
+that is never ``connect()``-ed: no ``can.Notifier`` thread, no periodic-send threads. The rig's
+:class:`~drivers.network.CanNetwork` owns the bus; it hands every frame of this node
+(EMCY, TPDOs, SDO responses, heartbeat) to ``Network.notify`` from its own :meth:`poll`, and the
+library's sends go out through :meth:`CanNetwork.send_raw` (so they are logged in
+``/can/frames``). SYNC, the RPDO and the master's heartbeat are sent from the engine's per-tick
+motor command (:meth:`CanopenMotorDriver.command_torque` / :meth:`disable` / :meth:`enable`):
+the whole exchange happens at the ticks, deterministic on the simulated backend.
+
+The library's SDO client blocks waiting for a response; here it waits by *pumping*: the
+``service`` callable the backend gives (on the simulated backend: the simulated drive handles
+its received frames at the current virtual time; on hardware: a short sleep), then a poll of the
+bus, until the response is there or the SDO timeout has passed.
+
+Same interface as :class:`drivers.motor.RoadMotorDriver` (``status``, ``measure_into``,
+``status_record``, ``enable``, ``disable``, ``command_torque``, ``resend``, freshness and fault
+checks), so the engine and the supervisor do not care which protocol the motor speaks. Vendor
+errors are translated here: ``canopen.SdoCommunicationError`` (no answer) ->
+:class:`~drivers.errors.DeviceStaleError`, ``canopen.SdoAbortedError`` (the drive refused) ->
+:class:`~drivers.errors.ProtocolError`, ``can.CanError`` -> :class:`~drivers.errors.CanBusError`,
+an EDS that does not parse -> :class:`~drivers.errors.ProtocolError`.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Callable
+
+import can
+import canopen
+from canopen.sdo.client import SdoClient
+
+from drivers.errors import CanBusError, DeviceFaultError, DeviceStaleError, ProtocolError
+from drivers.motor import MotorStatus, RoadMotorDriver
+from drivers.network import CanNetwork, RawFrame
+from drivers.protocol import FaultCode, fault_name
+
+#: The EDS shipped in this package (``drivers/smartmotor_cia402.eds``).
+DEFAULT_EDS = "smartmotor_cia402.eds"
+#: Node id of the rig PC as CANopen master (its heartbeat goes out on 0x700 + this id; 0 is the
+#: rig DBC's PC heartbeat 0x700, which the control strut listens to).
+MASTER_NODE_ID = 0x7F
+
+# -- CiA 301 -------------------------------------------------------------------------------
+COB_NMT, COB_SYNC = 0x000, 0x080
+COB_EMCY, COB_TPDO1, COB_TPDO2, COB_RPDO1 = 0x080, 0x180, 0x280, 0x200
+COB_SDO_TX, COB_SDO_RX, COB_HEARTBEAT = 0x580, 0x600, 0x700
+NMT_START, NMT_RESET_COMMUNICATION = 0x01, 0x82
+#: 0x1000 device type, low 16 bits: the device profile (402: drives and motion control).
+CIA402_PROFILE = 402
+
+# -- CiA 402 -------------------------------------------------------------------------------
+CW_DISABLE_VOLTAGE, CW_QUICK_STOP, CW_SHUTDOWN = 0x0000, 0x0002, 0x0006
+CW_SWITCH_ON, CW_ENABLE_OPERATION, CW_FAULT_RESET = 0x0007, 0x000F, 0x0080
+MODE_PROFILE_TORQUE = 4
+#: 0x605A = 2: slow down on the quick-stop ramp, then switch on disabled.
+QUICK_STOP_OPTION = 2
+
+#: Statusword -> CiA 402 state: (mask, value, state), first match wins.
+_STATUSWORD_STATES = (
+    (0x4F, 0x00, "NOT READY TO SWITCH ON"),
+    (0x4F, 0x40, "SWITCH ON DISABLED"),
+    (0x6F, 0x21, "READY TO SWITCH ON"),
+    (0x6F, 0x23, "SWITCHED ON"),
+    (0x6F, 0x27, "OPERATION ENABLED"),
+    (0x6F, 0x07, "QUICK STOP ACTIVE"),
+    (0x4F, 0x0F, "FAULT REACTION ACTIVE"),
+    (0x4F, 0x08, "FAULT"),
+)
+FAULT_STATES = ("FAULT REACTION ACTIVE", "FAULT")
+
+#: EMCY error codes (CiA 301 / CiA 402) -> the rig's fault codes; 0xFF00..0xFFFF (device
+#: specific) carry a rig fault code in the low byte; any other code is ``drive_fault``.
+EMCY_FAULT_CODES = {
+    0x8130: FaultCode.HEARTBEAT_LOST,   # life guard / heartbeat error
+    0x8250: FaultCode.COMMAND_TIMEOUT,  # RPDO timeout
+    0x2310: FaultCode.DRIVE_FAULT,      # continuous over-current
+}
+
+
+def cia402_state(statusword: int) -> str:
+    """The CiA 402 state a statusword (0x6041) reports, e.g. ``"OPERATION ENABLED"``."""
+    for mask, value, state in _STATUSWORD_STATES:
+        if statusword & mask == value:
+            return state
+    return "UNKNOWN"
+
+
+def emcy_fault_code(error_code: int) -> int:
+    """The rig fault code (:class:`~drivers.protocol.FaultCode`) of an EMCY error code (0: an
+    error reset)."""
+    if error_code == 0:
+        return 0
+    if error_code & 0xFF00 == 0xFF00:
+        return error_code & 0xFF or int(FaultCode.DRIVE_FAULT)
+    return int(EMCY_FAULT_CODES.get(error_code, FaultCode.DRIVE_FAULT))
+
+
+def default_eds_path() -> Path:
+    """Path of the EDS shipped in ``drivers/``."""
+    return Path(str(importlib.resources.files("drivers").joinpath(DEFAULT_EDS)))
+
+
+def load_object_dictionary(eds_path: str | Path | None, node_id: int):
+    """The drive's object dictionary from an EDS (the shipped one by default).
+
+    Raises
+    ------
+    ProtocolError
+        The file is missing or does not parse as an EDS.
+    """
+    path = Path(eds_path) if eds_path is not None else default_eds_path()
+    try:
+        return canopen.import_od(str(path), node_id)
+    except Exception as e:  # noqa: BLE001 - the library raises anything from configparser to KeyError
+        raise ProtocolError(f"cannot load the EDS {path}: {type(e).__name__}: {e}") from e
+
+
+class _RawBus:
+    """The :class:`canopen.Network`'s bus: sends go through :meth:`CanNetwork.send_raw`."""
+
+    def __init__(self, network: CanNetwork):
+        self._network = network
+        self.channel_info = "rig CanNetwork"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._network.send_raw(msg.arbitration_id, bytes(msg.data))
+
+
+class _PumpedSdoClient(SdoClient):
+    """The library's SDO client, waiting for a response by pumping the bus (no Notifier)."""
+
+    pump: Callable[[], None]
+
+    def read_response(self):
+        end = time.monotonic() + self.RESPONSE_TIMEOUT
+        while self.responses.empty():
+            self.pump()
+            if time.monotonic() > end and self.responses.empty():
+                raise canopen.SdoCommunicationError("No SDO response received")
+        return super().read_response()
+
+
+class CanopenMotorDriver:
+    """The road motor as a CANopen CiA 402 drive, seen from the rig PC (the master).
+
+    Parameters
+    ----------
+    network : CanNetwork
+        The rig PC's network; the driver routes this node's COB-IDs there.
+    node_id : int
+        CANopen node id of the drive (1..127).
+    eds_path : str or Path, optional
+        The drive's EDS (default: ``drivers/smartmotor_cia402.eds``).
+    gear_ratio : float
+        Motor revolutions per crank revolution (49 for the 49:1 gearhead).
+    encoder_counts_per_rev : int
+        Position counts (0x6064) per motor revolution; velocity 0x606C is in counts/s.
+    status_timeout_s : float
+        TPDO age beyond which the motor is stale, s.
+    command_timeout_s : float
+        RPDO deadline the drive watches (0x1400 sub 5, ms), s.
+    heartbeat_period_s : float
+        The drive's heartbeat period (0x1017), s; the master's own heartbeat has the same period.
+    heartbeat_timeout_s : float, optional
+        Master's consumer time for the drive's heartbeat and the drive's for the master's (0x1016),
+        s (default 3.5 periods).
+    sync_period_s : float
+        SYNC period (0x1006), s: the engine's control period (one SYNC per motor command).
+    reset_faults : bool
+        Send a CiA 402 fault reset at start-up if the drive is in FAULT (the operator's
+        ``rig run --reset-faults``); otherwise :meth:`start` refuses a faulted drive.
+    service : callable, optional
+        Lets the peer on the bus act while the master waits (SDO, boot-up): the simulated drive's
+        frame handling on the simulated backend; default a 0.2 ms sleep (hardware).
+    sdo_timeout_s, boot_timeout_s : float
+        How long the master waits for an SDO response / the boot-up message, s.
+
+    Attributes
+    ----------
+    mode : str
+        ``"torque"`` while enabled, else ``"disabled"``.
+    torque_nm : float
+        Last motor shaft torque set point, N m.
+    cia402_state : str
+        The drive's CiA 402 state from the latest statusword.
+    identity : dict
+        0x1018 read at start-up: ``vendor_id``, ``product_code``, ``revision``, ``serial``.
+    emcy_count : int
+        EMCY messages received (error resets included).
+    """
+
+    measurement_names = RoadMotorDriver.measurement_names
+
+    def __init__(self, network: CanNetwork, node_id: int = 1, *, eds_path: str | Path | None = None,
+                 gear_ratio: float = 49.0, encoder_counts_per_rev: int = 4000,
+                 status_timeout_s: float = 0.006, command_timeout_s: float = 0.05,
+                 heartbeat_period_s: float = 0.1, heartbeat_timeout_s: float | None = None,
+                 sync_period_s: float = 0.001, reset_faults: bool = False,
+                 service: Callable[[], None] | None = None, sdo_timeout_s: float = 0.3,
+                 boot_timeout_s: float = 2.0):
+        if isinstance(node_id, bool) or not isinstance(node_id, int) or not 1 <= node_id <= 127:
+            raise ProtocolError(f"CANopen node id must be an int in 1..127, got {node_id!r}")
+        for name, value in (("gear_ratio", gear_ratio), ("encoder_counts_per_rev", encoder_counts_per_rev),
+                            ("status_timeout_s", status_timeout_s), ("command_timeout_s", command_timeout_s),
+                            ("heartbeat_period_s", heartbeat_period_s), ("sync_period_s", sync_period_s)):
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        self.network = network
+        self.node_id = node_id
+        self.status_timeout_s = float(status_timeout_s)
+        self.command_timeout_s = float(command_timeout_s)
+        self.heartbeat_period_s = float(heartbeat_period_s)
+        self.heartbeat_timeout_s = float(heartbeat_timeout_s if heartbeat_timeout_s is not None
+                                         else 3.5 * heartbeat_period_s)
+        self.sync_period_s = float(sync_period_s)
+        self.reset_faults = bool(reset_faults)
+        self.sdo_timeout_s = float(sdo_timeout_s)
+        self.boot_timeout_s = float(boot_timeout_s)
+        self._service = service if service is not None else (lambda: time.sleep(0.0002))
+        self._counts_per_crank_rev = int(round(encoder_counts_per_rev * gear_ratio))
+        self._rad_per_count = 2.0 * math.pi / self._counts_per_crank_rev
+        self.od = load_object_dictionary(eds_path, node_id)
+        self.co_network = canopen.Network(_RawBus(network))
+        self.node = canopen.RemoteNode(node_id, self.od)
+        self.co_network.add_node(self.node)
+        self.node.sdo.__class__ = _PumpedSdoClient  # waits by pumping the bus (module docstring)
+        self.node.sdo.pump = self._pump
+        self.node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout_s
+        self.node.emcy.add_callback(self._on_emcy)
+        self.node.nmt.add_heartbeat_callback(self._on_heartbeat)
+        for base in (COB_EMCY, COB_TPDO1, COB_TPDO2, COB_SDO_TX, COB_HEARTBEAT):
+            network.register_raw(base + node_id, self._on_frame)
+        self.enabled = False
+        self.mode = "disabled"
+        self.torque_nm = 0.0
+        self.speed_rad_s = 0.0
+        self.cia402_state = "NOT READY TO SWITCH ON"
+        self.identity: dict[str, int] = {}
+        self.rated_torque_nm = math.nan
+        self.rated_current_a = math.nan
+        self.emcy_count = 0
+        self.last_emcy_code = 0
+        self.status_count = 0
+        self.counter_gap_count = 0  # CANopen PDOs carry no rolling counter
+        self._status: MotorStatus | None = None
+        self._statusword = 0
+        self._torque_permille = 0
+        self._current_permille = 0
+        self._position_counts: int | None = None
+        self._crank_counts = 0
+        self._velocity_counts_s = 0
+        self._fault_code = 0
+        self._boot_seen = False
+        self._last_heartbeat_s: float | None = None
+        self._heartbeat_lost = False
+        self._next_master_heartbeat_s: float | None = None
+        self._started = False
+
+    # -- receive ------------------------------------------------------------------------------
+    def _on_frame(self, can_id: int, data: bytes, received_s: float) -> None:
+        self.co_network.notify(can_id, data, received_s)
+
+    def _pump(self) -> None:
+        self._service()
+        self.network.poll()
+
+    def _on_heartbeat(self, state: int) -> None:
+        self._last_heartbeat_s = self.node.nmt.timestamp
+        if state == 0:
+            self._boot_seen = True
+
+    def _on_emcy(self, entry) -> None:
+        self.emcy_count += 1
+        self.last_emcy_code = int(entry.code)
+        self._fault_code = emcy_fault_code(entry.code)
+
+    def _on_tpdo1(self, pdo_map) -> None:
+        self._statusword = int(pdo_map["Statusword"].raw)
+        self._torque_permille = int(pdo_map["Torque actual value"].raw)
+        self._current_permille = int(pdo_map["Current actual value"].raw)
+        self._new_status(pdo_map.timestamp)
+
+    def _on_tpdo2(self, pdo_map) -> None:
+        raw = int(pdo_map["Position actual value"].raw)
+        per_rev = self._counts_per_crank_rev
+        if self._position_counts is None:
+            self._crank_counts = raw % per_rev
+        else:  # int32 wraps: follow the difference
+            delta = ((raw - self._position_counts + (1 << 31)) % (1 << 32)) - (1 << 31)
+            self._crank_counts = (self._crank_counts + delta) % per_rev
+        self._position_counts = raw
+        self._velocity_counts_s = int(pdo_map["Velocity actual value"].raw)
+        self._new_status(pdo_map.timestamp)
+
+    def _new_status(self, received_s: float) -> None:
+        state402 = cia402_state(self._statusword)
+        self.cia402_state = state402
+        if state402 in FAULT_STATES:
+            state, code = "fault", self._fault_code or int(FaultCode.DRIVE_FAULT)
+        elif self._heartbeat_lost:
+            state, code = "fault", int(FaultCode.HEARTBEAT_LOST)
+        else:
+            state, code = ("enabled_torque" if state402 == "OPERATION ENABLED" else "disabled"), 0
+        self._status = MotorStatus(
+            crank_angle_rad=self._crank_counts * self._rad_per_count,
+            crank_speed_rad_s=self._velocity_counts_s * self._rad_per_count,
+            current_a=self._current_permille * self.rated_current_a / 1000.0,
+            state=state, fault_code=code, counter=self.status_count % 16, received_s=received_s)
+        self.status_count += 1
+
+    # -- the status, as RoadMotorDriver's -----------------------------------------------------
+    @property
+    def status(self) -> MotorStatus | None:
+        """Latest status (``None`` before the first TPDO); a lost heartbeat shows as state
+        ``fault``, fault ``heartbeat_lost``."""
+        status = self._status
+        if status is not None and not self._heartbeat_lost and self._last_heartbeat_s is not None:
+            if self.heartbeat_age_s(self.network.clock()) > self.heartbeat_timeout_s + 1e-9:
+                self._heartbeat_lost = True
+                if status.fault_code == 0:
+                    self._status = status = replace(status, state="fault",
+                                                    fault_code=int(FaultCode.HEARTBEAT_LOST))
+        return status
+
+    @status.setter
+    def status(self, value) -> None:
+        """``None`` forgets the status and the heartbeat times too (the hardware backend does
+        this when the run's clock restarts at tick 0: the times of the set-up are of another
+        time base)."""
+        self._status = value
+        if value is None:
+            self._last_heartbeat_s = None
+            self._next_master_heartbeat_s = None
+
+    def status_age_s(self, now_s: float) -> float:
+        """Age of the latest status at ``now_s``, s (``inf`` before the first one)."""
+        return math.inf if self._status is None else now_s - self._status.received_s
+
+    def is_fresh(self, now_s: float) -> bool:
+        """Whether a status younger than the timeout exists at ``now_s``."""
+        return self.status_age_s(now_s) <= self.status_timeout_s + 1e-9
+
+    def require_fresh(self, now_s: float) -> MotorStatus:
+        """Return the latest status, or raise :class:`DeviceStaleError` if it is stale."""
+        if not self.is_fresh(now_s):
+            raise DeviceStaleError(f"CANopen road motor node {self.node_id}: status age "
+                                   f"{self.status_age_s(now_s):.4f} s exceeds {self.status_timeout_s:.4f} s")
+        return self._status
+
+    def check_fault(self) -> None:
+        """Raise :class:`DeviceFaultError` if the latest status reports a fault."""
+        status = self.status
+        if status is not None and (status.fault_code != 0 or status.state == "fault"):
+            raise DeviceFaultError(
+                f"CANopen road motor node {self.node_id}: {self.cia402_state}, fault {status.fault_code} "
+                f"({fault_name(status.fault_code)}), last EMCY 0x{self.last_emcy_code:04X}")
+
+    measure_into = RoadMotorDriver.measure_into
+    status_record = RoadMotorDriver.status_record
+
+    # -- for rig check --------------------------------------------------------------------------
+    def nmt_state(self) -> str:
+        """The drive's NMT state from its latest heartbeat or boot-up (``"PRE-OPERATIONAL"``,
+        ``"OPERATIONAL"``, ``"STOPPED"``, ...)."""
+        return self.node.nmt.state
+
+    def heartbeat_age_s(self, now_s: float) -> float:
+        """Age of the drive's latest heartbeat at ``now_s`` (s on the network's clock), s;
+        ``inf`` before the first."""
+        return math.inf if self._last_heartbeat_s is None else now_s - self._last_heartbeat_s
+
+    def read_identity(self) -> dict[str, int]:
+        """Read the identity object 0x1018 by SDO: ``vendor_id``, ``product_code``, ``revision``,
+        ``serial`` (also kept in :attr:`identity`).
+
+        Raises
+        ------
+        DeviceStaleError
+            The drive does not answer.
+        ProtocolError
+            The drive refuses the read.
+        """
+        keys = ("vendor_id", "product_code", "revision", "serial")
+        self.identity = {k: int(self._sdo_read(0x1018, i)) for i, k in enumerate(keys, start=1)}
+        return dict(self.identity)
+
+    # -- SDO with translated errors ---------------------------------------------------------------
+    def _sdo_call(self, what: str, call):
+        try:
+            return call()
+        except canopen.SdoAbortedError as e:
+            raise ProtocolError(f"CANopen road motor node {self.node_id} refused {what}: {e}") from e
+        except canopen.SdoCommunicationError as e:
+            raise DeviceStaleError(f"CANopen road motor node {self.node_id} did not answer {what} "
+                                   f"within {self.sdo_timeout_s:g} s: {e}") from e
+        except can.CanError as e:
+            raise CanBusError(f"CANopen road motor node {self.node_id}: {what}: {e}") from e
+
+    def _sdo_read(self, index: int, subindex: int = 0):
+        obj = self.node.sdo[index] if subindex == 0 and not self._has_subs(index) else self.node.sdo[index][subindex]
+        return self._sdo_call(f"the SDO read of 0x{index:04X} sub {subindex}", lambda: obj.raw)
+
+    def _sdo_write(self, index: int, value: int, subindex: int = 0) -> None:
+        obj = self.node.sdo[index] if subindex == 0 and not self._has_subs(index) else self.node.sdo[index][subindex]
+
+        def write():
+            obj.raw = value
+        self._sdo_call(f"the SDO write of 0x{index:04X} sub {subindex} = {value}", write)
+
+    def _has_subs(self, index: int) -> bool:
+        return not isinstance(self.od[index], canopen.objectdictionary.ODVariable)
+
+    # -- start-up -----------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Boot-up, configuration and the CiA 402 state machine up to READY TO SWITCH ON.
+
+        NMT reset communication and the boot-up; the device type (0x1000) must be a CiA 402
+        drive; identity 0x1018 and the rated torque/current (0x6076, 0x6075) read; the PDO
+        mapping written by SDO (RPDO1: controlword, target torque; TPDO1: statusword, torque and
+        current actual, mode display; TPDO2: position and velocity actual; synchronous, every
+        SYNC); the RPDO deadline, heartbeat producer 0x1017 and consumer 0x1016, SYNC period
+        0x1006, quick stop option 0x605A = 2, modes of operation 0x6060 = 4 (profile torque);
+        NMT start; a FAULT is reset only with ``reset_faults``; then shutdown (controlword 6).
+
+        Raises
+        ------
+        DeviceStaleError
+            No boot-up, or an SDO is not answered.
+        ProtocolError
+            Not a CiA 402 drive, an EDS/mapping the drive refuses.
+        DeviceFaultError
+            The drive is in FAULT and ``reset_faults`` was not given (or the reset did not
+            clear it).
+        """
+        n = self.node_id
+        self._boot_seen = False
+        self.node.nmt.send_command(NMT_RESET_COMMUNICATION)
+        self._send_master_heartbeat(self.network.clock())
+        end = time.monotonic() + self.boot_timeout_s
+        while not self._boot_seen:
+            self._pump()
+            if time.monotonic() > end and not self._boot_seen:
+                raise DeviceStaleError(
+                    f"CANopen road motor node {n} sent no boot-up within {self.boot_timeout_s:g} s of an "
+                    "NMT reset (powered? node id and bit rate right? terminated bus?)")
+        device_type = int(self._sdo_read(0x1000))
+        if device_type & 0xFFFF != CIA402_PROFILE:
+            raise ProtocolError(f"CANopen node {n} has device type 0x{device_type:08X}, not a CiA 402 drive")
+        self.read_identity()
+        self.rated_torque_nm = int(self._sdo_read(0x6076)) / 1000.0
+        self.rated_current_a = int(self._sdo_read(0x6075)) / 1000.0
+        if not self.rated_torque_nm > 0:
+            raise ProtocolError(f"CANopen road motor node {n} reports motor rated torque 0x6076 = 0")
+        self._configure_pdos()
+        self._sdo_write(0x1006, int(round(self.sync_period_s * 1e6)))
+        self._sdo_write(0x1017, int(round(self.heartbeat_period_s * 1000)))
+        self._sdo_write(0x1016, (MASTER_NODE_ID << 16) | int(round(self.heartbeat_timeout_s * 1000)), 1)
+        self._sdo_write(0x605A, QUICK_STOP_OPTION)
+        self._sdo_write(0x6060, MODE_PROFILE_TORQUE)
+        self.node.nmt.send_command(NMT_START)
+        self._bring_to_ready()
+        self._started = True
+
+    def _configure_pdos(self) -> None:
+        n = self.node_id
+        rpdo, tpdo = self.node.rpdo, self.node.tpdo
+        self._sdo_call("the PDO set-up", lambda: (rpdo.read(from_od=True), tpdo.read(from_od=True)))
+        layout = ((rpdo[1], COB_RPDO1, (0x6040, 0x6071)),
+                  (tpdo[1], COB_TPDO1, (0x6041, 0x6077, 0x6078, 0x6061)),
+                  (tpdo[2], COB_TPDO2, (0x6064, 0x606C)))
+        for pdo_map, base, indices in layout:
+            pdo_map.clear()
+            for index in indices:
+                pdo_map.add_variable(index)
+            pdo_map.cob_id = base + n
+            pdo_map.trans_type = 1  # synchronous: every SYNC
+            pdo_map.enabled = True
+        rpdo[1].event_timer = int(round(self.command_timeout_s * 1000))  # RPDO deadline monitoring
+        rpdo[2].enabled = False
+        self._sdo_call("the PDO mapping", lambda: (rpdo.save(), tpdo.save()))
+        tpdo[1].add_callback(self._on_tpdo1)
+        tpdo[2].add_callback(self._on_tpdo2)
+
+    def _bring_to_ready(self) -> None:
+        n = self.node_id
+        state = cia402_state(int(self._sdo_read(0x6041)))
+        if state in FAULT_STATES:
+            if not self.reset_faults:
+                raise DeviceFaultError(
+                    f"CANopen road motor node {n} is in {state} (last EMCY 0x{self.last_emcy_code:04X}, "
+                    f"{fault_name(self._fault_code)}); clear the cause, then run with --reset-faults")
+            self._sdo_write(0x6040, CW_DISABLE_VOLTAGE)
+            self._sdo_write(0x6040, CW_FAULT_RESET)  # the rising edge of bit 7
+            state = cia402_state(int(self._sdo_read(0x6041)))
+            if state in FAULT_STATES:
+                raise DeviceFaultError(f"CANopen road motor node {n} stays in {state} after a fault reset "
+                                       f"(last EMCY 0x{self.last_emcy_code:04X})")
+            self._fault_code = 0
+        self._sdo_write(0x6040, CW_SHUTDOWN)
+        self._statusword = int(self._sdo_read(0x6041))
+        self.cia402_state = cia402_state(self._statusword)
+
+    # -- the per-tick write -----------------------------------------------------------------------
+    def _controlword(self, enable: bool) -> int:
+        state = self.cia402_state
+        if enable:
+            if state in ("READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED"):
+                return CW_ENABLE_OPERATION  # transitions 3 + 4 at once from READY TO SWITCH ON
+            return CW_SHUTDOWN
+        if state in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
+            return CW_QUICK_STOP  # the stop: 0x605A decides how the drive stops
+        return CW_SHUTDOWN
+
+    def _send_master_heartbeat(self, now_s: float) -> None:
+        self.co_network.send_message(COB_HEARTBEAT + MASTER_NODE_ID, bytes([0x05]))  # OPERATIONAL
+        due = self._next_master_heartbeat_s
+        due = now_s if due is None else due
+        due += self.heartbeat_period_s
+        self._next_master_heartbeat_s = due if due > now_s else now_s + self.heartbeat_period_s
+
+    def _cycle(self, enable: bool, torque_nm: float) -> RawFrame:
+        """One control cycle: the RPDO (controlword, target torque), SYNC, the master heartbeat
+        when due. Returns the RPDO as sent."""
+        if not self._started:
+            raise ProtocolError(f"CANopen road motor node {self.node_id}: start() was not called")
+        permille = int(round(torque_nm / self.rated_torque_nm * 1000.0))
+        if not -32768 <= permille <= 32767:
+            raise ProtocolError(f"torque {torque_nm!r} N m is outside the drive's target torque range")
+        pdo_map = self.node.rpdo[1]
+        pdo_map["Controlword"].raw = self._controlword(enable)
+        pdo_map["Target torque"].raw = permille
+        try:
+            pdo_map.transmit()
+            self.co_network.sync.transmit()
+            now_s = self.network.clock()
+            due = self._next_master_heartbeat_s
+            if due is None or now_s >= due - 1e-9:
+                self._send_master_heartbeat(now_s)
+        except can.CanError as e:
+            raise CanBusError(f"CANopen road motor node {self.node_id}: {e}") from e
+        self.enabled = enable
+        self.mode = "torque" if enable else "disabled"
+        self.torque_nm = float(torque_nm)
+        return RawFrame(self.network.clock(), pdo_map.cob_id, bytes(pdo_map.data), "tx")
+
+    def enable(self) -> RawFrame:
+        """Enable operation (controlword 0x0F) at zero torque."""
+        return self._cycle(True, 0.0)
+
+    def disable(self) -> RawFrame:
+        """Stop the drive: a quick stop (controlword 0x02, 0x605A = 2) from OPERATION ENABLED,
+        then shutdown (0x06, READY TO SWITCH ON, crank held). Never resets a fault."""
+        return self._cycle(False, 0.0)
+
+    def command_torque(self, torque_nm: float) -> RawFrame:
+        """Command a motor shaft torque, N m (target torque 0x6071 in per mille of 0x6076).
+
+        Raises
+        ------
+        ProtocolError
+            ``torque_nm`` outside the int16 per mille range (nothing is sent).
+        """
+        if not math.isfinite(torque_nm):
+            raise ProtocolError(f"torque must be finite, got {torque_nm!r}")
+        return self._cycle(self.enabled, torque_nm)
+
+    def command_velocity(self, speed_rad_s: float) -> RawFrame:
+        """Not offered: the CANopen drive runs profile torque only (raises ProtocolError)."""
+        raise ProtocolError("the CANopen road motor runs in profile torque mode only; "
+                            "velocity commands need protocol rig-dbc")
+
+    def resend(self) -> RawFrame:
+        """Send the last command again (a new RPDO and SYNC)."""
+        return self._cycle(self.enabled, self.torque_nm)
+

@@ -1,0 +1,330 @@
+"""The simulated road motor as a CANopen CiA 402 drive (the slave of ``protocol: canopen``).
+
+Built on the ``canopen`` library's :class:`canopen.LocalNode` serving the same EDS as the
+master's (``drivers/smartmotor_cia402.eds``): the library's SDO server answers the master's
+SDO requests from the node's object dictionary and data store. The rest is implemented here,
+at the frame level, independently of the master's use of the library:
+
+- NMT (start, stop, pre-operational, reset node, reset communication: boot-up ``0x700 + id``
+  ``[0]``) and the heartbeat producer (0x1017): the library's ``NmtSlave`` would run its
+  heartbeat on a ``send_periodic`` thread, so it is not used;
+- PDOs: the library's ``LocalNode`` does not copy received PDO values into its object
+  dictionary, so the RPDO and TPDO mappings written by the master (0x1600.., 0x1A00..) are read
+  from the data store and the frames packed and unpacked here (synchronous, transmission type 1:
+  the RPDO is acted on and the TPDOs sent at each SYNC);
+- the CiA 402 state machine (statusword 0x6041 from controlword 0x6040, written by RPDO or
+  SDO), profile torque (0x6060 = 4), quick stop (0x605A), fault and fault reset;
+- EMCY ``0x080 + id``: 0x8250 RPDO timeout (0x1400 sub 5 deadline), 0x8130 the master's
+  heartbeat lost (0x1016 consumer), 0xFF00 + the rig fault code for the others, 0x0000 on reset.
+
+It drives the same plant members as the rig-dbc :class:`~sim_backend.ecus.SimMotorEcu`
+(``set_motor_torque``, ``set_crank_hold``, ``crank_angle_rad``, ``crank_speed_rad_s``,
+``motor_current_a``, ``motor_torque_nm``) and offers what the fault injector uses (``bus``,
+``process``, ``muted``, ``_trip``). Advanced by :meth:`process` with the virtual time; no
+threads, no wall clock.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from typing import Any
+
+import can
+import canopen
+from canopen import objectdictionary as od
+
+from drivers.can_bus import drain
+from drivers.canopen_motor import load_object_dictionary
+from drivers.errors import CanBusError
+from drivers.protocol import FaultCode
+
+_EPS_S = 1e-9
+#: Statusword of each CiA 402 state (bit 4 voltage enabled, bit 9 remote).
+STATUSWORDS = {
+    "switch_on_disabled": 0x0250,
+    "ready_to_switch_on": 0x0231,
+    "switched_on": 0x0233,
+    "operation_enabled": 0x0237,
+    "quick_stop_active": 0x0217,
+    "fault": 0x0218,
+}
+#: EMCY error code of each rig fault code the drive trips with (others: 0xFF00 + code).
+EMCY_CODES = {int(FaultCode.COMMAND_TIMEOUT): 0x8250, int(FaultCode.HEARTBEAT_LOST): 0x8130}
+_NMT_STATES = {1: 0x05, 2: 0x04, 0x80: 0x7F}  # start, stop, enter pre-operational
+_PACK = {(8, True): "<b", (16, True): "<h", (32, True): "<i",
+         (8, False): "<B", (16, False): "<H", (32, False): "<I"}
+
+
+class _DriveBus:
+    """The LocalNode's bus: sends go to the drive's current :attr:`SimCanopenDrive.bus` (the
+    fault injector may wrap it) unless the drive is muted."""
+
+    def __init__(self, drive: "SimCanopenDrive"):
+        self._drive = drive
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._drive._send(msg.arbitration_id, bytes(msg.data))
+
+
+class SimCanopenDrive:
+    """The road motor's CiA 402 drive on the simulated bus.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The drive's own bus (a ``virtual`` bus opened with ``preserve_timestamps=True``).
+    plant : object
+        The rig plant (the members of the module docstring).
+    node_id : int
+        CANopen node id.
+    eds_path : str or Path, optional
+        The EDS served (default: the one shipped in ``drivers/``).
+    gear_ratio : float
+        Motor revolutions per crank revolution.
+    encoder_counts_per_rev : int
+        Position counts per motor revolution.
+    peak_torque_nm : float
+        Peak motor shaft torque of the drive, N m (also 0x6072 applies).
+
+    Attributes
+    ----------
+    state : str
+        CiA 402 state (a key of :data:`STATUSWORDS`).
+    nmt_state : int
+        NMT state (0 initialising, 0x7F pre-operational, 5 operational, 4 stopped).
+    fault_code : int
+        Rig fault code of the latched fault (0: none).
+    heartbeat_muted : bool
+        Stop sending heartbeats (a test's lost heartbeat); ``muted`` silences everything.
+    sync_count, rpdo_count, emcy_sent : int
+        SYNCs acted on, RPDOs received, EMCY messages sent.
+    """
+
+    def __init__(self, bus: can.BusABC, plant: Any, node_id: int = 1, *, eds_path=None,
+                 gear_ratio: float = 49.0, encoder_counts_per_rev: int = 4000, peak_torque_nm: float = 7.0):
+        self.bus = bus
+        self.plant = plant
+        self.node_id = int(node_id)
+        self.peak_torque_nm = float(peak_torque_nm)
+        self._counts_per_rad = encoder_counts_per_rev * gear_ratio / (2.0 * math.pi)
+        self.node = canopen.LocalNode(self.node_id, load_object_dictionary(eds_path, self.node_id))
+        self.node._write_callbacks.remove(self.node.nmt.on_write)  # its heartbeat is a thread
+        self.node.add_write_callback(self._on_write)
+        self.network = canopen.Network(_DriveBus(self))
+        self.network.add_node(self.node)
+        self.network.unsubscribe(0, self.node.nmt.on_command)  # NMT is handled here
+        self.muted = False
+        self.heartbeat_muted = False
+        self.state = "switch_on_disabled"
+        self.nmt_state = 0
+        self.fault_code = 0
+        self.sync_count = 0
+        self.rpdo_count = 0
+        self.emcy_sent = 0
+        self.applied_torque_nm = 0.0
+        self._controlword = 0
+        self._target_permille = 0
+        self._last_rpdo_s: float | None = None
+        self._last_master_heartbeat_s: float | None = None
+        self._next_heartbeat_s: float | None = None
+        self._hold: bool | None = None
+        self._now_s = 0.0
+        self._apply_torque(0.0, hold=True)
+        self._boot()
+
+    # -- object dictionary ------------------------------------------------------------------------
+    def _get(self, index: int, subindex: int = 0) -> int:
+        obj = self.node._find_object(index, subindex)
+        return obj.decode_raw(self.node.get_data(index, subindex))
+
+    def _set(self, index: int, value: int, subindex: int = 0) -> None:
+        obj = self.node._find_object(index, subindex)
+        self.node.data_store.setdefault(index, {})[subindex] = obj.encode_raw(value)
+
+    def _mapping(self, index: int) -> list[tuple[int, int, int]]:
+        """(index, subindex, bits) of each object a PDO mapping (0x1600.., 0x1A00..) maps."""
+        return [((e >> 16) & 0xFFFF, (e >> 8) & 0xFF, e & 0xFF)
+                for e in (self._get(index, k) for k in range(1, self._get(index, 0) + 1))]
+
+    def _cob_id(self, index: int) -> int | None:
+        cob = self._get(index, 1)
+        return None if cob & 0x80000000 else cob & 0x7FF
+
+    # -- sending ------------------------------------------------------------------------------------
+    def _send(self, can_id: int, data: bytes) -> None:
+        if self.muted:
+            return
+        msg = can.Message(timestamp=self._now_s, arbitration_id=can_id, is_extended_id=False, data=data)
+        try:
+            self.bus.send(msg)
+        except can.CanError as e:
+            raise CanBusError(f"simulated CANopen drive node {self.node_id}: send failed: {e}") from e
+
+    def _emcy(self, code: int) -> None:
+        self.emcy_sent += 1
+        register = 0 if code == 0 else 0x01  # generic error
+        self._send(0x80 + self.node_id, struct.pack("<HB5s", code, register, bytes([self.fault_code, 0, 0, 0, 0])))
+
+    # -- NMT ----------------------------------------------------------------------------------------
+    def _boot(self, reset_application: bool = False) -> None:
+        store = self.node.data_store
+        for index in [i for i in store if reset_application or 0x1000 <= i < 0x2000]:
+            del store[index]
+        self._last_master_heartbeat_s = None
+        self._last_rpdo_s = None
+        self.nmt_state = 0
+        self._send(0x700 + self.node_id, b"\x00")  # boot-up
+        self.nmt_state = 0x7F
+        self.node.nmt._state = 0x7F
+        self._next_heartbeat_s = None
+
+    def _on_nmt(self, data: bytes) -> None:
+        if len(data) < 2 or data[1] not in (0, self.node_id):
+            return
+        command = data[0]
+        if command in (0x81, 0x82):
+            self._boot(reset_application=command == 0x81)
+        elif command in _NMT_STATES:
+            self.nmt_state = self.node.nmt._state = _NMT_STATES[command]
+
+    # -- CiA 402 -------------------------------------------------------------------------------------
+    def _on_write(self, index, subindex, od, data, **kwargs) -> None:
+        if index == 0x6040:
+            self._apply_controlword(od.decode_raw(data))
+
+    def _apply_controlword(self, cw: int) -> None:
+        previous, self._controlword = self._controlword, cw
+        state = self.state
+        if state == "fault":
+            if cw & 0x80 and not previous & 0x80:
+                self.state = "switch_on_disabled"
+                self.fault_code = 0
+                self._emcy(0x0000)  # error reset
+            return
+        if not cw & 0x02:                      # disable voltage (transitions 7, 9, 10, 12)
+            self.state = "switch_on_disabled"
+        elif not cw & 0x04:                    # quick stop (7, 10, 11)
+            self.state = "quick_stop_active" if state == "operation_enabled" else "switch_on_disabled"
+        elif cw & 0x0F == 0x06:                # shutdown (2, 6, 8)
+            self.state = "ready_to_switch_on"
+        elif cw & 0x0F == 0x07 and state in ("ready_to_switch_on", "operation_enabled"):
+            self.state = "switched_on"         # switch on (3), disable operation (5)
+        elif cw & 0x0F == 0x0F and state in ("ready_to_switch_on", "switched_on"):
+            if self._get(0x6060) != 4:
+                self._trip(FaultCode.UNSUPPORTED_MODE)
+                return
+            self.state = "operation_enabled"   # enable operation (4; 3 + 4 at once)
+        self._set(0x6041, STATUSWORDS[self.state])
+
+    def _trip(self, code) -> None:
+        """Latch a fault: zero torque, crank held, state FAULT, an EMCY with the fault."""
+        self.state = "fault"
+        self.fault_code = int(code)
+        self._apply_torque(0.0, hold=True)
+        self._set(0x6041, STATUSWORDS["fault"])
+        self._emcy(EMCY_CODES.get(self.fault_code, 0xFF00 | (self.fault_code & 0xFF)))
+
+    def _apply_torque(self, torque_nm: float, hold: bool) -> None:
+        if hold != self._hold:
+            self.plant.set_crank_hold(hold)
+            self._hold = hold
+        self.applied_torque_nm = torque_nm
+        self.plant.set_motor_torque(torque_nm)
+
+    # -- PDOs ----------------------------------------------------------------------------------------
+    def _on_rpdo(self, data: bytes, now_s: float) -> None:
+        self.rpdo_count += 1
+        self._last_rpdo_s = now_s
+        offset = 0
+        for index, subindex, bits in self._mapping(0x1600):
+            obj = self.node._find_object(index, subindex)
+            fmt = _PACK[(bits, obj.data_type in od.SIGNED_TYPES)]
+            (value,) = struct.unpack_from(fmt, data, offset // 8)
+            offset += bits
+            self._set(index, value, subindex)  # the copy LocalNode leaves out
+
+    def _on_sync(self) -> None:
+        self.sync_count += 1
+        self._apply_controlword(self._get(0x6040))
+        self._target_permille = self._get(0x6071)
+        if self.state == "operation_enabled":
+            rated_nm = self._get(0x6076) / 1000.0
+            limit = min(self.peak_torque_nm, self._get(0x6072) * rated_nm / 1000.0)
+            torque = self._target_permille * rated_nm / 1000.0
+            self._apply_torque(min(max(torque, -limit), limit), hold=False)
+        else:
+            self._apply_torque(0.0, hold=True)
+        self._update_actuals()
+        for comm, mapping in ((0x1800, 0x1A00), (0x1801, 0x1A01)):
+            cob = self._cob_id(comm)
+            if cob is not None and self._get(comm, 2) in range(1, 241):
+                self._send(cob, self._pack(mapping))
+        if self.state == "quick_stop_active":  # option 2: stopped at once (the crank held)
+            self.state = "switch_on_disabled"
+            self._set(0x6041, STATUSWORDS[self.state])
+
+    def _update_actuals(self) -> None:
+        plant = self.plant
+        counts = int(round(plant.crank_angle_rad * self._counts_per_rad))
+        self._set(0x6064, ((counts + (1 << 31)) % (1 << 32)) - (1 << 31))
+        self._set(0x606C, int(round(plant.crank_speed_rad_s * self._counts_per_rad)))
+        self._set(0x6077, _int16(plant.motor_torque_nm * 1e6 / self._get(0x6076)))
+        self._set(0x6078, _int16(plant.motor_current_a * 1e6 / self._get(0x6075)))
+        self._set(0x6061, self._get(0x6060))
+        self._set(0x6041, STATUSWORDS[self.state])
+
+    def _pack(self, mapping: int) -> bytes:
+        out = bytearray()
+        for index, subindex, bits in self._mapping(mapping):
+            out += self.node.get_data(index, subindex)[: bits // 8]
+        return bytes(out)
+
+    # -- the cycle ------------------------------------------------------------------------------------
+    def process(self, now_s: float) -> None:
+        """Advance the drive to ``now_s`` (virtual time, s): handle the received frames (NMT,
+        SDO by the library's server, RPDO, SYNC, the master's heartbeat), watch the RPDO
+        deadline and the heartbeat consumer, send the heartbeat when due."""
+        self._now_s = now_s
+        n = self.node_id
+        rpdo_cob = self._cob_id(0x1400) if self.nmt_state == 0x05 else None
+        consumer = self._get(0x1016, 1)
+        master_hb = 0x700 + ((consumer >> 16) & 0x7F) if consumer else None
+        for msg in drain(self.bus, f"simulated CANopen drive node {n}"):
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                continue
+            fid, data = msg.arbitration_id, bytes(msg.data)
+            if fid == 0x000:
+                self._on_nmt(data)
+                rpdo_cob = self._cob_id(0x1400) if self.nmt_state == 0x05 else None
+            elif fid == 0x080 and self.nmt_state == 0x05:
+                self._on_sync()
+            elif fid == rpdo_cob:
+                self._on_rpdo(data, now_s)
+            elif fid == master_hb:
+                self._last_master_heartbeat_s = now_s
+            elif fid == 0x600 + n and not self.muted:
+                self.network.notify(fid, data, now_s)  # the library's SDO server
+        self._supervise(now_s, consumer)
+        period_ms = self._get(0x1017)
+        due = self._next_heartbeat_s
+        if period_ms and (due is None or now_s >= due - _EPS_S):
+            if not self.heartbeat_muted:
+                self._send(0x700 + n, bytes([self.nmt_state]))
+            period_s = period_ms / 1000.0
+            due = (now_s if due is None else due) + period_s
+            self._next_heartbeat_s = due if due > now_s + _EPS_S else now_s + period_s
+
+    def _supervise(self, now_s: float, consumer: int) -> None:
+        if self.state != "operation_enabled":
+            return
+        deadline_ms = self._get(0x1400, 5)
+        if deadline_ms and self._last_rpdo_s is not None and now_s - self._last_rpdo_s > deadline_ms / 1000.0 + _EPS_S:
+            self._trip(FaultCode.COMMAND_TIMEOUT)
+        elif (consumer & 0xFFFF and self._last_master_heartbeat_s is not None
+              and now_s - self._last_master_heartbeat_s > (consumer & 0xFFFF) / 1000.0 + _EPS_S):
+            self._trip(FaultCode.HEARTBEAT_LOST)
+
+
+def _int16(value: float) -> int:
+    return max(-32768, min(32767, int(round(value))))
