@@ -200,6 +200,7 @@ class SimCanopenDrive:
             if cw & 0x80 and not previous & 0x80:
                 self.state = "switch_on_disabled"
                 self.fault_code = 0
+                self._set(0x6041, STATUSWORDS[self.state])
                 self._emcy(0x0000)  # error reset
             return
         if not cw & 0x02:                      # disable voltage (transitions 7, 9, 10, 12)
