@@ -131,6 +131,7 @@ class SimCanopenDrive:
         self._hold: bool | None = None
         self._now_s = 0.0
         self._apply_torque(0.0, hold=True)
+        self._set(0x6041, STATUSWORDS[self.state])
         self._boot()
 
     # -- object dictionary ------------------------------------------------------------------------
