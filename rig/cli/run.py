@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from rig.cli.args import EXIT_FAILED, EXIT_OK, check_output_name, config_from_args, parse_parameters
-from rig.config import FORCE_ELEMENTS, MODELS, weakened_line, weakened_settings
+from rig.config import FORCE_ELEMENTS, MODELS, allow_drive_fault_reset, weakened_line, weakened_settings
 from rig.run.cases import describe_cases
 from rig.run.daqcheck import check_daq
 from rig.run.experiments import TESTS
@@ -84,6 +84,7 @@ def cmd_run(args) -> int:
     log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent
     latch_dir = latch_folder(config, log_dir)
     if args.reset_faults:
+        allow_drive_fault_reset(config)  # a CANopen road motor in FAULT: a CiA 402 fault reset at start-up
         cleared = reset_latched_faults(latch_dir)
         if cleared:
             print(f"rig: cleared the latched fault of {latch_dir}: {cleared.get('reason', cleared)}",
@@ -168,7 +169,8 @@ def add_run_parser(sub) -> None:
     run.add_argument("--dry-run", action="store_true", help="list the phases, run nothing")
     run.add_argument("--reset-faults", action="store_true",
                      help="clear the safety fault latched by an earlier run (hardware: the state folder "
-                          "~/.local/state/quarter-car-rig or safety.latch_dir; simulated rig: the log folder), then run")
+                          "~/.local/state/quarter-car-rig or safety.latch_dir; simulated rig: the log folder) "
+                          "and a CANopen road motor's drive fault (CiA 402 fault reset), then run")
     run.set_defaults(func=cmd_run)
 
 
