@@ -1,0 +1,49 @@
+"""``devices.road_motor.protocol``: the config keys, their checks, the operator-only fault reset,
+and a whole simulated run over CANopen."""
+
+from __future__ import annotations
+
+import pytest
+
+from rig.config import allow_drive_fault_reset, load_config
+from rig.errors import RigConfigError
+from rig.log.reader import RunLog
+from rig.run.runner import run_experiment
+
+CANOPEN = {"devices": {"road_motor": {"protocol": "canopen"}}}
+
+
+def test_protocol_keys_and_defaults():
+    motor = load_config(overrides=CANOPEN).devices.road_motor
+    assert (motor.protocol, motor.eds_file, motor.gear_ratio, motor.encoder_counts_per_rev) == ("canopen", None, 49.0, 4000)
+    assert load_config().devices.road_motor.protocol == "rig-dbc"
+    with pytest.raises(RigConfigError, match="protocol"):
+        load_config(overrides={"devices": {"road_motor": {"protocol": "j1939"}}})
+
+
+def test_a_motor_cob_id_on_a_strut_frame_is_refused():
+    # node 34: TPDO2 0x280 + 0x22 = 0x2A2, the strut's StrutDrive at node 2
+    with pytest.raises(RigConfigError, match="0x2A2"):
+        load_config(overrides={"devices": {"road_motor": {"protocol": "canopen", "node_id": 34}}})
+    load_config(overrides={"devices": {"road_motor": {"protocol": "canopen", "node_id": 3}}})
+
+
+def test_the_fault_reset_is_the_operators_not_a_files():
+    with pytest.raises(RigConfigError):
+        load_config(overrides={"devices": {"road_motor": {"_reset_faults": True}}})
+    config = load_config(overrides=CANOPEN)
+    assert config.devices.road_motor._reset_faults is False
+    assert allow_drive_fault_reset(config).devices.road_motor._reset_faults is True
+    assert "_reset_faults" not in config.to_yaml()
+
+
+@pytest.mark.slow
+def test_a_canopen_run_logs_each_cia301_service(tmp_path):
+    overrides = {**CANOPEN, "tests": {"drop": {"settle_s": 0.3, "lock_s": 0.1, "lift_s": 0.3, "record_s": 0.3}}}
+    report = run_experiment(load_config(overrides=overrides), "drop", "fixed", tmp_path / "drop.mcap")
+    with RunLog.open(report.path) as log:
+        frames = [f for r in log.records("/can/frames") for f in r["frames"]]
+        statuses = log.records("/motor/status")
+    ids = {f["id"] for f in frames}
+    assert {0x000, 0x080, 0x201, 0x181, 0x281, 0x601, 0x581, 0x701, 0x77F} <= ids
+    assert statuses and all(s["fault_code"] == 0 for s in statuses)
