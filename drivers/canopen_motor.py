@@ -40,7 +40,7 @@ from canopen.sdo.client import SdoClient
 
 from drivers.errors import CanBusError, DeviceFaultError, DeviceStaleError, ProtocolError
 from drivers.motor import MotorStatus, RoadMotorDriver
-from drivers.network import CanNetwork, RawFrame
+from drivers.network import CanNetwork, RawFrame, StatusDevice
 from drivers.protocol import FaultCode, fault_name
 
 #: The EDS shipped in this package (``drivers/smartmotor_cia402.eds``).
@@ -341,29 +341,11 @@ class CanopenMotorDriver:
             self._last_heartbeat_s = None
             self._next_master_heartbeat_s = None
 
-    def status_age_s(self, now_s: float) -> float:
-        """Age of the latest status at ``now_s``, s (``inf`` before the first one)."""
-        return math.inf if self._status is None else now_s - self._status.received_s
-
-    def is_fresh(self, now_s: float) -> bool:
-        """Whether a status younger than the timeout exists at ``now_s``."""
-        return self.status_age_s(now_s) <= self.status_timeout_s + 1e-9
-
-    def require_fresh(self, now_s: float) -> MotorStatus:
-        """Return the latest status, or raise :class:`DeviceStaleError` if it is stale."""
-        if not self.is_fresh(now_s):
-            raise DeviceStaleError(f"CANopen road motor node {self.node_id}: status age "
-                                   f"{self.status_age_s(now_s):.4f} s exceeds {self.status_timeout_s:.4f} s")
-        return self._status
-
-    def check_fault(self) -> None:
-        """Raise :class:`DeviceFaultError` if the latest status reports a fault."""
-        status = self.status
-        if status is not None and (status.fault_code != 0 or status.state == "fault"):
-            raise DeviceFaultError(
-                f"CANopen road motor node {self.node_id}: {self.cia402_state}, fault {status.fault_code} "
-                f"({fault_name(status.fault_code)}), last EMCY 0x{self.last_emcy_code:04X}")
-
+    # freshness and fault checks as every device's (the status property above feeds them)
+    status_age_s = StatusDevice.status_age_s
+    is_fresh = StatusDevice.is_fresh
+    require_fresh = StatusDevice.require_fresh
+    check_fault = StatusDevice.check_fault
     measure_into = RoadMotorDriver.measure_into
     status_record = RoadMotorDriver.status_record
 

@@ -262,18 +262,9 @@ class CanNetwork:
         if not explicit:
             values[protocol.COUNTER_SIGNAL] = counter.value
         data = protocol.encode(message_name, values, fid)
-        now_s = self.clock()
-        msg = can.Message(timestamp=now_s, arbitration_id=fid, is_extended_id=False, data=data)
-        try:
-            self.bus.send(msg)
-        except can.CanError as e:
-            raise CanBusError(f"sending {message_name} (0x{fid:03X}) failed: {e}") from e
+        frame = self._transmit(fid, data, f"{message_name} (0x{fid:03X})")
         if not explicit:
             counter.next()
-        self.tx_count += 1
-        frame = RawFrame(now_s, fid, data, "tx")
-        if self._log_enabled:
-            self._append(frame)
         return frame
 
     def send_raw(self, arbitration_id: int, data: bytes) -> RawFrame:
@@ -285,15 +276,17 @@ class CanNetwork:
         CanBusError
             The bus refused the frame.
         """
-        data = bytes(data)
+        return self._transmit(arbitration_id, bytes(data), f"0x{arbitration_id:03X}")
+
+    def _transmit(self, fid: int, data: bytes, what: str) -> RawFrame:
         now_s = self.clock()
-        msg = can.Message(timestamp=now_s, arbitration_id=arbitration_id, is_extended_id=False, data=data)
+        msg = can.Message(timestamp=now_s, arbitration_id=fid, is_extended_id=False, data=data)
         try:
             self.bus.send(msg)
         except can.CanError as e:
-            raise CanBusError(f"sending 0x{arbitration_id:03X} failed: {e}") from e
+            raise CanBusError(f"sending {what} failed: {e}") from e
         self.tx_count += 1
-        frame = RawFrame(now_s, arbitration_id, data, "tx")
+        frame = RawFrame(now_s, fid, data, "tx")
         if self._log_enabled:
             self._append(frame)
         return frame
