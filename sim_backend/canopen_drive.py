@@ -106,6 +106,8 @@ class SimCanopenDrive:
         self.bus = bus
         self.plant = plant
         self.node_id = int(node_id)
+        self._objects: dict = {}
+        self._mappings: dict = {}
         self.peak_torque_nm = float(peak_torque_nm)
         self._counts_per_rad = encoder_counts_per_rev * gear_ratio / (2.0 * math.pi)
         self.node = canopen.LocalNode(self.node_id, load_object_dictionary(eds_path, self.node_id))
@@ -135,18 +137,34 @@ class SimCanopenDrive:
         self._boot()
 
     # -- object dictionary ------------------------------------------------------------------------
+    def _object(self, index: int, subindex: int):
+        key = (index, subindex)
+        obj = self._objects.get(key)
+        if obj is None:
+            obj = self._objects[key] = self.node._find_object(index, subindex)
+        return obj
+
+    def _data(self, index: int, subindex: int) -> bytes:
+        try:
+            return self.node.data_store[index][subindex]
+        except KeyError:  # not written yet: the EDS value
+            return self.node.get_data(index, subindex)
+
     def _get(self, index: int, subindex: int = 0) -> int:
-        obj = self.node._find_object(index, subindex)
-        return obj.decode_raw(self.node.get_data(index, subindex))
+        return self._object(index, subindex).decode_raw(self._data(index, subindex))
 
     def _set(self, index: int, value: int, subindex: int = 0) -> None:
-        obj = self.node._find_object(index, subindex)
-        self.node.data_store.setdefault(index, {})[subindex] = obj.encode_raw(value)
+        self.node.data_store.setdefault(index, {})[subindex] = self._object(index, subindex).encode_raw(value)
 
     def _mapping(self, index: int) -> list[tuple[int, int, int]]:
-        """(index, subindex, bits) of each object a PDO mapping (0x1600.., 0x1A00..) maps."""
-        return [((e >> 16) & 0xFFFF, (e >> 8) & 0xFF, e & 0xFF)
+        """(index, subindex, bits) of each object a PDO mapping (0x1600.., 0x1A00..) maps (kept
+        until the master writes a PDO parameter or the communication is reset)."""
+        mapping = self._mappings.get(index)
+        if mapping is None:
+            mapping = self._mappings[index] = [
+                ((e >> 16) & 0xFFFF, (e >> 8) & 0xFF, e & 0xFF)
                 for e in (self._get(index, k) for k in range(1, self._get(index, 0) + 1))]
+        return mapping
 
     def _cob_id(self, index: int) -> int | None:
         cob = self._get(index, 1)
@@ -172,6 +190,7 @@ class SimCanopenDrive:
         store = self.node.data_store
         for index in [i for i in store if reset_application or 0x1000 <= i < 0x2000]:
             del store[index]
+        self._mappings.clear()
         self._last_master_heartbeat_s = None
         self._last_rpdo_s = None
         self.nmt_state = 0
@@ -191,6 +210,8 @@ class SimCanopenDrive:
 
     # -- CiA 402 -------------------------------------------------------------------------------------
     def _on_write(self, index, subindex, od, data, **kwargs) -> None:
+        if 0x1400 <= index < 0x1C00:
+            self._mappings.clear()
         if index == 0x6040:
             self._apply_controlword(od.decode_raw(data))
 
@@ -240,7 +261,7 @@ class SimCanopenDrive:
         self._last_rpdo_s = now_s
         offset = 0
         for index, subindex, bits in self._mapping(0x1600):
-            obj = self.node._find_object(index, subindex)
+            obj = self._object(index, subindex)
             fmt = _PACK[(bits, obj.data_type in od.SIGNED_TYPES)]
             (value,) = struct.unpack_from(fmt, data, offset // 8)
             offset += bits
@@ -279,7 +300,7 @@ class SimCanopenDrive:
     def _pack(self, mapping: int) -> bytes:
         out = bytearray()
         for index, subindex, bits in self._mapping(mapping):
-            out += self.node.get_data(index, subindex)[: bits // 8]
+            out += self._data(index, subindex)[: bits // 8]
         return bytes(out)
 
     # -- the cycle ------------------------------------------------------------------------------------
