@@ -27,6 +27,7 @@ an EDS that does not parse -> :class:`~drivers.errors.ProtocolError`.
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import math
 import time
@@ -35,8 +36,6 @@ from pathlib import Path
 from typing import Callable
 
 import can
-import canopen
-from canopen.sdo.client import SdoClient
 
 from drivers.errors import CanBusError, DeviceFaultError, DeviceStaleError, ProtocolError
 from drivers.motor import MotorStatus, RoadMotorDriver
@@ -119,7 +118,7 @@ def load_object_dictionary(eds_path: str | Path | None, node_id: int):
     """
     path = Path(eds_path) if eds_path is not None else default_eds_path()
     try:
-        return canopen.import_od(str(path), node_id)
+        return _canopen().import_od(str(path), node_id)
     except Exception as e:  # noqa: BLE001 - the library raises anything from configparser to KeyError
         raise ProtocolError(f"cannot load the EDS {path}: {type(e).__name__}: {e}") from e
 
@@ -135,18 +134,31 @@ class _RawBus:
         self._network.send_raw(msg.arbitration_id, bytes(msg.data))
 
 
-class _PumpedSdoClient(SdoClient):
+def _canopen():
+    """The ``canopen`` library, imported on first use (lazily: it costs about 0.2 s to import,
+    and ``rig --help``, ``rig-dbc`` runs and the analysis never need it)."""
+    import canopen  # lazy: see the docstring
+
+    return canopen
+
+
+@functools.lru_cache(maxsize=1)
+def _pumped_sdo_client():
     """The library's SDO client, waiting for a response by pumping the bus (no Notifier)."""
+    canopen = _canopen()
 
-    pump: Callable[[], None]
+    class PumpedSdoClient(canopen.sdo.SdoClient):
+        pump: Callable[[], None]
 
-    def read_response(self):
-        end = time.monotonic() + self.RESPONSE_TIMEOUT
-        while self.responses.empty():
-            self.pump()
-            if time.monotonic() > end and self.responses.empty():
-                raise canopen.SdoCommunicationError("No SDO response received")
-        return super().read_response()
+        def read_response(self):
+            end = time.monotonic() + self.RESPONSE_TIMEOUT
+            while self.responses.empty():
+                self.pump()
+                if time.monotonic() > end and self.responses.empty():
+                    raise canopen.SdoCommunicationError("No SDO response received")
+            return super().read_response()
+
+    return PumpedSdoClient
 
 
 class CanopenMotorDriver:
@@ -229,10 +241,11 @@ class CanopenMotorDriver:
         self._counts_per_crank_rev = int(round(encoder_counts_per_rev * gear_ratio))
         self._rad_per_count = 2.0 * math.pi / self._counts_per_crank_rev
         self.od = load_object_dictionary(eds_path, node_id)
+        canopen = _canopen()
         self.co_network = canopen.Network(_RawBus(network))
         self.node = canopen.RemoteNode(node_id, self.od)
         self.co_network.add_node(self.node)
-        self.node.sdo.__class__ = _PumpedSdoClient  # waits by pumping the bus (module docstring)
+        self.node.sdo.__class__ = _pumped_sdo_client()  # waits by pumping the bus (module docstring)
         self.node.sdo.pump = self._pump
         self.node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout_s
         self.node.emcy.add_callback(self._on_emcy)
@@ -377,6 +390,7 @@ class CanopenMotorDriver:
 
     # -- SDO with translated errors ---------------------------------------------------------------
     def _sdo_call(self, what: str, call):
+        canopen = _canopen()
         try:
             return call()
         except canopen.SdoAbortedError as e:
@@ -399,7 +413,7 @@ class CanopenMotorDriver:
         self._sdo_call(f"the SDO write of 0x{index:04X} sub {subindex} = {value}", write)
 
     def _has_subs(self, index: int) -> bool:
-        return not isinstance(self.od[index], canopen.objectdictionary.ODVariable)
+        return not isinstance(self.od[index], _canopen().objectdictionary.ODVariable)
 
     # -- start-up -----------------------------------------------------------------------------------
     def start(self) -> None:
