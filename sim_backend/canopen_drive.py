@@ -38,6 +38,7 @@ from drivers.can_bus import drain
 from drivers.canopen_motor import load_object_dictionary
 from drivers.errors import CanBusError
 from drivers.protocol import FaultCode
+from sim_backend.ecus import SimMotorEcu
 
 _EPS_S = 1e-9
 #: Statusword of each CiA 402 state (bit 4 voltage enabled, bit 9 remote).
@@ -248,12 +249,8 @@ class SimCanopenDrive:
         self._set(0x6041, STATUSWORDS["fault"])
         self._emcy(EMCY_CODES.get(self.fault_code, 0xFF00 | (self.fault_code & 0xFF)))
 
-    def _apply_torque(self, torque_nm: float, hold: bool) -> None:
-        if hold != self._hold:
-            self.plant.set_crank_hold(hold)
-            self._hold = hold
-        self.applied_torque_nm = torque_nm
-        self.plant.set_motor_torque(torque_nm)
+    #: the plant's torque and crank hold, as the rig-dbc drive applies them
+    _apply_torque = SimMotorEcu._apply_torque
 
     # -- PDOs ----------------------------------------------------------------------------------------
     def _on_rpdo(self, data: bytes, now_s: float) -> None:
