@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 
 from rig.cli.args import EXIT_FAILED, EXIT_OK, check_output_name, config_from_args, parse_parameters
-from rig.config import (FORCE_ELEMENTS, MODELS, calibration_line, load_yaml, parse_config, weakened_line,
-                        weakened_settings)
+from rig.config import (FORCE_ELEMENTS, MODELS, allow_drive_fault_reset, calibration_line, load_yaml,
+                        parse_config, weakened_line, weakened_settings)
 from rig.errors import RunLogError
 from rig.log.reader import RunLog
 from rig.run.cases import describe_cases
@@ -90,6 +90,7 @@ def cmd_run(args) -> int:
     log_dir = Path(args.out).parent if args.out else default_log_path(args.test, args.case, 0).parent
     latch_dir = latch_folder(config, log_dir)
     if args.reset_faults:
+        allow_drive_fault_reset(config)  # a CANopen road motor in FAULT: a CiA 402 fault reset at start-up
         cleared = reset_latched_faults(latch_dir)
         if cleared:
             print(f"rig: cleared the latched fault of {latch_dir}: {cleared.get('reason', cleared)}",
@@ -208,7 +209,8 @@ def add_run_parser(sub) -> None:
     run.add_argument("--dry-run", action="store_true", help="list the phases, run nothing")
     run.add_argument("--reset-faults", action="store_true",
                      help="clear the safety fault latched by an earlier run (hardware: the state folder "
-                          "~/.local/state/quarter-car-rig or safety.latch_dir; simulated rig: the log folder), then run")
+                          "~/.local/state/quarter-car-rig or safety.latch_dir; simulated rig: the log folder) "
+                          "and a CANopen road motor's drive fault (CiA 402 fault reset), then run")
     run.set_defaults(func=cmd_run)
 
 
