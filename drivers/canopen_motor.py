@@ -211,6 +211,8 @@ class CanopenMotorDriver:
     """
 
     measurement_names = RoadMotorDriver.measurement_names
+    #: What a status is made of, as ``rig check`` names it (the DBC drivers name their message).
+    status_message = "TPDO1+TPDO2"
 
     def __init__(self, network: CanNetwork, node_id: int = 1, *, eds_path: str | Path | None = None,
                  gear_ratio: float = 49.0, encoder_counts_per_rev: int = 4000,
@@ -547,6 +549,21 @@ class CanopenMotorDriver:
         self.mode = "torque" if enable else "disabled"
         self.torque_nm = float(torque_nm)
         return RawFrame(self.network.clock(), pdo_map.cob_id, bytes(pdo_map.data), "tx")
+
+    def sync(self) -> None:
+        """Send one SYNC, and the master heartbeat when due, without a command (no RPDO): the drive
+        answers with its synchronous TPDOs, so its status is read while nothing is commanded (how
+        ``rig check`` listens to it)."""
+        if not self._started:
+            raise ProtocolError(f"CANopen road motor node {self.node_id}: start() was not called")
+        try:
+            self.co_network.sync.transmit()
+            now_s = self.network.clock()
+            due = self._next_master_heartbeat_s
+            if due is None or now_s >= due - 1e-9:
+                self._send_master_heartbeat(now_s)
+        except can.CanError as e:
+            raise CanBusError(f"CANopen road motor node {self.node_id}: {e}") from e
 
     def enable(self) -> RawFrame:
         """Enable operation (controlword 0x0F) at zero torque."""

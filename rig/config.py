@@ -101,6 +101,10 @@ class MotorConfig(DeviceConfig):
     eds_file: str | None = Field(default=None, min_length=1)
     gear_ratio: float = Field(default=49.0, gt=0, le=1000.0)
     encoder_counts_per_rev: int = Field(default=4000, gt=0, le=1 << 24)
+    #: ``protocol: canopen``: the identity (object 0x1018) ``rig check`` expects of the drive
+    #: (``None``: read and shown, not compared).
+    vendor_id: int | None = Field(default=None, ge=0, le=0xFFFFFFFF)
+    product_code: int | None = Field(default=None, ge=0, le=0xFFFFFFFF)
     #: Set by ``rig run --reset-faults`` only (never from a file): the CANopen drive's fault
     #: reset at start-up (:func:`allow_drive_fault_reset`).
     _reset_faults: bool = PrivateAttr(default=False)

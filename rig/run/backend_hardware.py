@@ -43,8 +43,9 @@ class HardwareBackend(Backend):
         )
 
     def open_can_only(self) -> None:
-        """Open the CAN adapter and build the drivers; NI-DAQmx stays closed (``rig check``)."""
-        self.open(daq=False)
+        """Open the CAN adapter and build the drivers; NI-DAQmx stays closed and a CANopen drive
+        is not started (``rig check`` starts it as a check of its own)."""
+        self.open(daq=False, start_drives=False)
 
     def open_daq_only(self) -> None:
         """Open and start the NI-DAQmx stream alone: ``rig daq-check`` runs with the CAN bus down."""

@@ -93,9 +93,11 @@ class Backend(ABC):
         self._closed = False
 
     # -- lifecycle --------------------------------------------------------------------------
-    def open(self, *, daq: bool = True) -> None:
+    def open(self, *, daq: bool = True, start_drives: bool = True) -> None:
         """Open bus and DAQ, build the drivers, start the acquisition (``daq=False``: the bus
-        and the drivers only, as ``rig check`` opens them beside its DAQ check)."""
+        and the drivers only, as ``rig check`` opens them beside its DAQ check;
+        ``start_drives=False``: a CANopen drive is not booted and set up, for ``rig check`` to do
+        as a check of its own, and for ``rig daq-check``, which needs no drive)."""
         dev = self.config.devices
         self.bus = self._open_bus()
         try:
@@ -113,7 +115,7 @@ class Backend(ABC):
                 self.strut_drive = StrutDriveMonitor(
                     self.network, node_id=dev.control_strut.node_id,
                     status_timeout_s=dev.control_strut.drive_status_timeout_s)
-            if isinstance(self.motor, CanopenMotorDriver):
+            if start_drives and isinstance(self.motor, CanopenMotorDriver):
                 self.motor.start()  # boot-up, SDO set-up, CiA 402 to READY TO SWITCH ON
             if daq:
                 self.daq = self._open_daq()
@@ -161,9 +163,9 @@ class Backend(ABC):
         """Open the CAN bus and build the drivers without starting the DAQ (``rig check``).
 
         The default opens everything (the simulated rig's DAQ runs with its plant); the hardware
-        backend leaves NI-DAQmx closed.
+        backend leaves NI-DAQmx closed. A CANopen drive is not started: the caller starts it.
         """
-        self.open()
+        self.open(start_drives=False)
 
     def open_daq_only(self) -> None:
         """Open and start the DAQ stream without the CAN bus or the drivers (``rig daq-check``).
@@ -171,7 +173,7 @@ class Backend(ABC):
         The default opens everything: a backend whose DAQ lives behind its bus (the simulated
         rig builds both at once) overrides nothing; the hardware backend opens NI-DAQmx alone.
         """
-        self.open()
+        self.open(start_drives=False)
 
     def __enter__(self):
         self.open()

@@ -26,6 +26,8 @@ import os
 from dataclasses import asdict, dataclass
 from typing import Callable
 
+from drivers.canopen_motor import CanopenMotorDriver
+from drivers.errors import DeviceStaleError, ProtocolError
 from drivers.motor import RoadMotorDriver
 from drivers.network import StatusDevice
 from drivers.protocol import fault_name
@@ -128,6 +130,57 @@ def status_checks(device: str, driver: StatusDevice, now_s: float, config: RigCo
     return rows
 
 
+#: The NMT states in which a CANopen drive answers PDOs and SDOs as ``rig run`` needs.
+CANOPEN_READY_STATES = ("PRE-OPERATIONAL", "OPERATIONAL")
+
+
+def canopen_motor_checks(device: str, driver: CanopenMotorDriver, now_s: float,
+                         config: RigConfig) -> list[Check]:
+    """A CANopen road motor's rows: every device's status rows, then its NMT state, the age of its
+    heartbeat against the consumer time, and its identity (object 0x1018, read by SDO) against
+    ``devices.road_motor.vendor_id`` / ``product_code`` where the config gives them.
+
+    Parameters
+    ----------
+    device, driver, now_s, config
+        As :func:`status_checks`; ``driver`` is started (boot-up and SDO set-up done).
+    """
+    rows = status_checks(device, driver, now_s, config)
+    node = driver.node_id
+    state = driver.nmt_state()
+    ok = state in CANOPEN_READY_STATES
+    rows.append(Check("NMT state", device, ok, f"node {node}: {state}", "" if ok else
+                      "the drive did not reach PRE-OPERATIONAL or OPERATIONAL: power-cycle it and check "
+                      "its node id and bit rate"))
+    age_s = driver.heartbeat_age_s(now_s)
+    ok = age_s <= driver.heartbeat_timeout_s
+    age = "none received" if age_s == float("inf") else f"the last {age_s * 1000:.0f} ms old"
+    rows.append(Check("heartbeat", device, ok,
+                      f"node {node}: {age} (consumer time {driver.heartbeat_timeout_s * 1000:.0f} ms)",
+                      "" if ok else "the drive's heartbeat producer (0x1017) is off or too slow: check the "
+                      "drive's CANopen settings and the bus"))
+    try:
+        identity = driver.read_identity()
+    except (DeviceStaleError, ProtocolError) as err:
+        rows.append(Check("identity", device, False, f"node {node}: 0x1018 not read: {err}",
+                          "check that the node is the CiA 402 drive the EDS describes"))
+        return rows
+    motor = config.devices.road_motor
+    expected = {key: getattr(motor, key) for key in ("vendor_id", "product_code")
+                if getattr(motor, key) is not None}
+    wrong = {key: value for key, value in expected.items() if identity[key] != value}
+    found = ", ".join(f"{key} 0x{identity[key]:08X}" for key in ("vendor_id", "product_code", "revision"))
+    detail = f"node {node}: {found}, serial {identity['serial']}"
+    if wrong:
+        detail += "; expected " + ", ".join(f"{key} 0x{value:08X}" for key, value in wrong.items())
+    elif not expected:
+        detail += " (devices.road_motor.vendor_id/product_code not given: not compared)"
+    rows.append(Check("identity", device, not wrong, detail, "" if not wrong else
+                      f"node {node} is not the configured drive: check devices.road_motor.node_id, or "
+                      f"set devices.road_motor.vendor_id/product_code to this drive's identity"))
+    return rows
+
+
 #: The checks of each kind of device, by driver class (the most specific class of a driver's
 #: MRO found here is used). A new kind of device (e.g. a CANopen road motor) adds its function.
 DEVICE_CHECKS: dict[type, DeviceChecks] = {
@@ -136,6 +189,7 @@ DEVICE_CHECKS: dict[type, DeviceChecks] = {
     ControlStrutDriver: status_checks,
     StrutDriveMonitor: status_checks,
     StrutTravelMonitor: status_checks,
+    CanopenMotorDriver: canopen_motor_checks,
 }
 
 
@@ -175,6 +229,15 @@ def can_checks(config: RigConfig, listen_s: float = LISTEN_S) -> list[Check]:
                              "open the CAN adapter first") for name in _expected_devices(backend)]
     try:
         rows = [Check("adapter opens", "can", True, where)]
+        booted = True
+        if isinstance(backend.motor, CanopenMotorDriver):
+            try:
+                backend.motor.start()  # boot-up, SDO set-up: nothing is enabled
+            except (DeviceStaleError, ProtocolError) as err:
+                rows.append(Check("boots", "road_motor", False, str(err),
+                                  "check the drive's power, its CAN wiring and termination, and that "
+                                  f"devices.road_motor.node_id ({backend.motor.node_id}) and can.bitrate are the drive's"))
+                booted = False  # its other rows need a started drive
         backend.start_clock()
         n = max(1, int(round(listen_s / LISTEN_STEP_S)))
         for k in range(1, n + 1):
@@ -182,9 +245,12 @@ def can_checks(config: RigConfig, listen_s: float = LISTEN_S) -> list[Check]:
             backend.advance_to(t)
             backend.network.poll()
             backend.network.tick(t)
+            if booted and isinstance(backend.motor, CanopenMotorDriver):
+                backend.motor.sync()  # its synchronous TPDOs (the status) come only on SYNC
         now_s = backend.now_s()
         for name, driver in _devices(backend):
-            rows.extend(device_checks(name, driver, now_s, config))
+            if booted or driver is not backend.motor:
+                rows.extend(device_checks(name, driver, now_s, config))
     finally:
         backend.close()
     return rows

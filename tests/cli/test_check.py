@@ -113,3 +113,34 @@ def test_a_bad_duration_is_an_input_error(tmp_path, monkeypatch, capsys):
     assert main(["check", "--duration", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("rig: error: --duration")
+
+
+CANOPEN = "devices:\n  road_motor:\n    protocol: canopen\n"
+
+
+def test_a_canopen_drive_adds_its_nmt_heartbeat_and_identity_rows(tmp_path, monkeypatch, capsys):
+    code, out, err = check(tmp_path, monkeypatch, capsys, CANOPEN)
+    assert code == 0 and err == ""
+    rows = {(r["device"], r["name"]): r for r in json.loads(out)["checks"]}
+    assert rows[("road_motor", "NMT state")]["detail"] == "node 1: OPERATIONAL"
+    assert rows[("road_motor", "heartbeat")]["ok"]
+    identity = rows[("road_motor", "identity")]
+    assert "product_code 0x00000D70" in identity["detail"] and "not compared" in identity["detail"]
+
+
+def test_a_canopen_drive_of_another_identity_fails_naming_it(tmp_path, monkeypatch, capsys):
+    code, out, _ = check(tmp_path, monkeypatch, capsys, CANOPEN + "    product_code: 0x1234\n")
+    assert code == 1
+    failed = failures(out)
+    assert list(failed) == [("road_motor", "identity")]
+    row = failed[("road_motor", "identity")]
+    assert "expected product_code 0x00001234" in row["detail"] and "devices.road_motor.node_id" in row["fix"]
+
+
+def test_a_canopen_drive_that_does_not_boot_fails_its_own_row_not_the_adapter(tmp_path, monkeypatch, capsys):
+    code, out, _ = check(tmp_path, monkeypatch, capsys,
+                         CANOPEN + "sim:\n  faults:\n    - {kind: device_silent, device: road_motor, start_s: 0.0}\n")
+    assert code == 1
+    failed = failures(out)
+    assert list(failed) == [("road_motor", "boots")]
+    assert "no boot-up" in failed[("road_motor", "boots")]["detail"]
