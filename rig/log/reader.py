@@ -30,7 +30,8 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from rig.errors import RigError
-from rig.log.recorder import RIG_LOG_VERSION
+from rig.log import daq_proto
+from rig.log.recorder import WRITABLE_VERSIONS
 from rig.log.records import (
     CHUNK_HEAD,
     MCAP_MAGIC,
@@ -380,11 +381,57 @@ class _AccelSink:
 
 
 
-def _make_sinks(path: str, specs: Mapping[int, list[tuple]]) -> dict[int, list]:
+class _ProtoAccelSink(_AccelSink):
+    """Decodes version 2's protobuf ``/daq/accel`` blocks into the accel arrays, many chunks at a
+    time (:func:`rig.log.daq_proto.decode_blocks`: a few numpy operations per batch, not per block)."""
+
+    raw = True
+    BATCH_BLOCKS = 16384
+
+    def __init__(self, path: str, names: tuple[str, ...], n_blocks_hint: int = 0) -> None:
+        if not names:
+            raise run_log_error(path, f"the run log is corrupt (its protobuf {DAQ_ACCEL} channel has no accel_channels metadata)")
+        super().__init__(path, names, n_blocks_hint)
+        self.pending: list[bytes] = []
+
+    def decode_raw(self, log_times: np.ndarray, payloads: list[bytes]) -> list[bytes]:
+        return payloads
+
+    def append(self, payloads) -> None:
+        self.pending.extend(payloads)
+        if len(self.pending) >= self.BATCH_BLOCKS:
+            self._drain()
+
+    def _drain(self) -> None:
+        if not self.pending:
+            return
+        time_s, first, rate, overrun, samples, lengths = daq_proto.decode_blocks(self.pending, len(self.names))
+        self.pending = []
+        super().append((self.names, dict(zip(self.names, samples)), first, lengths, time_s,
+                        set(np.unique(rate).tolist()), int(np.count_nonzero(overrun))))
+
+    def finish(self) -> "AccelSeries":
+        self._drain()
+        return super().finish()
+
+
+def _proto_block_dicts(payloads: list[bytes], names: tuple[str, ...]) -> list[dict]:
+    """Version 2's protobuf ``/daq/accel`` blocks as the records version 1 holds (dicts of lists)."""
+    time_s, first, rate, overrun, samples, lengths = daq_proto.decode_blocks(payloads, len(names))
+    ends = np.cumsum(lengths)
+    columns = [np.split(x, ends[:-1]) for x in samples]
+    return [{"time_s": t, "first_sample_index": f, "sample_rate_hz": r, "overrun": o,
+             **{name: columns[c][i].tolist() for c, name in enumerate(names)}}
+            for i, (t, f, r, o) in enumerate(zip(time_s.tolist(), first.tolist(), rate.tolist(), overrun.tolist()))]
+
+
+def _make_sinks(path: str, specs: Mapping[int, list[tuple]], proto: Mapping[int, tuple[str, ...]] | None = None) -> dict[int, list]:
     sinks: dict[int, list] = {}
     for cid, lst in specs.items():
         for spec in lst:
-            if spec[0] == "accel":
+            if spec[0] == "accel" and proto and cid in proto:
+                sink = _ProtoAccelSink(path, spec[2], spec[3])
+            elif spec[0] == "accel":
                 sink = _AccelSink(path, spec[2], spec[3])
             elif spec[0] == "records":
                 sink = _RecordSink(path)
@@ -426,8 +473,12 @@ def _read_chunk(fd: int, size: int, chunk: tuple, dctx) -> tuple[bytes, bytes]:
     return data, (raw[length:] if index_length else b"")
 
 
-def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks: Mapping[int, list], emit) -> None:
+def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks: Mapping[int, list], emit,
+                   proto: Mapping[int, tuple[str, ...]] | None = None) -> None:
     """Read, check and decode chunks in order; ``emit(cid, piece, sink)`` for each sink of each channel.
+
+    `proto` maps the ids of protobuf ``/daq/accel`` channels (version 2) to their channel names:
+    their messages go raw to sinks that take them (``raw``), as decoded dicts to the others.
 
     Raises
     ------
@@ -445,6 +496,13 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
             del data
             for cid, (log_times, parts) in messages.items():
                 if not parts:
+                    continue
+                if proto and cid in proto:
+                    for sink in sinks[cid]:
+                        if getattr(sink, "raw", False):
+                            emit(cid, sink.decode_raw(log_times, parts), sink)
+                        else:
+                            emit(cid, sink.decode(log_times, _proto_block_dicts(parts, proto[cid])), sink)
                     continue
                 decoded = _loads(b"[" + b",".join(parts) + b"]")
                 del parts
@@ -662,10 +720,11 @@ class RunLog:
             run = metadata_records.get("run")
             if run is None or "rig_log_version" not in run:
                 raise run_log_error(path, "is an MCAP file but not a run log of this project (no 'run' metadata with rig_log_version)")
-            if run["rig_log_version"] != RIG_LOG_VERSION:
+            if run["rig_log_version"] not in WRITABLE_VERSIONS:
                 raise run_log_error(
                     path,
-                    f"run log version {run['rig_log_version']!r} is not supported (this version reads {RIG_LOG_VERSION!r})",
+                    f"run log version {run['rig_log_version']!r} is not supported (this version reads "
+                    f"{' and '.join(map(repr, WRITABLE_VERSIONS))})",
                 )
             config_yaml = metadata_records.get("config", {}).get("yaml", "")
             log = cls(path, stream, reader, summary, run, config_yaml)
@@ -795,8 +854,15 @@ class RunLog:
         chunks = [(c.chunk_start_offset, c.chunk_length, c.message_index_length,
                    tuple((cid, at) for cid, at in c.message_index_offsets.items() if cid in present))
                   for c in chunk_indexes]
-        sinks = _make_sinks(self.path, present)
-        _decode_chunks(self.path, self._stream.fileno(), self._size, chunks, sinks, lambda cid, piece, s: s.append(piece))
+        proto = {}
+        for cid in present:
+            channel = self._summary.channels[cid]
+            if channel.message_encoding == daq_proto.MESSAGE_ENCODING and channel.topic == DAQ_ACCEL:
+                names_meta = channel.metadata.get("accel_channels", "")
+                proto[cid] = tuple(names_meta.split(",")) if names_meta else ()
+        sinks = _make_sinks(self.path, present, proto)
+        _decode_chunks(self.path, self._stream.fileno(), self._size, chunks, sinks,
+                       lambda cid, piece, s: s.append(piece), proto)
         by_spec = {(cid, i): sink for cid, lst in sinks.items() for i, sink in enumerate(lst)}
         for cid, lst in specs.items():
             for i, spec in enumerate(lst):

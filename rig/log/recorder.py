@@ -1,16 +1,20 @@
 """The run recorder: one self-describing MCAP file per run (format: docs/run-log-format.md).
 
 The run loop calls :meth:`RunRecorder.write` once per item. ``write`` only appends the record
-to a bounded in-memory queue; a background thread encodes it as JSON and writes it to the MCAP
-file. The loop never waits for the disk: when the queue is full, records are dropped and
-counted (``on_full="drop"``, for wall-clock runs), or the caller waits for room
-(``on_full="block"``, for virtual-clock runs, where nothing must be lost and there is no
-deadline to miss).
+to a bounded in-memory queue; a background thread encodes it and writes it to the MCAP file
+(with :class:`rig.log.mcap_writer.McapWriter`, about 1 us per message). The loop never waits for
+the disk: when the queue is full, records are dropped and counted (``on_full="drop"``, for
+wall-clock runs), or the caller waits for room (``on_full="block"``, for virtual-clock runs,
+where nothing must be lost and there is no deadline to miss).
 
-Every channel has a named jsonschema schema (the table :data:`rig.log.topics.TOPIC_SCHEMAS`,
-keyed by topic), message encoding ``json``; chunks are zstd-compressed when :mod:`zstandard` is
-importable (else uncompressed) and closed at least every ``flush_period_s`` of log time, so a
-killed process loses at most about that much of the log.
+Format version 2 (the default): ``/daq/accel`` blocks are protobuf messages with packed float64
+arrays (:mod:`rig.log.daq_proto`) in chunks of their own; every other channel has a named
+jsonschema schema (:data:`rig.log.topics.TOPIC_SCHEMAS`) and message encoding ``json``, the
+per-tick bulk topics (``/can/frames``, ``/loop/timing``, ``/controller/state``, ``/sim/truth``)
+in chunks of their own too. Version 1 (``rig_log_version="1"``) writes ``/daq/accel`` as JSON
+and one chunk stream, as before. Chunks are zstd-compressed when :mod:`zstandard` is importable
+(else uncompressed) and closed at least every ``flush_period_s`` of log time, so a killed
+process loses at most about that much of the log.
 """
 
 from __future__ import annotations
@@ -19,29 +23,45 @@ import collections
 import json
 import math
 import os
+import struct
 import threading
 import time
 import warnings
 from typing import Any, Mapping, Sequence
 
-from mcap.writer import CompressionType, Writer
-
 from rig.errors import RunLogError
+from rig.log import daq_proto
+from rig.log.mcap_writer import McapWriter
 from rig.log.records import ZSTD_AVAILABLE
 from rig.log.topics import (
     ACCEL_SUFFIX,
+    CAN_FRAMES,
+    CONTROLLER_STATE,
     DAQ_ACCEL,
     DEFAULT_ACCEL_CHANNELS,
+    LOOP_TIMING,
     RUN_SUMMARY,
+    SIM_TRUTH,
     TOPIC_SCHEMAS,
     accel_schema,
     generic_schema,
 )
 
-_HAVE_ZSTD = ZSTD_AVAILABLE  # the mcap writer needs zstandard for ZSTD chunks; else uncompressed chunks
+_HAVE_ZSTD = ZSTD_AVAILABLE  # chunks are zstd-compressed when zstandard is installed, else stored
 
-RIG_LOG_VERSION = "1"
-"""Version of the run-log format written by this module (metadata ``run.rig_log_version``)."""
+RIG_LOG_VERSION = "2"
+"""Version of the run-log format written by default (metadata ``run.rig_log_version``)."""
+
+WRITABLE_VERSIONS = ("1", "2")
+"""Versions :class:`RunRecorder` can write (``rig_log_version``); the reader reads both."""
+
+#: Chunk streams of version 2 (docs/run-log-format.md, section Chunks): the DAQ samples, the
+#: per-tick bulk that the analysis rarely reads, and everything else (statuses, commands,
+#: phases, safety events, summary), so a reader of one kind skips the chunks of the others.
+#: At every flush the streams' chunks are written in this order (samples first: a file cut after
+#: any complete chunk holds the DAQ channel's definition).
+STREAM_SAMPLES, STREAM_RECORDS, STREAM_TICKS = 0, 1, 2
+TICK_STREAM_TOPICS = frozenset({CAN_FRAMES, LOOP_TIMING, CONTROLLER_STATE, SIM_TRUTH})
 
 PROFILE = "quarter-car-rig"
 """MCAP header profile of our run logs."""
@@ -161,6 +181,9 @@ class RunRecorder:
         ending in ``_accel_g`` of the first ``/daq/accel`` record.
     chunk_size : int
         Chunks are also closed when they exceed this many bytes (uncompressed).
+    rig_log_version : {"2", "1"}
+        The format to write (see the module's notes); a ``rig_log_version`` in `metadata`
+        takes precedence.
 
     Notes
     -----
@@ -184,6 +207,7 @@ class RunRecorder:
         accel_channels: Sequence[str] | None = None,
         chunk_size: int = 4 * 1024 * 1024,
         exclusive: bool = False,
+        rig_log_version: str = RIG_LOG_VERSION,
     ):
         if on_full not in ("drop", "block"):
             raise ValueError(f"on_full must be 'drop' or 'block', got {on_full!r}")
@@ -200,9 +224,11 @@ class RunRecorder:
         self.accel_channels = tuple(accel_channels) if accel_channels is not None else None
 
         run_meta = {str(k): _metadata_str(str(k), v) for k, v in metadata.items()}
-        version = run_meta.setdefault("rig_log_version", RIG_LOG_VERSION)
-        if version != RIG_LOG_VERSION:
-            raise ValueError(f"this recorder writes rig_log_version {RIG_LOG_VERSION!r}, metadata says {version!r}")
+        version = run_meta.setdefault("rig_log_version", rig_log_version)
+        if version not in WRITABLE_VERSIONS:
+            raise ValueError(f"this recorder writes rig_log_version {' or '.join(map(repr, WRITABLE_VERSIONS))}, "
+                             f"metadata says {version!r}")
+        self.rig_log_version = version
         run_meta["start_time_ns"] = str(self.start_time_ns)
         self.metadata = run_meta
 
@@ -213,21 +239,14 @@ class RunRecorder:
         except OSError as e:
             raise RunLogError(f"{self.path}: cannot create the run log: {e.strerror or e}") from e
         try:
-            self._writer = Writer(
-                self._file,
-                chunk_size=chunk_size,
-                compression=CompressionType.ZSTD if _HAVE_ZSTD else CompressionType.NONE,
-            )
-            self._writer.start(profile=PROFILE, library=f"rig.log.recorder (rig_log_version {RIG_LOG_VERSION})")
+            self._writer = McapWriter(self._file, PROFILE, f"rig.log.recorder (rig_log_version {version})",
+                                      chunk_size=chunk_size, compress=_HAVE_ZSTD)
+            for _ in (STREAM_SAMPLES, STREAM_RECORDS, STREAM_TICKS) if version != "1" else (0,):
+                self._writer.add_stream()
             self._writer.add_metadata("run", run_meta)
             self._writer.add_metadata("config", {"yaml": config_yaml})
-            self._writer.add_attachment(
-                create_time=self.start_time_ns,
-                log_time=self.start_time_ns,
-                name=CONFIG_ATTACHMENT_NAME,
-                media_type=CONFIG_MEDIA_TYPE,
-                data=config_yaml.encode("utf-8"),
-            )
+            self._writer.add_attachment(self.start_time_ns, self.start_time_ns, CONFIG_ATTACHMENT_NAME,
+                                        CONFIG_MEDIA_TYPE, config_yaml.encode("utf-8"))
             self._file.flush()
         except OSError as e:
             try:
@@ -239,6 +258,7 @@ class RunRecorder:
         self._queue: collections.deque = collections.deque()
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
+        self._daq_encode = None  # version 2: the protobuf encoder of /daq/accel, made with its channel
         self._last_flush_time_s: float | None = None
         self._dropped_by_caller = 0  # counted by the loop thread only
         self._dropped_by_writer = 0  # counted by the writer thread only (no shared counter, no lock)
@@ -339,39 +359,57 @@ class RunRecorder:
         if channel_id is not None:
             return channel_id
         channel_metadata: dict[str, str] = {}
+        v2 = self.rig_log_version != "1"
+        stream = STREAM_RECORDS if v2 else 0
         if topic == DAQ_ACCEL:
             names = self.accel_channels or tuple(k for k in record if k.endswith(ACCEL_SUFFIX))
             if not names:
                 names = DEFAULT_ACCEL_CHANNELS
             self.accel_channels = tuple(names)
-            name, schema = TOPIC_SCHEMAS[DAQ_ACCEL][0], accel_schema(names)
             channel_metadata["accel_channels"] = ",".join(names)
+        if topic == DAQ_ACCEL and v2:
+            schema_id = self._writer.register_schema(daq_proto.SCHEMA_NAME, daq_proto.SCHEMA_ENCODING,
+                                                     daq_proto.schema_data(self.accel_channels))
+            channel_id = self._writer.register_channel(topic, daq_proto.MESSAGE_ENCODING, schema_id,
+                                                       channel_metadata, stream=STREAM_SAMPLES)
+            self._channels[topic] = channel_id
+            self._sequence[channel_id] = 0
+            return channel_id
+        if topic == DAQ_ACCEL:
+            name, schema = TOPIC_SCHEMAS[DAQ_ACCEL][0], accel_schema(self.accel_channels)
         elif topic in TOPIC_SCHEMAS:
             name, schema = TOPIC_SCHEMAS[topic]
         else:
             name, schema = generic_schema(topic)
-        schema_id = self._writer.register_schema(
-            name=name, encoding=SCHEMA_ENCODING, data=json.dumps(schema, indent=1).encode("utf-8")
-        )
-        channel_id = self._writer.register_channel(
-            topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema_id, metadata=channel_metadata
-        )
+        if v2 and topic in TICK_STREAM_TOPICS:
+            stream = STREAM_TICKS
+        schema_id = self._writer.register_schema(name, SCHEMA_ENCODING, json.dumps(schema, indent=1).encode("utf-8"))
+        channel_id = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_id, channel_metadata, stream=stream)
         self._channels[topic] = channel_id
         self._sequence[channel_id] = 0
         return channel_id
 
     def _write_one(self, topic: str, time_s: float, record: Mapping[str, Any]) -> None:
-        full = {"time_s": time_s}
-        full.update(record)
-        full["time_s"] = time_s
-        if topic == RUN_SUMMARY:
-            full["recorder"] = self.stats()
+        if topic == RUN_SUMMARY or next(iter(record), None) != "time_s" or record["time_s"] != time_s:
+            full = {"time_s": time_s}
+            full.update(record)
+            full["time_s"] = time_s
+            if topic == RUN_SUMMARY:
+                full["recorder"] = self.stats()
+        else:  # the engine's records start with their time: encode them as they are
+            full = record
         try:
             log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
             if not 0 <= log_time_ns < 2**64:  # MCAP log times: unsigned 64-bit nanoseconds
                 raise ValueError(f"time_s {time_s} is outside the log's time range")
-            data = encode_record(full)
-        except (TypeError, ValueError, OverflowError) as e:  # one bad record must not end the log
+            if topic == DAQ_ACCEL and self.rig_log_version != "1":
+                if self._daq_encode is None:
+                    self._channel_id(topic, full)
+                    self._daq_encode = daq_proto.encoder(self.accel_channels)
+                data = self._daq_encode(full)
+            else:
+                data = encode_record(full)
+        except (TypeError, ValueError, OverflowError, KeyError, struct.error) as e:  # one bad record must not end the log
             self._dropped_by_writer += 1
             self.encode_errors += 1
             if self.first_encode_error is None:
@@ -379,7 +417,7 @@ class RunRecorder:
             return
         channel_id = self._channel_id(topic, full)
         sequence = self._sequence[channel_id] = self._sequence[channel_id] + 1
-        self._writer.add_message(channel_id, log_time_ns, data, log_time_ns, sequence)
+        self._writer.add_message(channel_id, log_time_ns, data, sequence)
         self.written_count += 1
         last = self._last_flush_time_s
         if last is None:

@@ -13,6 +13,7 @@ import rig.log.export
 from rig.analysis.rig_tests import analyze_run
 from rig.errors import RunLogError
 from rig.log.export import export_run
+from rig.log.recorder import RIG_LOG_VERSION
 from rig.log.recorder import RunRecorder
 
 RATE_HZ = 1000.0
@@ -62,7 +63,7 @@ def test_mat_round_trip(run_log, tmp_path):
         assert mat[name].shape == (values.size, 1)
         np.testing.assert_array_equal(mat[name][:, 0], values)
     run = mat["run"][0, 0]
-    assert str(run["test"][0]) == "drop" and str(run["seed"][0]) == "11" and str(run["rig_log_version"][0]) == "1"
+    assert str(run["test"][0]) == "drop" and str(run["seed"][0]) == "11" and str(run["rig_log_version"][0]) == RIG_LOG_VERSION
     assert str(mat["config_yaml"][0]) == CONFIG
 
 

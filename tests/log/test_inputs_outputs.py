@@ -208,12 +208,21 @@ def test_a_chunk_declaring_more_than_the_cap_is_refused_before_decompressing(log
 # -- 5. recover's chunk CRC check ----------------------------------------------------------------
 
 
+def _holds(path, chunk, topic) -> bool:
+    """Whether a chunk (a ChunkIndex of the file) holds messages of `topic`."""
+    with open(path, "rb") as f:
+        channels = make_reader(f).get_summary().channels
+    return any(channels[cid].topic == topic for cid in chunk.message_index_offsets)
+
+
 def test_a_chunk_whose_data_fail_its_crc_is_not_called_intact(tmp_path, monkeypatch):
     monkeypatch.setattr(rig.log.recorder, "_HAVE_ZSTD", False)  # uncompressed chunks: a flip decompresses fine
     path = _write_log(tmp_path / "plain.mcap")
     chunks = _chunk_indexes(path)
     assert chunks[0].compression == "" and len(chunks) >= 4
-    bad = chunks[2]
+    timing = [i for i, c in enumerate(chunks) if _holds(path, c, "/loop/timing")]
+    k = timing[1]  # not the first: it holds the schema too (its JSON text has "tick": {...})
+    bad = chunks[k]
     data = bytearray(path.read_bytes())
     at = data.index(b'"tick":', bad.chunk_start_offset, bad.chunk_start_offset + bad.chunk_length) + len(b'"tick":')
     assert chr(data[at]).isdigit()
@@ -222,7 +231,7 @@ def test_a_chunk_whose_data_fail_its_crc_is_not_called_intact(tmp_path, monkeypa
     flipped.write_bytes(bytes(data))
     report = recover_log(flipped, tmp_path / "fixed.mcap")
     assert not report.finished and "intact" not in report.line()
-    assert report.chunks == 2 and f"corrupt chunk at offset {bad.chunk_start_offset} (CRC mismatch" in report.discarded
+    assert report.chunks == k and f"corrupt chunk at offset {bad.chunk_start_offset} (CRC mismatch" in report.discarded
     with RunLog.open(flipped) as run, pytest.raises(RunLogError, match="CRC mismatch of its data"):
         run.topic_table("/loop/timing")
     assert recover_log(path, tmp_path / "copy.mcap").finished  # the unflipped file is intact

@@ -36,8 +36,8 @@ def _accel_block(k: int, n: int = 5, rate: float = 5000.0, offset_s: float = 0.0
     return offset_s + t, rec
 
 
-def _write_all_topics(path, ticks: int = 300):
-    with RunRecorder(path, START_NS, META, CONFIG) as rec:
+def _write_all_topics(path, ticks: int = 300, version: str = RIG_LOG_VERSION):
+    with RunRecorder(path, START_NS, META, CONFIG, rig_log_version=version) as rec:
         rec.write("/phase", 0.0, {"name": "settle", "event": "start"})
         for k in range(ticks):
             t = k / 1000
@@ -61,12 +61,85 @@ def _write_all_topics(path, ticks: int = 300):
     return rec
 
 
-class _JsonDecoderFactory:
-    """A minimal decoder, as a user of the plain mcap library would write it."""
+def _wire(buf: bytes):
+    """(field number, wire type, value) of every field of a protobuf message: a generic parser
+    of the protobuf wire format, independent of rig.log.daq_proto (varint, i64, len and i32)."""
+    pos, out = 0, []
+
+    def varint():
+        nonlocal pos
+        value, shift = 0, 0
+        while True:
+            b = buf[pos]
+            pos += 1
+            value |= (b & 0x7F) << shift
+            shift += 7
+            if not b & 0x80:
+                return value
+
+    while pos < len(buf):
+        key = varint()
+        field, wire = key >> 3, key & 7
+        if wire == 0:
+            value = varint()
+        elif wire == 1:
+            value, pos = buf[pos:pos + 8], pos + 8
+        elif wire == 2:
+            n = varint()
+            value, pos = buf[pos:pos + n], pos + n
+        elif wire == 5:
+            value, pos = buf[pos:pos + 4], pos + 4
+        else:
+            raise AssertionError(f"wire type {wire}")
+        out.append((field, wire, value))
+    return out
+
+
+def _proto_decoder(descriptor_set: bytes):
+    """Decode messages of the one message type of a FileDescriptorSet into a dict, as a generic
+    protobuf reader does: field names, numbers and types from the descriptor (double, sfixed64,
+    bool; packed repeated doubles), nothing from our code."""
+    (file,) = [v for f, _, v in _wire(descriptor_set) if f == 1]
+    fd = _wire(file)
+    assert dict((f, v) for f, _, v in fd if f in (2, 12)) == {2: b"rig", 12: b"proto3"}
+    (message,) = [v for f, _, v in fd if f == 4]
+    md = _wire(message)
+    assert [v for f, _, v in md if f == 1] == [b"DaqAccel"]
+    fields = {}
+    for f, _, v in md:
+        if f == 2:
+            d = {k: val for k, _, val in _wire(v)}
+            fields[d[3]] = (d[1].decode(), d[4], d[5])  # number -> name, label, type
+    import struct
+
+    def decode(data: bytes) -> dict:
+        out = {}
+        for number, wire, value in _wire(data):
+            name, label, type_ = fields[number]
+            if type_ == 1 and label == 3:  # packed repeated double
+                out[name] = list(struct.unpack(f"<{len(value) // 8}d", value))
+            elif type_ == 1:
+                out[name] = struct.unpack("<d", value)[0]
+            elif type_ == 16:
+                out[name] = struct.unpack("<q", value)[0]
+            elif type_ == 8:
+                out[name] = bool(value)
+            else:
+                raise AssertionError(f"type {type_}")
+        return out
+
+    return decode
+
+
+class _DecoderFactory:
+    """A minimal decoder, as a user of the plain mcap library would write it: JSON, and protobuf
+    from the schema's FileDescriptorSet."""
 
     def decoder_for(self, message_encoding, schema):
         if message_encoding == "json":
             return lambda data: json.loads(data)
+        if message_encoding == "protobuf" and schema.encoding == "protobuf":
+            return _proto_decoder(schema.data)
         return None
 
 
@@ -112,12 +185,16 @@ def test_round_trip_of_every_topic(tmp_path):
         assert log.topics["/daq/accel"] == 300
 
 
-def test_plain_mcap_library_reads_it_without_our_code(tmp_path):
+@pytest.mark.parametrize("version", ["1", "2"])
+def test_plain_mcap_library_reads_it_without_our_code(tmp_path, version):
     path = tmp_path / "run.mcap"
-    _write_all_topics(path, ticks=50)
-    jsonschema = pytest.importorskip("jsonschema")
+    _write_all_topics(path, ticks=50, version=version)
+    try:  # optional: the JSON channels are also validated against their schemas when it is installed
+        import jsonschema
+    except ImportError:
+        jsonschema = None
     with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[_JsonDecoderFactory()])
+        reader = make_reader(f, decoder_factories=[_DecoderFactory()])
         summary = reader.get_summary()
         assert summary.chunk_indexes, "the file must be chunked and indexed"
         assert {c.compression for c in summary.chunk_indexes} <= {"zstd", ""}
@@ -126,19 +203,29 @@ def test_plain_mcap_library_reads_it_without_our_code(tmp_path):
         assert set(topics) == set(TOPIC_SCHEMAS) - vehicle_only
         for ch in topics.values():
             schema = summary.schemas[ch.schema_id]
+            if ch.topic == "/daq/accel" and version == "2":
+                assert ch.message_encoding == "protobuf" and schema.encoding == "protobuf"
+                assert schema.name == "rig.DaqAccel"
+                continue
             assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
             assert schema.name.startswith("rig.")
             json.loads(schema.data)
         validators = {cid: jsonschema.Draft7Validator(json.loads(summary.schemas[ch.schema_id].data))
-                      for cid, ch in summary.channels.items()}
-        n = 0
+                      for cid, ch in summary.channels.items() if ch.message_encoding == "json" and jsonschema}
+        n, blocks = 0, []
         for schema, channel, message, decoded in reader.iter_decoded_messages():
-            validators[channel.id].validate(decoded)
+            if channel.id in validators:
+                validators[channel.id].validate(decoded)
+            if channel.topic == "/daq/accel":
+                blocks.append(decoded)
             assert message.log_time == START_NS + round(decoded["time_s"] * 1e9)
             n += 1
         assert n == 2 + 50 * 7 + 50 // 5 + 1 + 1
+        # the DAQ blocks decode to the records written, in either encoding
+        assert [{k: b[k] for k in sorted(b)} for b in blocks] == [
+            {k: v for k, v in sorted({"time_s": t, **rec}.items())} for t, rec in map(_accel_block, range(50))]
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-        assert metadata["run"]["rig_log_version"] == "1"
+        assert metadata["run"]["rig_log_version"] == version
         assert metadata["run"]["start_time_ns"] == str(START_NS)
         assert all(isinstance(v, str) for v in metadata["run"].values())
         assert metadata["config"]["yaml"] == CONFIG
@@ -191,10 +278,11 @@ def test_non_finite_and_numpy_values(tmp_path):
         assert timing["compute_s"][0] == 1e-4 and np.isnan(timing["compute_s"][1])
         accel = log.accel()
         assert accel.body_accel_g[0] == 1.0 and np.isnan(accel.body_accel_g[1])
-    # the file stays standard JSON: the stdlib parser in strict mode accepts every message
+    # the JSON channels stay standard JSON: the stdlib parser in strict mode accepts every message
     with open(path, "rb") as f:
-        for _, _, message in make_reader(f).iter_messages():
-            json.loads(message.data, parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding == "json":
+                json.loads(message.data, parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
 
 
 def test_a_record_that_cannot_be_encoded_is_dropped_not_fatal(tmp_path):
@@ -296,12 +384,12 @@ def test_close_is_idempotent_and_late_writes_are_dropped(tmp_path):
 
 def test_metadata_version_and_values(tmp_path):
     with pytest.raises(ValueError, match="rig_log_version"):
-        RunRecorder(tmp_path / "v.mcap", 0, {"rig_log_version": "2"}, "")
+        RunRecorder(tmp_path / "v.mcap", 0, {"rig_log_version": "3"}, "")
     with pytest.raises(RunLogError, match="cannot create"):
         RunRecorder(tmp_path / "no" / "such" / "dir.mcap", 0, {}, "")
     with RunRecorder(tmp_path / "m.mcap", 5, {"flag": True, "rate": 1000.0, "none": None}, "") as rec:
         pass
-    assert rec.metadata == {"flag": "true", "rate": "1000.0", "none": "", "rig_log_version": "1", "start_time_ns": "5"}
+    assert rec.metadata == {"flag": "true", "rate": "1000.0", "none": "", "rig_log_version": RIG_LOG_VERSION, "start_time_ns": "5"}
 
 
 # -- broken and foreign files ------------------------------------------------------------------
@@ -354,13 +442,13 @@ def test_foreign_mcap_is_refused(tmp_path):
 
 
 def test_other_version_is_refused(tmp_path):
-    path = tmp_path / "v2.mcap"
+    path = tmp_path / "v3.mcap"
     with open(path, "wb") as f:
         w = Writer(f)
         w.start()
-        w.add_metadata("run", {"rig_log_version": "2"})
+        w.add_metadata("run", {"rig_log_version": "3"})
         w.finish()
-    with pytest.raises(RunLogError, match="version '2' is not supported"):
+    with pytest.raises(RunLogError, match="version '3' is not supported"):
         RunLog.open(path)
 
 
@@ -445,15 +533,22 @@ def _every_reading_path(path, tmp_path):
 
 
 def test_a_flipped_chunk_is_corrupt_on_every_reading_path(real_log, tmp_path):
-    spans = _chunk_spans(real_log, "/phase")  # chunks of the phase markers hold every tick topic
+    # version 2 keeps the DAQ blocks in chunks of their own: flip one of each kind
+    spans = _chunk_spans(real_log, "/phase")  # chunks of the phase markers hold the statuses too
     assert len(spans) >= 3
     start, length, compression = spans[len(spans) // 2]
     assert compression == "zstd" and start > 1000
-    bad = _flipped(real_log, tmp_path / "bad.mcap", start + length // 2)
-    pattern = rf"bad\.mcap: the run log is corrupt \(chunk at offset {start}: "
+    daq_spans = [s for s in _chunk_spans(real_log, "/daq/accel") if s[0] > start]
+    daq_start, daq_length, _ = daq_spans[0]
+    assert daq_start not in {s[0] for s in spans}
+    bad = _flipped(real_log, tmp_path / "bad0.mcap", start + length // 2)
+    bad = _flipped(bad, tmp_path / "bad.mcap", daq_start + daq_length // 2)
+    pattern = rf"bad\.mcap: the run log is corrupt \(chunk at offset ({start}|{daq_start}): "
     with RunLog.open(bad) as log:  # the summary is intact: the file opens
-        for read in (log.accel, log.phases, lambda: log.topic_table("/motor/status")):
-            with pytest.raises(RunLogError, match=pattern):
+        with pytest.raises(RunLogError, match=rf"corrupt \(chunk at offset {daq_start}: "):
+            log.accel()
+        for read in (log.phases, lambda: log.topic_table("/motor/status")):
+            with pytest.raises(RunLogError, match=rf"corrupt \(chunk at offset {start}: "):
                 read()
     (start_s, length_s, _), = _chunk_spans(real_log, "/run/summary")
     bad_summary = _flipped(real_log, tmp_path / "bad_summary.mcap", start_s + length_s // 2, n=8)

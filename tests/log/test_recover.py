@@ -159,7 +159,7 @@ def test_a_cut_inside_a_chunk_reports_its_end_time(finished, tmp_path):
     assert report.bytes_discarded == cut - third.chunk_start_offset
     assert report.discarded_end_time_ns == third.message_end_time
     assert f"incomplete chunk at offset {third.chunk_start_offset}" in report.discarded
-    assert report.last_log_time_ns == index[1].message_end_time
+    assert report.last_log_time_ns == max(c.message_end_time for c in index[:2])  # chunk streams overlap in time
     assert f"{report.bytes_discarded} bytes discarded" in report.line()
 
 

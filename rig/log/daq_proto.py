@@ -1,0 +1,252 @@
+"""The binary ``/daq/accel`` channel of run log version 2: one protobuf message per DAQ block.
+
+Message ``rig.DaqAccel`` (proto3), encoded by hand here (no protobuf package needed to write or
+read it; any protobuf decoder, mcap-protobuf-support and Foxglove decode it from the schema, a
+serialized ``google.protobuf.FileDescriptorSet`` stored with the channel)::
+
+    message DaqAccel {
+      double time_s = 1;               // s since the start of the run (first sample)
+      sfixed64 first_sample_index = 2; // index of the block's first sample
+      double sample_rate_hz = 3;       // Hz
+      bool overrun = 4;                // the DAQ lost samples before this block
+      repeated double body_accel_g = 5;  // packed: the block's samples of each channel, g
+      repeated double wheel_accel_g = 6; // ... one field per channel, in the order of the
+      repeated double road_accel_g = 7;  // channel metadata accel_channels
+    }
+
+The writer always writes every field, in field order, fixed-width scalars first: blocks with the
+same number of samples have the same byte layout, so :func:`decode_blocks` reads a chunk's
+blocks with a few numpy operations instead of one parse per block.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Sequence
+
+import numpy as np
+
+SCHEMA_NAME = "rig.DaqAccel"
+SCHEMA_ENCODING = "protobuf"
+MESSAGE_ENCODING = "protobuf"
+
+_HEAD = struct.Struct("<BdBqBdBB")  # tags and values of fields 1-4 (29 bytes)
+_HEAD_SIZE = _HEAD.size
+_FIRST_CHANNEL_FIELD = 5
+
+# descriptor.proto enums
+_LABEL_OPTIONAL, _LABEL_REPEATED = 1, 3
+_TYPE_DOUBLE, _TYPE_BOOL, _TYPE_SFIXED64 = 1, 8, 16
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def _key(field: int, wire_type: int) -> bytes:
+    return _varint(field << 3 | wire_type)
+
+
+def _len_field(field: int, payload: bytes) -> bytes:
+    return _key(field, 2) + _varint(len(payload)) + payload
+
+
+def _int_field(field: int, value: int) -> bytes:
+    return _key(field, 0) + _varint(value)
+
+
+def _field_descriptor(name: str, number: int, label: int, type_: int) -> bytes:
+    # FieldDescriptorProto: name=1, number=3, label=4, type=5, json_name=10
+    return (_len_field(1, name.encode()) + _int_field(3, number) + _int_field(4, label)
+            + _int_field(5, type_) + _len_field(10, name.encode()))
+
+
+def schema_data(channel_names: Sequence[str]) -> bytes:
+    """The serialized ``FileDescriptorSet`` of ``rig.DaqAccel`` for these channels (MCAP schema data).
+
+    Parameters
+    ----------
+    channel_names : sequence of str
+        The accelerometer channels, in order (fields 5, 6, ...; g).
+
+    Returns
+    -------
+    bytes
+        A ``FileDescriptorSet`` with one file, ``rig/daq_accel.proto``, package ``rig``.
+    """
+    fields = [
+        _field_descriptor("time_s", 1, _LABEL_OPTIONAL, _TYPE_DOUBLE),
+        _field_descriptor("first_sample_index", 2, _LABEL_OPTIONAL, _TYPE_SFIXED64),
+        _field_descriptor("sample_rate_hz", 3, _LABEL_OPTIONAL, _TYPE_DOUBLE),
+        _field_descriptor("overrun", 4, _LABEL_OPTIONAL, _TYPE_BOOL),
+        *(_field_descriptor(name, _FIRST_CHANNEL_FIELD + i, _LABEL_REPEATED, _TYPE_DOUBLE)
+          for i, name in enumerate(channel_names)),
+    ]
+    message = _len_field(1, b"DaqAccel") + b"".join(_len_field(2, f) for f in fields)  # DescriptorProto
+    file = (_len_field(1, b"rig/daq_accel.proto") + _len_field(2, b"rig") + _len_field(4, message)
+            + _len_field(12, b"proto3"))  # FileDescriptorProto: name, package, message_type, syntax
+    return _len_field(1, file)  # FileDescriptorSet.file
+
+
+def encoder(channel_names: Sequence[str]):
+    """A function ``encode(record) -> bytes`` for ``/daq/accel`` records with these channels.
+
+    The record holds ``time_s``, ``first_sample_index``, ``sample_rate_hz``, ``overrun`` and one
+    sequence (list or numpy array) of samples per channel, g. Other fields are not written.
+    Raises ``KeyError`` for a missing field, ``TypeError``/``ValueError``/``struct.error`` for a
+    value of the wrong kind.
+    """
+    names = tuple(channel_names)
+    keys = [_key(_FIRST_CHANNEL_FIELD + i, 2) for i in range(len(names))]  # tag of each channel field
+    pack_head = _HEAD.pack
+    packers: dict[int, struct.Struct] = {}
+    prefixes: dict[int, list[bytes]] = {}
+
+    def encode(record) -> bytes:
+        parts = [pack_head(0x09, record["time_s"], 0x11, record["first_sample_index"], 0x19,
+                           record["sample_rate_hz"], 0x20, 1 if record["overrun"] else 0)]
+        for i, name in enumerate(names):
+            samples = record[name]
+            if isinstance(samples, np.ndarray):
+                data = np.ascontiguousarray(samples, dtype="<f8").tobytes()
+            else:
+                n = len(samples)
+                packer = packers.get(n)
+                if packer is None:
+                    packer = packers[n] = struct.Struct(f"<{n}d")
+                data = packer.pack(*samples)
+            n_bytes = len(data)
+            prefix = prefixes.get(n_bytes)
+            if prefix is None:
+                prefix = prefixes[n_bytes] = [k + _varint(n_bytes) for k in keys]
+            parts.append(prefix[i])
+            parts.append(data)
+        return b"".join(parts)
+
+    return encode
+
+
+class BlockLayoutError(ValueError):
+    """A ``/daq/accel`` message that is not a block as this module writes it."""
+
+
+def _read_varint(buf: bytes, pos: int) -> tuple[int, int]:
+    value, shift = 0, 0
+    while True:
+        if pos >= len(buf):
+            raise BlockLayoutError("a varint runs past the end of the message")
+        b = buf[pos]
+        pos += 1
+        value |= (b & 0x7F) << shift
+        if not b & 0x80:
+            return value, pos
+        shift += 7
+        if shift > 63:
+            raise BlockLayoutError("a varint is longer than 10 bytes")
+
+
+def _layout(message: bytes, n_channels: int) -> list[tuple[int, int]]:
+    """``(offset, byte length)`` of each channel's samples in a message written by :func:`encoder`."""
+    if len(message) < _HEAD_SIZE or message[0] != 0x09 or message[9] != 0x11 or message[18] != 0x19 or message[27] != 0x20:
+        raise BlockLayoutError("its fixed fields are not as written by the recorder")
+    pos = _HEAD_SIZE
+    spans = []
+    for i in range(n_channels):
+        key, pos = _read_varint(message, pos)
+        if key != (_FIRST_CHANNEL_FIELD + i) << 3 | 2:
+            raise BlockLayoutError(f"field {key >> 3} where channel field {_FIRST_CHANNEL_FIELD + i} was expected")
+        length, pos = _read_varint(message, pos)
+        if length % 8 or pos + length > len(message):
+            raise BlockLayoutError(f"channel field {_FIRST_CHANNEL_FIELD + i} has a bad length ({length} bytes)")
+        spans.append((pos, length))
+        pos += length
+    if pos != len(message):
+        raise BlockLayoutError("it holds more fields than its channels")
+    return spans
+
+
+def decode_blocks(payloads: Sequence[bytes], n_channels: int):
+    """Decode ``/daq/accel`` blocks (protobuf, as :func:`encoder` writes them) into numpy arrays.
+
+    Parameters
+    ----------
+    payloads : sequence of bytes
+        The messages, in order.
+    n_channels : int
+        Number of channels (fields 5, 6, ...).
+
+    Returns
+    -------
+    tuple
+        ``(time_s, first_sample_index, sample_rate_hz, overrun, samples, lengths)``: float,
+        int64, float and bool arrays with one element per block, ``samples`` a list (one per
+        channel) of float64 arrays of every block's samples concatenated, g, and ``lengths``
+        the samples per block (int64).
+
+    Raises
+    ------
+    BlockLayoutError
+        If a message is not a block as :func:`encoder` writes it, or its channels disagree on
+        the number of samples.
+    """
+    n = len(payloads)
+    if n == 0:
+        empty = np.array([], dtype=float)
+        return (empty, np.array([], dtype=np.int64), empty, np.array([], dtype=bool),
+                [empty.copy() for _ in range(n_channels)], np.array([], dtype=np.int64))
+    sizes = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    # blocks of one size share one layout: decode each size group at once (normally one group)
+    groups = [(int(sizes[0]), None)] if np.all(sizes == sizes[0]) else [(int(s), np.flatnonzero(sizes == s)) for s in np.unique(sizes)]
+    time_s = np.empty(n)
+    first = np.empty(n, dtype=np.int64)
+    rate = np.empty(n)
+    overrun = np.empty(n, dtype=bool)
+    lengths = np.empty(n, dtype=np.int64)
+    pieces: list[list[tuple[np.ndarray | None, np.ndarray]]] = [[] for _ in range(n_channels)]
+    for size, members in groups:
+        msgs = payloads if members is None else [payloads[i] for i in members]
+        example = msgs[0]
+        spans = _layout(example, n_channels)
+        raw = np.frombuffer(b"".join(msgs), dtype=np.uint8).reshape(len(msgs), size)
+        # every byte that is not a value (tags, length prefixes) must equal the example's
+        skeleton = np.ones(size, dtype=bool)
+        skeleton[1:9] = skeleton[10:18] = skeleton[19:27] = skeleton[28] = False
+        for off, length in spans:
+            skeleton[off:off + length] = False
+        skel_cols = np.flatnonzero(skeleton)
+        if not np.array_equal(raw[:, skel_cols], np.broadcast_to(raw[0, skel_cols], (len(msgs), skel_cols.size))):
+            raise BlockLayoutError("the blocks' field layout differs from block to block")
+        lens = {length for _, length in spans}
+        if len(lens) > 1:
+            raise BlockLayoutError("the channels of a block have different numbers of samples")
+        rows = slice(None) if members is None else members
+        time_s[rows] = raw[:, 1:9].copy().view("<f8").ravel()
+        first[rows] = raw[:, 10:18].copy().view("<i8").ravel()
+        rate[rows] = raw[:, 19:27].copy().view("<f8").ravel()
+        if np.any(raw[:, 28] > 1):
+            raise BlockLayoutError("a block's overrun flag is not 0 or 1")
+        overrun[rows] = raw[:, 28] == 1
+        lengths[rows] = spans[0][1] // 8 if spans else 0
+        for c, (off, length) in enumerate(spans):
+            pieces[c].append((members, raw[:, off:off + length].copy().view("<f8")))
+    samples = []
+    starts = np.cumsum(lengths) - lengths
+    for c in range(n_channels):
+        if len(pieces[c]) == 1 and pieces[c][0][0] is None:
+            samples.append(pieces[c][0][1].ravel())
+            continue
+        out = np.empty(int(lengths.sum()))
+        for members, block in pieces[c]:
+            k = block.shape[1]
+            idx = (starts[members][:, None] + np.arange(k)).ravel()
+            out[idx] = block.ravel()
+        samples.append(out)
+    return time_s, first, rate, overrun, samples, lengths
