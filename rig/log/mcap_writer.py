@@ -148,9 +148,10 @@ class McapWriter:
         return channel_id
 
     # -- messages ---------------------------------------------------------------------------
-    def add_message(self, channel_id: int, log_time_ns: int, data: bytes, sequence: int) -> None:
-        """Append one message (publish time = log time) to its channel's stream."""
+    def add_message(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
+        """Append one message (publish time = log time; sequence 1, 2, ... per channel) to its channel's stream."""
         s = self._channel_stream[channel_id]
+        sequence = self._counts[channel_id] = self._counts[channel_id] + 1
         buf = s.data
         index = s.index.get(channel_id)
         if index is None:
@@ -163,7 +164,6 @@ class McapWriter:
             s.start_ns = log_time_ns
         if log_time_ns > s.end_ns:
             s.end_ns = log_time_ns
-        self._counts[channel_id] += 1
         if len(buf) > self._chunk_size:
             self._close_chunk(s)
 

@@ -257,8 +257,10 @@ class RunRecorder:
 
         self._queue: collections.deque = collections.deque()
         self._channels: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}
         self._daq_encode = None  # version 2: the protobuf encoder of /daq/accel, made with its channel
+        self._fast: dict[str, tuple] = {}  # topic -> (channel id, encoder) once its channel exists
+        self._add_message = self._writer.add_message
+        self._flush_after_s = self.flush_period_s - 1e-9  # not 101 ms by float rounding
         self._last_flush_time_s: float | None = None
         self._dropped_by_caller = 0  # counted by the loop thread only
         self._dropped_by_writer = 0  # counted by the writer thread only (no shared counter, no lock)
@@ -340,8 +342,9 @@ class RunRecorder:
                     depth = len(queue)
                     if depth > self.max_queue_depth:
                         self.max_queue_depth = depth
-                    topic, time_s, record = queue.popleft()
-                    self._write_one(topic, time_s, record)
+                    popleft, write_one = queue.popleft, self._write_one
+                    for _ in range(depth):  # what is queued now, in one tight loop
+                        write_one(*popleft())
                 elif self._closing:
                     break
                 else:
@@ -373,7 +376,6 @@ class RunRecorder:
             channel_id = self._writer.register_channel(topic, daq_proto.MESSAGE_ENCODING, schema_id,
                                                        channel_metadata, stream=STREAM_SAMPLES)
             self._channels[topic] = channel_id
-            self._sequence[channel_id] = 0
             return channel_id
         if topic == DAQ_ACCEL:
             name, schema = TOPIC_SCHEMAS[DAQ_ACCEL][0], accel_schema(self.accel_channels)
@@ -386,17 +388,35 @@ class RunRecorder:
         schema_id = self._writer.register_schema(name, SCHEMA_ENCODING, json.dumps(schema, indent=1).encode("utf-8"))
         channel_id = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_id, channel_metadata, stream=stream)
         self._channels[topic] = channel_id
-        self._sequence[channel_id] = 0
         return channel_id
 
     def _write_one(self, topic: str, time_s: float, record: Mapping[str, Any]) -> None:
-        if topic == RUN_SUMMARY or next(iter(record), None) != "time_s" or record["time_s"] != time_s:
+        fast = self._fast.get(topic)
+        if fast is not None and record.get("time_s") == time_s:
+            # the hot path: a known channel and a record that carries its time (the engine's)
+            try:
+                log_time_ns = self.start_time_ns + round(time_s * 1e9)
+                data = fast[1](record)
+            except (TypeError, ValueError, OverflowError, KeyError, struct.error):
+                pass  # the slow path below says what failed
+            else:
+                if 0 <= log_time_ns < 18446744073709551616:
+                    self._add_message(fast[0], log_time_ns, data)
+                    self.written_count += 1
+                    last = self._last_flush_time_s
+                    if last is None:
+                        self._last_flush_time_s = time_s
+                    elif time_s - last >= self._flush_after_s:
+                        self._flush()
+                        self._last_flush_time_s = time_s
+                    return
+        if topic == RUN_SUMMARY or record.get("time_s") != time_s:
             full = {"time_s": time_s}
             full.update(record)
             full["time_s"] = time_s
             if topic == RUN_SUMMARY:
                 full["recorder"] = self.stats()
-        else:  # the engine's records start with their time: encode them as they are
+        else:  # records that carry their time are encoded as they are
             full = record
         try:
             log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
@@ -416,13 +436,14 @@ class RunRecorder:
                 self.first_encode_error = f"{topic} at {time_s} s: {e}"
             return
         channel_id = self._channel_id(topic, full)
-        sequence = self._sequence[channel_id] = self._sequence[channel_id] + 1
-        self._writer.add_message(channel_id, log_time_ns, data, sequence)
+        if topic != RUN_SUMMARY:
+            self._fast[topic] = (channel_id, self._daq_encode if topic == DAQ_ACCEL and self._daq_encode else encode_record)
+        self._add_message(channel_id, log_time_ns, data)
         self.written_count += 1
         last = self._last_flush_time_s
         if last is None:
             self._last_flush_time_s = time_s
-        elif time_s - last >= self.flush_period_s - 1e-9:  # not 101 ms by float rounding
+        elif time_s - last >= self._flush_after_s:
             self._flush()
             self._last_flush_time_s = time_s
 
