@@ -63,11 +63,12 @@ from rig.log.topics import (CAN_FRAMES, DAQ_ACCEL, LOOP_TIMING, MOTOR_COMMAND, M
                             STRUT_COMMAND, STRUT_DRIVE, STRUT_STATUS)
 from rig.run.registry import load_target
 from rig.run.runner import git_revision, run_experiment
+from rig.studies import bench_log
 from rig.studies.frequency_response import run_sweep_point
 from rig.studies.sweep import benchmark_sweep_scaling
 
 #: Order in which the benchmarks run and are printed.
-BENCHMARK_NAMES = ("plant", "full-stack", "realtime", "recorder", "analysis", "can", "sweep")
+BENCHMARK_NAMES = ("plant", "full-stack", "realtime", "recorder", "recorder-cpu", "analysis", "can", "sweep")
 
 #: The command line that reproduces a benchmark (``--quick`` appended when it was quick).
 _BASE_COMMAND = "python -m rig.bench --only {name}"
@@ -714,6 +715,7 @@ BENCHMARKS: dict[str, Callable[[_Context], BenchResult]] = {
     "full-stack": bench_full_stack,
     "realtime": bench_realtime,
     "recorder": bench_recorder,
+    "recorder-cpu": lambda ctx: bench_log.bench_result(ctx, _result),  # rig/studies/bench_log.py
     "analysis": bench_analysis,
     "can": bench_can,
     "sweep": bench_sweep,
