@@ -401,14 +401,7 @@ class RunRecorder:
                 pass  # the slow path below says what failed
             else:
                 if 0 <= log_time_ns < 18446744073709551616:
-                    self._add_message(fast[0], log_time_ns, data)
-                    self.written_count += 1
-                    last = self._last_flush_time_s
-                    if last is None:
-                        self._last_flush_time_s = time_s
-                    elif time_s - last >= self._flush_after_s:
-                        self._flush()
-                        self._last_flush_time_s = time_s
+                    self._append(fast[0], log_time_ns, data, time_s)
                     return
         if topic == RUN_SUMMARY or record.get("time_s") != time_s:
             full = {"time_s": time_s}
@@ -438,6 +431,10 @@ class RunRecorder:
         channel_id = self._channel_id(topic, full)
         if topic != RUN_SUMMARY:
             self._fast[topic] = (channel_id, self._daq_encode if topic == DAQ_ACCEL and self._daq_encode else encode_record)
+        self._append(channel_id, log_time_ns, data, time_s)
+
+    def _append(self, channel_id: int, log_time_ns: int, data: bytes, time_s: float) -> None:
+        """Write one encoded message; close the open chunks every flush period of log time."""
         self._add_message(channel_id, log_time_ns, data)
         self.written_count += 1
         last = self._last_flush_time_s
