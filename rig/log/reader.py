@@ -4,7 +4,8 @@
 :class:`~rig.errors.RunLogError` with a one-line message naming the file and the problem
 otherwise. Topics are read chunk by chunk straight from the MCAP index and decoded in bulk
 (one ``json.loads`` per chunk and topic), which is several times faster than iterating
-``mcap``'s messages one by one.
+``mcap``'s messages one by one. Versions 1 and 2 of the format are read; version 2's protobuf
+``/daq/accel`` blocks are decoded in batches of many chunks (:mod:`rig.log.daq_proto`).
 
 Every chunk is checked as it is read: its record must match the chunk index, its data must
 decompress to ``uncompressed_size`` bytes with the chunk's CRC-32, and every message the index
