@@ -1,4 +1,21 @@
-"""Force elements of the full-scale vehicle plant: hydraulic actuator and MR damper.
+"""Force elements of the plants: the rig's road-generator drive, the full-scale vehicle's
+hydraulic actuator and MR damper.
+
+Road-generator drive of the 1:10 rig (SmartMotor SM3440D in torque mode, 49:1 gearhead;
+``docs/physics-model.md`` section 12): :func:`drive_torque_nm`, called by the rig kernel
+(:func:`sim_backend.kernels.integrate_rig`) every substep, turns the torque command and the
+motor speed into the shaft torque the motor delivers. Its interface is the motor model's: torque
+command (N m, motor shaft) and motor speed (rad/s) in, delivered torque out; the current is
+``torque / Kt`` (:attr:`sim_backend.plant.RigPlant.motor_current_a`), the speed and angle are
+the crank's times the gear ratio. Two laws (``motor_drive_model``, :data:`sim_backend.params.DRIVE_MODELS`):
+
+- ``current_loop`` (0, the default): the drive's current loop makes the commanded torque
+  whatever the speed, up to the peak current, until the bus voltage cannot drive that current
+  against the back-EMF: ``-Kt (V + Ke w) / R <= T <= Kt (V - Ke w) / R``;
+- ``back_emf_limited`` (1): the command sets the winding voltage (PWM duty, Animatics' "open
+  loop control of power to the windings"), scaled so that the stall torque equals the command;
+  the back-EMF lowers the torque at every speed: ``T = T_cmd - (Kt Ke / R) w``, then the same
+  current and voltage limits.
 
 Scalar functions compiled with numba (through :func:`sim_backend.jit.compiled`) that the
 vehicle kernel (:func:`sim_backend.kernels.integrate_full_scale`) calls inside its substep loop,
@@ -54,6 +71,49 @@ import numpy as np
 
 from sim_backend.jit import compiled
 from sim_backend.vehicle_params import hydraulic_constants, load_vehicle_params, mr_constants
+
+
+# ---------------------------------------------------------------- road-generator drive
+@compiled
+def drive_torque_nm(torque_cmd_nm, motor_speed_rad_s, kt_nm_per_a, resistance_ohm, bus_voltage_v,
+                    peak_torque_nm, drive_model):
+    """Shaft torque the SmartMotor delivers for a command at a speed, N m.
+
+    Parameters
+    ----------
+    torque_cmd_nm : float
+        Commanded shaft torque, N m, already limited to ``+-peak_torque_nm`` (the rig kernel
+        clips it once per step).
+    motor_speed_rad_s : float
+        Motor shaft speed, rad/s (the crank's times the gear ratio).
+    kt_nm_per_a : float
+        Torque constant Kt = back-EMF constant Ke (SI), N m/A.
+    resistance_ohm : float
+        Winding resistance R, ohm.
+    bus_voltage_v : float
+        Bus voltage V = Kt x no-load speed, V.
+    peak_torque_nm : float
+        Peak (current-limited) torque, N m.
+    drive_model : float
+        :data:`sim_backend.params.DRIVE_MODELS` code: 0 ``current_loop``, 1 ``back_emf_limited``.
+
+    Returns
+    -------
+    float
+        ``current_loop``: the command clipped to ``[-Kt (V + Ke w) / R, Kt (V - Ke w) / R]``.
+        ``back_emf_limited``: ``T_cmd - Kt^2 w / R`` clipped to ``+-peak_torque_nm`` and to the
+        same voltage limits.
+    """
+    tcmd = torque_cmd_nm
+    if drive_model == 1.0:
+        tcmd = tcmd - kt_nm_per_a * kt_nm_per_a * motor_speed_rad_s / resistance_ohm
+        if tcmd > peak_torque_nm:
+            tcmd = peak_torque_nm
+        elif tcmd < -peak_torque_nm:
+            tcmd = -peak_torque_nm
+    tmax = kt_nm_per_a * (bus_voltage_v - kt_nm_per_a * motor_speed_rad_s) / resistance_ohm
+    tmin = -kt_nm_per_a * (bus_voltage_v + kt_nm_per_a * motor_speed_rad_s) / resistance_ohm
+    return tmax if tcmd > tmax else (tmin if tcmd < tmin else tcmd)
 
 
 # ---------------------------------------------------------------- hydraulic actuator

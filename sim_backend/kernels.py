@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import math
 
-from sim_backend.actuators import (hydraulic_pressure_step, mr_filter_rate_1_per_s,
-                                   mr_force_step, spool_step)
+from sim_backend.actuators import (drive_torque_nm, hydraulic_pressure_step,
+                                   mr_filter_rate_1_per_s, mr_force_step, spool_step)
 from sim_backend.jit import compiled
 
 TWO_PI = 2.0 * math.pi
@@ -277,7 +277,7 @@ RIG_CONSTANTS = (
     "g", "md", "mp", "mt", "ld", "la", "hh", "mld", "jarm", "ks", "bs", "l0s", "ls_max", "ls_min",
     "kstop", "ku", "bu", "l0d", "f_cm", "f_bg", "f_pg", "vs", "ws", "kt", "bt", "rc", "lc", "rc2",
     "lc2", "kp", "bp", "gap", "mpg", "ngear", "eta", "jeq", "kt_m", "r_w", "v_bus", "t_peak", "bc",
-    "tcc", "k_servo", "v_lock", "v_lift", "z_mesh", "te_amp", "te_z",
+    "tcc", "k_servo", "v_lock", "v_lift", "z_mesh", "te_amp", "te_z", "drive",
 )
 
 
@@ -295,7 +295,7 @@ def integrate_rig(n, dt, each, v, prm, accel):
     """
     (g, md, mp, mt, ld, la, hh, mld, jarm, ks, bs, l0s, ls_max, ls_min, kstop, ku, bu, l0d, f_cm,
      f_bg, f_pg, vs, ws, kt, bt, rc, lc, rc2, lc2, kp, bp, gap, mpg, ngear, eta, jeq, kt_m, r_w,
-     v_bus, t_peak, bc, tcc, k_servo, v_lock, v_lift, z_mesh, te_amp, te_z) = prm
+     v_bus, t_peak, bc, tcc, k_servo, v_lock, v_lift, z_mesh, te_amp, te_z, drive) = prm
     sin, cos, sqrt = math.sin, math.cos, math.sqrt
     ys, vys, th, vth, d, vd, yp, vyp, phi, om = (v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7],
                                                  v[8], v[9])
@@ -388,15 +388,12 @@ def integrate_rig(n, dt, each, v, prm, accel):
             fc = 0.0
         vnew = (vyp + h * (fc - ft - mpg) / mp) / (1.0 + h * f_pg / ((abs(vyp) + vs) * mp))
         ap = (vnew - vyp) / h
-        # crank: torque mode with the back-EMF limit, friction, the platform load
+        # crank: the drive's torque law (sim_backend.actuators), friction, the platform load
         if hold:
             aom = 0.0
             tm = 0.0
         else:
-            wm = ngear * om
-            tmax = kt_m * (v_bus - kt_m * wm) / r_w
-            tmin = -kt_m * (v_bus + kt_m * wm) / r_w
-            tm = tmax if tcmd > tmax else (tmin if tcmd < tmin else tcmd)
+            tm = drive_torque_nm(tcmd, ngear * om, kt_m, r_w, v_bus, t_peak, drive)
             aom = (eta * ngear * tm - tcc * om / (abs(om) + ws) - bc * om - fc * drdphi) / jeq
         # semi-implicit Euler: velocities first, positions with the new velocities
         vys += ays * h

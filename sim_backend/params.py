@@ -17,6 +17,9 @@ from sim_backend.param_files import ParamFile, check_integration_rate
 
 RIG_PARAMS_PATH = Path(__file__).with_name("rig_params.yaml")
 PROVENANCES = ("given", "estimated", "fitted", "numerical")
+#: The road-generator drive laws of :func:`sim_backend.actuators.drive_torque_nm`: name -> the
+#: code the parameter ``motor_drive_model`` takes (a float, like every plant parameter).
+DRIVE_MODELS = {"current_loop": 0.0, "back_emf_limited": 1.0}
 
 
 @dataclass(frozen=True)
@@ -59,6 +62,7 @@ class RigParams:
     motor_peak_torque_nm: float
     motor_no_load_speed_rad_s: float
     motor_winding_resistance_ohm: float
+    motor_drive_model: float
     gear_mesh_order: float
     gear_transmission_error_rad: float
     crank_viscous_friction_nm_s_per_rad: float
@@ -176,6 +180,11 @@ def fitted_bounds(path: Path | None = None) -> dict[str, tuple[float, float]]:
 def _check_sign(name: str, value: float) -> None:
     """Refuse a value of the wrong sign: most parameters are positive; friction, clearance and
     angle parameters may be zero (angles of any sign)."""
+    if name == "motor_drive_model":
+        if value not in DRIVE_MODELS.values():
+            known = ", ".join(f"{code:g} ({label})" for label, code in DRIVE_MODELS.items())
+            raise ValueError(f"rig parameter motor_drive_model = {value:g} is not a drive law; known: {known}")
+        return
     positive = not (name.endswith(("_friction_n", "_clearance_m", "_rad", "_error_rad"))
                     or "friction_nm" in name)
     if positive and value <= 0.0:

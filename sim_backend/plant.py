@@ -111,8 +111,9 @@ class RigPlant(SteppedPlant):
     def set_motor_torque(self, torque_nm: float) -> None:
         """Command the motor shaft torque (before the gearhead), N m.
 
-        The drive's current limit (``motor_peak_torque_nm``) and the back-EMF voltage limit
-        apply; while the crank is held (:meth:`set_crank_hold`) the command is stored but the
+        The drive's law (``motor_drive_model``: :func:`sim_backend.actuators.drive_torque_nm`),
+        its current limit (``motor_peak_torque_nm``) and the back-EMF voltage limit apply; while
+        the crank is held (:meth:`set_crank_hold`) the command is stored but the
         drive delivers no torque.
         """
         torque_nm = float(torque_nm)
@@ -389,5 +390,6 @@ class RigPlant(SteppedPlant):
             "k_servo": p.servo_gain_1_per_s,
             "v_lock": p.strut_lock_speed_m_per_s, "v_lift": p.lift_speed_m_per_s,
             "z_mesh": z_mesh, "te_amp": te_amp, "te_z": te_amp * z_mesh,
+            "drive": p.motor_drive_model,
         }
         return np.array([float(values[name]) for name in RIG_CONSTANTS], dtype=np.float64)

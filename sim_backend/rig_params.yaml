@@ -228,6 +228,21 @@ motor_winding_resistance_ohm:
   note: >-
     Sets the slope of the voltage limit near no-load speed: torque available at motor speed w
     is Kt (V - Kt w) / R with V = Kt w_nl (the back-EMF limit of the torque curves).
+motor_drive_model:
+  value: 0.0
+  unit: '1'
+  provenance: estimated
+  note: >-
+    The drive's torque law (sim_backend.actuators.drive_torque_nm, docs/physics-model.md
+    section 12), a code: 0 = current_loop, 1 = back_emf_limited. The dissertation (line 3977)
+    says only "actuated by a constant torque from the DC motor"; a torque mode that is a current
+    loop (0) makes that torque at any speed up to the voltage limit, where the back-EMF then
+    limits the current. Animatics' own description of the SmartMotor's torque mode ("open loop
+    directional control of power to the motor windings ... In a static condition, force applied
+    will be proportional to commanded torque") reads as a PWM-duty (voltage) command, law 1:
+    the command is the stall torque and the torque falls by Kt^2/R per rad/s of motor speed.
+    Which one the lab's SM3440D firmware runs must be confirmed on the motor (a locked-rotor and
+    a free-running test at one command tell them apart).
 gear_mesh_order:
   value: 49.0
   unit: 1/rev
