@@ -182,7 +182,12 @@ gear_efficiency:
   value: 0.90
   unit: '1'
   provenance: estimated
-  note: Two-stage planetary gearhead, forward drive (about 0.95 per stage).
+  note: >-
+    Two-stage planetary gearhead, forward drive (about 0.95 per stage). No CMI 34EP049 data
+    sheet was available here: 0.85-0.95 is the range catalogues give for two-stage planetaries
+    at rated load (lower at light load and low temperature); the what-if study
+    (rig reproduce drive-what-if) runs both ends. To confirm on the lab's gearhead (input and
+    output torque at one speed).
 gear_input_inertia_kg_m2:
   value: 0.00005
   unit: kg m^2
@@ -271,7 +276,10 @@ crank_viscous_friction_nm_s_per_rad:
   bounds: [0.3, 4.0]
   note: >-
     Viscous losses referred to the crank: gearhead churning and motor bearings, about
-    0.15 N m at 3000 rpm at the motor shaft = 4.6e-4 N m s/rad x 49^2 = 1.1 N m s/rad.
+    0.15 N m at 3000 rpm at the motor shaft = 4.6e-4 N m s/rad x 49^2 = 1.1 N m s/rad. The
+    bounds 0.3-4.0 are 0.04-0.5 N m of no-load running torque at 3000 rpm at the motor shaft,
+    the span of economy NEMA-34 planetaries (not from a CMI data sheet: to confirm by a coast-down
+    of the lab's drive).
 crank_coulomb_friction_nm:
   value: 2.0
   unit: N m
@@ -306,7 +314,11 @@ platform_pin_clearance_m:
   provenance: estimated
   note: >-
     Half of the total play in the crank pin, wrist pin and gear backlash seen at the slider
-    (+-0.1 mm dead band): the platform can lift off and rattle when the tire unloads.
+    (+-0.1 mm dead band): the platform can lift off and rattle when the tire unloads. The
+    gearhead's share: economy two-stage planetaries are sold with 10-20 arcmin of backlash at
+    the output (class figure, not a CMI data sheet; to confirm on the lab's gearhead), i.e.
+    +-1.5-2.9e-3 rad, +-15-29 um at the slider through rc = 10 mm: a third or less of this
+    dead band, the rest being the pins.
 platform_guide_friction_n:
   value: 10.0479
   unit: N

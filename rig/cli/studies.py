@@ -20,11 +20,14 @@ def cmd_reproduce(args) -> int:
     """``rig reproduce TARGET``: the config of each run from the flags, then the study."""
     options = {"out_dir": args.out_dir, "fmt": args.format, "workers": args.workers,
                "scheduler": args.scheduler}
+    if args.repeats is not None and args.target != "table-4-1":
+        raise RigConfigError(f"--repeats applies to table-4-1 only, not to {args.target}")
     if args.target in VEHICLE_TARGETS:
         model, _, runs = VEHICLE_TARGETS[args.target]
         configs = [config_from_args(args, model=model, force_elements=run.force_elements) for run in runs]
         return reproduce_vehicle(args.target, configs, **options)
-    return reproduce_table_4_1(config_from_args(args), **options)
+    repeats = 1 if args.repeats is None else args.repeats
+    return reproduce_table_4_1(config_from_args(args), repeats=repeats, **options)
 
 
 def cmd_sweep(args) -> int:
@@ -66,6 +69,9 @@ def add_reproduce_parser(sub) -> None:
     repro.add_argument("--workers", type=int, metavar="N",
                        help="runs in parallel on N local worker processes (default: one per core; 1 = serial)")
     repro.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask cluster")
+    repro.add_argument("--repeats", type=int, metavar="N",
+                       help="table-4-1: run each cell N times with the seeds SEED, SEED+1, ... and "
+                       "print the spread (default 1)")
     repro.set_defaults(func=cmd_reproduce)
 
 

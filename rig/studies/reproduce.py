@@ -80,7 +80,7 @@ def _wall_label(workers: int | None, scheduler: str | None) -> str:
 
 
 def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None, fmt: str = "text",
-                        workers: int | None = None, scheduler: str | None = None) -> int:
+                        workers: int | None = None, scheduler: str | None = None, repeats: int = 1) -> int:
     """``rig reproduce table-4-1``: run its four experiments, print the comparison.
 
     Parameters
@@ -93,6 +93,9 @@ def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None,
         ``"text"``, ``"markdown"``, ``"csv"`` or ``"json"``.
     workers, scheduler
         Local worker processes, or a Dask scheduler address (:func:`rig.studies.sweep.run_batch`).
+    repeats : int
+        Runs per cell (>= 1), with the seeds ``sim.seed``, ``sim.seed + 1``, ...; the table
+        shows each cell's mean, the spread is printed below it (:func:`repeat_cells`).
 
     Returns
     -------
@@ -103,21 +106,31 @@ def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None,
         raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
     if config.sim.model != "rig":
         raise RigConfigError(f"table-4-1 runs on the 1:10 rig (sim.model: rig), not on {config.sim.model!r}")
+    check_repeats(repeats, config.sim.seed)
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     out_dir = Path(out_dir) if out_dir else Path("runs") / f"table-4-1-{stamp}"
-    batch = [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS]
+    batch = table_4_1_batch(config, out_dir, repeats)
     _check_targets(batch)
     paths, simulated_s, wall_s = run_batch_of(batch, workers, scheduler)
     results = [analyze_run(path) for path in paths]
     if fmt == "json":
         doc = json.loads(render_comparison(results, TABLE_4_1, "json"))
         doc["directions"] = directions(results)
+        doc["crank_speed"] = crank_speeds(results)
+        doc["repeats"] = repeats
+        doc["spread"] = repeat_cells(results)
         doc["simulated_s"], doc["wall_s"] = simulated_s, wall_s
         doc["speed_ratio"] = simulated_s / wall_s if wall_s > 0 else None
         print(json.dumps(doc, indent=2))
         return 0
     print(render_comparison(results, TABLE_4_1, fmt).rstrip("\n"))
     if fmt == "text":
+        print()
+        for line in crank_speed_lines(results):
+            print(line)
+        if repeats > 1:
+            print()
+            print(spread_table(results))
         print()
         for line in direction_lines(results):
             print(line)
@@ -126,36 +139,135 @@ def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None,
     return 0
 
 
+def check_repeats(repeats: int, seed: int) -> None:
+    """Refuse a repeat count below 1, or one whose last seed leaves the seed range."""
+    if repeats < 1:
+        raise RigConfigError(f"--repeats must be at least 1, got {repeats}")
+    if seed + repeats - 1 > 2**32 - 1:
+        raise RigConfigError(f"--repeats {repeats} from seed {seed} passes the largest seed {2**32 - 1}")
+
+
+def table_4_1_batch(config: RigConfig, out_dir: Path, repeats: int = 1) -> list[tuple]:
+    """The runs of Table 4-1: ``(config, test, case, log path)`` for each test and case, each
+    ``repeats`` times with the seeds ``sim.seed + k`` (logs ``TEST-CASE.mcap`` for one run,
+    ``TEST-CASE-seedN.mcap`` for several)."""
+    if repeats == 1:
+        return [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS]
+    batch = []
+    for k in range(repeats):
+        seed = config.sim.seed + k
+        seeded = config.model_copy(update={"sim": config.sim.model_copy(update={"seed": seed})})
+        batch += [(seeded, test, case, out_dir / f"{test}-{case}-seed{seed}.mcap")
+                  for test, case in TABLE_4_1_RUNS]
+    return batch
+
+
+def _cell_values(results) -> dict[tuple[str, str, str], list[float]]:
+    """``{(test, signal, case): [gain of each run]}``."""
+    cells: dict[tuple[str, str, str], list[float]] = {}
+    for r in results:
+        cells.setdefault((r.test, "CBA", r.case), []).append(r.cba_gain)
+        cells.setdefault((r.test, "TDA", r.case), []).append(r.tda_gain)
+    return cells
+
+
+def _spread(values: list[float]) -> dict:
+    """Mean, sample standard deviation (None for one value), min, max and count."""
+    arr = np.asarray(values, dtype=float)
+    return {"mean": float(arr.mean()), "std": float(arr.std(ddof=1)) if arr.size > 1 else None,
+            "min": float(arr.min()), "max": float(arr.max()), "n_runs": int(arr.size)}
+
+
+def repeat_cells(results) -> list[dict]:
+    """Per cell of Table 4-1: the spread over its runs.
+
+    Returns
+    -------
+    list of dict
+        ``test``, ``signal``, ``case``, ``mean``, ``std`` (sample standard deviation, ddof 1;
+        None for one run), ``min``, ``max``, ``n_runs``, in the order drop, sine / CBA, TDA /
+        fixed, passive.
+    """
+    cells = _cell_values(results)
+    return [{"test": t, "signal": s, "case": c, **_spread(cells[(t, s, c)])}
+            for t in ("drop", "sine") for s in ("CBA", "TDA") for c in ("fixed", "passive")
+            if (t, s, c) in cells]
+
+
+def spread_table(results) -> str:
+    """:func:`repeat_cells` as an aligned text table (spread = min-max and std over the runs)."""
+    header = ["Test", "Case", "Mean", "Std", "Min", "Max", "Runs"]
+    labels = {"drop": "Drop", "sine": "Sinusoidal"}
+    body = [[f"{labels[c['test']]} {c['signal']}", c["case"], f"{c['mean']:.4f}",
+             "-" if c["std"] is None else f"{c['std']:.4f}", f"{c['min']:.4f}", f"{c['max']:.4f}",
+             str(c["n_runs"])] for c in repeat_cells(results)]
+    return "Spread over the repeats (std: sample standard deviation; min-max over the runs)\n" + \
+        aligned_table(header, body).rstrip("\n")
+
+
 def directions(results) -> list[dict]:
     """Per test and signal: the passive gain's change against fixed, measured and published.
 
     Keys: ``test``, ``signal``, ``passive_vs_fixed`` and ``published_passive_vs_fixed``
-    (relative change, passive / fixed - 1) and ``passive_below_fixed`` (bool).
+    (relative change of the mean gains, passive / fixed - 1), ``passive_below_fixed`` (bool),
+    ``n_runs`` (runs per case) and ``resolved``: with several runs per case, True when the
+    passive runs' range [min, max] and the fixed runs' range do not overlap (the difference
+    exceeds the spread), else False; None with one run per case (no spread to judge by).
     """
-    gains = {}
-    for r in results:
-        gains[(r.test, "CBA", r.case)] = r.cba_gain
-        gains[(r.test, "TDA", r.case)] = r.tda_gain
+    cells = _cell_values(results)
     out = []
     for test in ("drop", "sine"):
         for signal in ("CBA", "TDA"):
-            fixed, passive = gains.get((test, signal, "fixed")), gains.get((test, signal, "passive"))
-            if fixed is None or passive is None:
+            fixed, passive = cells.get((test, signal, "fixed")), cells.get((test, signal, "passive"))
+            if not fixed or not passive:
                 continue
-            change = passive / fixed - 1.0
+            change = float(np.mean(passive)) / float(np.mean(fixed)) - 1.0
             published = TABLE_4_1[(test, signal, "passive")] / TABLE_4_1[(test, signal, "fixed")] - 1.0
+            n = min(len(fixed), len(passive))
+            resolved = None if n < 2 else bool(max(passive) < min(fixed) or min(passive) > max(fixed))
             out.append({"test": test, "signal": signal, "passive_vs_fixed": change,
-                        "published_passive_vs_fixed": published, "passive_below_fixed": change < 0})
+                        "published_passive_vs_fixed": published, "passive_below_fixed": change < 0,
+                        "n_runs": n, "resolved": resolved})
     return out
 
 
 def direction_lines(results) -> list[str]:
     """:func:`directions` as lines of text."""
     labels = {"drop": "Drop", "sine": "Sinusoidal"}
+    verdict = {None: "", True: "; resolved (the ranges over the repeats do not overlap)",
+               False: "; NOT resolved (within the spread of the repeats)"}
     return [f"{labels[d['test']]} {d['signal']}: passive below fixed? "
             f"{'yes' if d['passive_below_fixed'] else 'NO'} "
             f"(passive {100 * d['passive_vs_fixed']:+.1f} % vs fixed; "
-            f"published {100 * d['published_passive_vs_fixed']:+.1f} %)" for d in directions(results)]
+            f"published {100 * d['published_passive_vs_fixed']:+.1f} %){verdict[d['resolved']]}"
+            for d in directions(results)]
+
+
+def crank_speeds(results) -> list[dict]:
+    """The crank frequency of the sinusoidal runs per case (the log's ``/motor/status`` crank
+    angle over the analysed window): ``case``, ``mean``, ``std``, ``min``, ``max`` (Hz),
+    ``n_runs``."""
+    per_case: dict[str, list[float]] = {}
+    for r in results:
+        if r.test == "sine" and r.crank_frequency_hz is not None:
+            per_case.setdefault(r.case, []).append(r.crank_frequency_hz)
+    return [{"case": c, **_spread(per_case[c])} for c in ("fixed", "passive") if c in per_case]
+
+
+def crank_speed_lines(results) -> list[str]:
+    """:func:`crank_speeds` as text: each case's mean (and min-max over the repeats), and the
+    passive case's change against fixed."""
+    speeds = {s["case"]: s for s in crank_speeds(results)}
+    parts = []
+    for case, s in speeds.items():
+        spread = f" ({s['min']:.5f}-{s['max']:.5f} over {s['n_runs']} runs)" if s["n_runs"] > 1 else ""
+        parts.append(f"{case} {s['mean']:.5f} Hz{spread}")
+    if not parts:
+        return []
+    line = "Sinusoidal crank speed: " + ", ".join(parts)
+    if "fixed" in speeds and "passive" in speeds:
+        line += f" (passive {100 * (speeds['passive']['mean'] / speeds['fixed']['mean'] - 1):+.3f} % vs fixed)"
+    return [line]
 
 
 # -- the full-scale simulations (sections 2.5, 5.2.4, 5.3.4) --------------------------------
