@@ -10,10 +10,11 @@ from rig.config import FORCE_ELEMENTS
 from rig.errors import RigConfigError, UnknownName
 from rig.run.cases import case_names, unknown_cases
 from rig.studies.frequency_response import frequency_sweep
-from rig.studies.reproduce import VEHICLE_TARGETS, reproduce_table_4_1, reproduce_vehicle
+from rig.studies.reproduce import (VEHICLE_TARGETS, reproduce_drive_what_if, reproduce_table_4_1,
+                                   reproduce_vehicle)
 from rig.studies.sweep import check_parallel_flags, parse_frequency_spec
 
-REPRODUCE_TARGETS = ("table-4-1", *VEHICLE_TARGETS)
+REPRODUCE_TARGETS = ("table-4-1", "drive-what-if", *VEHICLE_TARGETS)
 
 
 def cmd_reproduce(args) -> int:
@@ -26,6 +27,8 @@ def cmd_reproduce(args) -> int:
         model, _, runs = VEHICLE_TARGETS[args.target]
         configs = [config_from_args(args, model=model, force_elements=run.force_elements) for run in runs]
         return reproduce_vehicle(args.target, configs, **options)
+    if args.target == "drive-what-if":
+        return reproduce_drive_what_if(config_from_args(args), **options)
     repeats = 1 if args.repeats is None else args.repeats
     return reproduce_table_4_1(config_from_args(args), repeats=repeats, **options)
 

@@ -270,6 +270,133 @@ def crank_speed_lines(results) -> list[str]:
     return [line]
 
 
+# -- the drive what-if study (docs/physics-model.md section 12) ------------------------------
+
+@dataclass(frozen=True)
+class DriveVariant:
+    """One drive of the what-if study: its name, what it is, and what it changes in the config
+    (``sim.plant`` overrides, ``tests.sine`` overrides)."""
+
+    name: str
+    description: str
+    plant: tuple[tuple[str, float], ...] = ()
+    sine: tuple[tuple[str, float], ...] = ()
+
+
+_HIGH_LOSS = (("gear_efficiency", 0.85), ("crank_viscous_friction_nm_s_per_rad", 4.0))
+_LOW_LOSS = (("gear_efficiency", 0.95), ("crank_viscous_friction_nm_s_per_rad", 0.3))
+_BACK_EMF = (("motor_drive_model", 1.0),)
+
+#: The drives of ``rig reproduce drive-what-if``: the drive law (current loop / back-EMF
+#: limited), the sine torque, and the gearhead losses at both ends of their bounds
+#: (``sim_backend/rig_params.yaml``). Not a fit: nothing is chosen to match Table 4-1.
+DRIVE_WHAT_IF = (
+    DriveVariant("current-loop", "current loop, 1.0 N m (the default)"),
+    DriveVariant("current-loop-high-loss", "current loop, 1.0 N m, gear efficiency 0.85, viscous 4.0 N m s/rad",
+                 _HIGH_LOSS),
+    DriveVariant("current-loop-low-loss", "current loop, 1.0 N m, gear efficiency 0.95, viscous 0.3 N m s/rad",
+                 _LOW_LOSS),
+    DriveVariant("current-loop-0.4", "current loop, 0.4 N m (below the voltage limit)", (),
+                 (("torque_nm", 0.4),)),
+    DriveVariant("current-loop-0.4-high-loss", "current loop, 0.4 N m, high losses", _HIGH_LOSS,
+                 (("torque_nm", 0.4),)),
+    DriveVariant("current-loop-0.4-low-loss", "current loop, 0.4 N m, low losses", _LOW_LOSS,
+                 (("torque_nm", 0.4),)),
+    DriveVariant("back-emf-limited", "back-EMF limited (PWM duty), 1.7 N m stall, 30 s excite", _BACK_EMF,
+                 (("torque_nm", 1.7), ("duration_s", 30.0))),
+)
+
+
+def drive_variant_config(config: RigConfig, variant: DriveVariant) -> RigConfig:
+    """`config` with the variant's ``sim.plant`` and ``tests.sine`` overrides, validated again."""
+    doc = yaml.safe_load(config.to_yaml())
+    doc["sim"]["plant"] = {**doc["sim"]["plant"], **dict(variant.plant)}
+    doc["tests"]["sine"] = {**doc["tests"]["sine"], **dict(variant.sine)}
+    return parse_config(doc, f"drive-what-if variant {variant.name}")
+
+
+def drive_what_if_rows(results_by_variant: dict) -> list[dict]:
+    """One row per variant from its ``{case: RunResult}`` of the sinusoidal test.
+
+    Keys: ``variant``, ``description``, ``crank_hz_fixed``, ``crank_hz_passive``,
+    ``crank_change`` (passive / fixed - 1), ``cba_fixed``, ``cba_passive``, ``cba_change``,
+    ``tda_fixed``, ``tda_passive``, ``tda_change`` (changes as fractions; published: CBA -15.2 %,
+    TDA -20.5 %).
+    """
+    rows = []
+    for variant in DRIVE_WHAT_IF:
+        if variant.name not in results_by_variant:
+            continue
+        f, p = results_by_variant[variant.name]["fixed"], results_by_variant[variant.name]["passive"]
+        row = {"variant": variant.name, "description": variant.description,
+               "crank_hz_fixed": f.crank_frequency_hz, "crank_hz_passive": p.crank_frequency_hz}
+        row["crank_change"] = p.crank_frequency_hz / f.crank_frequency_hz - 1.0
+        for signal, attr in (("cba", "cba_gain"), ("tda", "tda_gain")):
+            row[f"{signal}_fixed"], row[f"{signal}_passive"] = getattr(f, attr), getattr(p, attr)
+            row[f"{signal}_change"] = getattr(p, attr) / getattr(f, attr) - 1.0
+        rows.append(row)
+    return rows
+
+
+def reproduce_drive_what_if(config: RigConfig, *, out_dir: str | Path | None = None, fmt: str = "text",
+                            workers: int | None = None, scheduler: str | None = None) -> int:
+    """``rig reproduce drive-what-if``: Table 4-1's sinusoidal test under each drive of
+    :data:`DRIVE_WHAT_IF` (the drop test holds the crank: the drive plays no part in it).
+
+    Parameters
+    ----------
+    config : RigConfig
+        The resolved base config (backend ``sim``, ``sim.model`` rig); each variant changes it.
+    out_dir, fmt, workers, scheduler
+        As for :func:`reproduce_table_4_1`; the logs are ``sine-CASE-VARIANT.mcap``.
+
+    Returns
+    -------
+    int
+        The exit code: 0 when every run completed.
+    """
+    if config.backend != "sim" or config.sim.model != "rig":
+        raise RigConfigError("drive-what-if runs on the simulated 1:10 rig (backend: sim, sim.model: rig)")
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    out_dir = Path(out_dir) if out_dir else Path("runs") / f"drive-what-if-{stamp}"
+    batch, keys = [], []
+    for variant in DRIVE_WHAT_IF:
+        variant_config = drive_variant_config(config, variant)
+        for case in ("fixed", "passive"):
+            batch.append((variant_config, "sine", case, out_dir / f"sine-{case}-{variant.name}.mcap"))
+            keys.append((variant.name, case))
+    _check_targets(batch)
+    paths, simulated_s, wall_s = run_batch_of(batch, workers, scheduler)
+    by_variant: dict = {}
+    for (name, case), path in zip(keys, paths):
+        by_variant.setdefault(name, {})[case] = analyze_run(path)
+    rows = drive_what_if_rows(by_variant)
+    if fmt == "json":
+        print(json.dumps(json_ready({"target": "drive-what-if", "rows": rows, "simulated_s": simulated_s,
+                                     "wall_s": wall_s}), indent=2, allow_nan=False))
+        return 0
+    columns = ["variant", "crank_hz_fixed", "crank_hz_passive", "crank_change", "cba_fixed", "cba_passive",
+               "cba_change", "tda_fixed", "tda_passive", "tda_change"]
+    if fmt == "csv":
+        print(csv_table(columns, [[r[k] for k in columns] for r in rows]), end="")
+        return 0
+    header = ["Drive", "Crank f (Hz)", "Crank p (Hz)", "Crank p/f-1", "CBA f", "CBA p", "CBA p/f-1",
+              "TDA f", "TDA p", "TDA p/f-1"]
+    body = [[r["variant"], f"{r['crank_hz_fixed']:.4f}", f"{r['crank_hz_passive']:.4f}",
+             f"{100 * r['crank_change']:+.3f} %", f"{r['cba_fixed']:.4f}", f"{r['cba_passive']:.4f}",
+             f"{100 * r['cba_change']:+.1f} %", f"{r['tda_fixed']:.4f}", f"{r['tda_passive']:.4f}",
+             f"{100 * r['tda_change']:+.1f} %"] for r in rows]
+    print(_render(header, body, fmt == "markdown"))
+    pub = {s: TABLE_4_1[("sine", s, "passive")] / TABLE_4_1[("sine", s, "fixed")] - 1.0 for s in ("CBA", "TDA")}
+    print(f"\nPublished (Table 4-1, sinusoidal): CBA p/f-1 {100 * pub['CBA']:+.1f} %, "
+          f"TDA p/f-1 {100 * pub['TDA']:+.1f} %; crank speed not published.")
+    for variant in DRIVE_WHAT_IF:
+        print(f"  {variant.name}: {variant.description}")
+    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(workers, scheduler)}); "
+          f"logs in {out_dir}/")
+    return 0
+
+
 # -- the full-scale simulations (sections 2.5, 5.2.4, 5.3.4) --------------------------------
 
 @dataclass(frozen=True)
