@@ -35,9 +35,9 @@ from rig.analysis.tables import (
     render_comparison,
 )
 from rig.config import RigConfig, parse_config
-from rig.errors import RigConfigError
+from rig.errors import RigConfigError, RunLogError
 from rig.log.reader import RunLog
-from rig.log.topics import STRUT_SETPOINT
+from rig.log.topics import MOTOR_STATUS, STRUT_SETPOINT
 from rig.run.runner import check_new_log_path, run_experiment
 from rig.studies.published import TABLE_4_1, TABLE_5_3, TABLE_5_5
 from rig.studies.sweep import check_parallel_flags, run_batch
@@ -315,25 +315,48 @@ def drive_variant_config(config: RigConfig, variant: DriveVariant) -> RigConfig:
     return parse_config(doc, f"drive-what-if variant {variant.name}")
 
 
+def excite_crank_hz(path: str | Path) -> float:
+    """Mean crank frequency over a sinusoidal run's ``excite`` phase from the logged
+    ``/motor/status`` crank speed, Hz (for a run the gain analysis refuses)."""
+    with RunLog.open(path) as log:
+        table = log.topic_table(MOTOR_STATUS, ("crank_speed_rad_s",))
+        start_s, end_s = log.phase_span("excite")
+    keep = (table["time_s"] >= start_s) & (table["time_s"] <= end_s)
+    return float(np.mean(table["crank_speed_rad_s"][keep]) / (2.0 * np.pi))
+
+
+def analyze_what_if_run(path: str | Path):
+    """:func:`analyze_run`, or for a run it refuses (a road that hardly moves) the reason and the
+    crank frequency: ``(RunResult or None, crank Hz, error or None)``."""
+    try:
+        result = analyze_run(path)
+    except RunLogError as err:
+        return None, excite_crank_hz(path), str(err)
+    return result, result.crank_frequency_hz, None
+
+
 def drive_what_if_rows(results_by_variant: dict) -> list[dict]:
-    """One row per variant from its ``{case: RunResult}`` of the sinusoidal test.
+    """One row per variant from its ``{case: (RunResult or None, crank Hz, error or None)}``
+    (:func:`analyze_what_if_run`) of the sinusoidal test.
 
     Keys: ``variant``, ``description``, ``crank_hz_fixed``, ``crank_hz_passive``,
     ``crank_change`` (passive / fixed - 1), ``cba_fixed``, ``cba_passive``, ``cba_change``,
     ``tda_fixed``, ``tda_passive``, ``tda_change`` (changes as fractions; published: CBA -15.2 %,
-    TDA -20.5 %).
+    TDA -20.5 %; None where a case's gains could not be analysed) and ``error`` (None, or why
+    the analysis refused a case's log).
     """
     rows = []
     for variant in DRIVE_WHAT_IF:
         if variant.name not in results_by_variant:
             continue
-        f, p = results_by_variant[variant.name]["fixed"], results_by_variant[variant.name]["passive"]
+        (f, f_hz, f_err), (p, p_hz, p_err) = (results_by_variant[variant.name][c] for c in ("fixed", "passive"))
         row = {"variant": variant.name, "description": variant.description,
-               "crank_hz_fixed": f.crank_frequency_hz, "crank_hz_passive": p.crank_frequency_hz}
-        row["crank_change"] = p.crank_frequency_hz / f.crank_frequency_hz - 1.0
+               "crank_hz_fixed": f_hz, "crank_hz_passive": p_hz, "crank_change": p_hz / f_hz - 1.0}
         for signal, attr in (("cba", "cba_gain"), ("tda", "tda_gain")):
-            row[f"{signal}_fixed"], row[f"{signal}_passive"] = getattr(f, attr), getattr(p, attr)
-            row[f"{signal}_change"] = getattr(p, attr) / getattr(f, attr) - 1.0
+            fixed, passive = (None if r is None else getattr(r, attr) for r in (f, p))
+            row[f"{signal}_fixed"], row[f"{signal}_passive"] = fixed, passive
+            row[f"{signal}_change"] = None if fixed is None or passive is None else passive / fixed - 1.0
+        row["error"] = f_err or p_err
         rows.append(row)
     return rows
 
@@ -369,32 +392,49 @@ def reproduce_drive_what_if(config: RigConfig, *, out_dir: str | Path | None = N
     paths, simulated_s, wall_s = run_batch_of(batch, workers, scheduler)
     by_variant: dict = {}
     for (name, case), path in zip(keys, paths):
-        by_variant.setdefault(name, {})[case] = analyze_run(path)
+        by_variant.setdefault(name, {})[case] = analyze_what_if_run(path)
     rows = drive_what_if_rows(by_variant)
     if fmt == "json":
         print(json.dumps(json_ready({"target": "drive-what-if", "rows": rows, "simulated_s": simulated_s,
                                      "wall_s": wall_s}), indent=2, allow_nan=False))
         return 0
+    print(render_drive_what_if(rows, fmt), end="")
+    if fmt in ("text", "markdown"):
+        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(workers, scheduler)}); "
+              f"logs in {out_dir}/")
+    return 0
+
+
+def render_drive_what_if(rows: list[dict], fmt: str = "text") -> str:
+    """The what-if table (:func:`drive_what_if_rows`) as csv, or as text/markdown with the
+    published changes, the variants' descriptions and any case the analysis refused."""
     columns = ["variant", "crank_hz_fixed", "crank_hz_passive", "crank_change", "cba_fixed", "cba_passive",
                "cba_change", "tda_fixed", "tda_passive", "tda_change"]
     if fmt == "csv":
-        print(csv_table(columns, [[r[k] for k in columns] for r in rows]), end="")
-        return 0
+        return csv_table(columns, [[r[k] for k in columns] for r in rows])
+
+    def num(value, spec):
+        return "-" if value is None else format(value, spec)
+
+    def pct(value, digits):
+        return "-" if value is None else f"{100 * value:+.{digits}f} %"
+
     header = ["Drive", "Crank f (Hz)", "Crank p (Hz)", "Crank p/f-1", "CBA f", "CBA p", "CBA p/f-1",
               "TDA f", "TDA p", "TDA p/f-1"]
-    body = [[r["variant"], f"{r['crank_hz_fixed']:.4f}", f"{r['crank_hz_passive']:.4f}",
-             f"{100 * r['crank_change']:+.3f} %", f"{r['cba_fixed']:.4f}", f"{r['cba_passive']:.4f}",
-             f"{100 * r['cba_change']:+.1f} %", f"{r['tda_fixed']:.4f}", f"{r['tda_passive']:.4f}",
-             f"{100 * r['tda_change']:+.1f} %"] for r in rows]
-    print(_render(header, body, fmt == "markdown"))
+    body = [[r["variant"], num(r["crank_hz_fixed"], ".4f"), num(r["crank_hz_passive"], ".4f"),
+             pct(r["crank_change"], 3), num(r["cba_fixed"], ".4f"), num(r["cba_passive"], ".4f"),
+             pct(r["cba_change"], 1), num(r["tda_fixed"], ".4f"), num(r["tda_passive"], ".4f"),
+             pct(r["tda_change"], 2)] for r in rows]
+    lines = [_render(header, body, fmt == "markdown"), ""]
     pub = {s: TABLE_4_1[("sine", s, "passive")] / TABLE_4_1[("sine", s, "fixed")] - 1.0 for s in ("CBA", "TDA")}
-    print(f"\nPublished (Table 4-1, sinusoidal): CBA p/f-1 {100 * pub['CBA']:+.1f} %, "
-          f"TDA p/f-1 {100 * pub['TDA']:+.1f} %; crank speed not published.")
-    for variant in DRIVE_WHAT_IF:
-        print(f"  {variant.name}: {variant.description}")
-    print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(workers, scheduler)}); "
-          f"logs in {out_dir}/")
-    return 0
+    lines.append(f"Published (Table 4-1, sinusoidal): CBA p/f-1 {100 * pub['CBA']:+.1f} %, "
+                 f"TDA p/f-1 {100 * pub['TDA']:+.1f} %; crank speed not published.")
+    described = {v.name: v.description for v in DRIVE_WHAT_IF}
+    for r in rows:
+        lines.append(f"  {r['variant']}: {described[r['variant']]}")
+        if r["error"]:
+            lines.append(f"    gains not analysed: {r['error']}")
+    return "\n".join(lines) + "\n"
 
 
 # -- the full-scale simulations (sections 2.5, 5.2.4, 5.3.4) --------------------------------

@@ -5,7 +5,8 @@ import pytest
 
 from rig.analysis.rig_tests import RunResult
 from rig.config import load_config
-from rig.studies.reproduce import DRIVE_WHAT_IF, drive_variant_config, drive_what_if_rows
+from rig.studies.reproduce import (DRIVE_WHAT_IF, drive_variant_config, drive_what_if_rows,
+                                   render_drive_what_if)
 from sim_backend.params import DRIVE_MODELS, fitted_bounds, load_rig_params
 
 
@@ -36,13 +37,26 @@ def result(case, crank_hz, cba, tda):
 
 
 def test_rows_give_the_passive_changes_in_variant_order():
-    by_variant = {"current-loop-0.4": {"fixed": result("fixed", 1.2, 0.5, 1.0),
-                                       "passive": result("passive", 1.1, 0.45, 1.1)},
-                  "current-loop": {"fixed": result("fixed", 1.6, 0.54, 0.94),
-                                   "passive": result("passive", 1.6, 0.49, 0.94)}}
+    def analysed(case, hz, cba, tda):
+        return result(case, hz, cba, tda), hz, None
+
+    by_variant = {"current-loop-0.4": {"fixed": analysed("fixed", 1.2, 0.5, 1.0),
+                                       "passive": analysed("passive", 1.1, 0.45, 1.1)},
+                  "current-loop": {"fixed": analysed("fixed", 1.6, 0.54, 0.94),
+                                   "passive": analysed("passive", 1.6, 0.49, 0.94)},
+                  "back-emf-limited": {"fixed": (None, 0.14, "road reads no motion"),
+                                       "passive": analysed("passive", 0.14, 0.9, 0.7)}}
     rows = drive_what_if_rows(by_variant)
-    assert [r["variant"] for r in rows] == ["current-loop", "current-loop-0.4"]
+    assert [r["variant"] for r in rows] == ["current-loop", "current-loop-0.4", "back-emf-limited"]
     r = rows[1]
     assert r["crank_change"] == pytest.approx(1.1 / 1.2 - 1)
     assert r["cba_change"] == pytest.approx(-0.1) and r["tda_change"] == pytest.approx(0.1)
-    assert (r["cba_fixed"], r["tda_passive"]) == (0.5, 1.1)
+    assert (r["cba_fixed"], r["tda_passive"], r["error"]) == (0.5, 1.1, None)
+    refused = rows[2]      # a case the analysis refuses: its crank speed, no gains, the reason
+    assert refused["crank_hz_fixed"] == 0.14 and refused["cba_fixed"] is None and refused["cba_change"] is None
+    assert refused["cba_passive"] == 0.9 and refused["error"] == "road reads no motion"
+    text = render_drive_what_if(rows)
+    assert "gains not analysed: road reads no motion" in text
+    line = next(t for t in text.splitlines() if t.startswith("current-loop-0.4"))
+    assert line.split()[1:4] == ["1.2000", "1.1000", "-8.333"]
+    assert render_drive_what_if(rows, "csv").splitlines()[0].startswith("variant,crank_hz_fixed,")
