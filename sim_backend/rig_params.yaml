@@ -182,7 +182,12 @@ gear_efficiency:
   value: 0.90
   unit: '1'
   provenance: estimated
-  note: Two-stage planetary gearhead, forward drive (about 0.95 per stage).
+  note: >-
+    Two-stage planetary gearhead, forward drive (about 0.95 per stage). No CMI 34EP049 data
+    sheet was available here: 0.85-0.95 is the range catalogues give for two-stage planetaries
+    at rated load (lower at light load and low temperature); the what-if study
+    (rig reproduce drive-what-if) runs both ends. To confirm on the lab's gearhead (input and
+    output torque at one speed).
 gear_input_inertia_kg_m2:
   value: 0.00005
   unit: kg m^2
@@ -228,6 +233,21 @@ motor_winding_resistance_ohm:
   note: >-
     Sets the slope of the voltage limit near no-load speed: torque available at motor speed w
     is Kt (V - Kt w) / R with V = Kt w_nl (the back-EMF limit of the torque curves).
+motor_drive_model:
+  value: 0.0
+  unit: '1'
+  provenance: estimated
+  note: >-
+    The drive's torque law (sim_backend.actuators.drive_torque_nm, docs/physics-model.md
+    section 12), a code: 0 = current_loop, 1 = back_emf_limited. The dissertation (line 3977)
+    says only "actuated by a constant torque from the DC motor"; a torque mode that is a current
+    loop (0) makes that torque at any speed up to the voltage limit, where the back-EMF then
+    limits the current. Animatics' own description of the SmartMotor's torque mode ("open loop
+    directional control of power to the motor windings ... In a static condition, force applied
+    will be proportional to commanded torque") reads as a PWM-duty (voltage) command, law 1:
+    the command is the stall torque and the torque falls by Kt^2/R per rad/s of motor speed.
+    Which one the lab's SM3440D firmware runs must be confirmed on the motor (a locked-rotor and
+    a free-running test at one command tell them apart).
 gear_mesh_order:
   value: 49.0
   unit: 1/rev
@@ -256,7 +276,10 @@ crank_viscous_friction_nm_s_per_rad:
   bounds: [0.3, 4.0]
   note: >-
     Viscous losses referred to the crank: gearhead churning and motor bearings, about
-    0.15 N m at 3000 rpm at the motor shaft = 4.6e-4 N m s/rad x 49^2 = 1.1 N m s/rad.
+    0.15 N m at 3000 rpm at the motor shaft = 4.6e-4 N m s/rad x 49^2 = 1.1 N m s/rad. The
+    bounds 0.3-4.0 are 0.04-0.5 N m of no-load running torque at 3000 rpm at the motor shaft,
+    the span of economy NEMA-34 planetaries (not from a CMI data sheet: to confirm by a coast-down
+    of the lab's drive).
 crank_coulomb_friction_nm:
   value: 2.0
   unit: N m
@@ -291,7 +314,11 @@ platform_pin_clearance_m:
   provenance: estimated
   note: >-
     Half of the total play in the crank pin, wrist pin and gear backlash seen at the slider
-    (+-0.1 mm dead band): the platform can lift off and rattle when the tire unloads.
+    (+-0.1 mm dead band): the platform can lift off and rattle when the tire unloads. The
+    gearhead's share: economy two-stage planetaries are sold with 10-20 arcmin of backlash at
+    the output (class figure, not a CMI data sheet; to confirm on the lab's gearhead), i.e.
+    +-1.5-2.9e-3 rad, +-15-29 um at the slider through rc = 10 mm: a third or less of this
+    dead band, the rest being the pins.
 platform_guide_friction_n:
   value: 10.0479
   unit: N

@@ -35,9 +35,9 @@ from rig.analysis.tables import (
     render_comparison,
 )
 from rig.config import RigConfig, parse_config
-from rig.errors import RigConfigError
+from rig.errors import RigConfigError, RunLogError
 from rig.log.reader import RunLog
-from rig.log.topics import STRUT_SETPOINT
+from rig.log.topics import MOTOR_STATUS, STRUT_SETPOINT
 from rig.run.runner import check_new_log_path, run_experiment
 from rig.studies.published import TABLE_4_1, TABLE_5_3, TABLE_5_5
 from rig.studies.sweep import check_parallel_flags, run_batch
@@ -80,7 +80,7 @@ def _wall_label(workers: int | None, scheduler: str | None) -> str:
 
 
 def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None, fmt: str = "text",
-                        workers: int | None = None, scheduler: str | None = None) -> int:
+                        workers: int | None = None, scheduler: str | None = None, repeats: int = 1) -> int:
     """``rig reproduce table-4-1``: run its four experiments, print the comparison.
 
     Parameters
@@ -93,6 +93,9 @@ def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None,
         ``"text"``, ``"markdown"``, ``"csv"`` or ``"json"``.
     workers, scheduler
         Local worker processes, or a Dask scheduler address (:func:`rig.studies.sweep.run_batch`).
+    repeats : int
+        Runs per cell (>= 1), with the seeds ``sim.seed``, ``sim.seed + 1``, ...; the table
+        shows each cell's mean, the spread is printed below it (:func:`repeat_cells`).
 
     Returns
     -------
@@ -103,21 +106,31 @@ def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None,
         raise RigConfigError(f"reproduce runs on the simulated rig (backend: sim), not on {config.backend!r}")
     if config.sim.model != "rig":
         raise RigConfigError(f"table-4-1 runs on the 1:10 rig (sim.model: rig), not on {config.sim.model!r}")
+    check_repeats(repeats, config.sim.seed)
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     out_dir = Path(out_dir) if out_dir else Path("runs") / f"table-4-1-{stamp}"
-    batch = [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS]
+    batch = table_4_1_batch(config, out_dir, repeats)
     _check_targets(batch)
     paths, simulated_s, wall_s = run_batch_of(batch, workers, scheduler)
     results = [analyze_run(path) for path in paths]
     if fmt == "json":
         doc = json.loads(render_comparison(results, TABLE_4_1, "json"))
         doc["directions"] = directions(results)
+        doc["crank_speed"] = crank_speeds(results)
+        doc["repeats"] = repeats
+        doc["spread"] = repeat_cells(results)
         doc["simulated_s"], doc["wall_s"] = simulated_s, wall_s
         doc["speed_ratio"] = simulated_s / wall_s if wall_s > 0 else None
         print(json.dumps(doc, indent=2))
         return 0
     print(render_comparison(results, TABLE_4_1, fmt).rstrip("\n"))
     if fmt == "text":
+        print()
+        for line in crank_speed_lines(results):
+            print(line)
+        if repeats > 1:
+            print()
+            print(spread_table(results))
         print()
         for line in direction_lines(results):
             print(line)
@@ -126,36 +139,302 @@ def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None,
     return 0
 
 
+def check_repeats(repeats: int, seed: int) -> None:
+    """Refuse a repeat count below 1, or one whose last seed leaves the seed range."""
+    if repeats < 1:
+        raise RigConfigError(f"--repeats must be at least 1, got {repeats}")
+    if seed + repeats - 1 > 2**32 - 1:
+        raise RigConfigError(f"--repeats {repeats} from seed {seed} passes the largest seed {2**32 - 1}")
+
+
+def table_4_1_batch(config: RigConfig, out_dir: Path, repeats: int = 1) -> list[tuple]:
+    """The runs of Table 4-1: ``(config, test, case, log path)`` for each test and case, each
+    ``repeats`` times with the seeds ``sim.seed + k`` (logs ``TEST-CASE.mcap`` for one run,
+    ``TEST-CASE-seedN.mcap`` for several)."""
+    if repeats == 1:
+        return [(config, test, case, out_dir / f"{test}-{case}.mcap") for test, case in TABLE_4_1_RUNS]
+    batch = []
+    for k in range(repeats):
+        seed = config.sim.seed + k
+        seeded = config.model_copy(update={"sim": config.sim.model_copy(update={"seed": seed})})
+        batch += [(seeded, test, case, out_dir / f"{test}-{case}-seed{seed}.mcap")
+                  for test, case in TABLE_4_1_RUNS]
+    return batch
+
+
+def _cell_values(results) -> dict[tuple[str, str, str], list[float]]:
+    """``{(test, signal, case): [gain of each run]}``."""
+    cells: dict[tuple[str, str, str], list[float]] = {}
+    for r in results:
+        cells.setdefault((r.test, "CBA", r.case), []).append(r.cba_gain)
+        cells.setdefault((r.test, "TDA", r.case), []).append(r.tda_gain)
+    return cells
+
+
+def _spread(values: list[float]) -> dict:
+    """Mean, sample standard deviation (None for one value), min, max and count."""
+    arr = np.asarray(values, dtype=float)
+    return {"mean": float(arr.mean()), "std": float(arr.std(ddof=1)) if arr.size > 1 else None,
+            "min": float(arr.min()), "max": float(arr.max()), "n_runs": int(arr.size)}
+
+
+def repeat_cells(results) -> list[dict]:
+    """Per cell of Table 4-1: the spread over its runs.
+
+    Returns
+    -------
+    list of dict
+        ``test``, ``signal``, ``case``, ``mean``, ``std`` (sample standard deviation, ddof 1;
+        None for one run), ``min``, ``max``, ``n_runs``, in the order drop, sine / CBA, TDA /
+        fixed, passive.
+    """
+    cells = _cell_values(results)
+    return [{"test": t, "signal": s, "case": c, **_spread(cells[(t, s, c)])}
+            for t in ("drop", "sine") for s in ("CBA", "TDA") for c in ("fixed", "passive")
+            if (t, s, c) in cells]
+
+
+def spread_table(results) -> str:
+    """:func:`repeat_cells` as an aligned text table (spread = min-max and std over the runs)."""
+    header = ["Test", "Case", "Mean", "Std", "Min", "Max", "Runs"]
+    labels = {"drop": "Drop", "sine": "Sinusoidal"}
+    body = [[f"{labels[c['test']]} {c['signal']}", c["case"], f"{c['mean']:.4f}",
+             "-" if c["std"] is None else f"{c['std']:.4f}", f"{c['min']:.4f}", f"{c['max']:.4f}",
+             str(c["n_runs"])] for c in repeat_cells(results)]
+    return "Spread over the repeats (std: sample standard deviation; min-max over the runs)\n" + \
+        aligned_table(header, body).rstrip("\n")
+
+
 def directions(results) -> list[dict]:
     """Per test and signal: the passive gain's change against fixed, measured and published.
 
     Keys: ``test``, ``signal``, ``passive_vs_fixed`` and ``published_passive_vs_fixed``
-    (relative change, passive / fixed - 1) and ``passive_below_fixed`` (bool).
+    (relative change of the mean gains, passive / fixed - 1), ``passive_below_fixed`` (bool),
+    ``n_runs`` (runs per case) and ``resolved``: with several runs per case, True when the
+    passive runs' range [min, max] and the fixed runs' range do not overlap (the difference
+    exceeds the spread), else False; None with one run per case (no spread to judge by).
     """
-    gains = {}
-    for r in results:
-        gains[(r.test, "CBA", r.case)] = r.cba_gain
-        gains[(r.test, "TDA", r.case)] = r.tda_gain
+    cells = _cell_values(results)
     out = []
     for test in ("drop", "sine"):
         for signal in ("CBA", "TDA"):
-            fixed, passive = gains.get((test, signal, "fixed")), gains.get((test, signal, "passive"))
-            if fixed is None or passive is None:
+            fixed, passive = cells.get((test, signal, "fixed")), cells.get((test, signal, "passive"))
+            if not fixed or not passive:
                 continue
-            change = passive / fixed - 1.0
+            change = float(np.mean(passive)) / float(np.mean(fixed)) - 1.0
             published = TABLE_4_1[(test, signal, "passive")] / TABLE_4_1[(test, signal, "fixed")] - 1.0
+            n = min(len(fixed), len(passive))
+            resolved = None if n < 2 else bool(max(passive) < min(fixed) or min(passive) > max(fixed))
             out.append({"test": test, "signal": signal, "passive_vs_fixed": change,
-                        "published_passive_vs_fixed": published, "passive_below_fixed": change < 0})
+                        "published_passive_vs_fixed": published, "passive_below_fixed": change < 0,
+                        "n_runs": n, "resolved": resolved})
     return out
 
 
 def direction_lines(results) -> list[str]:
     """:func:`directions` as lines of text."""
     labels = {"drop": "Drop", "sine": "Sinusoidal"}
+    verdict = {None: "", True: "; resolved (the ranges over the repeats do not overlap)",
+               False: "; NOT resolved (within the spread of the repeats)"}
     return [f"{labels[d['test']]} {d['signal']}: passive below fixed? "
             f"{'yes' if d['passive_below_fixed'] else 'NO'} "
             f"(passive {100 * d['passive_vs_fixed']:+.1f} % vs fixed; "
-            f"published {100 * d['published_passive_vs_fixed']:+.1f} %)" for d in directions(results)]
+            f"published {100 * d['published_passive_vs_fixed']:+.1f} %){verdict[d['resolved']]}"
+            for d in directions(results)]
+
+
+def crank_speeds(results) -> list[dict]:
+    """The crank frequency of the sinusoidal runs per case (the log's ``/motor/status`` crank
+    angle over the analysed window): ``case``, ``mean``, ``std``, ``min``, ``max`` (Hz),
+    ``n_runs``."""
+    per_case: dict[str, list[float]] = {}
+    for r in results:
+        if r.test == "sine" and r.crank_frequency_hz is not None:
+            per_case.setdefault(r.case, []).append(r.crank_frequency_hz)
+    return [{"case": c, **_spread(per_case[c])} for c in ("fixed", "passive") if c in per_case]
+
+
+def crank_speed_lines(results) -> list[str]:
+    """:func:`crank_speeds` as text: each case's mean (and min-max over the repeats), and the
+    passive case's change against fixed."""
+    speeds = {s["case"]: s for s in crank_speeds(results)}
+    parts = []
+    for case, s in speeds.items():
+        spread = f" ({s['min']:.5f}-{s['max']:.5f} over {s['n_runs']} runs)" if s["n_runs"] > 1 else ""
+        parts.append(f"{case} {s['mean']:.5f} Hz{spread}")
+    if not parts:
+        return []
+    line = "Sinusoidal crank speed: " + ", ".join(parts)
+    if "fixed" in speeds and "passive" in speeds:
+        line += f" (passive {100 * (speeds['passive']['mean'] / speeds['fixed']['mean'] - 1):+.3f} % vs fixed)"
+    return [line]
+
+
+# -- the drive what-if study (docs/physics-model.md section 12) ------------------------------
+
+@dataclass(frozen=True)
+class DriveVariant:
+    """One drive of the what-if study: its name, what it is, and what it changes in the config
+    (``sim.plant`` overrides, ``tests.sine`` overrides)."""
+
+    name: str
+    description: str
+    plant: tuple[tuple[str, float], ...] = ()
+    sine: tuple[tuple[str, float], ...] = ()
+
+
+_HIGH_LOSS = (("gear_efficiency", 0.85), ("crank_viscous_friction_nm_s_per_rad", 4.0))
+_LOW_LOSS = (("gear_efficiency", 0.95), ("crank_viscous_friction_nm_s_per_rad", 0.3))
+_BACK_EMF = (("motor_drive_model", 1.0),)
+
+#: The drives of ``rig reproduce drive-what-if``: the drive law (current loop / back-EMF
+#: limited), the sine torque, and the gearhead losses at both ends of their bounds
+#: (``sim_backend/rig_params.yaml``). Not a fit: nothing is chosen to match Table 4-1.
+DRIVE_WHAT_IF = (
+    DriveVariant("current-loop", "current loop, 1.0 N m (the default)"),
+    DriveVariant("current-loop-high-loss", "current loop, 1.0 N m, gear efficiency 0.85, viscous 4.0 N m s/rad",
+                 _HIGH_LOSS),
+    DriveVariant("current-loop-low-loss", "current loop, 1.0 N m, gear efficiency 0.95, viscous 0.3 N m s/rad",
+                 _LOW_LOSS),
+    DriveVariant("current-loop-0.4", "current loop, 0.4 N m (below the voltage limit)", (),
+                 (("torque_nm", 0.4),)),
+    DriveVariant("current-loop-0.4-high-loss", "current loop, 0.4 N m, high losses", _HIGH_LOSS,
+                 (("torque_nm", 0.4),)),
+    DriveVariant("current-loop-0.4-low-loss", "current loop, 0.4 N m, low losses", _LOW_LOSS,
+                 (("torque_nm", 0.4),)),
+    DriveVariant("back-emf-limited", "back-EMF limited (PWM duty), 1.7 N m stall, 30 s excite", _BACK_EMF,
+                 (("torque_nm", 1.7), ("duration_s", 30.0))),
+)
+
+
+def drive_variant_config(config: RigConfig, variant: DriveVariant) -> RigConfig:
+    """`config` with the variant's ``sim.plant`` and ``tests.sine`` overrides, validated again."""
+    doc = yaml.safe_load(config.to_yaml())
+    doc["sim"]["plant"] = {**doc["sim"]["plant"], **dict(variant.plant)}
+    doc["tests"]["sine"] = {**doc["tests"]["sine"], **dict(variant.sine)}
+    return parse_config(doc, f"drive-what-if variant {variant.name}")
+
+
+def excite_crank_hz(path: str | Path) -> float:
+    """Mean crank frequency over a sinusoidal run's ``excite`` phase from the logged
+    ``/motor/status`` crank speed, Hz (for a run the gain analysis refuses)."""
+    with RunLog.open(path) as log:
+        table = log.topic_table(MOTOR_STATUS, ("crank_speed_rad_s",))
+        start_s, end_s = log.phase_span("excite")
+    keep = (table["time_s"] >= start_s) & (table["time_s"] <= end_s)
+    return float(np.mean(table["crank_speed_rad_s"][keep]) / (2.0 * np.pi))
+
+
+def analyze_what_if_run(path: str | Path):
+    """:func:`analyze_run`, or for a run it refuses (a road that hardly moves) the reason and the
+    crank frequency: ``(RunResult or None, crank Hz, error or None)``."""
+    try:
+        result = analyze_run(path)
+    except RunLogError as err:
+        return None, excite_crank_hz(path), str(err)
+    return result, result.crank_frequency_hz, None
+
+
+def drive_what_if_rows(results_by_variant: dict) -> list[dict]:
+    """One row per variant from its ``{case: (RunResult or None, crank Hz, error or None)}``
+    (:func:`analyze_what_if_run`) of the sinusoidal test.
+
+    Keys: ``variant``, ``description``, ``crank_hz_fixed``, ``crank_hz_passive``,
+    ``crank_change`` (passive / fixed - 1), ``cba_fixed``, ``cba_passive``, ``cba_change``,
+    ``tda_fixed``, ``tda_passive``, ``tda_change`` (changes as fractions; published: CBA -15.2 %,
+    TDA -20.5 %; None where a case's gains could not be analysed) and ``error`` (None, or why
+    the analysis refused a case's log).
+    """
+    rows = []
+    for variant in DRIVE_WHAT_IF:
+        if variant.name not in results_by_variant:
+            continue
+        (f, f_hz, f_err), (p, p_hz, p_err) = (results_by_variant[variant.name][c] for c in ("fixed", "passive"))
+        row = {"variant": variant.name, "description": variant.description,
+               "crank_hz_fixed": f_hz, "crank_hz_passive": p_hz, "crank_change": p_hz / f_hz - 1.0}
+        for signal, attr in (("cba", "cba_gain"), ("tda", "tda_gain")):
+            fixed, passive = (None if r is None else getattr(r, attr) for r in (f, p))
+            row[f"{signal}_fixed"], row[f"{signal}_passive"] = fixed, passive
+            row[f"{signal}_change"] = None if fixed is None or passive is None else passive / fixed - 1.0
+        row["error"] = f_err or p_err
+        rows.append(row)
+    return rows
+
+
+def reproduce_drive_what_if(config: RigConfig, *, out_dir: str | Path | None = None, fmt: str = "text",
+                            workers: int | None = None, scheduler: str | None = None) -> int:
+    """``rig reproduce drive-what-if``: Table 4-1's sinusoidal test under each drive of
+    :data:`DRIVE_WHAT_IF` (the drop test holds the crank: the drive plays no part in it).
+
+    Parameters
+    ----------
+    config : RigConfig
+        The resolved base config (backend ``sim``, ``sim.model`` rig); each variant changes it.
+    out_dir, fmt, workers, scheduler
+        As for :func:`reproduce_table_4_1`; the logs are ``sine-CASE-VARIANT.mcap``.
+
+    Returns
+    -------
+    int
+        The exit code: 0 when every run completed.
+    """
+    if config.backend != "sim" or config.sim.model != "rig":
+        raise RigConfigError("drive-what-if runs on the simulated 1:10 rig (backend: sim, sim.model: rig)")
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    out_dir = Path(out_dir) if out_dir else Path("runs") / f"drive-what-if-{stamp}"
+    batch, keys = [], []
+    for variant in DRIVE_WHAT_IF:
+        variant_config = drive_variant_config(config, variant)
+        for case in ("fixed", "passive"):
+            batch.append((variant_config, "sine", case, out_dir / f"sine-{case}-{variant.name}.mcap"))
+            keys.append((variant.name, case))
+    _check_targets(batch)
+    paths, simulated_s, wall_s = run_batch_of(batch, workers, scheduler)
+    by_variant: dict = {}
+    for (name, case), path in zip(keys, paths):
+        by_variant.setdefault(name, {})[case] = analyze_what_if_run(path)
+    rows = drive_what_if_rows(by_variant)
+    if fmt == "json":
+        print(json.dumps(json_ready({"target": "drive-what-if", "rows": rows, "simulated_s": simulated_s,
+                                     "wall_s": wall_s}), indent=2, allow_nan=False))
+        return 0
+    print(render_drive_what_if(rows, fmt), end="")
+    if fmt in ("text", "markdown"):
+        print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(workers, scheduler)}); "
+              f"logs in {out_dir}/")
+    return 0
+
+
+def render_drive_what_if(rows: list[dict], fmt: str = "text") -> str:
+    """The what-if table (:func:`drive_what_if_rows`) as csv, or as text/markdown with the
+    published changes, the variants' descriptions and any case the analysis refused."""
+    columns = ["variant", "crank_hz_fixed", "crank_hz_passive", "crank_change", "cba_fixed", "cba_passive",
+               "cba_change", "tda_fixed", "tda_passive", "tda_change"]
+    if fmt == "csv":
+        return csv_table(columns, [[r[k] for k in columns] for r in rows])
+
+    def num(value, spec):
+        return "-" if value is None else format(value, spec)
+
+    def pct(value, digits):
+        return "-" if value is None else f"{100 * value:+.{digits}f} %"
+
+    header = ["Drive", "Crank f (Hz)", "Crank p (Hz)", "Crank p/f-1", "CBA f", "CBA p", "CBA p/f-1",
+              "TDA f", "TDA p", "TDA p/f-1"]
+    body = [[r["variant"], num(r["crank_hz_fixed"], ".4f"), num(r["crank_hz_passive"], ".4f"),
+             pct(r["crank_change"], 3), num(r["cba_fixed"], ".4f"), num(r["cba_passive"], ".4f"),
+             pct(r["cba_change"], 1), num(r["tda_fixed"], ".4f"), num(r["tda_passive"], ".4f"),
+             pct(r["tda_change"], 2)] for r in rows]
+    lines = [_render(header, body, fmt == "markdown"), ""]
+    pub = {s: TABLE_4_1[("sine", s, "passive")] / TABLE_4_1[("sine", s, "fixed")] - 1.0 for s in ("CBA", "TDA")}
+    lines.append(f"Published (Table 4-1, sinusoidal): CBA p/f-1 {100 * pub['CBA']:+.1f} %, "
+                 f"TDA p/f-1 {100 * pub['TDA']:+.1f} %; crank speed not published.")
+    described = {v.name: v.description for v in DRIVE_WHAT_IF}
+    for r in rows:
+        lines.append(f"  {r['variant']}: {described[r['variant']]}")
+        if r["error"]:
+            lines.append(f"    gains not analysed: {r['error']}")
+    return "\n".join(lines) + "\n"
 
 
 # -- the full-scale simulations (sections 2.5, 5.2.4, 5.3.4) --------------------------------
