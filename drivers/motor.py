@@ -18,6 +18,11 @@ from drivers import protocol
 from drivers.network import CanNetwork, RawFrame, StatusDevice
 
 MOTOR_STATES = ("disabled", "enabled_torque", "enabled_velocity", "fault")
+#: Crank travel, by the reported speed, after which a turning crank's reported angle must have
+#: changed, rad: ten counts of the 16-bit ``CrankAngle`` signal. Motor statuses identical over
+#: more reported travel carry no new information (a hung firmware): they do not keep the motor
+#: fresh (:class:`drivers.network.StatusDevice`).
+NEWS_ANGLE_RAD = 10 * 2.0 * math.pi / 65536
 MOTOR_MODES = ("disabled", "torque", "velocity")
 
 
@@ -93,6 +98,11 @@ class RoadMotorDriver(StatusDevice):
             counter=signals["Counter"],
             received_s=received_s,
         )
+
+    def _must_have_changed(self, status: MotorStatus, elapsed_s: float) -> bool:
+        """A crank that turns at the reported speed for ``elapsed_s`` (s) has moved more than
+        :data:`NEWS_ANGLE_RAD`."""
+        return abs(status.crank_speed_rad_s) * elapsed_s > NEWS_ANGLE_RAD
 
     def measure_into(self, measurements: dict) -> None:
         """Put the latest status's measurements into ``measurements``: ``crank_angle_rad``

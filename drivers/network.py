@@ -25,6 +25,8 @@ PC_STATES = ("init", "idle", "running", "stopping", "fault")
 
 #: Tolerance of time comparisons, s (float sums of periods are not exact).
 _TIME_EPS_S = 1e-9
+#: Signals of a status frame that change with every frame and carry no news of the device.
+_FRAME_BOOKKEEPING = frozenset({protocol.COUNTER_SIGNAL, protocol.CRC_SIGNAL})
 
 
 @dataclass(frozen=True)
@@ -345,6 +347,15 @@ class StatusDevice:
         Status frames received.
     counter : CounterMonitor
         Rolling-counter check of the status frames.
+    uninformative_count : int
+        Status frames that carried no new information (see :meth:`_on_status`).
+
+    Freshness means new information: the status age (:meth:`status_age_s`) runs from the last
+    status frame that carried some. A frame whose rolling counter repeats the previous one (the
+    identical frame again), or whose values repeat the previous frame's while the device's own
+    report says they must have changed (:meth:`_must_have_changed`: a crank that turns, a strut
+    that moves), is received and counted but does not refresh it: the device goes stale after
+    its timeout exactly as a silent one does.
     """
 
     status_message: str = ""
@@ -359,16 +370,35 @@ class StatusDevice:
         self.status_timeout_s = float(status_timeout_s)
         self.status = None
         self.status_count = 0
+        self.uninformative_count = 0
         self.counter = protocol.CounterMonitor()
+        self._informed_s: float | None = None  # poll time of the last informative status, s
+        self._values: dict | None = None  # the previous frame's signals, counter and CRC aside
         network.register(self.status_message, node_id, self._on_status)
 
     def _make_status(self, signals: dict, received_s: float):
         raise NotImplementedError
 
+    def _must_have_changed(self, status, elapsed_s: float) -> bool:
+        """Whether ``status``'s own values say they cannot still be what they were
+        ``elapsed_s`` (s) ago (a turning crank's angle); ``False`` for devices without such a
+        value."""
+        return False
+
     def _on_status(self, signals: dict, received_s: float) -> None:
-        self.counter.check(signals[protocol.COUNTER_SIGNAL])
-        self.status = self._make_status(signals, received_s)
+        advanced = self.counter.check(signals[protocol.COUNTER_SIGNAL])
+        values = {k: v for k, v in signals.items() if k not in _FRAME_BOOKKEEPING}
+        status = self._make_status(signals, received_s)
+        informative = advanced and (
+            values != self._values or self._informed_s is None
+            or not self._must_have_changed(status, received_s - self._informed_s))
+        self._values = values
+        self.status = status
         self.status_count += 1
+        if informative:
+            self._informed_s = received_s
+        else:
+            self.uninformative_count += 1
 
     @property
     def counter_gap_count(self) -> int:
@@ -376,10 +406,11 @@ class StatusDevice:
         return self.counter.gap_count
 
     def status_age_s(self, now_s: float) -> float:
-        """Age of the latest status at ``now_s``, s (``inf`` before the first one)."""
-        if self.status is None:
+        """Age at ``now_s`` of the latest status that carried new information, s (``inf``
+        before the first one)."""
+        if self._informed_s is None:
             return float("inf")
-        return now_s - self.status.received_s
+        return now_s - self._informed_s
 
     def is_fresh(self, now_s: float) -> bool:
         """Whether a status younger than the timeout exists at ``now_s``."""

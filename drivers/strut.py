@@ -24,6 +24,11 @@ from drivers.errors import ProtocolError
 from drivers.network import CanNetwork, RawFrame, StatusDevice
 
 STRUT_STATES = ("released", "moving", "locked", "fault")
+#: Travel of the top mount, by the reported velocity, after which the reported position must
+#: have changed, m: ten 1e-5 m steps of the ``Position`` signal. Strut statuses identical over
+#: more reported travel carry no new information: they do not keep the strut fresh
+#: (:class:`drivers.network.StatusDevice`).
+NEWS_TRAVEL_M = 10 * 1e-5
 
 #: Setpoint kinds of the ``StrutSetpoint`` frame and their signals (physical units).
 SETPOINT_SIGNALS = {
@@ -104,6 +109,11 @@ class ControlStrutDriver(StatusDevice):
             counter=signals["Counter"],
             received_s=received_s,
         )
+
+    def _must_have_changed(self, status: StrutStatus, elapsed_s: float) -> bool:
+        """A top mount that moves at the reported velocity for ``elapsed_s`` (s) has travelled
+        more than :data:`NEWS_TRAVEL_M`."""
+        return abs(status.velocity_mps) * elapsed_s > NEWS_TRAVEL_M
 
     def measure_into(self, measurements: dict) -> None:
         """Put the latest status's measurements into ``measurements``: ``strut_position_m``

@@ -176,6 +176,7 @@ class SimFaultConfig(_Strict):
     error_frames_per_s: float | None = Field(default=None, gt=0, le=100_000)
     level: Literal["high", "low"] | None = None
     force_n: float | None = Field(default=None, gt=0, le=1e6)
+    noise_lsb: int | None = Field(default=None, ge=0, le=1000)  # accel_disconnected: DAQ codes of noise
 
     @model_validator(mode="after")
     def _fields_fit_the_kind(self):

@@ -34,6 +34,18 @@ kind                      what happens from ``start_s`` on
                           ``force_n`` (default 2000 N: a jammed screw, a dragging brake, a seized
                           bearing): the mount still follows, but the drive current (StrutDrive)
                           rises by ``force_n`` over the force constant while the actuator holds
+``status_frozen``         the ``device``'s firmware hangs with its reports: every frame it sends
+                          (status, and the strut's StrutDrive/StrutTravel) carries the values of
+                          the last one before the fault, with advancing counters and valid CRCs;
+                          the device itself still obeys its commands
+``status_repeated``       the ``device`` sends the identical frame, same counter and CRC, bit for
+                          bit the last one before the fault (a stuck transmit buffer)
+``commands_ignored``      the ``device`` stays as it is whatever it is told: commands, the PC
+                          heartbeat's ``fault`` and its own watchdogs change nothing (the motor
+                          keeps its last torque, the strut does not move, lock nor release); its
+                          statuses stay honest
+``accel_disconnected``    the ``channel``'s input reads 0 V plus ``noise_lsb`` (default 1) LSB of
+                          noise (uniform integer codes in [-noise_lsb, noise_lsb]): a broken wire
 ========================  =====================================================================
 
 CAN faults wrap the device's own bus object (the ECU side of the ``virtual`` bus): the rig PC's
@@ -74,14 +86,20 @@ FAULT_KINDS: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
     "daq_overrun": ((), {"n_samples_lost": 50}),
     "strut_not_following": ((), {}),
     "strut_drive_overload": ((), {"force_n": 2000.0}),
+    "status_frozen": (("device",), {}),
+    "status_repeated": (("device",), {}),
+    "commands_ignored": (("device",), {}),
+    "accel_disconnected": (("channel",), {"noise_lsb": 1}),
 }
 
 DEVICES = ("road_motor", "control_strut")
 #: Faults of the control strut's actuator (no ``device`` parameter: the strut is the target).
 STRUT_ACTUATOR_FAULTS = ("strut_not_following", "strut_drive_overload")
+#: Faults of what a device's firmware puts on the bus (acting on its sent frames).
+FIRMWARE_FAULTS = ("status_frozen", "status_repeated")
 BUS_OFF_ERROR_FRAMES = 16
 _PARAMETERS = ("device", "channel", "direction", "probability", "delay_s", "noise_g_rms",
-               "fault_code", "n_samples_lost", "error_frames_per_s", "level", "force_n")
+               "fault_code", "n_samples_lost", "error_frames_per_s", "level", "force_n", "noise_lsb")
 _TIME_EPS_S = 1e-9
 
 
@@ -132,6 +150,7 @@ class FaultSpec:
     error_frames_per_s: float | None = None
     level: str | None = None
     force_n: float | None = None
+    noise_lsb: int | None = None
 
     def __post_init__(self):
         given = {p for p in _PARAMETERS if getattr(self, p) is not None}
@@ -149,6 +168,9 @@ class FaultSpec:
             raise ValueError(f"probability must be in (0, 1], got {self.probability!r}")
         if self.force_n is not None and not (math.isfinite(self.force_n) and self.force_n > 0):
             raise ValueError(f"force_n must be finite and > 0, got {self.force_n!r}")
+        if self.noise_lsb is not None and (isinstance(self.noise_lsb, bool) or not isinstance(self.noise_lsb, int)
+                                           or not 0 <= self.noise_lsb <= 1000):
+            raise ValueError(f"noise_lsb must be an int in 0..1000, got {self.noise_lsb!r}")
         if self.level is not None and self.level not in ("high", "low"):
             raise ValueError(f"level must be high or low, got {self.level!r}")
         if self.fault_code is not None:
@@ -176,9 +198,14 @@ class FaultSpec:
 class _FaultyBus:
     """The device side of the bus with CAN faults in between (delegates everything else)."""
 
-    def __init__(self, inner: can.BusABC, clock: Callable[[], float]):
+    def __init__(self, inner: can.BusABC, clock: Callable[[], float],
+                 frame_names: dict[int, str] | None = None):
         self._inner = inner
         self._clock = clock
+        #: frame id -> message name of the frames the device sends (for status_frozen)
+        self._frame_names = dict(frame_names or {})
+        #: frame id -> data of the last frame sent before a firmware fault began
+        self._last_data: dict[int, bytes] = {}
         self.faults: list[tuple[FaultSpec, np.random.Generator, FaultRecord]] = []
         self._tx_delayed: deque = deque()
         self._rx_delayed: deque = deque()
@@ -247,12 +274,35 @@ class _FaultyBus:
                 return None
         return msg
 
+    def _firmware(self, msg: can.Message, now_s: float) -> can.Message:
+        """The frame the device's firmware sends under ``status_frozen``/``status_repeated``."""
+        fid = msg.arbitration_id
+        for spec, _ in self._active(now_s):
+            if spec.kind not in FIRMWARE_FAULTS:
+                continue
+            last = self._last_data.get(fid)
+            if last is None:  # nothing sent before the fault: the first frame is what it repeats
+                self._last_data[fid] = last = bytes(msg.data)
+            if spec.kind == "status_frozen":
+                name = self._frame_names[fid]
+                signals = protocol.decode(name, last, fid)
+                signals.pop(protocol.CRC_SIGNAL, None)
+                signals[protocol.COUNTER_SIGNAL] = protocol.decode(name, bytes(msg.data), fid)[protocol.COUNTER_SIGNAL]
+                data = protocol.encode(name, signals, fid)
+            else:
+                data = last
+            return can.Message(timestamp=msg.timestamp, arbitration_id=fid,
+                               is_extended_id=msg.is_extended_id, data=data)
+        self._last_data[fid] = bytes(msg.data)
+        return msg
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         now_s = self._clock()
         self._housekeeping(now_s)
         if self._bus_off(now_s):
             self.dropped += 1
             return
+        msg = self._firmware(msg, now_s)
         msg = self._filter(msg, now_s, "tx")
         if msg is not None:
             self._inner.send(msg, timeout)
@@ -274,6 +324,10 @@ class _FaultyBus:
             if msg is not None:
                 self._rx_ready.append(msg)
         return self._rx_ready.popleft() if self._rx_ready else None
+
+
+def _ignore(*args) -> None:
+    """What a device that ignores its commands does with them (``commands_ignored``)."""
 
 
 class _FreePlant:
@@ -316,10 +370,10 @@ class FaultInjector:
         accel, overruns = [], []
         for i, spec in enumerate(specs):
             kind = spec.kind
-            if kind.startswith("can_") or kind == "bus_off":
+            if kind.startswith("can_") or kind in ("bus_off", *FIRMWARE_FAULTS):
                 self._bus(ecus[spec.device], spec.device).faults.append(
                     (spec, self._rngs[i], self.records[i]))
-            elif kind in ("device_silent", "device_fault", *STRUT_ACTUATOR_FAULTS):
+            elif kind in ("device_silent", "device_fault", "commands_ignored", *STRUT_ACTUATOR_FAULTS):
                 device_faults.setdefault(spec.target, []).append(i)
             elif kind.startswith("accel_"):
                 accel.append(i)
@@ -335,7 +389,10 @@ class FaultInjector:
     # -- CAN --------------------------------------------------------------------------------
     def _bus(self, ecu, device: str) -> _FaultyBus:
         if device not in self._buses:
-            self._buses[device] = _FaultyBus(ecu.bus, self.rig.now_s)
+            sent = [ecu.status_message, protocol.STRUT_DRIVE, protocol.STRUT_TRAVEL]
+            names = {protocol.frame_id(name, ecu.node_id): name for name in dict.fromkeys(sent)
+                     if device == "control_strut" or name == ecu.status_message}
+            self._buses[device] = _FaultyBus(ecu.bus, self.rig.now_s, names)
             ecu.bus = self._buses[device]
         return self._buses[device]
 
@@ -371,6 +428,11 @@ class FaultInjector:
             ecu.plant = _FreePlant(plant)
         elif spec.kind == "strut_drive_overload":
             ecu.drive_extra_load_n = spec.force_n
+        elif spec.kind == "commands_ignored":
+            # the device keeps what it was doing: nothing it receives, nor its own watchdogs, acts
+            ecu._apply_command = _ignore
+            ecu._apply_extra_command = _ignore
+            ecu._supervise = _ignore
 
     # -- DAQ --------------------------------------------------------------------------------
     def _wrap_daq_read(self, daq, indices: list[int]) -> None:
@@ -418,6 +480,9 @@ class FaultInjector:
                     np.clip(seg, -daq.range_v, code_max_v, out=seg)
                 elif spec.kind == "accel_nan":
                     seg[:] = np.nan
+                elif spec.kind == "accel_disconnected":
+                    codes = self._rngs[i].integers(-spec.noise_lsb, spec.noise_lsb + 1, seg.shape[0])
+                    seg[:] = codes * daq.lsb_v
             last_volts[:] = block.volts[:, -1]
             if volts is None:
                 return block
