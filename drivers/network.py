@@ -374,6 +374,7 @@ class StatusDevice:
         self.counter = protocol.CounterMonitor()
         self._informed_s: float | None = None  # poll time of the last informative status, s
         self._values: dict | None = None  # the previous frame's signals, counter and CRC aside
+        self._changed_s = 0.0  # poll time of the frame that brought them, s
         network.register(self.status_message, node_id, self._on_status)
 
     def _make_status(self, signals: dict, received_s: float):
@@ -381,18 +382,17 @@ class StatusDevice:
 
     def _must_have_changed(self, status, elapsed_s: float) -> bool:
         """Whether ``status``'s own values say they cannot still be what they were
-        ``elapsed_s`` (s) ago (a turning crank's angle); ``False`` for devices without such a
-        value."""
+        ``elapsed_s`` (s) ago, when a frame first brought them (a turning crank's angle);
+        ``False`` for devices without such a value."""
         return False
 
     def _on_status(self, signals: dict, received_s: float) -> None:
         advanced = self.counter.check(signals[protocol.COUNTER_SIGNAL])
         values = {k: v for k, v in signals.items() if k not in _FRAME_BOOKKEEPING}
         status = self._make_status(signals, received_s)
-        informative = advanced and (
-            values != self._values or self._informed_s is None
-            or not self._must_have_changed(status, received_s - self._informed_s))
-        self._values = values
+        if values != self._values:
+            self._values, self._changed_s = values, received_s
+        informative = advanced and not self._must_have_changed(status, received_s - self._changed_s)
         self.status = status
         self.status_count += 1
         if informative:

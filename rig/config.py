@@ -348,6 +348,11 @@ class SensorChecksConfig(_Strict):
     saturation_margin_v: float = Field(ge=0, le=10)
     saturation_samples: int = Field(ge=1, le=1_000_000)
     saturation_action: SafetyAction
+    # disconnected: a channel flat at its 0 V reading while the road generator moves
+    disconnected_floor_g: float = Field(default=0.003, ge=0, le=100)  # 0: off
+    disconnected_window_s: float = Field(default=0.2, gt=0, le=60)
+    disconnected_min_crank_speed_rad_s: float = Field(default=4.0, gt=0, le=1000)
+    disconnected_action: SafetyAction = "controlled_stop"
 
     @model_validator(mode="after")
     def _stuck_needs_two_samples(self):
@@ -375,6 +380,19 @@ class CanChecksConfig(_Strict):
     bad_frames_window_s: float = Field(gt=0, le=60)
 
 
+class PlausibilityConfig(_Strict):
+    """Command versus response (``safety.plausibility``, docs/safety.md "Plausibility")."""
+
+    motor_torque_constant_nm_per_a: float = Field(default=0.15, gt=0, le=100)
+    motor_current_tolerance_a: float = Field(default=1.0, gt=0, le=1000)
+    motor_min_torque_nm: float = Field(default=0.2, gt=0, le=1000)
+    motor_min_speed_rad_s: float = Field(default=2.0, gt=0, le=1000)
+    motor_response_s: float = Field(default=0.02, gt=0, le=10)
+    motor_action: SafetyAction = "controlled_stop"
+    strut_lock_s: float = Field(default=0.1, gt=0, le=60)
+    strut_action: SafetyAction = "controlled_stop"
+
+
 class SafetyConfig(_Strict):
     """The safety supervisor's limits and actions (docs/safety.md)."""
 
@@ -392,6 +410,7 @@ class SafetyConfig(_Strict):
     loop: LoopChecksConfig
     devices: DeviceChecksConfig
     can: CanChecksConfig
+    plausibility: PlausibilityConfig = PlausibilityConfig()
 
     @field_validator("weakened_by")
     @classmethod
@@ -648,6 +667,17 @@ _DEVICE_TIMEOUTS = (("road_motor", "status_timeout_s"), ("road_motor", "command_
                     ("control_strut", "status_timeout_s"), ("control_strut", "command_timeout_s"),
                     ("control_strut", "drive_status_timeout_s"))
 
+#: Plausibility and disconnection settings: (section, name, weaker direction); a larger
+#: tolerance or waiting time lets a device that does not follow, or a dead input, go on longer.
+_CHECK_BOUNDS = (("plausibility", "motor_current_tolerance_a", "larger"),
+                 ("plausibility", "motor_min_torque_nm", "larger"),
+                 ("plausibility", "motor_min_speed_rad_s", "smaller"),
+                 ("plausibility", "motor_response_s", "larger"),
+                 ("plausibility", "strut_lock_s", "larger"),
+                 ("sensors", "disconnected_floor_g", "smaller"),
+                 ("sensors", "disconnected_window_s", "larger"),
+                 ("sensors", "disconnected_min_crank_speed_rad_s", "larger"))
+
 
 @functools.lru_cache(maxsize=1)
 def embedded_default() -> RigConfig:
@@ -684,7 +714,10 @@ def weakened_settings(config: RigConfig) -> list[str]:
       ``safety.loop.max_consecutive_overruns``;
     - ``safety.latch_faults`` false, ``safety.latch_dir`` set (a new folder does not see the latch
       of the old one);
-    - a longer ``status_timeout_s``, ``command_timeout_s`` or ``drive_status_timeout_s`` of a device.
+    - a longer ``status_timeout_s``, ``command_timeout_s`` or ``drive_status_timeout_s`` of a device;
+    - a more lenient plausibility or disconnection check (``safety.plausibility.*`` and
+      ``safety.sensors.disconnected_*``: a larger tolerance, waiting time or window, a smaller
+      floor or excusing speed, see ``_CHECK_BOUNDS``).
 
     Parameters
     ----------
@@ -718,7 +751,7 @@ def weakened_settings(config: RigConfig) -> list[str]:
             found.append(f"{key}.debounce_samples: {was.debounce_samples} -> {limit.debounce_samples}")
         for level in ("soft_action", "hard_action"):
             weaker_action(f"{key}.{level}", getattr(limit, level), getattr(was, level))
-    for section in ("sensors", "daq", "loop", "devices"):
+    for section in ("sensors", "daq", "loop", "devices", "plausibility"):
         ours, theirs = getattr(safety, section), getattr(base, section)
         for name in type(theirs).model_fields:
             if name.endswith("_action"):
@@ -727,6 +760,10 @@ def weakened_settings(config: RigConfig) -> list[str]:
         new, old = getattr(getattr(safety, section), name), getattr(getattr(base, section), name)
         if old != 0 and (new == 0 or new > old):
             found.append(f"safety.{section}.{name}: {old} -> {_show(new if new else None)}")
+    for section, name, weaker in _CHECK_BOUNDS:
+        new, old = getattr(getattr(safety, section), name), getattr(getattr(base, section), name)
+        if (new > old) if weaker == "larger" else (new < old):
+            found.append(f"safety.{section}.{name}: {old:g} -> {new:g}")
     if base.latch_faults and not safety.latch_faults:
         found.append("safety.latch_faults: true -> false")
     if safety.latch_dir is not None and safety.latch_dir != base.latch_dir:

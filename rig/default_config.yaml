@@ -133,6 +133,10 @@ safety:                       # the safety supervisor (docs/safety.md): limits, 
     saturation_margin_v: 0.05 # a sample within this of +-daq.range_v is saturated
     saturation_samples: 3     # consecutive saturated samples that trip
     saturation_action: controlled_stop
+    disconnected_floor_g: 0.003        # a channel whose rms about its 0 V reading stays below this ...
+    disconnected_window_s: 0.2         # ... over this window (1000 samples) ...
+    disconnected_min_crank_speed_rad_s: 4.0  # ... while the crank turns at least this fast is disconnected
+    disconnected_action: controlled_stop     # (fault-free at 4 rad/s: road ~0.03 g rms; 0 V + 1 LSB: 0.0012 g)
   daq:
     gap_action: controlled_stop
     overrun_action: controlled_stop
@@ -144,3 +148,12 @@ safety:                       # the safety supervisor (docs/safety.md): limits, 
     fault_action: controlled_stop
   can:
     bad_frames_window_s: 0.1
+  plausibility:               # command versus response (docs/safety.md, "Plausibility")
+    motor_torque_constant_nm_per_a: 0.15   # SM3440D: motor current per N m of shaft torque is 1/this
+    motor_current_tolerance_a: 1.0  # current more than this beyond the command's (torque / constant) ...
+    motor_min_torque_nm: 0.2        # ... or, for commands at least this large, short of it ...
+    motor_min_speed_rad_s: 2.0      # ... while the crank turns slower than this the torque's way (back-EMF limit) ...
+    motor_response_s: 0.02          # ... for longer than this: the drive does not follow
+    motor_action: controlled_stop
+    strut_lock_s: 0.1               # a strut commanded to lock reports locked within this (each new lock position)
+    strut_action: controlled_stop

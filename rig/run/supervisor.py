@@ -294,6 +294,18 @@ class Supervisor:
         self._bad_frames: deque[int] = deque(maxlen=window + 1)
         self._track_command_m = math.nan
         self._track_armed = False
+        self._max_torque_nm = config.devices.road_motor.max_torque_nm
+        self._motor_wrong_since_s: float | None = None
+        self._lock_command_m = math.nan
+        self._lock_waiting_since_s: float | None = None
+        # disconnected inputs: per tick, each channel's sum of squares about its 0 V reading
+        # (g^2) and the sample count, over the last window's ticks
+        self._zero_v_g = np.array([-c.bias_v / c.sensitivity_v_per_g for c in config.daq.channels])[:, None]
+        n_window = max(1, int(math.ceil(sensors.disconnected_window_s * config.control.rate_hz - 1e-9)))
+        self._flat_sq = np.zeros((n_window, n_ch))
+        self._flat_n = np.zeros(n_window, dtype=np.int64)
+        self._flat_ticks = 0
+        self._flat_keys = [f"{n}{ACCEL_SUFFIX}.disconnected" for n in self.channel_names]
         self.action: str | None = None
         self.stop_event: SafetyEvent | None = None
         self.exceeding = False
@@ -434,11 +446,17 @@ class Supervisor:
                        "strut_velocity_mps", "strut_force_n", "strut_current_a", "suspension_travel_m",
                        "vertical_force_n"):
             self._check_scalar(out, time_s, signal, float(get(signal, nan)))
-        self._check_tracking(out, time_s, float(get("strut_lock_command_m", nan)),
-                             float(get("strut_position_m", nan)), statuses.get("control_strut"))
+        lock_command_m = float(get("strut_lock_command_m", nan))
+        self._check_tracking(out, time_s, lock_command_m, float(get("strut_position_m", nan)),
+                             statuses.get("control_strut"))
+        crank_speed = float(get("crank_speed_rad_s", nan))
+        self._check_disconnected(out, time_s, daq_block_g, crank_speed)
         self._check_loop(out, time_s, loop)
         if time_s >= self.startup_grace_s - _TIME_EPS_S:
             self._check_devices(out, time_s, statuses)
+            self._check_motor_follows(out, time_s, float(get("motor_torque_nm", nan)),
+                                      float(get("motor_current_a", nan)), crank_speed)
+            self._check_strut_locks(out, time_s, lock_command_m, statuses.get("control_strut"))
         self.action = self.stop_event.action if self.stop_event is not None else None
         for action in self._active.values():
             if severity(action) > severity(self.action):
@@ -554,6 +572,109 @@ class Supervisor:
                 self._track_armed = True
             value = abs(position_m - command_m) if self._track_armed else math.nan
         self._check_scalar(out, time_s, "strut_tracking_error_m", value)
+
+    def _check_motor_follows(self, out, time_s: float, torque_nm: float, current_a: float,
+                             speed_rad_s: float) -> None:
+        """Plausibility of the road motor: its current follows the torque commanded.
+
+        The current expected is the commanded shaft torque (clamped to
+        ``devices.road_motor.max_torque_nm``, as the engine sends it) over
+        ``safety.plausibility.motor_torque_constant_nm_per_a``. The drive does not follow when its
+        current is beyond that by more than ``motor_current_tolerance_a`` (a current the command
+        does not ask for: the back-EMF limit only ever lowers it), or, for a command of at least
+        ``motor_min_torque_nm``, short of it by more than the tolerance while the crank turns
+        slower than ``motor_min_speed_rad_s`` the torque's way (a crank that turns fast is on the
+        drive's back-EMF limit). Not following for longer than ``motor_response_s`` is the event
+        ``road_motor.not_following``. Missing values (no motor, no status yet) are not checked.
+        """
+        cfg = self.safety.plausibility
+        if current_a != current_a or speed_rad_s != speed_rad_s or torque_nm != torque_nm:
+            self._motor_wrong_since_s = None
+            return
+        torque = min(max(torque_nm, -self._max_torque_nm), self._max_torque_nm)
+        expected_a = abs(torque) / cfg.motor_torque_constant_nm_per_a
+        sign = math.copysign(1.0, torque) if torque else math.copysign(1.0, current_a)
+        along_a, tol_a = current_a * sign, cfg.motor_current_tolerance_a
+        excess = along_a > expected_a + tol_a or (torque != 0.0 and -along_a > tol_a)
+        short = (abs(torque) >= cfg.motor_min_torque_nm and along_a < expected_a - tol_a
+                 and speed_rad_s * sign < cfg.motor_min_speed_rad_s)
+        wrong = excess or short
+        if wrong:
+            self.exceeding = True
+            if self._motor_wrong_since_s is None:
+                self._motor_wrong_since_s = time_s
+        else:
+            self._motor_wrong_since_s = None
+        key = "road_motor.not_following"
+        late = wrong and time_s - self._motor_wrong_since_s > cfg.motor_response_s + _TIME_EPS_S
+        if late or self._sensor_active.get(key):
+            self._condition(out, time_s, key, late, cfg.motor_action, current_a, expected_a * sign,
+                            f"road motor does not follow its command: {current_a:.3g} A for "
+                            f"{torque:.3g} N m commanded ({expected_a * sign:.3g} A expected, crank "
+                            f"{speed_rad_s:.3g} rad/s) for more than {cfg.motor_response_s * 1000:.0f} ms")
+
+    def _check_strut_locks(self, out, time_s: float, command_m: float, strut: DeviceHealth | None) -> None:
+        """Plausibility of the control strut: commanded to lock, it reports ``locked`` within
+        ``safety.plausibility.strut_lock_s``. The time runs from the lock command (a new lock
+        position after the strut reported locked starts it again; one before does not) and stops
+        when the strut reports ``locked``; beyond it, the event ``control_strut.not_locked``."""
+        cfg = self.safety.plausibility
+        if command_m != command_m or strut is None:
+            self._lock_command_m = math.nan
+            self._lock_waiting_since_s = None
+        else:
+            if command_m != self._lock_command_m:
+                self._lock_command_m = command_m
+                if self._lock_waiting_since_s is None:
+                    self._lock_waiting_since_s = time_s
+            if strut.state == "locked":
+                self._lock_waiting_since_s = None
+        since = self._lock_waiting_since_s
+        late = since is not None and time_s - since > cfg.strut_lock_s + _TIME_EPS_S
+        key = "control_strut.not_locked"
+        if late or self._sensor_active.get(key):
+            waited = time_s - since if since is not None else None
+            state = strut.state if strut is not None else None
+            self._condition(out, time_s, key, late, cfg.strut_action, waited, cfg.strut_lock_s,
+                            f"control strut commanded to lock at {command_m:.5g} m does not report "
+                            f"locked within {cfg.strut_lock_s * 1000:.0f} ms (state {state})")
+
+    def _check_disconnected(self, out, time_s: float, block, crank_speed_rad_s: float) -> None:
+        """A disconnected accelerometer: while the crank turns at least
+        ``safety.sensors.disconnected_min_crank_speed_rad_s`` (the road generator moves the whole
+        rig), a channel whose rms about its 0 V reading (``-bias_v / sensitivity_v_per_g``, g)
+        over the last ``disconnected_window_s`` stays below ``disconnected_floor_g`` reads no
+        motion: the event ``<channel>_accel_g.disconnected``. The window restarts whenever the
+        crank is slower (or its speed unknown); a floor of 0 turns the check off."""
+        sensors = self.safety.sensors
+        moving = abs(crank_speed_rad_s) >= sensors.disconnected_min_crank_speed_rad_s  # NaN: False
+        if not moving or sensors.disconnected_floor_g <= 0.0:
+            if self._flat_ticks:
+                self._flat_ticks = 0
+                for ch, key in enumerate(self._flat_keys):
+                    if self._sensor_active.get(key):
+                        self._condition(out, time_s, key, False, sensors.disconnected_action, None, None, "")
+            return
+        if block is None or not block.shape[1]:
+            return
+        row = self._flat_ticks % self._flat_sq.shape[0]
+        self._flat_sq[row] = np.square(block - self._zero_v_g).sum(axis=1)
+        self._flat_n[row] = block.shape[1]
+        self._flat_ticks += 1
+        if self._flat_ticks < self._flat_sq.shape[0]:  # the window is not full yet
+            return
+        rms_g = np.sqrt(self._flat_sq.sum(axis=0) / int(self._flat_n.sum()))
+        floor = sensors.disconnected_floor_g
+        for ch, name in enumerate(self.channel_names):
+            key = self._flat_keys[ch]
+            flat = bool(rms_g[ch] < floor)  # NaN: not flat (the NaN check reports it)
+            if flat:
+                self.exceeding = True
+            if flat or self._sensor_active.get(key):
+                self._condition(out, time_s, key, flat, sensors.disconnected_action, float(rms_g[ch]), floor,
+                                f"{name} accelerometer reads no motion: {rms_g[ch]:.3g} g rms about its 0 V "
+                                f"reading over {sensors.disconnected_window_s:g} s while the crank turns at "
+                                f"{crank_speed_rad_s:.3g} rad/s (disconnected?)")
 
     def _check_loop(self, out, time_s: float, loop: LoopHealth) -> None:
         self._check_scalar(out, time_s, "loop_lateness_s", float(loop.lateness_s))
