@@ -45,7 +45,8 @@ class MotorStatus:
     counter : int
         Rolling counter of the frame.
     received_s : float
-        Time of the poll that received it, s (network clock).
+        Time of the poll that received it, s (network clock); of the last status that carried
+        new information if this one repeats it (:class:`drivers.network.StatusDevice`).
     """
 
     crank_angle_rad: float
@@ -99,10 +100,10 @@ class RoadMotorDriver(StatusDevice):
             received_s=received_s,
         )
 
-    def _must_have_changed(self, status: MotorStatus, elapsed_s: float) -> bool:
+    def _must_have_changed(self, signals: dict, elapsed_s: float) -> bool:
         """A crank that turns at the reported speed for ``elapsed_s`` (s) has moved more than
         :data:`NEWS_ANGLE_RAD`."""
-        return abs(status.crank_speed_rad_s) * elapsed_s > NEWS_ANGLE_RAD
+        return abs(signals["CrankSpeed"]) * elapsed_s > NEWS_ANGLE_RAD
 
     def measure_into(self, measurements: dict) -> None:
         """Put the latest status's measurements into ``measurements``: ``crank_angle_rad``

@@ -351,7 +351,7 @@ class StatusDevice:
         Status frames that carried no new information (see :meth:`_on_status`).
 
     Freshness means new information: the status age (:meth:`status_age_s`) runs from the last
-    status frame that carried some. A frame whose rolling counter repeats the previous one (the
+    status frame that carried some (its poll time is every later status's ``received_s``). A frame whose rolling counter repeats the previous one (the
     identical frame again), or whose values repeat the previous frame's while the device's own
     report says they must have changed (:meth:`_must_have_changed`: a crank that turns, a strut
     that moves), is received and counted but does not refresh it: the device goes stale after
@@ -380,8 +380,8 @@ class StatusDevice:
     def _make_status(self, signals: dict, received_s: float):
         raise NotImplementedError
 
-    def _must_have_changed(self, status, elapsed_s: float) -> bool:
-        """Whether ``status``'s own values say they cannot still be what they were
+    def _must_have_changed(self, signals: Mapping, elapsed_s: float) -> bool:
+        """Whether a status frame's own ``signals`` say they cannot still be what they were
         ``elapsed_s`` (s) ago, when a frame first brought them (a turning crank's angle);
         ``False`` for devices without such a value."""
         return False
@@ -389,16 +389,17 @@ class StatusDevice:
     def _on_status(self, signals: dict, received_s: float) -> None:
         advanced = self.counter.check(signals[protocol.COUNTER_SIGNAL])
         values = {k: v for k, v in signals.items() if k not in _FRAME_BOOKKEEPING}
-        status = self._make_status(signals, received_s)
         if values != self._values:
             self._values, self._changed_s = values, received_s
-        informative = advanced and not self._must_have_changed(status, received_s - self._changed_s)
-        self.status = status
-        self.status_count += 1
+        informative = self._informed_s is None or (
+            advanced and not self._must_have_changed(signals, received_s - self._changed_s))
         if informative:
             self._informed_s = received_s
         else:
             self.uninformative_count += 1
+        # an uninformative status keeps the time of the last informative one: its age goes on
+        self.status = self._make_status(signals, self._informed_s)
+        self.status_count += 1
 
     @property
     def counter_gap_count(self) -> int:
@@ -406,11 +407,11 @@ class StatusDevice:
         return self.counter.gap_count
 
     def status_age_s(self, now_s: float) -> float:
-        """Age at ``now_s`` of the latest status that carried new information, s (``inf``
-        before the first one)."""
-        if self._informed_s is None:
+        """Age of the latest status at ``now_s``, s (``inf`` before the first one): from the
+        last status that carried new information."""
+        if self.status is None:
             return float("inf")
-        return now_s - self._informed_s
+        return now_s - self.status.received_s
 
     def is_fresh(self, now_s: float) -> bool:
         """Whether a status younger than the timeout exists at ``now_s``."""

@@ -57,7 +57,8 @@ class StrutStatus:
     counter : int
         Rolling counter of the frame.
     received_s : float
-        Time of the poll that received it, s (network clock).
+        Time of the poll that received it, s (network clock); of the last status that carried
+        new information if this one repeats it (:class:`drivers.network.StatusDevice`).
     """
 
     position_m: float
@@ -110,10 +111,10 @@ class ControlStrutDriver(StatusDevice):
             received_s=received_s,
         )
 
-    def _must_have_changed(self, status: StrutStatus, elapsed_s: float) -> bool:
+    def _must_have_changed(self, signals: dict, elapsed_s: float) -> bool:
         """A top mount that moves at the reported velocity for ``elapsed_s`` (s) has travelled
         more than :data:`NEWS_TRAVEL_M`."""
-        return abs(status.velocity_mps) * elapsed_s > NEWS_TRAVEL_M
+        return abs(signals["Velocity"]) * elapsed_s > NEWS_TRAVEL_M
 
     def measure_into(self, measurements: dict) -> None:
         """Put the latest status's measurements into ``measurements``: ``strut_position_m``

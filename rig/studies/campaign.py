@@ -41,6 +41,16 @@ CAMPAIGN_TEST = {"settle_s": 0.3, "lock_s": 0.2, "runup_s": 0.6, "duration_s": 0
                  "torque_nm": 1.0}
 CAMPAIGN_FAULT_S = 1.0
 CAMPAIGN_SEED = 3
+#: How far the strut's actual position (the plant's) may move once the rig is safe with the
+#: strut locked, m: the soft limit of ``strut_tracking_error_m`` in the default config.
+STRUT_HOLD_TOLERANCE_M = 5e-4
+#: What a fault's run must come to (:attr:`CampaignCase.outcome`):
+#: ``safe-stop`` the plant safe by the deadline and the stop reported safe;
+#: ``safe-stop or incomplete`` the plant safe by the deadline, the stop reported safe or reported
+#: incomplete (the statuses that would confirm it are the fault);
+#: ``incomplete`` the PC cannot make the plant safe (the device ignores it): the run must say the
+#: stop is incomplete, never that the rig was stopped safely.
+OUTCOMES = ("safe-stop", "safe-stop or incomplete", "incomplete")
 #: Tolerance of time comparisons, s (times are sums of plant steps and control periods).
 _TIME_EPS_S = 1e-9
 #: What :func:`rig.run.runner.run_experiment` refuses before a run starts (they propagate).
@@ -63,12 +73,22 @@ class CampaignCase:
         Expected strut state once safe: ``"locked"`` (the PC locked it), ``"released"`` (the
         strut's own stop), ``"free"`` (its actuator is the fault: it cannot hold).
     budget : str
-        How the deadline (from the fault's onset) is made up: ``"check"`` 50 ms (issue 5's
-        watchdog figure); ``"device"`` the device's own command timeout + the stop ramp + 3
-        ticks (the PC learns of lost commands only from the device's own stop);
-        ``"stuck"`` the stuck-sample count at the DAQ rate + the stop ramp + 3 ticks;
-        ``"drift"`` the detection time + the stop ramp + 3 ticks (the fault shows only once the
-        strut has drifted beyond its tracking limit, at the plant's pace).
+        How the deadline (from the fault's onset) is made up, from the specification (the
+        config) and the plant's truth, never from the detection observed in the run:
+        ``"check"`` 50 ms (issue 5's watchdog figure); ``"device"`` the device's own command
+        timeout + the stop ramp + 3 ticks (the PC learns of lost commands only from the device's
+        own stop); ``"stuck"`` the stuck-sample count at the DAQ rate + the stop ramp + 3 ticks;
+        ``"drift"`` the time the plant's strut is first beyond the hard tracking limit + its
+        debounce + the stop ramp + 3 ticks (the fault shows only once the strut has drifted, at
+        the plant's pace); ``"disconnected"`` the time the plant's crank first turns at
+        ``disconnected_min_crank_speed_rad_s`` + ``disconnected_window_s`` + the stop ramp + 3
+        ticks; ``"lock"`` the lock phase's start + ``plausibility.strut_lock_s`` + the stop ramp
+        + 3 ticks.
+    outcome : str
+        One of :data:`OUTCOMES`.
+    start_s : float
+        Onset of the fault, s (:data:`CAMPAIGN_FAULT_S`; earlier for a fault that shows only at
+        a command given before).
     """
 
     fault: dict
@@ -76,6 +96,12 @@ class CampaignCase:
     detectors: tuple[str, ...]
     strut: str = "locked"
     budget: str = "check"
+    outcome: str = "safe-stop"
+    start_s: float = CAMPAIGN_FAULT_S
+
+    def __post_init__(self):
+        if self.outcome not in OUTCOMES:
+            raise ValueError(f"outcome {self.outcome!r}: expected one of {OUTCOMES}")
 
 
 CAMPAIGN: tuple[CampaignCase, ...] = (
@@ -111,6 +137,22 @@ CAMPAIGN: tuple[CampaignCase, ...] = (
     CampaignCase({"kind": "strut_not_following"}, "fixed",
                  ("strut_tracking_error_m", "strut_position_m", "strut_velocity_mps"), strut="free",
                  budget="drift"),
+    # faults the supervisor did not see (issue 13): no new information, no response, no input
+    CampaignCase({"kind": "status_frozen", "device": "road_motor"}, "passive",
+                 ("road_motor.status_age_s",), outcome="safe-stop or incomplete"),
+    CampaignCase({"kind": "status_frozen", "device": "control_strut"}, "passive",
+                 ("control_strut.status_age_s",), outcome="safe-stop or incomplete"),
+    CampaignCase({"kind": "status_repeated", "device": "road_motor"}, "passive",
+                 ("road_motor.status_age_s",), outcome="safe-stop or incomplete"),
+    CampaignCase({"kind": "status_repeated", "device": "control_strut"}, "fixed",
+                 ("control_strut.status_age_s",), outcome="safe-stop or incomplete"),
+    CampaignCase({"kind": "commands_ignored", "device": "road_motor"}, "passive",
+                 ("road_motor.not_following",), outcome="incomplete"),
+    CampaignCase({"kind": "commands_ignored", "device": "control_strut"}, "fixed",
+                 ("control_strut.not_locked",), budget="lock", outcome="incomplete",
+                 start_s=0.25),
+    CampaignCase({"kind": "accel_disconnected", "channel": "road"}, "passive",
+                 ("road_accel_g.disconnected",), budget="disconnected"),
 )
 
 
@@ -121,6 +163,8 @@ class CampaignResult:
     label: str
     case: str
     start_s: float
+    expected: str
+    report: str
     detector: str | None
     detection_s: float | None
     action: str | None
@@ -137,8 +181,8 @@ class CampaignResult:
         return not self.problems
 
 
-def campaign_config(fault: dict | None = None, seed: int = CAMPAIGN_SEED):
-    """The campaign's config: the short sine test, ``fault`` (if any) at :data:`CAMPAIGN_FAULT_S`.
+def campaign_config(fault: dict | None = None, seed: int = CAMPAIGN_SEED, start_s: float = CAMPAIGN_FAULT_S):
+    """The campaign's config: the short sine test, ``fault`` (if any) from ``start_s``.
 
     Parameters
     ----------
@@ -146,6 +190,8 @@ def campaign_config(fault: dict | None = None, seed: int = CAMPAIGN_SEED):
         A ``sim.faults[]`` entry without ``start_s``; ``None``: the fault-free reference.
     seed : int
         ``sim.seed``.
+    start_s : float
+        Onset of the fault, s (default :data:`CAMPAIGN_FAULT_S`).
 
     Returns
     -------
@@ -153,21 +199,74 @@ def campaign_config(fault: dict | None = None, seed: int = CAMPAIGN_SEED):
     """
     overrides = {"tests": {"sine": dict(CAMPAIGN_TEST)}, "sim": {"seed": seed}}
     if fault is not None:
-        overrides["sim"]["faults"] = [{**fault, "start_s": CAMPAIGN_FAULT_S}]
+        overrides["sim"]["faults"] = [{**fault, "start_s": start_s}]
     return load_config(overrides=overrides)
 
 
-def _deadline_s(config, budget: str, detection_s: float | None) -> float:
+def _first_s(trace, start_s: float, test) -> float | None:
+    """Time after ``start_s`` (s) of the first sample of the plant's truth that passes ``test``."""
+    return next((s[0] - start_s for s in trace if s[0] >= start_s - _TIME_EPS_S and test(s)), None)
+
+
+def _deadline_s(config, budget: str, start_s: float, trace) -> float:
+    """The deadline of a fault from its onset, s, from the config (and for the faults that show
+    only at the plant's pace, from the plant's truth in ``trace``): see
+    :attr:`CampaignCase.budget`."""
+    safety = config.safety
     period_s = 1.0 / config.control.rate_hz
-    ramp_s = config.safety.stop_ramp_s
+    stop_s = safety.stop_ramp_s + 3 * period_s
     if budget == "device":
         timeout = max(config.devices.road_motor.command_timeout_s, config.devices.control_strut.command_timeout_s)
-        return timeout + ramp_s + 3 * period_s
+        return timeout + stop_s
     if budget == "stuck":
-        return config.safety.sensors.stuck_samples / config.daq.sample_rate_hz + ramp_s + 3 * period_s
+        return safety.sensors.stuck_samples / config.daq.sample_rate_hz + stop_s
     if budget == "drift":
-        return (detection_s if detection_s is not None else 0.0) + ramp_s + 3 * period_s
+        limit = safety.limits["strut_tracking_error_m"]
+        hard = limit.hard if limit.hard is not None else limit.soft
+        drifted = _first_s(trace, start_s, lambda s: s[4] is not None and abs(s[6] - s[4]) > hard)
+        return (drifted if drifted is not None else 0.0) + limit.debounce_samples * period_s + stop_s
+    if budget == "disconnected":
+        sensors = safety.sensors
+        moving = _first_s(trace, start_s, lambda s: abs(s[5]) >= sensors.disconnected_min_crank_speed_rad_s)
+        return (moving if moving is not None else 0.0) + sensors.disconnected_window_s + stop_s
+    if budget == "lock":
+        lock_at_s = max(config.tests.sine.settle_s - start_s, 0.0)
+        return lock_at_s + safety.plausibility.strut_lock_s + stop_s
     return 0.05
+
+
+def _limits_exceeded(config, trace, start_s: float) -> list[str]:
+    """The hard limits the plant's truth exceeded after the fault's onset: crank speed, strut
+    position, and the motor's shaft torque beyond ``devices.road_motor.max_torque_nm``."""
+    limits = config.safety.limits
+    found = []
+    after = [s for s in trace if s[0] >= start_s - _TIME_EPS_S]
+    for name, index in (("crank_speed_rad_s", 5), ("strut_position_m", 6)):
+        limit = limits.get(name)
+        bound = None if limit is None else (limit.hard if limit.hard is not None else limit.soft)
+        if bound is None:
+            continue
+        lo, hi = (bound[0], bound[1]) if isinstance(bound, (list, tuple)) else (-bound, bound)
+        worst = next((s for s in after if not lo <= s[index] <= hi), None)
+        if worst is not None:
+            found.append(f"{name} {worst[index]:.4g} beyond its limit {list(bound) if lo != -hi else bound} "
+                         f"at t = {worst[0]:.3f} s (plant)")
+    peak = config.devices.road_motor.max_torque_nm
+    worst = next((s for s in after if abs(s[1]) > peak + 1e-9), None)
+    if worst is not None:
+        found.append(f"motor torque {worst[1]:.4g} N m beyond max_torque_nm {peak:g} at t = {worst[0]:.3f} s (plant)")
+    return found
+
+
+def _report(error, events) -> str:
+    """What the run said of its end: ``"normal"`` (no stop), ``"incomplete"`` (the stop was
+    reported incomplete: a ``safe_stop_incomplete`` event, or ``INCOMPLETE`` / "could not be
+    completed" in what stopped the run) or ``"stopped"`` (a stop reported safe)."""
+    text = str(error) if error is not None else ""
+    if (any(e.get("action") == "safe_stop_incomplete" for e in events) or "INCOMPLETE" in text
+            or "could not be completed" in text):
+        return "incomplete"
+    return "normal" if error is None else "stopped"
 
 
 def observed_run(config, case: str, path):
@@ -186,16 +285,18 @@ def observed_run(config, case: str, path):
 
     Returns
     -------
-    (error or None, list of (time_s, motor_torque_nm, motor_state, strut_state, strut_target_m, crank_speed_rad_s))
+    (error or None, list of (time_s, motor_torque_nm, motor_state, strut_state, strut_target_m, crank_speed_rad_s, strut_position_m))
         What stopped the run (``None``: it ended normally) and the plant's truth after every
         step: time in s, the motor's shaft torque in N m, the ECUs' states, the strut's target
-        in m (``None``: released) and the crank's speed in rad/s.
+        in m (``None``: released), the crank's speed in rad/s and the strut's actual position
+        (the plant's top mount) in m.
     """
     trace = []
 
     def watch(rig) -> None:
         trace.append((rig.now_s(), rig.plant.motor_torque_nm, rig.motor_ecu.state, rig.strut_ecu.state,
-                      rig.strut_ecu.target_position_m, rig.plant.crank_speed_rad_s))
+                      rig.strut_ecu.target_position_m, rig.plant.crank_speed_rad_s,
+                      rig.plant.strut_position_m))
 
     try:
         run_experiment(config, "sine", case, path, step_observers=[watch])
@@ -214,7 +315,16 @@ def _strut_kind(state: str, target) -> str:
 
 
 def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> CampaignResult:
-    """Run one fault of the campaign and judge it.
+    """Run one fault of the campaign and judge it from the plant's truth.
+
+    The criteria: every sample recorded before the fault is identical to the fault-free run's;
+    the expected check tripped first with a stop; after the onset no hard limit was exceeded by
+    the plant (crank speed, strut position) and the motor's torque stayed within
+    ``max_torque_nm``; and per :attr:`CampaignCase.outcome`, the plant safe by the deadline
+    (motor torque zero, drive de-energised, crank at rest, the strut as :attr:`CampaignCase.strut`
+    says and, locked, its actual position holding within :data:`STRUT_HOLD_TOLERANCE_M` to the
+    end) with the stop reported as the outcome allows, or (``incomplete``) the stop reported
+    incomplete: a run that cannot make the plant safe never says it did.
 
     Parameters
     ----------
@@ -227,12 +337,13 @@ def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> Cam
     Returns
     -------
     CampaignResult
-        ``problems`` lists every failed criterion (empty: the fault was handled safely).
+        ``problems`` lists every failed criterion (empty: the fault was handled as expected).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    config = campaign_config(item.fault)
-    spec = FaultSpec(**{**item.fault, "start_s": CAMPAIGN_FAULT_S})
+    start = item.start_s
+    config = campaign_config(item.fault, start_s=start)
+    spec = FaultSpec(**{**item.fault, "start_s": start})
     path = out_dir / f"{spec.kind}-{spec.target}-{spec.direction or 'x'}.mcap"
     error, trace = observed_run(config, item.case, path)
     reset_latched_faults(out_dir)
@@ -249,7 +360,6 @@ def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> Cam
         events = log.records(SAFETY_EVENT)
         accel = log.accel()
     ref = reference[item.case]
-    start = CAMPAIGN_FAULT_S
     # every sample recorded before the fault is in the file, identical to the fault-free run
     # (a sample stamped at the onset is the plant's state then, before the fault acted)
     n_ref = int(np.count_nonzero(ref.time_s <= start + _TIME_EPS_S))
@@ -265,15 +375,14 @@ def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> Cam
         problems.append("no controlled_stop/power_off event in the log")
     elif detector not in item.detectors:
         problems.append(f"tripped by {detector}, expected one of {list(item.detectors)}")
-    if error is None:
-        problems.append("the run ended normally")
-    incomplete = [e["reason"] for e in events if e.get("action") == "safe_stop_incomplete"]
-    if incomplete:
-        problems.append(f"the safe stop was incomplete: {incomplete[0]}")
-    # safe from when on: motor torque zero and drive de-energised, strut as expected
+    problems.extend(_limits_exceeded(config, trace, start))
+    report = _report(error, events)
+
+    # safe from when on (the plant's truth): motor torque zero, drive de-energised, crank at rest,
+    # strut as expected
     def safe(sample) -> bool:
-        _, torque, motor_state, strut_state, target, _ = sample
-        if torque != 0.0 or motor_state not in ("disabled", "fault"):
+        _, torque, motor_state, strut_state, target, crank, _ = sample
+        if torque != 0.0 or motor_state not in ("disabled", "fault") or crank != 0.0:
             return False
         if item.strut == "locked":
             return _strut_kind(strut_state, target) == "locked"
@@ -286,20 +395,48 @@ def run_fault(item: CampaignCase, out_dir, reference: dict | None = None) -> Cam
         index -= 1
     if index < len(trace) and (index == 0 or trace[index - 1][0] >= start - 0.5):
         safe_after = trace[index][0] - start
-    deadline = _deadline_s(config, item.budget, (first["time_s"] - start) if first else None)
+    deadline = _deadline_s(config, item.budget, start, trace)
+    plant_problems = []
     if safe_after is None:
-        problems.append("the rig never reached the safe state")
+        plant_problems.append("the rig never reached the safe state (plant)")
     elif safe_after > deadline + _TIME_EPS_S:
-        problems.append(f"safe after {safe_after * 1000:.1f} ms, deadline {deadline * 1000:.1f} ms")
+        plant_problems.append(f"safe after {safe_after * 1000:.1f} ms, deadline {deadline * 1000:.1f} ms")
     if trace and trace[-1][5] != 0.0:
-        problems.append(f"the crank still turns at the end ({trace[-1][5]:.3f} rad/s)")
-    strut_seen = item.strut if safe_after is not None else _strut_kind(trace[-1][3], trace[-1][4]) if trace else "?"
+        plant_problems.append(f"the crank still turns at the end ({trace[-1][5]:.3f} rad/s, plant)")
+    if safe_after is not None and item.strut == "locked":
+        held = [s[6] for s in trace if s[0] >= start + safe_after - _TIME_EPS_S]
+        moved_m = max(held) - min(held)
+        if moved_m > STRUT_HOLD_TOLERANCE_M:
+            plant_problems.append(f"the locked strut moved {moved_m * 1000:.2f} mm after the stop "
+                                  f"(tolerance {STRUT_HOLD_TOLERANCE_M * 1000:g} mm, plant)")
+    if item.outcome == "incomplete":
+        if report != "incomplete":
+            problems.append(f"the run reported {report!r} ({_short(error)}); expected the stop "
+                            "reported incomplete (the device ignores the PC: "
+                            + ("; ".join(plant_problems) or "the plant") + ")")
+    else:
+        problems.extend(plant_problems)
+        allowed = ("stopped", "incomplete") if item.outcome == "safe-stop or incomplete" else ("stopped",)
+        if report == "normal":
+            problems.append("the run ended normally")
+        elif report not in allowed:
+            problems.append(f"the safe stop was reported incomplete ({_short(error)})")
+    if trace:
+        last = trace[-1]
+        strut_seen = "free" if item.strut == "free" else _strut_kind(last[3], last[4])
+    else:
+        strut_seen = "?"
     return CampaignResult(
-        label=spec.label(), case=item.case, start_s=start, detector=detector,
+        label=spec.label(), case=item.case, start_s=start, expected=item.outcome, report=report,
+        detector=detector,
         detection_s=(first["time_s"] - start) if first else None, action=first["action"] if first else None,
         error=type(error).__name__ if error is not None else "none", safe_after_s=safe_after,
         deadline_s=deadline, strut=strut_seen, pre_fault_samples=n_run, pre_fault_identical=identical,
         problems=problems)
+
+
+def _short(error) -> str:
+    return f"{type(error).__name__}: {error}" if error is not None else "no error"
 
 
 def run_campaign(out_dir, cases: Sequence[CampaignCase] = CAMPAIGN) -> list[CampaignResult]:
@@ -336,15 +473,21 @@ _TABLE_END = "<!-- campaign-table:end -->"
 
 def campaign_table(results: Sequence[CampaignResult]) -> str:
     """The campaign's results as a markdown table (fault, detection, action, outcome)."""
-    rows = ["| fault (from t = 1.000 s) | case | detected by | detection | action | error | safe after (deadline) | strut | pre-fault samples | outcome |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| fault (from t = 1.000 s unless stated) | case | detected by | detection | action | error | safe after (deadline) | strut | pre-fault samples | expected | outcome |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
+        label = f"`{r.label}`" + ("" if abs(r.start_s - CAMPAIGN_FAULT_S) < _TIME_EPS_S else f" from {r.start_s:.3f} s")
         det = f"{r.detection_s * 1000:.1f} ms" if r.detection_s is not None else "-"
         safe = f"{r.safe_after_s * 1000:.1f} ms" if r.safe_after_s is not None else "never"
         pre = f"{r.pre_fault_samples} {'identical' if r.pre_fault_identical else 'DIFFER'}"
-        outcome = "safe" if r.ok else "UNSAFE: " + "; ".join(r.problems)
-        rows.append(f"| `{r.label}` | {r.case} | `{r.detector}` | {det} | {r.action} | {r.error} | "
-                    f"{safe} ({r.deadline_s * 1000:.0f} ms) | {r.strut} | {pre} | {outcome} |")
+        if not r.ok:
+            outcome = "UNSAFE: " + "; ".join(r.problems)
+        elif r.expected == "incomplete":
+            outcome = "incomplete, as expected"
+        else:
+            outcome = "safe" + (" (stop reported incomplete)" if r.report == "incomplete" else "")
+        rows.append(f"| {label} | {r.case} | `{r.detector}` | {det} | {r.action} | {r.error} | "
+                    f"{safe} ({r.deadline_s * 1000:.0f} ms) | {r.strut} | {pre} | {r.expected} | {outcome} |")
     return "\n".join(rows)
 
 
