@@ -3,10 +3,12 @@ deadline, the decision is in the log, and no sample recorded before the fault is
 
 import pytest
 
-from rig.errors import RunLogError
+from rig.config import load_config
+from rig.errors import RunLogError, SafetyStop
 from rig.log.reader import RunLog
 from rig.run.supervisor import STOP_ACTIONS
-from rig.studies.campaign import CAMPAIGN, CAMPAIGN_FAULT_S, campaign_config, observed_run, run_fault
+from rig.studies.campaign import (CAMPAIGN, CAMPAIGN_FAULT_S, CampaignCase, _deadline_s, _limits_exceeded,
+                                  _report, campaign_config, observed_run, run_fault)
 from sim_backend.faults import FAULT_KINDS
 
 
@@ -91,3 +93,62 @@ def test_a_run_refused_before_it_starts_is_raised_not_judged(tmp_path):
     with pytest.raises(RunLogError, match="exists"):
         observed_run(campaign_config(None), "passive", path)
     assert path.read_bytes() == b""
+
+
+def _trace(samples):
+    """Plant-truth samples (time_s, torque, motor state, strut state, target, crank, position)."""
+    return [tuple(s) for s in samples]
+
+
+def test_deadlines_come_from_the_config_and_the_plant_never_from_the_detection():
+    config = campaign_config(None)
+    period = 1.0 / config.control.rate_hz
+    stop = config.safety.stop_ramp_s + 3 * period
+    start = CAMPAIGN_FAULT_S
+    assert _deadline_s(config, "check", start, []) == 0.05
+    assert _deadline_s(config, "device", start, []) == pytest.approx(0.05 + stop)
+    # the strut that stops following: when the plant's top mount is first beyond 1 mm of its
+    # lock command, whatever the supervisor saw
+    drift = _trace((start + k * period, 0.0, "disabled", "locked", 0.34, 0.0, 0.34 + k * 3e-4)
+                   for k in range(40))
+    assert _deadline_s(config, "drift", start, drift) == pytest.approx(0.004 + 5 * period + stop)
+    # a slower ramp is a longer deadline: it is the specification's
+    slower = load_config(overrides={"tests": {"sine": {"torque_nm": 1.0}}, "safety": {"stop_ramp_s": 0.05}})
+    assert _deadline_s(slower, "device", start, []) == pytest.approx(0.05 + 0.05 + 3 * period)
+    crank = _trace((start + k * period, 1.0, "enabled_torque", "released", None, 3.0 + 0.1 * k, 0.34)
+                   for k in range(40))
+    assert _deadline_s(config, "disconnected", start, crank) == pytest.approx(0.010 + 0.2 + stop)
+    assert _deadline_s(config, "lock", 0.25, []) == pytest.approx(0.05 + 0.1 + stop)
+
+
+def test_limits_after_the_fault_are_judged_from_the_plant():
+    config = campaign_config(None)
+    start = CAMPAIGN_FAULT_S
+    fine = [(start - 0.1, 5.0, "enabled_torque", "released", None, 20.0, 0.34),  # before: not judged
+            (start + 0.01, 1.0, "enabled_torque", "released", None, 14.9, 0.47)]
+    assert _limits_exceeded(config, fine, start) == []
+    bad = fine + [(start + 0.02, -3.5, "enabled_torque", "released", None, -15.5, 0.19)]
+    found = _limits_exceeded(config, bad, start)
+    assert len(found) == 3 and all("(plant)" in f for f in found)
+    assert any(f.startswith("crank_speed_rad_s -15.5") for f in found)  # the negative side too
+    assert any(f.startswith("strut_position_m 0.19") for f in found)
+    assert any(f.startswith("motor torque -3.5") for f in found)
+
+
+def test_what_a_run_reported_is_read_from_its_error_and_events():
+    assert _report(None, []) == "normal"
+    assert _report(SafetyStop("x; the rig was stopped safely"), []) == "stopped"
+    assert _report(SafetyStop("INCOMPLETE: the crank still turns"), []) == "incomplete"
+    assert _report(SafetyStop("x"), [{"action": "safe_stop_incomplete"}]) == "incomplete"
+
+
+def test_every_campaign_row_names_an_outcome_and_the_new_faults_have_theirs():
+    by_kind = {(c.fault["kind"], c.fault.get("device") or c.fault.get("channel")): c for c in CAMPAIGN}
+    assert by_kind[("commands_ignored", "road_motor")].outcome == "incomplete"
+    assert by_kind[("commands_ignored", "control_strut")].outcome == "incomplete"
+    for device in ("road_motor", "control_strut"):
+        for kind in ("status_frozen", "status_repeated"):
+            assert by_kind[(kind, device)].outcome == "safe-stop or incomplete"
+    assert by_kind[("accel_disconnected", "road")].budget == "disconnected"
+    with pytest.raises(ValueError, match="outcome"):
+        CampaignCase({"kind": "bus_off", "device": "road_motor"}, "passive", ("x",), outcome="fine")
