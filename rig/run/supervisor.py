@@ -38,6 +38,8 @@ ACCEL_SUFFIX = "_accel_g"
 DEVICE_LABELS = {"road_motor": "road motor", "control_strut": "control strut",
                  "strut_travel": "strut travel sensor", "strut_drive": "control strut drive"}
 _TIME_EPS_S = 1e-9
+#: Ticks per step of the disconnected check's sliding window (10 ms at the default 1 kHz).
+DISCONNECTED_STEP_TICKS = 10
 
 
 def severity(action: str | None) -> int:
@@ -298,13 +300,20 @@ class Supervisor:
         self._motor_wrong_since_s: float | None = None
         self._lock_command_m = math.nan
         self._lock_waiting_since_s: float | None = None
-        # disconnected inputs: per tick, each channel's sum of squares about its 0 V reading
-        # (g^2) and the sample count, over the last window's ticks
+        # disconnected inputs: per chunk of ticks, each channel's sum of squares about its 0 V
+        # reading (g^2) and the sample count, over the last window's chunks
         self._zero_v_g = np.array([-c.bias_v / c.sensitivity_v_per_g for c in config.daq.channels])[:, None]
-        n_window = max(1, int(math.ceil(sensors.disconnected_window_s * config.control.rate_hz - 1e-9)))
-        self._flat_sq = np.zeros((n_window, n_ch))
-        self._flat_n = np.zeros(n_window, dtype=np.int64)
+        n_ticks = sensors.disconnected_window_s * config.control.rate_hz
+        n_chunks = max(1, int(math.ceil(n_ticks / DISCONNECTED_STEP_TICKS - 1e-9)))
+        self._zero_v_is_0 = not self._zero_v_g.any()
+        self._flat_sq = np.zeros((n_chunks, n_ch))  # per chunk of ticks in the window
+        self._flat_n = np.zeros(n_chunks, dtype=np.int64)
+        self._flat_chunk = np.zeros(n_ch)  # the chunk being summed
+        self._flat_chunk_n = 0
         self._flat_ticks = 0
+        self._flat_total = np.zeros(n_ch)  # the window's sums, kept as ticks enter and leave it
+        self._flat_count = 0
+        self._flat_active = False  # a disconnected condition is in force
         self._flat_keys = [f"{n}{ACCEL_SUFFIX}.disconnected" for n in self.channel_names]
         self.action: str | None = None
         self.stop_event: SafetyEvent | None = None
@@ -644,37 +653,62 @@ class Supervisor:
         ``safety.sensors.disconnected_min_crank_speed_rad_s`` (the road generator moves the whole
         rig), a channel whose rms about its 0 V reading (``-bias_v / sensitivity_v_per_g``, g)
         over the last ``disconnected_window_s`` stays below ``disconnected_floor_g`` reads no
-        motion: the event ``<channel>_accel_g.disconnected``. The window restarts whenever the
-        crank is slower (or its speed unknown); a floor of 0 turns the check off."""
+        motion: the event ``<channel>_accel_g.disconnected``. The window slides by
+        :data:`DISCONNECTED_STEP_TICKS` ticks and restarts whenever the crank is slower (or its speed
+        unknown); a floor of 0 turns the check off."""
         sensors = self.safety.sensors
         moving = abs(crank_speed_rad_s) >= sensors.disconnected_min_crank_speed_rad_s  # NaN: False
         if not moving or sensors.disconnected_floor_g <= 0.0:
             if self._flat_ticks:
                 self._flat_ticks = 0
-                for ch, key in enumerate(self._flat_keys):
+                for key in self._flat_keys:
                     if self._sensor_active.get(key):
                         self._condition(out, time_s, key, False, sensors.disconnected_action, None, None, "")
+                self._flat_active = False
             return
         if block is None or not block.shape[1]:
             return
-        row = self._flat_ticks % self._flat_sq.shape[0]
-        self._flat_sq[row] = np.square(block - self._zero_v_g).sum(axis=1)
-        self._flat_n[row] = block.shape[1]
+        if not self._flat_ticks:  # a new window
+            self._flat_total[:] = 0.0
+            self._flat_count = 0
+            self._flat_chunk[:] = 0.0
+            self._flat_chunk_n = 0
+        diff = block if self._zero_v_is_0 else block - self._zero_v_g
+        self._flat_chunk += np.einsum("ij,ij->i", diff, diff)
+        self._flat_chunk_n += block.shape[1]
         self._flat_ticks += 1
-        if self._flat_ticks < self._flat_sq.shape[0]:  # the window is not full yet
+        if self._flat_ticks % DISCONNECTED_STEP_TICKS:  # the window moves on by whole chunks of ticks
             return
-        rms_g = np.sqrt(self._flat_sq.sum(axis=0) / int(self._flat_n.sum()))
+        chunk = self._flat_chunk
+        if not math.isfinite(float(chunk.sum())):  # a NaN sample is no flat reading (the NaN check reports it)
+            chunk = np.nan_to_num(chunk, nan=1.0, posinf=1.0)
+        rows = self._flat_sq.shape[0]
+        row = (self._flat_ticks // DISCONNECTED_STEP_TICKS - 1) % rows
+        if self._flat_ticks > rows * DISCONNECTED_STEP_TICKS:  # the oldest chunk leaves the window
+            self._flat_total -= self._flat_sq[row]
+            self._flat_count -= int(self._flat_n[row])
+        self._flat_sq[row] = chunk
+        self._flat_n[row] = self._flat_chunk_n
+        self._flat_total += chunk
+        self._flat_count += self._flat_chunk_n
+        self._flat_chunk.fill(0.0)
+        self._flat_chunk_n = 0
+        if self._flat_ticks < rows * DISCONNECTED_STEP_TICKS:  # the window is not full yet
+            return
         floor = sensors.disconnected_floor_g
+        flat = self._flat_total < floor * floor * self._flat_count
+        if not (flat.any() or self._flat_active):
+            return
+        rms_g = np.sqrt(np.maximum(self._flat_total, 0.0) / self._flat_count)
+        self.exceeding = self.exceeding or bool(flat.any())
         for ch, name in enumerate(self.channel_names):
             key = self._flat_keys[ch]
-            flat = bool(rms_g[ch] < floor)  # NaN: not flat (the NaN check reports it)
-            if flat:
-                self.exceeding = True
-            if flat or self._sensor_active.get(key):
-                self._condition(out, time_s, key, flat, sensors.disconnected_action, float(rms_g[ch]), floor,
-                                f"{name} accelerometer reads no motion: {rms_g[ch]:.3g} g rms about its 0 V "
-                                f"reading over {sensors.disconnected_window_s:g} s while the crank turns at "
+            if flat[ch] or self._sensor_active.get(key):
+                self._condition(out, time_s, key, bool(flat[ch]), sensors.disconnected_action, float(rms_g[ch]),
+                                floor, f"{name} accelerometer reads no motion: {rms_g[ch]:.3g} g rms about its "
+                                f"0 V reading over {sensors.disconnected_window_s:g} s while the crank turns at "
                                 f"{crank_speed_rad_s:.3g} rad/s (disconnected?)")
+        self._flat_active = any(self._sensor_active.get(key) for key in self._flat_keys)
 
     def _check_loop(self, out, time_s: float, loop: LoopHealth) -> None:
         self._check_scalar(out, time_s, "loop_lateness_s", float(loop.lateness_s))

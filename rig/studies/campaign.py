@@ -33,7 +33,7 @@ from rig.log.reader import RunLog
 from rig.log.topics import SAFETY_EVENT
 from rig.run.latch import reset_latched_faults
 from rig.run.runner import run_experiment
-from rig.run.supervisor import STOP_ACTIONS
+from rig.run.supervisor import DISCONNECTED_STEP_TICKS, STOP_ACTIONS
 from sim_backend.faults import FaultSpec
 
 #: The short sine test of the campaign (s): the motor is ramping up when the faults begin.
@@ -81,8 +81,8 @@ class CampaignCase:
         ``"drift"`` the time the plant's strut is first beyond the hard tracking limit + its
         debounce + the stop ramp + 3 ticks (the fault shows only once the strut has drifted, at
         the plant's pace); ``"disconnected"`` the time the plant's crank first turns at
-        ``disconnected_min_crank_speed_rad_s`` + ``disconnected_window_s`` + the stop ramp + 3
-        ticks; ``"lock"`` the lock phase's start + ``plausibility.strut_lock_s`` + the stop ramp
+        ``disconnected_min_crank_speed_rad_s`` + ``disconnected_window_s`` + the window's step
+        (:data:`rig.run.supervisor.DISCONNECTED_STEP_TICKS`) + the stop ramp + 3 ticks; ``"lock"`` the lock phase's start + ``plausibility.strut_lock_s`` + the stop ramp
         + 3 ticks.
     outcome : str
         One of :data:`OUTCOMES`.
@@ -228,7 +228,8 @@ def _deadline_s(config, budget: str, start_s: float, trace) -> float:
     if budget == "disconnected":
         sensors = safety.sensors
         moving = _first_s(trace, start_s, lambda s: abs(s[5]) >= sensors.disconnected_min_crank_speed_rad_s)
-        return (moving if moving is not None else 0.0) + sensors.disconnected_window_s + stop_s
+        return ((moving if moving is not None else 0.0) + sensors.disconnected_window_s
+                + DISCONNECTED_STEP_TICKS * period_s + stop_s)
     if budget == "lock":
         lock_at_s = max(config.tests.sine.settle_s - start_s, 0.0)
         return lock_at_s + safety.plausibility.strut_lock_s + stop_s

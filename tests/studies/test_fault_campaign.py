@@ -117,7 +117,7 @@ def test_deadlines_come_from_the_config_and_the_plant_never_from_the_detection()
     assert _deadline_s(slower, "device", start, []) == pytest.approx(0.05 + 0.05 + 3 * period)
     crank = _trace((start + k * period, 1.0, "enabled_torque", "released", None, 3.0 + 0.1 * k, 0.34)
                    for k in range(40))
-    assert _deadline_s(config, "disconnected", start, crank) == pytest.approx(0.010 + 0.2 + stop)
+    assert _deadline_s(config, "disconnected", start, crank) == pytest.approx(0.010 + 0.2 + 0.010 + stop)
     assert _deadline_s(config, "lock", 0.25, []) == pytest.approx(0.05 + 0.1 + stop)
 
 
