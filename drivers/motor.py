@@ -18,6 +18,11 @@ from drivers import protocol
 from drivers.network import CanNetwork, RawFrame, StatusDevice
 
 MOTOR_STATES = ("disabled", "enabled_torque", "enabled_velocity", "fault")
+#: Crank travel, by the reported speed, after which a turning crank's reported angle must have
+#: changed, rad: ten counts of the 16-bit ``CrankAngle`` signal. Motor statuses identical over
+#: more reported travel carry no new information (a hung firmware): they do not keep the motor
+#: fresh (:class:`drivers.network.StatusDevice`).
+NEWS_ANGLE_RAD = 10 * 2.0 * math.pi / 65536
 MOTOR_MODES = ("disabled", "torque", "velocity")
 
 
@@ -40,7 +45,8 @@ class MotorStatus:
     counter : int
         Rolling counter of the frame.
     received_s : float
-        Time of the poll that received it, s (network clock).
+        Time of the poll that received it, s (network clock); of the last status that carried
+        new information if this one repeats it (:class:`drivers.network.StatusDevice`).
     """
 
     crank_angle_rad: float
@@ -93,6 +99,11 @@ class RoadMotorDriver(StatusDevice):
             counter=signals["Counter"],
             received_s=received_s,
         )
+
+    def _must_have_changed(self, signals: dict, elapsed_s: float) -> bool:
+        """A crank that turns at the reported speed for ``elapsed_s`` (s) has moved more than
+        :data:`NEWS_ANGLE_RAD`."""
+        return abs(signals["CrankSpeed"]) * elapsed_s > NEWS_ANGLE_RAD
 
     def measure_into(self, measurements: dict) -> None:
         """Put the latest status's measurements into ``measurements``: ``crank_angle_rad``
