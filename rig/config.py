@@ -642,10 +642,25 @@ def model_config_text(model: str) -> str:
 _CHECK_COUNTS = (("sensors", "stuck_samples"), ("sensors", "saturation_samples"),
                  ("loop", "max_consecutive_overruns"))
 
-#: The devices' timeouts: a longer one lets a silent device or a stale command go on longer.
-_DEVICE_TIMEOUTS = (("road_motor", "status_timeout_s"), ("road_motor", "command_timeout_s"),
-                    ("control_strut", "status_timeout_s"), ("control_strut", "command_timeout_s"),
-                    ("control_strut", "drive_status_timeout_s"))
+#: The single settings that weaken safety in one direction, by key path: ``"larger"`` (a longer
+#: timeout lets a silent device or a stale command go on longer; a larger torque limit, start-up
+#: grace, stop ramp or stop confirmation deadline allows more), ``"smaller"`` (a narrower
+#: saturation margin sees a clipped sensor later; a shorter bad-frame window counts fewer frames),
+#: ``"false"`` (a check turned off: without StrutDrive frames no strut current is supervised).
+_WEAKER_WHEN = (
+    (("devices", "road_motor", "status_timeout_s"), "larger"),
+    (("devices", "road_motor", "command_timeout_s"), "larger"),
+    (("devices", "control_strut", "status_timeout_s"), "larger"),
+    (("devices", "control_strut", "command_timeout_s"), "larger"),
+    (("devices", "control_strut", "drive_status_timeout_s"), "larger"),
+    (("devices", "road_motor", "max_torque_nm"), "larger"),
+    (("devices", "control_strut", "reports_current"), "false"),
+    (("safety", "startup_grace_s"), "larger"),
+    (("safety", "stop_ramp_s"), "larger"),
+    (("safety", "stop_confirm_s"), "larger"),
+    (("safety", "sensors", "saturation_margin_v"), "smaller"),
+    (("safety", "can", "bad_frames_window_s"), "smaller"),
+)
 
 
 @functools.lru_cache(maxsize=1)
@@ -683,7 +698,11 @@ def weakened_settings(config: RigConfig) -> list[str]:
       ``safety.loop.max_consecutive_overruns``;
     - ``safety.latch_faults`` false, ``safety.latch_dir`` set (a new folder does not see the latch
       of the old one);
-    - a longer ``status_timeout_s``, ``command_timeout_s`` or ``drive_status_timeout_s`` of a device.
+    - a longer ``status_timeout_s``, ``command_timeout_s`` or ``drive_status_timeout_s`` of a device;
+    - a larger ``devices.road_motor.max_torque_nm``, ``safety.startup_grace_s``,
+      ``safety.stop_ramp_s`` or ``safety.stop_confirm_s``; a smaller
+      ``safety.sensors.saturation_margin_v`` or ``safety.can.bad_frames_window_s``;
+      ``devices.control_strut.reports_current`` false (:data:`_WEAKER_WHEN`).
 
     Parameters
     ----------
@@ -730,12 +749,22 @@ def weakened_settings(config: RigConfig) -> list[str]:
         found.append("safety.latch_faults: true -> false")
     if safety.latch_dir is not None and safety.latch_dir != base.latch_dir:
         found.append(f"safety.latch_dir: null -> {safety.latch_dir}")
-    for device, name in _DEVICE_TIMEOUTS:
-        new = getattr(getattr(config.devices, device), name)
-        old = getattr(getattr(default.devices, device), name)
-        if new > old:
-            found.append(f"devices.{device}.{name}: {old:g} -> {new:g}")
+    for path, weaker_when in _WEAKER_WHEN:
+        new, old = _at(config, path), _at(default, path)
+        if weaker_when == "false":
+            if old and not new:
+                found.append(f"{'.'.join(path)}: true -> false")
+        elif new > old if weaker_when == "larger" else new < old:
+            found.append(f"{'.'.join(path)}: {old:g} -> {new:g}")
     return found
+
+
+def _at(config: RigConfig, path: tuple[str, ...]):
+    """The value at a key path of a config (``("safety", "stop_ramp_s")``)."""
+    value = config
+    for name in path:
+        value = getattr(value, name)
+    return value
 
 
 def check_weakened(config: RigConfig) -> list[str]:

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from rig.cli.main import main
-from rig.config import load_config
+from rig.config import load_config, weakened_settings
 from rig.errors import RigConfigError
 from rig.log.reader import RunLog
 from rig.run.runner import run_experiment
@@ -84,3 +84,29 @@ def test_the_runner_refuses_an_unsigned_hardware_weakening(tmp_path):
     with pytest.raises(RigConfigError, match="safety.weakened_by"):
         run_experiment(config, "sine", "passive", tmp_path / "run.mcap")
     assert not (tmp_path / "run.mcap").exists()
+
+
+# Every single setting that can weaken safety, compared against the default in its own direction:
+# (overrides that weaken it, the entry listed, overrides that make it stricter: nothing listed).
+SCALAR_SETTINGS = [
+    ({"devices": {"road_motor": {"max_torque_nm": 3.5}}}, "devices.road_motor.max_torque_nm: 3 -> 3.5",
+     {"devices": {"road_motor": {"max_torque_nm": 2.0}}}),
+    ({"devices": {"control_strut": {"reports_current": False}}},
+     "devices.control_strut.reports_current: true -> false", {"devices": {"control_strut": {"reports_current": True}}}),
+    ({"safety": {"startup_grace_s": 0.5}}, "safety.startup_grace_s: 0.05 -> 0.5", {"safety": {"startup_grace_s": 0.02}}),
+    ({"safety": {"stop_ramp_s": 0.1}}, "safety.stop_ramp_s: 0.02 -> 0.1", {"safety": {"stop_ramp_s": 0.01}}),
+    ({"safety": {"stop_confirm_s": 2.0}}, "safety.stop_confirm_s: 0.2 -> 2", {"safety": {"stop_confirm_s": 0.1}}),
+    ({"safety": {"sensors": {"saturation_margin_v": 0.01}}}, "safety.sensors.saturation_margin_v: 0.05 -> 0.01",
+     {"safety": {"sensors": {"saturation_margin_v": 0.1}}}),
+    ({"safety": {"can": {"bad_frames_window_s": 0.01}}}, "safety.can.bad_frames_window_s: 0.1 -> 0.01",
+     {"safety": {"can": {"bad_frames_window_s": 1.0}}}),
+    ({"devices": {"road_motor": {"status_timeout_s": 0.01}}}, "devices.road_motor.status_timeout_s: 0.006 -> 0.01",
+     {"devices": {"road_motor": {"status_timeout_s": 0.004}}}),
+]
+
+
+@pytest.mark.parametrize("weaker, entry, stricter", SCALAR_SETTINGS, ids=[row[1].partition(":")[0] for row in
+                                                                         SCALAR_SETTINGS])
+def test_each_setting_is_compared_with_the_default_in_its_own_direction(weaker, entry, stricter):
+    assert weakened_settings(load_config(overrides=weaker)) == [entry]
+    assert weakened_settings(load_config(overrides=stricter)) == []
