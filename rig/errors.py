@@ -12,6 +12,7 @@ class                      builtin         raised when
 ``RunAborted``             ``RuntimeError`` a run failed mid-way (controller, command or I/O error)
 ``SafetyStop``             ``RuntimeError`` the safety supervisor stopped a run (a limit or check tripped)
 ``LatchedFaultError``      ``RuntimeError`` a run is refused: a fault is latched until ``--reset-faults``
+``StopIncomplete``         ``RuntimeError`` a run's final stop was not confirmed (the rig may not be safe)
 =========================  ==============  ==================================================
 
 A stale or faulted device stops a run with :class:`DeviceStaleError` / :class:`DeviceFaultError`
@@ -75,3 +76,9 @@ class SafetyStop(RigError, RuntimeError):
 
 class LatchedFaultError(RigError, RuntimeError):
     """A fault latched by an earlier run blocks new runs until an explicit reset."""
+
+
+class StopIncomplete(RigError, RuntimeError):
+    """A run's final stop was not confirmed in time (the crank not at rest, the strut not locked
+    and holding): the drives were powered off and the operator must check the rig (the message
+    holds the ``INCOMPLETE: ...`` line; docs/safety.md, "Confirmed stops")."""

@@ -8,7 +8,9 @@ Every expected failure (a :class:`rig.errors.RigError`, a bad argument, a missin
 one line on stderr, ``rig: error: ...``, and a non-zero exit code: 2 for usage and input errors
 (a file name too long for the file system among them, wherever it is first used),
 1 for a run that failed (a device went stale or faulted), 130 for a run the operator
-interrupted. No tracebacks: set ``RIG_DEBUG=1`` to see them.
+interrupted (Ctrl-C or SIGTERM), :data:`EXIT_STOP_INCOMPLETE` (4) for a run whose stop was not
+confirmed (``rig: error: INCOMPLETE: <what was not confirmed>; <what the operator must do>
+(<what stopped the run>)``, whatever stopped it). No tracebacks: set ``RIG_DEBUG=1`` to see them.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ from rig.errors import (CanBusError, DaqError, DeviceFaultError, DeviceStaleErro
                         RunAborted, RunInterrupted, SafetyStop)
 from rig.log.recover import add_recover_parser
 from rig.studies.bench import add_bench_parser
+
+#: Exit code of a run whose stop was not confirmed: the rig may not be safe (docs/safety.md).
+EXIT_STOP_INCOMPLETE = 4
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,13 +74,15 @@ def main(argv=None) -> int:
         if debug:
             raise
         text = "; ".join([str(err), *getattr(err, "__notes__", ())])  # notes: e.g. the log failed too
+        if getattr(err, "stop_result", None) == "incomplete":  # before anything else: the rig may not be safe
+            incomplete = getattr(err, "stop_incomplete", None) or "INCOMPLETE: the stop was not confirmed"
+            print(f"rig: error: {incomplete} ({getattr(err, 'stop_cause', None) or err})", file=sys.stderr)
+            return EXIT_STOP_INCOMPLETE
         if isinstance(err, RunInterrupted):
             print(f"rig: interrupted: {text}", file=sys.stderr)
             return EXIT_INTERRUPTED
         if isinstance(err, (DeviceStaleError, DeviceFaultError, SafetyStop)):
-            how = ("run stopped, its safe stop INCOMPLETE" if getattr(err, "stop_result", None) == "incomplete"
-                   else "run stopped safely")
-            print(f"rig: error: {how}: {text}", file=sys.stderr)
+            print(f"rig: error: run stopped safely: {text}", file=sys.stderr)
             return EXIT_FAILED
         if isinstance(err, (RunAborted, CanBusError, DaqError, ProtocolError)):
             print(f"rig: error: {text}", file=sys.stderr)  # a failure of the rig, not of the input

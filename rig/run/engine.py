@@ -31,6 +31,7 @@ import math
 import sys
 import time
 from array import array
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -41,7 +42,8 @@ from controllers.base import SETPOINT_KINDS, Commands, StrutCommand
 from drivers.daq.accel import scale_block
 from drivers.motor import RoadMotorDriver
 from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutTravelMonitor
-from rig.errors import DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop
+from rig.errors import (DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop,
+                        StopIncomplete)
 from rig.log import topics
 from rig.run.experiments import Experiment, Phase
 from rig.run.latch import latch_folder, write_latch
@@ -65,6 +67,23 @@ DEVICES = (
 SAFE_STOP_TICKS = 20
 #: GIL switch interval in wall-clock runs, s (Python's default is 5 ms).
 REALTIME_SWITCH_INTERVAL_S = 2e-4
+
+# -- stop confirmation (docs/safety.md, "Confirmed stops") ----------------------------------
+#: A stop is confirmed once every check below has held over this many consecutive control ticks
+#: (the window: 20 ms at 1 kHz).
+STOP_WINDOW_TICKS = SAFE_STOP_TICKS
+#: The crank is at rest: the motor status's crank speed at most this, rad/s.
+STOP_CRANK_REST_RAD_S = 0.01
+#: ... and its crank angle moves at most this over the window, rad (about 10 encoder counts).
+STOP_CRANK_ANGLE_SPREAD_RAD = 1e-3
+#: ... and the road accelerometer (on the slider the crank drives) is quiet: rms over the window
+#: at most this, g (noise 0.002 g at rest; the crank at 10 rad/s gives 0.39 g rms).
+STOP_ROAD_REST_G_RMS = 0.05
+#: The locked strut holds: its reported position moves at most this over the window, m.
+STOP_STRUT_HOLD_M = 1e-4
+#: What the operator must do after a stop that was not confirmed (the end of ``INCOMPLETE: ...``).
+OPERATOR_ACTION = ("press the hardwired emergency stop, then check that the crank is at rest and the strut "
+                   "holds before anyone approaches the rig; fix the cause before the next run")
 
 
 @dataclass
@@ -103,6 +122,9 @@ class RunOutcome:
     stopped_by: str | None = None
     lock_position_m: float | None = None
     safety: dict = field(default_factory=dict)
+    #: The final stop was confirmed (crank at rest, strut locked and holding): always true on a
+    #: returned outcome, since a stop that is not confirmed raises (``stop_result`` ``"incomplete"``).
+    stop_confirmed: bool = True
 
     @property
     def speed_ratio(self) -> float:
@@ -123,6 +145,109 @@ def _realtime_interpreter():
     finally:
         gc.unfreeze()
         sys.setswitchinterval(interval)
+
+
+class StopConfirmation:
+    """Whether a stop reached the safe state, judged from the devices' reports and the sensors
+    over the last :data:`STOP_WINDOW_TICKS` control ticks.
+
+    Confirmed when, in every tick of the window: the road motor's status is fresh, its drive
+    ``disabled`` (or ``fault``: stopped by itself) with the crank speed at most
+    :data:`STOP_CRANK_REST_RAD_S`; the control strut's status is fresh and ``locked`` (``fault``:
+    the strut's own stop holds it; ``released`` after a power off); and over the window: the
+    crank angle moves at most :data:`STOP_CRANK_ANGLE_SPREAD_RAD`, the road accelerometer's rms
+    is at most :data:`STOP_ROAD_REST_G_RMS` (the 1:10 rig: a device that lies about its crank
+    still shakes the road generator) and it could be read in every tick, and a locked strut's
+    position moves at most :data:`STOP_STRUT_HOLD_M`.
+
+    Parameters
+    ----------
+    backend : rig.run.backends.Backend
+        The opened backend (its ``motor`` and ``strut`` drivers; no motor: a vehicle model).
+    action : str
+        ``"controlled_stop"`` (strut locked) or ``"power_off"`` (strut released).
+    road_index : int or None
+        Row of the road accelerometer in the DAQ blocks (None: no road generator to watch).
+    """
+
+    def __init__(self, backend, action: str, road_index: int | None):
+        self.motor = backend.motor
+        self.strut = backend.strut if backend.has_control_mass else None
+        self.road_index = road_index if self.motor is not None else None
+        self.action = action
+        self._ticks: deque = deque(maxlen=STOP_WINDOW_TICKS)
+
+    def restart(self, action: str) -> None:
+        """A different safe state from now on (a second interrupt powered the drives off)."""
+        self.action = action
+        self._ticks.clear()
+
+    def observe(self, t: float, block_g, read_ok: bool) -> None:
+        """Take one tick: the statuses the drivers hold at ``t`` and the DAQ block of the tick
+        (scaled to g; None: no samples), ``read_ok`` false when reading the rig failed."""
+        problems, angle, position = [], None, None
+        motor = self.motor
+        if motor is not None:
+            status = motor.status
+            if status is None or not motor.is_fresh(t):
+                problems.append("the road motor's status is stale")
+            else:
+                if status.state not in ("disabled", "fault"):
+                    problems.append(f"the road motor reports {status.state}, not disabled")
+                if not abs(status.crank_speed_rad_s) <= STOP_CRANK_REST_RAD_S:
+                    problems.append(f"the crank is still turning ({status.crank_speed_rad_s:.2f} rad/s)")
+                angle = status.crank_angle_rad
+        road = None
+        if self.road_index is not None:
+            if not read_ok:
+                problems.append("the road accelerometer could not be read")
+            elif block_g is not None:
+                road = np.asarray(block_g[self.road_index], dtype=float)
+        strut = self.strut
+        if strut is not None:
+            status = strut.status
+            wanted = ("released", "fault") if self.action == "power_off" else ("locked", "fault")
+            if status is None or not strut.is_fresh(t):
+                problems.append("the control strut's status is stale")
+            elif status.state not in wanted:
+                problems.append(f"the control strut reports {status.state}, not {wanted[0]}")
+            elif status.state != "released":
+                position = status.position_m
+        self._ticks.append((problems, angle, road, position))
+
+    def problems(self) -> list[str]:
+        """What is not confirmed over the window (empty: the stop is confirmed)."""
+        ticks = self._ticks
+        if len(ticks) < STOP_WINDOW_TICKS:
+            return [f"the safe state was reported for {len(ticks)} of {STOP_WINDOW_TICKS} ticks"]
+        found: list[str] = []
+        for problems, *_ in ticks:
+            found.extend(p for p in problems if p not in found)
+        angles = [a for _, a, _, _ in ticks if a is not None]
+        if len(angles) > 1:
+            moved = np.angle(np.exp(1j * (np.asarray(angles) - angles[0])))  # unwrapped about the first
+            if not float(moved.max() - moved.min()) <= STOP_CRANK_ANGLE_SPREAD_RAD:
+                found.append(f"the crank angle is still advancing ({float(moved.max() - moved.min()):.3f} rad "
+                             f"in {STOP_WINDOW_TICKS} ticks)")
+        if self.road_index is not None and not any(p == "the road accelerometer could not be read" for p in found):
+            samples = [r for _, _, r, _ in ticks if r is not None and r.size]
+            if not samples:
+                found.append("the road accelerometer delivered no samples")
+            else:
+                rms_g = float(np.sqrt(np.mean(np.square(np.concatenate(samples)))))
+                if not math.isfinite(rms_g):
+                    found.append("the road accelerometer reads NaN")
+                elif not rms_g <= STOP_ROAD_REST_G_RMS:
+                    found.append(f"the road accelerometer is not quiet ({rms_g:.3f} g rms)")
+        positions = [p for _, _, _, p in ticks if p is not None]
+        if len(positions) > 1 and not max(positions) - min(positions) <= STOP_STRUT_HOLD_M:
+            found.append(f"the strut's position is not holding ({(max(positions) - min(positions)) * 1e3:.2f} mm "
+                         f"in {STOP_WINDOW_TICKS} ticks)")
+        return found
+
+    def confirmed(self) -> bool:
+        """Every check held over a full window."""
+        return not self.problems()
 
 
 class _Device:
@@ -214,6 +339,12 @@ class RunEngine:
         self._stopping = False  # a safe stop is under way: nothing may interrupt it
         self._second_interrupt = False  # a second Ctrl-C during a stop powered the drives off
         self._stop_read_failed = False
+        self._road_index = (self._channel_keys.index("road_accel_g") if "road_accel_g" in self._channel_keys
+                            else None)
+        #: How the last stop ended: None (no stop yet), True (confirmed), False (not confirmed:
+        #: :attr:`stop_incomplete` says what, in the ``INCOMPLETE: ...`` line).
+        self.stop_confirmed: bool | None = None
+        self.stop_incomplete: str | None = None
 
     # -- helpers ----------------------------------------------------------------------------
     def _record(self, topic: str, time_s: float, record: dict) -> None:
@@ -368,15 +499,17 @@ class RunEngine:
               lambda: self._write_strut(t, StrutCommand("lock", lock_position_m))
               if lock_position_m is not None else None)
 
-    def _power_off_commands(self, t: float) -> None:
+    def _power_off_commands(self, t: float, lock_position_m: float | None = None) -> None:
         """Drives de-energised at once: the PC heartbeat says ``fault`` (sent now, so that every
         device stops itself should a command be lost), motor disabled (crank held), strut
-        released; each step is tried even if another fails."""
+        released (``lock_position_m`` given: still commanded to hold there, as the strut's own
+        stop on the fault heartbeat does); each step is tried even if another fails."""
         network = self.backend.network
+        strut = StrutCommand("release") if lock_position_m is None else StrutCommand("lock", lock_position_m)
         _each(lambda: network.set_pc_state("fault"), lambda: network.tick(t, force=True),
               lambda: self._send_motor(t, None),
               lambda: self._write_setpoint(t, "none") if self._setpoint_sent is not None else None,
-              lambda: self._write_strut(t, StrutCommand("release")))
+              lambda: self._write_strut(t, strut))
 
     def _event(self, t: float, signal: str, action: str, reason: str, level: str = "hard") -> None:
         self._record(topics.SAFETY_EVENT, t, SafetyEvent(t, signal, level, action, None, None, reason).record())
@@ -506,30 +639,33 @@ class RunEngine:
             self._record(topics.PHASE, t, {"time_s": t, "name": schedule[phase_index][1].name, "event": "end"})
         except KeyboardInterrupt:
             final = self._stop_for(t, tick, "operator", "operator interrupt (Ctrl-C or SIGTERM)", level="operator")
-            how = _STOP_RESULT[final] + (" by a second interrupt" if self._second_interrupt else "")
-            raise _stopped(RunInterrupted(f"run interrupted at t = {t:.3f} s; {how}"), final) from None
+            cause = f"run interrupted at t = {t:.3f} s"
+            how = self._how(final) + (" by a second interrupt" if self._second_interrupt and final != "incomplete"
+                                      else "")
+            raise _stopped(RunInterrupted(f"{cause}; {how}"), final, self, cause) from None
         except _SupervisorTrip as trip:
             self._stopping = True
             event = trip.event
             final = self._stop(t, tick, event.action)
             self._latch(t, event)
-            message = f"supervisor: {event.reason} at t = {event.time_s:.3f} s; {_STOP_RESULT[final]}"
+            cause = f"supervisor: {event.reason} at t = {event.time_s:.3f} s"
             kind = (DeviceStaleError if event.signal.endswith(".status_age_s") else
                     DeviceFaultError if event.signal.endswith(".fault_code") else SafetyStop)
-            raise _stopped(kind(message), final) from None
+            raise _stopped(kind(f"{cause}; {self._how(final)}"), final, self, cause) from None
         except RunAborted as err:
             final = self._stop_for(t, tick, "engine", str(err))
-            raise _stopped(RunAborted(f"{err}; {_STOP_RESULT[final]}"), final) from None
+            raise _stopped(RunAborted(f"{err}; {self._how(final)}"), final, self, str(err)) from None
         except RigError as err:
-            final = self._stop_for(t, tick, "engine", str(err))
+            cause = str(err)
+            final = self._stop_for(t, tick, "engine", cause)
             if final == "incomplete":
-                err.add_note(_STOP_RESULT[final])
-            raise _stopped(err, final)
+                err.add_note(self._how(final))
+            raise _stopped(err, final, self, cause)
         except Exception as err:
             reason = f"{type(err).__name__}: {err}"
             final = self._stop_for(t, tick, "engine", reason)
-            raise _stopped(RunAborted(f"run aborted at t = {t:.3f} s ({reason}); {_STOP_RESULT[final]}"),
-                           final) from err
+            cause = f"run aborted at t = {t:.3f} s ({reason})"
+            raise _stopped(RunAborted(f"{cause}; {self._how(final)}"), final, self, cause) from err
         return self._finish(t, tick, wall0)
 
     def _record_frames(self, t: float) -> None:
@@ -599,42 +735,97 @@ class RunEngine:
                     self._event((tick + k) * dt, "operator", "power_off",
                                 "second interrupt: drives powered off at once", level="operator")
                     action = "power_off"
-            most = max(SAFE_STOP_TICKS, int(math.ceil(self.supervisor.safety.stop_confirm_s / dt - 1e-9)))
-            for done, extra in enumerate(range(k, k + most), start=1):
+            confirmation = StopConfirmation(backend, action, self._road_index)
+            extra = k
+            for extra in range(k, k + self._confirm_ticks()):
                 ts = (tick + extra) * dt
                 try:
                     backend.advance_to(ts)
-                    self._read_during_stop(ts)
+                    meas = self._read_during_stop(ts)
                     if action == "power_off":
                         self._power_off_commands(ts)
                     else:
                         self._safe_state(ts, lock_position_m)
                     backend.network.tick(ts)
                     self._record_frames(ts)
-                    if done >= SAFE_STOP_TICKS and self._confirmed_safe(ts, action):
+                    confirmation.observe(ts, self._block_g if meas is not None else None, meas is not None)
+                    if confirmation.confirmed():
                         break
                 except KeyboardInterrupt:
                     self._second_interrupt = True
                     self._event(ts, "operator", "power_off", "second interrupt: drives powered off at once",
                                 level="operator")
                     action = "power_off"
+                    confirmation.restart(action)
                     self._power_off_commands(ts)
+            else:
+                return self._unconfirmed(tick + extra + 1, confirmation.problems(), lock_position_m)
         except KeyboardInterrupt:
             self._second_interrupt = True
-            action = "power_off"
             try:
                 self._power_off_commands((tick + k) * dt)
             except BaseException:  # noqa: BLE001 - the devices stop on stale commands anyway
                 pass
+            # interrupted before its confirmation: a stop nobody saw reach the safe state
+            self.stop_confirmed = False
+            self.stop_incomplete = (f"INCOMPLETE: the stop was interrupted before the safe state was confirmed; "
+                                    f"{OPERATOR_ACTION}")
+            return "incomplete"
         except Exception as err:  # noqa: BLE001 - the commands could not be sent
-            self._event(t, "engine", "safe_stop_incomplete",
-                        f"{type(err).__name__}: {err}; the devices stop on their command timeout")
+            what = f"{type(err).__name__}: {err}"
+            self._event(t, "engine", "safe_stop_incomplete", f"{what}; the devices stop on their command timeout")
             try:  # last resort: the drives off at once, the PC heartbeat says fault
                 self._power_off_commands((tick + k) * dt)
             except BaseException:  # noqa: BLE001 - nothing reaches the devices: their watchdogs act
                 pass
+            self.stop_confirmed = False
+            self.stop_incomplete = (f"INCOMPLETE: the safe stop could not be completed ({what}; the devices stop on "
+                                    f"their own command timeout); {OPERATOR_ACTION}")
             return "incomplete"
+        self.stop_confirmed = True
         return action
+
+    def _confirm_ticks(self) -> int:
+        """Ticks a stop may take, after its ramp, to be confirmed: ``safety.stop_confirm_s`` (at
+        least one window, :data:`STOP_WINDOW_TICKS`)."""
+        return max(STOP_WINDOW_TICKS, int(math.ceil(self.supervisor.safety.stop_confirm_s / self.period_s - 1e-9)))
+
+    def _unconfirmed(self, tick: int, problems: list[str], lock_position_m: float | None) -> str:
+        """A stop that was not confirmed within its deadline: record it (``/safety/event``
+        ``signal: stop``, action ``safe_stop_incomplete``), try power off for
+        :data:`SAFE_STOP_TICKS` ticks (the PC heartbeat ``fault``: every device that still
+        listens stops itself, the drive de-energised with the crank held, the strut holding
+        where it is; the motor disabled; the strut still commanded to hold at
+        ``lock_position_m``), and return ``"incomplete"``; :attr:`stop_incomplete` holds the
+        ``INCOMPLETE: ...`` line."""
+        backend, dt = self.backend, self.period_s
+        what = ", ".join(problems)
+        self.stop_confirmed = False
+        self.stop_incomplete = f"INCOMPLETE: {what}; {OPERATOR_ACTION}"
+        budget_s = self.stop_ramp_s + self._confirm_ticks() * dt
+        self._event_before_stop(tick * dt, "stop", "safe_stop_incomplete",
+                                f"the stop was not confirmed within {budget_s:.3f} s: {what}; power off tried")
+        for extra in range(SAFE_STOP_TICKS):
+            ts = (tick + extra) * dt
+            try:
+                if extra:
+                    backend.advance_to(ts)
+                    self._read_during_stop(ts)
+                self._power_off_commands(ts, lock_position_m)
+                backend.network.tick(ts)
+                self._record_frames(ts)
+            except KeyboardInterrupt:
+                continue  # already powering off
+            except Exception:  # noqa: BLE001 - best effort: the devices' own watchdogs act too
+                continue
+        return "incomplete"
+
+    def _how(self, final: str) -> str:
+        """How a stop ended, for the one-line messages: a text of :data:`_STOP_RESULT`, or the
+        ``INCOMPLETE: ...`` line."""
+        if final == "incomplete":
+            return self.stop_incomplete or f"INCOMPLETE: the stop was not confirmed; {OPERATOR_ACTION}"
+        return _STOP_RESULT[final]
 
     def _read_during_stop(self, t: float) -> dict | None:
         """Read the rig during a stop; a failing read (the DAQ unplugged, a broken log) must not
@@ -666,35 +857,24 @@ class RunEngine:
         except Exception:  # noqa: BLE001 - the stop must go on
             return None
 
-    def _confirmed_safe(self, t: float, action: str) -> bool:
-        """Both devices report the safe state in fresh statuses: the drive disabled (or stopped
-        by its own fault) with the crank at rest, the strut locked (released after a power off;
-        a strut in fault has stopped itself)."""
-        motor, strut = self.backend.motor, self.backend.strut
-        if not strut.is_fresh(t) or (motor is not None and not motor.is_fresh(t)):
-            return False
-        ss = strut.status
-        if motor is not None:
-            ms = motor.status
-            if ms.state not in ("disabled", "fault") or ms.crank_speed_rad_s != 0.0:
-                return False
-        if not self.backend.has_control_mass:
-            return True
-        return ss.state in (("released", "fault") if action == "power_off" else ("locked", "fault"))
-
     def _finish(self, t: float, tick: int, wall0: float) -> RunOutcome:
-        """The run reached its end: command the safe state for :data:`SAFE_STOP_TICKS` ticks so
-        the devices see it (the last phase already ramped the motor down). An interrupt here
-        powers the drives off."""
+        """The run reached its end: command the safe state (the last phase already ramped the
+        motor down) until it is confirmed (:class:`StopConfirmation`, at least
+        :data:`STOP_WINDOW_TICKS` ticks, at most ``safety.stop_confirm_s``); these ticks are not
+        logged. An interrupt here powers the drives off; a safe state not confirmed in time
+        powers off and raises :class:`~rig.errors.StopIncomplete`."""
         backend, dt = self.backend, self.period_s
         self._stopping = True  # the final safe-state ticks are a stop too: nothing cuts them short
         lock_position_m = self._lock_position_now()
-        for extra in range(1, SAFE_STOP_TICKS + 1):
+        confirmation = StopConfirmation(backend, "controlled_stop", self._road_index)
+        extra = 0
+        for extra in range(1, self._confirm_ticks() + 1):
             ts = (tick + extra) * dt
             try:
                 backend.advance_to(ts)
                 backend.network.poll()
-                backend.daq.read()
+                block = backend.daq.read()
+                block_g = scale_block(block, backend.scalings) if block.n_samples else None
                 self._safe_state(ts, lock_position_m)
                 backend.network.tick(ts)
                 backend.network.drain_frame_log()
@@ -702,14 +882,20 @@ class RunEngine:
                 final = self._stop_for(ts, tick + extra, "operator",
                                        "interrupt during the final stop: drives powered off",
                                        level="operator", action="power_off")
-                raise _stopped(RunInterrupted(f"run interrupted during its final stop at t = {ts:.3f} s; "
-                                              f"{_STOP_RESULT[final]}"), final) from None
+                cause = f"run interrupted during its final stop at t = {ts:.3f} s"
+                raise _stopped(RunInterrupted(f"{cause}; {self._how(final)}"), final, self, cause) from None
             except Exception as err:
                 reason = f"{type(err).__name__}: {err}"
                 final = self._stop_for(ts, tick + extra, "engine", reason)
-                raise _stopped(RunAborted(f"the final stop failed at t = {ts:.3f} s ({reason}); "
-                                          f"{_STOP_RESULT[final]}"), final) from err
-        return self._outcome(t, wall0, None)
+                cause = f"the final stop failed at t = {ts:.3f} s ({reason})"
+                raise _stopped(RunAborted(f"{cause}; {self._how(final)}"), final, self, cause) from err
+            confirmation.observe(ts, block_g, True)
+            if confirmation.confirmed():
+                self.stop_confirmed = True
+                return self._outcome(t, wall0, None)
+        final = self._unconfirmed(tick + extra + 1, confirmation.problems(), lock_position_m)
+        cause = f"the run ended at t = {t:.3f} s, its final stop not confirmed"
+        raise _stopped(StopIncomplete(f"{cause}; {self._how(final)}"), final, self, cause)
 
 
 #: How a stop ended, for the one-line messages (``RunEngine._stop``'s results).
@@ -734,10 +920,14 @@ def _each(*steps) -> None:
         raise first
 
 
-def _stopped(error: BaseException, final: str) -> BaseException:
-    """Tag the error a run ends with by how its stop ended (``stop_result``: a key of
-    :data:`_STOP_RESULT`), for the CLI's one-line message."""
+def _stopped(error: BaseException, final: str, engine: "RunEngine", cause: str | None = None) -> BaseException:
+    """Tag the error a run ends with by how its stop ended, for the CLI's one-line message and
+    exit code: ``stop_result`` (a key of :data:`_STOP_RESULT`), ``stop_incomplete`` (the
+    ``INCOMPLETE: ...`` line, or None when the stop was confirmed) and ``stop_cause`` (what
+    stopped the run, without how the stop ended)."""
     error.stop_result = final
+    error.stop_incomplete = engine.stop_incomplete if final == "incomplete" else None
+    error.stop_cause = cause if cause is not None else str(error)
     return error
 
 

@@ -163,7 +163,10 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         on a backend without simulated time (:class:`rig.errors.BackendUnavailable`).
     Exception
         Whatever stopped the run (:class:`rig.errors.SafetyStop`, a device's stale or fault
-        error, :class:`rig.errors.RunInterrupted`), once the log and the backend are closed.
+        error, :class:`rig.errors.RunInterrupted`; :class:`rig.errors.StopIncomplete` for a run
+        whose final stop was not confirmed), once the log and the backend are closed; a stop
+        that was not confirmed tags the error ``stop_result = "incomplete"`` and
+        ``stop_incomplete`` (the ``INCOMPLETE: ...`` line).
     """
     experiment, backend, controller, parameters = prepare_run(config, test, case, controller_parameters)
     for observer in step_observers:
@@ -213,6 +216,9 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
                     "can_rx_malformed": getattr(backend.network, "malformed_count", 0),
                     "daq_gaps": backend.daq.gap_count,
                     "daq_overruns": backend.daq.overrun_count,
+                    # how the run's last stop ended (docs/safety.md, "Confirmed stops")
+                    "stop_confirmed": engine.stop_confirmed,
+                    "stop_incomplete": engine.stop_incomplete,
                 })
                 recorder.write(RUN_SUMMARY, engine.stats.ticks * engine.period_s, summary)
     return RunReport(path, test, case, outcome)

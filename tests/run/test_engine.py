@@ -145,7 +145,9 @@ def _assert_safe(backend):
 
 def test_a_daq_lost_mid_run_still_ends_in_the_safe_state(tmp_path):
     """The DAQ fails for good (USB unplugged): every read during the stop fails too, and the
-    stop goes on from the CAN statuses: torque ramped to zero, drive off, strut locked."""
+    stop goes on from the CAN statuses: torque ramped to zero, drive off, strut locked. Without
+    the road accelerometer the crank's rest is not confirmed: the stop is INCOMPLETE, and the
+    power off it then tries leaves the drive off, the crank at rest, the strut holding."""
     from drivers.errors import DaqError
 
     backend, recorder, engine = _engine(tmp_path)
@@ -160,12 +162,17 @@ def test_a_daq_lost_mid_run_still_ends_in_the_safe_state(tmp_path):
         backend.daq.read = failing_read
         with pytest.raises(DaqError, match="device removed") as info:
             engine.run()
-        assert info.value.stop_result == "controlled_stop"
-        _assert_safe(backend)
+        assert info.value.stop_result == "incomplete"
+        assert info.value.stop_incomplete.startswith("INCOMPLETE: the road accelerometer could not be read; "
+                                                     "press the hardwired emergency stop")
+        rig = backend.rig
+        assert rig.motor_ecu.state in ("disabled", "fault") and rig.plant.motor_torque_nm == 0.0
+        assert rig.plant.crank_speed_rad_s == 0.0 and rig.strut_ecu.state in ("locked", "fault")
         recorder.close()
         with RunLog.open(tmp_path / "run.mcap") as log:
-            reasons = [e["reason"] for e in log.records(topics.SAFETY_EVENT)]
-        assert any("reading the rig failed during the stop" in r for r in reasons)
+            events = list(log.records(topics.SAFETY_EVENT))
+        assert any("reading the rig failed during the stop" in e["reason"] for e in events)
+        assert [e["action"] for e in events if e["signal"] == "stop"] == ["safe_stop_incomplete"]
     finally:
         backend.close()
 
@@ -182,7 +189,7 @@ def test_a_log_that_dies_during_a_stop_does_not_cut_the_stop_short(tmp_path, how
 
         def advance_and_fail(time_s):
             if time_s >= 1.0 and how == "supervisor_stop":
-                backend.rig.strut_ecu.muted = True
+                backend.rig.strut_ecu.muted = time_s < 1.01  # silent for 10 ms: a stop, then confirmed
                 if engine.supervisor.stop_event is not None and recorder.error is None:
                     recorder.error = OSError(28, "No space left on device")
             lateness = advance(time_s)
