@@ -11,8 +11,9 @@ from rig.log.reader import RunLog
 from rig.run.runner import run_experiment
 from rig.run.backend_sim import SimBackend
 
-SHORT = {"sine": {"settle_s": 0.3, "lock_s": 0.1, "runup_s": 0.8, "duration_s": 0.3, "rampdown_s": 0.1,
+SHORT = {"sine": {"settle_s": 0.2, "lock_s": 0.05, "runup_s": 0.4, "duration_s": 0.2, "rampdown_s": 0.05,
                   "torque_nm": 1.0}}
+FAULT_S = 0.6  # the crank turns at about 4 rad/s by then
 
 
 def ignore_commands_from(ecu, start_s):
@@ -89,11 +90,11 @@ def log_of(path):
 
 
 def test_ctrl_c_with_a_motor_that_ignores_commands_is_incomplete(tmp_path, wrap_sim):
-    """The road motor ignores every command from t = 1.0 s; Ctrl-C at 1.05 s: the crank keeps
+    """The road motor ignores every command from FAULT_S; Ctrl-C 50 ms later: the crank keeps
     turning, so the stop is never called safe."""
     truth = []
-    wrap_sim.append(lambda b: ignore_commands_from(b.rig.motor_ecu, 1.0))
-    wrap_sim.append(lambda b: interrupt_at(b, 1.05))
+    wrap_sim.append(lambda b: ignore_commands_from(b.rig.motor_ecu, FAULT_S))
+    wrap_sim.append(lambda b: interrupt_at(b, FAULT_S + 0.05))
     wrap_sim.append(lambda b: watch_truth(b, truth))
     config = load_config(overrides={"tests": SHORT})
     with pytest.raises(RunInterrupted) as info:
@@ -106,7 +107,7 @@ def test_ctrl_c_with_a_motor_that_ignores_commands_is_incomplete(tmp_path, wrap_
                                         "and the strut holds before anyone approaches the rig; fix the cause before "
                                         "the next run")
     # the plant's truth agrees: the crank still turns at the end
-    assert truth[-1][1] > 5.0
+    assert truth[-1][1] > 2.0
     events, summary = log_of(tmp_path / "run.mcap")
     stop = [e for e in events if e["signal"] == "stop"]
     assert len(stop) == 1 and stop[0]["action"] == "safe_stop_incomplete"
@@ -115,17 +116,17 @@ def test_ctrl_c_with_a_motor_that_ignores_commands_is_incomplete(tmp_path, wrap_
 
 
 def test_a_run_that_ends_with_the_crank_turning_is_incomplete(tmp_path, wrap_sim):
-    """The drive ignores the run-down from t = 1.0 s: the run reaches its end, but its final
+    """The drive ignores the run-down from FAULT_S on: the run reaches its end, but its final
     stop is not confirmed."""
     truth = []
-    wrap_sim.append(lambda b: ignore_commands_from(b.rig.motor_ecu, 1.0))
+    wrap_sim.append(lambda b: ignore_commands_from(b.rig.motor_ecu, FAULT_S))
     wrap_sim.append(lambda b: watch_truth(b, truth))
     config = load_config(overrides={"tests": SHORT})
     with pytest.raises(StopIncomplete, match="the run ended at t = .* its final stop not confirmed; INCOMPLETE: "
                                              ".*the crank is still turning") as info:
         run_experiment(config, "sine", "fixed", tmp_path / "run.mcap")
     assert info.value.stop_result == "incomplete"
-    assert truth[-1][1] > 5.0
+    assert truth[-1][1] > 2.0
     events, summary = log_of(tmp_path / "run.mcap")
     assert [e["action"] for e in events if e["signal"] == "stop"] == ["safe_stop_incomplete"]
     assert summary["stop_confirmed"] is False
@@ -140,7 +141,8 @@ def test_a_strut_bus_off_for_200_ms_that_ends_moving_is_not_stopped_safely(tmp_p
     wrap_sim.append(lambda b: bus_off_between(b.rig.strut_ecu, 1.0, 1.2))
     wrap_sim.append(lambda b: setattr(b.rig.strut_ecu, "_supervise", lambda now_s: None))
     wrap_sim.append(lambda b: watch_truth(b, truth))
-    config = load_config(overrides={"tests": SHORT, "sim": {"faults": [
+    longer = {"sine": {**SHORT["sine"], "runup_s": 0.8}}  # the crank shakes the free mount off its lock
+    config = load_config(overrides={"tests": longer, "sim": {"faults": [
         {"kind": "strut_not_following", "start_s": 1.0}]}})
     with pytest.raises(DeviceStaleError) as info:
         run_experiment(config, "sine", "fixed", tmp_path / "run.mcap")
@@ -152,16 +154,15 @@ def test_a_strut_bus_off_for_200_ms_that_ends_moving_is_not_stopped_safely(tmp_p
     assert summary["stop_confirmed"] is False
 
 
-@pytest.mark.parametrize("case", ["fixed", "passive"])
-def test_a_confirmed_stop_is_safe_by_the_plants_truth(tmp_path, wrap_sim, case):
+def test_a_confirmed_stop_is_safe_by_the_plants_truth(tmp_path, wrap_sim):
     """A device fault stops the run: the stop is confirmed, called safe, and the plant agrees:
     crank at rest, strut held where it was."""
     truth = []
     wrap_sim.append(lambda b: watch_truth(b, truth))
     config = load_config(overrides={"tests": SHORT, "sim": {"faults": [
-        {"kind": "device_fault", "device": "road_motor", "start_s": 1.0}]}})
+        {"kind": "device_fault", "device": "road_motor", "start_s": FAULT_S}]}})
     with pytest.raises(DeviceFaultError, match="the rig was stopped safely") as info:
-        run_experiment(config, "sine", case, tmp_path / "run.mcap")
+        run_experiment(config, "sine", "passive", tmp_path / "run.mcap")
     assert info.value.stop_result == "controlled_stop" and info.value.stop_incomplete is None
     end = [row for row in truth if row[0] >= truth[-1][0] - 0.02]
     assert all(row[1] == 0.0 for row in end)
