@@ -2,6 +2,6 @@
 
 import sys
 
-from rig.cli.main import main
+from rig.cli.program import main
 
 sys.exit(main())

@@ -15,7 +15,12 @@ confirmed (``rig: error: INCOMPLETE: <what was not confirmed>; <what the operato
 
 from __future__ import annotations
 
-import argparse
+from rig.cli.early import install_early_exit
+
+if __name__ == "__main__":  # python -m rig.cli.main: the handlers before the imports below, which take time
+    install_early_exit()
+
+import argparse  # noqa: E402
 import errno
 import os
 import signal
@@ -55,13 +60,33 @@ def _sigterm_as_interrupt(signum, frame):
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``rig`` console script."""
+    """Entry point of the ``rig`` console script (:mod:`rig.cli.program`).
+
+    While the command runs, Ctrl-C and SIGTERM raise :class:`KeyboardInterrupt` (a run stops
+    safely, anything else ends with one line, exit 130); the handlers found on entry (the early
+    ones of :mod:`rig.cli.early` in the program) are put back on return.
+    """
+    handlers = None
+    if threading.current_thread() is threading.main_thread():
+        handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        # SIGTERM stops a run like Ctrl-C: the rig ramps down and the log is finished.
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # one that came while the failure below was being reported
+        print("rig: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        if handlers is not None:
+            signal.signal(signal.SIGINT, handlers[0])
+            signal.signal(signal.SIGTERM, handlers[1])
+
+
+def _main(argv) -> int:
     debug = bool(os.environ.get("RIG_DEBUG"))
     try:
         args = build_parser().parse_args(argv)
-        # SIGTERM stops a run like Ctrl-C: the rig ramps down and the log is finished.
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
         return args.func(args)
     except SystemExit:
         raise
