@@ -265,14 +265,22 @@ def _analyze(log, skip_fraction: float) -> RunResult:
             f"{log.path}: {n_bad} of the {n_samples} accelerometer samples in the analysis window "
             f"{start_s:.3f}-{end_s:.3f} s are non-finite ({per_channel})"
         )
-    road_rms = rms_of_finite(road)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, not warned about
+        road_rms = rms_of_finite(road)
+        cba_rms, tda_rms = rms_of_finite(body), rms_of_finite(wheel, minus=road)
+    for name, value, x in (("road_accel_g", road_rms, road), ("body_accel_g", cba_rms, body),
+                           ("wheel_accel_g", tda_rms, wheel)):
+        if not math.isfinite(value):
+            peak = float(np.max(np.abs(x)))
+            raise RunLogError(
+                f"{log.path}: the {name} samples in the analysis window {start_s:.3f}-{end_s:.3f} s reach "
+                f"{peak:.3g} g, beyond any accelerometer measurement (their rms overflows)")
     if not road_rms >= ROAD_NOISE_FLOOR_G:
         raise RunLogError(
             f"{log.path}: the road accelerometer reads no motion (road_accel_g rms {road_rms:.2g} g over "
             f"the window {start_s:.3f}-{end_s:.3f} s, below the noise floor of {ROAD_NOISE_FLOOR_G:g} g): "
             "is it disconnected?")
     complete, stop_reason = run_completion(log)
-    cba_rms, tda_rms = rms_of_finite(body), rms_of_finite(wheel, minus=road)
     return RunResult(
         file=str(log.path),
         test=test,

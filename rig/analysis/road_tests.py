@@ -223,15 +223,23 @@ def analyze_road_run(path) -> RoadResult:
                   for _key, name, _unit in RESPONSES}
         gains, peak, rms = {}, {}, {}
         responses = {}
-        for key, name, _unit in RESPONSES:
-            z = truth[name][inside] - static[name]
-            responses[name] = z
-            gains[key] = variance_gain(t, z, road)
-            peak[key] = float(np.max(np.abs(z)))
-            rms[key] = float(np.sqrt(_integral(t, z * z) / (t[-1] - t[0])))
-        j = _integral(t, responses["body_accel_mps2"] ** 2
-                      + responses["suspension_deflection_m"] ** 2
-                      + responses["tire_deflection_m"] ** 2)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # refused below, not warned about
+            for key, name, _unit in RESPONSES:
+                z = truth[name][inside] - static[name]
+                responses[name] = z
+                try:
+                    gains[key] = variance_gain(t, z, road)
+                except ValueError as err:  # a flat road, non-finite samples: the log's, not ours
+                    raise RunLogError(f"{log.path}: {name}: {err}") from None
+                peak[key] = float(np.max(np.abs(z)))
+                rms[key] = float(np.sqrt(_integral(t, z * z) / (t[-1] - t[0])))
+            j = _integral(t, responses["body_accel_mps2"] ** 2
+                          + responses["suspension_deflection_m"] ** 2
+                          + responses["tire_deflection_m"] ** 2)
+        overflowed = [key for key in gains if not (math.isfinite(gains[key]) and math.isfinite(rms[key]))]
+        if overflowed or not math.isfinite(j) or not t[-1] > t[0]:
+            raise RunLogError(f"{log.path}: the {', '.join(overflowed) or 'window'} of the {ROAD_WINDOWS[test]} "
+                              "window cannot be analysed (values beyond any measurement, or no time span)")
         travel = log.topic_table(STRUT_TRAVEL, ("vertical_force_n", "horizontal_force_n"))
         in_travel = _window(travel, start_s, end_s)
         v_rms, v_peak = _force_stats(travel["vertical_force_n"][in_travel])
