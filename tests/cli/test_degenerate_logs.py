@@ -12,13 +12,13 @@ from tests.analysis.test_analysis import _write_drop_log
 
 
 def _foreign(path):
+    """A valid MCAP file from another tool: an attachment and metadata, no run log."""
     with open(path, "wb") as f:
-        w = Writer(f)
-        w.start()
-        sid = w.register_schema("x", "jsonschema", b"{}")
-        cid = w.register_channel("/x", "json", sid)
-        w.add_message(cid, 1, b"{}", 1)
-        w.finish()
+        writer = Writer(f)
+        writer.start(profile="ros2", library="someone-else")
+        writer.add_attachment(0, 0, "notes.txt", "text/plain", b"not a run")
+        writer.add_metadata("lab", {"owner": "someone else"})
+        writer.finish()
     return path
 
 
