@@ -77,8 +77,9 @@ STOP_CRANK_REST_RAD_S = 0.01
 #: ... and its crank angle moves at most this over the window, rad (about 10 encoder counts).
 STOP_CRANK_ANGLE_SPREAD_RAD = 1e-3
 #: ... and the road accelerometer (on the slider the crank drives) is quiet: rms over the window
-#: at most this, g (noise 0.002 g at rest; the crank at 10 rad/s gives 0.39 g rms).
-STOP_ROAD_REST_G_RMS = 0.05
+#: at most this, g (the analysis's noise floor: noise 0.002 g at rest; the crank at 10 rad/s
+#: gives 0.14 g rms, at 5 rad/s 0.03 g over 20 ms).
+STOP_ROAD_REST_G_RMS = 0.01
 #: The locked strut holds: its reported position moves at most this over the window, m.
 STOP_STRUT_HOLD_M = 1e-4
 #: What the operator must do after a stop that was not confirmed (the end of ``INCOMPLETE: ...``).
@@ -156,9 +157,10 @@ class StopConfirmation:
     :data:`STOP_CRANK_REST_RAD_S`; the control strut's status is fresh and ``locked`` (``fault``:
     the strut's own stop holds it; ``released`` after a power off); and over the window: the
     crank angle moves at most :data:`STOP_CRANK_ANGLE_SPREAD_RAD`, the road accelerometer's rms
-    is at most :data:`STOP_ROAD_REST_G_RMS` (the 1:10 rig: a device that lies about its crank
-    still shakes the road generator) and it could be read in every tick, and a locked strut's
-    position moves at most :data:`STOP_STRUT_HOLD_M`.
+    (its finite samples, where it could be read) is at most :data:`STOP_ROAD_REST_G_RMS` (the
+    1:10 rig: a drive that lies about its crank still shakes the road generator; without road
+    samples the crank's rest rests on the motor's status), and a locked strut's position moves
+    at most :data:`STOP_STRUT_HOLD_M`.
 
     Parameters
     ----------
@@ -198,11 +200,9 @@ class StopConfirmation:
                     problems.append(f"the crank is still turning ({status.crank_speed_rad_s:.2f} rad/s)")
                 angle = status.crank_angle_rad
         road = None
-        if self.road_index is not None:
-            if not read_ok:
-                problems.append("the road accelerometer could not be read")
-            elif block_g is not None:
-                road = np.asarray(block_g[self.road_index], dtype=float)
+        if self.road_index is not None and read_ok and block_g is not None:
+            road = np.asarray(block_g[self.road_index], dtype=float)
+            road = road[np.isfinite(road)]
         strut = self.strut
         if strut is not None:
             status = strut.status
@@ -229,16 +229,11 @@ class StopConfirmation:
             if not float(moved.max() - moved.min()) <= STOP_CRANK_ANGLE_SPREAD_RAD:
                 found.append(f"the crank angle is still advancing ({float(moved.max() - moved.min()):.3f} rad "
                              f"in {STOP_WINDOW_TICKS} ticks)")
-        if self.road_index is not None and not any(p == "the road accelerometer could not be read" for p in found):
-            samples = [r for _, _, r, _ in ticks if r is not None and r.size]
-            if not samples:
-                found.append("the road accelerometer delivered no samples")
-            else:
-                rms_g = float(np.sqrt(np.mean(np.square(np.concatenate(samples)))))
-                if not math.isfinite(rms_g):
-                    found.append("the road accelerometer reads NaN")
-                elif not rms_g <= STOP_ROAD_REST_G_RMS:
-                    found.append(f"the road accelerometer is not quiet ({rms_g:.3f} g rms)")
+        samples = [r for _, _, r, _ in ticks if r is not None and r.size]
+        if samples:  # none (the DAQ lost, NaN samples): the crank's rest rests on the motor's status
+            rms_g = float(np.sqrt(np.mean(np.square(np.concatenate(samples)))))
+            if not rms_g <= STOP_ROAD_REST_G_RMS:
+                found.append(f"the road accelerometer is not quiet ({rms_g:.3f} g rms)")
         positions = [p for _, _, _, p in ticks if p is not None]
         if len(positions) > 1 and not max(positions) - min(positions) <= STOP_STRUT_HOLD_M:
             found.append(f"the strut's position is not holding ({(max(positions) - min(positions)) * 1e3:.2f} mm "

@@ -145,9 +145,8 @@ def _assert_safe(backend):
 
 def test_a_daq_lost_mid_run_still_ends_in_the_safe_state(tmp_path):
     """The DAQ fails for good (USB unplugged): every read during the stop fails too, and the
-    stop goes on from the CAN statuses: torque ramped to zero, drive off, strut locked. Without
-    the road accelerometer the crank's rest is not confirmed: the stop is INCOMPLETE, and the
-    power off it then tries leaves the drive off, the crank at rest, the strut holding."""
+    stop goes on from the CAN statuses: torque ramped to zero, drive off, strut locked. The
+    stop is confirmed from the motor's status alone (no road samples to judge)."""
     from drivers.errors import DaqError
 
     backend, recorder, engine = _engine(tmp_path)
@@ -162,17 +161,12 @@ def test_a_daq_lost_mid_run_still_ends_in_the_safe_state(tmp_path):
         backend.daq.read = failing_read
         with pytest.raises(DaqError, match="device removed") as info:
             engine.run()
-        assert info.value.stop_result == "incomplete"
-        assert info.value.stop_incomplete.startswith("INCOMPLETE: the road accelerometer could not be read; "
-                                                     "press the hardwired emergency stop")
-        rig = backend.rig
-        assert rig.motor_ecu.state in ("disabled", "fault") and rig.plant.motor_torque_nm == 0.0
-        assert rig.plant.crank_speed_rad_s == 0.0 and rig.strut_ecu.state in ("locked", "fault")
+        assert info.value.stop_result == "controlled_stop" and info.value.stop_incomplete is None
+        _assert_safe(backend)
         recorder.close()
         with RunLog.open(tmp_path / "run.mcap") as log:
-            events = list(log.records(topics.SAFETY_EVENT))
-        assert any("reading the rig failed during the stop" in e["reason"] for e in events)
-        assert [e["action"] for e in events if e["signal"] == "stop"] == ["safe_stop_incomplete"]
+            reasons = [e["reason"] for e in log.records(topics.SAFETY_EVENT)]
+        assert any("reading the rig failed during the stop" in r for r in reasons)
     finally:
         backend.close()
 

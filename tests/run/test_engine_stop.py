@@ -178,3 +178,35 @@ def test_a_normal_run_confirms_its_final_stop(tmp_path):
     assert report.outcome.stop_confirmed
     _, summary = log_of(report.path)
     assert summary["stop_confirmed"] is True and summary["stop_incomplete"] is None
+
+
+def test_a_drive_whose_status_lies_is_caught_by_the_road_accelerometer(tmp_path, wrap_sim):
+    """The drive reports disabled with the crank at rest while it keeps turning the crank: only
+    the road accelerometer can tell, and the stop is INCOMPLETE (from t = 1.0 s, the crank at
+    about 5 rad/s: 0.03 g rms on the road accelerometer)."""
+    truth = []
+    wrap_sim.append(lambda b: ignore_commands_from(b.rig.motor_ecu, 1.0))
+    wrap_sim.append(lambda b: interrupt_at(b, 1.05))
+    wrap_sim.append(lambda b: watch_truth(b, truth))
+
+    def lie(backend):  # the status lies from the interrupt on
+        ecu, rig = backend.rig.motor_ecu, backend.rig
+        honest_signals = ecu._status_signals
+
+        def lying():
+            signals = honest_signals()
+            if rig.now_s() < 1.05:
+                return signals
+            return {**signals, "CrankSpeed": 0.0, "MotorCurrent": 0.0, "DriveState": "disabled",
+                    "CrankAngle": 1.0}
+
+        ecu._status_signals = lying
+
+    wrap_sim.append(lie)
+    config = load_config(overrides={"tests": {"sine": {**SHORT["sine"], "runup_s": 0.8}}})
+    with pytest.raises(RunInterrupted) as info:
+        run_experiment(config, "sine", "passive", tmp_path / "run.mcap")
+    err = info.value
+    assert err.stop_result == "incomplete"
+    assert err.stop_incomplete.startswith("INCOMPLETE: the road accelerometer is not quiet (")
+    assert truth[-1][1] > 2.0  # the plant's truth: the crank still turns
