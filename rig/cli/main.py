@@ -8,12 +8,19 @@ Every expected failure (a :class:`rig.errors.RigError`, a bad argument, a missin
 one line on stderr, ``rig: error: ...``, and a non-zero exit code: 2 for usage and input errors
 (a file name too long for the file system among them, wherever it is first used),
 1 for a run that failed (a device went stale or faulted), 130 for a run the operator
-interrupted. No tracebacks: set ``RIG_DEBUG=1`` to see them.
+interrupted (Ctrl-C or SIGTERM), :data:`EXIT_STOP_INCOMPLETE` (4) for a run whose stop was not
+confirmed (``rig: error: INCOMPLETE: <what was not confirmed>; <what the operator must do>
+(<what stopped the run>)``, whatever stopped it). No tracebacks: set ``RIG_DEBUG=1`` to see them.
 """
 
 from __future__ import annotations
 
-import argparse
+from rig.cli.early import install_early_exit
+
+if __name__ == "__main__":  # python -m rig.cli.main: the handlers before the imports below, which take time
+    install_early_exit()
+
+import argparse  # noqa: E402
 import errno
 import os
 import signal
@@ -30,6 +37,9 @@ from rig.errors import (CanBusError, DaqError, DeviceFaultError, DeviceStaleErro
                         RunAborted, RunInterrupted, SafetyStop)
 from rig.log.recover import add_recover_parser
 from rig.studies.bench import add_bench_parser
+
+#: Exit code of a run whose stop was not confirmed: the rig may not be safe (docs/safety.md).
+EXIT_STOP_INCOMPLETE = 4
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,13 +62,33 @@ def _sigterm_as_interrupt(signum, frame):
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``rig`` console script."""
+    """Entry point of the ``rig`` console script (:mod:`rig.cli.program`).
+
+    While the command runs, Ctrl-C and SIGTERM raise :class:`KeyboardInterrupt` (a run stops
+    safely, anything else ends with one line, exit 130); the handlers found on entry (the early
+    ones of :mod:`rig.cli.early` in the program) are put back on return.
+    """
+    handlers = None
+    if threading.current_thread() is threading.main_thread():
+        handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        # SIGTERM stops a run like Ctrl-C: the rig ramps down and the log is finished.
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # one that came while the failure below was being reported
+        print("rig: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        if handlers is not None:
+            signal.signal(signal.SIGINT, handlers[0])
+            signal.signal(signal.SIGTERM, handlers[1])
+
+
+def _main(argv) -> int:
     debug = bool(os.environ.get("RIG_DEBUG"))
     try:
         args = build_parser().parse_args(argv)
-        # SIGTERM stops a run like Ctrl-C: the rig ramps down and the log is finished.
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
         return args.func(args)
     except SystemExit:
         raise
@@ -71,13 +101,15 @@ def main(argv=None) -> int:
         if debug:
             raise
         text = "; ".join([str(err), *getattr(err, "__notes__", ())])  # notes: e.g. the log failed too
+        if getattr(err, "stop_result", None) == "incomplete":  # before anything else: the rig may not be safe
+            incomplete = getattr(err, "stop_incomplete", None) or "INCOMPLETE: the stop was not confirmed"
+            print(f"rig: error: {incomplete} ({getattr(err, 'stop_cause', None) or err})", file=sys.stderr)
+            return EXIT_STOP_INCOMPLETE
         if isinstance(err, RunInterrupted):
             print(f"rig: interrupted: {text}", file=sys.stderr)
             return EXIT_INTERRUPTED
         if isinstance(err, (DeviceStaleError, DeviceFaultError, SafetyStop)):
-            how = ("run stopped, its safe stop INCOMPLETE" if getattr(err, "stop_result", None) == "incomplete"
-                   else "run stopped safely")
-            print(f"rig: error: {how}: {text}", file=sys.stderr)
+            print(f"rig: error: run stopped safely: {text}", file=sys.stderr)
             return EXIT_FAILED
         if isinstance(err, (RunAborted, CanBusError, DaqError, ProtocolError)):
             print(f"rig: error: {text}", file=sys.stderr)  # a failure of the rig, not of the input

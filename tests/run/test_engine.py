@@ -145,7 +145,8 @@ def _assert_safe(backend):
 
 def test_a_daq_lost_mid_run_still_ends_in_the_safe_state(tmp_path):
     """The DAQ fails for good (USB unplugged): every read during the stop fails too, and the
-    stop goes on from the CAN statuses: torque ramped to zero, drive off, strut locked."""
+    stop goes on from the CAN statuses: torque ramped to zero, drive off, strut locked. The
+    stop is confirmed from the motor's status alone (no road samples to judge)."""
     from drivers.errors import DaqError
 
     backend, recorder, engine = _engine(tmp_path)
@@ -160,7 +161,7 @@ def test_a_daq_lost_mid_run_still_ends_in_the_safe_state(tmp_path):
         backend.daq.read = failing_read
         with pytest.raises(DaqError, match="device removed") as info:
             engine.run()
-        assert info.value.stop_result == "controlled_stop"
+        assert info.value.stop_result == "controlled_stop" and info.value.stop_incomplete is None
         _assert_safe(backend)
         recorder.close()
         with RunLog.open(tmp_path / "run.mcap") as log:
@@ -182,7 +183,7 @@ def test_a_log_that_dies_during_a_stop_does_not_cut_the_stop_short(tmp_path, how
 
         def advance_and_fail(time_s):
             if time_s >= 1.0 and how == "supervisor_stop":
-                backend.rig.strut_ecu.muted = True
+                backend.rig.strut_ecu.muted = time_s < 1.01  # silent for 10 ms: a stop, then confirmed
                 if engine.supervisor.stop_event is not None and recorder.error is None:
                     recorder.error = OSError(28, "No space left on device")
             lateness = advance(time_s)
