@@ -155,6 +155,21 @@ class RunView:
         return self.test in ROAD_TESTS
 
 
+def _logged_calibration(text: str) -> str:
+    """The run metadata's ``calibration`` (a JSON list of records, docs/run-log-format.md) as one
+    line per channel joined by ``;``; empty for a log without it or with a record not of that form."""
+    try:
+        records = json.loads(text) if text else []
+    except ValueError:
+        return ""
+    if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
+        return ""
+    return "; ".join(
+        f"{r.get('channel')}: {r.get('sensitivity_v_per_g')} V/g, bias {r.get('bias_v')} V, serial "
+        f"{r.get('serial') or '-'}, calibrated {r.get('calibrated_on') or '-'}, due "
+        f"{r.get('calibration_due') or '-'} ({r.get('state')})" for r in records)
+
+
 def _identity(log, complete: bool, stop_reason: str | None) -> list[tuple[str, str]]:
     meta = log.metadata
     start = (_dt.datetime.fromtimestamp(log.start_time_ns / 1e9, tz=_dt.timezone.utc).isoformat(timespec="seconds")
@@ -165,9 +180,9 @@ def _identity(log, complete: bool, stop_reason: str | None) -> list[tuple[str, s
     channels = daq.get("channels", []) if isinstance(daq, dict) else []
     calibration = "; ".join(f"{c.get('name')}: {c.get('sensitivity_v_per_g')} V/g, bias {c.get('bias_v')} V"
                             for c in channels if isinstance(c, dict)) or "-"
-    logged = log.extra_metadata("calibration")
+    logged = _logged_calibration(meta.get("calibration", ""))
     if logged:
-        calibration = "; ".join(f"{k} = {v}" for k, v in logged.items()) + f" (logged; config: {calibration})"
+        calibration = logged
     digest = hashlib.sha256((log.config_yaml or "").encode()).hexdigest()[:12]
     rows = [
         ("file", str(log.path)),

@@ -171,3 +171,4 @@ def test_a_vehicle_run_report_has_the_vehicle_figures_and_comfort(tmp_path):
     text = "".join(parsed.text)
     assert "Wk-weighted rms" in text and "VDV" in text and "crest factor" in text
     assert "sensitivity" not in text and "0.1 V/g" in text  # the calibration of the DAQ channels in use
+    assert "body: 0.1 V/g, bias 0.0 V, serial -, calibrated -, due - (unrecorded)" in text  # as logged

@@ -34,17 +34,8 @@ def test_the_campaign_covers_every_fault_kind():
     assert {c.fault["kind"] for c in CAMPAIGN} == set(FAULT_KINDS)
 
 
-#: The rows whose stop cannot be made safe by the PC: "incomplete" needs the confirmed stops of
-#: branch s5-stop (an unconfirmed stop says INCOMPLETE); until the lead merges it these runs still
-#: end "stopped safely", which the campaign rightly calls unsafe. strict: once merged, the xfail
-#: fails and goes.
-_NEEDS_CONFIRMED_STOPS = pytest.mark.xfail(
-    strict=True, reason="needs the confirmed stops of branch s5-stop (INCOMPLETE for an unconfirmed stop)")
-
-
 def _param(item):
-    marks = [_NEEDS_CONFIRMED_STOPS] if item.outcome == "incomplete" else []
-    return pytest.param(item, marks=marks, id="-".join(str(v) for v in item.fault.values()))
+    return pytest.param(item, id="-".join(str(v) for v in item.fault.values()))
 
 
 @pytest.mark.slow
