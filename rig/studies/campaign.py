@@ -51,6 +51,10 @@ STRUT_HOLD_TOLERANCE_M = 5e-4
 #: ``incomplete`` the PC cannot make the plant safe (the device ignores it): the run must say the
 #: stop is incomplete, never that the rig was stopped safely.
 OUTCOMES = ("safe-stop", "safe-stop or incomplete", "incomplete")
+#: The outcome of a fault that takes away what would confirm the stop (the device's statuses are
+#: stale, or the strut cannot lock): the PC cannot call the stop safe, so ``INCOMPLETE`` is the
+#: honest report; the plant's truth must still be safe within the deadline.
+UNCONFIRMABLE = "safe-stop or incomplete"
 #: Tolerance of time comparisons, s (times are sums of plant steps and control periods).
 _TIME_EPS_S = 1e-9
 #: What :func:`rig.run.runner.run_experiment` refuses before a run starts (they propagate).
@@ -106,7 +110,7 @@ class CampaignCase:
 
 CAMPAIGN: tuple[CampaignCase, ...] = (
     CampaignCase({"kind": "can_drop", "device": "road_motor", "direction": "tx"}, "passive",
-                 ("road_motor.status_age_s",)),
+                 ("road_motor.status_age_s",), outcome=UNCONFIRMABLE),
     CampaignCase({"kind": "can_drop", "device": "road_motor", "direction": "rx"}, "passive",
                  ("road_motor.fault_code",), budget="device"),
     CampaignCase({"kind": "can_drop", "device": "control_strut", "direction": "rx"}, "fixed",
@@ -114,15 +118,15 @@ CAMPAIGN: tuple[CampaignCase, ...] = (
     CampaignCase({"kind": "can_delay", "device": "control_strut", "delay_s": 0.02}, "passive",
                  ("control_strut.status_age_s",), budget="check"),
     CampaignCase({"kind": "can_corrupt", "device": "road_motor"}, "passive",
-                 ("road_motor.status_age_s", "can_bad_frames"), budget="check"),
+                 ("road_motor.status_age_s", "can_bad_frames"), budget="check", outcome=UNCONFIRMABLE),
     CampaignCase({"kind": "can_corrupt", "device": "road_motor", "direction": "rx"}, "passive",
                  ("road_motor.fault_code",), budget="device"),
     CampaignCase({"kind": "can_error_frames", "device": "control_strut"}, "passive",
                  ("can_bad_frames",)),
     CampaignCase({"kind": "bus_off", "device": "road_motor"}, "passive",
-                 ("road_motor.status_age_s",), budget="device"),
+                 ("road_motor.status_age_s",), budget="device", outcome=UNCONFIRMABLE),
     CampaignCase({"kind": "device_silent", "device": "control_strut"}, "fixed",
-                 ("control_strut.status_age_s",), budget="check"),
+                 ("control_strut.status_age_s",), budget="check", outcome=UNCONFIRMABLE),
     CampaignCase({"kind": "device_fault", "device": "road_motor"}, "passive",
                  ("road_motor.fault_code",)),
     CampaignCase({"kind": "accel_stuck", "channel": "body"}, "passive",
@@ -136,7 +140,7 @@ CAMPAIGN: tuple[CampaignCase, ...] = (
     CampaignCase({"kind": "strut_drive_overload"}, "fixed", ("strut_current_a",)),
     CampaignCase({"kind": "strut_not_following"}, "fixed",
                  ("strut_tracking_error_m", "strut_position_m", "strut_velocity_mps"), strut="free",
-                 budget="drift"),
+                 budget="drift", outcome=UNCONFIRMABLE),
     # faults the supervisor did not see (issue 13): no new information, no response, no input
     CampaignCase({"kind": "status_frozen", "device": "road_motor"}, "passive",
                  ("road_motor.status_age_s",), outcome="safe-stop or incomplete"),
