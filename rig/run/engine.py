@@ -855,8 +855,8 @@ class RunEngine:
     def _finish(self, t: float, tick: int, wall0: float) -> RunOutcome:
         """The run reached its end: command the safe state (the last phase already ramped the
         motor down) until it is confirmed (:class:`StopConfirmation`, at least
-        :data:`STOP_WINDOW_TICKS` ticks, at most ``safety.stop_confirm_s``); these ticks are not
-        logged. An interrupt here powers the drives off; a safe state not confirmed in time
+        :data:`STOP_WINDOW_TICKS` ticks, at most ``safety.stop_confirm_s``); these ticks are
+        logged like the run's (DAQ blocks, statuses, commands, frames). An interrupt here powers the drives off; a safe state not confirmed in time
         powers off and raises :class:`~rig.errors.StopIncomplete`."""
         backend, dt = self.backend, self.period_s
         self._stopping = True  # the final safe-state ticks are a stop too: nothing cuts them short
@@ -867,12 +867,10 @@ class RunEngine:
             ts = (tick + extra) * dt
             try:
                 backend.advance_to(ts)
-                backend.network.poll()
-                block = backend.daq.read()
-                block_g = scale_block(block, backend.scalings) if block.n_samples else None
+                self._read(ts)  # recorded: the log shows the stop confirmed (and a replay can confirm it)
                 self._safe_state(ts, lock_position_m)
                 backend.network.tick(ts)
-                backend.network.drain_frame_log()
+                self._record_frames(ts)
             except KeyboardInterrupt:
                 final = self._stop_for(ts, tick + extra, "operator",
                                        "interrupt during the final stop: drives powered off",
@@ -884,7 +882,7 @@ class RunEngine:
                 final = self._stop_for(ts, tick + extra, "engine", reason)
                 cause = f"the final stop failed at t = {ts:.3f} s ({reason})"
                 raise _stopped(RunAborted(f"{cause}; {self._how(final)}"), final, self, cause) from err
-            confirmation.observe(ts, block_g, True)
+            confirmation.observe(ts, self._block_g, True)
             if confirmation.confirmed():
                 self.stop_confirmed = True
                 return self._outcome(t, wall0, None)

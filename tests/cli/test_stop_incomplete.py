@@ -21,7 +21,8 @@ def test_a_run_whose_stop_is_not_confirmed_exits_4_with_one_incomplete_line(tmp_
 
     monkeypatch.setattr(SimBackend, "open", open_with_a_deaf_motor)
     config = tmp_path / "short.yaml"
-    config.write_text(CONFIG)
+    # the plausibility check only indicates: the run reaches its end and its final stop is judged
+    config.write_text(CONFIG + "safety:\n  plausibility: {motor_action: indicate}\n")
     code = main(["run", "sine", "--case", "passive", "--config", str(config), "--out", str(tmp_path / "run.mcap")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == EXIT_STOP_INCOMPLETE == 4
@@ -31,6 +32,25 @@ def test_a_run_whose_stop_is_not_confirmed_exits_4_with_one_incomplete_line(tmp_
     assert err[0].endswith("(the run ended at t = 0.900 s, its final stop not confirmed)")
     assert "stopped safely" not in err[0]
     assert (tmp_path / "run.mcap").exists()  # the log is finished and says so
+
+
+def test_a_deaf_motor_caught_by_the_plausibility_check_is_incomplete_too(tmp_path, capsys, monkeypatch):
+    original = SimBackend.open
+
+    def open_with_a_deaf_motor(self, *args, **kwargs):
+        result = original(self, *args, **kwargs)
+        ignore_commands_from(self.rig.motor_ecu, FAULT_S)
+        return result
+
+    monkeypatch.setattr(SimBackend, "open", open_with_a_deaf_motor)
+    config = tmp_path / "short.yaml"
+    config.write_text(CONFIG)
+    code = main(["run", "sine", "--case", "passive", "--config", str(config), "--out", str(tmp_path / "run.mcap")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == EXIT_STOP_INCOMPLETE
+    assert len(err) == 1 and "road motor does not follow its command" in err[0]
+    assert "INCOMPLETE: " in err[0] and "the crank is still turning" in err[0]
+    assert "stopped safely" not in err[0]
 
 
 def test_a_confirmed_supervisor_stop_still_exits_1_stopped_safely(tmp_path, capsys):

@@ -117,11 +117,12 @@ def test_ctrl_c_with_a_motor_that_ignores_commands_is_incomplete(tmp_path, wrap_
 
 def test_a_run_that_ends_with_the_crank_turning_is_incomplete(tmp_path, wrap_sim):
     """The drive ignores the run-down from FAULT_S on: the run reaches its end, but its final
-    stop is not confirmed."""
+    stop is not confirmed. (The command/response plausibility check, which would stop the run
+    during the ramp-down already, only indicates here: the final stop's confirmation is tested.)"""
     truth = []
     wrap_sim.append(lambda b: ignore_commands_from(b.rig.motor_ecu, FAULT_S))
     wrap_sim.append(lambda b: watch_truth(b, truth))
-    config = load_config(overrides={"tests": SHORT})
+    config = load_config(overrides={"tests": SHORT, "safety": {"plausibility": {"motor_action": "indicate"}}})
     with pytest.raises(StopIncomplete, match="the run ended at t = .* its final stop not confirmed; INCOMPLETE: "
                                              ".*the crank is still turning") as info:
         run_experiment(config, "sine", "fixed", tmp_path / "run.mcap")

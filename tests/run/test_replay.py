@@ -58,8 +58,10 @@ def test_the_same_law_on_a_replay_sees_and_commands_what_it_did(recorded, tmp_pa
 
 def test_another_law_on_a_replay_commands_what_it_computes_offline_from_the_samples(recorded, tmp_path, capsys):
     out = tmp_path / "fixed.mcap"
-    assert main(["replay", str(recorded), "--case", "fixed", "--out", str(out)]) == 0
-    capsys.readouterr()
+    # the recorded world does not answer the new law's lock: the supervisor's lock deadline
+    # (safety.plausibility.strut_lock_s) stops the replay, as it would stop the rig
+    assert main(["replay", str(recorded), "--case", "fixed", "--out", str(out)]) == 1
+    assert "does not report locked" in capsys.readouterr().err
     old, _ = inputs(recorded)
     new, metadata = inputs(out)
     assert metadata["case"] == "fixed"
