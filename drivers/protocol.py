@@ -33,6 +33,7 @@ from typing import Any, Mapping
 import can
 import cantools
 
+from drivers.codec import CodecError, FrameCodec, compile_codec
 from drivers.errors import ProtocolError
 
 DBC_RESOURCE = "rig.dbc"
@@ -174,6 +175,8 @@ class _MessageInfo:
     ranges: Mapping[str, tuple[float, float]]
     #: Physical signals with scale 1 and no offset: cantools decodes them as int.
     unit_scale_signals: tuple[str, ...]
+    #: The compiled codec (drivers/codec.py); ``None``: cantools encodes and decodes.
+    codec: FrameCodec | None = None
 
 
 @functools.lru_cache(maxsize=1)
@@ -224,6 +227,7 @@ def _infos() -> dict[str, _MessageInfo]:
                 if not s.choices and s.name not in (COUNTER_SIGNAL, CRC_SIGNAL, FAULT_SIGNAL)
                 and s.scale == 1 and s.offset == 0
             ),
+            codec=compile_codec(message),
         )
     return infos
 
@@ -385,9 +389,13 @@ def encode(message_name: str, signals: Mapping[str, Any], arbitration_id: int | 
         values[name] = int(value) if isinstance(value, numbers.Integral) else float(value)
     values[CRC_SIGNAL] = 0
     try:
-        # Ranges are checked above (cantools' strict check costs more than the encoding).
-        data = bytearray(info.message.encode(values, scaling=True, padding=False, strict=False))
-    except (cantools.database.EncodeError, KeyError, ValueError, TypeError, OverflowError) as e:
+        # Ranges are checked above (cantools' strict check costs more than the encoding); the
+        # compiled codec encodes as cantools' strict=False does (tests/drivers/test_codec.py)
+        if info.codec is not None:
+            data = bytearray(info.codec.encode(values))
+        else:
+            data = bytearray(info.message.encode(values, scaling=True, padding=False, strict=False))
+    except (CodecError, cantools.database.EncodeError, KeyError, ValueError, TypeError, OverflowError) as e:
         raise ProtocolError(f"cannot encode {message_name} from {dict(signals)!r}: {e}") from e
     data[CRC_BYTE] = frame_crc(info.message.frame_id if arbitration_id is None else arbitration_id, data)
     return bytes(data)
@@ -435,8 +443,11 @@ def decode(
             raise ProtocolError(f"{message_name} (0x{fid:03X}) {bytes(data).hex()}: CRC "
                                 f"0x{data[CRC_BYTE]:02X}, expected 0x{expected:02X}")
     try:
-        values = message.decode(bytes(data), decode_choices=False, scaling=True)
-    except (cantools.database.DecodeError, ValueError) as e:
+        if info.codec is not None:
+            values = info.codec.decode(data)
+        else:
+            values = message.decode(bytes(data), decode_choices=False, scaling=True)
+    except (CodecError, cantools.database.DecodeError, ValueError) as e:
         raise ProtocolError(f"cannot decode {message_name} from {bytes(data).hex()}: {e}") from e
     del values[CRC_SIGNAL]
     for name in info.unit_scale_signals:

@@ -11,7 +11,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from drivers.can_bus import open_bus
+from drivers.can_bus import LOCAL_INTERFACE, open_bus
 from sim_backend.daq import SimSensor, SimulatedDaq
 from sim_backend.ecus import SimMotorEcu, SimStrutEcu, SimVehicleStrutEcu
 from sim_backend.params import load_rig_params
@@ -157,7 +157,7 @@ class SimulatedRig:
         self.step_observers: list[Callable[[SimulatedRig], None]] = []
 
     def _bus(self, channel: str):
-        bus = open_bus("virtual", channel, None, preserve_timestamps=True)
+        bus = open_bus(LOCAL_INTERFACE, channel, None)
         self._buses.append(bus)
         return bus
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import uuid
 
-from drivers.can_bus import open_bus
+from drivers.can_bus import LOCAL_INTERFACE, open_bus
 from rig.config import FORCE_ELEMENTS, RigConfig
 from rig.run.backends import (STANDARD_COMMANDS, STANDARD_MEASUREMENTS, VEHICLE_MEASUREMENTS, Backend,
                               WallPacer)
@@ -93,7 +93,7 @@ class SimBackend(Backend):
                 self.faults = install_faults(self.rig, [f.spec() for f in cfg.sim.faults], cfg.sim.seed)
             if self.realtime:
                 self._pacer = WallPacer()
-            return open_bus("virtual", self.can_channel, None, preserve_timestamps=True)
+            return open_bus(LOCAL_INTERFACE, self.can_channel, None)
         except BaseException:
             self.rig.close()  # its virtual buses
             raise

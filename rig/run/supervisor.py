@@ -447,19 +447,36 @@ class Supervisor:
 
     def _check_block(self, out, time_s: float, block: np.ndarray) -> None:
         n_ch, n = block.shape
-        sensors = self.safety.sensors
-        if not self._block_busy and n >= 2 and sensors.stuck_samples > n:
-            # the common case: finite, inside every bound, not saturated, last two samples differ
-            # NaN compares False: a NaN sample is not "inside"
-            if (((block >= self._fast_lo) & (block <= self._fast_hi)).all()
-                    and not (block[:, -1] == block[:, -2]).any()):
-                self._stuck_run[:] = 0
-                self._last_sample = block[:, -1].copy()
-                return
+        stuck_samples = self.safety.sensors.stuck_samples
+        if not self._block_busy and (stuck_samples == 0 or stuck_samples > n):
+            # the common case: finite, inside every bound, not saturated (NaN compares False: a
+            # NaN sample is not "inside"), no stuck run reaching its length. Without a run going
+            # the full check would raise no event and change only the stuck runs, so they are
+            # advanced here as it advances them: a block shorter than the stuck length holds no
+            # whole run of its own, its run is the trailing one (continued from the last block
+            # when every sample equals the one before). Quantised noise often repeats the last
+            # sample, which the quick path before this one sent to the full check.
+            if ((block >= self._fast_lo) & (block <= self._fast_hi)).all():
+                if stuck_samples == 0:
+                    return  # the full check has no stuck part then
+                last = block[:, -1]
+                repeated = last == (block[:, -2] if n >= 2 else self._last_sample)
+                if not repeated.any():
+                    self._stuck_run[:] = 0
+                    self._last_sample = last.copy()
+                    return
+                ext = np.concatenate((self._last_sample[:, None], block), axis=1)
+                equal = ext[:, 1:] == ext[:, :-1]
+                run = np.where(equal.all(axis=1), self._stuck_run + n, np.argmin(equal[:, ::-1], axis=1))
+                if (run < stuck_samples - 1).all():
+                    self._stuck_run = run
+                    self._last_sample = last.copy()
+                    return
         self._block_busy = True
         self._check_block_full(out, time_s, block)
+        # a stuck run short of its length needs no full check: the quick path advances it
         self._block_busy = bool(
-            any(self._sensor_active.values()) or any(self._sat_run) or self._stuck_run.any()
+            any(self._sensor_active.values()) or any(self._sat_run)
             or any(lv.run or lv.active for levels in self._accel_levels for lv in levels))
 
     def _check_block_full(self, out, time_s: float, block: np.ndarray) -> None:
