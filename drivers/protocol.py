@@ -177,6 +177,8 @@ class _MessageInfo:
     unit_scale_signals: tuple[str, ...]
     #: The compiled codec (drivers/codec.py); ``None``: cantools encodes and decodes.
     codec: FrameCodec | None = None
+    #: ``ranges`` widened by the slack :func:`encode` allows (float rounding of decoded values).
+    padded_ranges: Mapping[str, tuple[float, float]] | None = None
 
 
 @functools.lru_cache(maxsize=1)
@@ -189,6 +191,12 @@ def database():
     """
     text = importlib.resources.files("drivers").joinpath(DBC_RESOURCE).read_text(encoding="utf-8")
     return cantools.database.load_string(text, database_format="dbc")
+
+
+def _slack(low: float, high: float) -> float:
+    """How far beyond its DBC range :func:`encode` takes a value (decoded values re-encode
+    despite float rounding)."""
+    return 1e-9 * max(1.0, abs(low), abs(high))
 
 
 @functools.lru_cache(maxsize=1)
@@ -228,6 +236,8 @@ def _infos() -> dict[str, _MessageInfo]:
                 and s.scale == 1 and s.offset == 0
             ),
             codec=compile_codec(message),
+            padded_ranges={name: (low - _slack(low, high), high + _slack(low, high))
+                           for name, (low, high) in ranges.items() if name != CRC_SIGNAL},
         )
     return infos
 
@@ -371,7 +381,14 @@ def encode(message_name: str, signals: Mapping[str, Any], arbitration_id: int | 
     info = _info(message_name)
     ranges = info.ranges
     values = {}
+    padded = info.padded_ranges
     for name, value in signals.items():
+        kind = type(value)
+        if (kind is float or kind is int) and name in padded:  # the common case, checked cheaply
+            low, high = padded[name]
+            if low <= value <= high:  # also catches NaN
+                values[name] = value
+                continue
         if isinstance(value, str) or name == CRC_SIGNAL:
             values[name] = value
             continue
@@ -381,7 +398,7 @@ def encode(message_name: str, signals: Mapping[str, Any], arbitration_id: int | 
         low, high = bounds
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ProtocolError(f"cannot encode {message_name}: {name} = {value!r} is not a number")
-        slack = 1e-9 * max(1.0, abs(low), abs(high))  # decoded values re-encode (float rounding)
+        slack = _slack(low, high)
         if not low - slack <= value <= high + slack:  # also catches NaN
             raise ProtocolError(
                 f"cannot encode {message_name}: {name} = {value!r} is outside [{bounds[0]:g}, {bounds[1]:g}]")
