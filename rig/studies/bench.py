@@ -13,9 +13,15 @@ The benchmarks (names for ``--only``):
     :func:`rig.run.runner.run_experiment` of a sine test on the simulated backend at the
     configured control rate (CAN frames through drivers and simulated ECUs, DAQ blocks,
     controller, supervisor, recorder writing a real MCAP file in a temporary folder).
+``loop``
+    The loop thread's own work per tick on the hardware path (issue 12, goal 1): the engine
+    driven from the full-stack run's received frames and DAQ blocks replayed at the driver
+    boundary (:mod:`rig.studies.replay`), no plant, no ECUs; p50 and p99 of the thread's CPU
+    time per tick (records handed to a real recorder included).
 ``realtime``
     The same stack paced to the wall clock (``sim.realtime: true``): loop lateness
-    percentiles and overruns from the run's ``/run/summary`` (60 s, 5 s with ``--quick``).
+    percentiles and overruns from the run's ``/run/summary`` (60 s, 5 s with ``--quick``),
+    beside a bare pacer (:class:`rig.run.backends.WallPacer` with no work) measured just before.
 ``recorder``
     Time the loop thread spends in :meth:`rig.log.recorder.RunRecorder.write` per control tick
     for the records the engine writes in a tick, paced at the control rate so the writer
@@ -46,11 +52,12 @@ import json
 import math
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -61,13 +68,15 @@ from rig.log.reader import RunLog
 from rig.log.recorder import RunRecorder
 from rig.log.topics import (CAN_FRAMES, DAQ_ACCEL, LOOP_TIMING, MOTOR_COMMAND, MOTOR_STATUS, PHASE, RUN_SUMMARY,
                             STRUT_COMMAND, STRUT_DRIVE, STRUT_STATUS)
+from rig.run.backends import WallPacer
 from rig.run.registry import load_target
 from rig.run.runner import git_revision, run_experiment
 from rig.studies.frequency_response import run_sweep_point
+from rig.studies.replay import RecordedInputs, replay_run
 from rig.studies.sweep import benchmark_sweep_scaling
 
 #: Order in which the benchmarks run and are printed.
-BENCHMARK_NAMES = ("plant", "full-stack", "realtime", "recorder", "analysis", "can", "sweep")
+BENCHMARK_NAMES = ("plant", "full-stack", "loop", "realtime", "recorder", "analysis", "can", "sweep")
 
 #: The command line that reproduces a benchmark (``--quick`` appended when it was quick).
 _BASE_COMMAND = "python -m rig.bench --only {name}"
@@ -233,19 +242,48 @@ class _Context:
         self.workdir = workdir
         self.log = log
         self.sim_run = None  # (RunReport, config, total wall s)
+        self.sim_cpu = None  # (CPU s, simulated s) of the full-stack run after its first second
 
     def simulated_run(self):
-        """The full-stack run (done once, reused by ``can``)."""
+        """The full-stack run (done once, reused by ``loop`` and ``can``)."""
         if self.sim_run is None:
             total_s = 4.0 if self.quick else 19.5
             config = _config(_sine_overrides(total_s))
             path = self.workdir / "full-stack.mcap"
             gc.collect()
+            meter = _CpuMeter()
             wall0 = time.perf_counter()
-            report = run_experiment(config, "sine", "passive", path)
+            report = run_experiment(config, "sine", "passive", path, subscribers=[meter])
             total_wall_s = time.perf_counter() - wall0
+            self.sim_cpu = meter.finish(report.outcome.simulated_s)
             self.sim_run = (report, config, total_wall_s)
         return self.sim_run
+
+
+def _cpu_s() -> float:
+    """CPU time of this process (every thread) and of its finished children, s."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+class _CpuMeter:
+    """A run subscriber: the CPU time from the run's first simulated second (set-up, imports and
+    compilation excluded) to the end of :func:`run_experiment` (the log closed, so every record's
+    encoding and compression is counted, in whichever thread it ran)."""
+
+    def __init__(self):
+        self._start = None  # (CPU s, simulated s)
+
+    def on_progress(self, simulated_s: float, total_s: float) -> None:
+        if self._start is None:
+            self._start = (_cpu_s(), simulated_s)
+
+    def finish(self, simulated_s: float) -> tuple[float, float] | None:
+        if self._start is None:
+            return None
+        cpu0, sim0 = self._start
+        return _cpu_s() - cpu0, simulated_s - sim0
 
 
 # -- 1: plant --------------------------------------------------------------------------------
@@ -301,12 +339,24 @@ def bench_plant(ctx: _Context) -> BenchResult:
 FULL_STACK_GOAL_X = 10.0
 
 
-def bench_full_stack(ctx: _Context) -> BenchResult:
-    """run_experiment of a sine test on the simulated backend, speed over the engine's loop."""
+def bench_full_stack(ctx: _Context) -> list[BenchResult]:
+    """run_experiment of a sine test on the simulated backend: speed over the engine's loop
+    (wall), and simulated s per CPU s of the whole process, log encoding included (goal 3)."""
     report, config, total_wall_s = ctx.simulated_run()
     out = report.outcome
     size = report.path.stat().st_size
-    return _result(
+    results = []
+    if ctx.sim_cpu is not None:
+        cpu_s, sim_s = ctx.sim_cpu
+        results.append(replace(_result(
+            "full-stack-cpu", "full stack on the simulated backend: simulated s per CPU s", sim_s / cpu_s,
+            "x real time", ">=", FULL_STACK_GOAL_X,
+            f"{cpu_s:.2f} CPU s (all threads: loop, simulated rig, recorder's JSON/MCAP/zstd as it is "
+            f"today) for {sim_s:.1f} simulated s after the first second ({cpu_s / sim_s:.3f} CPU s per "
+            f"simulated s); load average {os.getloadavg()[0]:.2f}",
+            ctx.quick, {"cpu_s": cpu_s, "simulated_s": sim_s, "cpu_s_per_simulated_s": cpu_s / sim_s}),
+            command=_command("full-stack", ctx.quick)))
+    return [_result(
         "full-stack", f"full stack on the simulated backend at {config.control.rate_hz:g} Hz", out.speed_ratio,
         "x real time", ">=", FULL_STACK_GOAL_X,
         f"sine/passive, {out.simulated_s:.1f} s simulated, engine loop {out.wall_s:.2f} s wall "
@@ -315,17 +365,75 @@ def bench_full_stack(ctx: _Context) -> BenchResult:
         {"simulated_s": out.simulated_s, "loop_wall_s": out.wall_s, "total_wall_s": total_wall_s,
          "x_real_time_including_setup_and_close": out.simulated_s / total_wall_s,
          "ticks": out.stats["ticks"], "compute_p50_us": out.stats["compute_p50_s"] * 1e6,
-         "mcap_bytes": size, "control_rate_hz": config.control.rate_hz})
+         "mcap_bytes": size, "control_rate_hz": config.control.rate_hz})] + results
+
+
+# -- the loop thread's own work per tick (hardware path) -------------------------------------
+
+LOOP_GOAL_P50_US = 100.0
+LOOP_GOAL_P99_US = 200.0
+
+
+def bench_loop(ctx: _Context) -> list[BenchResult]:
+    """The engine replayed from the full-stack run's inputs at the driver boundary; the loop
+    thread's CPU time per tick (goal 1)."""
+    report, config, _ = ctx.simulated_run()
+    inputs = RecordedInputs.from_log(report.path, config)
+    gc.collect()
+    outcome, backend = replay_run(config, "sine", "passive", inputs, ctx.workdir / "loop-replay.mcap")
+    cpu_us = np.asarray(backend.loop_cpu_s) * 1e6
+    wall_us = np.asarray(backend.loop_wall_s) * 1e6
+    p50, p99, p999 = np.percentile(cpu_us, [50, 99, 99.9])
+    w50, w99 = np.percentile(wall_us, [50, 99])
+    load = os.getloadavg()[0]
+    note = (f"{len(cpu_us)} ticks replayed ({outcome.simulated_s:.1f} s of sine/passive): loop-thread CPU "
+            f"p50 {p50:.0f} us, p99 {p99:.0f} us, p99.9 {p999:.0f} us, max {cpu_us.max():.0f} us; wall "
+            f"p50 {w50:.0f} us, p99 {w99:.0f} us (wall counts other threads and processes); "
+            f"load average {load:.2f}")
+    details = {"ticks": len(cpu_us), "cpu_p50_us": p50, "cpu_p99_us": p99, "cpu_p999_us": p999,
+               "cpu_max_us": float(cpu_us.max()), "wall_p50_us": w50, "wall_p99_us": w99,
+               "stopped_by": outcome.stopped_by, "load_average": load}
+    title = "loop thread's own work per tick, hardware path (recorded frames and DAQ blocks replayed)"
+    return [_result("loop", title + ", p50", p50, "us", "<=", LOOP_GOAL_P50_US, note, ctx.quick, details),
+            replace(_result("loop-p99", title + ", p99", p99, "us", "<=", LOOP_GOAL_P99_US, note, ctx.quick,
+                            details), command=_command("loop", ctx.quick))]
 
 
 # -- 3: real-time pacing ---------------------------------------------------------------------
 
 REALTIME_GOAL_P99_US = 300.0
+REALTIME_GOAL_VS_PACER = 1.5
 
 
-def bench_realtime(ctx: _Context) -> BenchResult:
-    """A sine run paced to the wall clock; lateness figures from the run's /run/summary."""
+def bare_pacer_lateness(duration_s: float, period_s: float = 1e-3) -> dict:
+    """Lateness of a bare pacer: :class:`rig.run.backends.WallPacer` waiting for each tick's
+    deadline with no work in between, the floor a paced loop on this machine can reach.
+
+    Returns
+    -------
+    dict
+        ``ticks``, ``overruns`` (late by more than a period) and ``p50_us``, ``p99_us``,
+        ``p999_us``, ``max_us``.
+    """
+    pacer = WallPacer()
+    n = int(round(duration_s / period_s)) + 1
+    late = np.empty(n)
+    gc.collect()
+    pacer.restart()
+    for k in range(n):
+        late[k] = pacer.wait_until(k * period_s)
+    us = late * 1e6
+    p50, p99, p999 = np.percentile(us, [50, 99, 99.9])
+    return {"ticks": n, "overruns": int((late > period_s).sum()), "p50_us": float(p50), "p99_us": float(p99),
+            "p999_us": float(p999), "max_us": float(us.max())}
+
+
+def bench_realtime(ctx: _Context) -> list[BenchResult]:
+    """A sine run paced to the wall clock; lateness figures from the run's /run/summary, beside
+    a bare pacer measured just before in the same benchmark run (goal 2)."""
     total_s = 5.0 if ctx.quick else 60.0
+    ctx.log(f"  realtime: bare pacer, {total_s / 6:g} s ...")
+    bare = bare_pacer_lateness(total_s / 6)
     overrides = _sine_overrides(total_s, realtime=True)
     # measure the timing, do not stop on it: the loop checks only indicate here
     overrides["safety"] = {
@@ -343,7 +451,16 @@ def bench_realtime(ctx: _Context) -> BenchResult:
         summary = log.summary()
     p99_us = summary["lateness_p99_s"] * 1e6
     recorder = summary.get("recorder", {})
-    return _result(
+    ratio = p99_us / bare["p99_us"] if bare["p99_us"] > 0 else math.inf
+    vs_pacer = replace(_result(
+        "realtime-vs-pacer", "real-time p99 lateness over a bare pacer's p99 (same benchmark run)", ratio,
+        "x bare pacer", "<=", REALTIME_GOAL_VS_PACER,
+        f"run p99 {p99_us:.0f} us against the bare pacer's p99 {bare['p99_us']:.0f} us (bare pacer over "
+        f"{bare['ticks']} ticks: p50 {bare['p50_us']:.0f} us, p99.9 {bare['p999_us']:.0f} us, max "
+        f"{bare['max_us']:.0f} us, {bare['overruns']} overruns); supervisor stops: "
+        f"{report.outcome.stopped_by or 'none'}",
+        ctx.quick, {"bare_pacer": bare, "run_p99_us": p99_us}), command=_command("realtime", ctx.quick))
+    return [_result(
         "realtime", f"real-time pacing over {report.outcome.simulated_s:.0f} s (sim.realtime: true)", p99_us,
         "us", "<=", REALTIME_GOAL_P99_US,
         f"lateness p50 {summary['lateness_p50_s'] * 1e6:.0f} us, p99 {p99_us:.0f} us, "
@@ -356,7 +473,8 @@ def bench_realtime(ctx: _Context) -> BenchResult:
          "lateness_max_us": summary["lateness_max_s"] * 1e6, "overruns": summary["overruns"],
          "ticks": summary["ticks"], "compute_p50_us": summary["compute_p50_s"] * 1e6,
          "compute_max_us": summary["compute_max_s"] * 1e6,
-         "dropped_records": recorder.get("dropped_records"), "load_average_before": load_before})
+         "dropped_records": recorder.get("dropped_records"), "load_average_before": load_before,
+         "bare_pacer": bare, "stopped_by": report.outcome.stopped_by}), vs_pacer]
 
 
 # -- 4: recorder cost per tick ---------------------------------------------------------------
@@ -709,9 +827,11 @@ def bench_sweep(ctx: _Context) -> BenchResult:
         ctx.quick, {k: v for k, v in b.items() if isinstance(v, (int, float, bool, str, list))})
 
 
-BENCHMARKS: dict[str, Callable[[_Context], BenchResult]] = {
+#: Each benchmark returns one result or several (a figure per goal: ``loop`` and ``loop-p99``).
+BENCHMARKS: dict[str, Callable[[_Context], BenchResult | list[BenchResult]]] = {
     "plant": bench_plant,
     "full-stack": bench_full_stack,
+    "loop": bench_loop,
     "realtime": bench_realtime,
     "recorder": bench_recorder,
     "analysis": bench_analysis,
@@ -755,7 +875,8 @@ def run_benchmarks(selected: Sequence[str] | None = None, quick: bool = False,
         ctx = _Context(quick, Path(tmp), log)
         for name in names:
             log(f"running {name} ...")
-            results.append(BENCHMARKS[name](ctx))
+            got = BENCHMARKS[name](ctx)
+            results.extend(got if isinstance(got, list) else [got])
     return results
 
 
