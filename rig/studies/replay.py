@@ -148,8 +148,8 @@ class ReplayBackend(Backend):
         if self._exit_cpu is not None:
             self.loop_cpu_s.append(cpu - self._exit_cpu)
             self.loop_wall_s.append(wall - self._exit_wall)
-        self._now_s = time_s
         tick = int(round(time_s * self.config.control.rate_hz))
+        self._now_s = tick / self.config.control.rate_hz  # a count over a rate, as the virtual clock
         for _ in drain(self._peer, "replay"):
             pass  # the PC's commands and heartbeats: no ECU takes them
         for msg in self.inputs.frames.pop(tick, ()):
