@@ -153,6 +153,10 @@ class DaqConfig(_Strict):
 
 class ControlConfig(_Strict):
     rate_hz: float = Field(gt=0, le=20_000)
+    #: SCHED_FIFO priority of a wall-clock loop (1..99); None: the default scheduler.
+    realtime_priority: int | None = Field(default=None, ge=1, le=99)
+    #: mlockall() during a wall-clock loop (no page faults on the loop's memory).
+    lock_memory: bool = False
 
 
 class SimSensorConfig(_Strict):

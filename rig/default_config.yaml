@@ -48,6 +48,8 @@ daq:
 
 control:
   rate_hz: 1000               # control loop rate
+  realtime_priority: null     # SCHED_FIFO priority 1..99 of a wall-clock loop (needs the rights; null: off)
+  lock_memory: false          # mlockall() during a wall-clock loop (needs the rights)
 
 sim:
   seed: 0

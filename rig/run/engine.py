@@ -26,8 +26,11 @@ counts overruns.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import gc
 import math
+import os
 import sys
 import time
 from array import array
@@ -107,6 +110,61 @@ class RunOutcome:
     @property
     def speed_ratio(self) -> float:
         return self.simulated_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def _warn(message: str) -> None:
+    print(f"rig: warning: {message}", file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _realtime_privileges(realtime_priority: int | None, lock_memory: bool):
+    """``SCHED_FIFO`` at ``realtime_priority`` and ``mlockall`` for a paced loop, when the config
+    asks for them (``control.realtime_priority``, ``control.lock_memory``) and the user has the
+    rights; one warning line each when not, never an error. Restored afterwards."""
+    previous = None
+    locked = False
+    if realtime_priority is not None:
+        if not hasattr(os, "sched_setscheduler"):
+            _warn("control.realtime_priority: SCHED_FIFO is not available on this platform; "
+                  "running with the default scheduler")
+        else:
+            try:
+                previous = (os.sched_getscheduler(0), os.sched_getparam(0))
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(realtime_priority)))
+            except OSError as err:
+                previous = None
+                _warn(f"control.realtime_priority {realtime_priority}: SCHED_FIFO not permitted "
+                      f"({err.strerror or err}); running with the default scheduler")
+    if lock_memory:
+        libc = _libc()
+        if libc is None or libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            errno = ctypes.get_errno() if libc is not None else 0
+            _warn(f"control.lock_memory: mlockall not permitted ({os.strerror(errno) if errno else 'no libc'}); "
+                  "running with unlocked memory")
+        else:
+            locked = True
+    try:
+        yield
+    finally:
+        if locked:
+            libc.munlockall()
+        if previous is not None:
+            try:
+                os.sched_setscheduler(0, previous[0], previous[1])
+            except OSError:
+                pass  # leaving SCHED_FIFO needs no rights; nothing else to restore
+
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2  # <sys/mman.h> on Linux
+
+
+def _libc():
+    """The C library (for ``mlockall``), or None where it cannot be loaded."""
+    name = ctypes.util.find_library("c")
+    try:
+        return ctypes.CDLL(name, use_errno=True) if name else None
+    except OSError:
+        return None
 
 
 @contextlib.contextmanager
@@ -420,7 +478,8 @@ class RunEngine:
         if self.estimator is not None:
             self.estimator.reset()
         if backend.clock_kind == "wall":
-            with _realtime_interpreter():
+            control = backend.config.control
+            with _realtime_privileges(control.realtime_priority, control.lock_memory), _realtime_interpreter():
                 return self._run(schedule, end_tick)
         return self._run(schedule, end_tick)
 
