@@ -1,4 +1,5 @@
-"""The simulated rig behind the wire: the plant, the ECUs on a python-can ``virtual`` bus, the
+"""The simulated rig behind the wire: the plant, the ECUs on an in-process python-can bus
+(:class:`drivers.can_bus.LocalBus`, the virtual bus's semantics without its copies), the
 simulated DAQ device, and the virtual clock, advanced in lock-step with the control loop.
 
 Nothing here reads the wall clock: for a given seed a run is bit-for-bit repeatable.
@@ -73,7 +74,7 @@ class SimulatedRig:
     Parameters
     ----------
     can_channel : str
-        Channel of the python-can ``virtual`` bus the ECUs listen on.
+        Channel of the in-process bus (:class:`drivers.can_bus.LocalBus`) the ECUs listen on.
     motor, strut : SimDeviceSettings
         The simulated road-motor and control-strut ECUs.
     daq_channel_names : sequence of str

@@ -1,4 +1,5 @@
-"""The ``sim`` backend: the simulated rig (``sim_backend``) behind a python-can ``virtual`` bus.
+"""The ``sim`` backend: the simulated rig (``sim_backend``) behind an in-process python-can bus
+(:class:`drivers.can_bus.LocalBus`: the same drivers, the same ``can.Message`` frames, no copies).
 
 Registered under the name ``sim`` in :data:`rig.run.backends.BACKENDS` and imported only when a
 run asks for it, so the lab PC's hardware runs never load the simulator.
@@ -27,7 +28,7 @@ SIM_ESTIMATORS: dict[str, str] = {
 
 
 class SimBackend(Backend):
-    """The simulated rig (``sim_backend``) behind a python-can ``virtual`` bus."""
+    """The simulated rig (``sim_backend``) behind an in-process python-can bus (``LocalBus``)."""
 
     name = "sim"
     clock_kind = "virtual"
@@ -95,7 +96,7 @@ class SimBackend(Backend):
                 self._pacer = WallPacer()
             return open_bus(LOCAL_INTERFACE, self.can_channel, None)
         except BaseException:
-            self.rig.close()  # its virtual buses
+            self.rig.close()  # its buses
             raise
 
     def _open_daq(self):
