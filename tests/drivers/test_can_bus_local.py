@@ -10,6 +10,9 @@ import pytest
 from drivers import protocol
 from drivers.can_bus import LOCAL_INTERFACE, LocalBus, drain, open_bus
 from drivers.errors import CanBusError
+from sim_backend.daq import SimSensor
+from sim_backend.faults import FaultSpec, install_faults
+from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
 
 
 @pytest.fixture
@@ -99,10 +102,6 @@ def test_a_blocking_receive_wakes_on_a_frame_from_another_thread(channel):
 def test_can_faults_are_injected_on_the_simulated_rig_s_local_bus(channel):
     """The simulated rig's ECUs sit on local buses; the fault injector wraps them: a corrupted
     status reaches the PC with a wrong CRC, a dropped one not at all."""
-    from sim_backend.daq import SimSensor
-    from sim_backend.faults import FaultSpec, install_faults
-    from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
-
     rig = SimulatedRig(can_channel=channel, motor=SimDeviceSettings(1, 0.002, 0.05),
                        strut=SimDeviceSettings(2, 0.001, 0.05), daq_channel_names=["body"],
                        daq_sample_rate_hz=5000.0, sensors=[SimSensor(0.1, 0.0, 0.0)], daq_range_v=10.0,
