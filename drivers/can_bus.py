@@ -174,6 +174,15 @@ def drain(bus: can.BusABC, who: str):
     CanBusError
         The bus itself fails (closed, adapter gone).
     """
+    if type(bus) is LocalBus and not bus._filters:
+        # the local bus without filters: its queue directly (what recv(0.0) returns, without
+        # python-can's per-call timing and filter bookkeeping)
+        if bus._is_shutdown:
+            raise CanBusError(f"{who}: CAN receive failed: {bus.channel_info} is shut down")
+        queue = bus._queue
+        while queue:
+            yield queue.popleft()
+        return
     recv = bus.recv
     while True:
         try:

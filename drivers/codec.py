@@ -62,7 +62,8 @@ def _compile_signal(signal) -> _Signal | None:
 
 
 class FrameCodec:
-    """Encoder and decoder of one message, compiled from its DBC definition.
+    """Encoder and decoder of one message, compiled from its DBC definition into two Python
+    functions with the message's constants written in (generated once, at start-up).
 
     Parameters
     ----------
@@ -83,29 +84,85 @@ class FrameCodec:
         self.length = length
         self._signals = tuple(signals)
         self._multiplexer = multiplexer
-        self._muxed = {k: tuple(v) for k, v in muxed.items()}
+        self._muxed = {k: tuple(v) for k, v in sorted(muxed.items())}
         self._mux_signal = next((s for s in self._signals if s.name == multiplexer), None)
+        self.source = self._source()
+        namespace = {"CodecError": CodecError, "_bad": _bad, "_labels": self._labels}
+        exec(compile(self.source, f"<codec {name}>", "exec"), namespace)  # noqa: S102 - our own text
+        self._encode = namespace["encode"]
+        self._decode = namespace["decode"]
 
-    # -- encode -----------------------------------------------------------------------------
+    @property
+    def _labels(self) -> dict[str, Mapping[str, int]]:
+        return {s.name: s.numbers for s in self._all_signals()}
+
+    def _all_signals(self):
+        yield from self._signals
+        for group in self._muxed.values():
+            yield from group
+
+    # -- the generated code -----------------------------------------------------------------
     @staticmethod
-    def _raw(s: _Signal, value: Any) -> int:
-        if isinstance(value, str):
-            try:
-                raw = s.numbers[value]
-            except KeyError:
-                raise CodecError(f"{s.name}: unknown label {value!r}") from None
-        elif s.kind == "identity":
-            raw = round(value)
-        else:
-            raw = round((value - s.offset) / s.scale)
+    def _encode_lines(s: _Signal, indent: str) -> list[str]:
+        key = repr(s.name)
+        if s.kind == "identity":
+            number = "round(x)"
+        else:  # cantools: round((value - offset) / scale)
+            number = f"round((x - {s.offset!r}) / {s.scale!r})"
+        label = f"_labels[{key}][x]" if s.numbers else f"_bad({key}, x)"
         if s.signed:
-            if not -(1 << (s.length - 1)) <= raw < (1 << (s.length - 1)):
-                raise CodecError(f"{s.name}: raw value {raw} does not fit in {s.length} signed bits")
-            return (raw & s.mask) << s.shift
-        if not 0 <= raw <= s.mask:
-            raise CodecError(f"{s.name}: raw value {raw} does not fit in {s.length} unsigned bits")
-        return raw << s.shift
+            lo, hi = -(1 << (s.length - 1)), (1 << (s.length - 1)) - 1
+            put = f"w |= (r & {s.mask}) << {s.shift}"
+        else:
+            lo, hi = 0, s.mask
+            put = f"w |= r << {s.shift}"
+        return [f"{indent}x = values[{key}]",
+                f"{indent}r = {label} if isinstance(x, str) else {number}",
+                f"{indent}if not {lo} <= r <= {hi}: _bad({key}, r)",
+                f"{indent}{put}"]
 
+    @staticmethod
+    def _decode_lines(s: _Signal, indent: str) -> list[str]:
+        lines = [f"{indent}r = (w >> {s.shift}) & {s.mask}"]
+        if s.signed:
+            lines.append(f"{indent}if r >> {s.length - 1}: r -= {1 << s.length}")
+        value = "r" if s.kind == "identity" else f"r * {s.scale!r} + {s.offset!r}"
+        lines.append(f"{indent}out[{s.name!r}] = {value}")
+        return lines
+
+    def _source(self) -> str:
+        enc = ["def encode(values):", "    w = 0", "    try:"]
+        dec = ["def decode(data):",
+               f"    if len(data) != {self.length}:",
+               f"        raise CodecError(f'{self.name}: wrong data size {{len(data)}} instead of {self.length} bytes')",
+               "    w = int.from_bytes(data, 'little')", "    out = {}"]
+        for s in self._signals:
+            enc += self._encode_lines(s, "        ")
+            dec += self._decode_lines(s, "    ")
+        if self._multiplexer is not None:
+            key = repr(self._multiplexer)
+            enc += [f"        m = values[{key}]",
+                    f"        m = _labels[{key}].get(m, -1) if isinstance(m, str) else int(m)"]
+            dec.append(f"    m = out[{key}]")
+            for i, (mux_id, group) in enumerate(self._muxed.items()):
+                branch = "if" if i == 0 else "elif"
+                enc.append(f"        {branch} m == {mux_id}:")
+                dec.append(f"    {branch} m == {mux_id}:")
+                enc += [line for g in group for line in self._encode_lines(g, "            ")] or ["            pass"]
+                dec += [line for g in group for line in self._decode_lines(g, "        ")] or ["        pass"]
+            enc += ["        else:", f"            _bad({key}, values[{key}], 'no multiplexer id')"]
+            dec += ["    else:", f"        raise CodecError(f'{self.name}: no multiplexer id {{m}}')"]
+        enc += ["    except KeyError as e:",
+                f"        raise CodecError(f'{self.name}: missing signal or unknown label {{e.args[0]!r}}') from None",
+                "    except (TypeError, OverflowError, ValueError) as e:",
+                "        if isinstance(e, CodecError):",
+                "            raise",
+                f"        raise CodecError(f'{self.name}: {{e}}') from e",
+                f"    return w.to_bytes({self.length}, 'little')"]
+        dec.append("    return out")
+        return "\n".join(enc + [""] + dec) + "\n"
+
+    # -- the interface ----------------------------------------------------------------------
     def encode(self, values: Mapping[str, Any]) -> bytes:
         """The frame's data bytes for ``values`` (physical values or labels).
 
@@ -124,59 +181,22 @@ class FrameCodec:
         CodecError
             A missing signal, an unknown label or multiplexer id, a value beyond its bits.
         """
-        raw = self._raw
-        word = 0
-        try:
-            for s in self._signals:
-                word |= raw(s, values[s.name])
-            if self._multiplexer is not None:
-                mux = values[self._multiplexer]
-                if isinstance(mux, str):
-                    mux = self._mux_signal.numbers.get(mux)
-                    if mux is None:
-                        raise CodecError(f"{self._multiplexer}: unknown label {values[self._multiplexer]!r}")
-                selected = self._muxed.get(int(mux))
-                if selected is None:
-                    raise CodecError(f"{self._multiplexer}: no multiplexer id {mux!r}")
-                for s in selected:
-                    word |= raw(s, values[s.name])
-        except KeyError as e:
-            raise CodecError(f"{self.name}: missing signal {e.args[0]!r}") from None
-        except (TypeError, OverflowError, ValueError) as e:
-            if isinstance(e, CodecError):
-                raise
-            raise CodecError(f"{self.name}: {e}") from e
-        return word.to_bytes(self.length, "little")
-
-    # -- decode -----------------------------------------------------------------------------
-    @staticmethod
-    def _decode_into(out: dict, signals, word: int) -> None:
-        for s in signals:
-            raw = (word >> s.shift) & s.mask
-            if s.signed and raw >> (s.length - 1):
-                raw -= 1 << s.length
-            out[s.name] = raw if s.kind == "identity" else raw * s.scale + s.offset
+        return self._encode(values)
 
     def decode(self, data: bytes | bytearray) -> dict[str, int | float]:
         """The signals of one frame, as cantools' ``decode(decode_choices=False, scaling=True)``
-        gives them (raw ``int`` for unscaled signals, ``float`` for scaled ones).
+        gives them (raw ``int`` for unscaled signals, ``float`` for scaled ones), in its order.
 
         Raises
         ------
         CodecError
             Wrong length, or a multiplexer id the DBC does not define.
         """
-        if len(data) != self.length:
-            raise CodecError(f"{self.name}: wrong data size {len(data)} instead of {self.length} bytes")
-        word = int.from_bytes(data, "little")
-        out: dict = {}
-        self._decode_into(out, self._signals, word)
-        if self._multiplexer is not None:
-            selected = self._muxed.get(out[self._multiplexer])
-            if selected is None:
-                raise CodecError(f"{self.name}: no multiplexer id {out[self._multiplexer]}")
-            self._decode_into(out, selected, word)
-        return out
+        return self._decode(data)
+
+
+def _bad(name: str, value: Any, what: str = "does not fit its bits or is no known label") -> None:
+    raise CodecError(f"{name}: {value!r} {what}")
 
 
 def compile_codec(message) -> FrameCodec | None:
