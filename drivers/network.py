@@ -109,6 +109,7 @@ class CanNetwork:
         self.pc_state = "init"
         self._routes: dict[int, _Route] = {}
         self._counters: dict[int, protocol.RollingCounter] = {}
+        self._frame_ids: dict[tuple[str, int], int] = {}
         self._next_heartbeat_s: float | None = None
         self._log: deque[RawFrame] = deque(maxlen=frame_log_limit or None)
         self._log_enabled = frame_log_limit > 0
@@ -234,7 +235,9 @@ class CanNetwork:
         CanBusError
             The bus refused the frame.
         """
-        fid = protocol.frame_id(message_name, node_id)
+        fid = self._frame_ids.get((message_name, node_id))
+        if fid is None:  # checked once per message and node, then looked up
+            fid = self._frame_ids[(message_name, node_id)] = protocol.frame_id(message_name, node_id)
         values = dict(signals)
         counter = self._counters.get(fid)
         if counter is None:
