@@ -61,9 +61,44 @@ def _compile_signal(signal) -> _Signal | None:
                    bool(signal.is_signed), kind, scale, offset, numbers)
 
 
+def _encode_row(s: _Signal) -> tuple:
+    lo, hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.signed else (0, s.mask)
+    return (s.name, s.shift, s.mask, lo, hi, s.kind == "identity", s.scale, s.offset, s.numbers)
+
+
+def _decode_row(s: _Signal) -> tuple:
+    sign = 1 << (s.length - 1) if s.signed else 0
+    return (s.name, s.shift, s.mask, sign, 1 << s.length, s.kind == "identity", s.scale, s.offset)
+
+
+def _encode_into(word: int, rows, values) -> int:
+    for name, shift, mask, lo, hi, identity, scale, offset, numbers in rows:
+        x = values[name]
+        if isinstance(x, str):
+            r = numbers.get(x)
+            if r is None:
+                raise CodecError(f"{name}: unknown label {x!r}")
+        elif identity:
+            r = round(x)
+        else:  # cantools: round((value - offset) / scale)
+            r = round((x - offset) / scale)
+        if not lo <= r <= hi:
+            raise CodecError(f"{name}: raw value {r} does not fit in its bits [{lo}, {hi}]")
+        word |= (r & mask) << shift
+    return word
+
+
+def _decode_into(out: dict, rows, word: int) -> None:
+    for name, shift, mask, sign, full, identity, scale, offset in rows:
+        r = (word >> shift) & mask
+        if r & sign:
+            r -= full
+        out[name] = r if identity else r * scale + offset
+
+
 class FrameCodec:
-    """Encoder and decoder of one message, compiled from its DBC definition into two Python
-    functions with the message's constants written in (generated once, at start-up).
+    """Encoder and decoder of one message, compiled from its DBC definition into flat tables of
+    shifts, masks, bounds and scalings (built once, at start-up; one pass per frame).
 
     Parameters
     ----------
@@ -82,87 +117,14 @@ class FrameCodec:
     def __init__(self, name: str, length: int, signals, multiplexer: str | None, muxed):
         self.name = name
         self.length = length
-        self._signals = tuple(signals)
         self._multiplexer = multiplexer
-        self._muxed = {k: tuple(v) for k, v in sorted(muxed.items())}
-        self._mux_signal = next((s for s in self._signals if s.name == multiplexer), None)
-        self.source = self._source()
-        namespace = {"CodecError": CodecError, "_bad": _bad, "_labels": self._labels}
-        exec(compile(self.source, f"<codec {name}>", "exec"), namespace)  # noqa: S102 - our own text
-        self._encode = namespace["encode"]
-        self._decode = namespace["decode"]
+        self._enc = tuple(_encode_row(s) for s in signals)
+        self._dec = tuple(_decode_row(s) for s in signals)
+        self._mux_enc = {k: tuple(_encode_row(s) for s in v) for k, v in muxed.items()}
+        self._mux_dec = {k: tuple(_decode_row(s) for s in v) for k, v in muxed.items()}
+        mux_signal = next((s for s in signals if s.name == multiplexer), None)
+        self._mux_numbers = mux_signal.numbers if mux_signal is not None else {}
 
-    @property
-    def _labels(self) -> dict[str, Mapping[str, int]]:
-        return {s.name: s.numbers for s in self._all_signals()}
-
-    def _all_signals(self):
-        yield from self._signals
-        for group in self._muxed.values():
-            yield from group
-
-    # -- the generated code -----------------------------------------------------------------
-    @staticmethod
-    def _encode_lines(s: _Signal, indent: str) -> list[str]:
-        key = repr(s.name)
-        if s.kind == "identity":
-            number = "round(x)"
-        else:  # cantools: round((value - offset) / scale)
-            number = f"round((x - {s.offset!r}) / {s.scale!r})"
-        label = f"_labels[{key}][x]" if s.numbers else f"_bad({key}, x)"
-        if s.signed:
-            lo, hi = -(1 << (s.length - 1)), (1 << (s.length - 1)) - 1
-            put = f"w |= (r & {s.mask}) << {s.shift}"
-        else:
-            lo, hi = 0, s.mask
-            put = f"w |= r << {s.shift}"
-        return [f"{indent}x = values[{key}]",
-                f"{indent}r = {label} if isinstance(x, str) else {number}",
-                f"{indent}if not {lo} <= r <= {hi}: _bad({key}, r)",
-                f"{indent}{put}"]
-
-    @staticmethod
-    def _decode_lines(s: _Signal, indent: str) -> list[str]:
-        lines = [f"{indent}r = (w >> {s.shift}) & {s.mask}"]
-        if s.signed:
-            lines.append(f"{indent}if r >> {s.length - 1}: r -= {1 << s.length}")
-        value = "r" if s.kind == "identity" else f"r * {s.scale!r} + {s.offset!r}"
-        lines.append(f"{indent}out[{s.name!r}] = {value}")
-        return lines
-
-    def _source(self) -> str:
-        enc = ["def encode(values):", "    w = 0", "    try:"]
-        dec = ["def decode(data):",
-               f"    if len(data) != {self.length}:",
-               f"        raise CodecError(f'{self.name}: wrong data size {{len(data)}} instead of {self.length} bytes')",
-               "    w = int.from_bytes(data, 'little')", "    out = {}"]
-        for s in self._signals:
-            enc += self._encode_lines(s, "        ")
-            dec += self._decode_lines(s, "    ")
-        if self._multiplexer is not None:
-            key = repr(self._multiplexer)
-            enc += [f"        m = values[{key}]",
-                    f"        m = _labels[{key}].get(m, -1) if isinstance(m, str) else int(m)"]
-            dec.append(f"    m = out[{key}]")
-            for i, (mux_id, group) in enumerate(self._muxed.items()):
-                branch = "if" if i == 0 else "elif"
-                enc.append(f"        {branch} m == {mux_id}:")
-                dec.append(f"    {branch} m == {mux_id}:")
-                enc += [line for g in group for line in self._encode_lines(g, "            ")] or ["            pass"]
-                dec += [line for g in group for line in self._decode_lines(g, "        ")] or ["        pass"]
-            enc += ["        else:", f"            _bad({key}, values[{key}], 'no multiplexer id')"]
-            dec += ["    else:", f"        raise CodecError(f'{self.name}: no multiplexer id {{m}}')"]
-        enc += ["    except KeyError as e:",
-                f"        raise CodecError(f'{self.name}: missing signal or unknown label {{e.args[0]!r}}') from None",
-                "    except (TypeError, OverflowError, ValueError) as e:",
-                "        if isinstance(e, CodecError):",
-                "            raise",
-                f"        raise CodecError(f'{self.name}: {{e}}') from e",
-                f"    return w.to_bytes({self.length}, 'little')"]
-        dec.append("    return out")
-        return "\n".join(enc + [""] + dec) + "\n"
-
-    # -- the interface ----------------------------------------------------------------------
     def encode(self, values: Mapping[str, Any]) -> bytes:
         """The frame's data bytes for ``values`` (physical values or labels).
 
@@ -181,7 +143,23 @@ class FrameCodec:
         CodecError
             A missing signal, an unknown label or multiplexer id, a value beyond its bits.
         """
-        return self._encode(values)
+        try:
+            word = _encode_into(0, self._enc, values)
+            if self._multiplexer is not None:
+                mux = values[self._multiplexer]
+                # as cantools: a label by the value table, a number truncated by int()
+                mux_id = self._mux_numbers.get(mux) if isinstance(mux, str) else int(mux)
+                rows = self._mux_enc.get(mux_id)
+                if rows is None:
+                    raise CodecError(f"{self.name}: no multiplexer id {mux!r}")
+                word = _encode_into(word, rows, values)
+        except KeyError as e:
+            raise CodecError(f"{self.name}: missing signal {e.args[0]!r}") from None
+        except (TypeError, OverflowError, ValueError) as e:
+            if isinstance(e, CodecError):
+                raise
+            raise CodecError(f"{self.name}: {e}") from e
+        return word.to_bytes(self.length, "little")
 
     def decode(self, data: bytes | bytearray) -> dict[str, int | float]:
         """The signals of one frame, as cantools' ``decode(decode_choices=False, scaling=True)``
@@ -192,11 +170,17 @@ class FrameCodec:
         CodecError
             Wrong length, or a multiplexer id the DBC does not define.
         """
-        return self._decode(data)
-
-
-def _bad(name: str, value: Any, what: str = "does not fit its bits or is no known label") -> None:
-    raise CodecError(f"{name}: {value!r} {what}")
+        if len(data) != self.length:
+            raise CodecError(f"{self.name}: wrong data size {len(data)} instead of {self.length} bytes")
+        word = int.from_bytes(data, "little")
+        out: dict = {}
+        _decode_into(out, self._dec, word)
+        if self._multiplexer is not None:
+            rows = self._mux_dec.get(out[self._multiplexer])
+            if rows is None:
+                raise CodecError(f"{self.name}: no multiplexer id {out[self._multiplexer]}")
+            _decode_into(out, rows, word)
+        return out
 
 
 def compile_codec(message) -> FrameCodec | None:
