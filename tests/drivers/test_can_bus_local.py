@@ -20,6 +20,16 @@ def channel():
     return f"test-local-{uuid.uuid4().hex[:8]}"
 
 
+@pytest.fixture
+def pair(channel):
+    """Two local buses on one channel, shut down after the test."""
+    a = open_bus(LOCAL_INTERFACE, channel, None)
+    b = open_bus(LOCAL_INTERFACE, channel, None)
+    yield a, b
+    a.shutdown()
+    b.shutdown()
+
+
 def _frame(fid, stamp=0.0, byte=0):
     return can.Message(timestamp=stamp, arbitration_id=fid, is_extended_id=False, data=bytes([byte] * 8))
 
@@ -84,19 +94,14 @@ def test_filters_apply_as_on_any_python_can_bus(channel):
         b.shutdown()
 
 
-def test_a_blocking_receive_wakes_on_a_frame_from_another_thread(channel):
-    a = open_bus(LOCAL_INTERFACE, channel, None)
-    b = open_bus(LOCAL_INTERFACE, channel, None)
-    try:
-        assert b.recv(0.01) is None  # times out
-        sender = threading.Timer(0.05, a.send, args=(_frame(0x181),))
-        sender.start()
-        msg = b.recv(30.0)  # returns when the frame comes, long before the timeout
-        sender.join()
-        assert msg is not None and msg.arbitration_id == 0x181
-    finally:
-        a.shutdown()
-        b.shutdown()
+def test_a_blocking_receive_wakes_on_a_frame_from_another_thread(pair):
+    a, b = pair
+    assert b.recv(0.01) is None  # times out
+    sender = threading.Timer(0.05, a.send, args=(_frame(0x181),))
+    sender.start()
+    msg = b.recv(30.0)  # returns when the frame comes, long before the timeout
+    sender.join()
+    assert msg is not None and msg.arbitration_id == 0x181
 
 
 def test_can_faults_are_injected_on_the_simulated_rig_s_local_bus(channel):
@@ -128,16 +133,11 @@ def test_can_faults_are_injected_on_the_simulated_rig_s_local_bus(channel):
         rig.close()
 
 
-def test_status_frames_from_an_ecu_decode_on_the_pc_side(channel):
-    pc = open_bus(LOCAL_INTERFACE, channel, None)
-    ecu = open_bus(LOCAL_INTERFACE, channel, None)
-    try:
-        ecu.send(protocol.make_frame(protocol.STRUT_STATUS, 2, {
-            "Position": 0.1, "Velocity": 0.0, "Force": 10.0, "StrutState": "locked",
-            "FaultCode": 0, "Counter": 7}))
-        msg = pc.recv(0.0)
-        decoded = protocol.decode(protocol.STRUT_STATUS, msg.data, msg.arbitration_id)
-        assert decoded["StrutState"] == "locked" and decoded["Counter"] == 7
-    finally:
-        pc.shutdown()
-        ecu.shutdown()
+def test_status_frames_from_an_ecu_decode_on_the_pc_side(pair):
+    pc, ecu = pair
+    ecu.send(protocol.make_frame(protocol.STRUT_STATUS, 2, {
+        "Position": 0.1, "Velocity": 0.0, "Force": 10.0, "StrutState": "locked",
+        "FaultCode": 0, "Counter": 7}))
+    msg = pc.recv(0.0)
+    decoded = protocol.decode(protocol.STRUT_STATUS, msg.data, msg.arbitration_id)
+    assert decoded["StrutState"] == "locked" and decoded["Counter"] == 7
