@@ -33,6 +33,7 @@ from typing import Any, Mapping
 import can
 import cantools
 
+from drivers.codec import CodecError, FrameCodec, compile_codec
 from drivers.errors import ProtocolError
 
 DBC_RESOURCE = "rig.dbc"
@@ -174,6 +175,10 @@ class _MessageInfo:
     ranges: Mapping[str, tuple[float, float]]
     #: Physical signals with scale 1 and no offset: cantools decodes them as int.
     unit_scale_signals: tuple[str, ...]
+    #: The compiled codec (drivers/codec.py); ``None``: cantools encodes and decodes.
+    codec: FrameCodec | None = None
+    #: ``ranges`` widened by the slack :func:`encode` allows (float rounding of decoded values).
+    padded_ranges: Mapping[str, tuple[float, float]] | None = None
 
 
 @functools.lru_cache(maxsize=1)
@@ -186,6 +191,12 @@ def database():
     """
     text = importlib.resources.files("drivers").joinpath(DBC_RESOURCE).read_text(encoding="utf-8")
     return cantools.database.load_string(text, database_format="dbc")
+
+
+def _slack(low: float, high: float) -> float:
+    """How far beyond its DBC range :func:`encode` takes a value (decoded values re-encode
+    despite float rounding)."""
+    return 1e-9 * max(1.0, abs(low), abs(high))
 
 
 @functools.lru_cache(maxsize=1)
@@ -224,6 +235,9 @@ def _infos() -> dict[str, _MessageInfo]:
                 if not s.choices and s.name not in (COUNTER_SIGNAL, CRC_SIGNAL, FAULT_SIGNAL)
                 and s.scale == 1 and s.offset == 0
             ),
+            codec=compile_codec(message),
+            padded_ranges={name: (low - _slack(low, high), high + _slack(low, high))
+                           for name, (low, high) in ranges.items() if name != CRC_SIGNAL},
         )
     return infos
 
@@ -367,7 +381,14 @@ def encode(message_name: str, signals: Mapping[str, Any], arbitration_id: int | 
     info = _info(message_name)
     ranges = info.ranges
     values = {}
+    padded = info.padded_ranges
     for name, value in signals.items():
+        kind = type(value)
+        if (kind is float or kind is int) and name in padded:  # the common case, checked cheaply
+            low, high = padded[name]
+            if low <= value <= high:  # also catches NaN
+                values[name] = value
+                continue
         if isinstance(value, str) or name == CRC_SIGNAL:
             values[name] = value
             continue
@@ -377,7 +398,7 @@ def encode(message_name: str, signals: Mapping[str, Any], arbitration_id: int | 
         low, high = bounds
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ProtocolError(f"cannot encode {message_name}: {name} = {value!r} is not a number")
-        slack = 1e-9 * max(1.0, abs(low), abs(high))  # decoded values re-encode (float rounding)
+        slack = _slack(low, high)
         if not low - slack <= value <= high + slack:  # also catches NaN
             raise ProtocolError(
                 f"cannot encode {message_name}: {name} = {value!r} is outside [{bounds[0]:g}, {bounds[1]:g}]")
@@ -385,9 +406,13 @@ def encode(message_name: str, signals: Mapping[str, Any], arbitration_id: int | 
         values[name] = int(value) if isinstance(value, numbers.Integral) else float(value)
     values[CRC_SIGNAL] = 0
     try:
-        # Ranges are checked above (cantools' strict check costs more than the encoding).
-        data = bytearray(info.message.encode(values, scaling=True, padding=False, strict=False))
-    except (cantools.database.EncodeError, KeyError, ValueError, TypeError, OverflowError) as e:
+        # Ranges are checked above (cantools' strict check costs more than the encoding); the
+        # compiled codec encodes as cantools' strict=False does (tests/drivers/test_codec.py)
+        if info.codec is not None:
+            data = bytearray(info.codec.encode(values))
+        else:
+            data = bytearray(info.message.encode(values, scaling=True, padding=False, strict=False))
+    except (CodecError, cantools.database.EncodeError, KeyError, ValueError, TypeError, OverflowError) as e:
         raise ProtocolError(f"cannot encode {message_name} from {dict(signals)!r}: {e}") from e
     data[CRC_BYTE] = frame_crc(info.message.frame_id if arbitration_id is None else arbitration_id, data)
     return bytes(data)
@@ -435,8 +460,11 @@ def decode(
             raise ProtocolError(f"{message_name} (0x{fid:03X}) {bytes(data).hex()}: CRC "
                                 f"0x{data[CRC_BYTE]:02X}, expected 0x{expected:02X}")
     try:
-        values = message.decode(bytes(data), decode_choices=False, scaling=True)
-    except (cantools.database.DecodeError, ValueError) as e:
+        if info.codec is not None:
+            values = info.codec.decode(data)
+        else:
+            values = message.decode(bytes(data), decode_choices=False, scaling=True)
+    except (CodecError, cantools.database.DecodeError, ValueError) as e:
         raise ProtocolError(f"cannot decode {message_name} from {bytes(data).hex()}: {e}") from e
     del values[CRC_SIGNAL]
     for name in info.unit_scale_signals:

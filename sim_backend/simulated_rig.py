@@ -1,4 +1,5 @@
-"""The simulated rig behind the wire: the plant, the ECUs on a python-can ``virtual`` bus, the
+"""The simulated rig behind the wire: the plant, the ECUs on an in-process python-can bus
+(:class:`drivers.can_bus.LocalBus`, the virtual bus's semantics without its copies), the
 simulated DAQ device, and the virtual clock, advanced in lock-step with the control loop.
 
 Nothing here reads the wall clock: for a given seed a run is bit-for-bit repeatable.
@@ -11,7 +12,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from drivers.can_bus import open_bus
+from drivers.can_bus import LOCAL_INTERFACE, open_bus
 from sim_backend.canopen_drive import SimCanopenDrive
 from sim_backend.daq import SimSensor, SimulatedDaq
 from sim_backend.ecus import SimMotorEcu, SimStrutEcu, SimVehicleStrutEcu
@@ -80,7 +81,7 @@ class SimulatedRig:
     Parameters
     ----------
     can_channel : str
-        Channel of the python-can ``virtual`` bus the ECUs listen on.
+        Channel of the in-process bus (:class:`drivers.can_bus.LocalBus`) the ECUs listen on.
     motor, strut : SimDeviceSettings
         The simulated road-motor and control-strut ECUs.
     daq_channel_names : sequence of str
@@ -170,7 +171,7 @@ class SimulatedRig:
         self.step_observers: list[Callable[[SimulatedRig], None]] = []
 
     def _bus(self, channel: str):
-        bus = open_bus("virtual", channel, None, preserve_timestamps=True)
+        bus = open_bus(LOCAL_INTERFACE, channel, None)
         self._buses.append(bus)
         return bus
 
