@@ -138,7 +138,8 @@ class ReplayBackend(Backend):
         return self._now_s
 
     def _advance_to(self, time_s: float) -> float:
-        self._now_s = time_s
+        rate_hz = self.config.control.rate_hz
+        self._now_s = time_s = round(time_s * rate_hz) / rate_hz  # a count over a rate, as the simulated clock
         player = self._player
         while player.recv(0.0) is not None:  # what the rig PC sent: nobody answers it
             pass

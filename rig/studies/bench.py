@@ -73,7 +73,7 @@ from rig.run.registry import load_target
 from rig.run.runner import git_revision, run_experiment
 from rig.studies import bench_log
 from rig.studies.frequency_response import run_sweep_point
-from rig.studies.replay import RecordedInputs, replay_run
+from rig.studies.replay import replay_run
 from rig.studies.sweep import benchmark_sweep_scaling
 
 #: Order in which the benchmarks run and are printed.
@@ -380,9 +380,8 @@ def bench_loop(ctx: _Context) -> list[BenchResult]:
     """The engine replayed from the full-stack run's inputs at the driver boundary; the loop
     thread's CPU time per tick (goal 1)."""
     report, config, _ = ctx.simulated_run()
-    inputs = RecordedInputs.from_log(report.path, config)
     gc.collect()
-    outcome, backend = replay_run(config, "sine", "passive", inputs, ctx.workdir / "loop-replay.mcap")
+    outcome, backend = replay_run(config, "sine", "passive", report.path, ctx.workdir / "loop-replay.mcap")
     cpu_us = np.asarray(backend.loop_cpu_s) * 1e6
     wall_us = np.asarray(backend.loop_wall_s) * 1e6
     p50, p99, p999 = np.percentile(cpu_us, [50, 99, 99.9])

@@ -390,13 +390,18 @@ def test_the_engine_reads_every_device_through_its_driver(tmp_path, model):
         assert all(list(m) == channels + devices for m in law.seen)
         assert all(math.isnan(law.seen[0][k]) for k in devices)  # no status before the first poll
         last = law.seen[-1]
+        last_tick_s = (len(law.seen) - 1) * 0.001
+
+        def until_last_tick(records):  # the final stop's ticks are logged too, after the law's last
+            return [r for r in records if r["time_s"] <= last_tick_s + 1e-9]
+
         with RunLog.open(path) as log:
-            strut = log.records(topics.STRUT_STATUS)
+            strut = until_last_tick(log.records(topics.STRUT_STATUS))
             assert last["strut_position_m"] == strut[-1]["position_m"]
             if model == "rig":
-                motor = log.records(topics.MOTOR_STATUS)
+                motor = until_last_tick(log.records(topics.MOTOR_STATUS))
                 assert last["crank_angle_rad"] == motor[-1]["crank_angle_rad"]
-                assert last["strut_current_a"] == log.records(topics.STRUT_DRIVE)[-1]["current_a"]
+                assert last["strut_current_a"] == until_last_tick(log.records(topics.STRUT_DRIVE))[-1]["current_a"]
                 assert last["strut_force_n"] == strut[-1]["force_n"]
                 assert topics.STRUT_TRAVEL not in log.topics
                 assert list(motor[-1]) == ["time_s", "crank_angle_rad", "crank_speed_rad_s", "current_a",

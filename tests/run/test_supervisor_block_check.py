@@ -92,8 +92,9 @@ def test_repeated_last_samples_take_the_quick_path():
     sup._check_block_full = lambda *a: (full_checks.append(1), original(*a))
     rng = np.random.default_rng(7)
     repeats = 0
+    at_rest = {**QUIET, "crank_speed_rad_s": 0.0}  # 1 LSB of noise with a turning crank is a disconnected input
     for i in range(2000):
         block = np.round(rng.normal(0.0, 1.0 * LSB_G, (3, 5)) / LSB_G) * LSB_G
         repeats += bool((block[:, -1] == block[:, -2]).any())
-        assert sup.check(i * 0.001, QUIET, block, FRESH, LoopHealth()) == []
+        assert sup.check(i * 0.001, at_rest, block, FRESH, LoopHealth()) == []
     assert repeats > 500 and not full_checks

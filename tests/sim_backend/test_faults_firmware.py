@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from drivers import protocol
-from drivers.can_bus import open_bus
+from drivers.can_bus import LOCAL_INTERFACE, open_bus
 from rig.config import load_config
 from rig.errors import RigConfigError
 from rig.run.backend_sim import SimBackend
@@ -20,7 +20,7 @@ class FrameTap:
     """A second bus on the rig's channel: every status frame of one id the devices send."""
 
     def __init__(self, backend, message_name, node_id):
-        self.bus = open_bus("virtual", backend.can_channel, None)
+        self.bus = open_bus(LOCAL_INTERFACE, backend.can_channel, None)  # the simulated rig's bus
         self.fid = protocol.frame_id(message_name, node_id)
         self.frames = []
 

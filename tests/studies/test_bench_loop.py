@@ -11,7 +11,7 @@ from rig.log.reader import RunLog
 from rig.log.topics import CAN_FRAMES, DAQ_ACCEL
 from rig.run.runner import run_experiment
 from rig.studies.bench import _CpuMeter, bare_pacer_lateness
-from rig.studies.replay import RecordedInputs, replay_run
+from rig.studies.replay import replay_run
 
 
 def _frames(path, direction):
@@ -34,9 +34,7 @@ def test_replaying_a_runs_inputs_reproduces_its_commands_and_samples(recorded):
     """The engine fed with the frames and DAQ blocks the drivers received (no plant, no ECUs)
     sends what it sent in the simulated run, frame for frame, and logs the same samples."""
     config, report, _, tmp = recorded
-    inputs = RecordedInputs.from_log(report.path, config)
-    assert inputs.frames and inputs.blocks
-    outcome, backend = replay_run(config, "sine", "passive", inputs, tmp / "replay.mcap")
+    outcome, backend = replay_run(config, "sine", "passive", report.path, tmp / "replay.mcap")
     assert outcome.stopped_by is None
     assert outcome.stats["ticks"] == report.outcome.stats["ticks"]
     assert _frames(tmp / "replay.mcap", "tx") == _frames(report.path, "tx")
