@@ -275,7 +275,9 @@ def test_a_realtime_run_starts_its_clock_at_tick_0(tmp_path, capsys):
     assert not hard
     assert ticks["lateness_s"][0] < 0.02
     assert -0.002 < accel.time_s[0] < 0.002 and accel.gaps == 0
-    assert accel.time_s[-1] == pytest.approx(ticks["time_s"][-1], abs=0.01)
+    # the last samples: those of the final stop's ticks, logged after the last loop tick (at
+    # most safety.stop_confirm_s, 0.2 s by default, of ticks on the same clock)
+    assert ticks["time_s"][-1] - 0.01 <= accel.time_s[-1] <= ticks["time_s"][-1] + 0.2 + 0.01
 
 
 def test_a_run_never_overwrites_a_file_and_dry_run_checks_the_law(tmp_path, capsys):
