@@ -198,22 +198,33 @@ class BodyTravelEstimator:
     """
 
     def __init__(self, sample_rate_hz: float):
-        # lazy: scipy.signal takes about a second to import and only a run with a body_travel_m
-        # limit needs it (``rig --help`` and runs without that limit do not wait for it)
-        from scipy import signal
-
+        # the bilinear transform of 1 / (s^2 + 2 zeta w0 s + w0^2), s = k (1 - 1/z) / (1 + 1/z)
         w0 = 2.0 * math.pi * TRAVEL_CORNER_HZ
-        self._b, self._a = signal.bilinear([1.0], [1.0, 2.0 * TRAVEL_DAMPING_RATIO * w0, w0 * w0],
-                                           fs=float(sample_rate_hz))
-        self._zi = np.zeros(max(len(self._a), len(self._b)) - 1)
-        self._lfilter = signal.lfilter
+        k = 2.0 * float(sample_rate_hz)
+        damping = 2.0 * TRAVEL_DAMPING_RATIO * w0 * k
+        a0 = k * k + damping + w0 * w0
+        self.b = (1.0 / a0, 2.0 / a0, 1.0 / a0)
+        self.a = (1.0, (2.0 * w0 * w0 - 2.0 * k * k) / a0, (k * k - damping + w0 * w0) / a0)
+        self._z1 = self._z2 = 0.0  # the filter's state (transposed direct form II)
 
     def update(self, accel_g: np.ndarray) -> float:
         """Filter one DAQ block of the body channel (g); return the estimate of largest
         magnitude in it, m (a non-finite sample counts as 0 g: the NaN check reports it)."""
-        a = np.where(np.isfinite(accel_g), accel_g, 0.0) * 9.80665
-        x, self._zi = self._lfilter(self._b, self._a, a, zi=self._zi)
-        return float(x[np.argmax(np.abs(x))])
+        # a scalar recursion: a block is a few samples, where a call of scipy's lfilter costs
+        # five times as much
+        b0, b1, b2 = self.b
+        _, a1, a2 = self.a
+        z1, z2 = self._z1, self._z2
+        peak = 0.0
+        for value in accel_g.tolist():
+            v = value * 9.80665 if math.isfinite(value) else 0.0
+            y = b0 * v + z1
+            z1 = b1 * v - a1 * y + z2
+            z2 = b2 * v - a2 * y
+            if abs(y) > abs(peak):
+                peak = y
+        self._z1, self._z2 = z1, z2
+        return peak
 
 
 class Supervisor:

@@ -17,7 +17,8 @@ from rig.run.experiments import make_experiment
 from rig.log.recorder import RunRecorder
 from rig.log.reader import RunLog
 from rig.run.latch import LATCH_FILE_NAME, check_no_latched_fault, latch_folder, read_latch, reset_latched_faults
-from rig.run.supervisor import BodyTravelEstimator, DeviceHealth, LoopHealth, Supervisor
+from rig.run.supervisor import (TRAVEL_CORNER_HZ, TRAVEL_DAMPING_RATIO, BodyTravelEstimator, DeviceHealth,
+                                LoopHealth, Supervisor)
 
 NAN = math.nan
 FRESH = {"road_motor": DeviceHealth(0.001, 0.006, 0, "enabled_torque"),
@@ -419,6 +420,24 @@ def test_body_travel_estimate_follows_the_motion_above_its_corner_and_ignores_bi
     y = [est.update(bias) for _ in range(20000)]
     assert abs(y[-1]) == pytest.approx(0.001 * 9.80665 / (2 * np.pi * 0.5) ** 2, rel=0.02)  # ~1 mm, bounded
     assert np.isfinite(est.update(np.array([np.nan, 0.0, 0.0])))
+
+
+def test_body_travel_estimate_is_the_bilinear_filter_scipy_computes():
+    """The estimator's own recursion is scipy's bilinear transform run by lfilter, block by block."""
+    from scipy import signal  # the reference only: the supervisor itself does not import scipy
+
+    rate = 5000.0
+    est = BodyTravelEstimator(rate)
+    w0 = 2 * np.pi * TRAVEL_CORNER_HZ
+    b, a = signal.bilinear([1.0], [1.0, 2 * TRAVEL_DAMPING_RATIO * w0, w0 * w0], fs=rate)
+    np.testing.assert_allclose(est.b, b, rtol=1e-12)
+    np.testing.assert_allclose(est.a, a, rtol=1e-12)
+    accel_g = np.random.default_rng(3).normal(0.0, 0.5, 5000)
+    y = signal.lfilter(b, a, accel_g * 9.80665)
+    peaks = [est.update(accel_g[i:i + 5]) for i in range(0, accel_g.size, 5)]
+    expected = [y[i:i + 5][np.argmax(np.abs(y[i:i + 5]))] for i in range(0, accel_g.size, 5)]
+    # the same filter up to round-off (its poles sit near z = 1: coefficient round-off accumulates)
+    np.testing.assert_allclose(peaks, expected, rtol=1e-6, atol=1e-12)
 
 
 def test_body_travel_limit_trips_on_a_growing_body_motion():
