@@ -36,3 +36,5 @@ safety:
     suspension_travel_m: {soft: [-0.12, 0.12], hard: [-0.15, 0.15], debounce_samples: 3}   # bump stops at +-0.10 m
     vertical_force_n:   {soft: 8000.0, hard: 15000.0, debounce_samples: 3}
     body_travel_m:      {soft: null, hard: null}     # the car rides over the road: its travel is the suspension travel above
+  plausibility:
+    strut_lock_s: 1.0   # the control mass moves to its lock position at about 0.1 m/s (5.5 cm: 0.62 s) before it locks

@@ -45,7 +45,9 @@ def test_sine_log_is_self_describing_and_complete(sine_runs):
         attachments = [a.name for a in reader.iter_attachments()]
     assert {"/daq/accel", "/motor/command", "/strut/command", "/motor/status", "/strut/status",
             "/can/frames", "/loop/timing", "/phase", "/run/summary"} <= topics
-    assert schemas == {"jsonschema"}
+    assert schemas == {"jsonschema", "protobuf"}  # format 2: /daq/accel is protobuf, the rest JSON
+    daq = next(ch for ch in summary.channels.values() if ch.topic == "/daq/accel")
+    assert summary.schemas[daq.schema_id].encoding == "protobuf" and daq.message_encoding == "protobuf"
     assert metadata["run"]["test"] == "sine" and metadata["run"]["case"] == "passive"
     assert metadata["run"]["clock"] == "virtual"
     assert yaml.safe_load(metadata["config"]["yaml"] if "yaml" in metadata["config"]
@@ -62,7 +64,8 @@ def test_full_rate_samples_and_log_times_on_the_virtual_clock(sine_runs):
         start_ns = log.start_time_ns
     rate = config.daq.sample_rate_hz
     expected = int(round(report.outcome.simulated_s * rate))
-    assert abs(len(accel.time_s) - expected) <= 2
+    # and the samples of the final stop's ticks, logged after the run (at most safety.stop_confirm_s)
+    assert expected - 2 <= len(accel.time_s) <= expected + config.safety.stop_confirm_s * rate + 2
     assert np.allclose(np.diff(accel.time_s), 1.0 / rate)
     with open(report.path, "rb") as f:
         times = [m.log_time for _, _, m in make_reader(f).iter_messages(topics=["/loop/timing"])]
