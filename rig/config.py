@@ -362,12 +362,42 @@ class RoadSineTestConfig(_Strict):
     lock_s: float = Field(ge=0, le=10)
 
 
+#: The highest temporal frequency a random road may reach, ``max_frequency_cycles_per_m *
+#: speed_mps``, Hz: a fifth of the default 1 kHz control rate (five ticks a period at least),
+#: a fiftieth of the 10 kHz plant integration rate.
+RANDOM_ROAD_MAX_TEMPORAL_HZ = 200.0
+
+
+class RandomRoadTestConfig(_Strict):
+    """An ISO 8608 random road (``tests.random_road``, docs/vehicle-models.md)."""
+
+    road_class: Literal["A", "B", "C", "D", "E", "F", "G", "H"]
+    speed_mps: float = Field(gt=0, le=60)
+    length_m: float = Field(gt=0, le=10_000)
+    min_frequency_cycles_per_m: float = Field(gt=0, le=100)
+    max_frequency_cycles_per_m: float = Field(gt=0, le=100)
+    fade_s: float = Field(gt=0, le=60)
+    settle_s: float = Field(ge=0.1, le=60)
+    lock_s: float = Field(ge=0, le=10)
+
+    @model_validator(mode="after")
+    def _band(self):
+        if not self.min_frequency_cycles_per_m < self.max_frequency_cycles_per_m:
+            raise ValueError("min_frequency_cycles_per_m must be below max_frequency_cycles_per_m")
+        top_hz = self.max_frequency_cycles_per_m * self.speed_mps
+        if top_hz > RANDOM_ROAD_MAX_TEMPORAL_HZ:
+            raise ValueError(f"the road's band reaches {top_hz:g} Hz at {self.speed_mps:g} m/s "
+                             f"(max_frequency_cycles_per_m x speed_mps), above {RANDOM_ROAD_MAX_TEMPORAL_HZ:g} Hz")
+        return self
+
+
 class TestsConfig(_Strict):
     sine: SineTestConfig
     drop: DropTestConfig
     bump: BumpTestConfig
     hump: HumpTestConfig
     road_sine: RoadSineTestConfig
+    random_road: RandomRoadTestConfig
 
 
 SAFETY_ACTIONS = ("indicate", "hold", "controlled_stop", "power_off")

@@ -110,6 +110,15 @@ tests:
     cycles: 10                # whole cycles analysed (variance gain, equation 4-84)
     settle_s: 0.5
     lock_s: 0.0
+  random_road:                # an ISO 8608 random road (docs/vehicle-models.md), seeded by sim.seed
+    road_class: C             # A..H: Gd(0.1 cycles/m) = 16e-6 * 4^k m^3 (C: 256e-6)
+    speed_mps: 17.8816        # 40 mph
+    length_m: 200.0           # the stretch analysed, after the fade-in, m
+    min_frequency_cycles_per_m: 0.011   # ISO 8608's band: 0.011 .. 2.83 cycles/m (90 m .. 0.35 m)
+    max_frequency_cycles_per_m: 2.83    # x speed_mps must stay <= 200 Hz
+    fade_s: 2.0               # raised-cosine fade-in from the flat road; its response is not analysed
+    settle_s: 1.0
+    lock_s: 0.5
 
 safety:                       # the safety supervisor (docs/safety.md): limits, checks, actions
   # actions, least severe first: indicate (log only) < hold (keep the last safe command while the

@@ -34,11 +34,14 @@ TWO_PI = 2.0 * math.pi
 @compiled
 def road_kinematics(t, road):
     """Road height, velocity and acceleration at time ``t`` for the array of
-    :meth:`sim_backend.roads.RoadProfile.kernel_array` (code 0 flat, 1 bump, 2 hump, 3 sine)."""
+    :meth:`sim_backend.roads.RoadProfile.kernel_array` (code 0 flat, 1 bump, 2 hump, 3 sine,
+    4 random)."""
     code = road[0]
     tau = t - road[1]
     if code == 0.0 or tau < 0.0:
         return 0.0, 0.0, 0.0
+    if code == 4.0:
+        return _random_road_kinematics(tau, road)
     if code == 1.0:
         if tau > road[4]:
             return 0.0, 0.0, 0.0
@@ -52,6 +55,35 @@ def road_kinematics(t, road):
         return e, -e * u / sig, e * (u * u - 1.0) / (sig * sig)
     amp, w = road[2], road[3]
     return amp * math.sin(w * tau), amp * w * math.cos(w * tau), -amp * w * w * math.sin(w * tau)
+
+
+@compiled
+def _random_road_kinematics(tau, road):
+    """Code 4, an ISO 8608 random road (:class:`sim_backend.roads.RoadProfile` kind ``random``):
+    ``[4, t0, v, m, fade_s, n_1..n_m, a_1..a_m, phi_1..phi_m]``, the sum of ``m`` sinusoids
+    ``a_k sin(2 pi n_k x + phi_k)`` at ``x = v tau`` (n in cycles/m, a in m), faded in by
+    ``(1 - cos(pi tau / fade_s)) / 2`` over the first ``fade_s`` seconds."""
+    v = road[2]
+    m = int(road[3])
+    fade = road[4]
+    x = v * tau
+    s = sd = sdd = 0.0
+    for k in range(m):
+        n = road[5 + k]
+        a = road[5 + m + k]
+        w = TWO_PI * n * v
+        ph = TWO_PI * n * x + road[5 + 2 * m + k]
+        sn = math.sin(ph)
+        s += a * sn
+        sd += a * w * math.cos(ph)
+        sdd -= a * w * w * sn
+    if tau >= fade:
+        return s, sd, sdd
+    q = math.pi / fade
+    g = 0.5 * (1.0 - math.cos(q * tau))
+    gd = 0.5 * q * math.sin(q * tau)
+    gdd = 0.5 * q * q * math.cos(q * tau)
+    return g * s, gd * s + g * sd, gdd * s + 2.0 * gd * sd + g * sdd
 
 
 # ====================================================================== the vehicle plants

@@ -310,7 +310,7 @@ class VehiclePlant(SteppedPlant):
         else:
             if not isinstance(profile, RoadProfile):
                 raise ValueError(f"road profile must be a RoadProfile or None, got {type(profile).__name__}")
-            self._road[:] = profile.kernel_array(start_time_s)
+            self._road = profile.kernel_array(start_time_s)  # a random road's is longer than 5
         self.road_profile = profile
         self.road_start_s = start_time_s
 

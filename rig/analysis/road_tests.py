@@ -37,11 +37,11 @@ RESPONSES = (
 )
 TRUTH_FIELDS = ("body_accel_mps2", "suspension_deflection_m", "tire_deflection_m", "road_height_m",
                 "strut_position_m")
-ROAD_WINDOWS = {"bump": "record", "hump": "record", "road_sine": "excite"}
+ROAD_WINDOWS = {"bump": "record", "hump": "record", "road_sine": "excite", "random_road": "record"}
 #: The phase at whose start the road profile starts: the deflections are taken from their value
 #: there (the car at rest on the flat road, whatever the lock position or the MR dampers' force
 #: at rest made its static state).
-ROAD_START_PHASES = {"bump": "record", "hump": "record", "road_sine": "runup"}
+ROAD_START_PHASES = {"bump": "record", "hump": "record", "road_sine": "runup", "random_road": "runup"}
 
 
 def json_ready(value):

@@ -25,8 +25,9 @@ class Parser(argparse.ArgumentParser):
 TEST_FLAGS = {
     "torque": (("sine",), "torque_nm"),
     "height": (("drop", "bump", "hump"), "height_m"),
-    "speed": (("bump", "hump"), "speed_mps"),
-    "length": (("bump",), "length_m"),
+    "speed": (("bump", "hump", "random_road"), "speed_mps"),
+    "length": (("bump", "random_road"), "length_m"),
+    "road_class": (("random_road",), "road_class"),
     "frequency": (("road_sine",), "frequency_hz"),
     "amplitude": (("road_sine",), "amplitude_m"),
     "cycles": (("road_sine",), "cycles"),

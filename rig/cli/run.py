@@ -181,7 +181,7 @@ def add_run_parser(sub) -> None:
     """Add ``rig run`` to the ``rig`` sub-commands."""
     run = sub.add_parser("run", help="run one experiment and write one MCAP run log")
     run.add_argument("test", choices=TESTS,
-                     help="sinusoidal or drop test (the 1:10 rig); bump, hump or road_sine "
+                     help="sinusoidal or drop test (the 1:10 rig); bump, hump, road_sine or random_road "
                           "(a vehicle model: --model full_scale or two_dof)")
     run.add_argument("--case", required=True, help="control case (rig controllers lists them)")
     run.add_argument("--param", action="append", metavar="NAME=VALUE",
@@ -191,8 +191,11 @@ def add_run_parser(sub) -> None:
     run.add_argument("--force-elements", choices=tuple(FORCE_ELEMENTS),
                      help="full_scale model: the strut's force elements (hydraulic actuators, both or "
                           "one, or MR dampers)")
-    run.add_argument("--speed", type=float, metavar="MPS", help="bump, hump: vehicle speed, m/s")
-    run.add_argument("--length", type=float, metavar="M", help="bump: length along the road, m")
+    run.add_argument("--speed", type=float, metavar="MPS", help="bump, hump, random_road: vehicle speed, m/s")
+    run.add_argument("--length", type=float, metavar="M",
+                     help="bump: length along the road; random_road: road analysed, m")
+    run.add_argument("--class", dest="road_class", choices=tuple("ABCDEFGH"),
+                     help="random_road: ISO 8608 road class (A smoothest .. H)")
     run.add_argument("--frequency", type=float, metavar="HZ", help="road_sine: road frequency, Hz")
     run.add_argument("--amplitude", type=float, metavar="M", help="road_sine: road amplitude, m")
     run.add_argument("--cycles", type=int, metavar="N", help="road_sine: whole cycles analysed")

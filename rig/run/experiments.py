@@ -22,6 +22,9 @@ flat road, then the road profile starts (the ``road`` fixture action of the simu
                 ``spread_m``)
     road_sine   settle, lock, runup (``settle_cycles`` of the sine road ``A sin(2 pi f t)``, whose
                 transient is discarded), excite (``cycles`` whole cycles: what is analysed)
+    random_road settle, lock, runup (the ISO 8608 random road of ``road_class`` starts and fades
+                in over ``fade_s``), record (``length_m`` of road at ``speed_mps``: what is
+                analysed); its sinusoids are drawn from the run's seed (``sim.seed``)
 """
 
 from __future__ import annotations
@@ -30,9 +33,9 @@ from dataclasses import dataclass, field
 
 from rig.config import DropTestConfig, SineTestConfig
 
-TESTS = ("sine", "drop", "bump", "hump", "road_sine")
+TESTS = ("sine", "drop", "bump", "hump", "road_sine", "random_road")
 #: Tests whose road is a profile played on a vehicle model (not the rig's slider-crank).
-ROAD_TESTS = ("bump", "hump", "road_sine")
+ROAD_TESTS = ("bump", "hump", "road_sine", "random_road")
 
 
 @dataclass(frozen=True)
@@ -187,10 +190,28 @@ def road_sine_experiment(cfg) -> Experiment:
     return Experiment("road_sine", phases, cfg.model_dump())
 
 
-def make_experiment(test: str, tests_config) -> Experiment:
-    """The experiment of a test by name (one of :data:`TESTS`) from the ``tests`` config."""
+def random_road_experiment(cfg, seed: int = 0) -> Experiment:
+    """An ISO 8608 random road (:class:`rig.config.RandomRoadTestConfig`) drawn from ``seed``."""
+    road = {"kind": "random", "road_class": cfg.road_class, "speed_mps": cfg.speed_mps,
+            "length_m": cfg.length_m, "fade_s": cfg.fade_s, "seed": int(seed),
+            "min_frequency_cycles_per_m": cfg.min_frequency_cycles_per_m,
+            "max_frequency_cycles_per_m": cfg.max_frequency_cycles_per_m}
+    phases = (
+        Phase("settle", cfg.settle_s),
+        Phase("lock", cfg.lock_s),
+        Phase("runup", cfg.fade_s, fixture="road", fixture_params=road),
+        Phase("record", cfg.length_m / cfg.speed_mps),
+    )
+    return Experiment("random_road", phases, {**cfg.model_dump(), "seed": int(seed)})
+
+
+def make_experiment(test: str, tests_config, seed: int = 0) -> Experiment:
+    """The experiment of a test by name (one of :data:`TESTS`) from the ``tests`` config;
+    ``seed`` (the run's ``sim.seed``) draws the random road."""
     builders = {"sine": sine_experiment, "drop": drop_experiment, "bump": bump_experiment,
                 "hump": hump_experiment, "road_sine": road_sine_experiment}
+    if test == "random_road":
+        return random_road_experiment(tests_config.random_road, seed)
     if test not in builders:
         raise ValueError(f"unknown test {test!r}; expected one of {TESTS}")
     return builders[test](getattr(tests_config, test))

@@ -115,7 +115,7 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
         cannot serve.
     """
     check_names(config)  # a config built in code, not read by the CLI, is checked here
-    experiment = make_experiment(test, config.tests)
+    experiment = make_experiment(test, config.tests, seed=config.sim.seed)
     backend = make_backend(config, **(backend_options or {}))
     check_test_fits_model(test, backend.model_name)
     parameters = dict(config.controllers.get(case, {}))
