@@ -538,13 +538,9 @@ class CanopenMotorDriver:
         pdo_map["Target torque"].raw = permille
         try:
             pdo_map.transmit()
-            self.co_network.sync.transmit()
-            now_s = self.network.clock()
-            due = self._next_master_heartbeat_s
-            if due is None or now_s >= due - 1e-9:
-                self._send_master_heartbeat(now_s)
         except can.CanError as e:
             raise CanBusError(f"CANopen road motor node {self.node_id}: {e}") from e
+        self._sync()
         self.enabled = enable
         self.mode = "torque" if enable else "disabled"
         self.torque_nm = float(torque_nm)
@@ -556,6 +552,10 @@ class CanopenMotorDriver:
         ``rig check`` listens to it)."""
         if not self._started:
             raise ProtocolError(f"CANopen road motor node {self.node_id}: start() was not called")
+        self._sync()
+
+    def _sync(self) -> None:
+        """SYNC, then the master heartbeat when it is due."""
         try:
             self.co_network.sync.transmit()
             now_s = self.network.clock()

@@ -2,6 +2,8 @@
 ``rig: error: INCOMPLETE: <what>; <what the operator must do> (<what stopped the run>)``, exit 4;
 a confirmed stop keeps its message and exit 1."""
 
+import pytest
+
 from rig.cli.main import EXIT_STOP_INCOMPLETE, main
 from rig.run.backend_sim import SimBackend
 from tests.run.test_engine_stop import FAULT_S, ignore_commands_from
@@ -11,7 +13,9 @@ CONFIG = """tests:
 """
 
 
-def test_a_run_whose_stop_is_not_confirmed_exits_4_with_one_incomplete_line(tmp_path, capsys, monkeypatch):
+@pytest.fixture
+def deaf_motor(monkeypatch):
+    """The simulated road motor ignores its commands from FAULT_S on (a test-local wrapper)."""
     original = SimBackend.open
 
     def open_with_a_deaf_motor(self, *args, **kwargs):
@@ -20,6 +24,9 @@ def test_a_run_whose_stop_is_not_confirmed_exits_4_with_one_incomplete_line(tmp_
         return result
 
     monkeypatch.setattr(SimBackend, "open", open_with_a_deaf_motor)
+
+
+def test_a_run_whose_stop_is_not_confirmed_exits_4_with_one_incomplete_line(tmp_path, capsys, deaf_motor):
     config = tmp_path / "short.yaml"
     # the plausibility check only indicates: the run reaches its end and its final stop is judged
     config.write_text(CONFIG + "safety:\n  plausibility: {motor_action: indicate}\n")
@@ -34,15 +41,7 @@ def test_a_run_whose_stop_is_not_confirmed_exits_4_with_one_incomplete_line(tmp_
     assert (tmp_path / "run.mcap").exists()  # the log is finished and says so
 
 
-def test_a_deaf_motor_caught_by_the_plausibility_check_is_incomplete_too(tmp_path, capsys, monkeypatch):
-    original = SimBackend.open
-
-    def open_with_a_deaf_motor(self, *args, **kwargs):
-        result = original(self, *args, **kwargs)
-        ignore_commands_from(self.rig.motor_ecu, FAULT_S)
-        return result
-
-    monkeypatch.setattr(SimBackend, "open", open_with_a_deaf_motor)
+def test_a_deaf_motor_caught_by_the_plausibility_check_is_incomplete_too(tmp_path, capsys, deaf_motor):
     config = tmp_path / "short.yaml"
     config.write_text(CONFIG)
     code = main(["run", "sine", "--case", "passive", "--config", str(config), "--out", str(tmp_path / "run.mcap")])
