@@ -1,8 +1,8 @@
 """The ``replay`` backend: a recorded run of the 1:10 rig played back at the driver boundary.
 
 Registered under the name ``replay`` in :data:`rig.run.backends.BACKENDS`. It feeds the recorded
-CAN frames the rig PC received (``/can/frames``, ``dir: rx``) onto a python-can ``virtual`` bus
-at their recorded times, and the recorded DAQ blocks (``/daq/accel``, turned back into volts with
+CAN frames the rig PC received (``/can/frames``, ``dir: rx``) onto an in-process python-can bus
+(:class:`drivers.can_bus.LocalBus`) at their recorded times, and the recorded DAQ blocks (``/daq/accel``, turned back into volts with
 the recorded config's scaling) through an :class:`drivers.daq.stream.AnalogInputStream` when
 their last sample is due, so the drivers decode the same statuses, the estimators and the law
 see the same samples, and the supervisor judges them, on the virtual clock (deterministic).
@@ -19,7 +19,7 @@ from bisect import bisect_right
 import can
 import numpy as np
 
-from drivers.can_bus import open_bus
+from drivers.can_bus import LOCAL_INTERFACE, open_bus
 from drivers.daq.stream import AnalogInputStream, DaqBlock
 from rig.config import RigConfig
 from rig.errors import RunLogError
@@ -124,9 +124,11 @@ class ReplayBackend(Backend):
         return {"replay_of": self.log_path}
 
     def _open_bus(self):
-        self._player = can.Bus(interface="virtual", channel=self.can_channel, preserve_timestamps=True)
+        # the in-process bus (no copy per frame, the sender's timestamps), as the simulated rig's:
+        # the loop's cost is then the drivers', not the virtual bus's (rig bench --only loop)
+        self._player = open_bus(LOCAL_INTERFACE, self.can_channel, None)
         try:
-            return open_bus("virtual", self.can_channel, None, preserve_timestamps=True)
+            return open_bus(LOCAL_INTERFACE, self.can_channel, None)
         except BaseException:
             self._player.shutdown()
             raise
