@@ -975,39 +975,91 @@ def write_sweep_outputs(results: Iterable[Mapping[str, Any]], out_dir: str | os.
     return paths
 
 
-def _write_plot(path, curves: Sequence[Mapping[str, Any]], names: Sequence[str], *,
-                title: str | None, loglog: bool) -> None:
+def _words(name: str) -> str:
+    """A value name in words: its title, else the name without its unit suffix."""
+    if name in GAIN_TITLES:
+        return GAIN_TITLES[name]
+    for suffix, _ in _SUFFIX_UNITS:
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+            break
+    return name.replace("_", " ")
+
+
+def sweep_figure(curves: Sequence[Mapping[str, Any]], names: Sequence[str], *, title: str | None = None,
+                 loglog: bool = True):
+    """The sweep's figure: one panel per value that some curve has a number for.
+
+    A value with no number at any point of any curve (a model without a control mass has no
+    control-mass travel) gets no panel; a curve that is zero at every point cannot show on a log
+    axis, so its legend entry says so; the axes are titled in words with their units; ticks are
+    plain numbers (``0.5``, ``2``, ``10``), not powers of ten.
+
+    Parameters
+    ----------
+    curves : sequence of mapping
+        The JSON document's ``curves`` (``label``, ``frequency_hz``, ``values``).
+    names : sequence of str
+        The value names, in panel order.
+    title : str, optional
+        The figure's title.
+    loglog : bool
+        Log gain axes (the frequency axis is always logarithmic).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     # lazily: matplotlib costs about a second at start-up and draws only this figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import FuncFormatter, NullFormatter
 
-    n_axes = max(1, len(names))
-    fig = Figure(figsize=(7.0, 2.6 * n_axes + 0.6), layout="constrained")
+    def numbers(curve, name):
+        values = curve["values"].get(name, [])
+        return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+    shown = [n for n in names if any(np.isfinite(numbers(c, n)).any() for c in curves)]
+    fig = Figure(figsize=(7.0, 2.6 * max(1, len(shown)) + 0.6), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(n_axes, 1, sharex=True, squeeze=False)[:, 0]
-    if not names:
+    axes = fig.subplots(max(1, len(shown)), 1, sharex=True, squeeze=False)[:, 0]
+    plain = FuncFormatter(lambda value, _: f"{value:g}")
+    if not shown:
         axes[0].text(0.5, 0.5, "no computed points", ha="center", va="center", transform=axes[0].transAxes)
-        axes[0].set_xlabel("frequency [Hz]")
-    for ax, name in zip(axes, names):
+    for ax, name in zip(axes, shown):
+        unit = unit_of(name)
         for curve in curves:
             f = np.asarray(curve["frequency_hz"], dtype=float)
-            g = np.array([np.nan if v is None else v for v in curve["values"][name]], dtype=float)
+            g = numbers(curve, name)
+            label = curve["label"]
+            finite = g[np.isfinite(g)]
+            if loglog and finite.size and not (finite > 0).any():
+                label += " (zero at every point: not drawn on the log axis)"
             if loglog:
                 g[g <= 0] = np.nan
-            ax.plot(f, g, marker="o", markersize=3, linewidth=1.2, label=curve["label"])
+            ax.plot(f, g, marker="o", markersize=3, linewidth=1.2, label=label)
         ax.set_xscale("log")
         if loglog:
             ax.set_yscale("log")
-        ax.set_title(GAIN_TITLES.get(name, name), fontsize=10)
-        ax.set_ylabel(f"gain [{unit_of(name)}]" if name in GAIN_UNITS else f"[{unit_of(name)}]")
+        words = _words(name)
+        ax.set_title(words, fontsize=10)
+        ax.set_ylabel(f"{words} gain [{unit}]" if name in GAIN_UNITS else f"{words} [{unit}]", fontsize=9)
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_formatter(plain)
+            axis.set_minor_formatter(NullFormatter())
         ax.grid(True, which="both", linewidth=0.3)
-    if names:
-        axes[-1].set_xlabel("frequency [Hz]")
         if curves:
-            axes[0].legend(fontsize=8)
+            ax.legend(fontsize=8)
+    axes[-1].set_xlabel("road excitation frequency [Hz]")
     if title:
         fig.suptitle(title)
-    fig.savefig(path, format="png", dpi=110, metadata={"Software": None})
+    return fig
+
+
+def _write_plot(path, curves: Sequence[Mapping[str, Any]], names: Sequence[str], *,
+                title: str | None, loglog: bool) -> None:
+    sweep_figure(curves, names, title=title, loglog=loglog).savefig(
+        path, format="png", dpi=110, metadata={"Software": None})
 
 
 def load_sweep_json(path: str | os.PathLike) -> list[dict[str, Any]]:
