@@ -41,6 +41,7 @@ from rig.log.topics import MOTOR_STATUS, STRUT_SETPOINT
 from rig.run.runner import check_new_log_path, run_experiment
 from rig.studies.published import TABLE_4_1, TABLE_5_3, TABLE_5_5
 from rig.studies.sweep import check_parallel_flags, run_batch
+from sim_backend.params import fitted_bounds
 from sim_backend.vehicle_params import load_vehicle_params
 
 TABLE_4_1_RUNS = (("sine", "fixed"), ("sine", "passive"), ("drop", "fixed"), ("drop", "passive"))
@@ -117,6 +118,7 @@ def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None,
         doc = json.loads(render_comparison(results, TABLE_4_1, "json"))
         doc["directions"] = directions(results)
         doc["crank_speed"] = crank_speeds(results)
+        doc["fitted_parameters"] = fitted_parameters(config)
         doc["repeats"] = repeats
         doc["spread"] = repeat_cells(results)
         doc["simulated_s"], doc["wall_s"] = simulated_s, wall_s
@@ -134,6 +136,8 @@ def reproduce_table_4_1(config: RigConfig, *, out_dir: str | Path | None = None,
         print()
         for line in direction_lines(results):
             print(line)
+        print()
+        print(fitted_parameters_line(config))
         print(f"\n{simulated_s:.1f} s simulated in {wall_s:.1f} s wall ({_wall_label(workers, scheduler)}): "
               f"{simulated_s / wall_s:.1f}x real time; logs in {out_dir}/")
     return 0
@@ -268,6 +272,33 @@ def crank_speed_lines(results) -> list[str]:
     if "fixed" in speeds and "passive" in speeds:
         line += f" (passive {100 * (speeds['passive']['mean'] / speeds['fixed']['mean'] - 1):+.3f} % vs fixed)"
     return [line]
+
+
+#: What the parameters marked ``fitted`` in ``sim_backend/rig_params.yaml`` were fitted to.
+FITTED_TO = "Table 4-1 (all eight cells, drop and sinusoidal: a calibration, not a validation)"
+
+
+def fitted_parameters(config: RigConfig) -> dict:
+    """Which of the rig's parameters were fitted, to what, and which of them the config sets.
+
+    Returns
+    -------
+    dict
+        ``fitted_to`` (text), ``names`` (the fitted parameters of ``rig_params.yaml``) and
+        ``overridden`` (those of them ``sim.plant`` replaces in this config).
+    """
+    names = sorted(fitted_bounds())
+    return {"fitted_to": FITTED_TO, "names": names,
+            "overridden": sorted(n for n in names if n in config.sim.plant)}
+
+
+def fitted_parameters_line(config: RigConfig) -> str:
+    """:func:`fitted_parameters` as one line of text."""
+    fitted = fitted_parameters(config)
+    line = f"Fitted to {fitted['fitted_to']}: {', '.join(fitted['names'])}"
+    if fitted["overridden"]:
+        line += f"; set by this config's sim.plant instead: {', '.join(fitted['overridden'])}"
+    return line + " (sim_backend/rig_params.yaml, python -m rig.fit)"
 
 
 # -- the drive what-if study (docs/physics-model.md section 12) ------------------------------

@@ -6,8 +6,9 @@ import pytest
 from rig.analysis.rig_tests import RunResult
 from rig.cli.main import main
 from rig.config import load_config
-from rig.studies.reproduce import (crank_speed_lines, crank_speeds, direction_lines, directions,
-                                   repeat_cells, spread_table, table_4_1_batch)
+from rig.studies.reproduce import (crank_speed_lines, crank_speeds, direction_lines, directions, fitted_parameters,
+                                   fitted_parameters_line, repeat_cells, spread_table, table_4_1_batch)
+from sim_backend.params import describe
 
 
 def result(test, case, cba, tda, crank_hz=None, seed=0):
@@ -90,3 +91,16 @@ def test_bad_repeats_is_one_line_exit_2(argv, message, capsys, tmp_path):
 def test_repeats_of_another_target_is_refused(capsys):
     assert main(["reproduce", "table-5-3", "--repeats", "2"]) == 2
     assert "--repeats applies to table-4-1 only" in capsys.readouterr().err
+
+
+def test_table_4_1_says_which_parameters_were_fitted_to_what():
+    fitted = fitted_parameters(load_config())
+    every = describe()
+    assert fitted["names"] == sorted(n for n, d in every.items() if d["provenance"] == "fitted")
+    assert len(fitted["names"]) == 14 and fitted["overridden"] == []
+    line = fitted_parameters_line(load_config())
+    assert line.startswith("Fitted to Table 4-1 (all eight cells") and "not a validation" in line
+    assert all(n in line for n in fitted["names"])
+    config = load_config(overrides={"sim": {"plant": {"wheel_mass_kg": 0.2}}})
+    assert fitted_parameters(config)["overridden"] == ["wheel_mass_kg"]
+    assert "set by this config's sim.plant instead: wheel_mass_kg" in fitted_parameters_line(config)
