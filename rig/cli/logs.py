@@ -77,7 +77,7 @@ def cmd_export(args) -> int:
 def add_analyze_parser(sub) -> None:
     """Add ``rig analyze``."""
     analyze = sub.add_parser("analyze", help="rms-gain table of rig runs (Table 4-1 layout), or the "
-                             "variance gains of road-test runs (bump, hump, road_sine)")
+                             "variance gains of road-test runs (bump, hump, road_sine, random_road)")
     analyze.add_argument("runs", nargs="+", metavar="RUN.mcap")
     analyze.add_argument("--format", choices=("text", "markdown", "csv", "json"), default="text")
     analyze.add_argument("--include-incomplete", action="store_true",

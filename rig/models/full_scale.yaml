@@ -1,7 +1,7 @@
 # Config layer of the full-scale vehicle model (sim.model: full_scale), merged between the
 # embedded default (rig/default_config.yaml) and the user's file. The three-DOF variable-
 # stiffness quarter car at full scale (Table 2-1 masses and rates, sim_backend/vehicle_params.yaml)
-# on a road profile (tests bump, hump, road_sine); no road motor. Reference: docs/config.md.
+# on a road profile (tests bump, hump, road_sine, random_road); no road motor. Reference: docs/config.md.
 
 daq:
   channels:                   # accelerometer ranges for a car on a road at 40 mph
