@@ -7,11 +7,12 @@ import argparse
 import os
 from pathlib import Path
 
+from rig.cli.early import EXIT_INTERRUPTED  # noqa: F401 - one of the CLI's exit codes, kept with the others here
 from rig.config import RigConfig, load_config
 from rig.errors import RigConfigError
 from rig.run.names import check_names
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
 class Parser(argparse.ArgumentParser):

@@ -14,7 +14,7 @@ import os
 import signal
 import threading
 
-#: Exit code of an interrupted program (= :data:`rig.cli.args.EXIT_INTERRUPTED`).
+#: Exit code of an interrupted program (the CLI's, :mod:`rig.cli.args` takes it from here).
 EXIT_INTERRUPTED = 130
 _MESSAGE = {signal.SIGINT: b"rig: interrupted (Ctrl-C) before the command started or after it ended\n",
             signal.SIGTERM: b"rig: interrupted (SIGTERM) before the command started or after it ended\n"}

@@ -1,7 +1,5 @@
 """``rig daq-check`` on the hardware backend needs no CAN bus (issue 14): the DAQ is opened alone."""
 
-import pytest
-
 from nidaqmx_fake import FakeNidaqmx
 from rig.config import load_config
 from rig.run.daqcheck import check_daq
