@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import platform
 import subprocess
@@ -15,7 +16,7 @@ from rig.config import RigConfig, calibration_metadata, weakened_metadata
 from rig.errors import RigConfigError, RunLogError
 from rig.log.recorder import RIG_LOG_VERSION, RunRecorder
 from rig.log.topics import RUN_SUMMARY
-from rig.run.backends import make_backend
+from rig.run.backends import Backend, make_backend
 from rig.run.cases import check_compatible, make_controller
 from rig.run.engine import RunEngine, RunOutcome
 from rig.run.experiments import ROAD_TESTS, make_experiment
@@ -98,10 +99,13 @@ def check_new_log_path(path: str | Path) -> Path:
 
 
 def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: dict | None = None,
-                backend_options: dict | None = None):
+                backend_options: dict | None = None, backend: Backend | None = None):
     """Everything a run checks before it touches the rig: the experiment, the backend (not
     opened), the law with its parameters (config ``controllers.<case>`` and ``controller_parameters``)
     and their fit to the model.
+
+    ``backend``, when given, is the (unopened) backend instance to use instead of the one the
+    registry makes from ``config.backend`` and ``backend_options`` (see :func:`run_experiment`).
 
     Returns
     -------
@@ -116,7 +120,8 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
     """
     check_names(config)  # a config built in code, not read by the CLI, is checked here
     experiment = make_experiment(test, config.tests, seed=config.sim.seed)
-    backend = make_backend(config, **(backend_options or {}))
+    if backend is None:
+        backend = make_backend(config, **(backend_options or {}))
     check_test_fits_model(test, backend.model_name)
     parameters = dict(config.controllers.get(case, {}))
     if controller_parameters:
@@ -128,7 +133,8 @@ def prepare_run(config: RigConfig, test: str, case: str, controller_parameters: 
 
 def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path | None = None,
                    subscribers=(), controller_parameters: dict | None = None,
-                   step_observers: Sequence[Callable] = (), backend_options: dict | None = None) -> RunReport:
+                   step_observers: Sequence[Callable] = (), backend_options: dict | None = None,
+                   backend: Backend | None = None, freeze_gc: bool = False) -> RunReport:
     """Run ``test`` (one of :data:`rig.run.experiments.TESTS`) in ``case`` on the configured backend and log it.
 
     Parameters
@@ -153,6 +159,17 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         campaign (:mod:`rig.studies.campaign`) judges its runs with them. Simulated backend only.
     backend_options : dict, optional
         Keyword arguments of the backend's constructor (``rig replay``: ``log_path``).
+    backend : Backend, optional
+        An unopened backend instance to run on instead of the one the registry makes from
+        ``config.backend`` and ``backend_options`` (which are then unused): the hook for a
+        backend the caller keeps a hold of, such as the timed replay of ``rig bench --only loop``
+        (:class:`rig.studies.replay.TimedReplayBackend`, which records the loop's time per
+        tick). Opened and closed here, as the registry's.
+    freeze_gc : bool, optional
+        Collect and freeze the garbage collector once everything is set up, just before the
+        loop's first tick, and unfreeze it after the last (what the engine does itself for a
+        wall-clock loop); default False. ``rig bench --only loop`` times a virtual-clock replay
+        this way, so that its figures are those of the lab PC's wall-clock loop.
 
     Returns
     -------
@@ -172,7 +189,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         ``stop_incomplete`` (the ``INCOMPLETE: ...`` line).
     """
     experiment, backend, controller, parameters = prepare_run(config, test, case, controller_parameters,
-                                                              backend_options)
+                                                              backend_options, backend)
     for observer in step_observers:
         backend.observe_steps(observer)
     path = check_new_log_path(out_path if out_path is not None else default_log_path(test, case, config.sim.seed))
@@ -212,9 +229,14 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
                                control_rate_hz=config.control.rate_hz,
                                max_torque_nm=config.devices.road_motor.max_torque_nm,
                                subscribers=subscribers)
+            if freeze_gc:  # set-up objects out of the collector's way, as on the wall clock
+                gc.collect()
+                gc.freeze()
             try:
                 outcome = engine.run()
             finally:
+                if freeze_gc:
+                    gc.unfreeze()
                 summary = engine.stats.summary()
                 summary.update({
                     "lock_position_m": getattr(controller, "lock_position_m", None),

@@ -11,15 +11,13 @@ writer thread, as in a run). What does not run: the plant, the ECUs, the simulat
 
 from __future__ import annotations
 
-import gc
 import time
 from pathlib import Path
 
 from rig.config import RigConfig
-from rig.log.recorder import RunRecorder
 from rig.run.backend_replay import ReplayBackend
-from rig.run.engine import RunEngine
-from rig.run.runner import RECORDER_FLUSH_PERIOD_S, RECORDER_QUEUE_RECORDS, prepare_run
+from rig.run.engine import RunOutcome
+from rig.run.runner import run_experiment
 
 
 class TimedReplayBackend(ReplayBackend):
@@ -47,28 +45,30 @@ class TimedReplayBackend(ReplayBackend):
         return late_s
 
 
-def replay_run(config: RigConfig, test: str, case: str, log_path: str | Path, out_path: str | Path):
-    """Run ``test``/``case`` through the engine against :class:`TimedReplayBackend` playing the
-    run log ``log_path`` and a real recorder (as :func:`rig.run.runner.run_experiment` assembles
-    them), with the garbage collector frozen after the set-up as in a wall-clock run.
+def replay_run(config: RigConfig, test: str, case: str, log_path: str | Path,
+               out_path: str | Path) -> tuple[RunOutcome, TimedReplayBackend]:
+    """Run ``test``/``case`` against :class:`TimedReplayBackend` playing the run log
+    ``log_path``, through :func:`rig.run.runner.run_experiment` (the one way to assemble a run:
+    the same law, supervisor, engine and real recorder as ``rig replay``), with the garbage
+    collector frozen after the set-up as in a wall-clock run (``freeze_gc``).
+
+    Parameters
+    ----------
+    config : RigConfig
+        The recorded run's config; it runs with ``backend: replay``.
+    test, case : str
+        The test and the law (the recorded ones for a faithful replay).
+    log_path : str or Path
+        The recorded run log (MCAP).
+    out_path : str or Path
+        The new run log (never an existing file).
 
     Returns
     -------
     tuple of (RunOutcome, TimedReplayBackend)
+        The run's outcome and the backend with its per-tick times (:attr:`loop_cpu_s`, s).
     """
-    experiment, _, controller, _ = prepare_run(config, test, case)
+    config = config.model_copy(update={"backend": ReplayBackend.name})
     backend = TimedReplayBackend(config, log_path)
-    with backend:
-        with RunRecorder(out_path, time.time_ns(), {"test": test, "case": case, "clock": "virtual"},
-                         config.to_yaml(), on_full="block", exclusive=True,
-                         flush_period_s=RECORDER_FLUSH_PERIOD_S, queue_size=RECORDER_QUEUE_RECORDS) as recorder:
-            engine = RunEngine(backend, controller, experiment, recorder,
-                               control_rate_hz=config.control.rate_hz,
-                               max_torque_nm=config.devices.road_motor.max_torque_nm)
-            gc.collect()
-            gc.freeze()
-            try:
-                outcome = engine.run()
-            finally:
-                gc.unfreeze()
-    return outcome, backend
+    report = run_experiment(config, test, case, out_path, backend=backend, freeze_gc=True)
+    return report.outcome, backend
