@@ -764,8 +764,35 @@ def can_frame_bits_worst_case(n_data_bytes: int) -> int:
     return 47 + 8 * n_data_bytes + (34 + 8 * n_data_bytes - 1) // 4
 
 
-def can_load_from_log(path: str | os.PathLike, bitrate_bps: float, window_s: float = 0.1) -> dict:
+#: COB-IDs of the CANopen start-up's services (CiA 301): NMT (0x000), SDO answers (0x580 + n) and
+#: requests (0x600 + n), node ids 1..127. They mark the set-up in a log's first ``/can/frames``.
+CANOPEN_SETUP_IDS = frozenset({0x000, *range(0x581, 0x600), *range(0x601, 0x680)})
+
+
+def _setup_prefix(frames: Sequence[dict]) -> int:
+    """How many of the first ``/can/frames`` record's frames are the set-up's: every frame up to
+    and including its last NMT or SDO frame (the CANopen start-up runs before tick 0 and ends
+    with an SDO; its frames are logged with tick 0's, at the first tick's time); 0 when it has
+    none (a start-up without CANopen services)."""
+    last = -1
+    for k, f in enumerate(frames):
+        if int(f["id"]) in CANOPEN_SETUP_IDS:
+            last = k
+    return last + 1
+
+
+def can_load_from_log(path: str | os.PathLike, bitrate_bps: float, window_s: float = 0.1,
+                      budget_pct: float = CAN_GOAL_LOAD_PCT) -> dict:
     """Frames per control cycle and worst-case bus load from a run log's ``/can/frames``.
+
+    Two counts. The whole log as it is stamped (the keys of before, unchanged): every frame,
+    the set-up's included, at its logged time. The control loop's traffic (``control_*``), what
+    the bus budget is about: the frames from tick 0 on, each at its own length with worst-case
+    stuffing (:func:`can_frame_bits_worst_case`), in windows of ``window_s`` aligned on tick 0;
+    the set-up's frames (the CANopen start-up's NMT and SDO exchange and what came with it before
+    tick 0, :func:`_setup_prefix`) are counted apart, with the time they hold the bus at the bit
+    rate (on a real bus they are round trips spread over the set-up, before the first SYNC; the
+    simulated set-up takes no simulated time, so the log stamps them all at time 0).
 
     Parameters
     ----------
@@ -775,26 +802,47 @@ def can_load_from_log(path: str | os.PathLike, bitrate_bps: float, window_s: flo
         Bus bit rate, bit/s.
     window_s : float
         Window of the peak load, s.
+    budget_pct : float
+        The bus budget, % of the bit rate (``control_windows_over_budget`` counts the windows above it).
 
     Returns
     -------
     dict
-        ``frames``, ``ticks``, ``duration_s``, ``frames_per_cycle``, ``frames_per_s``,
+        The whole log: ``frames``, ``ticks``, ``duration_s``, ``frames_per_cycle``, ``frames_per_s``,
         ``rx_frames``, ``tx_frames``, ``bits_per_s`` (worst-case stuffing, each frame's own
-        length), ``load_pct`` (mean over the run), ``peak_load_pct`` (busiest `window_s`),
-        ``load_pct_8byte`` (every frame counted as 135 bits).
+        length), ``load_pct`` (mean over the run), ``peak_load_pct`` (busiest ``window_s`` of the
+        frames at their logged times, set-up included), ``load_pct_8byte`` (every frame counted
+        as 135 bits, an upper bound that ignores the frames' lengths), ``bitrate_bps``.
+        The control loop (from tick 0 on): ``control_frames``, ``control_duration_s`` (tick 0 to the last
+        tick's end, s), ``control_frames_per_cycle``, ``control_bits_per_s``, ``control_load_pct`` (mean), ``control_peak_load_pct`` (busiest
+        full window), ``control_peak_window_start_s`` (s from tick 0), ``control_peak_phase`` (the
+        phase running at that window's middle, "" if the log has no phases), ``control_windows``
+        (full windows), ``control_windows_over_budget``, ``window_s``, ``budget_pct``. The set-up:
+        ``setup_frames``, ``setup_bits`` (worst-case stuffing) and ``setup_bus_time_s`` (those bits
+        at the bit rate, s).
+
+    Raises
+    ------
+    ValueError
+        Fewer than two ``/can/frames`` records.
     """
     with RunLog.open(path) as log:
         records = log.records(CAN_FRAMES)
+        phases = [(float(r["time_s"]), r["name"]) for r in log.records(PHASE) if r.get("event") == "start"]
+        rate_hz = log.metadata.get("control_rate_hz")
     ticks = len(records)
     if ticks < 2:
         raise ValueError(f"{path}: too few /can/frames records to measure the bus load")
-    times, bits, rx = [], [], 0
-    for rec in records:
-        for f in rec["frames"]:
+    n_setup = _setup_prefix(records[0]["frames"])
+    times, bits, rx, setup_bits = [], [], 0, 0
+    for i, rec in enumerate(records):
+        for k, f in enumerate(rec["frames"]):
+            frame_bits = can_frame_bits_worst_case(len(f["data"]) // 2)
             times.append(float(f.get("time_s", rec["time_s"])))
-            bits.append(can_frame_bits_worst_case(len(f["data"]) // 2))
+            bits.append(frame_bits)
             rx += f["dir"] == "rx"
+            if i == 0 and k < n_setup:
+                setup_bits += frame_bits
     times_a = np.asarray(times)
     bits_a = np.asarray(bits, dtype=float)
     t0, t1 = float(records[0]["time_s"]), float(records[-1]["time_s"])
@@ -805,26 +853,63 @@ def can_load_from_log(path: str | os.PathLike, bitrate_bps: float, window_s: flo
     edges = np.arange(t0, t1 + window_s, window_s)
     per_window, _ = np.histogram(times_a, bins=edges, weights=bits_a)
     full = per_window[:-1] if per_window.size > 1 else per_window  # the last window may be partial
+    # The control loop: its ticks span [t0, t1 + one period) (a tick without a record, as at the
+    # final stop's start, counts); windows aligned on tick 0, a frame's window its time over the
+    # window's length plus a hair, so that a tick on a window's edge does not fall into the one
+    # before by round-off (each full window then holds exactly its ticks' frames).
+    control_period_s = 1.0 / float(rate_hz) if rate_hz else period_s
+    control_duration_s = t1 - t0 + control_period_s
+    control_t, control_bits = times_a[n_setup:], bits_a[n_setup:]
+    window_index = np.floor((control_t - t0) / window_s + 1e-6).astype(np.int64)
+    n_full = int(np.floor(control_duration_s / window_s + 1e-6))
+    n_bins = max(n_full, 1)
+    inside = (window_index >= 0) & (window_index < n_bins)
+    control_windows = np.bincount(window_index[inside], weights=control_bits[inside], minlength=n_bins)[:n_bins]
+    control_pct = 100.0 * control_windows / (window_s if n_full else control_duration_s) / bitrate_bps
+    peak = int(np.argmax(control_pct))
+    middle_s = t0 + (peak + 0.5) * window_s
+    peak_phase = ""
+    for start_s, name in phases:
+        if start_s <= middle_s:
+            peak_phase = name
+    control_bits_per_s = control_bits.sum() / control_duration_s
     return {"frames": n, "ticks": ticks, "duration_s": duration_s, "frames_per_cycle": n / ticks,
             "frames_per_s": n / duration_s, "rx_frames": rx, "tx_frames": n - rx, "bits_per_s": bits_per_s,
             "load_pct": 100.0 * bits_per_s / bitrate_bps,
             "peak_load_pct": 100.0 * float(full.max()) / window_s / bitrate_bps,
             "load_pct_8byte": 100.0 * n * 135 / duration_s / bitrate_bps,
-            "bitrate_bps": bitrate_bps}
+            "bitrate_bps": bitrate_bps,
+            "control_frames": int(control_t.size), "control_duration_s": control_duration_s,
+            "control_frames_per_cycle": control_t.size * control_period_s / control_duration_s,
+            "control_bits_per_s": float(control_bits_per_s),
+            "control_load_pct": 100.0 * float(control_bits_per_s) / bitrate_bps,
+            "control_peak_load_pct": float(control_pct[peak]),
+            "control_peak_window_start_s": peak * window_s, "control_peak_phase": peak_phase,
+            "control_windows": n_full, "control_windows_over_budget": int((control_pct > budget_pct).sum()),
+            "window_s": window_s, "budget_pct": budget_pct,
+            "setup_frames": n_setup, "setup_bits": int(setup_bits), "setup_bus_time_s": setup_bits / bitrate_bps}
 
 
 def bench_can(ctx: _Context) -> BenchResult:
-    """Bus load of the full-stack run at the configured bit rate."""
+    """Bus load of the full-stack run's control loop at the configured bit rate: the busiest
+    0.1 s window of the frames from tick 0 on, each at its own length with worst-case stuffing
+    (the set-up's frames reported apart)."""
     report, config, _ = ctx.simulated_run()
     bitrate = float(config.can.bitrate)
     c = can_load_from_log(report.path, bitrate)
-    worst = max(c["peak_load_pct"], c["load_pct_8byte"])
+    phase = f", {c['control_peak_phase']}" if c["control_peak_phase"] else ""
     return _result(
-        "can", f"CAN worst-case bus load at {bitrate / 1e6:g} Mbit/s", worst, "%", "<", CAN_GOAL_LOAD_PCT,
-        f"{c['frames_per_cycle']:.2f} frames per control cycle ({c['rx_frames']} rx, {c['tx_frames']} tx "
-        f"in {c['duration_s']:.1f} s); worst-case stuffing: mean {c['load_pct']:.1f} %, busiest 0.1 s "
-        f"{c['peak_load_pct']:.1f} %, all frames as 8-byte (135 bit) {c['load_pct_8byte']:.1f} %; "
-        "figure = the larger of the last two",
+        "can", f"CAN worst-case bus load of the control loop at {bitrate / 1e6:g} Mbit/s, busiest 0.1 s",
+        c["control_peak_load_pct"], "%", "<", CAN_GOAL_LOAD_PCT,
+        f"control loop from tick 0: {c['control_frames_per_cycle']:.2f} frames per control cycle, each "
+        f"at its own length with worst-case stuffing: mean {c['control_load_pct']:.1f} %, busiest 0.1 s "
+        f"{c['control_peak_load_pct']:.2f} % (from t = {c['control_peak_window_start_s']:.1f} s{phase}), "
+        f"{c['control_windows_over_budget']} of {c['control_windows']} windows over {CAN_GOAL_LOAD_PCT:g} %; "
+        f"figure = the busiest window. Set-up before tick 0 apart: {c['setup_frames']} frames, "
+        f"{c['setup_bits'] / 1e3:.1f} kbit, {c['setup_bus_time_s'] * 1e3:.1f} ms of bus at the bit rate. "
+        f"Whole log as stamped ({c['rx_frames']} rx, {c['tx_frames']} tx in {c['duration_s']:.1f} s): "
+        f"busiest 0.1 s {c['peak_load_pct']:.1f} % (set-up at time 0 included), all frames as 8-byte "
+        f"(135 bit) {c['load_pct_8byte']:.1f} % (a bound, not the load)",
         ctx.quick, c)
 
 

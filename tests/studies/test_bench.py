@@ -44,7 +44,11 @@ def test_can_figures_are_consistent(quick_results):
     assert d["frames"] == d["rx_frames"] + d["tx_frames"]
     assert d["rx_frames"] > 0 and d["tx_frames"] > 0
     assert 1.0 <= d["frames_per_cycle"] <= 20.0
-    assert can.value == pytest.approx(max(d["peak_load_pct"], d["load_pct_8byte"]))
+    # the figure: the control loop's busiest 0.1 s, the CANopen set-up's SDO exchange apart
+    assert can.value == pytest.approx(d["control_peak_load_pct"])
+    assert d["setup_frames"] > 2 * 20 and d["control_frames"] + d["setup_frames"] == d["frames"]
+    assert d["control_load_pct"] < d["load_pct"] and d["control_peak_load_pct"] <= d["peak_load_pct"]
+    assert 0 <= d["control_windows_over_budget"] <= d["control_windows"]
     # every frame is at most 135 bits: the mean load cannot exceed the all-8-byte figure
     assert d["load_pct"] <= d["load_pct_8byte"] + 1e-9
     assert d["load_pct_8byte"] == pytest.approx(100 * d["frames_per_s"] * 135 / d["bitrate_bps"])
