@@ -31,8 +31,10 @@ The benchmarks (names for ``--only``):
     (1 kHz ticks, 5 kHz DAQ blocks), each analysed in a fresh subprocess for its peak RSS;
     time and memory extrapolated linearly to one hour from two lengths.
 ``can``
-    Frames per control cycle and worst-case bus load at the configured bit rate, counted
-    from a simulated run's ``/can/frames`` (worst-case bit stuffing).
+    Worst-case bus load of the control loop at the configured bit rate, counted from a
+    simulated run's ``/can/frames``: the frames from tick 0 on, each at its own length with
+    worst-case bit stuffing, busiest 0.1 s window and mean; the set-up's frames apart
+    (:func:`can_load_from_log`).
 ``sweep``
     Runs per second of a parameter sweep: not available until the sweep engine exists.
 ``live``

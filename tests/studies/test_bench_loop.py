@@ -40,6 +40,9 @@ def test_replaying_a_runs_inputs_reproduces_its_commands_and_samples(recorded):
     assert _frames(tmp / "replay.mcap", "tx") == _frames(report.path, "tx")
     assert _frames(tmp / "replay.mcap", "rx") == _frames(report.path, "rx")
     with RunLog.open(report.path) as a, RunLog.open(tmp / "replay.mcap") as b:
+        # assembled by run_experiment as rig replay's runs: the replay backend's run metadata
+        assert b.metadata["backend"] == "replay" and b.metadata["replay_of"] == str(report.path)
+        assert b.metadata["rig_log_version"] == a.metadata["rig_log_version"]
         sim, rep = a.records(DAQ_ACCEL), b.records(DAQ_ACCEL)
         assert len(sim) == len(rep)
         for x, y in zip(sim, rep):
