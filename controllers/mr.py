@@ -423,12 +423,24 @@ class MrSkyhookController(Controller):
     In the damper's tension-positive convention (5-49) is ``+bsky ys'``: a body moving up is
     pulled down. The horizontal damper gets 0 A (the control mass is locked).
 
+    With ``lock_at_rest`` = 1 the lock position is measured instead of given, as section 5.3.4
+    has it ("locked at a fixed position corresponding to the equilibrium position of the control
+    mass for the variable stiffness system"): until ``settle_s`` the strut is released and both
+    dampers get 0 A (the car at rest, as the MR-NES law leaves it), the measured strut position
+    is averaged over the second half of that time, and from ``settle_s`` on the mass is locked
+    there and the skyhook runs (as :class:`controllers.fixed.FixedController` finds its lock).
+
     Parameters
     ----------
     skyhook_damping_n_s_per_m : float
         ``bsky``, N s/m (>= 0).
     lock_position_m : float
-        Position d the control mass is locked at, m.
+        Position d the control mass is locked at, m (with ``lock_at_rest`` 0).
+    lock_at_rest : float
+        1: lock at the measured rest position (above); 0: at ``lock_position_m``.
+    settle_s : float
+        With ``lock_at_rest`` 1: how long the car settles released before the lock, s (> 0;
+        the runner passes the start of the experiment's ``lock`` phase).
     max_current_a : float
         ``imax`` of the damper, A (> 0).
     adaptation_gain_per_a4_s : float
@@ -440,28 +452,56 @@ class MrSkyhookController(Controller):
     name = "mr-skyhook"
     description = ("control mass locked; vertical MR damper tracks the skyhook force (5-49) "
                    "with the adaptive current law of Algorithm 5.3.1")
-    required_measurements = ("body_velocity_mps", "suspension_velocity_mps", "vertical_force_n")
+    required_measurements = ("body_velocity_mps", "suspension_velocity_mps", "vertical_force_n",
+                             "strut_position_m")
     produced_commands = ("strut.mode", "strut.position_m", "setpoint.damper")
     parameters = (
         Parameter("skyhook_damping_n_s_per_m", 3000.0, "N s/m", "skyhook coefficient bsky (5-49)"),
         Parameter("lock_position_m", 0.4556, "m", "lock position d of the control mass"),
+        Parameter("lock_at_rest", 0.0, "1",
+                  "1: lock where the released car rests (measured while settling), 0: at lock_position_m"),
+        Parameter("settle_s", 1.0, "s",
+                  "with lock_at_rest 1: how long the car settles released (default: until the lock phase)"),
         *_MR_PARAMETERS,
     )
+    #: with lock_at_rest the car settles released until the ``lock`` phase
+    phase_start_arguments = {"settle_s": "lock"}
 
     def __init__(self, skyhook_damping_n_s_per_m: float = 3000.0, lock_position_m: float = 0.4556,
-                 max_current_a: float = 2.0, adaptation_gain_per_a4_s: float = 1.0,
-                 parameter_bound_n: float = 2000.0):
+                 lock_at_rest: float = 0.0, settle_s: float = 1.0, max_current_a: float = 2.0,
+                 adaptation_gain_per_a4_s: float = 1.0, parameter_bound_n: float = 2000.0):
         self.skyhook_damping_n_s_per_m = _check_nonnegative("skyhook_damping_n_s_per_m",
                                                             skyhook_damping_n_s_per_m)
         self.lock_position_m = lock_position("lock_position_m", lock_position_m)
+        if lock_at_rest not in (0, 1):
+            raise ValueError(f"lock_at_rest must be 0 or 1, got {lock_at_rest!r}")
+        self.lock_at_rest = bool(lock_at_rest)
+        self.settle_s = _check_positive("settle_s", settle_s)
         model = MrDamperModel(max_current_a=_check_positive("max_current_a", max_current_a))
         self.vertical = AdaptiveCurrentLaw(model, adaptation_gain_per_a4_s, parameter_bound_n)
-        self._strut = StrutCommand("lock", self.lock_position_m)
+        self.reset()
 
     def reset(self) -> None:
         self.vertical.reset()
+        self._sum_m = 0.0
+        self._count = 0
+        self._strut = None if self.lock_at_rest else StrutCommand("lock", self.lock_position_m)
+
+    _RELEASE = StrutCommand("release")
+    _AT_REST = DamperCurrentCommand(vertical_current_a=0.0, horizontal_current_a=0.0)
 
     def update(self, time_s: float, period_s: float, measurements: Mapping[str, float]) -> Commands:
+        if self._strut is None:  # lock_at_rest: still settling, or the lock position just found
+            if time_s < self.settle_s:
+                position_m = measurements["strut_position_m"]
+                if time_s >= 0.5 * self.settle_s and math.isfinite(position_m):
+                    self._sum_m += position_m
+                    self._count += 1
+                return Commands(strut=self._RELEASE, setpoint=self._AT_REST)
+            if self._count == 0:
+                raise RuntimeError("mr-skyhook: no valid strut position was measured while settling; "
+                                   "cannot find the rest position to lock at")
+            self._strut = StrutCommand("lock", self._sum_m / self._count)
         body_velocity = measurements["body_velocity_mps"]
         desired = self.skyhook_damping_n_s_per_m * body_velocity  # (5-49), tension positive
         step = self.vertical.update(desired, measurements["suspension_velocity_mps"],
@@ -488,7 +528,8 @@ class MrNesController(Controller):
     Parameters
     ----------
     nes_force_n : float
-        ``k1`` of (5-48), N (>= 0).
+        ``k1`` of (5-48), N (>= 0). The default and ``nes_rate_per_m``'s are the gains
+        ``rig reproduce mr-nes-gains`` chose (docs/vehicle-models.md section 14).
     nes_rate_per_m : float
         ``alpha1`` of (5-48), 1/m (> 0).
     free_length_m : float
@@ -510,15 +551,15 @@ class MrNesController(Controller):
                              "strut_position_m", "strut_velocity_mps", "strut_force_n")
     produced_commands = ("strut.mode", "setpoint.damper")
     parameters = (
-        Parameter("nes_force_n", 1000.0, "N",
-                  "k1 of the NES force k1 sinh(alpha1 (l0d - d)) (5-48)"),
+        Parameter("nes_force_n", 250.0, "N",
+                  "k1 of the NES force k1 sinh(alpha1 (l0d - d)) (5-48); rig reproduce mr-nes-gains"),
         Parameter("nes_rate_per_m", 30.0, "1/m", "alpha1 of the NES force (5-48)"),
         Parameter("free_length_m", 0.4556, "m", "l0d: control-mass position of zero NES force"),
         Parameter("skyhook_damping_n_s_per_m", 3000.0, "N s/m", "skyhook coefficient bsky (5-49)"),
         *_MR_PARAMETERS,
     )
 
-    def __init__(self, nes_force_n: float = 1000.0, nes_rate_per_m: float = 30.0,
+    def __init__(self, nes_force_n: float = 250.0, nes_rate_per_m: float = 30.0,
                  free_length_m: float = 0.4556, skyhook_damping_n_s_per_m: float = 3000.0,
                  max_current_a: float = 2.0, adaptation_gain_per_a4_s: float = 1.0,
                  parameter_bound_n: float = 2000.0):

@@ -29,6 +29,9 @@ TARGET_HELP = {
     "section-2-5": "section 2.5.1: a speed hump, passive and the optimal semi-active laws (two-DOF model)",
     "nes-gains": "chapter 5: the NES law over a grid of its gains beside the skyhook; the gains the criterion "
                  "picks (least CBA, control mass travel <= 7 cm, force rms <= the skyhook's)",
+    "mr-nes-gains": "chapter 5: the MR-NES law over a grid of k1, alpha1 beside the constant-stiffness MR "
+                    "skyhook; the gains the criterion picks (least CBA, control mass travel < 15 cm, "
+                    "suspension deflection rise <= CBA fall, tire within 5 %)",
     "bump-length": "chapter 5: LES and NES over 2, 4, 8 and 16 m bumps, the control mass's signed excursion",
 }
 

@@ -1,4 +1,4 @@
-"""Chapter 5's open choices as studies: the NES gains and the bump length.
+"""Chapter 5's open choices as studies: the NES gains, the MR-NES gains and the bump length.
 
 ``rig reproduce nes-gains``: the hydraulic NES law (:class:`controllers.nes.NesController`)
 over a grid of its gains ``k1``, ``k2``, ``bd`` (5-10) on Table 5-3's bump, beside the skyhook
@@ -9,6 +9,18 @@ acceleration (variance gain, CBA) among the gains whose control mass travel is a
 picks are the law's defaults (docs/vehicle-models.md section 12 has the grid's results); the
 published "NES force about 60 % of skyhook's" is then a claim of ``rig reproduce table-5-3``,
 checked, not built in.
+
+``rig reproduce mr-nes-gains``: the MR-NES law (:class:`controllers.mr.MrNesController`, Table 5-5's
+variable-stiffness case) over a grid of the two constants section 5.3.2 says tune it, ``k1`` and
+``alpha1`` of (5-48), on Table 5-5's bump, beside the constant-stiffness MR skyhook column it is
+compared with. The criterion (section 5.3.4 judges the law by ride comfort, the control mass's
+space "less than 15cm", the comfort/travel trade-off: "the 12% degradation in suspension
+deflection is not as much as the 30% improvement gained in the ride comfort, resulting in an
+overall better performance", and the tire: "no significant reduction in the tire deflection ...
+approximately equally road friendly"): the least CBA among the gains whose control mass travel
+is below 15 cm, whose suspension deflection change (%) is at most the CBA improvement (%) and
+whose tire deflection is within 5 % of the constant column's (the changes against that column). The vertical damper's ``bsky`` is the constant column's (the two
+columns then differ by the stiffness only) and ``l0d`` the control mass's design position.
 
 ``rig reproduce bump-length``: the text gives the bump's height (10 cm), not its length. The
 variable-stiffness passive (LES) and NES runs at 2, 4, 8 and 16 m, with the control mass's
@@ -43,6 +55,26 @@ NES_GRID_ALPHA_PER_M = 20.0
 MAX_CONTROL_MASS_TRAVEL_M = 0.07
 MAX_FORCE_RATIO = 1.0
 
+#: The MR-NES grid: ``k1`` (N) and ``alpha1`` (1/m) of (5-48).
+MR_NES_GRID_K1_N = (100.0, 250.0, 1000.0, 4000.0)
+MR_NES_GRID_ALPHA1_PER_M = (10.0, 30.0, 60.0)
+
+#: The MR-NES criterion's bound on the control mass travel, m ("less than 15cm", section 5.3.4).
+MAX_MR_CONTROL_MASS_TRAVEL_M = 0.15
+
+#: ... and on the tire deflection's change against the constant column, 1 ("approximately equally
+#: road friendly", read with the 5 % of ``rig reproduce table-5-5``'s claim).
+MAX_MR_TIRE_CHANGE = 0.05
+
+#: The constant-stiffness column every MR-NES run is compared with (Table 5-5's ``constant``).
+MR_CONSTANT_COLUMN = "constant"
+
+#: That column's override: the control mass locked "at a fixed position corresponding to the
+#: equilibrium position of the control mass for the variable stiffness system" (section 5.3.4):
+#: ``mr-skyhook`` measures the released car's rest position while it settles, then locks there
+#: (0.457703 m: the MR dampers' rest force moves it 2.1 mm off 0.4556 m). Table 5-5 uses it too.
+MR_CONSTANT_LOCK_AT_REST = (("controllers", {"mr-skyhook": {"lock_at_rest": 1.0}}),)
+
 #: The bump lengths of the sensitivity study, m (the text gives none; the default is 4 m).
 BUMP_LENGTHS_M = (2.0, 4.0, 8.0, 16.0)
 
@@ -73,6 +105,28 @@ class NesGains:
                 "nonlinear_rate_per_m": self.nonlinear_rate_per_m}
 
 
+@dataclass(frozen=True)
+class MrNesGains:
+    """One point of the MR-NES grid: ``k1`` (N) and ``alpha1`` (1/m) of (5-48)."""
+
+    nes_force_n: float
+    nes_rate_per_m: float
+
+    @property
+    def column(self) -> str:
+        """A file-name-safe column name, e.g. ``mr-nes-k1_1000-a1_30``."""
+        return f"mr-nes-k1_{self.nes_force_n:g}-a1_{self.nes_rate_per_m:g}"
+
+    def parameters(self) -> dict[str, float]:
+        """The law's parameters (``controllers.mr``)."""
+        return {"nes_force_n": self.nes_force_n, "nes_rate_per_m": self.nes_rate_per_m}
+
+
+def mr_nes_grid() -> list[MrNesGains]:
+    """Every point of the MR-NES grid, ``k1`` slowest."""
+    return [MrNesGains(k1, a1) for k1 in MR_NES_GRID_K1_N for a1 in MR_NES_GRID_ALPHA1_PER_M]
+
+
 def nes_grid() -> list[NesGains]:
     """Every point of the NES grid, ``k1`` slowest."""
     return [NesGains(k1, k2, bd) for k1 in NES_GRID_K1_N_PER_M for k2 in NES_GRID_K2_N
@@ -88,6 +142,15 @@ def nes_gain_runs(vehicle_run) -> tuple:
     for gains in nes_grid():
         runs.append(vehicle_run(gains.column, "nes", "hydraulic_horizontal",
                                 (("controllers", {"nes": gains.parameters()}),)))
+    return tuple(runs)
+
+
+def mr_nes_gain_runs(vehicle_run) -> tuple:
+    """The runs of ``mr-nes-gains``: Table 5-5's constant column (``mr-skyhook``, locked at the
+    variable system's rest position), then one ``mr-nes`` run per grid point."""
+    runs = [vehicle_run(MR_CONSTANT_COLUMN, "mr-skyhook", "mr", MR_CONSTANT_LOCK_AT_REST)]
+    for gains in mr_nes_grid():
+        runs.append(vehicle_run(gains.column, "mr-nes", "mr", (("controllers", {"mr-nes": gains.parameters()}),)))
     return tuple(runs)
 
 
@@ -136,6 +199,51 @@ def nes_gain_rows(results: dict) -> list[dict]:
                      "feasible": bool(r.control_mass_travel_m <= MAX_CONTROL_MASS_TRAVEL_M
                                       and ratio <= MAX_FORCE_RATIO),
                      "complete": r.complete})
+    return rows
+
+
+def select_mr_nes_gains(rows: list[dict], max_travel_m: float = MAX_MR_CONTROL_MASS_TRAVEL_M,
+                        max_tire_change: float = MAX_MR_TIRE_CHANGE) -> dict | None:
+    """The MR-NES criterion: the row of least ``body_accel`` among those with ``travel_m`` below
+    ``max_travel_m``, ``deflection_change`` at most ``-cba_change`` and ``|tire_change|`` at most
+    ``max_tire_change`` (None if none qualifies).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Each with ``body_accel`` (1/s^2), ``travel_m`` (m), ``cba_change``,
+        ``deflection_change`` and ``tire_change`` (the variance gains' relative change against
+        the constant column, 1: -0.30 is 30 % lower); a non-finite value never qualifies.
+    max_travel_m : float
+        The control mass travel must stay below this, m.
+    max_tire_change : float
+        The largest tire deflection change either way, 1.
+    """
+    keys = ("body_accel", "travel_m", "cba_change", "deflection_change", "tire_change")
+    feasible = [r for r in rows if all(math.isfinite(r[k]) for k in keys)
+                and r["travel_m"] < max_travel_m and r["deflection_change"] <= -r["cba_change"]
+                and abs(r["tire_change"]) <= max_tire_change]
+    return min(feasible, key=lambda r: r["body_accel"]) if feasible else None
+
+
+def mr_nes_gain_rows(results: dict) -> list[dict]:
+    """One row per MR-NES grid run: its gains, CBA, suspension and tire deflection gains and
+    their changes against the constant column, control mass travel, the horizontal damper's
+    force rms, and whether it meets the criterion's bounds."""
+    constant = results[MR_CONSTANT_COLUMN].gains
+    rows = []
+    for gains in mr_nes_grid():
+        r = results[gains.column]
+        change = {key: r.gains[key] / constant[key] - 1 if constant[key] > 0 else float("nan")
+                  for key in ("body_accel", "suspension_deflection", "tire_deflection")}
+        row = {"column": gains.column, **gains.parameters(), "body_accel": r.gains["body_accel"],
+               "suspension_deflection": r.gains["suspension_deflection"],
+               "tire_deflection": r.gains["tire_deflection"], "cba_change": change["body_accel"],
+               "deflection_change": change["suspension_deflection"],
+               "tire_change": change["tire_deflection"], "travel_m": r.control_mass_travel_m,
+               "force_rms_n": r.horizontal_force_rms_n, "complete": r.complete}
+        row["feasible"] = select_mr_nes_gains([row]) is not None
+        rows.append(row)
     return rows
 
 
@@ -236,6 +344,8 @@ def report(target: str, results: dict, fmt: str = "text") -> str:
                      f"bd {chosen['damping_n_s_per_m']:g} N s/m: CBA {chosen['body_accel']:.2f}, travel "
                      f"{100 * chosen['travel_m']:.1f} cm, force {100 * chosen['force_ratio']:.0f} % of the skyhook's\n")
         return text
+    if target == "mr-nes-gains":
+        return mr_nes_report(results, fmt)
     if target == "bump-length":
         rows = bump_length_rows(results)
         keys = [f"{law}_{span}excursion_m" for law in ("les", "nes") for span in ("", "on_bump_")]
@@ -262,9 +372,56 @@ def report(target: str, results: dict, fmt: str = "text") -> str:
     raise ValueError(f"not a chapter 5 study: {target!r}")
 
 
+def mr_nes_report(results: dict, fmt: str = "text") -> str:
+    """The text (or markdown, csv, json) of ``rig reproduce mr-nes-gains`` from its runs' results."""
+    rows = mr_nes_gain_rows(results)
+    chosen = select_mr_nes_gains(rows)
+    constant = results[MR_CONSTANT_COLUMN]
+    reference = {"body_accel": constant.gains["body_accel"],
+                 "suspension_deflection": constant.gains["suspension_deflection"],
+                 "tire_deflection": constant.gains["tire_deflection"],
+                 "force_rms_n": constant.vertical_force_rms_n, "complete": constant.complete}
+    if fmt == "json":
+        return json.dumps(json_ready({
+            "target": "mr-nes-gains",
+            "criterion": {"max_travel_m": MAX_MR_CONTROL_MASS_TRAVEL_M,
+                          "deflection_change_at_most": "minus cba_change",
+                          "max_abs_tire_change": MAX_MR_TIRE_CHANGE},
+            "constant": reference, "rows": rows, "chosen": chosen}), indent=2, allow_nan=False) + "\n"
+    header = ["k1 (N)", "alpha1 (1/m)", "CBA (1/s^2)", "CBA change", "deflection change", "tire change",
+              "travel (cm)", "force rms (N)", "within bounds", "complete"]
+    body = [[f"{r['nes_force_n']:g}", f"{r['nes_rate_per_m']:g}", f"{r['body_accel']:.2f}",
+             f"{100 * r['cba_change']:+.1f} %", f"{100 * r['deflection_change']:+.1f} %",
+             f"{100 * r['tire_change']:+.1f} %", f"{100 * r['travel_m']:.1f}", f"{r['force_rms_n']:.0f}",
+             ("chosen" if r is chosen else "yes") if r["feasible"] else "no",
+             "yes" if r["complete"] else "no"] for r in rows]
+    text = render_table(header, body, fmt)
+    if fmt == "csv":
+        return text
+    text += (f"\nconstant stiffness (mr-skyhook, locked at the variable system's rest position): CBA "
+             f"{reference['body_accel']:.2f}, suspension deflection {reference['suspension_deflection']:.4f}, "
+             f"tire deflection {reference['tire_deflection']:.4f}\n"
+             f"criterion: least CBA with control mass travel < {100 * MAX_MR_CONTROL_MASS_TRAVEL_M:g} cm, the "
+             "suspension deflection's rise at most the CBA's fall and the tire deflection within "
+             f"{100 * MAX_MR_TIRE_CHANGE:g} % (changes against the constant column)\n")
+    if chosen is None:
+        text += "chosen: none of the grid meets the bounds\n"
+    else:
+        text += (f"chosen: k1 {chosen['nes_force_n']:g} N, alpha1 {chosen['nes_rate_per_m']:g} 1/m: CBA "
+                 f"{chosen['body_accel']:.2f} ({100 * chosen['cba_change']:+.1f} %), suspension deflection "
+                 f"{100 * chosen['deflection_change']:+.1f} %, tire deflection {100 * chosen['tire_change']:+.1f} %, "
+                 f"travel {100 * chosen['travel_m']:.1f} cm\n")
+    return text
+
+
 #: The studies' names and what they need (``VEHICLE_TARGETS`` entries are built from these).
-CHAPTER5_TARGETS = {"nes-gains": nes_gain_runs, "bump-length": bump_length_runs}
+CHAPTER5_TARGETS = {"nes-gains": nes_gain_runs, "mr-nes-gains": mr_nes_gain_runs,
+                    "bump-length": bump_length_runs}
 
 #: The gains ``rig reproduce nes-gains`` chose (the criterion above, run once; the grid's
 #: results are in docs/vehicle-models.md section 12): the defaults of the ``nes`` law.
 NES_CHOSEN_GAINS = NesGains(5000.0, 1000.0, 750.0)
+
+#: The gains ``rig reproduce mr-nes-gains`` chose (the criterion above, run once; the grid's
+#: results are in docs/vehicle-models.md section 14): the defaults of the ``mr-nes`` law.
+MR_NES_CHOSEN_GAINS = MrNesGains(250.0, 30.0)

@@ -41,7 +41,7 @@ from rig.errors import RigConfigError, RunLogError
 from rig.log.reader import RunLog
 from rig.log.topics import MOTOR_STATUS, STRUT_SETPOINT
 from rig.run.runner import check_new_log_path, run_experiment
-from rig.studies.chapter5 import CHAPTER5_TARGETS, render_table, report as chapter5_report
+from rig.studies.chapter5 import CHAPTER5_TARGETS, MR_CONSTANT_LOCK_AT_REST, render_table, report as chapter5_report
 from rig.studies.published import TABLE_4_1, TABLE_5_3, TABLE_5_5
 from rig.studies.sweep import check_parallel_flags, run_batch
 from sim_backend.params import RIG_PARAMS_PATH, fitted_bounds
@@ -639,7 +639,7 @@ VEHICLE_TARGETS = {
         VehicleRun("variable-nes", "nes", "hydraulic_horizontal"),
     )),
     "table-5-5": ("full_scale", "bump", (
-        VehicleRun("constant", "mr-skyhook", "mr"),
+        VehicleRun("constant", "mr-skyhook", "mr", MR_CONSTANT_LOCK_AT_REST),
         VehicleRun("variable", "mr-nes", "mr"),
     )),
     "section-2-5": ("two_dof", "hump", (
