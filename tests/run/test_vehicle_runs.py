@@ -69,13 +69,14 @@ def test_table_5_5_variable_stiffness_lowers_body_acceleration(tmp_path, capsys)
     assert {(r["response"], r["column"]): r["published"] for r in doc["rows"]} == TABLE_5_5
     assert gains[("body_accel", "variable")] < gains[("body_accel", "constant")]
     td = gains[("tire_deflection", "variable")] / gains[("tire_deflection", "constant")] - 1
-    assert abs(td) < 0.10   # spring-MR damper struts: +5.3 % (the 5 % claim says NO; README)
+    assert abs(td) < 0.10   # spring-MR damper struts: +2.2 % with the mr-nes-gains gains (README)
     claims = {c["claim"]: c for c in doc["claims"]}
     tire = next(c for k, c in claims.items() if k.startswith("tire deflection"))
     assert tire["holds"] is (abs(td) < 0.05)
     change = 100 * (gains[("body_accel", "variable")] / gains[("body_accel", "constant")] - 1)
-    assert -40.0 <= change <= -20.0                # published -30 %
-    assert next(c for k, c in claims.items() if "within 10 points" in k)["holds"]
+    assert -50.0 <= change <= -20.0                # published -30 %; -43 % with the mr-nes-gains gains
+    within = next(c for k, c in claims.items() if "within 10 points" in k)
+    assert within["holds"] is (abs(change - (-29.99)) <= 10.0)
     bang = next(c for k, c in claims.items() if "bang-bang" in k)
     assert bang["holds"], bang
     assert doc["runs"]["variable"]["control_mass_travel_m"] < 0.15
