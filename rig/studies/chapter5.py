@@ -311,6 +311,14 @@ def render_table(header, body, fmt: str) -> str:
     return (markdown_table if fmt == "markdown" else aligned_table)(header, body).rstrip("\n") + "\n"
 
 
+def grid_table(header, rows: list[dict], chosen: dict | None, fmt: str, cells) -> str:
+    """A gain study's table (:func:`render_table`): ``cells(row)`` per row, then the columns
+    ``within bounds`` (``chosen``, ``yes`` or ``no`` from ``row["feasible"]``) and ``complete``."""
+    body = [cells(r) + [("chosen" if r is chosen else "yes") if r["feasible"] else "no",
+                        "yes" if r["complete"] else "no"] for r in rows]
+    return render_table(list(header) + ["within bounds", "complete"], body, fmt)
+
+
 def report(target: str, results: dict, fmt: str = "text") -> str:
     """The text (or markdown, csv, json) of a chapter 5 study from its runs' results."""
     if target == "nes-gains":
@@ -324,13 +332,11 @@ def report(target: str, results: dict, fmt: str = "text") -> str:
                 "skyhook": {"body_accel": sky.gains["body_accel"], "force_rms_n": sky.vertical_force_rms_n},
                 "rows": rows, "chosen": chosen}), indent=2, allow_nan=False) + "\n"
         header = ["k1 (N/m)", "k2 (N)", "bd (N s/m)", "CBA (1/s^2)", "travel (cm)", "force rms (N)",
-                  "force / skyhook", "within bounds", "complete"]
-        body = [[f"{r['linear_stiffness_n_per_m']:g}", f"{r['nonlinear_force_n']:g}",
-                 f"{r['damping_n_s_per_m']:g}", f"{r['body_accel']:.2f}", f"{100 * r['travel_m']:.1f}",
-                 f"{r['force_rms_n']:.0f}", f"{100 * r['force_ratio']:.0f} %",
-                 ("chosen" if r is chosen else "yes") if r["feasible"] else "no",
-                 "yes" if r["complete"] else "no"] for r in rows]
-        text = render_table(header, body, fmt)
+                  "force / skyhook"]
+        text = grid_table(header, rows, chosen, fmt, lambda r: [
+            f"{r['linear_stiffness_n_per_m']:g}", f"{r['nonlinear_force_n']:g}", f"{r['damping_n_s_per_m']:g}",
+            f"{r['body_accel']:.2f}", f"{100 * r['travel_m']:.1f}", f"{r['force_rms_n']:.0f}",
+            f"{100 * r['force_ratio']:.0f} %"])
         if fmt == "csv":
             return text
         text += (f"\nskyhook (constant-stiffness active): CBA {sky.gains['body_accel']:.2f}, actuator force rms "
@@ -389,13 +395,11 @@ def mr_nes_report(results: dict, fmt: str = "text") -> str:
                           "max_abs_tire_change": MAX_MR_TIRE_CHANGE},
             "constant": reference, "rows": rows, "chosen": chosen}), indent=2, allow_nan=False) + "\n"
     header = ["k1 (N)", "alpha1 (1/m)", "CBA (1/s^2)", "CBA change", "deflection change", "tire change",
-              "travel (cm)", "force rms (N)", "within bounds", "complete"]
-    body = [[f"{r['nes_force_n']:g}", f"{r['nes_rate_per_m']:g}", f"{r['body_accel']:.2f}",
-             f"{100 * r['cba_change']:+.1f} %", f"{100 * r['deflection_change']:+.1f} %",
-             f"{100 * r['tire_change']:+.1f} %", f"{100 * r['travel_m']:.1f}", f"{r['force_rms_n']:.0f}",
-             ("chosen" if r is chosen else "yes") if r["feasible"] else "no",
-             "yes" if r["complete"] else "no"] for r in rows]
-    text = render_table(header, body, fmt)
+              "travel (cm)", "force rms (N)"]
+    text = grid_table(header, rows, chosen, fmt, lambda r: [
+        f"{r['nes_force_n']:g}", f"{r['nes_rate_per_m']:g}", f"{r['body_accel']:.2f}",
+        f"{100 * r['cba_change']:+.1f} %", f"{100 * r['deflection_change']:+.1f} %",
+        f"{100 * r['tire_change']:+.1f} %", f"{100 * r['travel_m']:.1f}", f"{r['force_rms_n']:.0f}"])
     if fmt == "csv":
         return text
     text += (f"\nconstant stiffness (mr-skyhook, locked at the variable system's rest position): CBA "
