@@ -395,6 +395,7 @@ class RunEngine:
         self.stats.safety = self.supervisor.counts
         self.stop_ramp_s = self.supervisor.safety.stop_ramp_s
         self._block_g = None
+        self._block_rows = None  # self._block_g.tolist()
         self._torque_sent_nm = 0.0
         self._strut_sent: StrutCommand | None = None
         self._safe_torque_nm: float | None = None
@@ -448,12 +449,13 @@ class RunEngine:
             record = {"time_s": block_time_s,
                       "first_sample_index": block.first_sample_index,
                       "sample_rate_hz": block.sample_rate_hz, "overrun": bool(block.overrun)}
-            for key, row in zip(self._channel_keys, accel_g.tolist()):  # one tolist for the block
+            rows = self._block_rows = accel_g.tolist()  # one tolist for the block: the record, the supervisor
+            for key, row in zip(self._channel_keys, rows):
                 record[key] = row
                 latest[key] = row[-1]
             self._record(topics.DAQ_ACCEL, block_time_s, record)
         else:
-            self._block_g = None
+            self._block_g = self._block_rows = None
         meas = dict(latest)
         for device in self._devices:
             driver = device.driver
@@ -493,7 +495,7 @@ class RunEngine:
         network, daq = backend.network, backend.daq
         loop = LoopHealth(lateness_s, overrun, daq.gap_count, daq.overrun_count,
                           getattr(network, "unknown_count", 0) + getattr(network, "malformed_count", 0))
-        for event in self.supervisor.check(t, checked, self._block_g, statuses, loop):
+        for event in self.supervisor.check(t, checked, self._block_g, statuses, loop, block_rows=self._block_rows):
             self._record(topics.SAFETY_EVENT, t, event.record())
         return self.supervisor.action
 

@@ -212,16 +212,17 @@ class BodyTravelEstimator:
         self.a = (1.0, (2.0 * w0 * w0 - 2.0 * k * k) / a0, (k * k - damping + w0 * w0) / a0)
         self._z1 = self._z2 = 0.0  # the filter's state (transposed direct form II)
 
-    def update(self, accel_g: np.ndarray) -> float:
-        """Filter one DAQ block of the body channel (g); return the estimate of largest
-        magnitude in it, m (a non-finite sample counts as 0 g: the NaN check reports it)."""
+    def update(self, accel_g) -> float:
+        """Filter one DAQ block of the body channel (g: an array, or its ``tolist()``); return
+        the estimate of largest magnitude in it, m (a non-finite sample counts as 0 g: the NaN
+        check reports it)."""
         # a scalar recursion: a block is a few samples, where a call of scipy's lfilter costs
         # five times as much
         b0, b1, b2 = self.b
         _, a1, a2 = self.a
         z1, z2 = self._z1, self._z2
         peak = top = 0.0  # the estimate of largest magnitude and its magnitude
-        for value in accel_g.tolist():
+        for value in accel_g.tolist() if isinstance(accel_g, np.ndarray) else accel_g:
             # finite: x - x is 0.0 (NaN for NaN and for an infinity)
             v = value * 9.80665 if value - value == 0.0 else 0.0
             y = b0 * v + z1
@@ -340,6 +341,17 @@ class Supervisor:
         self._flat_count = 0
         self._flat_active = False  # a disconnected condition is in force
         self._flat_keys = [f"{n}{ACCEL_SUFFIX}.disconnected" for n in self.channel_names]
+        # what check() compares with before any per-level work, made once
+        self._tracking_bounds = self._tick_bounds.get("strut_tracking_error_m")
+        self._lateness_bounds = self._tick_bounds.get("loop_lateness_s")
+        self._bad_frames_bounds = self._tick_bounds.get("can_bad_frames")
+        self._max_overruns = safety.loop.max_consecutive_overruns
+        self._grace_end_s = self.startup_grace_s - _TIME_EPS_S
+        plausibility = safety.plausibility
+        self._motor_plausibility = (plausibility.motor_torque_constant_nm_per_a,
+                                    plausibility.motor_current_tolerance_a, plausibility.motor_min_torque_nm,
+                                    plausibility.motor_min_speed_rad_s,
+                                    plausibility.motor_response_s + _TIME_EPS_S)
         self.action: str | None = None
         self.stop_event: SafetyEvent | None = None
         self.exceeding = False
@@ -440,7 +452,8 @@ class Supervisor:
 
     # -- the check --------------------------------------------------------------------------
     def check(self, time_s: float, measurements: Mapping[str, float], daq_block_g: np.ndarray | None,
-              statuses: Mapping[str, DeviceHealth], loop: LoopHealth) -> list[SafetyEvent]:
+              statuses: Mapping[str, DeviceHealth], loop: LoopHealth, *,
+              block_rows: list | None = None) -> list[SafetyEvent]:
         """Check one control tick; return the events it raised (possibly none).
 
         Parameters
@@ -462,43 +475,100 @@ class Supervisor:
             Per status source the backend has: ``"road_motor"``, ``"control_strut"``,
             ``"strut_drive"`` (the rig strut's actuator current), ``"strut_travel"`` (vehicles).
         loop : LoopHealth
+        block_rows : list of list of float, optional
+            ``daq_block_g.tolist()`` when the caller has it already (the engine makes it for the
+            log record): the scalar checks read it instead of converting the block again.
 
         Returns
         -------
         list of SafetyEvent
+
+        Notes
+        -----
+        One pass over the tick's values: each check first compares its values with bounds made
+        at set-up (the tightest limit of a signal, the device timeouts, the plausibility
+        settings) and does its per-level work, in its own method, only when a value is beyond
+        them or a condition or debounce run is already going. The events, their order and values
+        are those of the checks run one by one (``tests/run/test_supervisor_fused.py``).
         """
         out: list[SafetyEvent] = []
         self.exceeding = False
-        if daq_block_g is not None and daq_block_g.shape[1]:
-            self._check_block(out, time_s, daq_block_g)
-            if self._travel is not None:
-                self._check_scalar(out, time_s, "body_travel_m",
-                                   self._travel.update(daq_block_g[self._travel_row]))
         nan = math.nan
-        get = measurements.get
         busy = self._tick_busy
+        check_scalar = self._check_scalar
+        if daq_block_g is not None and daq_block_g.shape[1]:
+            if block_rows is None:
+                block_rows = daq_block_g.tolist()
+            self._check_block(out, time_s, daq_block_g, block_rows)
+            if self._travel is not None:
+                check_scalar(out, time_s, "body_travel_m", self._travel.update(block_rows[self._travel_row]))
+        get = measurements.get
         for signal, lo, hi in self._measured_bounds:  # the signals that have limits
             value = float(get(signal, nan))
             if value < lo or value > hi or signal in busy:  # else _check_scalar has nothing to do
-                self._check_scalar(out, time_s, signal, value)
+                check_scalar(out, time_s, signal, value)
         lock_command_m = float(get("strut_lock_command_m", nan))
-        self._check_tracking(out, time_s, lock_command_m, float(get("strut_position_m", nan)),
-                             statuses.get("control_strut"))
+        strut = statuses.get("control_strut")
+        # tracking: armed once the strut reported ``locked`` at the current lock command
+        if lock_command_m != lock_command_m:
+            self._track_armed = False
+            self._track_command_m = nan
+            tracking_m = nan
+        else:
+            if lock_command_m != self._track_command_m:
+                self._track_command_m = lock_command_m
+                self._track_armed = False
+            if strut is not None and strut.state == "locked":
+                self._track_armed = True
+            tracking_m = abs(float(get("strut_position_m", nan)) - lock_command_m) if self._track_armed else nan
+        bounds = self._tracking_bounds
+        if bounds is not None and (tracking_m < bounds[0] or tracking_m > bounds[1]
+                                   or "strut_tracking_error_m" in busy):
+            check_scalar(out, time_s, "strut_tracking_error_m", tracking_m)
         crank_speed = float(get("crank_speed_rad_s", nan))
         self._check_disconnected(out, time_s, daq_block_g, crank_speed)
-        self._check_loop(out, time_s, loop)
-        if time_s >= self.startup_grace_s - _TIME_EPS_S:
-            self._check_devices(out, time_s, statuses)
+        # the loop: lateness, consecutive overruns, DAQ gaps and overruns, bad CAN frames
+        lateness_s = float(loop.lateness_s)
+        bounds = self._lateness_bounds
+        if bounds is not None and (lateness_s < bounds[0] or lateness_s > bounds[1] or "loop_lateness_s" in busy):
+            check_scalar(out, time_s, "loop_lateness_s", lateness_s)
+        self._overrun_run = self._overrun_run + 1 if loop.overrun else 0
+        if (self._overrun_run == self._max_overruns or loop.daq_gap_count > self._daq_gaps
+                or loop.daq_overrun_count > self._daq_overruns):
+            self._loop_events(out, time_s, loop)
+        self._daq_gaps, self._daq_overruns = loop.daq_gap_count, loop.daq_overrun_count
+        window = self._bad_frames
+        window.append(int(loop.can_bad_frame_count))
+        bad_frames = float(window[-1] - window[0])
+        bounds = self._bad_frames_bounds
+        if bounds is not None and (bad_frames < bounds[0] or bad_frames > bounds[1] or "can_bad_frames" in busy):
+            check_scalar(out, time_s, "can_bad_frames", bad_frames)
+        if time_s >= self._grace_end_s:
+            active = self._sensor_active
+            keys = self._device_keys
+            for device, health in statuses.items():
+                names = keys.get(device)
+                if names is None:  # the labels and event keys of a device, made once
+                    names = keys[device] = (DEVICE_LABELS.get(device, device), f"{device}.status_age_s",
+                                            f"{device}.fault_code")
+                if (health.age_s > health.timeout_s + _TIME_EPS_S or health.fault_code or health.state == "fault"
+                        or active.get(names[1]) or active.get(names[2])):
+                    self._device_conditions(out, time_s, names, health)
             self._check_motor_follows(out, time_s, float(get("motor_torque_nm", nan)),
                                       float(get("motor_current_a", nan)), crank_speed)
-            self._check_strut_locks(out, time_s, lock_command_m, statuses.get("control_strut"))
-        self.action = self.stop_event.action if self.stop_event is not None else None
-        for action in self._active.values():
-            if severity(action) > severity(self.action):
-                self.action = action
+            self._check_strut_locks(out, time_s, lock_command_m, strut)
+        stop = self.stop_event
+        action = stop.action if stop is not None else None
+        if self._active:
+            rank = severity(action)
+            for candidate in self._active.values():
+                if severity(candidate) > rank:
+                    action, rank = candidate, severity(candidate)
+        self.action = action
         return out
 
-    def _check_block(self, out, time_s: float, block: np.ndarray) -> None:
+    def _check_block(self, out, time_s: float, block: np.ndarray, rows: list) -> None:
+        """The DAQ block's sensor checks and limits; ``rows`` is ``block.tolist()``."""
         n_ch, n = block.shape
         stuck_samples = self.safety.sensors.stuck_samples
         if not self._block_busy and (stuck_samples == 0 or stuck_samples > n) and n <= QUICK_BLOCK_SAMPLES:
@@ -510,7 +580,6 @@ class Supervisor:
             # noise often repeats the last sample, which the quick path once sent to the full
             # check. In scalar Python over the block's lists: a block is a few samples per channel,
             # where each numpy call costs more than the comparisons it makes.
-            rows = block.tolist()
             for row, lo, hi in zip(rows, self._fast_lo_list, self._fast_hi_list):
                 total = sum(row)  # NaN when a sample is NaN (or two infinities of opposite sign)
                 if not (total == total and lo <= min(row) and max(row) <= hi):
@@ -618,22 +687,6 @@ class Supervisor:
                     self._level_result(out, time_s, lv, tripped, bool(mask[-1]), value, " g")
                     hard_tripped = hard_tripped or (tripped and lv.level == "hard")
 
-    def _check_tracking(self, out, time_s: float, command_m: float, position_m: float,
-                        strut: DeviceHealth | None) -> None:
-        """Armed once the strut reported ``locked`` at the current lock command."""
-        if command_m != command_m:
-            self._track_armed = False
-            self._track_command_m = math.nan
-            value = math.nan
-        else:
-            if command_m != self._track_command_m:
-                self._track_command_m = command_m
-                self._track_armed = False
-            if strut is not None and strut.state == "locked":
-                self._track_armed = True
-            value = abs(position_m - command_m) if self._track_armed else math.nan
-        self._check_scalar(out, time_s, "strut_tracking_error_m", value)
-
     def _check_motor_follows(self, out, time_s: float, torque_nm: float, current_a: float,
                              speed_rad_s: float) -> None:
         """Plausibility of the road motor: its current follows the torque commanded.
@@ -648,17 +701,18 @@ class Supervisor:
         drive's back-EMF limit). Not following for longer than ``motor_response_s`` is the event
         ``road_motor.not_following``. Missing values (no motor, no status yet) are not checked.
         """
-        cfg = self.safety.plausibility
         if current_a != current_a or speed_rad_s != speed_rad_s or torque_nm != torque_nm:
             self._motor_wrong_since_s = None
             return
-        torque = min(max(torque_nm, -self._max_torque_nm), self._max_torque_nm)
-        expected_a = abs(torque) / cfg.motor_torque_constant_nm_per_a
+        max_nm = self._max_torque_nm
+        torque_constant, tol_a, min_torque_nm, min_speed, late_s = self._motor_plausibility
+        torque = min(max(torque_nm, -max_nm), max_nm)
+        expected_a = abs(torque) / torque_constant
         sign = math.copysign(1.0, torque) if torque else math.copysign(1.0, current_a)
-        along_a, tol_a = current_a * sign, cfg.motor_current_tolerance_a
+        along_a = current_a * sign
         excess = along_a > expected_a + tol_a or (torque != 0.0 and -along_a > tol_a)
-        short = (abs(torque) >= cfg.motor_min_torque_nm and along_a < expected_a - tol_a
-                 and speed_rad_s * sign < cfg.motor_min_speed_rad_s)
+        short = (abs(torque) >= min_torque_nm and along_a < expected_a - tol_a
+                 and speed_rad_s * sign < min_speed)
         wrong = excess or short
         if wrong:
             self.exceeding = True
@@ -667,8 +721,9 @@ class Supervisor:
         else:
             self._motor_wrong_since_s = None
         key = "road_motor.not_following"
-        late = wrong and time_s - self._motor_wrong_since_s > cfg.motor_response_s + _TIME_EPS_S
+        late = wrong and time_s - self._motor_wrong_since_s > late_s
         if late or self._sensor_active.get(key):
+            cfg = self.safety.plausibility
             self._condition(out, time_s, key, late, cfg.motor_action, current_a, expected_a * sign,
                             f"road motor does not follow its command: {current_a:.3g} A for "
                             f"{torque:.3g} N m commanded ({expected_a * sign:.3g} A expected, crank "
@@ -762,10 +817,9 @@ class Supervisor:
                                 f"{crank_speed_rad_s:.3g} rad/s (disconnected?)")
         self._flat_active = any(self._sensor_active.get(key) for key in self._flat_keys)
 
-    def _check_loop(self, out, time_s: float, loop: LoopHealth) -> None:
-        self._check_scalar(out, time_s, "loop_lateness_s", float(loop.lateness_s))
+    def _loop_events(self, out, time_s: float, loop: LoopHealth) -> None:
+        """The events of the loop's counters (``check`` calls this only when one is due)."""
         cfg = self.safety
-        self._overrun_run = self._overrun_run + 1 if loop.overrun else 0
         if self._overrun_run == cfg.loop.max_consecutive_overruns:
             self._emit(out, time_s, "loop.overruns", "hard", cfg.loop.overrun_action, self._overrun_run,
                        cfg.loop.max_consecutive_overruns,
@@ -777,30 +831,22 @@ class Supervisor:
             self._emit(out, time_s, "daq.overrun_count", "hard", cfg.daq.overrun_action,
                        loop.daq_overrun_count, 0,
                        f"DAQ overrun: the acquisition lost samples ({loop.daq_overrun_count} so far)")
-        self._daq_gaps, self._daq_overruns = loop.daq_gap_count, loop.daq_overrun_count
-        window = self._bad_frames
-        window.append(int(loop.can_bad_frame_count))
-        self._check_scalar(out, time_s, "can_bad_frames", float(window[-1] - window[0]))
 
-    def _check_devices(self, out, time_s: float, statuses: Mapping[str, DeviceHealth]) -> None:
+    def _device_conditions(self, out, time_s: float, names: tuple[str, str, str], health: DeviceHealth) -> None:
+        """A device's stale and fault conditions (``check`` calls this only for a device that is
+        stale or faulted now, or was at the last tick); ``names``: its label and event keys."""
         cfg = self.safety.devices
         active = self._sensor_active
-        keys = self._device_keys
-        for device, health in statuses.items():
-            names = keys.get(device)
-            if names is None:  # the labels and event keys of a device, made once
-                names = keys[device] = (DEVICE_LABELS.get(device, device), f"{device}.status_age_s",
-                                        f"{device}.fault_code")
-            label, key, fault_key = names
-            stale = health.age_s > health.timeout_s + _TIME_EPS_S
-            if stale or active.get(key):
-                age = health.age_s
-                self._condition(out, time_s, key, stale, cfg.stale_action, age, health.timeout_s,
-                                f"{label} status is stale ({age * 1000:.1f} ms old, timeout "
-                                f"{health.timeout_s * 1000:.1f} ms)" if math.isfinite(age)
-                                else f"{label} status is stale (none received)")
-            faulted = bool(health.fault_code) or health.state == "fault"
-            if faulted or active.get(fault_key):
-                self._condition(out, time_s, fault_key, faulted, cfg.fault_action, health.fault_code, 0,
-                                f"{label} reports fault code {health.fault_code} "
-                                f"({fault_name(health.fault_code)})")
+        label, key, fault_key = names
+        stale = health.age_s > health.timeout_s + _TIME_EPS_S
+        if stale or active.get(key):
+            age = health.age_s
+            self._condition(out, time_s, key, stale, cfg.stale_action, age, health.timeout_s,
+                            f"{label} status is stale ({age * 1000:.1f} ms old, timeout "
+                            f"{health.timeout_s * 1000:.1f} ms)" if math.isfinite(age)
+                            else f"{label} status is stale (none received)")
+        faulted = bool(health.fault_code) or health.state == "fault"
+        if faulted or active.get(fault_key):
+            self._condition(out, time_s, fault_key, faulted, cfg.fault_action, health.fault_code, 0,
+                            f"{label} reports fault code {health.fault_code} "
+                            f"({fault_name(health.fault_code)})")

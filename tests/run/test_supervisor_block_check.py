@@ -22,7 +22,7 @@ class _ReferenceSupervisor(Supervisor):
     """The block check before issue 12: the quick path only when no channel repeats its last
     sample, the full check otherwise."""
 
-    def _check_block(self, out, time_s, block):
+    def _check_block(self, out, time_s, block, rows=None):
         n_ch, n = block.shape
         sensors = self.safety.sensors
         if not self._block_busy and n >= 2 and sensors.stuck_samples > n:
