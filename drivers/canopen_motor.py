@@ -44,7 +44,7 @@ import can
 
 from drivers.errors import CanBusError, DeviceFaultError, DeviceStaleError, ProtocolError
 from drivers.motor import NEWS_ANGLE_RAD, MotorStatus, RoadMotorDriver
-from drivers.network import CanNetwork, RawFrame, StatusDevice
+from drivers.network import CanNetwork, RawFrame, StatusDevice, frozen_status
 from drivers.protocol import FaultCode, fault_name
 
 #: The EDS shipped in this package (``drivers/smartmotor_cia402.eds``).
@@ -528,13 +528,19 @@ class CanopenMotorDriver:
         else:
             state, code = ("enabled_torque" if state402 == "OPERATION ENABLED" else "disabled"), 0
         tpdo2_s = self._tpdo2_s if self._tpdo2_s is not None else self._first_tpdo1_s
-        times = [t for t in (self._tpdo1_s, None if tpdo2_s is None else tpdo2_s + self._tpdo2_allowance_s)
-                 if t is not None]
-        return MotorStatus(
-            crank_angle_rad=self._crank_counts * self._rad_per_count,
-            crank_speed_rad_s=self._velocity_counts_s * self._rad_per_count,
-            current_a=self._current_permille * self.rated_current_a / 1000.0,
-            state=state, fault_code=code, counter=(self.status_count - 1) % 16, received_s=min(times))
+        tpdo1_s = self._tpdo1_s
+        if tpdo2_s is None:
+            received_s = tpdo1_s
+        else:
+            received_s = tpdo2_s + self._tpdo2_allowance_s
+            if tpdo1_s is not None and tpdo1_s <= received_s:  # min() of the two: the first of equals
+                received_s = tpdo1_s
+        # made as MotorStatus(...) makes it, without its __init__'s object.__setattr__ per field
+        return frozen_status(MotorStatus, {
+            "crank_angle_rad": self._crank_counts * self._rad_per_count,
+            "crank_speed_rad_s": self._velocity_counts_s * self._rad_per_count,
+            "current_a": self._current_permille * self.rated_current_a / 1000.0,
+            "state": state, "fault_code": code, "counter": (self.status_count - 1) % 16, "received_s": received_s})
 
     # -- the status, as RoadMotorDriver's -----------------------------------------------------
     @property

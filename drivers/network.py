@@ -286,24 +286,27 @@ class CanNetwork:
         fid = self._frame_ids.get((message_name, node_id))
         if fid is None:  # checked once per message and node, then looked up
             fid = self._frame_ids[(message_name, node_id)] = protocol.frame_id(message_name, node_id)
-        values = dict(signals)
         counter = self._counters.get(fid)
         if counter is None:
             counter = self._counters[fid] = protocol.RollingCounter()
-        explicit = protocol.COUNTER_SIGNAL in values
-        if not explicit:
-            values[protocol.COUNTER_SIGNAL] = counter.value
+        explicit = protocol.COUNTER_SIGNAL in signals
         # A command repeated tick after tick (the strut's release, a lock held, the heartbeat)
         # differs only in its counter: its bytes are encoded once per counter value. The key has
-        # each value's type (True and 1 hash alike but only 1 encodes); encode is a pure function
-        # of message, id and values, and only what encoded without error is kept.
-        key = (message_name, fid, tuple(values.items()), tuple(map(type, values.values())))
+        # each value's type (True and 1 hash alike but only 1 encodes) and, unless the signals
+        # give it, the counter's value; encode is a pure function of message, id and values (the
+        # counter among them), and only what encoded without error is kept.
+        key = (message_name, fid, tuple(signals.items()), tuple(map(type, signals.values())))
+        if not explicit:
+            key += (counter.value,)
         encoded = self._encoded
         try:
             data = encoded.get(key)
         except TypeError:  # an unhashable value: encode says what is wrong with it
             data, key = None, None
         if data is None:
+            values = dict(signals)
+            if not explicit:
+                values[protocol.COUNTER_SIGNAL] = counter.value
             data = protocol.encode(message_name, values, fid)
             if key is not None and len(encoded) < ENCODED_CACHE_FRAMES:  # varying setpoints fill it once, then miss
                 encoded[key] = data
