@@ -390,6 +390,8 @@ class RunEngine:
                 ("strut_travel", getattr(backend, "strut_travel", None)),
                 ("strut_drive", getattr(backend, "strut_drive", None)))
             if driver is not None)
+        #: device -> (its status last checked, the status's fault code as int, state as str)
+        self._reported: dict = {}
         self._motor_enabled = False
         self.supervisor = supervisor if supervisor is not None else Supervisor(backend.config)
         self.stats.safety = self.supervisor.counts
@@ -486,12 +488,16 @@ class RunEngine:
             "vertical_force_n": meas.get("vertical_force_n", math.nan),
         }
         statuses = {}
+        reported = self._reported
         for device, driver in self._status_sources:
             status = driver.status
-            statuses[device] = DeviceHealth(
-                driver.status_age_s(t), driver.status_timeout_s,
-                int(status.fault_code) if status is not None else 0,
-                str(status.state) if status is not None else None)
+            fault_and_state = reported.get(device)
+            if fault_and_state is None or fault_and_state[0] is not status:  # a new status (frozen)
+                fault_and_state = reported[device] = (
+                    status, int(status.fault_code) if status is not None else 0,
+                    str(status.state) if status is not None else None)
+            statuses[device] = DeviceHealth(driver.status_age_s(t), driver.status_timeout_s,
+                                            fault_and_state[1], fault_and_state[2])
         network, daq = backend.network, backend.daq
         loop = LoopHealth(lateness_s, overrun, daq.gap_count, daq.overrun_count,
                           getattr(network, "unknown_count", 0) + getattr(network, "malformed_count", 0))

@@ -28,6 +28,11 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
+try:  # numpy.einsum without its Python wrapper: with optimize=False it returns this C function's result
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # another numpy layout: the public function, the same result
+    _einsum = np.einsum
+
 from drivers.protocol import fault_name
 from rig.config import LIMIT_SIGNALS, SAFETY_ACTIONS, RigConfig
 
@@ -341,6 +346,8 @@ class Supervisor:
         self._flat_count = 0
         self._flat_active = False  # a disconnected condition is in force
         self._flat_keys = [f"{n}{ACCEL_SUFFIX}.disconnected" for n in self.channel_names]
+        self._flat_min_speed = sensors.disconnected_min_crank_speed_rad_s
+        self._flat_off = sensors.disconnected_floor_g <= 0.0  # a floor of 0 turns the check off
         # what check() compares with before any per-level work, made once
         self._tracking_bounds = self._tick_bounds.get("strut_tracking_error_m")
         self._lateness_bounds = self._tick_bounds.get("loop_lateness_s")
@@ -763,9 +770,9 @@ class Supervisor:
         motion: the event ``<channel>_accel_g.disconnected``. The window slides by
         :data:`DISCONNECTED_STEP_TICKS` ticks and restarts whenever the crank is slower (or its speed
         unknown); a floor of 0 turns the check off."""
-        sensors = self.safety.sensors
-        moving = abs(crank_speed_rad_s) >= sensors.disconnected_min_crank_speed_rad_s  # NaN: False
-        if not moving or sensors.disconnected_floor_g <= 0.0:
+        moving = abs(crank_speed_rad_s) >= self._flat_min_speed  # NaN: False
+        if not moving or self._flat_off:
+            sensors = self.safety.sensors
             if self._flat_ticks:
                 self._flat_ticks = 0
                 for key in self._flat_keys:
@@ -781,7 +788,7 @@ class Supervisor:
             self._flat_chunk[:] = 0.0
             self._flat_chunk_n = 0
         diff = block if self._zero_v_is_0 else block - self._zero_v_g
-        self._flat_chunk += np.einsum("ij,ij->i", diff, diff)
+        self._flat_chunk += _einsum("ij,ij->i", diff, diff)
         self._flat_chunk_n += block.shape[1]
         self._flat_ticks += 1
         if self._flat_ticks % DISCONNECTED_STEP_TICKS:  # the window moves on by whole chunks of ticks
@@ -802,6 +809,7 @@ class Supervisor:
         self._flat_chunk_n = 0
         if self._flat_ticks < rows * DISCONNECTED_STEP_TICKS:  # the window is not full yet
             return
+        sensors = self.safety.sensors
         floor = sensors.disconnected_floor_g
         flat = self._flat_total < floor * floor * self._flat_count
         if not (flat.any() or self._flat_active):
