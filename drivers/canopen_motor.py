@@ -703,6 +703,9 @@ class CanopenMotorDriver:
         self._rpdo1 = PdoLayout(rpdo[1])
         self._tpdo1, self._tpdo2 = PdoLayout(tpdo[1]), PdoLayout(tpdo[2])
         self._rpdo1_order = [self._rpdo1.keys.index(k) for k in ((0x6040, 0), (0x6071, 0))]
+        # RPDO1 maps exactly the controlword and the target torque (RPDO1_OBJECTS): packed in its order
+        self._rpdo1_pack = self._rpdo1.pack
+        self._rpdo1_controlword_first = self._rpdo1_order == [0, 1]
         self._tpdo1_values = self._tpdo1.getter((0x6041, 0), (0x6064, 0), (0x6078, 0))
         self._tpdo2_values = self._tpdo2.getter((0x606C, 0), (0x6077, 0))
 
@@ -752,9 +755,9 @@ class CanopenMotorDriver:
         permille = int(round(torque_nm / self.rated_torque_nm * 1000.0))
         if not -32768 <= permille <= 32767:
             raise ProtocolError(f"torque {torque_nm!r} N m is outside the drive's target torque range")
-        values = [0, 0]
-        values[self._rpdo1_order[0]], values[self._rpdo1_order[1]] = self._controlword(enable), permille
-        data = self._rpdo1.pack(*values)
+        controlword = self._controlword(enable)
+        data = self._rpdo1_pack(controlword, permille) if self._rpdo1_controlword_first else \
+            self._rpdo1_pack(permille, controlword)
         now_s = self.network.clock()
         if data != self._rpdo_data:
             self._rpdo_data, self._rpdo_sends_left = data, RPDO_SENDS_PER_CHANGE
