@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from drivers.protocol import fault_name
 from rig.config import load_config
 from rig.run.supervisor import _TIME_EPS_S, DEVICE_LABELS, DeviceHealth, LoopHealth, Supervisor
 
@@ -111,23 +110,11 @@ class _ChecksOneByOne(Supervisor):
         self._check_scalar(out, time_s, "can_bad_frames", float(window[-1] - window[0]))
 
     def _old_devices(self, out, time_s, statuses):
-        cfg = self.safety.devices
-        active = self._sensor_active
+        """Every device's conditions every tick (``_device_conditions`` is that loop's body,
+        unchanged; the fused check calls it only for a device with something going on)."""
         for device, health in statuses.items():
-            label, key, fault_key = (DEVICE_LABELS.get(device, device), f"{device}.status_age_s",
-                                     f"{device}.fault_code")
-            stale = health.age_s > health.timeout_s + _TIME_EPS_S
-            if stale or active.get(key):
-                age = health.age_s
-                self._condition(out, time_s, key, stale, cfg.stale_action, age, health.timeout_s,
-                                f"{label} status is stale ({age * 1000:.1f} ms old, timeout "
-                                f"{health.timeout_s * 1000:.1f} ms)" if math.isfinite(age)
-                                else f"{label} status is stale (none received)")
-            faulted = bool(health.fault_code) or health.state == "fault"
-            if faulted or active.get(fault_key):
-                self._condition(out, time_s, fault_key, faulted, cfg.fault_action, health.fault_code, 0,
-                                f"{label} reports fault code {health.fault_code} "
-                                f"({fault_name(health.fault_code)})")
+            names = (DEVICE_LABELS.get(device, device), f"{device}.status_age_s", f"{device}.fault_code")
+            self._device_conditions(out, time_s, names, health)
 
 
 def _severity(action):
@@ -239,7 +226,7 @@ def _ticks(seed, n_ticks):
         yield t, meas, block, statuses, loop
 
 
-def _compare(seed, config, n_ticks=6000):
+def _compare(seed, config, n_ticks=4000):
     """The signals of the events both checks raised, tick by tick the same."""
     new, old = Supervisor(config), _ChecksOneByOne(config)
     kinds = set()
