@@ -44,7 +44,7 @@ import can
 
 from drivers.errors import CanBusError, DeviceFaultError, DeviceStaleError, ProtocolError
 from drivers.motor import NEWS_ANGLE_RAD, MotorStatus, RoadMotorDriver
-from drivers.network import CanNetwork, RawFrame, StatusDevice
+from drivers.network import CanNetwork, RawFrame, StatusDevice, frozen_status
 from drivers.protocol import FaultCode, fault_name
 
 #: The EDS shipped in this package (``drivers/smartmotor_cia402.eds``).
@@ -528,13 +528,19 @@ class CanopenMotorDriver:
         else:
             state, code = ("enabled_torque" if state402 == "OPERATION ENABLED" else "disabled"), 0
         tpdo2_s = self._tpdo2_s if self._tpdo2_s is not None else self._first_tpdo1_s
-        times = [t for t in (self._tpdo1_s, None if tpdo2_s is None else tpdo2_s + self._tpdo2_allowance_s)
-                 if t is not None]
-        return MotorStatus(
-            crank_angle_rad=self._crank_counts * self._rad_per_count,
-            crank_speed_rad_s=self._velocity_counts_s * self._rad_per_count,
-            current_a=self._current_permille * self.rated_current_a / 1000.0,
-            state=state, fault_code=code, counter=(self.status_count - 1) % 16, received_s=min(times))
+        tpdo1_s = self._tpdo1_s
+        if tpdo2_s is None:
+            received_s = tpdo1_s
+        else:
+            received_s = tpdo2_s + self._tpdo2_allowance_s
+            if tpdo1_s is not None and tpdo1_s <= received_s:  # min() of the two: the first of equals
+                received_s = tpdo1_s
+        # made as MotorStatus(...) makes it, without its __init__'s object.__setattr__ per field
+        return frozen_status(MotorStatus, {
+            "crank_angle_rad": self._crank_counts * self._rad_per_count,
+            "crank_speed_rad_s": self._velocity_counts_s * self._rad_per_count,
+            "current_a": self._current_permille * self.rated_current_a / 1000.0,
+            "state": state, "fault_code": code, "counter": (self.status_count - 1) % 16, "received_s": received_s})
 
     # -- the status, as RoadMotorDriver's -----------------------------------------------------
     @property
@@ -697,6 +703,9 @@ class CanopenMotorDriver:
         self._rpdo1 = PdoLayout(rpdo[1])
         self._tpdo1, self._tpdo2 = PdoLayout(tpdo[1]), PdoLayout(tpdo[2])
         self._rpdo1_order = [self._rpdo1.keys.index(k) for k in ((0x6040, 0), (0x6071, 0))]
+        # RPDO1 maps exactly the controlword and the target torque (RPDO1_OBJECTS): packed in its order
+        self._rpdo1_pack = self._rpdo1.pack
+        self._rpdo1_controlword_first = self._rpdo1_order == [0, 1]
         self._tpdo1_values = self._tpdo1.getter((0x6041, 0), (0x6064, 0), (0x6078, 0))
         self._tpdo2_values = self._tpdo2.getter((0x606C, 0), (0x6077, 0))
 
@@ -746,9 +755,9 @@ class CanopenMotorDriver:
         permille = int(round(torque_nm / self.rated_torque_nm * 1000.0))
         if not -32768 <= permille <= 32767:
             raise ProtocolError(f"torque {torque_nm!r} N m is outside the drive's target torque range")
-        values = [0, 0]
-        values[self._rpdo1_order[0]], values[self._rpdo1_order[1]] = self._controlword(enable), permille
-        data = self._rpdo1.pack(*values)
+        controlword = self._controlword(enable)
+        data = self._rpdo1_pack(controlword, permille) if self._rpdo1_controlword_first else \
+            self._rpdo1_pack(permille, controlword)
         now_s = self.network.clock()
         if data != self._rpdo_data:
             self._rpdo_data, self._rpdo_sends_left = data, RPDO_SENDS_PER_CHANGE
