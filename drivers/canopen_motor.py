@@ -790,9 +790,18 @@ class CanopenMotorDriver:
         if due is None or frame.time_s >= due - 1e-9:
             self._send_master_heartbeat(frame.time_s)
 
-    def enable(self) -> RawFrame | None:
-        """Enable operation (controlword 0x0F) at zero torque."""
-        return self._cycle(True, 0.0)
+    def enable(self, torque_nm: float = 0.0) -> RawFrame | None:
+        """Enable operation (controlword 0x0F) at ``torque_nm`` N m (default zero), in one control
+        cycle (one RPDO and one SYNC).
+
+        Raises
+        ------
+        ProtocolError
+            ``torque_nm`` not finite or outside the int16 per mille range (nothing is sent).
+        """
+        if not math.isfinite(torque_nm):
+            raise ProtocolError(f"torque must be finite, got {torque_nm!r}")
+        return self._cycle(True, torque_nm)
 
     def disable(self) -> RawFrame | None:
         """Stop the drive: a quick stop (controlword 0x02, 0x605A = 2) from OPERATION ENABLED,

@@ -152,9 +152,16 @@ class RoadMotorDriver(StatusDevice):
         self.speed_rad_s = float(speed_rad_s)
         return frame
 
-    def enable(self) -> RawFrame:
-        """Energise the drive in torque mode at zero torque (also after a fault was cleared)."""
-        return self._send(True, "torque", 0.0, 0.0)
+    def enable(self, torque_nm: float = 0.0) -> RawFrame:
+        """Energise the drive in torque mode at ``torque_nm`` N m (default zero; also after a
+        fault was cleared), in one command frame.
+
+        Raises
+        ------
+        ProtocolError
+            ``torque_nm`` outside the DBC range (nothing is sent).
+        """
+        return self._send(True, "torque", torque_nm, 0.0)
 
     def disable(self) -> RawFrame:
         """De-energise the drive (zero torque, crank held); acknowledges a latched fault."""

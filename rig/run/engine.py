@@ -524,9 +524,10 @@ class RunEngine:
         if torque_nm is not None:
             torque = max(-self.max_torque_nm, min(self.max_torque_nm, torque_nm))
             if not self._motor_enabled:
-                motor.enable()
+                motor.enable(torque)  # one command frame (CANopen: one control cycle) in this tick
                 self._motor_enabled = True
-            motor.command_torque(torque)
+            else:
+                motor.command_torque(torque)
             self._torque_sent_nm = torque
             self._record(topics.MOTOR_COMMAND, t, {"time_s": t, "mode": "torque", "torque_nm": torque})
         else:

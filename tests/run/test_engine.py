@@ -450,3 +450,24 @@ def test_the_torque_sent_never_exceeds_max_torque_nm_either_sign(tmp_path):
     with RunLog.open(tmp_path / "run.mcap") as log:
         logged = log.topic_table(topics.MOTOR_COMMAND, ["torque_nm"])["torque_nm"]
     assert logged.max() == 3.0 and logged.min() == -3.0
+
+
+@pytest.mark.parametrize("protocol", ["canopen", "rig-dbc"])
+def test_each_tick_sends_each_frame_once_the_enabling_tick_too(tmp_path, protocol):
+    """One control cycle per tick: the tick that enables the road motor sends its command with
+    the torque (CANopen: one RPDO1 and one SYNC, not an enable cycle and a torque cycle)."""
+    from rig.run.runner import run_experiment
+
+    config = load_config(overrides={**SHORT, "devices": {"road_motor": {"protocol": protocol}}})
+    report = run_experiment(config, "sine", "passive", tmp_path / "run.mcap")
+    assert report.outcome.stopped_by is None
+    with RunLog.open(report.path) as log:
+        records = log.records(topics.CAN_FRAMES)
+    started = [r for r in records if r["time_s"] > 0.0]
+    repeated = []
+    for rec in started:
+        tx = [f["id"] for f in rec["frames"] if f["dir"] == "tx"]
+        if len(tx) != len(set(tx)):
+            repeated.append((rec["time_s"], tx))
+    assert not repeated, repeated[:3]
+    assert sum(len(r["frames"]) for r in started) > len(started)  # the run did talk to its devices
