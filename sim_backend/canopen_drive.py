@@ -18,6 +18,11 @@ at the frame level, independently of the master's use of the library:
   :meth:`_set`), served to the SDO server by a read callback, and each PDO mapping is compiled
   to one :class:`struct.Struct` when first used after the master wrote it: one ``struct`` call
   per PDO a tick, not the object dictionary's per-object encoding;
+- the cycle plan: what :meth:`process` and each SYNC read every tick (the RPDO's COB-ID and
+  deadline, the heartbeat producer and consumer, each TPDO's COB-ID, transmission type and
+  compiled mapping, the rated torque and current, the mode) is gathered once into
+  :class:`_CyclePlan` and kept until an object it read changes (an SDO write, an RPDO mapping
+  one of them, NMT reset): no per-tick object-dictionary look-ups;
 - EMCY ``0x080 + id``: 0x8250 RPDO timeout (0x1400 sub 5 deadline), 0x8130 the master's
   heartbeat lost (0x1016 consumer), 0xFF00 + the rig fault code for the others, 0x0000 on reset.
 
@@ -60,6 +65,41 @@ EMCY_CODES = {int(FaultCode.COMMAND_TIMEOUT): 0x8250, int(FaultCode.HEARTBEAT_LO
 _NMT_STATES = {1: 0x05, 2: 0x04, 0x80: 0x7F}  # start, stop, enter pre-operational
 _PACK = {(8, True): "<b", (16, True): "<h", (32, True): "<i",
          (8, False): "<B", (16, False): "<H", (32, False): "<I"}
+
+
+#: The objects the cycle plan reads (index, subindex); a change of any drops the plan.
+_PLAN_OBJECTS = frozenset({(0x1400, 1), (0x1400, 5), (0x1016, 1), (0x1017, 0), (0x1800, 1), (0x1800, 2),
+                           (0x1801, 1), (0x1801, 2), (0x6060, 0), (0x6072, 0), (0x6075, 0), (0x6076, 0)})
+_TPDOS = ((0x1800, 0x1A00), (0x1801, 0x1A01))  # communication and mapping parameter of each
+
+
+class _CyclePlan:
+    """What the drive reads every tick, gathered from the process image once (see the module
+    docstring); ``tpdos``: ``(communication index, COB-ID, every Nth SYNC, struct, keys)`` of
+    each synchronous TPDO with a valid COB-ID."""
+
+    __slots__ = ("rpdo_cob", "rpdo_deadline_ms", "consumer", "master_hb", "heartbeat_period_ms",
+                 "tpdos", "mode", "rated_torque_nm", "rated_current_a", "max_torque_permille")
+
+    def __init__(self, drive: "SimCanopenDrive"):
+        get = drive._get
+        self.rpdo_cob = drive._cob_id(0x1400)
+        self.rpdo_deadline_ms = get(0x1400, 5)
+        self.consumer = consumer = get(0x1016, 1)
+        self.master_hb = 0x700 + ((consumer >> 16) & 0x7F) if consumer else None
+        self.heartbeat_period_ms = get(0x1017)
+        tpdos = []
+        for comm, mapping in _TPDOS:
+            cob = drive._cob_id(comm)
+            every_n = get(comm, 2)
+            if cob is not None and 1 <= every_n <= 240:  # synchronous: on every Nth SYNC
+                layout, keys = drive._mapping(mapping)
+                tpdos.append((comm, cob, every_n, layout, keys))
+        self.tpdos = tuple(tpdos)
+        self.mode = get(0x6060)
+        self.rated_torque_nm = get(0x6076)
+        self.rated_current_a = get(0x6075)
+        self.max_torque_permille = get(0x6072)
 
 
 class _DriveBus:
@@ -115,10 +155,12 @@ class SimCanopenDrive:
         self.bus = bus
         self.plant = plant
         self.node_id = int(node_id)
+        self._who = f"simulated CANopen drive node {self.node_id}"
         self._objects: dict = {}
         self._mappings: dict = {}
         self._tpdo_syncs: dict[int, int] = {}  # SYNCs counted towards each TPDO's next, by 0x18xx
         self._values: dict[tuple[int, int], Any] = {}  # decoded values in use (module docstring)
+        self._plan: _CyclePlan | None = None  # (module docstring) None: gather it again
         self.peak_torque_nm = float(peak_torque_nm)
         self._counts_per_rad = encoder_counts_per_rev * gear_ratio / (2.0 * math.pi)
         self.node = canopen.LocalNode(self.node_id, load_object_dictionary(eds_path, self.node_id))
@@ -180,7 +222,16 @@ class SimCanopenDrive:
 
     def _set(self, index: int, value: int, subindex: int = 0) -> None:
         """Set an object's value in the process image (served to SDO reads by :meth:`_on_read`)."""
-        self._values[(index, subindex)] = value
+        key = (index, subindex)
+        self._values[key] = value
+        if key in _PLAN_OBJECTS:
+            self._plan = None
+
+    def _cycle_plan(self) -> _CyclePlan:
+        plan = self._plan
+        if plan is None:
+            plan = self._plan = _CyclePlan(self)
+        return plan
 
     def _on_read(self, index, subindex, od, **kwargs):
         """The library's SDO server reads the process image first (``None``: not in it)."""
@@ -227,6 +278,7 @@ class SimCanopenDrive:
         for key in [k for k in self._values if reset_application or 0x1000 <= k[0] < 0x2000]:
             del self._values[key]
         self._mappings.clear()
+        self._plan = None
         self._tpdo_syncs.clear()
         self._last_master_heartbeat_s = None
         self._last_rpdo_s = None
@@ -248,8 +300,11 @@ class SimCanopenDrive:
     # -- CiA 402 -------------------------------------------------------------------------------------
     def _on_write(self, index, subindex, od, data, **kwargs) -> None:
         self._values.pop((index, subindex), None)  # the data store gets the new value
+        if (index, subindex) in _PLAN_OBJECTS:
+            self._plan = None
         if 0x1400 <= index < 0x1C00:
             self._mappings.clear()
+            self._plan = None
             self._tpdo_syncs.pop(index, None)
         if index == 0x6040:
             self._apply_controlword(od.decode_raw(data))
@@ -298,6 +353,8 @@ class SimCanopenDrive:
         if len(data) < layout.size:  # CiA 301: a PDO shorter than its mapping is not processed
             return
         self._values.update(zip(keys, layout.unpack_from(data)))  # the copy LocalNode leaves out
+        if not _PLAN_OBJECTS.isdisjoint(keys):  # a mapping of the plan's own objects (unusual)
+            self._plan = None
 
     def _apply_command(self) -> None:
         """The RPDO's controlword and target torque, acted on at SYNC (``commands_ignored``
@@ -305,8 +362,9 @@ class SimCanopenDrive:
         self._apply_controlword(self._get(0x6040))
         self._target_permille = self._get(0x6071)
         if self.cia402_state == "operation_enabled":
-            rated_nm = self._get(0x6076) / 1000.0
-            limit = min(self.peak_torque_nm, self._get(0x6072) * rated_nm / 1000.0)
+            plan = self._cycle_plan()
+            rated_nm = plan.rated_torque_nm / 1000.0
+            limit = min(self.peak_torque_nm, plan.max_torque_permille * rated_nm / 1000.0)
             torque = self._target_permille * rated_nm / 1000.0
             self._apply_torque(min(max(torque, -limit), limit), hold=False)
         else:
@@ -317,26 +375,28 @@ class SimCanopenDrive:
         self._apply_command()
         self._update_actuals()
         counts = self._tpdo_syncs
-        for comm, mapping in ((0x1800, 0x1A00), (0x1801, 0x1A01)):
-            cob = self._cob_id(comm)
-            every_n = self._get(comm, 2)
-            if cob is not None and 1 <= every_n <= 240:  # synchronous: on every Nth SYNC
-                count = counts[comm] = counts.get(comm, 0) + 1
-                if count >= every_n:
-                    counts[comm] = 0
-                    self._send(cob, self._pack(mapping))
+        values = self._values
+        for comm, cob, every_n, layout, keys in self._cycle_plan().tpdos:
+            count = counts[comm] = counts.get(comm, 0) + 1
+            if count >= every_n:
+                counts[comm] = 0
+                try:  # the process image holds every mapped value after the first SYNC
+                    data = layout.pack(*[values[key] for key in keys])
+                except KeyError:
+                    data = self._pack(comm + 0x200)
+                self._send(cob, data)
         if self.cia402_state == "quick_stop_active":  # option 2: stopped at once (the crank held)
             self.cia402_state = "switch_on_disabled"
             self._set(0x6041, STATUSWORDS[self.cia402_state])
 
     def _update_actuals(self) -> None:
-        plant, values = self.plant, self._values
+        plant, values, plan = self.plant, self._values, self._cycle_plan()
         counts = int(round(plant.crank_angle_rad * self._counts_per_rad))
         values[(0x6064, 0)] = ((counts + (1 << 31)) % (1 << 32)) - (1 << 31)
         values[(0x606C, 0)] = int(round(plant.crank_speed_rad_s * self._counts_per_rad))
-        values[(0x6077, 0)] = _int16(plant.motor_torque_nm * 1e6 / self._get(0x6076))
-        values[(0x6078, 0)] = _int16(plant.motor_current_a * 1e6 / self._get(0x6075))
-        values[(0x6061, 0)] = self._get(0x6060)
+        values[(0x6077, 0)] = _int16(plant.motor_torque_nm * 1e6 / plan.rated_torque_nm)
+        values[(0x6078, 0)] = _int16(plant.motor_current_a * 1e6 / plan.rated_current_a)
+        values[(0x6061, 0)] = plan.mode
         values[(0x6041, 0)] = STATUSWORDS[self.cia402_state]
 
     def _pack(self, mapping: int) -> bytes:
@@ -351,26 +411,29 @@ class SimCanopenDrive:
         deadline and the heartbeat consumer, send the heartbeat when due."""
         self._now_s = now_s
         n = self.node_id
-        rpdo_cob = self._cob_id(0x1400) if self.nmt_state == 0x05 else None
-        consumer = self._get(0x1016, 1)
-        master_hb = 0x700 + ((consumer >> 16) & 0x7F) if consumer else None
-        for msg in drain(self.bus, f"simulated CANopen drive node {n}"):
+        plan = self._cycle_plan()
+        rpdo_cob = plan.rpdo_cob if self.nmt_state == 0x05 else None
+        consumer = plan.consumer
+        master_hb = plan.master_hb
+        for msg in drain(self.bus, self._who):
             if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
                 continue
-            fid, data = msg.arbitration_id, bytes(msg.data)
+            fid = msg.arbitration_id
             if fid == 0x000:
-                self._on_nmt(data)
+                self._on_nmt(bytes(msg.data))
                 rpdo_cob = self._cob_id(0x1400) if self.nmt_state == 0x05 else None
             elif fid == 0x080 and self.nmt_state == 0x05:
                 self._on_sync()
             elif fid == rpdo_cob:
-                self._on_rpdo(data, now_s)
+                self._on_rpdo(bytes(msg.data), now_s)
             elif fid == master_hb:
                 self._last_master_heartbeat_s = now_s
             elif fid == 0x600 + n and not self.muted:
-                self.network.notify(fid, data, now_s)  # the library's SDO server
+                self.network.notify(fid, bytes(msg.data), now_s)  # the library's SDO server
+        # the RPDO id, the consumer and the master's heartbeat id as they were before the
+        # frames (an SDO write takes effect from the next call); the producer's period now
         self._supervise(now_s, consumer)
-        period_ms = self._get(0x1017)
+        period_ms = self._cycle_plan().heartbeat_period_ms
         due = self._next_heartbeat_s
         if period_ms and (due is None or now_s >= due - _EPS_S):
             if not self.heartbeat_muted:
@@ -382,7 +445,7 @@ class SimCanopenDrive:
     def _supervise(self, now_s: float, consumer: int) -> None:
         if self.cia402_state != "operation_enabled":
             return
-        deadline_ms = self._get(0x1400, 5)
+        deadline_ms = self._cycle_plan().rpdo_deadline_ms
         if deadline_ms and self._last_rpdo_s is not None and now_s - self._last_rpdo_s > deadline_ms / 1000.0 + _EPS_S:
             self._trip(FaultCode.COMMAND_TIMEOUT)
         elif (consumer & 0xFFFF and self._last_master_heartbeat_s is not None

@@ -32,6 +32,7 @@ from drivers.daq.accel import AccelerometerScaling
 from drivers.errors import DaqConfigError
 from drivers.daq.stream import AnalogInputStream, DaqBlock
 from drivers.errors import DaqError
+from sim_backend.kernels import daq_volts
 
 
 @dataclass(frozen=True)
@@ -126,6 +127,13 @@ class SimulatedDaq(AnalogInputStream):
         self._bias_code = (np.array([s.bias_v for s in self.sensors]) / self.lsb_v)[:, None]
         self._has_noise = bool(np.any(self._noise_code))
         self._rng = np.random.default_rng(self.seed)
+        self._gain_1d = self._gain_code[:, 0].copy()  # the kernel's per-channel vectors
+        self._bias_1d = self._bias_code[:, 0].copy()
+        self._noise_1d = self._noise_code[:, 0].copy()
+        self._no_noise = np.empty((0, n_channels))
+        # compile or load the kernel now, not in the first block of a run (scratch arrays)
+        daq_volts(np.zeros((n_channels, 1)), self._gain_1d, self._bias_1d, self._no_noise,
+                  self._noise_1d, self.lsb_v, self._code_min, self._code_max, np.empty((n_channels, 1)))
 
         self._write_index = 0  # index of the next sample the device acquires
         self._segments: list[list] = []  # [first_index, end_index, chunks]: contiguous runs not yet read
@@ -168,18 +176,15 @@ class SimulatedDaq(AnalogInputStream):
         n = accel_g.shape[1]
         if n == 0:
             return
-        codes = accel_g * self._gain_code
-        codes += self._bias_code
-        if self._has_noise:
-            noise = self._rng.standard_normal((n, codes.shape[0])).T
-            noise *= self._noise_code
-            codes += noise
-        if np.isnan(codes).any():
+        # the same noise draws as always (sample-major), then one compiled pass for the
+        # arithmetic of the module docstring (sim_backend.kernels.daq_volts: the numpy
+        # expression's operations in its order, bit for bit)
+        noise = self._rng.standard_normal((n, accel_g.shape[0])) if self._has_noise else self._no_noise
+        codes = np.empty((accel_g.shape[0], n))
+        if daq_volts(accel_g if accel_g.flags.c_contiguous else np.ascontiguousarray(accel_g),
+                     self._gain_1d, self._bias_1d, noise, self._noise_1d, self.lsb_v,
+                     self._code_min, self._code_max, codes):
             raise DaqConfigError("accel_g contains NaN: the plant diverged or was not initialised")
-        np.rint(codes, out=codes)
-        np.maximum(codes, self._code_min, out=codes)
-        np.minimum(codes, self._code_max, out=codes)
-        codes *= self.lsb_v
 
         first = self._write_index
         self._write_index += n

@@ -5,7 +5,9 @@
 - :func:`integrate_full_scale`, :func:`integrate_two_dof`: the full-scale three-DOF car and the
   linear two-DOF car of :class:`sim_backend.vehicle.VehiclePlant` (``docs/vehicle-models.md``);
 - :func:`road_kinematics`: a road profile's height, velocity and acceleration
-  (:meth:`sim_backend.roads.RoadProfile.kernel_array`).
+  (:meth:`sim_backend.roads.RoadProfile.kernel_array`);
+- :func:`daq_volts`: the simulated DAQ's sensor, noise and ADC arithmetic in one pass
+  (:meth:`sim_backend.daq.SimulatedDaq.append_accel_g`).
 
 Each kernel works in place on one float64 vector per plant (state, outputs of the last
 substep, commands, time: the layouts below), so a call marshals few arguments, and takes the
@@ -22,6 +24,8 @@ not notice edits to another file, so after changing ``actuators.py`` delete
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from sim_backend.actuators import (drive_torque_nm, hydraulic_pressure_step,
                                    mr_filter_rate_1_per_s, mr_force_step, spool_step)
@@ -469,3 +473,55 @@ def integrate_rig(n, dt, each, v, prm, accel):
     v[15] = fu
     v[16] = tm
     v[RIG_TIME] = t
+
+
+# ====================================================================== the simulated DAQ
+
+@compiled
+def daq_volts(accel_g, gain_code, bias_code, noise, noise_code, lsb_v, code_min, code_max, out):
+    """The DAQ's readings of one block of true accelerations, into ``out`` (volts).
+
+    Per sample, in numpy's order of :meth:`sim_backend.daq.SimulatedDaq.append_accel_g` before
+    this kernel (so bit for bit the same, IEEE double arithmetic without contraction):
+    ``code = accel_g * gain_code + bias_code (+ noise * noise_code)``, rounded half to even,
+    clipped to ``[code_min, code_max]``, times ``lsb_v``.
+
+    Parameters
+    ----------
+    accel_g : numpy.ndarray
+        True accelerations, g, shape (n_channels, n), C-contiguous.
+    gain_code, bias_code, noise_code : numpy.ndarray
+        Per channel: ADC codes per g, codes at zero acceleration, codes per unit of noise.
+    noise : numpy.ndarray
+        Standard normal draws, shape (n, n_channels) (sample-major, as drawn), or shape
+        (0, n_channels) for no noise.
+    lsb_v, code_min, code_max : float
+        Volts per code and the code range.
+    out : numpy.ndarray
+        float64 array of shape (n_channels, n) written with the volts.
+
+    Returns
+    -------
+    bool
+        True if a code was NaN (``out`` is then incomplete): the caller raises.
+    """
+    n_channels, n = accel_g.shape
+    with_noise = noise.shape[0] > 0
+    for i in range(n_channels):
+        gain = gain_code[i]
+        bias = bias_code[i]
+        scale = noise_code[i]
+        for k in range(n):
+            code = accel_g[i, k] * gain
+            code = code + bias
+            if with_noise:
+                code = code + noise[k, i] * scale
+            if code != code:
+                return True
+            code = np.rint(code)
+            if code < code_min:
+                code = code_min
+            if code > code_max:
+                code = code_max
+            out[i, k] = code * lsb_v
+    return False
