@@ -75,6 +75,11 @@ class _SimEcu:
         self._extra_command_ids = {protocol.frame_id(name, node_id): name
                                    for name in self.extra_command_messages}
         self._heartbeat_id = protocol.frame_id(protocol.PC_HEARTBEAT, protocol.PC_NODE_ID)
+        # the message of each frame id taken, in the precedence of _receive (command, PC
+        # heartbeat, extra commands): any other frame is ignored before it is looked at
+        self._taken_ids = {**self._extra_command_ids, self._heartbeat_id: protocol.PC_HEARTBEAT,
+                           self._command_id: self.command_message}
+        self._who = f"simulated ECU node {node_id}"
         self._status_id = protocol.frame_id(self.status_message, node_id)
         self._status_counter = protocol.RollingCounter()
         self._next_status_s: float | None = None
@@ -126,8 +131,13 @@ class _SimEcu:
         now_s : float
             Virtual time, s (non-decreasing between calls).
         """
-        for msg in drain(self.bus, f"simulated ECU node {self.node_id}"):
-            self._receive(msg, now_s)
+        taken = self._taken_ids
+        for msg in drain(self.bus, self._who):
+            if msg.arbitration_id in taken:
+                self._receive(msg, now_s)
+            else:  # what _receive does with a frame of another device, without the call
+                self.rx_count += 1
+                self.ignored_count += 1
         self._supervise(now_s)
         self._actuate(now_s)
         due = self._next_status_s

@@ -107,6 +107,31 @@ class RigPlant(SteppedPlant):
                     accel: np.ndarray) -> None:
         integrate_rig(n, dt_s, each, v, self._prm, accel)
 
+    def advance(self, n_substeps: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Run ``n_substeps`` substeps of ``1 / integration_rate_hz`` s in one call, as
+        :meth:`sim_backend.plant_base.SteppedPlant.advance` (the same kernel call, the same
+        result and errors); the simulated rig's call, a positive ``int`` count and no ``out``,
+        goes to the kernel without the checks' calls (once per control tick).
+
+        Parameters
+        ----------
+        n_substeps : int
+            Number of substeps (>= 1).
+        out : numpy.ndarray, optional
+            float64 array of shape (3, >= n_substeps) to write into.
+
+        Returns
+        -------
+        numpy.ndarray
+            Rows body, wheel and road vertical acceleration without gravity, m/s^2, one column
+            after each substep.
+        """
+        if out is None and type(n_substeps) is int and n_substeps >= 1:
+            out = np.empty((3, n_substeps))
+            integrate_rig(n_substeps, self._substep_s, True, self._v, self._prm, out)
+            return out
+        return super().advance(n_substeps, out)
+
     # ------------------------------------------------------------------ commands
     def set_motor_torque(self, torque_nm: float) -> None:
         """Command the motor shaft torque (before the gearhead), N m.
