@@ -148,3 +148,27 @@ def test_the_simulated_backend_speaks_canopen_on_the_bus():
         assert backend.motor.status.state == "enabled_torque"
     finally:
         backend.close()
+
+
+def _sync(raw):
+    return raw.exchange(0x080, b"", dt_s=0.001)
+
+
+def test_sdo_writes_of_what_the_cycle_plan_holds_take_effect_at_the_next_sync(raw):
+    """The drive keeps what each tick reads in a plan (issue 12 goal 3): each write must drop it."""
+    raw.exchange()
+    raw.exchange(0x000, bytes([0x01, raw.n]))  # NMT start: operational
+    assert _sync(raw) == []  # TPDO 1 asynchronous (transmission type 255): nothing on SYNC
+    raw.sdo_download(0x1800, 2, 1, 1)  # every SYNC
+    assert _sync(raw) == [(0x185, struct.pack("<H", 0x0250))]
+    raw.sdo_download(0x1800, 2, 2, 1)  # every 2nd SYNC
+    assert [_sync(raw) for _ in range(4)] == [[], [(0x185, b"\x50\x02")], [], [(0x185, b"\x50\x02")]]
+    raw.sdo_download(0x1A00, 1, 0x60770010, 4)  # map the torque actual value instead
+    raw.plant.set_motor_torque = lambda torque_nm: None  # the plant delivers 1.5 N m whatever
+    raw.plant.motor_torque_nm = 1.5
+    rated_mnm = int.from_bytes(raw.sdo_upload(0x6076)[4:8], "little")
+    frames = [_sync(raw) for _ in range(2)]
+    assert frames[1] == [(0x185, struct.pack("<h", round(1.5e6 / rated_mnm)))]
+    raw.sdo_download(0x1017, 0, 5, 2)  # heartbeat producer 5 ms
+    beats = [t for t in range(20) if (0x705, b"\x05") in raw.exchange(dt_s=0.001)]
+    assert [b - a for a, b in zip(beats, beats[1:])] == [5, 5, 5]

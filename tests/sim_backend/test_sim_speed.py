@@ -1,0 +1,85 @@
+"""The simulated rig's cheaper paths give what the plain ones gave (issue 12 goal 3): the DAQ's
+compiled arithmetic bit for bit against the numpy expression it replaced, with the same noise
+draws; the ECUs' early skip of other devices' frames keeps the counters. (The CANopen drive's
+cycle plan: tests/sim_backend/test_canopen_drive.py.)"""
+
+from __future__ import annotations
+
+import can
+import numpy as np
+import pytest
+
+from drivers import protocol
+from drivers.can_bus import LOCAL_INTERFACE, open_bus
+from drivers.errors import DaqConfigError
+from sim_backend.daq import SimSensor, SimulatedDaq
+from sim_backend.ecus import SimStrutEcu
+from sim_backend.plant import RigPlant
+
+NAMES = ["body", "wheel", "road"]
+SENSORS = [SimSensor(0.1, 0.02, 0.003), SimSensor(0.05, -0.01, 0.0), SimSensor(1.0, 0.0, 0.5)]
+
+
+def _reference_volts(daq: SimulatedDaq, rng: np.random.Generator, accel_g: np.ndarray) -> np.ndarray:
+    """The numpy expression SimulatedDaq.append_accel_g used before its compiled kernel."""
+    sens = np.array([s.sensitivity_v_per_g for s in daq.sensors])
+    gain = (sens / daq.lsb_v)[:, None]
+    noise_code = (sens * np.array([s.noise_g_rms for s in daq.sensors]) / daq.lsb_v)[:, None]
+    bias = (np.array([s.bias_v for s in daq.sensors]) / daq.lsb_v)[:, None]
+    codes = accel_g * gain
+    codes += bias
+    noise = rng.standard_normal((accel_g.shape[1], codes.shape[0])).T
+    noise *= noise_code
+    codes += noise
+    np.rint(codes, out=codes)
+    np.maximum(codes, -(2.0 ** (daq.resolution_bits - 1)), out=codes)
+    np.minimum(codes, 2.0 ** (daq.resolution_bits - 1) - 1.0, out=codes)
+    codes *= daq.lsb_v
+    return codes
+
+
+def test_daq_volts_are_bit_for_bit_the_numpy_expression_with_the_same_noise_draws():
+    daq = SimulatedDaq(NAMES, 5000.0, SENSORS, seed=7, range_v=5.0)
+    daq.start()
+    rng = np.random.default_rng(7)
+    source = np.random.default_rng(1)
+    expected, got = [], []
+    for n in (5, 1, 7, 5, 3, 64):  # chunked as a run appends, ragged on purpose
+        accel = source.normal(0.0, 30.0, (3, n))  # beyond +-5 V at 1 V/g: saturates both ways
+        accel[0, 0] = -0.0
+        if n == 7:
+            accel[1, 2], accel[2, 3] = np.inf, -np.inf
+            accel = np.asfortranarray(accel)  # a non-contiguous layout takes the same path
+        expected.append(_reference_volts(daq, rng, np.asarray(accel)))
+        daq.append_accel_g(accel)
+        got.append(daq.read(0.0).volts)
+    exp, out = np.concatenate(expected, axis=1), np.concatenate(got, axis=1)
+    assert exp.tobytes() == out.tobytes()  # every bit, signs of zero included
+    assert out.max() == pytest.approx(5.0 - daq.lsb_v) and out.min() == pytest.approx(-5.0)
+
+
+def test_daq_nan_is_still_refused():
+    daq = SimulatedDaq(NAMES, 5000.0, SENSORS, seed=0)
+    daq.start()
+    accel = np.zeros((3, 4))
+    accel[2, 1] = np.nan
+    with pytest.raises(DaqConfigError, match="NaN"):
+        daq.append_accel_g(accel)
+
+
+def test_strut_ecu_counts_frames_of_other_devices_as_ignored():
+    channel = "sim-speed-skip"
+    pc, bus = open_bus(LOCAL_INTERFACE, channel, None), open_bus(LOCAL_INTERFACE, channel, None)
+    try:
+        ecu = SimStrutEcu(bus, RigPlant(), node_id=2)
+        pc.send(can.Message(arbitration_id=0x080, is_extended_id=False, data=b""))  # a SYNC
+        pc.send(protocol.make_frame(protocol.STRUT_COMMAND, 2, {"StrutMode": "release", "LockPosition": 0.0,
+                                                                "Counter": 1}))
+        cmd_id = protocol.frame_id(protocol.STRUT_COMMAND, 2)
+        pc.send(can.Message(arbitration_id=cmd_id, is_extended_id=True, data=bytes(8)))  # extended: not ours
+        ecu.process(0.0)
+        assert (ecu.rx_count, ecu.ignored_count, ecu.malformed_count) == (3, 2, 0)
+        assert ecu.last_command_s == 0.0
+    finally:
+        pc.shutdown()
+        bus.shutdown()
