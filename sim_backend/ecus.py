@@ -26,6 +26,7 @@ import can
 
 from drivers import protocol
 from drivers.can_bus import drain
+from drivers.codec import CodecError, compile_codec
 from drivers.errors import CanBusError, ProtocolError
 from drivers.protocol import FaultCode
 
@@ -37,6 +38,50 @@ def _next_due(due_s: float | None, now_s: float, period_s: float) -> float:
     grid, never at or before ``now_s``."""
     due_s = (now_s if due_s is None else due_s) + period_s
     return due_s if due_s > now_s + _TIME_EPS_S else now_s + period_s
+_MISSING = object()
+_CODECS: dict = {}  # message name -> its compiled codec (None: none, protocol.encode instead)
+
+
+def frame_data(message_name: str, signals: dict, frame_id: int) -> bytes:
+    """The data of one of the ECUs' own frames: ``protocol.encode(message_name, signals,
+    frame_id)``, byte for byte, for values the ECUs have saturated into the DBC's ranges (their
+    measured values), their labels, rolling counters and fault codes (1..63, the signal's
+    bits): the message's codec compiled from the DBC (:func:`drivers.codec.compile_codec`)
+    and the CRC, without ``encode``'s per-signal checks, which such values always pass.
+
+    Parameters
+    ----------
+    message_name : str
+        A message of the DBC.
+    signals : dict
+        Every signal but ``Crc`` (the dict gets ``Crc = 0``, as ``encode`` gives its codec).
+    frame_id : int
+        Id the frame goes out with (the CRC covers its low byte).
+
+    Returns
+    -------
+    bytes
+        The frame's data, the CRC in its byte.
+
+    Raises
+    ------
+    ProtocolError
+        A value the frame cannot carry.
+    """
+    codec = _CODECS.get(message_name, _MISSING)
+    if codec is _MISSING:
+        codec = _CODECS[message_name] = compile_codec(protocol.database().get_message_by_name(message_name))
+    if codec is None:  # a message the compiled codecs do not handle: cantools through encode
+        return protocol.encode(message_name, signals, frame_id)
+    signals[protocol.CRC_SIGNAL] = 0
+    try:
+        data = bytearray(codec.encode(signals))
+    except CodecError as e:
+        raise ProtocolError(f"cannot encode {message_name} from {signals!r}: {e}") from e
+    data[protocol.CRC_BYTE] = protocol.frame_crc(frame_id, data)
+    return bytes(data)
+
+
 _CRANK_COUNTS = 1 << 16
 _CRANK_SCALE = 2.0 * math.pi / _CRANK_COUNTS
 
@@ -212,7 +257,7 @@ class _SimEcu:
 
     def _send_frame(self, message_name: str, frame_id: int, signals: dict, now_s: float) -> None:
         msg = can.Message(timestamp=now_s, arbitration_id=frame_id, is_extended_id=False,
-                          data=protocol.encode(message_name, signals, frame_id))
+                          data=frame_data(message_name, signals, frame_id))
         try:
             self.bus.send(msg)
         except can.CanError as e:

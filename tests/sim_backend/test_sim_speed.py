@@ -11,9 +11,9 @@ import pytest
 
 from drivers import protocol
 from drivers.can_bus import LOCAL_INTERFACE, open_bus
-from drivers.errors import DaqConfigError
+from drivers.errors import DaqConfigError, ProtocolError
 from sim_backend.daq import SimSensor, SimulatedDaq
-from sim_backend.ecus import SimStrutEcu
+from sim_backend.ecus import SimStrutEcu, frame_data
 from sim_backend.plant import RigPlant
 
 NAMES = ["body", "wheel", "road"]
@@ -83,3 +83,34 @@ def test_strut_ecu_counts_frames_of_other_devices_as_ignored():
     finally:
         pc.shutdown()
         bus.shutdown()
+
+
+@pytest.mark.parametrize("message_name", [protocol.MOTOR_STATUS, protocol.STRUT_STATUS, protocol.STRUT_DRIVE,
+                                          protocol.STRUT_TRAVEL])
+def test_ecu_frames_are_byte_for_byte_protocol_encode(message_name):
+    """The ECUs' frame data (compiled codec and CRC) against protocol.encode, over the ranges the
+    ECUs send: both ends of every range, random values inside, every label, counter and code."""
+    message = protocol.database().get_message_by_name(message_name)
+    rng = np.random.default_rng(3)
+    frame_id = protocol.frame_id(message_name, 2)
+    for k in range(300):
+        signals = {}
+        for sig in message.signals:
+            if sig.name == protocol.CRC_SIGNAL:
+                continue
+            if sig.choices and sig.name != protocol.FAULT_SIGNAL:
+                labels = [str(label) for label in sig.choices.values()]
+                signals[sig.name] = labels[k % len(labels)]
+            elif sig.name in (protocol.COUNTER_SIGNAL, protocol.FAULT_SIGNAL):
+                signals[sig.name] = int(k % (1 << sig.length))
+            else:
+                low, high = protocol.signal_range(message_name, sig.name)
+                value = (low, high, 0.0)[k] if k < 3 else float(rng.uniform(low, high))
+                signals[sig.name] = protocol.saturate(message_name, sig.name, value)
+        try:
+            expected = protocol.encode(message_name, signals, frame_id)
+        except ProtocolError:  # a range's end beyond its bits (CrankAngle's 2 pi): refused alike
+            with pytest.raises(ProtocolError):
+                frame_data(message_name, dict(signals), frame_id)
+            continue
+        assert frame_data(message_name, dict(signals), frame_id) == expected
