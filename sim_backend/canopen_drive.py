@@ -20,9 +20,9 @@ at the frame level, independently of the master's use of the library:
   per PDO a tick, not the object dictionary's per-object encoding;
 - the cycle plan: what :meth:`process` and each SYNC read every tick (the RPDO's COB-ID and
   deadline, the heartbeat producer and consumer, each TPDO's COB-ID, transmission type and
-  compiled mapping, the rated torque and current, the mode) is gathered once into
-  :class:`_CyclePlan` and kept until an object it read changes (an SDO write, an RPDO mapping
-  one of them, NMT reset): no per-tick object-dictionary look-ups;
+  compiled mapping, the rated torque and current, the mode) is read into :class:`_CyclePlan`
+  on first use and kept until an object it holds changes (an SDO write, an RPDO mapping one of
+  them, NMT reset): no per-tick object-dictionary look-ups;
 - EMCY ``0x080 + id``: 0x8250 RPDO timeout (0x1400 sub 5 deadline), 0x8130 the master's
   heartbeat lost (0x1016 consumer), 0xFF00 + the rig fault code for the others, 0x0000 on reset.
 
@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import struct
+from functools import cached_property
 from typing import Any
 
 import can
@@ -74,32 +75,77 @@ _TPDOS = ((0x1800, 0x1A00), (0x1801, 0x1A01))  # communication and mapping param
 
 
 class _CyclePlan:
-    """What the drive reads every tick, gathered from the process image once (see the module
-    docstring); ``tpdos``: ``(communication index, COB-ID, every Nth SYNC, struct, keys)`` of
-    each synchronous TPDO with a valid COB-ID."""
+    """What the drive reads every tick, gathered from the process image (see the module
+    docstring): each value read on its first use, where the drive read it before the plan
+    (so an object is looked up no earlier than it was), then kept with the plan.
 
-    __slots__ = ("rpdo_cob", "rpdo_deadline_ms", "consumer", "master_hb", "heartbeat_period_ms",
-                 "tpdos", "mode", "rated_torque_nm", "rated_current_a", "max_torque_permille")
+    Parameters
+    ----------
+    drive : SimCanopenDrive
+        The drive whose process image is read.
+    """
 
     def __init__(self, drive: "SimCanopenDrive"):
-        get = drive._get
-        self.rpdo_cob = drive._cob_id(0x1400)
-        self.rpdo_deadline_ms = get(0x1400, 5)
-        self.consumer = consumer = get(0x1016, 1)
-        self.master_hb = 0x700 + ((consumer >> 16) & 0x7F) if consumer else None
-        self.heartbeat_period_ms = get(0x1017)
-        tpdos = []
+        self._drive = drive
+
+    @cached_property
+    def rpdo_cob(self) -> int | None:
+        """RPDO 1's COB-ID (None: not valid)."""
+        return self._drive._cob_id(0x1400)
+
+    @cached_property
+    def rpdo_deadline_ms(self) -> int:
+        """RPDO 1's event timer, the drive's command deadline, ms (0: none)."""
+        return self._drive._get(0x1400, 5)
+
+    @cached_property
+    def consumer(self) -> int:
+        """The heartbeat consumer entry (0x1016 sub 1: node id << 16 | time in ms)."""
+        return self._drive._get(0x1016, 1)
+
+    @cached_property
+    def master_hb(self) -> int | None:
+        """COB-ID of the consumed heartbeat (None: no consumer)."""
+        consumer = self.consumer
+        return 0x700 + ((consumer >> 16) & 0x7F) if consumer else None
+
+    @cached_property
+    def heartbeat_period_ms(self) -> int:
+        """The heartbeat producer's period (0x1017), ms (0: none)."""
+        return self._drive._get(0x1017)
+
+    @cached_property
+    def tpdos(self) -> tuple:
+        """``(communication index, COB-ID, every Nth SYNC, struct, keys)`` of each synchronous
+        TPDO with a valid COB-ID."""
+        drive, tpdos = self._drive, []
         for comm, mapping in _TPDOS:
             cob = drive._cob_id(comm)
-            every_n = get(comm, 2)
+            every_n = drive._get(comm, 2)
             if cob is not None and 1 <= every_n <= 240:  # synchronous: on every Nth SYNC
                 layout, keys = drive._mapping(mapping)
                 tpdos.append((comm, cob, every_n, layout, keys))
-        self.tpdos = tuple(tpdos)
-        self.mode = get(0x6060)
-        self.rated_torque_nm = get(0x6076)
-        self.rated_current_a = get(0x6075)
-        self.max_torque_permille = get(0x6072)
+        return tuple(tpdos)
+
+    @cached_property
+    def mode(self) -> int:
+        """Modes of operation (0x6060)."""
+        return self._drive._get(0x6060)
+
+    @cached_property
+    def rated_torque_mnm(self) -> int:
+        """Motor rated torque (0x6076), mN m."""
+        return self._drive._get(0x6076)
+
+    @cached_property
+    def rated_current_ma(self) -> int:
+        """Motor rated current (0x6075), mA."""
+        return self._drive._get(0x6075)
+
+    @cached_property
+    def max_torque_permille(self) -> int:
+        """Max torque (0x6072), per mille of the rated torque."""
+        return self._drive._get(0x6072)
 
 
 class _DriveBus:
@@ -363,7 +409,7 @@ class SimCanopenDrive:
         self._target_permille = self._get(0x6071)
         if self.cia402_state == "operation_enabled":
             plan = self._cycle_plan()
-            rated_nm = plan.rated_torque_nm / 1000.0
+            rated_nm = plan.rated_torque_mnm / 1000.0
             limit = min(self.peak_torque_nm, plan.max_torque_permille * rated_nm / 1000.0)
             torque = self._target_permille * rated_nm / 1000.0
             self._apply_torque(min(max(torque, -limit), limit), hold=False)
@@ -394,8 +440,8 @@ class SimCanopenDrive:
         counts = int(round(plant.crank_angle_rad * self._counts_per_rad))
         values[(0x6064, 0)] = ((counts + (1 << 31)) % (1 << 32)) - (1 << 31)
         values[(0x606C, 0)] = int(round(plant.crank_speed_rad_s * self._counts_per_rad))
-        values[(0x6077, 0)] = _int16(plant.motor_torque_nm * 1e6 / plan.rated_torque_nm)
-        values[(0x6078, 0)] = _int16(plant.motor_current_a * 1e6 / plan.rated_current_a)
+        values[(0x6077, 0)] = _int16(plant.motor_torque_nm * 1e6 / plan.rated_torque_mnm)
+        values[(0x6078, 0)] = _int16(plant.motor_current_a * 1e6 / plan.rated_current_ma)
         values[(0x6061, 0)] = plan.mode
         values[(0x6041, 0)] = STATUSWORDS[self.cia402_state]
 
