@@ -38,6 +38,8 @@ def _next_due(due_s: float | None, now_s: float, period_s: float) -> float:
     grid, never at or before ``now_s``."""
     due_s = (now_s if due_s is None else due_s) + period_s
     return due_s if due_s > now_s + _TIME_EPS_S else now_s + period_s
+
+
 _MISSING = object()
 _CODECS: dict = {}  # message name -> its compiled codec (None: none, protocol.encode instead)
 
