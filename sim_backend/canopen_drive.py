@@ -74,6 +74,30 @@ _PLAN_OBJECTS = frozenset({(0x1400, 1), (0x1400, 5), (0x1016, 1), (0x1017, 0), (
 _TPDOS = ((0x1800, 0x1A00), (0x1801, 0x1A01))  # communication and mapping parameter of each
 
 
+class _ObjectValue:
+    """One object's value in a :class:`_CyclePlan`: read from the drive's process image on
+    first use, then kept in the plan's ``__dict__`` (which shadows this non-data descriptor).
+
+    Parameters
+    ----------
+    index, subindex : int
+        The object.
+    """
+
+    def __init__(self, index: int, subindex: int = 0):
+        self.key = (index, subindex)
+        self.name = ""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, plan, owner=None):
+        if plan is None:
+            return self
+        value = plan.__dict__[self.name] = plan.drive._get(*self.key)
+        return value
+
+
 class _CyclePlan:
     """What the drive reads every tick, gathered from the process image (see the module
     docstring): each value read on its first use, where the drive read it before the plan
@@ -85,23 +109,21 @@ class _CyclePlan:
         The drive whose process image is read.
     """
 
+    rpdo_deadline_ms = _ObjectValue(0x1400, 5)  # RPDO 1's event timer: the command deadline, ms
+    consumer = _ObjectValue(0x1016, 1)          # heartbeat consumer: node id << 16 | time, ms
+    heartbeat_period_ms = _ObjectValue(0x1017)  # heartbeat producer, ms (0: none)
+    mode = _ObjectValue(0x6060)                 # modes of operation
+    rated_torque_mnm = _ObjectValue(0x6076)     # motor rated torque, mN m
+    rated_current_ma = _ObjectValue(0x6075)     # motor rated current, mA
+    max_torque_permille = _ObjectValue(0x6072)  # max torque, per mille of the rated torque
+
     def __init__(self, drive: "SimCanopenDrive"):
-        self._drive = drive
+        self.drive = drive
 
     @cached_property
     def rpdo_cob(self) -> int | None:
         """RPDO 1's COB-ID (None: not valid)."""
-        return self._drive._cob_id(0x1400)
-
-    @cached_property
-    def rpdo_deadline_ms(self) -> int:
-        """RPDO 1's event timer, the drive's command deadline, ms (0: none)."""
-        return self._drive._get(0x1400, 5)
-
-    @cached_property
-    def consumer(self) -> int:
-        """The heartbeat consumer entry (0x1016 sub 1: node id << 16 | time in ms)."""
-        return self._drive._get(0x1016, 1)
+        return self.drive._cob_id(0x1400)
 
     @cached_property
     def master_hb(self) -> int | None:
@@ -110,15 +132,10 @@ class _CyclePlan:
         return 0x700 + ((consumer >> 16) & 0x7F) if consumer else None
 
     @cached_property
-    def heartbeat_period_ms(self) -> int:
-        """The heartbeat producer's period (0x1017), ms (0: none)."""
-        return self._drive._get(0x1017)
-
-    @cached_property
     def tpdos(self) -> tuple:
         """``(communication index, COB-ID, every Nth SYNC, struct, keys)`` of each synchronous
         TPDO with a valid COB-ID."""
-        drive, tpdos = self._drive, []
+        drive, tpdos = self.drive, []
         for comm, mapping in _TPDOS:
             cob = drive._cob_id(comm)
             every_n = drive._get(comm, 2)
@@ -126,26 +143,6 @@ class _CyclePlan:
                 layout, keys = drive._mapping(mapping)
                 tpdos.append((comm, cob, every_n, layout, keys))
         return tuple(tpdos)
-
-    @cached_property
-    def mode(self) -> int:
-        """Modes of operation (0x6060)."""
-        return self._drive._get(0x6060)
-
-    @cached_property
-    def rated_torque_mnm(self) -> int:
-        """Motor rated torque (0x6076), mN m."""
-        return self._drive._get(0x6076)
-
-    @cached_property
-    def rated_current_ma(self) -> int:
-        """Motor rated current (0x6075), mA."""
-        return self._drive._get(0x6075)
-
-    @cached_property
-    def max_torque_permille(self) -> int:
-        """Max torque (0x6072), per mille of the rated torque."""
-        return self._drive._get(0x6072)
 
 
 class _DriveBus:
