@@ -26,6 +26,7 @@ import can
 
 from drivers import protocol
 from drivers.can_bus import drain
+from drivers.codec import CodecError, compile_codec
 from drivers.errors import CanBusError, ProtocolError
 from drivers.protocol import FaultCode
 
@@ -37,6 +38,52 @@ def _next_due(due_s: float | None, now_s: float, period_s: float) -> float:
     grid, never at or before ``now_s``."""
     due_s = (now_s if due_s is None else due_s) + period_s
     return due_s if due_s > now_s + _TIME_EPS_S else now_s + period_s
+
+
+_MISSING = object()
+_CODECS: dict = {}  # message name -> its compiled codec (None: none, protocol.encode instead)
+
+
+def frame_data(message_name: str, signals: dict, frame_id: int) -> bytes:
+    """The data of one of the ECUs' own frames: ``protocol.encode(message_name, signals,
+    frame_id)``, byte for byte, for values the ECUs have saturated into the DBC's ranges (their
+    measured values), their labels, rolling counters and fault codes (1..63, the signal's
+    bits): the message's codec compiled from the DBC (:func:`drivers.codec.compile_codec`)
+    and the CRC, without ``encode``'s per-signal checks, which such values always pass.
+
+    Parameters
+    ----------
+    message_name : str
+        A message of the DBC.
+    signals : dict
+        Every signal but ``Crc`` (the dict gets ``Crc = 0``, as ``encode`` gives its codec).
+    frame_id : int
+        Id the frame goes out with (the CRC covers its low byte).
+
+    Returns
+    -------
+    bytes
+        The frame's data, the CRC in its byte.
+
+    Raises
+    ------
+    ProtocolError
+        A value the frame cannot carry.
+    """
+    codec = _CODECS.get(message_name, _MISSING)
+    if codec is _MISSING:
+        codec = _CODECS[message_name] = compile_codec(protocol.database().get_message_by_name(message_name))
+    if codec is None:  # a message the compiled codecs do not handle: cantools through encode
+        return protocol.encode(message_name, signals, frame_id)
+    signals[protocol.CRC_SIGNAL] = 0
+    try:
+        data = bytearray(codec.encode(signals))
+    except CodecError as e:
+        raise ProtocolError(f"cannot encode {message_name} from {signals!r}: {e}") from e
+    data[protocol.CRC_BYTE] = protocol.frame_crc(frame_id, data)
+    return bytes(data)
+
+
 _CRANK_COUNTS = 1 << 16
 _CRANK_SCALE = 2.0 * math.pi / _CRANK_COUNTS
 
@@ -75,6 +122,11 @@ class _SimEcu:
         self._extra_command_ids = {protocol.frame_id(name, node_id): name
                                    for name in self.extra_command_messages}
         self._heartbeat_id = protocol.frame_id(protocol.PC_HEARTBEAT, protocol.PC_NODE_ID)
+        # the message of each frame id taken, in the precedence of _receive (command, PC
+        # heartbeat, extra commands): any other frame is ignored before it is looked at
+        self._taken_ids = {**self._extra_command_ids, self._heartbeat_id: protocol.PC_HEARTBEAT,
+                           self._command_id: self.command_message}
+        self._who = f"simulated ECU node {node_id}"
         self._status_id = protocol.frame_id(self.status_message, node_id)
         self._status_counter = protocol.RollingCounter()
         self._next_status_s: float | None = None
@@ -126,8 +178,13 @@ class _SimEcu:
         now_s : float
             Virtual time, s (non-decreasing between calls).
         """
-        for msg in drain(self.bus, f"simulated ECU node {self.node_id}"):
-            self._receive(msg, now_s)
+        taken = self._taken_ids
+        for msg in drain(self.bus, self._who):
+            if msg.arbitration_id in taken:
+                self._receive(msg, now_s)
+            else:  # what _receive does with a frame of another device, without the call
+                self.rx_count += 1
+                self.ignored_count += 1
         self._supervise(now_s)
         self._actuate(now_s)
         due = self._next_status_s
@@ -202,7 +259,7 @@ class _SimEcu:
 
     def _send_frame(self, message_name: str, frame_id: int, signals: dict, now_s: float) -> None:
         msg = can.Message(timestamp=now_s, arbitration_id=frame_id, is_extended_id=False,
-                          data=protocol.encode(message_name, signals, frame_id))
+                          data=frame_data(message_name, signals, frame_id))
         try:
             self.bus.send(msg)
         except can.CanError as e:
