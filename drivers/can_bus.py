@@ -8,10 +8,13 @@
 
 from __future__ import annotations
 
+import select
+import socket
+import struct
 import threading
 import time
 from collections import deque
-from typing import Any
+from typing import Any, Callable, Iterable
 
 import can
 
@@ -22,6 +25,17 @@ RIG_BITRATE = 1_000_000
 
 #: Interface name of :class:`LocalBus` for :func:`open_bus`.
 LOCAL_INTERFACE = "local"
+
+#: One frame on a :class:`SocketBus` packet: timestamp (s, float64), arbitration id (uint32),
+#: flags (:data:`_EXTENDED`, :data:`_REMOTE`, :data:`_ERROR`), dlc, data length, 8 data bytes.
+FRAME_STRUCT = struct.Struct("<dIBBB8s")
+#: A :class:`SocketBus` packet's header: its kind (one byte) and the number of frames after it.
+PACKET_HEADER = struct.Struct("<cH")
+#: The kind of a packet that carries frames only.
+FRAMES_PACKET = b"F"
+_EXTENDED, _REMOTE, _ERROR = 1, 2, 4
+#: Largest packet a :class:`SocketBus` receives, bytes.
+MAX_PACKET_BYTES = 1 << 20
 
 
 class LocalBus(can.BusABC):
@@ -113,6 +127,200 @@ class LocalBus(can.BusABC):
                     del self._channels[self.channel_id]
         super().shutdown()
         self._wakeup.set()
+
+
+def pack_packet(kind: bytes, frames: Iterable[can.Message] = (), payload: bytes = b"") -> bytes:
+    """One :class:`SocketBus` packet: the header, the frames struct-packed, then ``payload``.
+
+    Parameters
+    ----------
+    kind : bytes
+        One byte naming what the payload is (:data:`FRAMES_PACKET`: none).
+    frames : iterable of can.Message
+        Classic CAN frames (at most 8 data bytes each).
+    payload : bytes
+        Whatever the two ends agree on for ``kind`` (passed on by :meth:`SocketBus.poll`).
+
+    Raises
+    ------
+    can.CanOperationError
+        A frame has more than 8 data bytes (CAN FD does not cross this bus).
+    """
+    parts = []
+    pack = FRAME_STRUCT.pack
+    for msg in frames:
+        data = bytes(msg.data or b"")
+        if len(data) > 8:
+            raise can.CanOperationError(f"a frame of {len(data)} data bytes cannot cross a socket bus "
+                                        "(classic CAN: at most 8)")
+        flags = ((_EXTENDED if msg.is_extended_id else 0) | (_REMOTE if msg.is_remote_frame else 0)
+                 | (_ERROR if msg.is_error_frame else 0))
+        parts.append(pack(msg.timestamp, msg.arbitration_id, flags, msg.dlc, len(data), data))
+    return PACKET_HEADER.pack(kind, len(parts)) + b"".join(parts) + payload
+
+
+def unpack_packet(packet: bytes) -> tuple[bytes, list[can.Message], memoryview]:
+    """The kind, the frames and the payload of a packet made by :func:`pack_packet`.
+
+    Raises
+    ------
+    can.CanOperationError
+        The packet is shorter than its header says.
+    """
+    if len(packet) < PACKET_HEADER.size:
+        raise can.CanOperationError(f"a socket-bus packet of {len(packet)} bytes has no header")
+    kind, count = PACKET_HEADER.unpack_from(packet)
+    end = PACKET_HEADER.size + count * FRAME_STRUCT.size
+    if len(packet) < end:
+        raise can.CanOperationError(f"a socket-bus packet of {len(packet)} bytes is short of its "
+                                    f"{count} frames")
+    frames = [
+        can.Message(timestamp=ts, arbitration_id=fid, is_extended_id=bool(flags & _EXTENDED),
+                    is_remote_frame=bool(flags & _REMOTE), is_error_frame=bool(flags & _ERROR),
+                    dlc=dlc, data=data[:length], check=False)
+        for ts, fid, flags, dlc, length, data in FRAME_STRUCT.iter_unpack(
+            memoryview(packet)[PACKET_HEADER.size:end])
+    ]
+    return kind, frames, memoryview(packet)[end:]
+
+
+class SocketBus(can.BusABC):
+    """A CAN bus over a packet socket to another process (``socket.socketpair(AF_UNIX,
+    SOCK_SEQPACKET)``): the simulated rig in its own process (``sim_backend/rig_process.py``).
+
+    Each packet (:func:`pack_packet`) carries a kind, any number of frames and a payload the
+    two ends agree on; frames keep their timestamps, ids, flags, dlc and data. Received frames
+    queue here in order; a packet's payload goes to ``on_packet(kind, payload)`` when it has
+    or a kind other than :data:`FRAMES_PACKET` (the simulated rig's DAQ samples travel in the
+    same packet as the step's frames).
+
+    With ``batch=True``, :meth:`send` only queues a frame and :meth:`flush_tx_buffer` sends
+    every queued frame in one packet (one system call per control tick).
+
+    Parameters
+    ----------
+    sock : socket.socket
+        The connected packet socket; the bus does not close it (its owner does).
+    channel : str
+        A name for messages.
+    on_packet : callable(bytes, memoryview), optional
+        Called with the kind and payload of every received packet that has a payload or a kind
+        other than :data:`FRAMES_PACKET`, after its frames were queued.
+    batch : bool
+        Queue sent frames until :meth:`flush_tx_buffer`.
+    """
+
+    def __init__(self, sock: socket.socket, channel: str = "socket", *,
+                 on_packet: Callable[[bytes, memoryview], None] | None = None, batch: bool = False,
+                 can_filters=None, **kwargs: Any):
+        self.channel_info = f"socket bus {channel!r}"
+        self._sock = sock
+        self._rx: deque = deque()
+        self._tx: list[can.Message] = []
+        self._on_packet = on_packet
+        self._batch = batch
+        super().__init__(channel=channel, can_filters=can_filters)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send ``msg`` to the other end (``batch``: at the next :meth:`flush_tx_buffer`).
+
+        Raises
+        ------
+        can.CanOperationError
+            The bus is shut down or the other end is gone.
+        """
+        if self._is_shutdown:
+            raise can.CanOperationError(f"{self.channel_info} is shut down")
+        if self._batch:
+            self._tx.append(msg)
+        else:
+            self.send_packet(FRAMES_PACKET, (msg,))
+
+    def flush_tx_buffer(self) -> None:
+        """Send the frames :meth:`send` queued, in one packet (nothing when none)."""
+        if self._tx:
+            frames, self._tx = self._tx, []
+            self.send_packet(FRAMES_PACKET, frames)
+
+    def send_packet(self, kind: bytes, frames: Iterable[can.Message] = (), payload: bytes = b"") -> None:
+        """Send one packet (:func:`pack_packet`) now, after any frames :meth:`send` queued.
+
+        Raises
+        ------
+        can.CanOperationError
+            The other end is gone (or the packet does not fit the socket).
+        """
+        if self._tx and kind != FRAMES_PACKET:
+            self.flush_tx_buffer()
+        try:
+            self._sock.send(pack_packet(kind, frames, payload))
+        except OSError as e:
+            raise can.CanOperationError(f"{self.channel_info}: send failed: {e}") from e
+
+    def poll(self, timeout: float | None = 0.0) -> int:
+        """Receive every packet waiting (waiting up to ``timeout`` s for the first; ``None``:
+        without limit); return how many arrived.
+
+        Raises
+        ------
+        can.CanOperationError
+            The other end closed the socket (or it failed).
+        """
+        sock = self._sock
+        count = 0
+        wait = timeout
+        while True:
+            if wait is None or wait > 0:
+                try:
+                    ready, _, _ = select.select((sock,), (), (), wait)
+                except (OSError, ValueError) as e:
+                    raise can.CanOperationError(f"{self.channel_info}: receive failed: {e}") from e
+                if not ready:
+                    return count
+            try:
+                packet = sock.recv(MAX_PACKET_BYTES, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return count
+            except OSError as e:
+                raise can.CanOperationError(f"{self.channel_info}: receive failed: {e}") from e
+            if not packet:
+                raise can.CanOperationError(f"{self.channel_info}: the other end closed the connection")
+            kind, frames, payload = unpack_packet(packet)
+            self._rx.extend(frames)
+            if self._on_packet is not None and (kind != FRAMES_PACKET or len(payload)):
+                self._on_packet(kind, payload)
+            count += 1
+            wait = 0.0
+
+    def take_received(self) -> list[can.Message]:
+        """Every frame received and not yet read, in order, without polling the socket (what
+        :meth:`recv` would return one by one after a :meth:`poll`)."""
+        frames = list(self._rx)
+        self._rx.clear()
+        return frames
+
+    def _recv_internal(self, timeout: float | None):
+        if self._is_shutdown:
+            raise can.CanOperationError(f"{self.channel_info} is shut down")
+        rx = self._rx
+        if not rx:
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while not rx:
+                remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+                self.poll(remaining)
+                if remaining is not None and remaining <= 0:
+                    break
+        if rx:
+            return rx.popleft(), False
+        return None, False
+
+    def shutdown(self) -> None:
+        """Stop using the socket (idempotent; frames still queued are dropped, the socket stays
+        open for its owner to close)."""
+        if self._is_shutdown:
+            return
+        self._tx.clear()
+        super().shutdown()
 
 
 def open_bus(interface: str, channel: str, bitrate: int | None = RIG_BITRATE, **kwargs: Any) -> can.BusABC:

@@ -277,6 +277,9 @@ class SimFaultConfig(_Strict):
 class SimConfig(_Strict):
     seed: int = Field(ge=0, le=2**32 - 1)
     realtime: bool
+    #: Where a wall-clock run's simulated rig runs (docs/sim-process.md): ``auto`` (a process
+    #: of its own when ``realtime``), ``inline`` (the loop's process), ``separate``.
+    process: Literal["auto", "inline", "separate"] = "auto"
     model: Literal[MODELS] = "rig"
     force_elements: Literal[tuple(FORCE_ELEMENTS)] = "none"
     plant: dict[str, float]
@@ -309,6 +312,18 @@ class SimConfig(_Strict):
                 raise ValueError(f"sim.faults.{i}.kind: the {self.model} model's strut reports no "
                                  "drive current (StrutDrive); strut_drive_overload needs sim.model rig")
         return self
+
+    @model_validator(mode="after")
+    def _process_fits_clock(self):
+        if self.process == "separate" and not self.realtime:
+            raise ValueError("sim.process: separate needs sim.realtime: true (a virtual-clock run steps "
+                             "the plant in lock-step with the loop, in its process)")
+        return self
+
+    @property
+    def separate_process(self) -> bool:
+        """Whether the simulated rig runs in a process of its own (``sim.process``)."""
+        return self.process == "separate" or (self.process == "auto" and self.realtime)
 
     @model_validator(mode="after")
     def _elements_fit_model(self):

@@ -63,6 +63,7 @@ control:
 sim:
   seed: 0
   realtime: false             # pace the simulated rig to the wall clock
+  process: auto               # where a paced run's simulated rig runs: auto (separate when realtime) | inline | separate (docs/sim-process.md)
   model: rig                  # rig (the 1:10 rig) | full_scale (3-DOF car, Table 2-1) | two_dof (linear 2-DOF car)
   force_elements: none        # full_scale only: none | hydraulic (both actuators) | hydraulic_vertical | hydraulic_horizontal | mr (sections 5.2, 5.3)
   plant: {}                   # overrides of sim_backend/rig_params.yaml (vehicle models: vehicle_params.yaml) by name (SI)

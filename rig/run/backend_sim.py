@@ -1,5 +1,7 @@
 """The ``sim`` backend: the simulated rig (``sim_backend``) behind an in-process python-can bus
-(:class:`drivers.can_bus.LocalBus`: the same drivers, the same ``can.Message`` frames, no copies).
+(:class:`drivers.can_bus.LocalBus`: the same drivers, the same ``can.Message`` frames, no copies),
+or, for a wall-clock run (``sim.process``, docs/sim-process.md), in a process of its own behind a
+socket bus (:class:`sim_backend.rig_process.RigProcess`).
 
 Registered under the name ``sim`` in :data:`rig.run.backends.BACKENDS` and imported only when a
 run asks for it, so the lab PC's hardware runs never load the simulator.
@@ -7,14 +9,18 @@ run asks for it, so the lab PC's hardware runs never load the simulator.
 
 from __future__ import annotations
 
+import os
+import time
 import uuid
 
 from drivers.can_bus import LOCAL_INTERFACE, open_bus
 from rig.config import FORCE_ELEMENTS, RigConfig
+from rig.errors import BackendUnavailable
 from rig.run.backends import (STANDARD_COMMANDS, STANDARD_MEASUREMENTS, VEHICLE_MEASUREMENTS, Backend,
                               WallPacer)
 from sim_backend.daq import SimSensor
 from sim_backend.faults import install_faults
+from sim_backend.rig_process import RigProcess, RigProcessSettings
 from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
 from sim_backend.vehicle_params import design_control_mass_ratio, design_motion_ratio, load_vehicle_params
 
@@ -39,6 +45,10 @@ class SimBackend(Backend):
         self.realtime = config.sim.realtime
         if self.realtime:
             self.clock_kind = "wall"
+        #: The simulated rig runs in a process of its own (``sim.process``; wall-clock runs only).
+        self.separate = config.sim.separate_process
+        self._process: RigProcess | None = None
+        self._now_s = 0.0  # the loop's time in split mode: the latest tick advanced to, s
         self.can_channel = f"{config.can.channel}-{uuid.uuid4().hex[:12]}"
         self._pacer = None
         self.rig = None
@@ -62,7 +72,9 @@ class SimBackend(Backend):
                 self.fitted_valves, setpoint = FORCE_ELEMENTS[sim.force_elements]
                 self.provided_commands = STANDARD_COMMANDS + ((setpoint,) if setpoint else ())
 
-    def _open_bus(self):
+    def _rig_kwargs(self) -> dict:
+        """The simulated rig's settings from the config (``SimulatedRig``'s keywords but the
+        channel; picklable, for the separate process too)."""
         cfg = self.config
         dev = cfg.devices
         sensors = []
@@ -73,8 +85,7 @@ class SimBackend(Backend):
                 bias_v=true.bias_v if true else 0.0,
                 noise_g_rms=true.noise_g_rms if true else 0.0,
             ))
-        self.rig = SimulatedRig(
-            can_channel=self.can_channel,
+        return dict(
             motor=SimDeviceSettings(dev.road_motor.node_id, dev.road_motor.status_period_s,
                                     dev.road_motor.command_timeout_s, protocol=dev.road_motor.protocol,
                                     eds_file=dev.road_motor.eds_file, gear_ratio=dev.road_motor.gear_ratio,
@@ -91,6 +102,12 @@ class SimBackend(Backend):
             plant_kind=cfg.sim.model,
             force_elements=cfg.sim.force_elements,
         )
+
+    def _open_bus(self):
+        cfg = self.config
+        if self.separate:
+            return self._open_process()
+        self.rig = SimulatedRig(can_channel=self.can_channel, **self._rig_kwargs())
         self.rig.step_observers.extend(self._step_observers)
         try:
             if cfg.sim.faults:
@@ -102,7 +119,20 @@ class SimBackend(Backend):
             self.rig.close()  # its buses
             raise
 
+    def _open_process(self):
+        """Start the simulated rig's process; the drivers get its socket bus."""
+        cfg = self.config
+        settings = RigProcessSettings(rig_kwargs=self._rig_kwargs(),
+                                      fault_specs=tuple(f.spec() for f in cfg.sim.faults),
+                                      fault_seed=cfg.sim.seed)
+        self._process = RigProcess(settings, self.channel_names, cfg.daq.sample_rate_hz,
+                                   debug=bool(os.environ.get("RIG_DEBUG")))
+        self._pacer = WallPacer()
+        return self._process.bus
+
     def _open_daq(self):
+        if self._process is not None:
+            return self._process.daq
         return self.rig.daq
 
     def observe_steps(self, observer) -> None:
@@ -117,11 +147,18 @@ class SimBackend(Backend):
             :attr:`sim_backend.simulated_rig.SimulatedRig.step_observers`); it must not change
             the simulated world. May be added before or after :meth:`open`.
         """
+        if self.separate:
+            raise BackendUnavailable(
+                "the simulated rig runs in a process of its own (sim.process: "
+                f"{self.config.sim.process}, sim.realtime: true): its steps cannot be observed from "
+                "the loop's process; use sim.process: inline")
         self._step_observers.append(observer)
         if self.rig is not None:
             self.rig.step_observers.append(observer)
 
     def now_s(self) -> float:
+        if self._process is not None:
+            return self._now_s
         return self.rig.now_s()
 
     #: Set-up time one service of the bus stands for, s: a silent simulated drive's 2 s boot-up
@@ -134,10 +171,22 @@ class SimBackend(Backend):
     def _service_bus(self) -> None:
         # the set-up's exchanges (CANopen SDO, boot-up) take no simulated time
         self._setup_waited_s += self.SETUP_SERVICE_S
+        if self._process is not None:
+            self._process.flush()
+            self._process.service()
+            return
         if self.rig.motor_ecu is not None:
             self.rig.motor_ecu.process(self.rig.now_s())
 
     def _advance_to(self, time_s: float) -> float:
+        process = self._process
+        if process is not None:
+            # the tick's frames go out in one packet; the child steps on the shared clock
+            process.flush()
+            lateness = self._pacer.wait_until(time_s)
+            self._now_s = time_s
+            process.receive()
+            return lateness
         self.rig.advance_to(time_s)
         if self._pacer is not None:
             return self._pacer.wait_until(time_s)
@@ -146,14 +195,30 @@ class SimBackend(Backend):
     def _start_clock_internal(self) -> None:
         if self._pacer is not None:
             self._pacer.restart()
+        if self._process is not None:
+            # tick 0 on CLOCK_MONOTONIC (time.monotonic), which the child shares: the pacer's
+            # perf_counter is the same clock on Linux, read just before
+            self._process.start(time.monotonic(), 1.0 / self.config.control.rate_hz)
 
     def fixture(self, action: str, **params) -> None:
+        if self._process is not None:
+            self._process.fixture(action, params)
+            return
         self.rig.fixture(action, **params)
 
     def truth(self) -> dict[str, float] | None:
         if self.model_name == "rig":
             return None
+        if self._process is not None:
+            return self._process.truth  # the child's latest step's
         return self.rig.plant.truth()
+
+    def run_metadata(self) -> dict[str, str]:
+        """``sim_process`` (``inline`` or ``separate``) for a wall-clock run (a virtual-clock run
+        is always inline, and its log stays as it was)."""
+        if not self.realtime:
+            return {}
+        return {"sim_process": "separate" if self.separate else "inline"}
 
     def estimator_options(self) -> dict[str, float]:
         if self.model_name != "full_scale":
@@ -165,5 +230,7 @@ class SimBackend(Backend):
                 "control_mass_ratio": design_control_mass_ratio(params)}
 
     def _close_internal(self) -> None:
+        if self._process is not None:
+            self._process.close()
         if self.rig is not None:
             self.rig.close()

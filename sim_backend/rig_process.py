@@ -1,0 +1,493 @@
+"""The simulated rig in a process of its own, for wall-clock runs (``sim.process``,
+docs/sim-process.md).
+
+A paced simulated run (``sim.realtime: true``) would otherwise advance the plant, the ECUs and
+the DAQ simulation on the control loop's thread, under its interpreter lock. Here the
+:class:`~sim_backend.simulated_rig.SimulatedRig` runs in a child process (``python -m
+sim_backend.rig_process FD``) behind one ``AF_UNIX``/``SOCK_SEQPACKET`` socket pair:
+
+- the parent (:class:`RigProcess`) gets a python-can bus over the socket
+  (:class:`drivers.can_bus.SocketBus`: the same drivers, real ``can.Message`` frames) and a DAQ
+  stream (:class:`ForwardedDaq`) that delivers the same sample blocks with the same time
+  stamps as :class:`~sim_backend.daq.SimulatedDaq`;
+- during the set-up the child answers each service of the parent (CANopen boot-up, SDOs) as
+  the in-process rig does, without advancing time;
+- from the run's tick 0 (the parent sends its epoch on ``CLOCK_MONOTONIC``, shared by the two
+  processes) the child advances the plant in 1-tick steps paced to that clock, each step
+  :data:`DEFAULT_LEAD_S` before the tick's deadline, so the loop finds it when it wakes; each
+  step's ECU frames, DAQ block and (vehicle models) plant truth cross in one packet, the
+  parent's frames of a tick in one packet the other way;
+- a child that falls behind simply delivers late: the drivers see stale statuses and the DAQ
+  missing samples, as they would on the lab rig, and the supervisor acts on that;
+- the child ends with the parent: on the parent's quit, and when its socket reaches EOF (the
+  parent exited or was killed); it runs in its own session, so a Ctrl-C on the terminal
+  reaches the parent only (which then ramps the rig down through the child).
+
+Packets (:func:`drivers.can_bus.pack_packet`; a kind byte, frames, a payload):
+
+=====  ==========  =====================================================================
+kind   direction   payload
+=====  ==========  =====================================================================
+``C``  to child    the :class:`RigProcessSettings` as JSON (first packet)
+``R``  to parent   ready: JSON (``daq_start_time_s``, ``truth_names``, ``truth``)
+``E``  to parent   the error the child ended with: JSON ``type`` (class name), ``message``
+``V``  to child    a set-up service: the child lets the road motor's ECU handle its frames
+``F``  both        frames only (the child's answer to ``V``, always sent, maybe empty)
+``S``  to child    start: ``<dd`` the tick-0 epoch on ``time.monotonic()``, s, and the period, s
+``T``  to parent   a step: :data:`STEP_HEADER` (simulated time, DAQ block), volts, truth
+``X``  to child    a fixture action: JSON ``[action, params]``
+``Q``  to child    quit
+=====  ==========  =====================================================================
+
+Only ``drivers`` is imported (besides this package): this module is part of ``sim_backend``.
+"""
+
+from __future__ import annotations
+
+import builtins
+import dataclasses
+import gc
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import time
+import uuid
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import can
+import numpy as np
+
+from drivers.can_bus import FRAMES_PACKET, LOCAL_INTERFACE, SocketBus, drain, open_bus, pack_packet
+from drivers.daq.stream import AnalogInputStream, DaqBlock
+import drivers.errors
+from drivers.errors import CanBusError, RigError
+from sim_backend.daq import SimSensor
+from sim_backend.faults import FaultSpec, install_faults
+from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
+
+#: How long before a tick's deadline the child advances the plant to it, s: the step (130-200
+#: us of CPU) is done when the loop wakes, and the loop's commands of the tick before (sent at
+#: the end of its tick) are taken in first.
+DEFAULT_LEAD_S = 0.0004
+#: How long the parent waits for the child to build the rig (imports included), s.
+START_TIMEOUT_S = 120.0
+#: How long a set-up service waits for the child's answer, s.
+SERVICE_TIMEOUT_S = 10.0
+#: How long the parent waits for the child to exit after ``Q`` before killing it, s.
+EXIT_TIMEOUT_S = 5.0
+
+#: A step's fixed part: simulated time (s), the DAQ block's first sample index, its number of
+#: samples, its overrun flag.
+STEP_HEADER = struct.Struct("<dqIB")
+_START = struct.Struct("<dd")
+
+
+class RigProcessError(RigError, RuntimeError):
+    """The simulated rig's process failed to start, or ended without being asked to."""
+
+
+@dataclass(frozen=True)
+class RigProcessSettings:
+    """What the child builds its :class:`~sim_backend.simulated_rig.SimulatedRig` from.
+
+    Parameters
+    ----------
+    rig_kwargs : dict
+        Keyword arguments of :class:`~sim_backend.simulated_rig.SimulatedRig` except
+        ``can_channel`` (picklable: :class:`~sim_backend.simulated_rig.SimDeviceSettings`,
+        :class:`~sim_backend.daq.SimSensor`, numbers, strings).
+    fault_specs : sequence of FaultSpec
+        Faults to install (:func:`sim_backend.faults.install_faults`).
+    fault_seed : int
+        Seed of the faults' random draws.
+    lead_s : float
+        How long before each tick's deadline the child steps to it, s.
+    """
+
+    rig_kwargs: dict[str, Any]
+    fault_specs: Sequence[FaultSpec] = ()
+    fault_seed: int = 0
+    lead_s: float = DEFAULT_LEAD_S
+
+    def to_json(self) -> bytes:
+        """The settings as JSON (what crosses to the child: data, never code)."""
+        kwargs = dict(self.rig_kwargs)
+        kwargs["motor"] = dataclasses.asdict(kwargs["motor"])
+        kwargs["strut"] = dataclasses.asdict(kwargs["strut"])
+        kwargs["sensors"] = [dataclasses.asdict(x) for x in kwargs["sensors"]]
+        kwargs["daq_channel_names"] = list(kwargs["daq_channel_names"])
+        kwargs["plant_overrides"] = dict(kwargs.get("plant_overrides") or {})
+        faults = [{k: v for k, v in dataclasses.asdict(f).items() if v is not None} for f in self.fault_specs]
+        return json.dumps({"rig_kwargs": kwargs, "fault_specs": faults, "fault_seed": self.fault_seed,
+                           "lead_s": self.lead_s}).encode()
+
+    @classmethod
+    def from_json(cls, data) -> "RigProcessSettings":
+        """The settings :meth:`to_json` wrote."""
+        d = json.loads(bytes(data))
+        kwargs = d["rig_kwargs"]
+        kwargs["motor"] = SimDeviceSettings(**kwargs["motor"])
+        kwargs["strut"] = SimDeviceSettings(**kwargs["strut"])
+        kwargs["sensors"] = [SimSensor(**x) for x in kwargs["sensors"]]
+        return cls(rig_kwargs=kwargs, fault_specs=tuple(FaultSpec(**f) for f in d["fault_specs"]),
+                   fault_seed=d["fault_seed"], lead_s=d["lead_s"])
+
+
+class ForwardedDaq(AnalogInputStream):
+    """The parent's side of the simulated DAQ device: the blocks the child's
+    :class:`~sim_backend.daq.SimulatedDaq` delivered, with the same first indices, time stamps
+    and overrun flags; :meth:`read` returns every contiguous sample received since the last
+    read (none when the child has not stepped since).
+
+    Parameters
+    ----------
+    channel_names : sequence of str
+    sample_rate_hz : float
+        Sample rate, Hz.
+    start_time_s : float
+        Time of sample 0 on the simulated clock, s (the child's ``SimulatedDaq.start_time_s``).
+    """
+
+    def __init__(self, channel_names, sample_rate_hz: float, start_time_s: float):
+        super().__init__(channel_names, sample_rate_hz)
+        self.start_time_s = float(start_time_s)
+        self._pending: deque = deque()  # (first_index, overrun, volts)
+        self._idle_index = 0  # first index of the next block when nothing is pending
+
+    def push(self, first_sample_index: int, overrun: bool, volts: np.ndarray) -> None:
+        """Queue one block the child read (an empty block only moves the next index)."""
+        if volts.shape[1] == 0 and not overrun:
+            if not self._pending:
+                self._idle_index = first_sample_index
+            return
+        self._pending.append((first_sample_index, overrun, volts))
+
+    def _read_internal(self, timeout_s: float) -> DaqBlock:
+        rate = self.sample_rate_hz
+        pending = self._pending
+        if not pending:
+            first = self._idle_index
+            return DaqBlock(first, rate, np.empty((len(self.channel_names), 0)),
+                            self.start_time_s + first / rate, False)
+        first, overrun, volts = pending.popleft()
+        end = first + volts.shape[1]
+        parts = [volts]
+        while pending and pending[0][0] == end and not pending[0][1]:
+            _, _, more = pending.popleft()
+            parts.append(more)
+            end += more.shape[1]
+        self._idle_index = end
+        if len(parts) > 1:
+            volts = np.concatenate(parts, axis=1)
+        return DaqBlock(first, rate, volts, self.start_time_s + first / rate, overrun)
+
+
+class RigProcess:
+    """The parent's handle on a simulated rig running in a child process.
+
+    Starts the child, sends it the settings and waits until its rig is built (an error there
+    is raised here, as the in-process rig would raise it). Attributes: ``bus`` (the drivers'
+    :class:`~drivers.can_bus.SocketBus`, frames batched until :meth:`flush`), ``daq``
+    (:class:`ForwardedDaq`), ``truth`` (the plant's latest truth, vehicle models; else None),
+    ``pid``.
+
+    Parameters
+    ----------
+    settings : RigProcessSettings
+    channel_names : sequence of str
+        The DAQ channels in row order.
+    sample_rate_hz : float
+        DAQ sample rate, Hz.
+    debug : bool
+        Let the child's stderr through (else it is discarded: its errors come back as packets).
+
+    Raises
+    ------
+    RigProcessError
+        The child could not be started or ended before it was ready.
+    Exception
+        The error the child's rig raised while it was built (e.g. a bad EDS file).
+    """
+
+    def __init__(self, settings: RigProcessSettings, channel_names: Sequence[str], sample_rate_hz: float,
+                 *, debug: bool = False):
+        self.truth: dict[str, float] | None = None
+        self._truth_names: tuple[str, ...] = ()
+        self._n_channels = len(channel_names)
+        self._step_s = 0.0  # the child's simulated time of its latest step, s
+        self._quit_sent = False
+        parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._sock = parent_sock
+        try:
+            env = dict(os.environ)
+            root = str(Path(__file__).resolve().parent.parent)
+            env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+            try:
+                self._proc = subprocess.Popen(
+                    [sys.executable, "-m", "sim_backend.rig_process", str(child_sock.fileno())],
+                    pass_fds=(child_sock.fileno(),), start_new_session=True, env=env,
+                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                    stderr=None if debug else subprocess.DEVNULL)
+            except OSError as e:
+                raise RigProcessError(f"cannot start the simulated rig's process: {e}") from e
+            finally:
+                child_sock.close()
+            self.pid = self._proc.pid
+            self._ready: dict | None = None
+            self.bus = SocketBus(parent_sock, "simulated rig process", on_packet=self._on_packet, batch=True)
+            self._call(lambda: self.bus.send_packet(b"C", payload=settings.to_json()))
+            deadline = time.monotonic() + START_TIMEOUT_S
+            while self._ready is None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise RigProcessError(f"the simulated rig's process was not ready within "
+                                          f"{START_TIMEOUT_S:g} s")
+                self._call(lambda: self.bus.poll(remaining))
+            self.daq = ForwardedDaq(channel_names, sample_rate_hz, self._ready["daq_start_time_s"])
+        except BaseException:
+            self.close()
+            raise
+
+    # -- packets from the child -------------------------------------------------------------
+    def _on_packet(self, kind: bytes, payload: memoryview) -> None:
+        if kind == b"T":
+            step_s, first, n, overrun = STEP_HEADER.unpack_from(payload)
+            offset = STEP_HEADER.size
+            end = offset + 8 * self._n_channels * n
+            volts = np.frombuffer(payload[offset:end], dtype="<f8").reshape(self._n_channels, n).copy()
+            self.daq.push(first, bool(overrun), volts)
+            if self._truth_names:
+                values = np.frombuffer(payload[end:], dtype="<f8").tolist()
+                self.truth = dict(zip(self._truth_names, values))
+            self._step_s = step_s
+        elif kind == b"R":
+            ready = json.loads(bytes(payload))
+            self._truth_names = tuple(ready["truth_names"] or ())
+            self.truth = ready["truth"]
+            self._ready = ready
+        elif kind == b"E":
+            raise _child_error(payload)
+        else:
+            raise RigProcessError(f"unknown packet {kind!r} from the simulated rig's process")
+
+    def _call(self, action):
+        """Run a bus operation; a closed connection becomes the child's exit, as one error."""
+        try:
+            return action()
+        except can.CanError as e:
+            code = self._proc.poll() if getattr(self, "_proc", None) is not None else None
+            why = f"exited with code {code}" if code is not None else "closed its connection"
+            raise RigProcessError(f"the simulated rig's process {why} ({e})") from e
+
+    # -- the parent's calls -----------------------------------------------------------------
+    @property
+    def step_s(self) -> float:
+        """Simulated time of the child's latest step received, s."""
+        return self._step_s
+
+    def service(self) -> None:
+        """One set-up service: the child's road-motor ECU handles the frames sent so far (no
+        simulated time passes); returns once its answer (maybe no frame) is queued on
+        :attr:`bus`."""
+        self._call(lambda: self.bus.send_packet(b"V"))
+        deadline = time.monotonic() + SERVICE_TIMEOUT_S
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise CanBusError(f"the simulated rig's process did not answer within {SERVICE_TIMEOUT_S:g} s")
+            if self._call(lambda: self.bus.poll(remaining)):
+                return
+
+    def start(self, epoch_s: float, period_s: float) -> None:
+        """Tick 0 is at ``epoch_s`` on ``time.monotonic()``: the child steps every ``period_s``."""
+        self._call(lambda: self.bus.send_packet(b"S", payload=_START.pack(epoch_s, period_s)))
+
+    def flush(self) -> None:
+        """Send the frames the drivers sent since the last flush (one packet)."""
+        self._call(self.bus.flush_tx_buffer)
+
+    def receive(self) -> None:
+        """Take in every step the child sent (frames to :attr:`bus`, blocks to :attr:`daq`)."""
+        self._call(lambda: self.bus.poll(0.0))
+
+    def fixture(self, action: str, params: dict) -> None:
+        """Send a fixture action; the child applies it before its next step."""
+        self._call(lambda: self.bus.send_packet(b"X", payload=json.dumps([action, dict(params)]).encode()))
+
+    def close(self) -> None:
+        """Ask the child to quit, close the socket, wait for it (kill it after
+        :data:`EXIT_TIMEOUT_S`); idempotent."""
+        proc = getattr(self, "_proc", None)
+        if not self._quit_sent and proc is not None and proc.poll() is None:
+            self._quit_sent = True
+            try:
+                self._sock.send(pack_packet(b"Q"))
+            except OSError:
+                pass  # the child is gone already
+        self._sock.close()
+        if proc is not None:
+            try:
+                proc.wait(EXIT_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def _error_payload(err: BaseException) -> bytes:
+    """What crosses for the child's error: its class's name and its message."""
+    return json.dumps({"type": type(err).__name__, "message": str(err)}).encode()
+
+
+def _child_error(payload) -> BaseException:
+    """The child's error as the in-process rig would have raised it: the same class when it is
+    one of :mod:`drivers.errors` or a builtin exception, else :class:`RigProcessError`."""
+    try:
+        d = json.loads(bytes(payload))
+        name, message = str(d["type"]), str(d["message"])
+    except (ValueError, KeyError, TypeError) as e:
+        return RigProcessError(f"the simulated rig's process failed (its error did not cross: {e})")
+    cls = getattr(drivers.errors, name, None) or getattr(builtins, name, None)
+    if isinstance(cls, type) and issubclass(cls, Exception):
+        try:
+            return cls(message)
+        except Exception:  # noqa: BLE001 - a class that takes other arguments: the text below
+            pass
+    return RigProcessError(f"the simulated rig's process failed: {name}: {message}")
+
+
+# -- the child ------------------------------------------------------------------------------
+class _Child:
+    """The simulated rig's side: builds the rig, answers services, steps on the shared clock."""
+
+    def __init__(self, sock: socket.socket):
+        self.sock = sock
+        self.link = SocketBus(sock, "rig process (child)", on_packet=self._on_packet)
+        self.rig: SimulatedRig | None = None
+        self.relay = None
+        self.settings: RigProcessSettings | None = None
+        self.start: tuple[float, float] | None = None
+        self.quit = False
+        self.serviced = False
+
+    def _on_packet(self, kind: bytes, payload: memoryview) -> None:
+        if kind == b"C":
+            self.settings = RigProcessSettings.from_json(payload)
+        elif kind == b"S":
+            self.start = _START.unpack_from(payload)
+        elif kind == b"X":
+            action, params = json.loads(bytes(payload))
+            self._forward_in()  # frames sent before the action come first
+            self.rig.fixture(action, **params)
+        elif kind == b"V":
+            self.serviced = True
+        elif kind == b"Q":
+            self.quit = True
+        else:
+            raise RigProcessError(f"unknown packet {kind!r} from the control loop")
+
+    def _forward_in(self) -> None:
+        """The loop's frames onto the rig's in-process bus."""
+        send = self.relay.send
+        for msg in self.link.take_received():
+            send(msg)
+
+    def build(self) -> None:
+        while self.settings is None and not self.quit:
+            self.link.poll(None)
+        if self.quit:
+            return
+        settings = self.settings
+        channel = f"rig-process-{uuid.uuid4().hex[:12]}"
+        self.rig = SimulatedRig(can_channel=channel, **settings.rig_kwargs)
+        self.relay = open_bus(LOCAL_INTERFACE, channel, None)
+        if settings.fault_specs:
+            install_faults(self.rig, list(settings.fault_specs), settings.fault_seed)
+        self.rig.daq.start()
+        truth = self.rig.plant.truth() if self.rig.plant_kind != "rig" else None
+        ready = {"daq_start_time_s": self.rig.daq.start_time_s,
+                 "truth_names": list(truth) if truth is not None else None, "truth": truth}
+        self.truth_names = ready["truth_names"]
+        gc.collect()
+        gc.freeze()  # the rig's objects out of the collector's way while it steps
+        self.link.send_packet(b"R", payload=json.dumps(ready).encode())
+
+    def set_up(self) -> None:
+        """Answer the loop's set-up services until it sends the start."""
+        rig = self.rig
+        while self.start is None and not self.quit:
+            self.link.poll(None)
+            self._forward_in()
+            if self.serviced:
+                self.serviced = False
+                if rig.motor_ecu is not None:
+                    rig.motor_ecu.process(rig.now_s())
+                self.link.send_packet(FRAMES_PACKET, list(drain(self.relay, "simulated rig process")))
+
+    def run(self) -> None:
+        """Step the rig on the shared clock until the loop quits or goes away."""
+        epoch_s, period_s = self.start
+        lead_s = self.settings.lead_s
+        rig, link, relay = self.rig, self.link, self.relay
+        monotonic = time.monotonic
+        truth_names = self.truth_names
+        k = 1
+        while not self.quit:
+            target = epoch_s + k * period_s - lead_s
+            while not self.quit:
+                remaining = target - monotonic()
+                if remaining <= 0:
+                    break
+                link.poll(remaining)
+            if self.quit:
+                return
+            link.poll(0.0)
+            self._forward_in()
+            # a step that starts late catches up: the plant follows the wall clock
+            due = int((monotonic() - epoch_s + lead_s) / period_s)
+            if due > k:
+                k = due
+            rig.advance_to(k * period_s)
+            block = rig.daq.read()
+            payload = [STEP_HEADER.pack(rig.now_s(), block.first_sample_index, block.n_samples,
+                                        block.overrun),
+                       np.ascontiguousarray(block.volts, dtype="<f8").tobytes()]
+            if truth_names:
+                truth = rig.plant.truth()
+                payload.append(np.array([truth[n] for n in truth_names], dtype="<f8").tobytes())
+            link.send_packet(b"T", list(drain(relay, "simulated rig process")), b"".join(payload))
+            k += 1
+
+
+def child_main(fd: int) -> int:
+    """The child's entry: serve the rig on the socket ``fd`` until quit or EOF; 0 on a quit."""
+    sock = socket.socket(fileno=fd)
+    child = _Child(sock)
+    try:
+        child.build()
+        if not child.quit:
+            child.set_up()
+        if not child.quit:
+            child.run()
+        return 0
+    except can.CanError:
+        return 3  # the loop closed its end (exited, was killed): nothing to tell anyone
+    except BaseException as err:  # noqa: BLE001 - every failure goes back to the loop as one packet
+        try:
+            sock.send(pack_packet(b"E", payload=_error_payload(err)))
+        except OSError:
+            pass
+        return 1
+    finally:
+        if child.rig is not None:
+            child.rig.close()
+        sock.close()
+
+
+if __name__ == "__main__":
+    sys.exit(child_main(int(sys.argv[1])))
