@@ -258,6 +258,10 @@ def test_a_realtime_run_starts_its_clock_at_tick_0(tmp_path, capsys):
     config = tmp_path / "rt.yaml"
     config.write_text(yaml.safe_dump({
         "tests": {"drop": {"settle_s": 0.2, "lock_s": 0.0, "lift_s": 0.3, "record_s": 0.2}},
+        # the loop's clock is what this test checks: the simulated rig stays in the loop's
+        # process, whose statuses a loaded machine cannot delay (the split's own test:
+        # tests/run/test_sim_process.py)
+        "sim": {"process": "inline"},
         # the set-up took about 80 ms before the clock started at tick 0: the first tick's own
         # lateness (below) catches that; a loaded 2-core machine can be late by tens of ms
         # later in the run, which is not what this test checks, so the limit only indicates

@@ -16,13 +16,17 @@ from rig.run.runner import run_experiment
 #: the loop checks only indicate: a loaded machine is late, which is not what is tested here
 LENIENT = {"limits": {"loop_lateness_s": {"soft": 1.0, "hard": 5.0, "debounce_samples": 1,
                                           "hard_action": "indicate"}},
-           "loop": {"max_consecutive_overruns": 100000, "overrun_action": "indicate"}}
+           "loop": {"max_consecutive_overruns": 100000, "overrun_action": "indicate"},
+           # the simulated rig runs in its own process (sim.process: auto): a loaded machine can
+           # delay its statuses too
+           "devices": {"stale_action": "indicate"}}
 
 
 def _config(**control):
     return load_config(overrides={
         "tests": {"drop": {"settle_s": 0.1, "lock_s": 0.0, "lift_s": 0.1, "record_s": 0.1}},
-        "sim": {"realtime": True}, "safety": LENIENT, "control": control})
+        "sim": {"realtime": True}, "safety": LENIENT, "control": control,
+        "devices": {"road_motor": {"command_timeout_s": 5.0}, "control_strut": {"command_timeout_s": 5.0}}})
 
 
 def test_a_realtime_run_starts_at_tick_0_and_summarises_its_lateness(tmp_path, monkeypatch, capsys):

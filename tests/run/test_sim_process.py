@@ -1,0 +1,177 @@
+"""The simulated rig in a process of its own (sim.process, sim_backend/rig_process.py): a
+wall-clock run's drivers talk to it over a socket bus, its DAQ blocks and the plant's truth
+cross, fixtures cross, its errors come back as the in-process rig's, it ends with the run and
+when the run's process is killed. Nothing here depends on the machine's speed: conditions with
+generous deadlines, never lateness."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rig.cli.main import main
+from rig.config import load_config
+from rig.errors import BackendUnavailable, RigConfigError
+from rig.log.reader import RunLog
+from rig.run.backend_sim import SimBackend
+from rig.run.runner import run_experiment
+from sim_backend.rig_process import RigProcess, RigProcessSettings
+
+REPO = Path(__file__).resolve().parents[2]
+#: a loaded machine delays either process: the test is about what crosses, so the supervisor
+#: only indicates late ticks and stale statuses, and the devices wait long for commands
+LOADED = {
+    "safety": {"latch_faults": False,
+               "limits": {"loop_lateness_s": {"soft": 1.0, "hard": 5.0, "debounce_samples": 1,
+                                              "hard_action": "indicate"}},
+               "loop": {"max_consecutive_overruns": 100000, "overrun_action": "indicate"},
+               "devices": {"stale_action": "indicate"}},
+    "devices": {"road_motor": {"command_timeout_s": 5.0}, "control_strut": {"command_timeout_s": 5.0}},
+}
+
+
+def _config(**sim):
+    return load_config(overrides={**LOADED, "sim": {"realtime": True, **sim}})
+
+
+def _gone(pid: int) -> bool:
+    """The process no longer runs (a zombie waiting for a reaper counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def _until(condition, timeout_s=60.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.01)
+    return condition()
+
+
+def test_the_process_key_picks_the_split_for_wall_clock_runs_only():
+    assert _config().sim.separate_process
+    assert not _config(process="inline").sim.separate_process
+    assert not load_config().sim.separate_process  # virtual clock: in-process, as before
+    with pytest.raises(RigConfigError, match="sim.process: separate needs sim.realtime: true"):
+        load_config(overrides={"sim": {"process": "separate"}})
+
+
+def test_the_child_steps_on_the_wall_clock_and_its_blocks_truth_and_fixtures_cross():
+    backend = SimBackend(_config(model="two_dof"))
+    with pytest.raises(BackendUnavailable, match="process of its own"):
+        backend.observe_steps(lambda rig: None)
+    backend.open()
+    pid = backend._process.pid
+    try:
+        assert not _gone(pid) and backend.run_metadata() == {"sim_process": "separate"}
+        assert backend.truth()["road_height_m"] == 0.0  # the equilibrium, before any step
+        backend.start_clock()
+        blocks, tick = [], 0
+        fixture_at = None
+
+        def step():
+            nonlocal tick, fixture_at
+            tick += 1
+            backend.advance_to(tick * 1e-3)
+            backend.network.poll()
+            blocks.append(backend.daq.read())
+            if fixture_at is None and tick == 50:
+                fixture_at = tick * 1e-3
+                backend.fixture("road", kind="sine", amplitude_m=0.01, frequency_hz=5.0)
+            return fixture_at is not None and abs(backend.truth()["road_height_m"]) > 1e-4
+
+        assert _until(step), "the road fixture never reached the plant"
+        truth_road_s = backend._process.step_s
+        assert truth_road_s > fixture_at  # applied at a step after it was sent
+        assert backend.strut_travel.status is not None  # the ECU's frames came through
+        samples = [b for b in blocks if b.n_samples]
+        # the blocks are the child's SimulatedDaq's: contiguous, timed (first + 1) / rate
+        for a, b in zip(samples, samples[1:]):
+            assert b.first_sample_index == a.first_sample_index + a.n_samples
+        rate = backend.config.daq.sample_rate_hz
+        for b in samples:
+            assert b.first_sample_time_s == pytest.approx((b.first_sample_index + 1) / rate, abs=1e-12)
+            assert np.all(np.isfinite(b.volts)) and b.volts.shape[0] == 3
+        assert backend.daq.gap_count == 0
+    finally:
+        backend.close()
+    assert _until(lambda: _gone(pid), 30.0)
+
+
+def test_an_error_in_the_child_reaches_the_loop_as_the_in_process_rig_raises_it():
+    cfg = _config()
+    backend = SimBackend(cfg)
+    kwargs = backend._rig_kwargs()
+    kwargs["daq_channel_names"] = ("body", "chassis", "road")
+    with pytest.raises(ValueError, match=r"no accelerometer for channel\(s\) \['chassis'\]"):
+        RigProcess(RigProcessSettings(rig_kwargs=kwargs), kwargs["daq_channel_names"], 5000.0)
+    backend.open()
+    pid = backend._process.pid
+    try:
+        backend.start_clock()
+        backend.fixture("road", kind="sine", amplitude_m=0.01, frequency_hz=5.0)  # the rig has no road
+        ticks = iter(range(1, 10**9))
+        with pytest.raises(ValueError, match="road profiles need a vehicle model"):
+            _until(lambda: backend.advance_to(next(ticks) * 1e-3) is None)
+    finally:
+        backend.close()
+    assert _until(lambda: _gone(pid), 30.0)
+
+
+@pytest.mark.slow
+def test_a_short_realtime_drop_runs_with_the_split_and_analyses(tmp_path, capsys):
+    config = load_config(overrides={**LOADED, "sim": {"realtime": True},
+                                    "tests": {"drop": {"settle_s": 0.3, "lock_s": 0.1, "lift_s": 0.3,
+                                                       "record_s": 0.6}}})
+    out = tmp_path / "split.mcap"
+    report = run_experiment(config, "drop", "fixed", out)
+    assert report.outcome.stopped_by is None
+    with RunLog.open(out) as log:
+        assert log.metadata["sim_process"] == "separate" and log.metadata["clock"] == "wall"
+        accel = log.accel()
+        ticks = log.topic_table("/loop/timing", ["tick"])
+    assert ticks["tick"][0] == 0 and accel.gaps == 0
+    assert -0.002 < accel.time_s[0] < 0.002
+    capsys.readouterr()
+    assert main(["analyze", str(out), "--format", "csv"]) == 0
+    rows = capsys.readouterr().out
+    assert "drop" in rows and "fixed" in rows
+
+
+@pytest.mark.slow
+def test_the_child_ends_when_the_run_s_process_is_killed(tmp_path):
+    script = textwrap.dedent("""
+        import sys, time
+        from rig.config import load_config
+        from rig.run.backend_sim import SimBackend
+        backend = SimBackend(load_config(overrides={"sim": {"realtime": True}}))
+        backend.open()
+        backend.start_clock()
+        print(backend._process.pid, flush=True)
+        while True:
+            time.sleep(1)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.strip().isdigit(), "the parent did not start its rig process"
+        child = int(line)
+        assert not _gone(child)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+        assert _until(lambda: _gone(child), 30.0), "the rig process outlived its parent"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
