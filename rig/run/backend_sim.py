@@ -38,6 +38,9 @@ class SimBackend(Backend):
 
     name = "sim"
     clock_kind = "virtual"
+    #: The wall-clock pacer of a ``--realtime`` run (``rig bench`` counts the loop thread's CPU
+    #: with a subclass).
+    pacer_class = WallPacer
 
     def __init__(self, config: RigConfig):
         super().__init__(config)
@@ -113,7 +116,7 @@ class SimBackend(Backend):
             if cfg.sim.faults:
                 self.faults = install_faults(self.rig, [f.spec() for f in cfg.sim.faults], cfg.sim.seed)
             if self.realtime:
-                self._pacer = WallPacer()
+                self._pacer = self.pacer_class()
             return open_bus(LOCAL_INTERFACE, self.can_channel, None)
         except BaseException:
             self.rig.close()  # its buses
@@ -127,7 +130,7 @@ class SimBackend(Backend):
                                       fault_seed=cfg.sim.seed)
         self._process = RigProcess(settings, self.channel_names, cfg.daq.sample_rate_hz,
                                    debug=bool(os.environ.get("RIG_DEBUG")))
-        self._pacer = WallPacer()
+        self._pacer = self.pacer_class()
         return self._process.bus
 
     def _open_daq(self):

@@ -71,8 +71,8 @@ from rig.config import load_config
 from rig.log.reader import RunLog
 from rig.log.recorder import RunRecorder
 from rig.log.topics import (CAN_FRAMES, DAQ_ACCEL, LOOP_TIMING, MOTOR_COMMAND, MOTOR_STATUS, PHASE, RUN_SUMMARY,
-                            STRUT_COMMAND, STRUT_DRIVE, STRUT_STATUS)
-from rig.run.backends import WallPacer
+                            SAFETY_EVENT, STRUT_COMMAND, STRUT_DRIVE, STRUT_STATUS)
+from rig.run.backends import WallPacer, load_backend_class
 from rig.run.registry import load_target
 from rig.run.runner import git_revision, run_experiment
 from rig.studies import bench_live, bench_log
@@ -434,53 +434,132 @@ def bare_pacer_lateness(duration_s: float, period_s: float = 1e-3) -> dict:
             "p999_us": float(p999), "max_us": float(us.max())}
 
 
-def bench_realtime(ctx: _Context) -> list[BenchResult]:
-    """A sine run paced to the wall clock; lateness figures from the run's /run/summary, beside
-    a bare pacer measured just before in the same benchmark run (goal 2)."""
-    total_s = 5.0 if ctx.quick else 60.0
-    ctx.log(f"  realtime: bare pacer, {total_s / 6:g} s ...")
-    bare = bare_pacer_lateness(total_s / 6)
+class _ThreadCpuPacer(WallPacer):
+    """A :class:`WallPacer` that also counts the loop thread's CPU time between its waits (the
+    tick's own work: the engine's, and the simulated rig's when it runs in the loop's process),
+    ``time.thread_time``, s; the wait itself (sleep and the last 100 us of spin) is left out."""
+
+    def __init__(self):
+        super().__init__()
+        self.work_cpu_s: list[float] = []
+        self._left = None
+
+    def wait_until(self, time_s: float) -> float:
+        entered = time.thread_time()
+        if self._left is not None:
+            self.work_cpu_s.append(entered - self._left)
+        lateness = super().wait_until(time_s)
+        self._left = time.thread_time()
+        return lateness
+
+
+def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
+    """One paced sine run with ``sim.process: process``: its /run/summary's lateness figures
+    and the loop thread's CPU per tick (:class:`_ThreadCpuPacer`)."""
     overrides = _sine_overrides(total_s, realtime=True)
-    # measure the timing, do not stop on it: the loop checks only indicate here
+    overrides["sim"]["process"] = process
+    # measure the timing, do not stop on it: the loop checks and the devices' freshness (a
+    # separate rig's statuses arrive late when its process is) only indicate here, counted below
     overrides["safety"] = {
         "loop": {"overrun_action": "indicate"},
         "limits": {"loop_lateness_s": {"soft": 0.01, "hard": 0.025, "debounce_samples": 1,
                                        "hard_action": "indicate"}},
+        "devices": {"stale_action": "indicate"},
     }
+    # a loop late by more than 50 ms would have the simulated drives stop themselves
+    overrides["devices"] = {"road_motor": {"command_timeout_s": 1.0}, "control_strut": {"command_timeout_s": 1.0}}
     config = _config(overrides)
-    path = ctx.workdir / "realtime.mcap"
+    path = ctx.workdir / f"{name}.mcap"
     load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    ctx.log(f"  realtime: {total_s:g} s paced run ...")
+    ctx.log(f"  realtime: {total_s:g} s paced run, sim.process {process} ...")
+    pacers = []
+
+    class Pacer(_ThreadCpuPacer):
+        def __init__(self):
+            super().__init__()
+            pacers.append(self)
+
     gc.collect()
-    report = run_experiment(config, "sine", "passive", path)
+    sim_backend_class = load_backend_class("sim")  # by name: rig --help does not load the simulator
+    previous = sim_backend_class.pacer_class
+    sim_backend_class.pacer_class = Pacer
+    try:
+        report = run_experiment(config, "sine", "passive", path)
+    finally:
+        sim_backend_class.pacer_class = previous
     with RunLog.open(path) as log:
         summary = log.summary()
+        used = log.metadata.get("sim_process", "inline")
+        events = [e for e in log.records(SAFETY_EVENT) if e.get("level") == "hard"]
+    stale = sum(1 for e in events if str(e.get("signal", "")).endswith(".status_age_s"))
+    cpu_us = np.asarray(pacers[-1].work_cpu_s if pacers else [math.nan]) * 1e6
+    return {"summary": summary, "report": report, "load_before": load_before, "sim_process": used,
+            "hard_events": len(events), "stale_events": stale,
+            "loop_cpu_p50_us": float(np.percentile(cpu_us, 50)), "loop_cpu_mean_us": float(cpu_us.mean()),
+            "loop_cpu_p99_us": float(np.percentile(cpu_us, 99))}
+
+
+def _lateness_text(run: dict) -> str:
+    s = run["summary"]
+    return (f"lateness p50 {s['lateness_p50_s'] * 1e6:.0f} us, p99 {s['lateness_p99_s'] * 1e6:.0f} us, "
+            f"p99.9 {s['lateness_p999_s'] * 1e6:.0f} us, max {s['lateness_max_s'] * 1e6:.0f} us, "
+            f"{s['overruns']} overruns of {s['ticks']} ticks; loop thread CPU per tick (its wait left out) "
+            f"p50 {run['loop_cpu_p50_us']:.0f} us, mean {run['loop_cpu_mean_us']:.0f} us, "
+            f"p99 {run['loop_cpu_p99_us']:.0f} us; {run['hard_events']} hard supervisor events "
+            f"(indicated; {run['stale_events']} stale statuses); load average before {run['load_before']:.2f}")
+
+
+def bench_realtime(ctx: _Context) -> list[BenchResult]:
+    """Sine runs paced to the wall clock, lateness figures from each run's /run/summary: the
+    simulated rig in its own process (``sim.process: separate``, what ``--realtime`` uses) beside
+    a bare pacer measured just before in the same benchmark run (goal 2), then the same run with
+    the rig in the loop's process (``inline``, a third as long) for comparison; each with the
+    loop thread's CPU per tick."""
+    total_s = 5.0 if ctx.quick else 60.0
+    ctx.log(f"  realtime: bare pacer, {total_s / 6:g} s ...")
+    bare = bare_pacer_lateness(total_s / 6)
+    split = _paced_run(ctx, total_s, "separate", "realtime")
+    inline = _paced_run(ctx, total_s if ctx.quick else total_s / 3, "inline", "realtime-inline")
+    summary, report = split["summary"], split["report"]
     p99_us = summary["lateness_p99_s"] * 1e6
     recorder = summary.get("recorder", {})
     ratio = p99_us / bare["p99_us"] if bare["p99_us"] > 0 else math.inf
+    inline_p99_us = inline["summary"]["lateness_p99_s"] * 1e6
     vs_pacer = replace(_result(
         "realtime-vs-pacer", "real-time p99 lateness over a bare pacer's p99 (same benchmark run)", ratio,
         "x bare pacer", "<=", REALTIME_GOAL_VS_PACER,
         f"run p99 {p99_us:.0f} us against the bare pacer's p99 {bare['p99_us']:.0f} us (bare pacer over "
         f"{bare['ticks']} ticks: p50 {bare['p50_us']:.0f} us, p99.9 {bare['p999_us']:.0f} us, max "
         f"{bare['max_us']:.0f} us, {bare['overruns']} overruns); supervisor stops: "
-        f"{report.outcome.stopped_by or 'none'}",
-        ctx.quick, {"bare_pacer": bare, "run_p99_us": p99_us}), command=_command("realtime", ctx.quick))
+        f"{report.outcome.stopped_by or 'none'}; the inline run: p99 {inline_p99_us:.0f} us, "
+        f"{inline_p99_us / bare['p99_us'] if bare['p99_us'] > 0 else math.inf:.2f}x",
+        ctx.quick, {"bare_pacer": bare, "run_p99_us": p99_us, "inline_p99_us": inline_p99_us}),
+        command=_command("realtime", ctx.quick))
+    inline_result = replace(_result(
+        "realtime-inline", f"real-time pacing over {inline['report'].outcome.simulated_s:.0f} s with the "
+        "simulated rig in the loop's process (sim.process: inline)", inline_p99_us, "us", "<=",
+        REALTIME_GOAL_P99_US, _lateness_text(inline) + f"; supervisor stops: "
+        f"{inline['report'].outcome.stopped_by or 'none'}", ctx.quick,
+        {"lateness_p99_us": inline_p99_us, "loop_cpu_p50_us": inline["loop_cpu_p50_us"],
+         "loop_cpu_mean_us": inline["loop_cpu_mean_us"], "loop_cpu_p99_us": inline["loop_cpu_p99_us"],
+         "overruns": inline["summary"]["overruns"], "ticks": inline["summary"]["ticks"],
+         "hard_events": inline["hard_events"],
+         "load_average_before": inline["load_before"], "stopped_by": inline["report"].outcome.stopped_by}),
+        command=_command("realtime", ctx.quick))
     return [_result(
-        "realtime", f"real-time pacing over {report.outcome.simulated_s:.0f} s (sim.realtime: true)", p99_us,
-        "us", "<=", REALTIME_GOAL_P99_US,
-        f"lateness p50 {summary['lateness_p50_s'] * 1e6:.0f} us, p99 {p99_us:.0f} us, "
-        f"p99.9 {summary['lateness_p999_s'] * 1e6:.0f} us, max {summary['lateness_max_s'] * 1e6:.0f} us, "
-        f"{summary['overruns']} overruns of {summary['ticks']} ticks; "
-        f"load average before {load_before:.2f}",
-        ctx.quick,
+        "realtime", f"real-time pacing over {report.outcome.simulated_s:.0f} s (sim.realtime: true, "
+        f"sim.process: {split['sim_process']})", p99_us, "us", "<=", REALTIME_GOAL_P99_US,
+        _lateness_text(split), ctx.quick,
         {"lateness_p50_us": summary["lateness_p50_s"] * 1e6, "lateness_p99_us": p99_us,
          "lateness_p999_us": summary["lateness_p999_s"] * 1e6,
          "lateness_max_us": summary["lateness_max_s"] * 1e6, "overruns": summary["overruns"],
          "ticks": summary["ticks"], "compute_p50_us": summary["compute_p50_s"] * 1e6,
          "compute_max_us": summary["compute_max_s"] * 1e6,
-         "dropped_records": recorder.get("dropped_records"), "load_average_before": load_before,
-         "bare_pacer": bare, "stopped_by": report.outcome.stopped_by}), vs_pacer]
+         "loop_cpu_p50_us": split["loop_cpu_p50_us"], "loop_cpu_mean_us": split["loop_cpu_mean_us"],
+         "loop_cpu_p99_us": split["loop_cpu_p99_us"], "sim_process": split["sim_process"],
+         "hard_events": split["hard_events"], "stale_events": split["stale_events"],
+         "dropped_records": recorder.get("dropped_records"), "load_average_before": split["load_before"],
+         "bare_pacer": bare, "stopped_by": report.outcome.stopped_by}), vs_pacer, inline_result]
 
 
 # -- 4: recorder cost per tick ---------------------------------------------------------------
