@@ -315,10 +315,14 @@ class SocketBus(can.BusABC):
         return None, False
 
     def shutdown(self) -> None:
-        """Stop using the socket (idempotent; frames still queued are dropped, the socket stays
-        open for its owner to close)."""
+        """Stop using the socket (idempotent): frames :meth:`send` queued still go out (when the
+        other end is there), received ones are dropped; the socket stays open for its owner."""
         if self._is_shutdown:
             return
+        try:
+            self.flush_tx_buffer()  # the last frames (a final stop's) still go out
+        except can.CanError:
+            pass  # the other end is gone: nothing to deliver them to
         self._tx.clear()
         super().shutdown()
 

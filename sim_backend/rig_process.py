@@ -108,12 +108,16 @@ class RigProcessSettings:
         Seed of the faults' random draws.
     lead_s : float
         How long before each tick's deadline the child steps to it, s.
+    realtime_priority : int or None
+        ``SCHED_FIFO`` priority for the child too (``control.realtime_priority``), when the
+        user has the rights (the parent warns when it has not; the child says nothing).
     """
 
     rig_kwargs: dict[str, Any]
     fault_specs: Sequence[FaultSpec] = ()
     fault_seed: int = 0
     lead_s: float = DEFAULT_LEAD_S
+    realtime_priority: int | None = None
 
     def to_json(self) -> bytes:
         """The settings as JSON (what crosses to the child: data, never code)."""
@@ -125,7 +129,7 @@ class RigProcessSettings:
         kwargs["plant_overrides"] = dict(kwargs.get("plant_overrides") or {})
         faults = [{k: v for k, v in dataclasses.asdict(f).items() if v is not None} for f in self.fault_specs]
         return json.dumps({"rig_kwargs": kwargs, "fault_specs": faults, "fault_seed": self.fault_seed,
-                           "lead_s": self.lead_s}).encode()
+                           "lead_s": self.lead_s, "realtime_priority": self.realtime_priority}).encode()
 
     @classmethod
     def from_json(cls, data) -> "RigProcessSettings":
@@ -136,7 +140,7 @@ class RigProcessSettings:
         kwargs["strut"] = SimDeviceSettings(**kwargs["strut"])
         kwargs["sensors"] = [SimSensor(**x) for x in kwargs["sensors"]]
         return cls(rig_kwargs=kwargs, fault_specs=tuple(FaultSpec(**f) for f in d["fault_specs"]),
-                   fault_seed=d["fault_seed"], lead_s=d["lead_s"])
+                   fault_seed=d["fault_seed"], lead_s=d["lead_s"], realtime_priority=d["realtime_priority"])
 
 
 class ForwardedDaq(AnalogInputStream):
@@ -403,6 +407,11 @@ class _Child:
         if self.quit:
             return
         settings = self.settings
+        if settings.realtime_priority is not None and hasattr(os, "sched_setscheduler"):
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(settings.realtime_priority)))
+            except OSError:
+                pass  # not permitted: the parent has said so already for the loop
         channel = f"rig-process-{uuid.uuid4().hex[:12]}"
         self.rig = SimulatedRig(can_channel=channel, **settings.rig_kwargs)
         self.relay = open_bus(LOCAL_INTERFACE, channel, None)

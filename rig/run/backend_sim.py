@@ -127,7 +127,8 @@ class SimBackend(Backend):
         cfg = self.config
         settings = RigProcessSettings(rig_kwargs=self._rig_kwargs(),
                                       fault_specs=tuple(f.spec() for f in cfg.sim.faults),
-                                      fault_seed=cfg.sim.seed)
+                                      fault_seed=cfg.sim.seed,
+                                      realtime_priority=cfg.control.realtime_priority)
         self._process = RigProcess(settings, self.channel_names, cfg.daq.sample_rate_hz,
                                    debug=bool(os.environ.get("RIG_DEBUG")))
         self._pacer = self.pacer_class()

@@ -458,16 +458,18 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
     and the loop thread's CPU per tick (:class:`_ThreadCpuPacer`)."""
     overrides = _sine_overrides(total_s, realtime=True)
     overrides["sim"]["process"] = process
-    # measure the timing, do not stop on it: the loop checks and the devices' freshness (a
-    # separate rig's statuses arrive late when its process is) only indicate here, counted below
+    # measure the timing, do not stop on it: the loop checks only indicate here, and the
+    # devices wait long for commands and statuses (a separate rig's statuses arrive late when
+    # its process is: their age is measured below; a loop late by more than 50 ms would have
+    # the simulated drives stop themselves)
     overrides["safety"] = {
         "loop": {"overrun_action": "indicate"},
         "limits": {"loop_lateness_s": {"soft": 0.01, "hard": 0.025, "debounce_samples": 1,
                                        "hard_action": "indicate"}},
-        "devices": {"stale_action": "indicate"},
     }
-    # a loop late by more than 50 ms would have the simulated drives stop themselves
-    overrides["devices"] = {"road_motor": {"command_timeout_s": 1.0}, "control_strut": {"command_timeout_s": 1.0}}
+    overrides["devices"] = {
+        "road_motor": {"command_timeout_s": 1.0, "status_timeout_s": 1.0},
+        "control_strut": {"command_timeout_s": 1.0, "status_timeout_s": 1.0, "drive_status_timeout_s": 1.0}}
     config = _config(overrides)
     path = ctx.workdir / f"{name}.mcap"
     load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -491,10 +493,13 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
         summary = log.summary()
         used = log.metadata.get("sim_process", "inline")
         events = [e for e in log.records(SAFETY_EVENT) if e.get("level") == "hard"]
-    stale = sum(1 for e in events if str(e.get("signal", "")).endswith(".status_age_s"))
+        status_s = np.asarray(log.topic_table(STRUT_STATUS, ["time_s"])["time_s"], dtype=float)
+    # a new strut status every 1 ms; the loop's ticks between two: how late the rig's statuses came
+    ages_ms = np.diff(status_s) * 1e3 if status_s.size > 1 else np.zeros(1)
     cpu_us = np.asarray(pacers[-1].work_cpu_s if pacers else [math.nan]) * 1e6
     return {"summary": summary, "report": report, "load_before": load_before, "sim_process": used,
-            "hard_events": len(events), "stale_events": stale,
+            "hard_events": len(events), "strut_interval_p99_ms": float(np.percentile(ages_ms, 99)),
+            "strut_interval_max_ms": float(ages_ms.max()),
             "loop_cpu_p50_us": float(np.percentile(cpu_us, 50)), "loop_cpu_mean_us": float(cpu_us.mean()),
             "loop_cpu_p99_us": float(np.percentile(cpu_us, 99))}
 
@@ -505,8 +510,10 @@ def _lateness_text(run: dict) -> str:
             f"p99.9 {s['lateness_p999_s'] * 1e6:.0f} us, max {s['lateness_max_s'] * 1e6:.0f} us, "
             f"{s['overruns']} overruns of {s['ticks']} ticks; loop thread CPU per tick (its wait left out) "
             f"p50 {run['loop_cpu_p50_us']:.0f} us, mean {run['loop_cpu_mean_us']:.0f} us, "
-            f"p99 {run['loop_cpu_p99_us']:.0f} us; {run['hard_events']} hard supervisor events "
-            f"(indicated; {run['stale_events']} stale statuses); load average before {run['load_before']:.2f}")
+            f"p99 {run['loop_cpu_p99_us']:.0f} us; the loop's time between two new strut statuses p99 "
+            f"{run['strut_interval_p99_ms']:.1f} ms, max {run['strut_interval_max_ms']:.1f} ms (period 1 ms, timeout "
+            f"3 ms, relaxed here); {run['hard_events']} hard supervisor events (indicated); load average "
+            f"before {run['load_before']:.2f}")
 
 
 def bench_realtime(ctx: _Context) -> list[BenchResult]:
@@ -543,7 +550,7 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
         {"lateness_p99_us": inline_p99_us, "loop_cpu_p50_us": inline["loop_cpu_p50_us"],
          "loop_cpu_mean_us": inline["loop_cpu_mean_us"], "loop_cpu_p99_us": inline["loop_cpu_p99_us"],
          "overruns": inline["summary"]["overruns"], "ticks": inline["summary"]["ticks"],
-         "hard_events": inline["hard_events"],
+         "hard_events": inline["hard_events"], "strut_interval_max_ms": inline["strut_interval_max_ms"],
          "load_average_before": inline["load_before"], "stopped_by": inline["report"].outcome.stopped_by}),
         command=_command("realtime", ctx.quick))
     return [_result(
@@ -557,7 +564,8 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
          "compute_max_us": summary["compute_max_s"] * 1e6,
          "loop_cpu_p50_us": split["loop_cpu_p50_us"], "loop_cpu_mean_us": split["loop_cpu_mean_us"],
          "loop_cpu_p99_us": split["loop_cpu_p99_us"], "sim_process": split["sim_process"],
-         "hard_events": split["hard_events"], "stale_events": split["stale_events"],
+         "hard_events": split["hard_events"], "strut_interval_p99_ms": split["strut_interval_p99_ms"],
+         "strut_interval_max_ms": split["strut_interval_max_ms"],
          "dropped_records": recorder.get("dropped_records"), "load_average_before": split["load_before"],
          "bare_pacer": bare, "stopped_by": report.outcome.stopped_by}), vs_pacer, inline_result]
 
