@@ -68,6 +68,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from rig.config import load_config
+from rig.errors import RigError
 from rig.log.reader import RunLog
 from rig.log.recorder import RunRecorder
 from rig.log.topics import (CAN_FRAMES, DAQ_ACCEL, LOOP_TIMING, MOTOR_COMMAND, MOTOR_STATUS, PHASE, RUN_SUMMARY,
@@ -485,8 +486,15 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
     sim_backend_class = load_backend_class("sim")  # by name: rig --help does not load the simulator
     previous = sim_backend_class.pacer_class
     sim_backend_class.pacer_class = Pacer
+    stopped = None
     try:
         report = run_experiment(config, "sine", "passive", path)
+        stopped = report.outcome.stopped_by
+    except RigError as err:
+        # a stop the loop checks cannot make (with the rig in its own process, a loop late by
+        # more than 0.35 s has the simulated drives report the PC heartbeat lost): its figures
+        # up to the stop, from its log, and the stop named
+        report, stopped = None, str(err).split(";")[0]
     finally:
         sim_backend_class.pacer_class = previous
     with RunLog.open(path) as log:
@@ -497,7 +505,9 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
     # a new strut status every 1 ms; the loop's ticks between two: how late the rig's statuses came
     ages_ms = np.diff(status_s) * 1e3 if status_s.size > 1 else np.zeros(1)
     cpu_us = np.asarray(pacers[-1].work_cpu_s if pacers else [math.nan]) * 1e6
-    return {"summary": summary, "report": report, "load_before": load_before, "sim_process": used,
+    simulated_s = report.outcome.simulated_s if report is not None else summary["ticks"] * 1e-3
+    return {"summary": summary, "stopped_by": stopped, "simulated_s": simulated_s, "load_before": load_before,
+            "sim_process": used,
             "hard_events": len(events), "strut_interval_p99_ms": float(np.percentile(ages_ms, 99)),
             "strut_interval_max_ms": float(ages_ms.max()),
             "loop_cpu_p50_us": float(np.percentile(cpu_us, 50)), "loop_cpu_mean_us": float(cpu_us.mean()),
@@ -527,7 +537,7 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
     bare = bare_pacer_lateness(total_s / 6)
     split = _paced_run(ctx, total_s, "separate", "realtime")
     inline = _paced_run(ctx, total_s if ctx.quick else total_s / 3, "inline", "realtime-inline")
-    summary, report = split["summary"], split["report"]
+    summary = split["summary"]
     p99_us = summary["lateness_p99_s"] * 1e6
     recorder = summary.get("recorder", {})
     ratio = p99_us / bare["p99_us"] if bare["p99_us"] > 0 else math.inf
@@ -538,25 +548,25 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
         f"run p99 {p99_us:.0f} us against the bare pacer's p99 {bare['p99_us']:.0f} us (bare pacer over "
         f"{bare['ticks']} ticks: p50 {bare['p50_us']:.0f} us, p99.9 {bare['p999_us']:.0f} us, max "
         f"{bare['max_us']:.0f} us, {bare['overruns']} overruns); supervisor stops: "
-        f"{report.outcome.stopped_by or 'none'}; the inline run: p99 {inline_p99_us:.0f} us, "
+        f"{split['stopped_by'] or 'none'}; the inline run: p99 {inline_p99_us:.0f} us, "
         f"{inline_p99_us / bare['p99_us'] if bare['p99_us'] > 0 else math.inf:.2f}x",
         ctx.quick, {"bare_pacer": bare, "run_p99_us": p99_us, "inline_p99_us": inline_p99_us}),
         command=_command("realtime", ctx.quick))
     inline_result = replace(_result(
-        "realtime-inline", f"real-time pacing over {inline['report'].outcome.simulated_s:.0f} s with the "
+        "realtime-inline", f"real-time pacing over {inline['simulated_s']:.0f} s with the "
         "simulated rig in the loop's process (sim.process: inline)", inline_p99_us, "us", "<=",
         REALTIME_GOAL_P99_US, _lateness_text(inline) + f"; supervisor stops: "
-        f"{inline['report'].outcome.stopped_by or 'none'}", ctx.quick,
+        f"{inline['stopped_by'] or 'none'}", ctx.quick,
         {"lateness_p99_us": inline_p99_us, "loop_cpu_p50_us": inline["loop_cpu_p50_us"],
          "loop_cpu_mean_us": inline["loop_cpu_mean_us"], "loop_cpu_p99_us": inline["loop_cpu_p99_us"],
          "overruns": inline["summary"]["overruns"], "ticks": inline["summary"]["ticks"],
          "hard_events": inline["hard_events"], "strut_interval_max_ms": inline["strut_interval_max_ms"],
-         "load_average_before": inline["load_before"], "stopped_by": inline["report"].outcome.stopped_by}),
+         "load_average_before": inline["load_before"], "stopped_by": inline["stopped_by"]}),
         command=_command("realtime", ctx.quick))
     return [_result(
-        "realtime", f"real-time pacing over {report.outcome.simulated_s:.0f} s (sim.realtime: true, "
+        "realtime", f"real-time pacing over {split['simulated_s']:.0f} s (sim.realtime: true, "
         f"sim.process: {split['sim_process']})", p99_us, "us", "<=", REALTIME_GOAL_P99_US,
-        _lateness_text(split), ctx.quick,
+        _lateness_text(split) + f"; supervisor stops: {split['stopped_by'] or 'none'}", ctx.quick,
         {"lateness_p50_us": summary["lateness_p50_s"] * 1e6, "lateness_p99_us": p99_us,
          "lateness_p999_us": summary["lateness_p999_s"] * 1e6,
          "lateness_max_us": summary["lateness_max_s"] * 1e6, "overruns": summary["overruns"],
@@ -567,7 +577,7 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
          "hard_events": split["hard_events"], "strut_interval_p99_ms": split["strut_interval_p99_ms"],
          "strut_interval_max_ms": split["strut_interval_max_ms"],
          "dropped_records": recorder.get("dropped_records"), "load_average_before": split["load_before"],
-         "bare_pacer": bare, "stopped_by": report.outcome.stopped_by}), vs_pacer, inline_result]
+         "bare_pacer": bare, "stopped_by": split["stopped_by"]}), vs_pacer, inline_result]
 
 
 # -- 4: recorder cost per tick ---------------------------------------------------------------
