@@ -552,6 +552,8 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
         f"{inline_p99_us / bare['p99_us'] if bare['p99_us'] > 0 else math.inf:.2f}x",
         ctx.quick, {"bare_pacer": bare, "run_p99_us": p99_us, "inline_p99_us": inline_p99_us}),
         command=_command("realtime", ctx.quick))
+    if split["stopped_by"]:
+        vs_pacer = replace(vs_pacer, met=False)  # goal 2 asks for no supervisor stop too
     inline_result = replace(_result(
         "realtime-inline", f"real-time pacing over {inline['simulated_s']:.0f} s with the "
         "simulated rig in the loop's process (sim.process: inline)", inline_p99_us, "us", "<=",
