@@ -422,6 +422,11 @@ def bare_pacer_lateness(duration_s: float, period_s: float = 1e-3) -> dict:
         ``ticks``, ``overruns`` (late by more than a period) and ``p50_us``, ``p99_us``,
         ``p999_us``, ``max_us``.
     """
+    return _lateness_figures(_bare_pacer_samples(duration_s, period_s), period_s)
+
+
+def _bare_pacer_samples(duration_s: float, period_s: float) -> np.ndarray:
+    """Each tick's lateness of a bare pacer, s."""
     pacer = WallPacer()
     n = int(round(duration_s / period_s)) + 1
     late = np.empty(n)
@@ -429,10 +434,14 @@ def bare_pacer_lateness(duration_s: float, period_s: float = 1e-3) -> dict:
     pacer.restart()
     for k in range(n):
         late[k] = pacer.wait_until(k * period_s)
+    return late
+
+
+def _lateness_figures(late: np.ndarray, period_s: float) -> dict:
     us = late * 1e6
     p50, p99, p999 = np.percentile(us, [50, 99, 99.9])
-    return {"ticks": n, "overruns": int((late > period_s).sum()), "p50_us": float(p50), "p99_us": float(p99),
-            "p999_us": float(p999), "max_us": float(us.max())}
+    return {"ticks": int(late.size), "overruns": int((late > period_s).sum()), "p50_us": float(p50),
+            "p99_us": float(p99), "p999_us": float(p999), "max_us": float(us.max())}
 
 
 class _ThreadCpuPacer(WallPacer):
@@ -529,13 +538,19 @@ def _lateness_text(run: dict) -> str:
 def bench_realtime(ctx: _Context) -> list[BenchResult]:
     """Sine runs paced to the wall clock, lateness figures from each run's /run/summary: the
     simulated rig in its own process (``sim.process: separate``, what ``--realtime`` uses) beside
-    a bare pacer measured just before in the same benchmark run (goal 2), then the same run with
+    a bare pacer measured just before and just after it in the same benchmark run (goal 2), then the same run with
     the rig in the loop's process (``inline``, a third as long) for comparison; each with the
     loop thread's CPU per tick."""
     total_s = 5.0 if ctx.quick else 60.0
-    ctx.log(f"  realtime: bare pacer, {total_s / 6:g} s ...")
-    bare = bare_pacer_lateness(total_s / 6)
+    # the bare pacer half before and half after the split run (A/B/A: a burst of the machine's
+    # other load during one of them shows as the two halves' difference)
+    ctx.log(f"  realtime: bare pacer, {total_s / 12:g} s before and after the run ...")
+    before = _bare_pacer_samples(total_s / 12, 1e-3)
     split = _paced_run(ctx, total_s, "separate", "realtime")
+    after = _bare_pacer_samples(total_s / 12, 1e-3)
+    bare = {**_lateness_figures(np.concatenate([before, after]), 1e-3),
+            "p99_before_us": float(np.percentile(before, 99) * 1e6),
+            "p99_after_us": float(np.percentile(after, 99) * 1e6)}
     inline = _paced_run(ctx, total_s if ctx.quick else total_s / 3, "inline", "realtime-inline")
     summary = split["summary"]
     p99_us = summary["lateness_p99_s"] * 1e6
@@ -547,7 +562,8 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
         "x bare pacer", "<=", REALTIME_GOAL_VS_PACER,
         f"run p99 {p99_us:.0f} us against the bare pacer's p99 {bare['p99_us']:.0f} us (bare pacer over "
         f"{bare['ticks']} ticks: p50 {bare['p50_us']:.0f} us, p99.9 {bare['p999_us']:.0f} us, max "
-        f"{bare['max_us']:.0f} us, {bare['overruns']} overruns); supervisor stops: "
+        f"{bare['max_us']:.0f} us, {bare['overruns']} overruns; p99 {bare['p99_before_us']:.0f} us before "
+        f"the run, {bare['p99_after_us']:.0f} us after); supervisor stops: "
         f"{split['stopped_by'] or 'none'}; the inline run: p99 {inline_p99_us:.0f} us, "
         f"{inline_p99_us / bare['p99_us'] if bare['p99_us'] > 0 else math.inf:.2f}x",
         ctx.quick, {"bare_pacer": bare, "run_p99_us": p99_us, "inline_p99_us": inline_p99_us}),
