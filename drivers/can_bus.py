@@ -236,11 +236,15 @@ class SocketBus(can.BusABC):
         else:
             self.send_packet(FRAMES_PACKET, (msg,))
 
-    def flush_tx_buffer(self) -> None:
-        """Send the frames :meth:`send` queued, in one packet (nothing when none)."""
-        if self._tx:
+    def flush_tx_buffer(self, kind: bytes = FRAMES_PACKET, payload: bytes = b"") -> None:
+        """Send the frames :meth:`send` queued, in one packet (nothing when none and ``kind`` is
+        :data:`FRAMES_PACKET`); another ``kind`` and its ``payload`` travel in the same packet."""
+        if self._tx or kind != FRAMES_PACKET:
             frames, self._tx = self._tx, []
-            self.send_packet(FRAMES_PACKET, frames)
+            try:
+                self._sock.send(pack_packet(kind, frames, payload))
+            except OSError as e:
+                raise can.CanOperationError(f"{self.channel_info}: send failed: {e}") from e
 
     def send_packet(self, kind: bytes, frames: Iterable[can.Message] = (), payload: bytes = b"") -> None:
         """Send one packet (:func:`pack_packet`) now, after any frames :meth:`send` queued.

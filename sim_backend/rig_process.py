@@ -14,7 +14,8 @@ sim_backend.rig_process FD``) behind one ``AF_UNIX``/``SOCK_SEQPACKET`` socket p
   the in-process rig does, without advancing time;
 - from the run's tick 0 (the parent sends its epoch on ``CLOCK_MONOTONIC``, shared by the two
   processes) the child advances the plant in 1-tick steps paced to that clock, each step
-  :data:`DEFAULT_LEAD_S` before the tick's deadline, so the loop finds it when it wakes; each
+  :data:`DEFAULT_LEAD_S` before the tick's deadline, so the loop finds it when it wakes, and
+  never more than :data:`DEFAULT_MAX_AHEAD_S` ahead of the loop's latest tick; each
   step's ECU frames, DAQ block and (vehicle models) plant truth cross in one packet, the
   parent's frames of a tick in one packet the other way;
 - a child that falls behind simply delivers late: the drivers see stale statuses and the DAQ
@@ -34,6 +35,7 @@ kind   direction   payload
 ``V``  to child    a set-up service: the child lets the road motor's ECU handle its frames
 ``F``  both        frames only (the child's answer to ``V``, always sent, maybe empty)
 ``S``  to child    start: ``<dd`` the tick-0 epoch on ``time.monotonic()``, s, and the period, s
+``K``  to child    the loop's tick: its frames and ``<d`` the tick's time, s (one per tick)
 ``T``  to parent   a step: :data:`STEP_HEADER` (simulated time, DAQ block), volts, truth
 ``X``  to child    a fixture action: JSON ``[action, params]``
 ``Q``  to child    quit
@@ -75,6 +77,10 @@ from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
 #: us of CPU) is done when the loop wakes, and the loop's commands of the tick before (sent at
 #: the end of its tick) are taken in first.
 DEFAULT_LEAD_S = 0.0004
+#: How far the child's simulated time may run ahead of the loop's latest tick, s: a loop that
+#: the machine stalls stalls the plant too (within this), so the simulated drives' command
+#: timeout (50 ms) and heartbeat timeout (0.35 s) see the loop's ticks, not the machine's stall.
+DEFAULT_MAX_AHEAD_S = 0.02
 #: How long the parent waits for the child to build the rig (imports included), s.
 START_TIMEOUT_S = 120.0
 #: How long a set-up service waits for the child's answer, s.
@@ -86,6 +92,7 @@ EXIT_TIMEOUT_S = 5.0
 #: samples, its overrun flag.
 STEP_HEADER = struct.Struct("<dqIB")
 _START = struct.Struct("<dd")
+_TICK = struct.Struct("<d")
 
 
 class RigProcessError(RigError, RuntimeError):
@@ -108,6 +115,8 @@ class RigProcessSettings:
         Seed of the faults' random draws.
     lead_s : float
         How long before each tick's deadline the child steps to it, s.
+    max_ahead_s : float
+        How far the child's simulated time may run ahead of the loop's latest tick, s.
     realtime_priority : int or None
         ``SCHED_FIFO`` priority for the child too (``control.realtime_priority``), when the
         user has the rights (the parent warns when it has not; the child says nothing).
@@ -117,6 +126,7 @@ class RigProcessSettings:
     fault_specs: Sequence[FaultSpec] = ()
     fault_seed: int = 0
     lead_s: float = DEFAULT_LEAD_S
+    max_ahead_s: float = DEFAULT_MAX_AHEAD_S
     realtime_priority: int | None = None
 
     def to_json(self) -> bytes:
@@ -129,7 +139,8 @@ class RigProcessSettings:
         kwargs["plant_overrides"] = dict(kwargs.get("plant_overrides") or {})
         faults = [{k: v for k, v in dataclasses.asdict(f).items() if v is not None} for f in self.fault_specs]
         return json.dumps({"rig_kwargs": kwargs, "fault_specs": faults, "fault_seed": self.fault_seed,
-                           "lead_s": self.lead_s, "realtime_priority": self.realtime_priority}).encode()
+                           "lead_s": self.lead_s, "max_ahead_s": self.max_ahead_s,
+                           "realtime_priority": self.realtime_priority}).encode()
 
     @classmethod
     def from_json(cls, data) -> "RigProcessSettings":
@@ -140,7 +151,8 @@ class RigProcessSettings:
         kwargs["strut"] = SimDeviceSettings(**kwargs["strut"])
         kwargs["sensors"] = [SimSensor(**x) for x in kwargs["sensors"]]
         return cls(rig_kwargs=kwargs, fault_specs=tuple(FaultSpec(**f) for f in d["fault_specs"]),
-                   fault_seed=d["fault_seed"], lead_s=d["lead_s"], realtime_priority=d["realtime_priority"])
+                   fault_seed=d["fault_seed"], lead_s=d["lead_s"], max_ahead_s=d["max_ahead_s"],
+                   realtime_priority=d["realtime_priority"])
 
 
 class ForwardedDaq(AnalogInputStream):
@@ -285,6 +297,10 @@ class RigProcess:
         try:
             return action()
         except can.CanError as e:
+            try:
+                self.bus.poll(0.0)  # the child's own error, when it sent one before it exited
+            except can.CanError:
+                pass
             code = self._proc.poll() if getattr(self, "_proc", None) is not None else None
             why = f"exited with code {code}" if code is not None else "closed its connection"
             raise RigProcessError(f"the simulated rig's process {why} ({e})") from e
@@ -312,9 +328,13 @@ class RigProcess:
         """Tick 0 is at ``epoch_s`` on ``time.monotonic()``: the child steps every ``period_s``."""
         self._call(lambda: self.bus.send_packet(b"S", payload=_START.pack(epoch_s, period_s)))
 
-    def flush(self) -> None:
-        """Send the frames the drivers sent since the last flush (one packet)."""
-        self._call(self.bus.flush_tx_buffer)
+    def flush(self, loop_s: float | None = None) -> None:
+        """Send the frames the drivers sent since the last flush (one packet); with ``loop_s``
+        (the run: the tick the loop waits for next, s) always, so the child may step to it."""
+        if loop_s is None:
+            self._call(self.bus.flush_tx_buffer)
+        else:
+            self._call(lambda: self.bus.flush_tx_buffer(b"K", _TICK.pack(loop_s)))
 
     def receive(self) -> None:
         """Take in every step the child sent (frames to :attr:`bus`, blocks to :attr:`daq`)."""
@@ -378,10 +398,13 @@ class _Child:
         self.start: tuple[float, float] | None = None
         self.quit = False
         self.serviced = False
+        self.loop_s = 0.0  # the loop's latest tick (K), s
 
     def _on_packet(self, kind: bytes, payload: memoryview) -> None:
         if kind == b"C":
             self.settings = RigProcessSettings.from_json(payload)
+        elif kind == b"K":
+            self.loop_s = _TICK.unpack_from(payload)[0]
         elif kind == b"S":
             self.start = _START.unpack_from(payload)
         elif kind == b"X":
@@ -439,29 +462,32 @@ class _Child:
                 self.link.send_packet(FRAMES_PACKET, list(drain(self.relay, "simulated rig process")))
 
     def run(self) -> None:
-        """Step the rig on the shared clock until the loop quits or goes away."""
+        """Step the rig on the shared clock until the loop quits or goes away: each step at
+        its tick's time less the lead, never beyond the loop's latest tick plus the allowed
+        lead in simulated time; a late step catches up with the wall clock."""
         epoch_s, period_s = self.start
         lead_s = self.settings.lead_s
+        ahead_steps = int(round(self.settings.max_ahead_s / period_s))
         rig, link, relay = self.rig, self.link, self.relay
         monotonic = time.monotonic
         truth_names = self.truth_names
-        k = 1
+        done = 0  # steps taken
         while not self.quit:
-            target = epoch_s + k * period_s - lead_s
-            while not self.quit:
-                remaining = target - monotonic()
-                if remaining <= 0:
-                    break
-                link.poll(remaining)
+            link.poll(0.0)
             if self.quit:
                 return
-            link.poll(0.0)
-            self._forward_in()
-            # a step that starts late catches up: the plant follows the wall clock
+            allowed = int(round(self.loop_s / period_s)) + ahead_steps
             due = int((monotonic() - epoch_s + lead_s) / period_s)
-            if due > k:
-                k = due
-            rig.advance_to(k * period_s)
+            target = min(due, allowed)
+            if target <= done:
+                if done + 1 > allowed:
+                    link.poll(None)  # the loop is behind: wait for its next tick
+                else:
+                    link.poll(max(0.0, epoch_s + (done + 1) * period_s - lead_s - monotonic()))
+                continue
+            self._forward_in()
+            rig.advance_to(target * period_s)
+            done = target
             block = rig.daq.read()
             payload = [STEP_HEADER.pack(rig.now_s(), block.first_sample_index, block.n_samples,
                                         block.overrun),
@@ -470,7 +496,6 @@ class _Child:
                 truth = rig.plant.truth()
                 payload.append(np.array([truth[n] for n in truth_names], dtype="<f8").tobytes())
             link.send_packet(b"T", list(drain(relay, "simulated rig process")), b"".join(payload))
-            k += 1
 
 
 def child_main(fd: int) -> int:

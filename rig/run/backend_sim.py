@@ -185,8 +185,9 @@ class SimBackend(Backend):
     def _advance_to(self, time_s: float) -> float:
         process = self._process
         if process is not None:
-            # the tick's frames go out in one packet; the child steps on the shared clock
-            process.flush()
+            # the tick's frames go out in one packet with the tick the loop waits for; the child
+            # steps on the shared clock, up to a little ahead of that tick
+            process.flush(time_s)
             lateness = self._pacer.wait_until(time_s)
             self._now_s = time_s
             process.receive()

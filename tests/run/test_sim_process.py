@@ -76,6 +76,10 @@ def test_the_child_steps_on_the_wall_clock_and_its_blocks_truth_and_fixtures_cro
         assert not _gone(pid) and backend.run_metadata() == {"sim_process": "separate"}
         assert backend.truth()["road_height_m"] == 0.0  # the equilibrium, before any step
         backend.start_clock()
+        backend.advance_to(0.0)
+        time.sleep(0.3)  # a loop the machine stalls: the plant waits for it, 20 ms ahead at most
+        backend._process.receive()
+        assert backend._process.step_s <= 0.020 + 1e-9
         blocks, tick = [], 0
         fixture_at = None
 
