@@ -4,7 +4,6 @@ cross, fixtures cross, its errors come back as the in-process rig's, it ends wit
 when the run's process is killed. Nothing here depends on the machine's speed: conditions with
 generous deadlines, never lateness."""
 
-import os
 import signal
 import subprocess
 import sys
