@@ -35,11 +35,12 @@ _HEAD_SIZE = _HEAD.size
 _FIRST_CHANNEL_FIELD = 5
 
 # descriptor.proto enums
-_LABEL_OPTIONAL, _LABEL_REPEATED = 1, 3
-_TYPE_DOUBLE, _TYPE_BOOL, _TYPE_SFIXED64 = 1, 8, 16
+LABEL_OPTIONAL, LABEL_REPEATED = 1, 3
+TYPE_DOUBLE, TYPE_BOOL, TYPE_STRING, TYPE_SFIXED64 = 1, 8, 9, 16
 
 
-def _varint(n: int) -> bytes:
+def varint(n: int) -> bytes:
+    """The protobuf varint encoding of a non-negative int."""
     out = bytearray()
     while True:
         b = n & 0x7F
@@ -51,22 +52,26 @@ def _varint(n: int) -> bytes:
             return bytes(out)
 
 
-def _key(field: int, wire_type: int) -> bytes:
-    return _varint(field << 3 | wire_type)
+def field_key(field: int, wire_type: int) -> bytes:
+    """The tag (key) of a protobuf field: field number and wire type, as a varint."""
+    return varint(field << 3 | wire_type)
 
 
-def _len_field(field: int, payload: bytes) -> bytes:
-    return _key(field, 2) + _varint(len(payload)) + payload
+def len_field(field: int, payload: bytes) -> bytes:
+    """A length-delimited protobuf field (wire type 2)."""
+    return field_key(field, 2) + varint(len(payload)) + payload
 
 
-def _int_field(field: int, value: int) -> bytes:
-    return _key(field, 0) + _varint(value)
+def int_field(field: int, value: int) -> bytes:
+    """A varint protobuf field (wire type 0)."""
+    return field_key(field, 0) + varint(value)
 
 
-def _field_descriptor(name: str, number: int, label: int, type_: int) -> bytes:
+def field_descriptor(name: str, number: int, label: int, type_: int) -> bytes:
+    """A serialized ``FieldDescriptorProto`` (name, number, label, type, json_name)."""
     # FieldDescriptorProto: name=1, number=3, label=4, type=5, json_name=10
-    return (_len_field(1, name.encode()) + _int_field(3, number) + _int_field(4, label)
-            + _int_field(5, type_) + _len_field(10, name.encode()))
+    return (len_field(1, name.encode()) + int_field(3, number) + int_field(4, label)
+            + int_field(5, type_) + len_field(10, name.encode()))
 
 
 def schema_data(channel_names: Sequence[str]) -> bytes:
@@ -83,17 +88,32 @@ def schema_data(channel_names: Sequence[str]) -> bytes:
         A ``FileDescriptorSet`` with one file, ``rig/daq_accel.proto``, package ``rig``.
     """
     fields = [
-        _field_descriptor("time_s", 1, _LABEL_OPTIONAL, _TYPE_DOUBLE),
-        _field_descriptor("first_sample_index", 2, _LABEL_OPTIONAL, _TYPE_SFIXED64),
-        _field_descriptor("sample_rate_hz", 3, _LABEL_OPTIONAL, _TYPE_DOUBLE),
-        _field_descriptor("overrun", 4, _LABEL_OPTIONAL, _TYPE_BOOL),
-        *(_field_descriptor(name, _FIRST_CHANNEL_FIELD + i, _LABEL_REPEATED, _TYPE_DOUBLE)
+        field_descriptor("time_s", 1, LABEL_OPTIONAL, TYPE_DOUBLE),
+        field_descriptor("first_sample_index", 2, LABEL_OPTIONAL, TYPE_SFIXED64),
+        field_descriptor("sample_rate_hz", 3, LABEL_OPTIONAL, TYPE_DOUBLE),
+        field_descriptor("overrun", 4, LABEL_OPTIONAL, TYPE_BOOL),
+        *(field_descriptor(name, _FIRST_CHANNEL_FIELD + i, LABEL_REPEATED, TYPE_DOUBLE)
           for i, name in enumerate(channel_names)),
     ]
-    message = _len_field(1, b"DaqAccel") + b"".join(_len_field(2, f) for f in fields)  # DescriptorProto
-    file = (_len_field(1, b"rig/daq_accel.proto") + _len_field(2, b"rig") + _len_field(4, message)
-            + _len_field(12, b"proto3"))  # FileDescriptorProto: name, package, message_type, syntax
-    return _len_field(1, file)  # FileDescriptorSet.file
+    return descriptor_set("rig/daq_accel.proto", "DaqAccel", fields)
+
+
+def descriptor_set(file_name: str, message_name: str, fields: Sequence[bytes]) -> bytes:
+    """A serialized ``FileDescriptorSet`` of one proto3 file (package ``rig``) holding one message.
+
+    Parameters
+    ----------
+    file_name : str
+        The ``.proto`` file's name, e.g. ``rig/daq_accel.proto``.
+    message_name : str
+        The message's name in package ``rig``.
+    fields : sequence of bytes
+        Its fields, from :func:`field_descriptor`.
+    """
+    message = len_field(1, message_name.encode()) + b"".join(len_field(2, f) for f in fields)  # DescriptorProto
+    file = (len_field(1, file_name.encode()) + len_field(2, b"rig") + len_field(4, message)
+            + len_field(12, b"proto3"))  # FileDescriptorProto: name, package, message_type, syntax
+    return len_field(1, file)  # FileDescriptorSet.file
 
 
 def encoder(channel_names: Sequence[str]):
@@ -105,7 +125,7 @@ def encoder(channel_names: Sequence[str]):
     value of the wrong kind.
     """
     names = tuple(channel_names)
-    keys = [_key(_FIRST_CHANNEL_FIELD + i, 2) for i in range(len(names))]  # tag of each channel field
+    keys = [field_key(_FIRST_CHANNEL_FIELD + i, 2) for i in range(len(names))]  # tag of each channel field
     pack_head = _HEAD.pack
     packers: dict[int, struct.Struct] = {}
     prefixes: dict[int, list[bytes]] = {}
@@ -126,7 +146,7 @@ def encoder(channel_names: Sequence[str]):
             n_bytes = len(data)
             prefix = prefixes.get(n_bytes)
             if prefix is None:
-                prefix = prefixes[n_bytes] = [k + _varint(n_bytes) for k in keys]
+                prefix = prefixes[n_bytes] = [k + varint(n_bytes) for k in keys]
             parts.append(prefix[i])
             parts.append(data)
         return b"".join(parts)
@@ -138,7 +158,8 @@ class BlockLayoutError(ValueError):
     """A ``/daq/accel`` message that is not a block as this module writes it."""
 
 
-def _read_varint(buf: bytes, pos: int) -> tuple[int, int]:
+def read_varint(buf: bytes, pos: int) -> tuple[int, int]:
+    """The varint at ``buf[pos:]`` and the position after it; :class:`BlockLayoutError` if malformed."""
     value, shift = 0, 0
     while True:
         if pos >= len(buf):
@@ -160,10 +181,10 @@ def _layout(message: bytes, n_channels: int) -> list[tuple[int, int]]:
     pos = _HEAD_SIZE
     spans = []
     for i in range(n_channels):
-        key, pos = _read_varint(message, pos)
+        key, pos = read_varint(message, pos)
         if key != (_FIRST_CHANNEL_FIELD + i) << 3 | 2:
             raise BlockLayoutError(f"field {key >> 3} where channel field {_FIRST_CHANNEL_FIELD + i} was expected")
-        length, pos = _read_varint(message, pos)
+        length, pos = read_varint(message, pos)
         if length % 8 or pos + length > len(message):
             raise BlockLayoutError(f"channel field {_FIRST_CHANNEL_FIELD + i} has a bad length ({length} bytes)")
         spans.append((pos, length))
@@ -197,12 +218,35 @@ def decode_blocks(payloads: Sequence[bytes], n_channels: int):
         If a message is not a block as :func:`encoder` writes it, or its channels disagree on
         the number of samples.
     """
-    n = len(payloads)
+    sizes = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
+    ends = np.cumsum(sizes)
+    return decode_blocks_at(b"".join(payloads), ends - sizes, ends, n_channels)
+
+
+def message_rows(buf, starts: np.ndarray, size: int) -> np.ndarray:
+    """The bytes of equal-size messages inside `buf` as a ``(len(starts), size)`` uint8 array.
+
+    One copy of each message's bytes (rows of a sliding-window view picked by `starts`), no
+    per-message Python object and no index array of the messages' size.
+    """
+    raw = np.frombuffer(buf, dtype=np.uint8)
+    if starts.size == 0:
+        return np.empty((0, size), dtype=np.uint8)
+    return np.lib.stride_tricks.sliding_window_view(raw, size)[starts]
+
+
+def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int):
+    """:func:`decode_blocks` of the messages ``buf[starts[i]:ends[i]]`` (byte offsets, int64 arrays).
+
+    The messages are read where they lie (a chunk's decompressed records, say): no bytes object
+    per message. Returns and raises as :func:`decode_blocks`.
+    """
+    n = int(starts.size)
     if n == 0:
         empty = np.array([], dtype=float)
         return (empty, np.array([], dtype=np.int64), empty, np.array([], dtype=bool),
                 [empty.copy() for _ in range(n_channels)], np.array([], dtype=np.int64))
-    sizes = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    sizes = ends - starts
     # blocks of one size share one layout: decode each size group at once (normally one group)
     groups = [(int(sizes[0]), None)] if np.all(sizes == sizes[0]) else [(int(s), np.flatnonzero(sizes == s)) for s in np.unique(sizes)]
     time_s = np.empty(n)
@@ -212,17 +256,16 @@ def decode_blocks(payloads: Sequence[bytes], n_channels: int):
     lengths = np.empty(n, dtype=np.int64)
     pieces: list[list[tuple[np.ndarray | None, np.ndarray]]] = [[] for _ in range(n_channels)]
     for size, members in groups:
-        msgs = payloads if members is None else [payloads[i] for i in members]
-        example = msgs[0]
-        spans = _layout(example, n_channels)
-        raw = np.frombuffer(b"".join(msgs), dtype=np.uint8).reshape(len(msgs), size)
+        at = starts if members is None else starts[members]
+        raw = message_rows(buf, at, size)
+        spans = _layout(raw[0].tobytes(), n_channels)
         # every byte that is not a value (tags, length prefixes) must equal the example's
         skeleton = np.ones(size, dtype=bool)
         skeleton[1:9] = skeleton[10:18] = skeleton[19:27] = skeleton[28] = False
         for off, length in spans:
             skeleton[off:off + length] = False
         skel_cols = np.flatnonzero(skeleton)
-        if not np.array_equal(raw[:, skel_cols], np.broadcast_to(raw[0, skel_cols], (len(msgs), skel_cols.size))):
+        if not np.array_equal(raw[:, skel_cols], np.broadcast_to(raw[0, skel_cols], (raw.shape[0], skel_cols.size))):
             raise BlockLayoutError("the blocks' field layout differs from block to block")
         lens = {length for _, length in spans}
         if len(lens) > 1:
@@ -238,7 +281,7 @@ def decode_blocks(payloads: Sequence[bytes], n_channels: int):
         for c, (off, length) in enumerate(spans):
             pieces[c].append((members, raw[:, off:off + length].copy().view("<f8")))
     samples = []
-    starts = np.cumsum(lengths) - lengths
+    sample_starts = np.cumsum(lengths) - lengths
     for c in range(n_channels):
         if len(pieces[c]) == 1 and pieces[c][0][0] is None:
             samples.append(pieces[c][0][1].ravel())
@@ -246,7 +289,7 @@ def decode_blocks(payloads: Sequence[bytes], n_channels: int):
         out = np.empty(int(lengths.sum()))
         for members, block in pieces[c]:
             k = block.shape[1]
-            idx = (starts[members][:, None] + np.arange(k)).ravel()
+            idx = (sample_starts[members][:, None] + np.arange(k)).ravel()
             out[idx] = block.ravel()
         samples.append(out)
     return time_s, first, rate, overrun, samples, lengths

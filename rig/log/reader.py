@@ -32,7 +32,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from rig.errors import RigError
-from rig.log import daq_proto
+from rig.log import daq_proto, record_proto
 from rig.log.recorder import WRITABLE_VERSIONS
 from rig.log.records import (
     CHUNK_HEAD,
@@ -77,6 +77,41 @@ except ImportError:  # pragma: no cover
 _HEAD_BYTES = np.arange(MESSAGE_RECORD_DTYPE.itemsize)  # byte positions of a message record's head
 
 
+class _Payloads:
+    """One channel's messages of a batch of chunks, where they lie: ``buf[starts[i]:ends[i]]``.
+
+    Binary channels are decoded from here with numpy (no bytes object per message); JSON
+    channels take :meth:`parts`.
+    """
+
+    __slots__ = ("buf", "starts", "ends")
+
+    def __init__(self, buf, starts: np.ndarray, ends: np.ndarray) -> None:
+        self.buf, self.starts, self.ends = buf, starts, ends
+
+    @classmethod
+    def from_parts(cls, parts: Sequence[bytes]) -> "_Payloads":
+        sizes = np.fromiter(map(len, parts), dtype=np.int64, count=len(parts))
+        ends = np.cumsum(sizes)
+        return cls(b"".join(parts), ends - sizes, ends)
+
+    @staticmethod
+    def merge(pieces: Sequence["_Payloads"]) -> "_Payloads":
+        if len(pieces) == 1:
+            return pieces[0]
+        shifts = np.cumsum([0] + [len(p.buf) for p in pieces[:-1]])
+        return _Payloads(b"".join(bytes(p.buf) for p in pieces),
+                         np.concatenate([p.starts + k for p, k in zip(pieces, shifts.tolist())]),
+                         np.concatenate([p.ends + k for p, k in zip(pieces, shifts.tolist())]))
+
+    def __len__(self) -> int:
+        return int(self.starts.size)
+
+    def parts(self) -> list[bytes]:
+        buf = self.buf
+        return [buf[a:b] for a, b in zip(self.starts.tolist(), self.ends.tolist())]
+
+
 def _messages_by_walk(data: bytes, channel_id: int) -> tuple[list[int], list[bytes]]:
     """Log times and payloads of one channel's messages in a chunk, walking every record."""
     times: list[int] = []
@@ -95,7 +130,7 @@ def _messages_by_walk(data: bytes, channel_id: int) -> tuple[list[int], list[byt
 
 
 def _messages_by_index_many(data: bytes, index_bytes: bytes, wanted: Sequence[tuple[int, int]],
-                            base: int) -> dict[int, tuple[np.ndarray, list[bytes]]]:
+                            base: int) -> dict[int, tuple[np.ndarray, "_Payloads"]]:
     """Log times and payloads of several channels' messages in a chunk, from its MessageIndex records.
 
     `wanted` holds ``(channel id, file offset of its MessageIndex record)`` pairs and `base` the
@@ -113,7 +148,8 @@ def _messages_by_index_many(data: bytes, index_bytes: bytes, wanted: Sequence[tu
     entry_offsets = _index_entries(index_bytes, wanted, base)
     entry_channels = [channel_id for channel_id, _ in wanted]
     counts = [entries.size for entries in entry_offsets]
-    out: dict[int, tuple[np.ndarray, list[bytes]]] = {cid: (np.array([], dtype=np.int64), []) for cid, _ in wanted}
+    empty = np.array([], dtype=np.int64)
+    out: dict[int, tuple[np.ndarray, _Payloads]] = {cid: (empty, _Payloads(data, empty, empty)) for cid, _ in wanted}
     total = sum(counts)
     if total == 0:
         return out
@@ -135,11 +171,10 @@ def _messages_by_index_many(data: bytes, index_bytes: bytes, wanted: Sequence[tu
     if ends.max() > n:
         raise CorruptRecord("a message has a bad record length")
     log_times = heads["log_time"].astype(np.int64)
-    starts_l = (offsets + 31).tolist()
-    ends_l = ends.tolist()
+    starts = offsets + 31
     k = 0
     for channel_id, count in zip(entry_channels, counts):
-        out[channel_id] = (log_times[k : k + count], [data[a:b] for a, b in zip(starts_l[k : k + count], ends_l[k : k + count])])
+        out[channel_id] = (log_times[k : k + count], _Payloads(data, starts[k : k + count], ends[k : k + count]))
         k += count
     return out
 
@@ -283,6 +318,15 @@ class _TableSink:
             ok = arr is not None and arr.ndim == 1 and arr.dtype.kind in "bifU"
             columns[f] = [arr if ok else values]
         return np.asarray(log_times, dtype=np.int64), columns
+
+    def decode_raw(self, log_times: np.ndarray, payloads: _Payloads, codec):
+        """A binary channel's messages straight into columns (a status codec of version 3), else
+        through its records."""
+        if isinstance(codec, record_proto.RecordCodec):
+            columns = codec.columns(payloads.buf, payloads.starts, payloads.ends, self.names)
+            if columns is not None:
+                return np.asarray(log_times, dtype=np.int64), {f: [columns[f]] for f in self.names}
+        return self.decode(log_times, _binary_records(payloads, codec))
 
     def combine(self, pieces: list) -> tuple:
         times = np.concatenate([p[0] for p in pieces])
@@ -452,28 +496,32 @@ class _ProtoAccelSink(_AccelSink):
     """Decodes version 2's protobuf ``/daq/accel`` blocks into the accel arrays, many chunks at a
     time (:func:`rig.log.daq_proto.decode_blocks`: a few numpy operations per batch, not per block)."""
 
-    raw = True
-    BATCH_BLOCKS = 16384
+    BATCH_BLOCKS = 8192
 
     def __init__(self, path: str, names: tuple[str, ...], n_blocks_hint: int = 0) -> None:
         if not names:
             raise run_log_error(path, f"the run log is corrupt (its protobuf {DAQ_ACCEL} channel has no accel_channels metadata)")
         super().__init__(path, names, n_blocks_hint)
-        self.pending: list[bytes] = []
+        self.pending: list[_Payloads] = []
+        self.n_pending = 0
 
-    def decode_raw(self, log_times: np.ndarray, payloads: list[bytes]) -> list[bytes]:
+    def decode_raw(self, log_times: np.ndarray, payloads: _Payloads, codec) -> _Payloads:
         return payloads
 
-    def append(self, payloads) -> None:
-        self.pending.extend(payloads)
-        if len(self.pending) >= self.BATCH_BLOCKS:
+    def append(self, payloads: _Payloads) -> None:
+        self.pending.append(payloads)
+        self.n_pending += len(payloads)
+        if self.n_pending >= self.BATCH_BLOCKS:
             self._drain()
 
     def _drain(self) -> None:
         if not self.pending:
             return
-        time_s, first, rate, overrun, samples, lengths = daq_proto.decode_blocks(self.pending, len(self.names))
-        self.pending = []
+        merged = _Payloads.merge(self.pending)
+        self.pending, self.n_pending = [], 0
+        time_s, first, rate, overrun, samples, lengths = daq_proto.decode_blocks_at(merged.buf, merged.starts,
+                                                                                    merged.ends, len(self.names))
+        del merged
         super().append((self.names, dict(zip(self.names, samples)), first, lengths, time_s,
                         set(np.unique(rate).tolist()), int(np.count_nonzero(overrun))))
 
@@ -482,9 +530,14 @@ class _ProtoAccelSink(_AccelSink):
         return super().finish()
 
 
-def _proto_block_dicts(payloads: list[bytes], names: tuple[str, ...]) -> list[dict]:
-    """Version 2's protobuf ``/daq/accel`` blocks as the records version 1 holds (dicts of lists)."""
-    time_s, first, rate, overrun, samples, lengths = daq_proto.decode_blocks(payloads, len(names))
+def _binary_records(payloads: _Payloads, codec) -> list[dict]:
+    """A binary channel's messages as the records its JSON version holds: a status codec's
+    records (version 3), or ``/daq/accel`` blocks (`codec` its channel names) as dicts of lists."""
+    if isinstance(codec, record_proto.RecordCodec):
+        return codec.records(payloads.buf, payloads.starts, payloads.ends)
+    names = codec
+    time_s, first, rate, overrun, samples, lengths = daq_proto.decode_blocks_at(payloads.buf, payloads.starts,
+                                                                                payloads.ends, len(names))
     ends = np.cumsum(lengths)
     columns = [np.split(x, ends[:-1]) for x in samples]
     return [{"time_s": t, "first_sample_index": f, "sample_rate_hz": r, "overrun": o,
@@ -568,11 +621,11 @@ def _index_entries(index_bytes: bytes, wanted: Sequence[tuple[int, int]], base: 
     return out
 
 
-def _messages_of_batch(read: list[tuple[bytes, bytes, tuple]]) -> dict[int, tuple[list[np.ndarray], list[bytes]]] | None:
+def _messages_of_batch(read: list[tuple[bytes, bytes, tuple]]) -> dict[int, tuple[np.ndarray, _Payloads]] | None:
     """The messages of several chunks' wanted channels, checked with one gather for all of them.
 
     `read` holds ``(data, index bytes, chunk)`` per chunk, in order. Returns, per channel, its
-    log-time arrays and payloads in chunk order; None if anything does not check out (the caller
+    log times and payloads in chunk order; None if anything does not check out (the caller
     then reads the chunks one by one, which names the failing chunk) or a chunk has no index.
     """
     datas, entries_all, groups = [], [], []  # groups: (channel id, count, chunk base, chunk end)
@@ -591,10 +644,11 @@ def _messages_of_batch(read: list[tuple[bytes, bytes, tuple]]) -> dict[int, tupl
                 groups.append((cid, e.size, base, base + n))
         datas.append(data)
         base += n
-    out: dict[int, tuple[list[np.ndarray], list[bytes]]] = {}
+    out: dict[int, tuple[np.ndarray, _Payloads]] = {}
     if not entries_all:
         return out
     big = b"".join(datas)
+    del datas
     cids_g, counts_g, bases_g, ends_g = (np.array(x, dtype=np.int64) for x in zip(*groups))
     at = np.concatenate(entries_all).astype(np.int64) + np.repeat(bases_g, counts_g)
     limit = np.repeat(ends_g, counts_g)
@@ -609,13 +663,11 @@ def _messages_of_batch(read: list[tuple[bytes, bytes, tuple]]) -> dict[int, tupl
     if np.any(ends > limit):
         return None
     log_times = heads["log_time"].astype(np.int64)
-    starts_l, ends_l = (at + 31).tolist(), ends.tolist()
-    k = 0
-    for cid, count, _, _ in groups:  # one group per (chunk, channel), in order
-        times, parts = out.setdefault(cid, ([], []))
-        times.append(log_times[k : k + count])
-        parts.extend([big[a:b] for a, b in zip(starts_l[k : k + count], ends_l[k : k + count])])
-        k += count
+    starts = at + 31
+    channel_of = np.repeat(cids_g, counts_g)
+    for cid in dict.fromkeys(cid for cid, _, _, _ in groups):  # each channel's messages, in chunk order
+        rows = np.flatnonzero(channel_of == cid)
+        out[cid] = (log_times[rows], _Payloads(big, starts[rows], ends[rows]))
     return out
 
 
@@ -651,32 +703,37 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
         if messages is not None:
             del read
             with _chunk_errors(path, batch[0]):
-                _emit_messages({cid: (np.concatenate(t) if len(t) > 1 else t[0], parts)
-                                for cid, (t, parts) in messages.items()}, sinks, emit, proto)
+                _emit_messages(messages, sinks, emit, proto)
             continue
         for data, index_bytes, chunk in read:
             with _chunk_errors(path, chunk):
                 if index_bytes:
                     per_chunk = _messages_by_index_many(data, index_bytes, chunk[3], chunk[0] + chunk[1])
                 else:
-                    per_chunk = {cid: _messages_by_walk(data, cid) for cid, _ in chunk[3]}
+                    per_chunk = {}
+                    for cid, _ in chunk[3]:
+                        times, parts = _messages_by_walk(data, cid)
+                        per_chunk[cid] = (np.array(times, dtype=np.int64), _Payloads.from_parts(parts))
                 _emit_messages(per_chunk, sinks, emit, proto)
 
 
 def _emit_messages(messages, sinks, emit, proto) -> None:
-    """Decode each channel's messages (one JSON parse per channel) and hand them to its sinks."""
-    for cid, (log_times, parts) in messages.items():
-        if not parts:
+    """Decode each channel's messages (binary ones with numpy, JSON ones with one parse per
+    channel) and hand them to its sinks."""
+    for cid, (log_times, payloads) in messages.items():
+        if not len(payloads):
             continue
-        if proto and cid in proto:
+        codec = proto.get(cid) if proto else None
+        if codec is not None:
             for sink in sinks[cid]:
-                if getattr(sink, "raw", False):
-                    emit(cid, sink.decode_raw(log_times, parts), sink)
+                decode_raw = getattr(sink, "decode_raw", None)
+                if decode_raw is not None:
+                    emit(cid, decode_raw(log_times, payloads, codec), sink)
                 else:
-                    emit(cid, sink.decode(log_times, _proto_block_dicts(parts, proto[cid])), sink)
+                    emit(cid, sink.decode(log_times, _binary_records(payloads, codec)), sink)
             continue
-        decoded = _loads(b"[" + b",".join(parts) + b"]")
-        del parts
+        decoded = _loads(b"[" + b",".join(payloads.parts()) + b"]")
+        del payloads
         if set(map(type, decoded)) != {dict}:
             raise CorruptRecord(f"a message of channel {cid} is not a JSON object")
         for sink in sinks[cid]:
@@ -1032,12 +1089,19 @@ class RunLog:
         chunks = [(c.chunk_start_offset, c.chunk_length, c.message_index_length,
                    tuple((cid, at) for cid, at in c.message_index_offsets.items() if cid in present))
                   for c in chunk_indexes]
-        proto = {}
+        proto: dict[int, Any] = {}
         for cid in present:
             channel = self._summary.channels[cid]
             if channel.message_encoding == daq_proto.MESSAGE_ENCODING and channel.topic == DAQ_ACCEL:
                 names_meta = channel.metadata.get("accel_channels", "")
                 proto[cid] = tuple(names_meta.split(",")) if names_meta else ()
+            elif channel.message_encoding == record_proto.MESSAGE_ENCODING:
+                schema = self._summary.schemas.get(channel.schema_id)
+                codec = record_proto.CODECS.get(schema.name) if schema is not None else None
+                if codec is None:
+                    raise run_log_error(self.path, f"{channel.topic}: no decoder for its protobuf schema "
+                                        f"{schema.name if schema is not None else channel.schema_id!r}")
+                proto[cid] = codec
         sinks = _make_sinks(self.path, present, proto)
         _decode_chunks(self.path, self._stream.fileno(), self._size, chunks, sinks,
                        lambda cid, piece, s: s.append(piece), proto)

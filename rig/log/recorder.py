@@ -7,7 +7,10 @@ the disk: when the queue is full, records are dropped and counted (``on_full="dr
 wall-clock runs), or the caller waits for room (``on_full="block"``, for virtual-clock runs,
 where nothing must be lost and there is no deadline to miss).
 
-Format version 2 (the default): ``/daq/accel`` blocks are protobuf messages with packed float64
+Format version 3 (the default): as version 2, but ``/motor/status`` is a protobuf message per
+record (:mod:`rig.log.record_proto`) and the DAQ blocks share the records' chunks, so the
+analysis of a sine test reads one chunk stream and no JSON. Format version 2:
+``/daq/accel`` blocks are protobuf messages with packed float64
 arrays (:mod:`rig.log.daq_proto`) in chunks of their own; every other channel has a named
 jsonschema schema (:data:`rig.log.topics.TOPIC_SCHEMAS`) and message encoding ``json``, the
 per-tick bulk topics (``/can/frames``, ``/loop/timing``, ``/controller/state``, ``/sim/truth``)
@@ -30,7 +33,7 @@ import warnings
 from typing import Any, Mapping, Sequence
 
 from rig.errors import RunLogError
-from rig.log import daq_proto
+from rig.log import daq_proto, record_proto
 from rig.log.mcap_writer import McapWriter
 from rig.log.records import ZSTD_AVAILABLE
 from rig.log.topics import (
@@ -41,6 +44,7 @@ from rig.log.topics import (
     DEFAULT_ACCEL_CHANNELS,
     LOOP_TIMING,
     MOTOR_COMMAND,
+    MOTOR_STATUS,
     RUN_SUMMARY,
     SIM_TRUTH,
     STRUT_COMMAND,
@@ -53,11 +57,14 @@ from rig.log.topics import (
 
 _HAVE_ZSTD = ZSTD_AVAILABLE  # chunks are zstd-compressed when zstandard is installed, else stored
 
-RIG_LOG_VERSION = "2"
+RIG_LOG_VERSION = "3"
 """Version of the run-log format written by default (metadata ``run.rig_log_version``)."""
 
-WRITABLE_VERSIONS = ("1", "2")
-"""Versions :class:`RunRecorder` can write (``rig_log_version``); the reader reads both."""
+WRITABLE_VERSIONS = ("1", "2", "3")
+"""Versions :class:`RunRecorder` can write (``rig_log_version``); the reader reads them all."""
+
+#: Version 3's binary status channels: topic -> codec (:mod:`rig.log.record_proto`).
+PROTO_TOPICS = {MOTOR_STATUS: record_proto.MOTOR_STATUS}
 
 #: Chunk streams of version 2 (docs/run-log-format.md, section Chunks): the DAQ samples, the
 #: per-tick bulk that the rig tests' analysis does not read (frames, timings, commands, the
@@ -187,7 +194,7 @@ class RunRecorder:
         ending in ``_accel_g`` of the first ``/daq/accel`` record.
     chunk_size : int
         Chunks are also closed when they exceed this many bytes (uncompressed).
-    rig_log_version : {"2", "1"}
+    rig_log_version : {"3", "2", "1"}
         The format to write (see the module's notes); a ``rig_log_version`` in `metadata`
         takes precedence.
 
@@ -264,6 +271,8 @@ class RunRecorder:
         self._queue: collections.deque = collections.deque()
         self._channels: dict[str, int] = {}
         self._daq_encode = None  # version 2: the protobuf encoder of /daq/accel, made with its channel
+        self._proto_encoders = ({topic: codec.encoder(encode_record) for topic, codec in PROTO_TOPICS.items()}
+                                if version == "3" else {})  # version 3: the binary status channels
         self._fast: dict[str, tuple] = {}  # topic -> (channel id, encoder) once its channel exists
         self._add_message = self._writer.add_message
         self._flush_after_s = self.flush_period_s - 1e-9  # not 101 ms by float rounding
@@ -388,11 +397,20 @@ class RunRecorder:
                 names = DEFAULT_ACCEL_CHANNELS
             self.accel_channels = tuple(names)
             channel_metadata["accel_channels"] = ",".join(names)
+        v3 = self.rig_log_version == "3"
         if topic == DAQ_ACCEL and v2:
+            # version 3: the samples share the records' chunks (half the chunks for the analysis)
             schema_id = self._writer.register_schema(daq_proto.SCHEMA_NAME, daq_proto.SCHEMA_ENCODING,
                                                      daq_proto.schema_data(self.accel_channels))
             channel_id = self._writer.register_channel(topic, daq_proto.MESSAGE_ENCODING, schema_id,
-                                                       channel_metadata, stream=STREAM_SAMPLES)
+                                                       channel_metadata, stream=STREAM_RECORDS if v3 else STREAM_SAMPLES)
+            self._channels[topic] = channel_id
+            return channel_id
+        if v3 and topic in PROTO_TOPICS:
+            codec = PROTO_TOPICS[topic]
+            schema_id = self._writer.register_schema(codec.schema_name, record_proto.SCHEMA_ENCODING, codec.schema_data())
+            channel_id = self._writer.register_channel(topic, record_proto.MESSAGE_ENCODING, schema_id,
+                                                       channel_metadata, stream=STREAM_RECORDS)
             self._channels[topic] = channel_id
             return channel_id
         if topic == DAQ_ACCEL:
@@ -480,13 +498,15 @@ class RunRecorder:
             log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
             if not 0 <= log_time_ns < 2**64:  # MCAP log times: unsigned 64-bit nanoseconds
                 raise ValueError(f"time_s {time_s} is outside the log's time range")
+            encode = encode_record
             if topic == DAQ_ACCEL and self.rig_log_version != "1":
                 if self._daq_encode is None:
                     self._channel_id(topic, full)
                     self._daq_encode = daq_proto.encoder(self.accel_channels)
-                data = self._daq_encode(full)
-            else:
-                data = encode_record(full)
+                encode = self._daq_encode
+            elif topic in self._proto_encoders:
+                encode = self._proto_encoders[topic]
+            data = encode(full)
         except (TypeError, ValueError, OverflowError, KeyError, struct.error) as e:  # one bad record must not end the log
             self._dropped_by_writer += 1
             self.encode_errors += 1
@@ -495,7 +515,7 @@ class RunRecorder:
             return
         channel_id = self._channel_id(topic, full)
         if topic != RUN_SUMMARY:
-            self._fast[topic] = (channel_id, self._daq_encode if topic == DAQ_ACCEL and self._daq_encode else encode_record)
+            self._fast[topic] = (channel_id, encode)
         self._append(channel_id, log_time_ns, data, time_s)
 
     def _append(self, channel_id: int, log_time_ns: int, data: bytes, time_s: float) -> None:

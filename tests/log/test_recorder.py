@@ -388,7 +388,7 @@ def test_close_is_idempotent_and_late_writes_are_dropped(tmp_path):
 
 def test_metadata_version_and_values(tmp_path):
     with pytest.raises(ValueError, match="rig_log_version"):
-        RunRecorder(tmp_path / "v.mcap", 0, {"rig_log_version": "3"}, "")
+        RunRecorder(tmp_path / "v.mcap", 0, {"rig_log_version": "4"}, "")
     with pytest.raises(RunLogError, match="cannot create"):
         RunRecorder(tmp_path / "no" / "such" / "dir.mcap", 0, {}, "")
     with RunRecorder(tmp_path / "m.mcap", 5, {"flag": True, "rate": 1000.0, "none": None}, "") as rec:
@@ -446,13 +446,13 @@ def test_foreign_mcap_is_refused(tmp_path):
 
 
 def test_other_version_is_refused(tmp_path):
-    path = tmp_path / "v3.mcap"
+    path = tmp_path / "v4.mcap"
     with open(path, "wb") as f:
         w = Writer(f)
         w.start()
-        w.add_metadata("run", {"rig_log_version": "3"})
+        w.add_metadata("run", {"rig_log_version": "4"})
         w.finish()
-    with pytest.raises(RunLogError, match="version '3' is not supported"):
+    with pytest.raises(RunLogError, match="version '4' is not supported"):
         RunLog.open(path)
 
 
@@ -537,21 +537,23 @@ def _every_reading_path(path, tmp_path):
 
 
 def test_a_flipped_chunk_is_corrupt_on_every_reading_path(real_log, tmp_path):
-    # version 2 keeps the DAQ blocks in chunks of their own: flip one of each kind
-    spans = _chunk_spans(real_log, "/phase")  # chunks of the phase markers hold the statuses too
+    # version 3 keeps the DAQ blocks with the records and the per-tick bulk in chunks of its
+    # own: flip one of each kind
+    spans = _chunk_spans(real_log, "/phase")  # chunks of the phase markers hold the samples and statuses too
     assert len(spans) >= 3
     start, length, compression = spans[len(spans) // 2]
     assert compression == "zstd" and start > 1000
-    daq_spans = [s for s in _chunk_spans(real_log, "/daq/accel") if s[0] > start]
-    daq_start, daq_length, _ = daq_spans[0]
-    assert daq_start not in {s[0] for s in spans}
+    assert start in {s[0] for s in _chunk_spans(real_log, "/daq/accel")}
+    tick_spans = [s for s in _chunk_spans(real_log, "/loop/timing") if s[0] > start]
+    tick_start, tick_length, _ = tick_spans[0]
+    assert tick_start not in {s[0] for s in spans}
     bad = _flipped(real_log, tmp_path / "bad0.mcap", start + length // 2)
-    bad = _flipped(bad, tmp_path / "bad.mcap", daq_start + daq_length // 2)
-    pattern = rf"bad\.mcap: the run log is corrupt \(chunk at offset ({start}|{daq_start}): "
+    bad = _flipped(bad, tmp_path / "bad.mcap", tick_start + tick_length // 2)
+    pattern = rf"bad\.mcap: the run log is corrupt \(chunk at offset {start}: "
     with RunLog.open(bad) as log:  # the summary is intact: the file opens
-        with pytest.raises(RunLogError, match=rf"corrupt \(chunk at offset {daq_start}: "):
-            log.accel()
-        for read in (log.phases, lambda: log.topic_table("/motor/status")):
+        with pytest.raises(RunLogError, match=rf"corrupt \(chunk at offset {tick_start}: "):
+            log.topic_table("/loop/timing", ("lateness_s",))
+        for read in (log.accel, log.phases, lambda: log.topic_table("/motor/status")):
             with pytest.raises(RunLogError, match=rf"corrupt \(chunk at offset {start}: "):
                 read()
     (start_s, length_s, _), = _chunk_spans(real_log, "/run/summary")
