@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import io
+import itertools
 import json
 import os
 import shlex
@@ -40,6 +41,7 @@ from rig.log.records import (
     MCAP_MAGIC,
     MESSAGE_HEAD,
     MESSAGE_INDEX_HEAD,
+    MAX_CHUNK_UNCOMPRESSED_BYTES,
     MESSAGE_RECORD_DTYPE,
     OP_ATTACHMENT_INDEX,
     OP_CHANNEL,
@@ -55,6 +57,7 @@ from rig.log.records import (
     CorruptRecord,
     check_footer,
     chunk_data,
+    chunk_data_into,
     iter_records,
     open_log_file,
     run_log_error,
@@ -74,8 +77,6 @@ try:  # optional: decodes JSON several times faster than the stdlib
 except ImportError:  # pragma: no cover
     _loads = json.loads
 
-_HEAD_BYTES = np.arange(MESSAGE_RECORD_DTYPE.itemsize)  # byte positions of a message record's head
-
 
 class _Payloads:
     """One channel's messages of a batch of chunks, where they lie: ``buf[starts[i]:ends[i]]``.
@@ -94,15 +95,6 @@ class _Payloads:
         sizes = np.fromiter(map(len, parts), dtype=np.int64, count=len(parts))
         ends = np.cumsum(sizes)
         return cls(b"".join(parts), ends - sizes, ends)
-
-    @staticmethod
-    def merge(pieces: Sequence["_Payloads"]) -> "_Payloads":
-        if len(pieces) == 1:
-            return pieces[0]
-        shifts = np.cumsum([0] + [len(p.buf) for p in pieces[:-1]])
-        return _Payloads(b"".join(bytes(p.buf) for p in pieces),
-                         np.concatenate([p.starts + k for p, k in zip(pieces, shifts.tolist())]),
-                         np.concatenate([p.ends + k for p, k in zip(pieces, shifts.tolist())]))
 
     def __len__(self) -> int:
         return int(self.starts.size)
@@ -159,7 +151,7 @@ def _messages_by_index_many(data: bytes, index_bytes: bytes, wanted: Sequence[tu
         raise CorruptRecord("a message index points outside the chunk")
     offsets = offsets_u.astype(np.int64)
     raw = np.frombuffer(data, dtype=np.uint8)
-    heads = raw[offsets[:, None] + _HEAD_BYTES].view(MESSAGE_RECORD_DTYPE).ravel()
+    heads = daq_proto.message_rows(raw, offsets, MESSAGE_RECORD_DTYPE.itemsize).copy().view(MESSAGE_RECORD_DTYPE).ravel()
     expected = np.repeat(np.array(entry_channels, dtype=np.uint16), counts)
     if not (np.array_equal(heads["opcode"], np.full(total, OP_MESSAGE, dtype=np.uint8))
             and np.array_equal(heads["channel"], expected)):
@@ -364,9 +356,11 @@ class _AccelSink:
         self.n_blocks_hint = n_blocks_hint
         self.out: dict[str, np.ndarray] | None = None
         self.n = 0
-        self.first: list[np.ndarray] = []
-        self.lengths: list[np.ndarray] = []
-        self.block_t: list[np.ndarray] = []
+        # per block: first sample index, samples, time; allocated once for the hinted blocks
+        self.first = np.empty(n_blocks_hint, dtype=np.int64)
+        self.lengths = np.empty(n_blocks_hint, dtype=np.int64)
+        self.block_t = np.empty(n_blocks_hint, dtype=float)
+        self.n_blocks = 0
         self.rates: set = set()
         self.overruns = 0
 
@@ -418,7 +412,7 @@ class _AccelSink:
     def append(self, piece) -> None:
         names, channels, first, lengths, block_t, rates, overruns = piece
         if names != self.names:
-            if self.out is not None or self.first:
+            if self.out is not None or self.n_blocks:
                 raise run_log_error(self.path, f"{DAQ_ACCEL} blocks disagree on the channels ({', '.join(names)} vs {', '.join(self.names)})")
             self.names = names
         n_new = int(lengths.sum())
@@ -440,23 +434,30 @@ class _AccelSink:
         for name in names:
             self.out[name][self.n : need] = channels[name]
         self.n = need
-        self.first.append(first)
-        self.lengths.append(lengths)
-        self.block_t.append(block_t)
+        k0, k1 = self.n_blocks, self.n_blocks + first.size
+        if k1 > self.first.size:  # more blocks than the statistics said: grow by half
+            capacity = max(k1, self.first.size + self.first.size // 2)
+            for attr in ("first", "lengths", "block_t"):
+                old = getattr(self, attr)
+                grown = np.empty(capacity, dtype=old.dtype)
+                grown[:k0] = old[:k0]
+                setattr(self, attr, grown)
+        self.first[k0:k1] = first
+        self.lengths[k0:k1] = lengths
+        self.block_t[k0:k1] = block_t
+        self.n_blocks = k1
         self.rates |= rates
         self.overruns += overruns
 
     def finish(self) -> AccelSeries:
         names = self.names
-        if not self.first:
+        if not self.n_blocks:
             return AccelSeries(np.array([], dtype=float), {n: np.array([], dtype=float) for n in names}, float("nan"))
         if len(self.rates) != 1:
             raise run_log_error(self.path, f"{DAQ_ACCEL} blocks disagree on the sample rate ({sorted(self.rates)} Hz)")
         rate = float(next(iter(self.rates)))
-        first = np.concatenate(self.first)
-        lengths = np.concatenate(self.lengths)
-        block_t = np.concatenate(self.block_t)
-        self.first = self.lengths = self.block_t = []
+        k = self.n_blocks
+        first, lengths, block_t = self.first[:k], self.lengths[:k], self.block_t[:k]
         total = self.n
         channels = {}
         for name, arr in (self.out or {}).items():
@@ -476,7 +477,7 @@ class _AccelSink:
         shift = first - starts  # sample index minus position, per block
         runs = np.flatnonzero(np.diff(shift)) + 1  # blocks where the shift changes (gaps)
         bounds = np.concatenate(([0], runs, [first.size]))
-        step = 1 << 20
+        step = 1 << 16  # 0.5 MB temporaries: the time base costs no more than its own array
         for b0, b1 in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
             pos0 = int(starts[b0])
             pos1 = int(starts[b1 - 1] + lengths[b1 - 1])
@@ -496,38 +497,19 @@ class _ProtoAccelSink(_AccelSink):
     """Decodes version 2's protobuf ``/daq/accel`` blocks into the accel arrays, many chunks at a
     time (:func:`rig.log.daq_proto.decode_blocks`: a few numpy operations per batch, not per block)."""
 
-    BATCH_BLOCKS = 8192
-
     def __init__(self, path: str, names: tuple[str, ...], n_blocks_hint: int = 0) -> None:
         if not names:
             raise run_log_error(path, f"the run log is corrupt (its protobuf {DAQ_ACCEL} channel has no accel_channels metadata)")
         super().__init__(path, names, n_blocks_hint)
-        self.pending: list[_Payloads] = []
-        self.n_pending = 0
 
-    def decode_raw(self, log_times: np.ndarray, payloads: _Payloads, codec) -> _Payloads:
-        return payloads
+    def decode_raw(self, log_times: np.ndarray, payloads: _Payloads, codec) -> tuple:
+        # decoded now: the payloads lie in the scan's reused buffer
+        return daq_proto.decode_blocks_at(payloads.buf, payloads.starts, payloads.ends, len(self.names))
 
-    def append(self, payloads: _Payloads) -> None:
-        self.pending.append(payloads)
-        self.n_pending += len(payloads)
-        if self.n_pending >= self.BATCH_BLOCKS:
-            self._drain()
-
-    def _drain(self) -> None:
-        if not self.pending:
-            return
-        merged = _Payloads.merge(self.pending)
-        self.pending, self.n_pending = [], 0
-        time_s, first, rate, overrun, samples, lengths = daq_proto.decode_blocks_at(merged.buf, merged.starts,
-                                                                                    merged.ends, len(self.names))
-        del merged
+    def append(self, decoded: tuple) -> None:
+        time_s, first, rate, overrun, samples, lengths = decoded
         super().append((self.names, dict(zip(self.names, samples)), first, lengths, time_s,
                         set(np.unique(rate).tolist()), int(np.count_nonzero(overrun))))
-
-    def finish(self) -> "AccelSeries":
-        self._drain()
-        return super().finish()
 
 
 def _binary_records(payloads: _Payloads, codec) -> list[dict]:
@@ -561,6 +543,37 @@ def _make_sinks(path: str, specs: Mapping[int, list[tuple]], proto: Mapping[int,
     return sinks
 
 
+def _chunk_record(raw, length: int) -> tuple[str, int, int, memoryview]:
+    """The compression, uncompressed size, CRC-32 and compressed records of the chunk record
+    ``raw[:length]`` (its message indexes may follow).
+
+    Raises
+    ------
+    CorruptRecord
+        If it is not a chunk record of `length` bytes or its fields do not fit it.
+    """
+    opcode, record_length = RECORD_HEAD.unpack_from(raw, 0)
+    if opcode != OP_CHUNK or 9 + record_length != length:
+        raise CorruptRecord(f"no chunk record of {length} bytes there (opcode {opcode:#x}, length {record_length})")
+    _t0, _t1, uncompressed_size, crc, compression_length = CHUNK_HEAD.unpack_from(raw, 9)
+    at = 9 + CHUNK_HEAD.size
+    if at + compression_length + 8 > length:
+        raise CorruptRecord(f"bad compression name length {compression_length}")
+    compression = bytes(raw[at : at + compression_length]).decode("utf-8")
+    at += compression_length
+    (data_length,) = struct.unpack_from("<Q", raw, at)
+    at += 8
+    if at + data_length != length:
+        raise CorruptRecord(f"its records length {data_length} does not fill the chunk record")
+    return compression, uncompressed_size, crc, memoryview(raw)[at:length]
+
+
+def _check_bounds(size: int, chunk: tuple) -> None:
+    start, length, index_length = chunk[0], chunk[1], chunk[2]
+    if start < 0 or length < 9 + CHUNK_HEAD.size + 8 or start + length + index_length > size:
+        raise CorruptRecord("its index points outside the file")
+
+
 def _read_chunk(fd: int, size: int, chunk: tuple, dctx) -> tuple[bytes, bytes]:
     """The checked, decompressed data of a chunk and the bytes of its message indexes.
 
@@ -570,32 +583,111 @@ def _read_chunk(fd: int, size: int, chunk: tuple, dctx) -> tuple[bytes, bytes]:
         If the chunk record does not match its index, lies outside the file, does not
         decompress, or its data has another size or CRC-32 than the chunk declares.
     """
+    _check_bounds(size, chunk)
     start, length, index_length = chunk[0], chunk[1], chunk[2]
-    if start < 0 or length < 9 + CHUNK_HEAD.size + 8 or start + length + index_length > size:
-        raise CorruptRecord("its index points outside the file")
     raw = os.pread(fd, length + index_length, start)  # the message indexes follow the chunk
     if len(raw) != length + index_length:
         raise CorruptRecord("the file ends inside the chunk")
-    opcode, record_length = RECORD_HEAD.unpack_from(raw, 0)
-    if opcode != OP_CHUNK or 9 + record_length != length:
-        raise CorruptRecord(f"no chunk record of {length} bytes there (opcode {opcode:#x}, length {record_length})")
-    _t0, _t1, uncompressed_size, crc, compression_length = CHUNK_HEAD.unpack_from(raw, 9)
-    at = 9 + CHUNK_HEAD.size
-    if at + compression_length + 8 > length:
-        raise CorruptRecord(f"bad compression name length {compression_length}")
-    compression = raw[at : at + compression_length].decode("utf-8")
-    at += compression_length
-    (data_length,) = struct.unpack_from("<Q", raw, at)
-    at += 8
-    if at + data_length != length:
-        raise CorruptRecord(f"its records length {data_length} does not fill the chunk record")
-    data = chunk_data(compression, memoryview(raw)[at:length], uncompressed_size, crc, dctx)
-    return data, (raw[length:] if index_length else b"")
+    compression, uncompressed_size, crc, data = _chunk_record(raw, length)
+    return chunk_data(compression, data, uncompressed_size, crc, dctx), (raw[length:] if index_length else b"")
+
+
+_PREALLOCATE_MAX_BYTES = 64 * 1024 * 1024
+
+
+class _BatchBuffers:
+    """The two buffers a scan reuses for every batch of chunks: the chunk records as read, and
+    their decompressed data side by side (grown when a batch needs more, never shrunk), so
+    reading allocates no bytes object per chunk and the scan's memory does not grow with the log."""
+
+    def __init__(self, chunks: Sequence[tuple] = (), batch: int = 1) -> None:
+        # sized for the largest batch the chunk index announces (its records, its data), so that
+        # they are allocated once: a buffer grown and freed leaves its pages to the process
+        raw_need = data_need = 0
+        for b0 in range(0, len(chunks), batch):
+            part = chunks[b0 : b0 + batch]
+            lo = min(c[0] for c in part)
+            hi = max(c[0] + c[1] + c[2] for c in part)
+            total = sum(c[1] + c[2] for c in part)
+            raw_need = max(raw_need, hi - lo if hi - lo <= self._near(total) else total)
+            data_need = max(data_need, sum(c[4] for c in part if len(c) > 4 and 0 <= c[4] <= MAX_CHUNK_UNCOMPRESSED_BYTES))
+        # an index that announces more than this is grown into by read() as the chunks come
+        self.raw = bytearray(min(raw_need, _PREALLOCATE_MAX_BYTES))
+        self.data = bytearray(min(data_need, _PREALLOCATE_MAX_BYTES))
+
+    @staticmethod
+    def _near(total: int) -> int:
+        """How far apart a batch's chunks may lie to be read at once, bytes (the gaps are read too)."""
+        return 3 * total + (1 << 18)
+
+    @staticmethod
+    def view(buf: bytearray, n: int) -> tuple[bytearray, memoryview]:
+        if len(buf) < n:
+            buf = bytearray(max(n, len(buf) + len(buf) // 2))
+        return buf, memoryview(buf)
+
+    def read(self, path: str, fd: int, size: int, batch: Sequence[tuple], dctx) -> tuple[memoryview, list]:
+        """Read, decompress and check a batch of chunks.
+
+        Returns
+        -------
+        tuple
+            ``(data, read)``: the batch's decompressed data (a view into the reused buffer: valid
+            until the next batch) and per chunk ``(its data, its message index bytes, chunk,
+            offset of its data in data)``.
+
+        Raises
+        ------
+        RunLogError
+            As :func:`_decode_chunks`, naming the chunk.
+        """
+        spans = [chunk[1] + chunk[2] for chunk in batch]
+        for chunk in batch:
+            with _chunk_errors(path, chunk):
+                _check_bounds(size, chunk)
+        lo = min(chunk[0] for chunk in batch)
+        hi = max(chunk[0] + n for chunk, n in zip(batch, spans))
+        total = sum(spans)
+        if hi - lo <= self._near(total):  # the batch's chunks lie close together: one read
+            self.raw, raw = self.view(self.raw, hi - lo)
+            got = os.preadv(fd, [raw[: hi - lo]], lo) if hasattr(os, "preadv") else None
+            if got is None:
+                raw[: hi - lo] = os.pread(fd, hi - lo, lo)
+                got = hi - lo
+            places = [chunk[0] - lo for chunk in batch]
+        else:
+            self.raw, raw = self.view(self.raw, total)
+            places = list(itertools.accumulate(spans, initial=0))[:-1]
+            got = hi - lo
+            for chunk, at, n in zip(batch, places, spans):
+                raw[at : at + n] = os.pread(fd, n, chunk[0])
+        heads = []
+        for chunk, at, n in zip(batch, places, spans):
+            with _chunk_errors(path, chunk):
+                if got < hi - lo and at + n > got:
+                    raise CorruptRecord("the file ends inside the chunk")
+                head = _chunk_record(raw[at : at + n], chunk[1])
+                if head[1] > MAX_CHUNK_UNCOMPRESSED_BYTES:
+                    raise CorruptRecord(f"it declares {head[1]} bytes of uncompressed data, beyond the cap of "
+                                        f"{MAX_CHUNK_UNCOMPRESSED_BYTES} bytes (64 MiB) of a run log's chunk")
+                heads.append(head)
+        out_total = sum(h[1] for h in heads)
+        self.data, data = self.view(self.data, out_total)
+        read = []
+        base = 0
+        for chunk, at, head in zip(batch, places, heads):
+            compression, uncompressed_size, crc, compressed = head
+            with _chunk_errors(path, chunk):
+                chunk_data_into(compression, compressed, uncompressed_size, crc, data[base : base + uncompressed_size], dctx)
+            read.append((data[base : base + uncompressed_size], raw[at + chunk[1] : at + chunk[1] + chunk[2]], chunk, base))
+            base += uncompressed_size
+        return data[:base], read
 
 
 #: Chunks read and checked together by :func:`_decode_chunks` (one numpy gather of their message
-#: records' heads, one JSON parse per channel): about 13 s of a run log's 50 ms chunks.
-BATCH_CHUNKS = 256
+#: records' heads, one JSON parse per channel): 3.2 s of a chunk stream's 50 ms chunks, about 1 MB
+#: of a sine test's records, so that the buffers stay small beside an hour's arrays.
+BATCH_CHUNKS = 64
 
 
 def _index_entries(index_bytes: bytes, wanted: Sequence[tuple[int, int]], base: int) -> list[np.ndarray]:
@@ -621,17 +713,18 @@ def _index_entries(index_bytes: bytes, wanted: Sequence[tuple[int, int]], base: 
     return out
 
 
-def _messages_of_batch(read: list[tuple[bytes, bytes, tuple]]) -> dict[int, tuple[np.ndarray, _Payloads]] | None:
+def _messages_of_batch(big, read: list[tuple]) -> dict[int, tuple[np.ndarray, _Payloads]] | None:
     """The messages of several chunks' wanted channels, checked with one gather for all of them.
 
-    `read` holds ``(data, index bytes, chunk)`` per chunk, in order. Returns, per channel, its
-    log times and payloads in chunk order; None if anything does not check out (the caller
-    then reads the chunks one by one, which names the failing chunk) or a chunk has no index.
+    `big` holds the chunks' decompressed data side by side and `read` holds ``(data, index
+    bytes, chunk, offset of data in big)`` per chunk, in order (:meth:`_BatchBuffers.read`).
+    Returns, per channel, its log times and payloads (in `big`) in chunk order; None if anything
+    does not check out (the caller then reads the chunks one by one, which names the failing
+    chunk) or a chunk has no index.
     """
-    datas, entries_all, groups = [], [], []  # groups: (channel id, count, chunk base, chunk end)
-    base = 0
-    for data, index_bytes, chunk in read:
-        if not index_bytes:
+    entries_all, groups = [], []  # groups: (channel id, count, chunk base, chunk end)
+    for data, index_bytes, chunk, base in read:
+        if not len(index_bytes):
             return None
         try:
             entries = _index_entries(index_bytes, chunk[3], chunk[0] + chunk[1])
@@ -642,19 +735,15 @@ def _messages_of_batch(read: list[tuple[bytes, bytes, tuple]]) -> dict[int, tupl
             if e.size:
                 entries_all.append(e)
                 groups.append((cid, e.size, base, base + n))
-        datas.append(data)
-        base += n
     out: dict[int, tuple[np.ndarray, _Payloads]] = {}
     if not entries_all:
         return out
-    big = b"".join(datas)
-    del datas
     cids_g, counts_g, bases_g, ends_g = (np.array(x, dtype=np.int64) for x in zip(*groups))
     at = np.concatenate(entries_all).astype(np.int64) + np.repeat(bases_g, counts_g)
     limit = np.repeat(ends_g, counts_g)
     if np.any(at > limit - 31):  # a message record's head must lie inside its chunk
         return None
-    heads = np.frombuffer(big, dtype=np.uint8)[at[:, None] + _HEAD_BYTES].view(MESSAGE_RECORD_DTYPE).ravel()
+    heads = daq_proto.message_rows(big, at, MESSAGE_RECORD_DTYPE.itemsize).view(MESSAGE_RECORD_DTYPE).ravel()
     lengths = heads["length"]
     if (np.any(heads["opcode"] != OP_MESSAGE) or not np.array_equal(heads["channel"], np.repeat(cids_g, counts_g))
             or lengths.min() < 22 or lengths.max() > np.uint64(len(big))):
@@ -675,13 +764,17 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
                    proto: Mapping[int, tuple[str, ...]] | None = None) -> None:
     """Read, check and decode chunks in order; ``emit(cid, piece, sink)`` for each sink of each channel.
 
-    Chunks are read :data:`BATCH_CHUNKS` at a time: each is read, decompressed and CRC-checked,
+    Chunks are read :data:`BATCH_CHUNKS` at a time into buffers reused for every batch (one
+    read when they lie close together; zstd decompressed straight into place) and CRC-checked,
     then the batch's message indexes are checked with one gather and each channel's messages of
     the batch are decoded at once (pieces in chunk order). A batch that does not check out is
     read again chunk by chunk, which names the corrupt chunk.
 
-    `proto` maps the ids of protobuf ``/daq/accel`` channels (version 2) to their channel names:
-    their messages go raw to sinks that take them (``raw``), as decoded dicts to the others.
+    `proto` maps the ids of binary channels to their decoders: protobuf ``/daq/accel`` (versions
+    2, 3) to its channel names, version 3's status channels to their
+    :class:`rig.log.record_proto.RecordCodec`. Their messages go where they lie to sinks with a
+    ``decode_raw``, as decoded dicts to the others. A sink must not keep a reference to the
+    batch's buffer past its call: the next batch reuses it.
 
     Raises
     ------
@@ -689,15 +782,12 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
         ``"<path>: the run log is corrupt (chunk at offset N: ...)"`` for any failure of a chunk.
     """
     dctx = zstd_decompressor()
+    buffers = _BatchBuffers(chunks, BATCH_CHUNKS)
     for b0 in range(0, len(chunks), BATCH_CHUNKS):
         batch = chunks[b0 : b0 + BATCH_CHUNKS]
-        read = []
-        for chunk in batch:
-            with _chunk_errors(path, chunk):
-                data, index_bytes = _read_chunk(fd, size, chunk, dctx)
-            read.append((data, index_bytes, chunk))
+        big, read = buffers.read(path, fd, size, batch, dctx)
         try:
-            messages = _messages_of_batch(read)
+            messages = _messages_of_batch(big, read)
         except Exception:  # noqa: BLE001 - anything odd: the chunk-by-chunk path says what and where
             messages = None
         if messages is not None:
@@ -705,9 +795,9 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
             with _chunk_errors(path, batch[0]):
                 _emit_messages(messages, sinks, emit, proto)
             continue
-        for data, index_bytes, chunk in read:
+        for data, index_bytes, chunk, _ in read:
             with _chunk_errors(path, chunk):
-                if index_bytes:
+                if len(index_bytes):
                     per_chunk = _messages_by_index_many(data, index_bytes, chunk[3], chunk[0] + chunk[1])
                 else:
                     per_chunk = {}
@@ -1087,7 +1177,8 @@ class RunLog:
         chunk_indexes = [c for c in self._summary.chunk_indexes if not present.keys().isdisjoint(c.message_index_offsets)]
         chunk_indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
         chunks = [(c.chunk_start_offset, c.chunk_length, c.message_index_length,
-                   tuple((cid, at) for cid, at in c.message_index_offsets.items() if cid in present))
+                   tuple((cid, at) for cid, at in c.message_index_offsets.items() if cid in present),
+                   c.uncompressed_size)
                   for c in chunk_indexes]
         proto: dict[int, Any] = {}
         for cid in present:

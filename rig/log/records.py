@@ -178,6 +178,36 @@ def chunk_data(compression: str, data, uncompressed_size: int, crc: int, dctx=No
     return records
 
 
+def chunk_data_into(compression: str, data, uncompressed_size: int, crc: int, out: memoryview, dctx=None) -> None:
+    """:func:`chunk_data` written into `out` (a preallocated buffer of ``uncompressed_size`` bytes).
+
+    zstd chunks are decompressed straight into `out` (no bytes object per chunk); other
+    compressions go through :func:`chunk_data` and are copied. Raises as :func:`chunk_data`.
+    """
+    if uncompressed_size > MAX_CHUNK_UNCOMPRESSED_BYTES:
+        raise CorruptRecord(f"it declares {uncompressed_size} bytes of uncompressed data, beyond the cap of "
+                            f"{MAX_CHUNK_UNCOMPRESSED_BYTES} bytes (64 MiB) of a run log's chunk")
+    if compression != "zstd" or zstandard is None:
+        out[:] = chunk_data(compression, data, uncompressed_size, crc, dctx)
+        return
+    try:
+        reader = (dctx or zstandard.ZstdDecompressor()).stream_reader(data)
+        n = reader.readinto(out) if uncompressed_size else 0
+        while n < uncompressed_size:  # readinto may return early: read on until the frame ends
+            more = reader.readinto(out[n:])
+            if not more:
+                break
+            n += more
+        extra = reader.read(1)
+    except (zstandard.ZstdError, MemoryError) as e:
+        raise CorruptRecord(f"zstd decompression failed: {e}") from e
+    if n != uncompressed_size or extra:
+        raise CorruptRecord(f"its data decompress to {n if not extra else 'more than ' + str(n)} bytes, "
+                            f"not the {uncompressed_size} it declares")
+    if crc and zlib.crc32(out) != crc:
+        raise CorruptRecord("CRC mismatch of its data")
+
+
 def iter_records(data: bytes, past_end: str = "runs past the end of the chunk") -> Iterator[tuple[int, int, int]]:
     """Walk the records of a chunk's (decompressed) data in order.
 

@@ -25,6 +25,7 @@ from rig.errors import RunLogError
 from rig.log.recorder import RunRecorder
 from rig.log.recover import RECOVERY_METADATA_NAME, add_recover_parser, cmd_recover, recover_log
 from rig.log.reader import RunLog
+from rig.log.records import MCAP_MAGIC, OP_CHUNK, RECORD_HEAD
 
 REPO = Path(__file__).resolve().parents[2]
 START_NS = 1_700_000_000_000_000_000
@@ -431,9 +432,27 @@ safety:
 """
 
 
+def _first_chunk_end(path: Path) -> int | None:
+    """The file offset just after the first complete chunk record of a log being written, or
+    None while it holds none (the header and metadata alone: under load the poll can see the
+    file before the recorder's first flush, and the header's growth is not a chunk)."""
+    data = path.read_bytes()
+    pos = len(MCAP_MAGIC)
+    while pos + RECORD_HEAD.size <= len(data):
+        opcode, length = RECORD_HEAD.unpack_from(data, pos)
+        end = pos + RECORD_HEAD.size + length
+        if end > len(data):
+            return None
+        if opcode == OP_CHUNK:
+            return end
+        pos = end
+    return None
+
+
 def _kill_realtime_run(tmp_path: Path, grown_bytes: int, then_s: float) -> tuple[float, Path]:
     """Start ``rig run sine --case passive --realtime`` on the CLI path, wait (polling the file)
-    until its log holds a first chunk and has then grown by `grown_bytes`, then `then_s` more
+    until its log holds a first chunk and has then grown beyond it by `grown_bytes` (0: the
+    flush's next chunk), then `then_s` more
     (the moment of the kill inside a chunk's 50 ms: a growth is a chunk just written), SIGKILL
     it; returns the Unix time of the kill and the log's path."""
     config = tmp_path / "loaded.yaml"
@@ -447,10 +466,9 @@ def _kill_realtime_run(tmp_path: Path, grown_bytes: int, then_s: float) -> tuple
         size0 = None
         while time.monotonic() < deadline and proc.poll() is None:
             if broken.exists():
-                size = broken.stat().st_size
                 if size0 is None:
-                    size0 = size  # the header and the metadata, before any chunk
-                elif size > size0 + grown_bytes:
+                    size0 = _first_chunk_end(broken)  # the first flush's first chunk is on disk
+                if size0 is not None and broken.stat().st_size > size0 + grown_bytes:
                     break
             time.sleep(0.005)
         time.sleep(then_s)  # where the kill falls against the chunk boundaries, not a wait for anything
