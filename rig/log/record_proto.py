@@ -20,6 +20,7 @@ mcap-protobuf-support, Foxglove and any protobuf decoder read the channel from t
 from __future__ import annotations
 
 import json
+import operator
 import struct
 from typing import Any, Callable, Mapping, Sequence
 
@@ -79,37 +80,46 @@ class RecordCodec:
     def encoder(self, fallback: Callable[[Mapping[str, Any]], bytes]) -> Callable[[Mapping[str, Any]], bytes]:
         """A function ``encode(record) -> bytes``.
 
+        A record with exactly the message's keys, numbers where numbers belong (an int in a
+        ``double`` field is stored as a float, a bool as 0 or 1) and strings where strings
+        belong is written in the fixed layout; any other record as its JSON text.
+
         Parameters
         ----------
         fallback : callable
             ``fallback(record) -> bytes``: the JSON text of a record that does not fit (the
             recorder's ``encode_record``); what it raises, ``encode`` raises.
         """
-        pack, tags, fixed_names, doubles = self._head.pack, self._head_tags, self._fixed_names, self._doubles
+        # the values packed with a zero byte before each, then the tags put in those bytes
+        pack = struct.Struct("<" + "".join("xd" if kind == "double" else "xq" for _, _, kind in self._fixed)).pack
+        tags = bytes(self._head_tags)
+        getter = operator.itemgetter(*self._fixed_names)
         keys, strings = self._keys, self._strings
-        string_tags = [bytes([number << 3 | 2]) for number, _ in strings]
+        string_fields = [(name, number << 3 | 2, {}) for number, name in strings]  # each with its cache of encodings
         json_tag = bytes([JSON_FIELD << 3 | 2])
         varint = daq_proto.varint
 
         def encode(record) -> bytes:
             if record.keys() == keys:
-                values = [record[name] for name in fixed_names]
-                if all(isinstance(v, (float, int)) and v.__class__ is not bool if name in doubles
-                       else isinstance(v, int) and v.__class__ is not bool for name, v in zip(fixed_names, values)):
-                    parts = []
-                    for (_, name), tag in zip(strings, string_tags):
+                try:
+                    head = bytearray(pack(*getter(record)))
+                except (struct.error, TypeError, OverflowError):  # None, a string, an int beyond 64 bits
+                    head = None
+                if head is not None:
+                    head[0::9] = tags
+                    for name, tag, cache in string_fields:
                         text = record[name]
-                        if type(text) is not str:
-                            break
-                        data = text.encode("utf-8")
-                        parts.append(tag + varint(len(data)) + data)
+                        field = cache.get(text) if text.__class__ is str else None
+                        if field is None:
+                            if text.__class__ is not str:
+                                break
+                            data = text.encode("utf-8")
+                            field = bytes([tag]) + varint(len(data)) + data
+                            if len(cache) < 256:  # a state takes a few values: encode each once
+                                cache[text] = field
+                        head += field
                     else:
-                        try:
-                            head = pack(*[x for pair in zip(tags, values) for x in pair])
-                        except (struct.error, OverflowError):  # an int beyond 64 bits: JSON keeps it
-                            pass
-                        else:
-                            return head + b"".join(parts)
+                        return bytes(head)
             data = fallback(record)
             return json_tag + varint(len(data)) + data
 
