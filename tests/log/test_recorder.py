@@ -108,7 +108,7 @@ def _proto_decoder(descriptor_set: bytes):
     assert dict((f, v) for f, _, v in fd if f in (2, 12)) == {2: b"rig", 12: b"proto3"}
     (message,) = [v for f, _, v in fd if f == 4]
     md = _wire(message)
-    assert [v for f, _, v in md if f == 1] == [b"DaqAccel"]
+    assert [v for f, _, v in md if f == 1] in ([b"DaqAccel"], [b"MotorStatus"])
     fields = {}
     for f, _, v in md:
         if f == 2:
@@ -128,6 +128,8 @@ def _proto_decoder(descriptor_set: bytes):
                 out[name] = struct.unpack("<q", value)[0]
             elif type_ == 8:
                 out[name] = bool(value)
+            elif type_ == 9:
+                out[name] = value.decode()
             else:
                 raise AssertionError(f"type {type_}")
         return out
@@ -189,7 +191,7 @@ def test_round_trip_of_every_topic(tmp_path):
         assert log.topics["/daq/accel"] == 300
 
 
-@pytest.mark.parametrize("version", ["1", "2"])
+@pytest.mark.parametrize("version", ["1", "2", "3"])
 def test_plain_mcap_library_reads_it_without_our_code(tmp_path, version):
     path = tmp_path / "run.mcap"
     _write_all_topics(path, ticks=50, version=version)
@@ -207,27 +209,36 @@ def test_plain_mcap_library_reads_it_without_our_code(tmp_path, version):
         assert set(topics) == set(TOPIC_SCHEMAS) - vehicle_only
         for ch in topics.values():
             schema = summary.schemas[ch.schema_id]
-            if ch.topic == "/daq/accel" and version == "2":
+            if ch.topic == "/daq/accel" and version != "1":
                 assert ch.message_encoding == "protobuf" and schema.encoding == "protobuf"
                 assert schema.name == "rig.DaqAccel"
+                continue
+            if ch.topic == "/motor/status" and version == "3":
+                assert ch.message_encoding == "protobuf" and schema.encoding == "protobuf"
+                assert schema.name == "rig.MotorStatus"
                 continue
             assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
             assert schema.name.startswith("rig.")
             json.loads(schema.data)
         validators = {cid: jsonschema.Draft7Validator(json.loads(summary.schemas[ch.schema_id].data))
                       for cid, ch in summary.channels.items() if ch.message_encoding == "json" and jsonschema}
-        n, blocks = 0, []
+        n, blocks, statuses = 0, [], []
         for schema, channel, message, decoded in reader.iter_decoded_messages():
             if channel.id in validators:
                 validators[channel.id].validate(decoded)
             if channel.topic == "/daq/accel":
                 blocks.append(decoded)
+            if channel.topic == "/motor/status":
+                statuses.append(decoded)
             assert message.log_time == START_NS + round(decoded["time_s"] * 1e9)
             n += 1
         assert n == 2 + 50 * 7 + 50 // 5 + 1 + 1 + 1
         # the DAQ blocks decode to the records written, in either encoding
         assert [{k: b[k] for k in sorted(b)} for b in blocks] == [
             {k: v for k, v in sorted({"time_s": t, **rec}.items())} for t, rec in map(_accel_block, range(50))]
+        # and the motor's statuses to the records written (version 3: protobuf, from the schema alone)
+        assert statuses == [{"time_s": k / 1000, "crank_angle_rad": 0.01 * k, "crank_speed_rad_s": 10.0, "current_a": 1.5,
+                             "state": "run", "fault_code": 0, "counter": k % 16, "age_s": 0.0005} for k in range(50)]
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         assert metadata["run"]["rig_log_version"] == version
         assert metadata["run"]["start_time_ns"] == str(START_NS)

@@ -93,9 +93,9 @@ def test_a_version_1_log_exports_and_recovers(tmp_path):
         np.testing.assert_array_equal(log.accel().body_accel_g, accel.body_accel_g[: len(log.accel())])
 
 
-@pytest.mark.parametrize("version", ["1", "2"])
+@pytest.mark.parametrize("version", ["1", "2", "3"])
 def test_both_versions_give_the_same_samples_and_tables(tmp_path, version):
-    """The current recorder still writes version 1 on request; both versions read back the same."""
+    """The current recorder still writes versions 1 and 2 on request; all read back the same."""
     rng = np.random.default_rng(3)
     blocks = rng.standard_normal((40, 3, 5))
     blocks[7, 1, 2] = np.nan  # a non-finite sample survives both encodings as NaN
