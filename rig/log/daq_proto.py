@@ -1,4 +1,4 @@
-"""The binary ``/daq/accel`` channel of run log version 2: one protobuf message per DAQ block.
+"""The binary ``/daq/accel`` channel of run log versions 2 and 3: one protobuf message per DAQ block.
 
 Message ``rig.DaqAccel`` (proto3), encoded by hand here (no protobuf package needed to write or
 read it; any protobuf decoder, mcap-protobuf-support and Foxglove decode it from the schema, a

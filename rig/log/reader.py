@@ -4,8 +4,10 @@
 :class:`~rig.errors.RunLogError` with a one-line message naming the file and the problem
 otherwise. Topics are read chunk by chunk straight from the MCAP index and decoded in bulk
 (one ``json.loads`` per chunk and topic), which is several times faster than iterating
-``mcap``'s messages one by one. Versions 1 and 2 of the format are read; version 2's protobuf
-``/daq/accel`` blocks are decoded in batches of many chunks (:mod:`rig.log.daq_proto`).
+``mcap``'s messages one by one. Versions 1, 2 and 3 of the format are read; the binary
+channels (protobuf ``/daq/accel`` blocks since version 2, :mod:`rig.log.daq_proto`; version 3's
+``/motor/status``, :mod:`rig.log.record_proto`) are decoded in batches of many chunks with a
+few numpy operations, where the messages lie in the decompressed chunks.
 
 Every chunk is checked as it is read: its record must match the chunk index, its data must
 decompress to ``uncompressed_size`` bytes with the chunk's CRC-32, and every message the index

@@ -71,7 +71,9 @@ PROTO_TOPICS = {MOTOR_STATUS: record_proto.MOTOR_STATUS}
 #: strut's statuses, estimator and truth), and everything else (the motor's status, phases,
 #: safety events, setpoints, the summary, any other topic), so a reader of one kind skips the
 #: chunks of the others. At every flush the streams' chunks are written in this order (samples
-#: first: a file cut after any complete chunk holds the DAQ channel's definition).
+#: first: a file cut after any complete chunk holds the DAQ channel's definition). Version 3
+#: writes the DAQ samples in the records stream (the samples stream stays empty): the analysis
+#: of a sine test then reads one stream.
 STREAM_SAMPLES, STREAM_RECORDS, STREAM_TICKS = 0, 1, 2
 TICK_STREAM_TOPICS = frozenset({CAN_FRAMES, LOOP_TIMING, CONTROLLER_STATE, SIM_TRUTH,
                                 MOTOR_COMMAND, STRUT_COMMAND, STRUT_STATUS, STRUT_DRIVE})
