@@ -334,8 +334,10 @@ class _TableSink:
     def finish(self) -> dict[str, np.ndarray]:
         _, order = _log_order(self.times)
         out: dict[str, np.ndarray] = {}
-        for f, parts in self.parts.items():
+        for f in list(self.parts):
+            parts = self.parts.pop(f)  # each column's parts go once it is merged: one column's copy at a time
             merged = _merge_parts(parts)
+            del parts
             if len(merged) == 1 and isinstance(merged[0], np.ndarray):
                 column = merged[0]
             else:
