@@ -15,6 +15,46 @@ from controllers.base import Commands, Controller, Parameter, StrutCommand
 from controllers.checks import lock_position
 
 
+class RestPosition:
+    """The strut's rest position found while the rig settles released: the mean of the finite
+    ``strut_position_m`` samples over the second half of the first ``settle_s`` seconds.
+
+    Parameters
+    ----------
+    settle_s : float
+        How long the rig settles released, s (> 0).
+    what : str
+        What the position is for, named in the error when no valid sample was seen.
+    """
+
+    def __init__(self, settle_s: float, what: str):
+        self.settle_s = float(settle_s)
+        self.what = what
+        self.reset()
+
+    def reset(self) -> None:
+        self._sum_m = 0.0
+        self._count = 0
+
+    def update(self, time_s: float, position_m: float) -> float | None:
+        """Take one measurement at ``time_s`` (s); ``None`` while settling, then the mean, m.
+
+        Raises
+        ------
+        RuntimeError
+            ``settle_s`` has passed and no finite position was measured in its second half.
+        """
+        if time_s < self.settle_s:
+            if time_s >= 0.5 * self.settle_s and math.isfinite(position_m):
+                self._sum_m += position_m
+                self._count += 1
+            return None
+        if self._count == 0:
+            raise RuntimeError(f"{self.what}: no valid strut position was measured while settling; "
+                               "cannot find the rest position to lock at")
+        return self._sum_m / self._count
+
+
 class FixedController(Controller):
     """Lock the control strut at the passive unexcited equilibrium position.
 
@@ -40,8 +80,7 @@ class FixedController(Controller):
         self.reset()
 
     def reset(self) -> None:
-        self._sum_m = 0.0
-        self._count = 0
+        self._rest = RestPosition(self.settle_s, "fixed case")
         self._lock_position_m: float | None = None
 
     @property
@@ -51,18 +90,9 @@ class FixedController(Controller):
 
     def update(self, time_s: float, period_s: float, measurements: Mapping[str, float]) -> Commands:
         if self._lock_position_m is None:
-            if time_s < self.settle_s:
-                position_m = measurements["strut_position_m"]
-                if time_s >= 0.5 * self.settle_s and math.isfinite(position_m):
-                    self._sum_m += position_m
-                    self._count += 1
+            self._lock_position_m = self._rest.update(time_s, measurements["strut_position_m"])
+            if self._lock_position_m is None:
                 return Commands(strut=StrutCommand("release"))
-            if self._count == 0:
-                raise RuntimeError(
-                    "fixed case: no valid strut position was measured while settling; "
-                    "cannot find the equilibrium to lock at"
-                )
-            self._lock_position_m = self._sum_m / self._count
         return Commands(strut=StrutCommand("lock", self._lock_position_m))
 
 

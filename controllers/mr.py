@@ -43,6 +43,7 @@ import numpy as np
 from controllers.base import (Commands, Controller, DamperCurrentCommand, Parameter,
                               StrutCommand)
 from controllers.checks import finite as _check_finite, lock_position, non_negative as _check_nonnegative, positive as _check_positive
+from controllers.fixed import RestPosition
 from controllers.nes import mr_nes_force_n
 
 #: Velocity unit of the shape function's coefficients (Table 5-4): inches per second, in m/s.
@@ -483,8 +484,7 @@ class MrSkyhookController(Controller):
 
     def reset(self) -> None:
         self.vertical.reset()
-        self._sum_m = 0.0
-        self._count = 0
+        self._rest = RestPosition(self.settle_s, "mr-skyhook")
         self._strut = None if self.lock_at_rest else StrutCommand("lock", self.lock_position_m)
 
     _RELEASE = StrutCommand("release")
@@ -492,16 +492,10 @@ class MrSkyhookController(Controller):
 
     def update(self, time_s: float, period_s: float, measurements: Mapping[str, float]) -> Commands:
         if self._strut is None:  # lock_at_rest: still settling, or the lock position just found
-            if time_s < self.settle_s:
-                position_m = measurements["strut_position_m"]
-                if time_s >= 0.5 * self.settle_s and math.isfinite(position_m):
-                    self._sum_m += position_m
-                    self._count += 1
+            rest_m = self._rest.update(time_s, measurements["strut_position_m"])
+            if rest_m is None:
                 return Commands(strut=self._RELEASE, setpoint=self._AT_REST)
-            if self._count == 0:
-                raise RuntimeError("mr-skyhook: no valid strut position was measured while settling; "
-                                   "cannot find the rest position to lock at")
-            self._strut = StrutCommand("lock", self._sum_m / self._count)
+            self._strut = StrutCommand("lock", rest_m)
         body_velocity = measurements["body_velocity_mps"]
         desired = self.skyhook_damping_n_s_per_m * body_velocity  # (5-49), tension positive
         step = self.vertical.update(desired, measurements["suspension_velocity_mps"],

@@ -16,6 +16,7 @@ from rig.run.subscribers import fan_out
 from rig.log import topics
 from rig.log.recorder import RunRecorder
 from rig.log.reader import RunLog
+from rig.run.runner import run_experiment
 
 SHORT = {"tests": {"sine": {"settle_s": 0.3, "lock_s": 0.1, "runup_s": 0.8, "duration_s": 0.5,
                             "rampdown_s": 0.1, "torque_nm": 1.0}}}
@@ -456,8 +457,6 @@ def test_the_torque_sent_never_exceeds_max_torque_nm_either_sign(tmp_path):
 def test_each_tick_sends_each_frame_once_the_enabling_tick_too(tmp_path, protocol):
     """One control cycle per tick: the tick that enables the road motor sends its command with
     the torque (CANopen: one RPDO1 and one SYNC, not an enable cycle and a torque cycle)."""
-    from rig.run.runner import run_experiment
-
     config = load_config(overrides={**SHORT, "devices": {"road_motor": {"protocol": protocol}}})
     report = run_experiment(config, "sine", "passive", tmp_path / "run.mcap")
     assert report.outcome.stopped_by is None

@@ -74,7 +74,7 @@ def test_table_5_5_variable_stiffness_lowers_body_acceleration(tmp_path, capsys)
     tire = next(c for k, c in claims.items() if k.startswith("tire deflection"))
     assert tire["holds"] is (abs(td) < 0.05)
     change = 100 * (gains[("body_accel", "variable")] / gains[("body_accel", "constant")] - 1)
-    assert -50.0 <= change <= -20.0                # published -30 %; -43 % with the mr-nes-gains gains
+    assert -46.0 <= change <= -40.0                # -43 % with the mr-nes-gains gains (README); published -30 %
     within = next(c for k, c in claims.items() if "within 10 points" in k)
     assert within["holds"] is (abs(change - (-29.99)) <= 10.0)
     bang = next(c for k, c in claims.items() if "bang-bang" in k)
