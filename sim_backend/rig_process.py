@@ -77,10 +77,14 @@ from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
 #: us of CPU) is done when the loop wakes, and the loop's commands of the tick before (sent at
 #: the end of its tick) are taken in first.
 DEFAULT_LEAD_S = 0.0004
-#: How far the child's simulated time may run ahead of the loop's latest tick, s: a loop that
-#: the machine stalls stalls the plant too (within this), so the simulated drives' command
-#: timeout (50 ms) and heartbeat timeout (0.35 s) see the loop's ticks, not the machine's stall.
+#: How far the child's simulated time may run ahead of the loop's latest tick at most, s: a
+#: loop that the machine stalls stalls the plant too (within this), so the simulated drives'
+#: command timeout (50 ms by default) and heartbeat timeout (0.35 s) see the loop's ticks, not
+#: the machine's stall. A config with shorter command timeouts gets a smaller bound
+#: (:func:`max_ahead_for`).
 DEFAULT_MAX_AHEAD_S = 0.02
+#: The bound's share of the shortest device command timeout (:func:`max_ahead_for`).
+MAX_AHEAD_TIMEOUT_SHARE = 0.4
 #: How long the parent waits for the child to build the rig (imports included), s.
 START_TIMEOUT_S = 120.0
 #: How long a set-up service waits for the child's answer, s.
@@ -97,6 +101,23 @@ _TICK = struct.Struct("<d")
 
 class RigProcessError(RigError, RuntimeError):
     """The simulated rig's process failed to start, or ended without being asked to."""
+
+
+def max_ahead_for(command_timeouts_s: Sequence[float]) -> float:
+    """How far the child may run ahead of the loop's latest tick for devices with these command
+    timeouts, s: :data:`DEFAULT_MAX_AHEAD_S`, or :data:`MAX_AHEAD_TIMEOUT_SHARE` of the shortest
+    timeout when that is less, so a stalled loop's last command never times out in the plant
+    before the loop has seen the stall's ticks.
+
+    Parameters
+    ----------
+    command_timeouts_s : sequence of float
+        The simulated devices' command timeouts (``devices.*.command_timeout_s``), s.
+    """
+    timeouts = [float(x) for x in command_timeouts_s]
+    if not timeouts:
+        return DEFAULT_MAX_AHEAD_S
+    return min(DEFAULT_MAX_AHEAD_S, MAX_AHEAD_TIMEOUT_SHARE * min(timeouts))
 
 
 @dataclass(frozen=True)
@@ -210,8 +231,8 @@ class RigProcess:
     Starts the child, sends it the settings and waits until its rig is built (an error there
     is raised here, as the in-process rig would raise it). Attributes: ``bus`` (the drivers'
     :class:`~drivers.can_bus.SocketBus`, frames batched until :meth:`flush`), ``daq``
-    (:class:`ForwardedDaq`), ``truth`` (the plant's latest truth, vehicle models; else None),
-    ``pid``.
+    (:class:`ForwardedDaq`), ``truth`` (the plant's latest truth, vehicle models; else None;
+    :meth:`truth_at` for the truth at a tick's time), ``pid``.
 
     Parameters
     ----------
@@ -237,6 +258,9 @@ class RigProcess:
         self._truth_names: tuple[str, ...] = ()
         self._n_channels = len(channel_names)
         self._step_s = 0.0  # the child's simulated time of its latest step, s
+        # the recent steps' (step_s, truth), oldest first: enough for a child the full
+        # max_ahead_s ahead of the loop at 1 step per 0.1 ms (the config's fastest rate is less)
+        self._truths: deque = deque(maxlen=int(settings.max_ahead_s / 1e-4) + 4)
         self._quit_sent = False
         parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._sock = parent_sock
@@ -267,6 +291,9 @@ class RigProcess:
                 self._call(lambda: self.bus.poll(remaining))
             self.daq = ForwardedDaq(channel_names, sample_rate_hz, self._ready["daq_start_time_s"])
         except BaseException:
+            bus = getattr(self, "bus", None)
+            if bus is not None:
+                bus.shutdown()  # python-can warns of a bus left open
             self.close()
             raise
 
@@ -281,11 +308,14 @@ class RigProcess:
             if self._truth_names:
                 values = np.frombuffer(payload[end:], dtype="<f8").tolist()
                 self.truth = dict(zip(self._truth_names, values))
+                self._truths.append((step_s, self.truth))
             self._step_s = step_s
         elif kind == b"R":
             ready = json.loads(bytes(payload))
             self._truth_names = tuple(ready["truth_names"] or ())
             self.truth = ready["truth"]
+            if self.truth is not None:
+                self._truths.append((0.0, self.truth))  # the rig as built, at time 0
             self._ready = ready
         elif kind == b"E":
             raise _child_error(payload)
@@ -310,6 +340,28 @@ class RigProcess:
     def step_s(self) -> float:
         """Simulated time of the child's latest step received, s."""
         return self._step_s
+
+    def truth_at(self, time_s: float) -> dict[str, float] | None:
+        """The plant's truth at the child's latest step at or before ``time_s`` (the loop's
+        tick), so ``/sim/truth`` at a tick is the plant at that tick as in-process, not a step
+        the child took ahead of the loop; the oldest kept when every kept step is later (not
+        reached while the child keeps within ``max_ahead_s``); None without a truth (the 1:10
+        rig).
+
+        Parameters
+        ----------
+        time_s : float
+            The loop's tick time, s.
+        """
+        chosen = None
+        limit = time_s + 1e-9  # the two processes' sums of periods may differ in the last bit
+        for step_s, truth in self._truths:
+            if step_s > limit:
+                break
+            chosen = truth
+        if chosen is None and self._truths:
+            return self._truths[0][1]
+        return chosen
 
     def service(self) -> None:
         """One set-up service: the child's road-motor ECU handles the frames sent so far (no
@@ -415,8 +467,20 @@ class _Child:
             self.serviced = True
         elif kind == b"Q":
             self.quit = True
+            self._final_frames()
         else:
             raise RigProcessError(f"unknown packet {kind!r} from the control loop")
+
+    def _final_frames(self) -> None:
+        """The loop's frames sent before its quit (a final stop's) reach the rig: its ECUs take
+        them in at the rig's time, as at the start of a step (no time passes)."""
+        if self.rig is None:
+            return
+        self._forward_in()
+        now = self.rig.now_s()
+        for ecu in (self.rig.motor_ecu, self.rig.strut_ecu):
+            if ecu is not None:
+                ecu.process(now)
 
     def _forward_in(self) -> None:
         """The loop's frames onto the rig's in-process bus."""
@@ -509,8 +573,14 @@ def child_main(fd: int) -> int:
         if not child.quit:
             child.run()
         return 0
-    except can.CanError:
-        return 3  # the loop closed its end (exited, was killed): nothing to tell anyone
+    except can.CanError as err:
+        # the loop closed its end (exited, was killed): nothing to tell anyone; else (a packet
+        # that does not unpack, one too large) the loop gets the cause while the socket works
+        try:
+            sock.send(pack_packet(b"E", payload=_error_payload(err)))
+        except OSError:
+            pass
+        return 3
     except BaseException as err:  # noqa: BLE001 - every failure goes back to the loop as one packet
         try:
             sock.send(pack_packet(b"E", payload=_error_payload(err)))

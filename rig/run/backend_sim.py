@@ -20,7 +20,7 @@ from rig.run.backends import (STANDARD_COMMANDS, STANDARD_MEASUREMENTS, VEHICLE_
                               WallPacer)
 from sim_backend.daq import SimSensor
 from sim_backend.faults import install_faults
-from sim_backend.rig_process import RigProcess, RigProcessSettings
+from sim_backend.rig_process import RigProcess, RigProcessSettings, max_ahead_for
 from sim_backend.simulated_rig import SimDeviceSettings, SimulatedRig
 from sim_backend.vehicle_params import design_control_mass_ratio, design_motion_ratio, load_vehicle_params
 
@@ -125,9 +125,10 @@ class SimBackend(Backend):
     def _open_process(self):
         """Start the simulated rig's process; the drivers get its socket bus."""
         cfg = self.config
+        timeouts_s = (cfg.devices.road_motor.command_timeout_s, cfg.devices.control_strut.command_timeout_s)
         settings = RigProcessSettings(rig_kwargs=self._rig_kwargs(),
                                       fault_specs=tuple(f.spec() for f in cfg.sim.faults),
-                                      fault_seed=cfg.sim.seed,
+                                      fault_seed=cfg.sim.seed, max_ahead_s=max_ahead_for(timeouts_s),
                                       realtime_priority=cfg.control.realtime_priority)
         self._process = RigProcess(settings, self.channel_names, cfg.daq.sample_rate_hz,
                                    debug=bool(os.environ.get("RIG_DEBUG")))
@@ -215,7 +216,8 @@ class SimBackend(Backend):
         if self.model_name == "rig":
             return None
         if self._process is not None:
-            return self._process.truth  # the child's latest step's
+            # the child's step at the loop's tick, not one it took ahead of the loop
+            return self._process.truth_at(self._now_s)
         return self.rig.plant.truth()
 
     def run_metadata(self) -> dict[str, str]:

@@ -504,7 +504,11 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
     except RigError as err:
         # a stop the loop checks cannot make (with the rig in its own process, a loop late by
         # more than 0.35 s has the simulated drives report the PC heartbeat lost): its figures
-        # up to the stop, from its log, and the stop named
+        # up to the stop, from its log, and the stop named. An error before the run started (the
+        # rig's process failed to start, a bad config) has no stop and maybe no log: it is the
+        # benchmark's error, not a figure
+        if getattr(err, "stop_result", None) is None or not path.is_file():
+            raise
         report, stopped = None, str(err).split(";")[0]
     finally:
         sim_backend_class.pacer_class = previous
@@ -516,7 +520,8 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
     # a new strut status every 1 ms; the loop's ticks between two: how late the rig's statuses came
     ages_ms = np.diff(status_s) * 1e3 if status_s.size > 1 else np.zeros(1)
     cpu_us = np.asarray(pacers[-1].work_cpu_s if pacers else [math.nan]) * 1e6
-    simulated_s = report.outcome.simulated_s if report is not None else summary["ticks"] * 1e-3
+    period_s = 1.0 / config.control.rate_hz
+    simulated_s = report.outcome.simulated_s if report is not None else summary["ticks"] * period_s
     return {"summary": summary, "stopped_by": stopped, "simulated_s": simulated_s, "load_before": load_before,
             "sim_process": used,
             "hard_events": len(events), "strut_interval_p99_ms": float(np.percentile(ages_ms, 99)),

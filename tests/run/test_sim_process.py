@@ -5,14 +5,18 @@ when the run's process is killed. Nothing here depends on the machine's speed: c
 generous deadlines, never lateness."""
 
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
 import time
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
+
+import rig.run.backend_sim
 
 from rig.cli.main import main
 from rig.config import load_config
@@ -20,7 +24,10 @@ from rig.errors import BackendUnavailable, RigConfigError
 from rig.log.reader import RunLog
 from rig.run.backend_sim import SimBackend
 from rig.run.runner import run_experiment
-from sim_backend.rig_process import RigProcess, RigProcessSettings
+from rig.studies.bench import _Context, _paced_run
+from drivers.can_bus import LOCAL_INTERFACE, SocketBus, drain, open_bus
+from sim_backend.rig_process import (_START, RigProcess, RigProcessError, RigProcessSettings, _Child,
+                                     max_ahead_for)
 
 REPO = Path(__file__).resolve().parents[2]
 #: a loaded machine delays either process: the test is about what crosses, so the supervisor
@@ -79,7 +86,7 @@ def test_the_child_steps_on_the_wall_clock_and_its_blocks_truth_and_fixtures_cro
         time.sleep(0.3)  # a loop the machine stalls: the plant waits for it, 20 ms ahead at most
         backend._process.receive()
         assert backend._process.step_s <= 0.020 + 1e-9
-        blocks, tick = [], 0
+        blocks, roads, tick = [], [], 0
         fixture_at = None
 
         def step():
@@ -88,14 +95,17 @@ def test_the_child_steps_on_the_wall_clock_and_its_blocks_truth_and_fixtures_cro
             backend.advance_to(tick * 1e-3)
             backend.network.poll()
             blocks.append(backend.daq.read())
+            roads.append((backend.now_s(), backend.truth()["road_height_m"]))
             if fixture_at is None and tick == 50:
                 fixture_at = tick * 1e-3
                 backend.fixture("road", kind="sine", amplitude_m=0.01, frequency_hz=5.0)
             return fixture_at is not None and abs(backend.truth()["road_height_m"]) > 1e-4
 
         assert _until(step), "the road fixture never reached the plant"
-        truth_road_s = backend._process.step_s
-        assert truth_road_s > fixture_at  # applied at a step after it was sent
+        # the road's truth is flat up to the fixture and moves only at a tick after it was sent
+        assert all(height == 0.0 for t, height in roads if t <= fixture_at)
+        first_moved_s = next(t for t, height in roads if height != 0.0)
+        assert first_moved_s > fixture_at
         assert backend.strut_travel.status is not None  # the ECU's frames came through
         samples = [b for b in blocks if b.n_samples]
         # the blocks are the child's SimulatedDaq's: contiguous, timed (first + 1) / rate
@@ -178,3 +188,133 @@ def test_the_child_ends_when_the_run_s_process_is_killed(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
+
+
+def _truth_key(truth):
+    return tuple(truth[name] for name in sorted(truth))
+
+
+def test_the_truth_at_a_tick_is_the_plant_at_that_tick_not_a_step_the_child_took_ahead():
+    """/sim/truth at tick t is the plant at a time not after t (the same as in-process), also
+    when a stalled loop let the child step ahead of it (up to max_ahead_s)."""
+    road = {"kind": "sine", "amplitude_m": 0.01, "frequency_hz": 5.0}
+    n_ticks = 300  # 0.3 s: the simulated drives' heartbeat timeout (0.35 s) never comes
+    inline = SimBackend(load_config(overrides={**LOADED, "sim": {"model": "two_dof"}}))  # virtual clock
+    inline.open()
+    try:
+        # the plant at each tick, and the rig as built (the child applies the road at its first step)
+        reference = {_truth_key(inline.truth()): 0}
+        inline.fixture("road", **road)
+        inline.start_clock()
+        for k in range(n_ticks + 30):
+            inline.advance_to(k * 1e-3)
+            reference.setdefault(_truth_key(inline.truth()), k)
+    finally:
+        inline.close()
+    backend = SimBackend(_config(model="two_dof"))
+    backend.open()
+    try:
+        backend.fixture("road", **road)  # applied at time 0, as inline
+        backend.start_clock()
+        process = backend._process
+        at_tick = stalls_ahead = 0
+        for k in range(n_ticks):
+            backend.advance_to(k * 1e-3)
+            if k % 50 == 25:
+                # a loop the machine stalls: the child steps ahead of its latest tick meanwhile
+                def ahead():
+                    process.receive()
+                    return process.step_s > backend.now_s() + 0.0015
+                assert _until(ahead, 30.0), "the child never stepped ahead of a stalled loop"
+                stalls_ahead += 1
+            step = reference.get(_truth_key(backend.truth()))
+            assert step is not None, f"tick {k}: the truth is no state of the plant"
+            assert step <= k, f"tick {k}: the truth is the plant at {step} ms, after the tick"
+            at_tick += step == k
+        assert stalls_ahead == 6 and at_tick >= stalls_ahead  # a child ahead has the tick's step
+    finally:
+        backend.close()
+
+
+def test_a_short_command_timeout_keeps_the_child_closer_to_the_loop():
+    assert max_ahead_for([0.05, 5.0]) == 0.02  # the default bound
+    assert max_ahead_for([0.01, 0.05]) == pytest.approx(0.004)
+    config = load_config(overrides={**LOADED, "sim": {"realtime": True},
+                                    "devices": {"road_motor": {"command_timeout_s": 0.01},
+                                                "control_strut": {"command_timeout_s": 5.0}}})
+    backend = SimBackend(config)
+    backend.open()
+    try:
+        backend.start_clock()
+        backend.advance_to(0.0)
+        process = backend._process
+        assert _until(lambda: (process.receive(), process.step_s >= 0.004 - 1e-9)[1], 60.0)
+        time.sleep(0.1)  # a stalled loop: the plant waits 4 ms (0.4 x 10 ms) ahead, no more
+        process.receive()
+        assert process.step_s <= 0.004 + 1e-9
+    finally:
+        backend.close()
+
+
+def test_a_can_error_in_the_child_comes_back_as_its_one_line_cause():
+    backend = SimBackend(_config())
+    backend.open()
+    pid = backend._process.pid
+    try:
+        backend._process._sock.send(b"K")  # a packet without its header: the child cannot unpack it
+        with pytest.raises(RigProcessError, match=r"CanOperationError: a socket-bus packet of 1 bytes has no header"):
+            _until(lambda: backend._process.receive() and False, 30.0)
+    finally:
+        backend.close()
+    assert _until(lambda: _gone(pid), 30.0)
+
+
+def test_a_failed_start_shuts_its_bus_down():
+    kwargs = SimBackend(_config())._rig_kwargs()
+    kwargs["daq_channel_names"] = ("body", "chassis", "road")
+    with pytest.raises(ValueError) as info:
+        RigProcess(RigProcessSettings(rig_kwargs=kwargs), kwargs["daq_channel_names"], 5000.0)
+    tb = info.tb
+    while tb is not None and tb.tb_frame.f_code.co_name != "__init__":
+        tb = tb.tb_next
+    failed = tb.tb_frame.f_locals["self"]
+    assert failed.bus._is_shutdown and failed._sock.fileno() == -1
+
+
+def test_frames_sent_before_the_quit_reach_the_rig_s_bus():
+    """The final frames (a final stop's) cross before the child quits mid-run."""
+    settings = RigProcessSettings(rig_kwargs=SimBackend(load_config())._rig_kwargs())
+    parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    parent = SocketBus(parent_sock, "parent", batch=True)
+    child = _Child(child_sock)
+    peer = None
+    try:
+        parent.send_packet(b"C", payload=settings.to_json())
+        child.build()
+        parent.send_packet(b"S", payload=_START.pack(time.monotonic() + 1000.0, 1e-3))  # no step comes
+        child.set_up()
+        peer = open_bus(LOCAL_INTERFACE, child.relay.channel_id, None)
+        final = can.Message(arbitration_id=0x7E5, is_extended_id=False, data=b"\x01\x02")
+        parent.send(final)
+        parent.flush_tx_buffer()
+        parent.send_packet(b"Q")
+        child.run()
+        got = list(drain(peer, "peer"))
+        assert [bytes(m.data) for m in got if m.arbitration_id == 0x7E5] == [b"\x01\x02"]
+    finally:
+        if peer is not None:
+            peer.shutdown()
+        child.rig.close()
+        child.relay.shutdown()
+        parent.shutdown()
+        parent_sock.close()
+        child_sock.close()
+
+
+def test_the_realtime_bench_reports_a_failed_start_not_a_stop(tmp_path, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise RigProcessError("cannot start the simulated rig's process: refused by the test")
+
+    monkeypatch.setattr(rig.run.backend_sim, "RigProcess", refuse)
+    with pytest.raises(RigProcessError, match="refused by the test"):
+        _paced_run(_Context(True, tmp_path, lambda line: None), 0.1, "separate", "refused")
