@@ -324,7 +324,9 @@ class SocketBus(can.BusABC):
         if self._is_shutdown:
             return
         try:
-            self.flush_tx_buffer()  # the last frames (a final stop's) still go out
+            # the last frames (a final stop's) still go out: the simulated rig's process hands
+            # the frames that reach it before its quit to its ECUs (sim_backend/rig_process.py)
+            self.flush_tx_buffer()
         except can.CanError:
             pass  # the other end is gone: nothing to deliver them to
         self._tx.clear()
