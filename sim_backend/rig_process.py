@@ -137,7 +137,8 @@ class RigProcessSettings:
     lead_s : float
         How long before each tick's deadline the child steps to it, s.
     max_ahead_s : float
-        How far the child's simulated time may run ahead of the loop's latest tick, s.
+        How far the child's simulated time may run ahead of the loop's latest tick, s (the
+        ``sim`` backend passes :func:`max_ahead_for` of the devices' command timeouts).
     realtime_priority : int or None
         ``SCHED_FIFO`` priority for the child too (``control.realtime_priority``), when the
         user has the rights (the parent warns when it has not; the child says nothing).
@@ -353,15 +354,14 @@ class RigProcess:
         time_s : float
             The loop's tick time, s.
         """
-        chosen = None
+        truths = self._truths
+        if not truths:
+            return None
         limit = time_s + 1e-9  # the two processes' sums of periods may differ in the last bit
-        for step_s, truth in self._truths:
-            if step_s > limit:
-                break
-            chosen = truth
-        if chosen is None and self._truths:
-            return self._truths[0][1]
-        return chosen
+        for step_s, truth in reversed(truths):  # newest first: a few steps at most to look at
+            if step_s <= limit:
+                return truth
+        return truths[0][1]
 
     def service(self) -> None:
         """One set-up service: the child's road-motor ECU handles the frames sent so far (no
