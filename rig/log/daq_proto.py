@@ -248,7 +248,7 @@ def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int)
                 [empty.copy() for _ in range(n_channels)], np.array([], dtype=np.int64))
     sizes = ends - starts
     # blocks of one size share one layout: decode each size group at once (normally one group)
-    groups = [(int(sizes[0]), None)] if np.all(sizes == sizes[0]) else [(int(s), np.flatnonzero(sizes == s)) for s in np.unique(sizes)]
+    groups = [(int(sizes[0]), None)] if np.all(sizes == sizes[0]) else [(int(s), np.flatnonzero(sizes == s)) for s in np.sort(np.array(list(set(sizes.tolist())), dtype=np.int64))]  # np.unique imports numpy.ma
     time_s = np.empty(n)
     first = np.empty(n, dtype=np.int64)
     rate = np.empty(n)

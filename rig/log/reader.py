@@ -197,9 +197,159 @@ def _chunk_index(data: bytes, body: int, end: int) -> ChunkIndex:
                       compression=compression, compressed_size=compressed_size, uncompressed_size=uncompressed_size)
 
 
+_CHUNK_INDEX_FIXED = np.dtype([("start_ns", "<u8"), ("end_ns", "<u8"), ("offset", "<u8"), ("length", "<u8"),
+                               ("map_length", "<u4")])
+"""The fixed start of a chunk index record's body (36 bytes): :data:`_CHUNK_INDEX_HEAD` as a numpy dtype."""
+_CHUNK_INDEX_TAIL = np.dtype([("index_length", "<u8"), ("compression_length", "<u4")])
+_CHUNK_INDEX_SIZES = np.dtype([("compressed_size", "<u8"), ("uncompressed_size", "<u8")])
+_MAP_ENTRY = np.dtype([("channel", "<u2"), ("at", "<u8")])
+
+
+def _gather(raw: np.ndarray, starts: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The records of `dtype` at the byte offsets `starts` of `raw` (uint8), one array."""
+    return daq_proto.message_rows(raw, starts, dtype.itemsize).view(dtype).ravel()  # rows: a fresh array
+
+
+class _ChunkTable:
+    """The summary's chunk indexes as numpy columns, one row per chunk index in file order.
+
+    ``start_ns``, ``end_ns`` (log times, ns), ``offset``, ``length`` (the chunk record's file
+    offset and length, bytes), ``index_length`` (its message index records, bytes),
+    ``compressed_size``, ``uncompressed_size`` (bytes): one int64 (times uint64) array each;
+    ``compression`` a code per row into ``compression_names``; the message index offsets map
+    flattened: ``map_row`` (the row), ``map_channel`` (channel id), ``map_at`` (the message
+    index record's file offset). :meth:`to_indexes` gives the ``ChunkIndex`` records mcap's
+    reader would.
+    """
+
+    __slots__ = ("start_ns", "end_ns", "offset", "length", "index_length", "compression", "compression_names",
+                 "compressed_size", "uncompressed_size", "map_row", "map_channel", "map_at")
+
+    def __init__(self, **columns) -> None:
+        for name in self.__slots__:
+            setattr(self, name, columns[name])
+
+    def __len__(self) -> int:
+        return int(self.offset.size)
+
+    @classmethod
+    def from_indexes(cls, indexes: Sequence[ChunkIndex]) -> "_ChunkTable":
+        """The table of ``ChunkIndex`` records (the one-by-one parse's)."""
+        names = tuple(dict.fromkeys(c.compression for c in indexes))
+        code = {name: k for k, name in enumerate(names)}
+
+        def col(attr, dtype=np.int64):
+            return np.array([getattr(c, attr) for c in indexes], dtype=object).astype(dtype) if indexes else np.array([], dtype=dtype)
+
+        pairs = [(row, cid, at) for row, c in enumerate(indexes) for cid, at in c.message_index_offsets.items()]
+        map_row, map_channel, map_at = (np.array(x, dtype=np.int64) for x in zip(*pairs)) if pairs else (np.array([], dtype=np.int64),) * 3
+        return cls(start_ns=col("message_start_time", np.uint64), end_ns=col("message_end_time", np.uint64),
+                   offset=_as_offsets(col("chunk_start_offset", np.uint64)), length=_as_offsets(col("chunk_length", np.uint64)),
+                   index_length=_as_offsets(col("message_index_length", np.uint64)),
+                   compression=np.array([code[c.compression] for c in indexes], dtype=np.int64), compression_names=names,
+                   compressed_size=_as_offsets(col("compressed_size", np.uint64)),
+                   uncompressed_size=_as_offsets(col("uncompressed_size", np.uint64)),
+                   map_row=map_row, map_channel=map_channel, map_at=map_at)
+
+    def to_indexes(self) -> list[ChunkIndex]:
+        """The rows as mcap ``ChunkIndex`` records."""
+        bounds = np.searchsorted(self.map_row, np.arange(len(self) + 1)).tolist()
+        channels, ats = self.map_channel.tolist(), self.map_at.tolist()
+        names = self.compression_names
+        return [ChunkIndex(message_start_time=t0, message_end_time=t1, chunk_start_offset=o, chunk_length=n,
+                           message_index_offsets=dict(zip(channels[bounds[k]:bounds[k + 1]], ats[bounds[k]:bounds[k + 1]])),
+                           message_index_length=il, compression=names[cc], compressed_size=cs, uncompressed_size=us)
+                for k, (t0, t1, o, n, il, cc, cs, us) in enumerate(zip(
+                    self.start_ns.tolist(), self.end_ns.tolist(), self.offset.tolist(), self.length.tolist(),
+                    self.index_length.tolist(), self.compression.tolist(), self.compressed_size.tolist(),
+                    self.uncompressed_size.tolist()))]
+
+
+def _as_offsets(values: np.ndarray) -> np.ndarray:
+    """uint64 file offsets or sizes as int64; a value beyond int64 (only a corrupt index holds
+    one) becomes -1, which every bounds check refuses."""
+    return np.where(values > np.uint64(2**62), np.int64(-1), values.astype(np.int64))
+
+
+def _parse_chunk_indexes(data: bytes, bodies: Sequence[int], ends: Sequence[int]) -> _ChunkTable | None:
+    """The chunk index records whose bodies are ``data[bodies[k]:ends[k]]``, parsed with numpy in one go.
+
+    Returns None if any record does not fit the layout (the caller then parses them one by one
+    with :func:`_chunk_index`, which names the bad one) or a map names a channel twice.
+    """
+    b = np.array(bodies, dtype=np.int64)
+    e = np.array(ends, dtype=np.int64)
+    n = int(b.size)
+    raw = np.frombuffer(data, dtype=np.uint8)
+    if n == 0:
+        return _ChunkTable.from_indexes([])
+    if np.any(e - b < _CHUNK_INDEX_FIXED.itemsize + _CHUNK_INDEX_TAIL.itemsize + _CHUNK_INDEX_SIZES.itemsize):
+        return None
+    fixed = _gather(raw, b, _CHUNK_INDEX_FIXED)
+    map_length = fixed["map_length"].astype(np.int64)
+    tail_at = b + _CHUNK_INDEX_FIXED.itemsize + map_length
+    if np.any(map_length % 10) or np.any(tail_at + 12 > e):
+        return None
+    tail = _gather(raw, tail_at, _CHUNK_INDEX_TAIL)
+    name_length = tail["compression_length"].astype(np.int64)
+    sizes_at = tail_at + 12 + name_length
+    if np.any(sizes_at + 16 > e):
+        return None
+    sizes = _gather(raw, sizes_at, _CHUNK_INDEX_SIZES)
+    if np.any(name_length != name_length[0]):
+        return None  # chunks of several compressions: one by one
+    n_name = int(name_length[0])
+    spelled = daq_proto.message_rows(raw, tail_at + 12, n_name) if n_name else np.zeros((n, 0), dtype=np.uint8)
+    if np.any(spelled != spelled[0]):
+        return None
+    try:
+        names = [bytes(spelled[0]).decode("utf-8")]
+    except UnicodeDecodeError:
+        return None
+    code = np.zeros(n, dtype=np.int64)
+    counts = map_length // 10
+    total = int(counts.sum())
+    map_row = np.repeat(np.arange(n, dtype=np.int64), counts)
+    first = np.cumsum(counts) - counts
+    at = np.repeat(b + _CHUNK_INDEX_FIXED.itemsize - 10 * first, counts) + 10 * np.arange(total, dtype=np.int64)
+    entries = _gather(raw, at, _MAP_ENTRY) if total else np.empty(0, dtype=_MAP_ENTRY)
+    map_channel = entries["channel"].astype(np.int64)
+    keys = np.sort(map_row * 65536 + map_channel)
+    if total and np.any(keys[1:] == keys[:-1]):
+        return None  # a channel twice in one map: the dict of the one-by-one parse keeps the last
+    return _ChunkTable(start_ns=fixed["start_ns"], end_ns=fixed["end_ns"], offset=_as_offsets(fixed["offset"]),
+                       length=_as_offsets(fixed["length"]), index_length=_as_offsets(tail["index_length"]),
+                       compression=code, compression_names=tuple(names),
+                       compressed_size=_as_offsets(sizes["compressed_size"]),
+                       uncompressed_size=_as_offsets(sizes["uncompressed_size"]),
+                       map_row=map_row, map_channel=map_channel, map_at=_as_offsets(entries["at"]))
+
+
+class _LogSummary(Summary):
+    """mcap's ``Summary`` with the chunk indexes kept as a :class:`_ChunkTable` (``chunk_table``);
+    the list of ``ChunkIndex`` records (``chunk_indexes``) is built only when asked for."""
+
+    def __init__(self) -> None:
+        self.chunk_table = _ChunkTable.from_indexes([])
+        self._listed: list[ChunkIndex] | None = None
+        super().__init__()
+
+    @property
+    def chunk_indexes(self) -> list[ChunkIndex]:
+        if self._listed is None:
+            self._listed = self.chunk_table.to_indexes()
+        return self._listed
+
+    @chunk_indexes.setter
+    def chunk_indexes(self, value: list[ChunkIndex]) -> None:
+        self._listed = None
+        self.chunk_table = _ChunkTable.from_indexes(list(value))
+
+
 def _read_summary(stream, size: int) -> Summary | None:
     """The summary section (as ``mcap``'s reader gives it), its chunk indexes parsed with
-    ``struct``: a run log holds about 200 000 of them per hour. None without a summary.
+    numpy in one go (:func:`_parse_chunk_indexes`): a run log holds about 200 000 of them per
+    hour. None without a summary.
 
     Raises
     ------
@@ -213,16 +363,27 @@ def _read_summary(stream, size: int) -> Summary | None:
         return None
     stream.seek(summary_start)
     data = stream.read(footer_at - summary_start)
-    summary = Summary()
-    chunk_indexes = summary.chunk_indexes
-    for opcode, body, end in iter_records(data, "runs past the end of the summary section"):
+    summary = _LogSummary()
+    bodies: list[int] = []
+    ends: list[int] = []
+    pos, n = 0, len(data)
+    unpack_head = RECORD_HEAD.unpack_from
+    while pos < n:  # the walk of iter_records, inline: one step per record
+        if pos + RECORD_HEAD.size > n:
+            raise CorruptRecord(f"a record header at {pos} runs past the end of the summary section")
+        opcode, length = unpack_head(data, pos)
+        body = pos + RECORD_HEAD.size
+        pos = body + length
+        if pos > n:
+            raise CorruptRecord(f"a record at {body - RECORD_HEAD.size} runs past the end of the summary section (length {length})")
         if opcode == OP_CHUNK_INDEX:
-            chunk_indexes.append(_chunk_index(data, body, end))
+            bodies.append(body)
+            ends.append(pos)
             continue
         kind = _SUMMARY_RECORDS.get(opcode)
         if kind is None:
             continue  # summary offsets, and records this reader does not use
-        record = kind.read(ReadDataStream(io.BytesIO(data[body:end])))
+        record = kind.read(ReadDataStream(io.BytesIO(data[body:pos])))
         if opcode == OP_SCHEMA:
             summary.schemas[record.id] = record
         elif opcode == OP_CHANNEL:
@@ -233,6 +394,11 @@ def _read_summary(stream, size: int) -> Summary | None:
             summary.metadata_indexes.append(record)
         else:
             summary.attachment_indexes.append(record)
+    table = _parse_chunk_indexes(data, bodies, ends)
+    if table is None:  # one by one: names the bad record (or parses an unusual one)
+        summary.chunk_indexes = [_chunk_index(data, body, end) for body, end in zip(bodies, ends)]
+    else:
+        summary.chunk_table = table
     return summary
 
 
@@ -475,7 +641,7 @@ class _AccelSink:
             channels = {n: v[take] for n, v in channels.items()}
             first, lengths, block_t = first[order], lengths[order], block_t[order]
             starts = np.cumsum(lengths) - lengths
-        offset_s = float(np.median(block_t - first / rate))
+        offset_s = _median(block_t - first / rate)
         # time = offset + sample index / rate, computed piecewise: no run-long integer temporaries
         time_s = np.empty(total, dtype=float)
         shift = first - starts  # sample index minus position, per block
@@ -513,7 +679,35 @@ class _ProtoAccelSink(_AccelSink):
     def append(self, decoded: tuple) -> None:
         time_s, first, rate, overrun, samples, lengths = decoded
         super().append((self.names, dict(zip(self.names, samples)), first, lengths, time_s,
-                        set(np.unique(rate).tolist()), int(np.count_nonzero(overrun))))
+                        set(_distinct(rate).tolist()), int(np.count_nonzero(overrun))))
+
+
+def _median(x: np.ndarray) -> float:
+    """``float(np.median(x))`` of a 1-D float array, to the last digit, by the same partition and
+    mean of the middle pair; nan if `x` is empty or holds a nan. (numpy's median imports
+    ``numpy.ma`` on first use: 20 ms of a fresh interpreter.)"""
+    n = int(x.size)
+    if n == 0 or np.isnan(x).any():
+        return float("nan")
+    h = n // 2
+    if n % 2:
+        return float(np.partition(x, h)[h])
+    part = np.partition(x, [h - 1, h])
+    return float((part[h - 1] + part[h]) / 2.0)
+
+
+def _distinct(x: np.ndarray) -> np.ndarray:
+    """``np.unique(x)`` (sorted distinct values, nans as one), without ``numpy.ma`` (see :func:`_median`)."""
+    s = np.sort(x.ravel())
+    if s.size == 0:
+        return s
+    keep = np.empty(s.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(s[1:], s[:-1], out=keep[1:])
+    if s.dtype.kind == "f":
+        nan = np.isnan(s)
+        keep[1:] &= ~(nan[1:] & nan[:-1])
+    return s[keep]
 
 
 def _binary_records(payloads: _Payloads, codec) -> list[dict]:
@@ -599,28 +793,79 @@ def _read_chunk(fd: int, size: int, chunk: tuple, dctx) -> tuple[bytes, bytes]:
 _PREALLOCATE_MAX_BYTES = 64 * 1024 * 1024
 
 
+CHUNK_RECORD_DTYPE = np.dtype([("opcode", "u1"), ("record_length", "<u8"), ("start_ns", "<u8"), ("end_ns", "<u8"),
+                               ("uncompressed_size", "<u8"), ("crc", "<u4"), ("compression_length", "<u4")])
+"""A Chunk record's head (:data:`RECORD_HEAD` then :data:`CHUNK_HEAD`) as a numpy dtype, 41 bytes."""
+_MESSAGE_INDEX_RECORD = np.dtype([("opcode", "u1"), ("record_length", "<u8"), ("channel", "<u2"), ("entries_length", "<u4")])
+_MIN_CHUNK_RECORD = 9 + CHUNK_HEAD.size + 8
+
+
+class _ChunkPlan:
+    """The chunks a scan reads, in order, as numpy columns (rows of a :class:`_ChunkTable`).
+
+    ``offset``, ``length``, ``index_length``, ``uncompressed_size`` per chunk (int64); the
+    wanted channels' message index records flattened in chunk order: ``w_chunk`` (position of
+    the chunk in the plan), ``w_channel``, ``w_at`` (file offset), with ``w_first[k]:w_first[k+1]``
+    the entries of chunk k. :meth:`chunk` gives one chunk as the tuple the one-by-one path reads.
+    """
+
+    def __init__(self, table: _ChunkTable, channels: Iterable[int]) -> None:
+        ids = np.fromiter(channels, dtype=np.int64)
+        keep = np.zeros(table.map_channel.size, dtype=bool)
+        for cid in ids.tolist():  # a few channels
+            keep |= table.map_channel == cid
+        rows = np.flatnonzero(np.bincount(table.map_row[keep], minlength=len(table)))  # sorted, once each
+        rows = rows[np.lexsort((table.offset[rows], table.start_ns[rows]))]  # stable: file order on ties
+        self.offset, self.length = table.offset[rows], table.length[rows]
+        self.index_length, self.uncompressed_size = table.index_length[rows], table.uncompressed_size[rows]
+        place = np.full(len(table), -1, dtype=np.int64)
+        place[rows] = np.arange(rows.size, dtype=np.int64)
+        w_chunk = place[table.map_row[keep]]
+        order = np.argsort(w_chunk, kind="stable")  # map order inside each chunk
+        self.w_chunk = w_chunk[order]
+        self.w_channel = table.map_channel[keep][order]
+        self.w_at = table.map_at[keep][order]
+        self.w_first = np.searchsorted(self.w_chunk, np.arange(rows.size + 1))
+
+    def __len__(self) -> int:
+        return int(self.offset.size)
+
+    def chunk(self, k: int) -> tuple:
+        """Chunk `k` as ``(offset, length, index length, ((channel, index offset), ...), uncompressed size)``."""
+        a, b = int(self.w_first[k]), int(self.w_first[k + 1])
+        return (int(self.offset[k]), int(self.length[k]), int(self.index_length[k]),
+                tuple(zip(self.w_channel[a:b].tolist(), self.w_at[a:b].tolist())), int(self.uncompressed_size[k]))
+
+
+def _batch_bounds(n: int, batch: int) -> np.ndarray:
+    return np.arange(0, n, batch, dtype=np.int64)
+
+
 class _BatchBuffers:
     """The two buffers a scan reuses for every batch of chunks: the chunk records as read, and
     their decompressed data side by side (grown when a batch needs more, never shrunk), so
     reading allocates no bytes object per chunk and the scan's memory does not grow with the log."""
 
-    def __init__(self, chunks: Sequence[tuple] = (), batch: int = 1) -> None:
+    def __init__(self, plan: _ChunkPlan, batch: int = 1) -> None:
         # sized for the largest batch the chunk index announces (its records, its data), so that
         # they are allocated once: a buffer grown and freed leaves its pages to the process
         raw_need = data_need = 0
-        for b0 in range(0, len(chunks), batch):
-            part = chunks[b0 : b0 + batch]
-            lo = min(c[0] for c in part)
-            hi = max(c[0] + c[1] + c[2] for c in part)
-            total = sum(c[1] + c[2] for c in part)
-            raw_need = max(raw_need, hi - lo if hi - lo <= self._near(total) else total)
-            data_need = max(data_need, sum(c[4] for c in part if len(c) > 4 and 0 <= c[4] <= MAX_CHUNK_UNCOMPRESSED_BYTES))
+        if len(plan):
+            starts = _batch_bounds(len(plan), batch)
+            span = plan.length + plan.index_length
+            lo = np.minimum.reduceat(plan.offset, starts)
+            hi = np.maximum.reduceat(plan.offset + span, starts)
+            total = np.add.reduceat(span, starts)
+            raw_need = int(np.max(np.where(hi - lo <= self._near(total), hi - lo, total)))
+            usable = np.where((plan.uncompressed_size >= 0) & (plan.uncompressed_size <= MAX_CHUNK_UNCOMPRESSED_BYTES),
+                              plan.uncompressed_size, 0)
+            data_need = int(np.max(np.add.reduceat(usable, starts)))
         # an index that announces more than this is grown into by read() as the chunks come
-        self.raw = bytearray(min(raw_need, _PREALLOCATE_MAX_BYTES))
+        self.raw = bytearray(min(max(raw_need, 0), _PREALLOCATE_MAX_BYTES))
         self.data = bytearray(min(data_need, _PREALLOCATE_MAX_BYTES))
 
     @staticmethod
-    def _near(total: int) -> int:
+    def _near(total):
         """How far apart a batch's chunks may lie to be read at once, bytes (the gaps are read too)."""
         return 3 * total + (1 << 18)
 
@@ -630,62 +875,123 @@ class _BatchBuffers:
             buf = bytearray(max(n, len(buf) + len(buf) // 2))
         return buf, memoryview(buf)
 
-    def read(self, path: str, fd: int, size: int, batch: Sequence[tuple], dctx) -> tuple[memoryview, list]:
-        """Read, decompress and check a batch of chunks.
+    def read(self, path: str, fd: int, size: int, plan: _ChunkPlan, b0: int, b1: int, dctx) -> "_Batch":
+        """Read, decompress and check the chunks ``b0:b1`` of the plan.
 
-        Returns
-        -------
-        tuple
-            ``(data, read)``: the batch's decompressed data (a view into the reused buffer: valid
-            until the next batch) and per chunk ``(its data, its message index bytes, chunk,
-            offset of its data in data)``.
+        Every chunk record's head is checked against its index with a few numpy operations (a
+        chunk that does not match is checked again alone, which names it); each chunk is then
+        decompressed straight into the data buffer and CRC-checked.
 
         Raises
         ------
         RunLogError
             As :func:`_decode_chunks`, naming the chunk.
         """
-        spans = [chunk[1] + chunk[2] for chunk in batch]
-        for chunk in batch:
-            with _chunk_errors(path, chunk):
-                _check_bounds(size, chunk)
-        lo = min(chunk[0] for chunk in batch)
-        hi = max(chunk[0] + n for chunk, n in zip(batch, spans))
-        total = sum(spans)
+        offset, length, index_length = plan.offset[b0:b1], plan.length[b0:b1], plan.index_length[b0:b1]
+        span = length + index_length
+        bad = (offset < 0) | (length < _MIN_CHUNK_RECORD) | (index_length < 0) | (offset + span > size)
+        if bad.any():
+            k = b0 + int(np.argmax(bad))
+            with _chunk_errors(path, plan.chunk(k)):
+                _check_bounds(size, plan.chunk(k))
+        lo = int(offset.min())
+        hi = int((offset + span).max())
+        total = int(span.sum())
         if hi - lo <= self._near(total):  # the batch's chunks lie close together: one read
             self.raw, raw = self.view(self.raw, hi - lo)
             got = os.preadv(fd, [raw[: hi - lo]], lo) if hasattr(os, "preadv") else None
             if got is None:
                 raw[: hi - lo] = os.pread(fd, hi - lo, lo)
                 got = hi - lo
-            places = [chunk[0] - lo for chunk in batch]
+            places = offset - lo
         else:
             self.raw, raw = self.view(self.raw, total)
-            places = list(itertools.accumulate(spans, initial=0))[:-1]
-            got = hi - lo
-            for chunk, at, n in zip(batch, places, spans):
-                raw[at : at + n] = os.pread(fd, n, chunk[0])
-        heads = []
-        for chunk, at, n in zip(batch, places, spans):
+            places = np.cumsum(span) - span
+            got = total
+            for at, n, start in zip(places.tolist(), span.tolist(), offset.tolist()):
+                piece = os.pread(fd, n, start)
+                raw[at : at + len(piece)] = piece
+                if len(piece) < n:
+                    got = min(got, at + len(piece))
+        raw_u8 = np.frombuffer(raw, dtype=np.uint8)
+        heads = self._heads(path, raw, raw_u8, got, places, plan, b0, b1)
+        compression, usize, crc, data_at = heads
+        bases = np.cumsum(usize) - usize
+        out_total = int(usize.sum())
+        self.data, data = self.view(self.data, out_total)
+        k = b0
+        try:
+            for k, (name, at, end, base, u, c) in enumerate(zip(compression, data_at.tolist(), (places + length).tolist(),
+                                                               bases.tolist(), usize.tolist(), crc.tolist()), start=b0):
+                chunk_data_into(name, raw[at:end], u, c, data[base : base + u], dctx)
+        except Exception:
+            with _chunk_errors(path, plan.chunk(k)):
+                raise
+        return _Batch(data[:out_total], raw, raw_u8, places, bases, usize, plan, b0, b1)
+
+    @staticmethod
+    def _heads(path, raw, raw_u8, got, places, plan, b0, b1):
+        """Compression names, uncompressed sizes, CRC-32s and the compressed data's offsets in
+        `raw` of the chunks ``b0:b1`` (their records checked against the index)."""
+        length = plan.length[b0:b1]
+        fast = bool(np.all(places + length + plan.index_length[b0:b1] <= got))
+        if fast:
+            heads = _gather(raw_u8, places, CHUNK_RECORD_DTYPE)
+            name_length = heads["compression_length"].astype(np.int64)
+            fast = (np.all(heads["opcode"] == OP_CHUNK) and np.array_equal(heads["record_length"].astype(np.int64) + 9, length)
+                    and np.all(41 + name_length + 8 <= length)
+                    and np.all(heads["uncompressed_size"] <= np.uint64(MAX_CHUNK_UNCOMPRESSED_BYTES))
+                    and np.all(name_length == name_length[0]))
+        if fast:
+            n_name = int(name_length[0])
+            spelled = daq_proto.message_rows(raw_u8, places + 41, n_name) if n_name else np.zeros((places.size, 0), np.uint8)
+            data_length = _gather(raw_u8, places + 41 + n_name, np.dtype("<u8"))
+            fast = (np.all(spelled == spelled[0]) and np.array_equal(data_length.astype(np.int64) + 49 + n_name, length))
+        if fast:
+            try:
+                name = bytes(spelled[0]).decode("utf-8")
+            except UnicodeDecodeError:
+                fast = False
+        if fast:
+            return ([name] * places.size, heads["uncompressed_size"].astype(np.int64), heads["crc"].astype(np.int64),
+                    places + 49 + n_name)
+        # one by one: the chunk that does not check out is named
+        names, usize, crc, data_at = [], [], [], []
+        for k, at in zip(range(b0, b1), places.tolist()):
+            chunk = plan.chunk(k)
             with _chunk_errors(path, chunk):
-                if got < hi - lo and at + n > got:
+                if at + chunk[1] + chunk[2] > got:
                     raise CorruptRecord("the file ends inside the chunk")
-                head = _chunk_record(raw[at : at + n], chunk[1])
+                head = _chunk_record(raw[at : at + chunk[1]], chunk[1])
                 if head[1] > MAX_CHUNK_UNCOMPRESSED_BYTES:
                     raise CorruptRecord(f"it declares {head[1]} bytes of uncompressed data, beyond the cap of "
                                         f"{MAX_CHUNK_UNCOMPRESSED_BYTES} bytes (64 MiB) of a run log's chunk")
-                heads.append(head)
-        out_total = sum(h[1] for h in heads)
-        self.data, data = self.view(self.data, out_total)
-        read = []
-        base = 0
-        for chunk, at, head in zip(batch, places, heads):
-            compression, uncompressed_size, crc, compressed = head
-            with _chunk_errors(path, chunk):
-                chunk_data_into(compression, compressed, uncompressed_size, crc, data[base : base + uncompressed_size], dctx)
-            read.append((data[base : base + uncompressed_size], raw[at + chunk[1] : at + chunk[1] + chunk[2]], chunk, base))
-            base += uncompressed_size
-        return data[:base], read
+            names.append(head[0])
+            usize.append(head[1])
+            crc.append(head[2])
+            data_at.append(at + chunk[1] - len(head[3]))
+        return names, np.array(usize, dtype=np.int64), np.array(crc, dtype=np.int64), np.array(data_at, dtype=np.int64)
+
+
+class _Batch:
+    """A batch of chunks read by :meth:`_BatchBuffers.read`: ``data`` (their decompressed
+    records side by side, valid until the next batch), ``raw`` (their records as read),
+    ``places`` (each chunk record's offset in `raw`), ``bases`` and ``sizes`` (each chunk's
+    data in `data`), the plan and the chunks' range ``b0:b1`` in it."""
+
+    __slots__ = ("data", "raw", "raw_u8", "places", "bases", "sizes", "plan", "b0", "b1")
+
+    def __init__(self, data, raw, raw_u8, places, bases, sizes, plan, b0, b1) -> None:
+        self.data, self.raw, self.raw_u8, self.places, self.bases, self.sizes = data, raw, raw_u8, places, bases, sizes
+        self.plan, self.b0, self.b1 = plan, b0, b1
+
+    def per_chunk(self) -> list[tuple]:
+        """``(its data, its message index bytes, chunk tuple, offset of its data in data)`` per chunk."""
+        out = []
+        for k, at, base, n in zip(range(self.b0, self.b1), self.places.tolist(), self.bases.tolist(), self.sizes.tolist()):
+            chunk = self.plan.chunk(k)
+            out.append((self.data[base : base + n], self.raw[at + chunk[1] : at + chunk[1] + chunk[2]], chunk, base))
+        return out
 
 
 #: Chunks read and checked together by :func:`_decode_chunks` (one numpy gather of their message
@@ -717,39 +1023,49 @@ def _index_entries(index_bytes: bytes, wanted: Sequence[tuple[int, int]], base: 
     return out
 
 
-def _messages_of_batch(big, read: list[tuple]) -> dict[int, tuple[np.ndarray, _Payloads]] | None:
-    """The messages of several chunks' wanted channels, checked with one gather for all of them.
+def _messages_of_batch(batch: _Batch) -> dict[int, tuple[np.ndarray, _Payloads]] | None:
+    """The messages of a batch's wanted channels, their message indexes and message records
+    checked with a few gathers for all the chunks at once.
 
-    `big` holds the chunks' decompressed data side by side and `read` holds ``(data, index
-    bytes, chunk, offset of data in big)`` per chunk, in order (:meth:`_BatchBuffers.read`).
-    Returns, per channel, its log times and payloads (in `big`) in chunk order; None if anything
-    does not check out (the caller then reads the chunks one by one, which names the failing
-    chunk) or a chunk has no index.
+    Returns, per channel, its log times and payloads (in ``batch.data``) in chunk order; None if
+    anything does not check out (the caller then reads the chunks one by one, which names the
+    failing chunk) or a chunk has no index.
     """
-    entries_all, groups = [], []  # groups: (channel id, count, chunk base, chunk end)
-    for data, index_bytes, chunk, base in read:
-        if not len(index_bytes):
-            return None
-        try:
-            entries = _index_entries(index_bytes, chunk[3], chunk[0] + chunk[1])
-        except CorruptRecord:
-            return None
-        n = len(data)
-        for (cid, _), e in zip(chunk[3], entries):
-            if e.size:
-                entries_all.append(e)
-                groups.append((cid, e.size, base, base + n))
-    out: dict[int, tuple[np.ndarray, _Payloads]] = {}
-    if not entries_all:
-        return out
-    cids_g, counts_g, bases_g, ends_g = (np.array(x, dtype=np.int64) for x in zip(*groups))
-    at = np.concatenate(entries_all).astype(np.int64) + np.repeat(bases_g, counts_g)
-    limit = np.repeat(ends_g, counts_g)
-    if np.any(at > limit - 31):  # a message record's head must lie inside its chunk
+    plan, b0, b1 = batch.plan, batch.b0, batch.b1
+    length, index_length = plan.length[b0:b1], plan.index_length[b0:b1]
+    if np.any(index_length == 0):
         return None
+    i0, i1 = int(plan.w_first[b0]), int(plan.w_first[b1])
+    w_chunk = plan.w_chunk[i0:i1] - b0
+    w_channel = plan.w_channel[i0:i1]
+    rel = plan.w_at[i0:i1] - (plan.offset[b0:b1] + length)[w_chunk]  # inside the chunk's index records
+    if np.any(rel < 0) or np.any(rel + 15 > index_length[w_chunk]):
+        return None
+    pos = batch.places[w_chunk] + length[w_chunk] + rel
+    index_heads = _gather(batch.raw_u8, pos, _MESSAGE_INDEX_RECORD)
+    entries_length = index_heads["entries_length"].astype(np.int64)
+    if (np.any(index_heads["opcode"] != OP_MESSAGE_INDEX) or not np.array_equal(index_heads["channel"], w_channel)
+            or np.any(entries_length % 16) or np.any(rel + 15 + entries_length > index_length[w_chunk])
+            or not np.array_equal(index_heads["record_length"].astype(np.int64), entries_length + 6)):
+        return None
+    counts = entries_length // 16
+    total = int(counts.sum())
+    out: dict[int, tuple[np.ndarray, _Payloads]] = {}
+    if total == 0:
+        return out
+    before = np.cumsum(counts) - counts
+    entry_at = np.repeat(pos + 15 + 8 - 16 * before, counts) + 16 * np.arange(total, dtype=np.int64)
+    offsets_u = _gather(batch.raw_u8, entry_at, np.dtype("<u8"))  # message offsets inside each chunk's data
+    sizes = batch.sizes[w_chunk]
+    if np.any(sizes < 31) or np.any(offsets_u > np.repeat(sizes - 31, counts).astype(np.uint64)):
+        return None  # a message record's head must lie inside its chunk
+    at = offsets_u.astype(np.int64) + np.repeat(batch.bases[w_chunk], counts)
+    limit = np.repeat(batch.bases[w_chunk] + sizes, counts)
+    big = batch.data
     heads = daq_proto.message_rows(big, at, MESSAGE_RECORD_DTYPE.itemsize).view(MESSAGE_RECORD_DTYPE).ravel()
     lengths = heads["length"]
-    if (np.any(heads["opcode"] != OP_MESSAGE) or not np.array_equal(heads["channel"], np.repeat(cids_g, counts_g))
+    channel_of = np.repeat(w_channel, counts)
+    if (np.any(heads["opcode"] != OP_MESSAGE) or not np.array_equal(heads["channel"], channel_of)
             or lengths.min() < 22 or lengths.max() > np.uint64(len(big))):
         return None
     ends = at + 9 + lengths.astype(np.int64)
@@ -757,20 +1073,19 @@ def _messages_of_batch(big, read: list[tuple]) -> dict[int, tuple[np.ndarray, _P
         return None
     log_times = heads["log_time"].astype(np.int64)
     starts = at + 31
-    channel_of = np.repeat(cids_g, counts_g)
-    for cid in dict.fromkeys(cid for cid, _, _, _ in groups):  # each channel's messages, in chunk order
+    for cid in dict.fromkeys(w_channel[counts > 0].tolist()):  # each channel's messages, in chunk order
         rows = np.flatnonzero(channel_of == cid)
         out[cid] = (log_times[rows], _Payloads(big, starts[rows], ends[rows]))
     return out
 
 
-def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks: Mapping[int, list], emit,
+def _decode_chunks(path: str, fd: int, size: int, plan: _ChunkPlan, sinks: Mapping[int, list], emit,
                    proto: Mapping[int, tuple[str, ...]] | None = None) -> None:
     """Read, check and decode chunks in order; ``emit(cid, piece, sink)`` for each sink of each channel.
 
     Chunks are read :data:`BATCH_CHUNKS` at a time into buffers reused for every batch (one
     read when they lie close together; zstd decompressed straight into place) and CRC-checked,
-    then the batch's message indexes are checked with one gather and each channel's messages of
+    then the batch's message indexes are checked with a few gathers and each channel's messages of
     the batch are decoded at once (pieces in chunk order). A batch that does not check out is
     read again chunk by chunk, which names the corrupt chunk.
 
@@ -786,20 +1101,20 @@ def _decode_chunks(path: str, fd: int, size: int, chunks: Sequence[tuple], sinks
         ``"<path>: the run log is corrupt (chunk at offset N: ...)"`` for any failure of a chunk.
     """
     dctx = zstd_decompressor()
-    buffers = _BatchBuffers(chunks, BATCH_CHUNKS)
-    for b0 in range(0, len(chunks), BATCH_CHUNKS):
-        batch = chunks[b0 : b0 + BATCH_CHUNKS]
-        big, read = buffers.read(path, fd, size, batch, dctx)
+    buffers = _BatchBuffers(plan, BATCH_CHUNKS)
+    n = len(plan)
+    for b0 in range(0, n, BATCH_CHUNKS):
+        b1 = min(b0 + BATCH_CHUNKS, n)
+        batch = buffers.read(path, fd, size, plan, b0, b1, dctx)
         try:
-            messages = _messages_of_batch(big, read)
+            messages = _messages_of_batch(batch)
         except Exception:  # noqa: BLE001 - anything odd: the chunk-by-chunk path says what and where
             messages = None
         if messages is not None:
-            del read
-            with _chunk_errors(path, batch[0]):
+            with _chunk_errors(path, (int(plan.offset[b0]),)):
                 _emit_messages(messages, sinks, emit, proto)
             continue
-        for data, index_bytes, chunk, _ in read:
+        for data, index_bytes, chunk, _ in batch.per_chunk():
             with _chunk_errors(path, chunk):
                 if len(index_bytes):
                     per_chunk = _messages_by_index_many(data, index_bytes, chunk[3], chunk[0] + chunk[1])
@@ -1178,12 +1493,7 @@ class RunLog:
         for topic, names in (tables or {}).items():
             specs.setdefault(self._topic_ids.get(topic), []).append(("table", topic, names))
         present = {cid: s for cid, s in specs.items() if cid is not None}
-        chunk_indexes = [c for c in self._summary.chunk_indexes if not present.keys().isdisjoint(c.message_index_offsets)]
-        chunk_indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
-        chunks = [(c.chunk_start_offset, c.chunk_length, c.message_index_length,
-                   tuple((cid, at) for cid, at in c.message_index_offsets.items() if cid in present),
-                   c.uncompressed_size)
-                  for c in chunk_indexes]
+        chunks = _ChunkPlan(self._summary.chunk_table, present)
         proto: dict[int, Any] = {}
         for cid in present:
             channel = self._summary.channels[cid]
