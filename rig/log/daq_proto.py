@@ -232,7 +232,11 @@ def message_rows(buf, starts: np.ndarray, size: int) -> np.ndarray:
     raw = np.frombuffer(buf, dtype=np.uint8)
     if starts.size == 0:
         return np.empty((0, size), dtype=np.uint8)
-    return np.lib.stride_tricks.sliding_window_view(raw, size)[starts]
+    if size > raw.size:
+        raise ValueError(f"a message of {size} bytes cannot lie in a buffer of {raw.size}")
+    # the sliding window view built directly (numpy's sliding_window_view costs ~20 us a call)
+    windows = np.ndarray((raw.size - size + 1, size), dtype=np.uint8, buffer=raw, strides=(1, 1))
+    return windows[starts]
 
 
 def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int):
@@ -255,31 +259,38 @@ def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int)
     overrun = np.empty(n, dtype=bool)
     lengths = np.empty(n, dtype=np.int64)
     pieces: list[list[tuple[np.ndarray | None, np.ndarray]]] = [[] for _ in range(n_channels)]
+    raw_u8 = np.frombuffer(buf, dtype=np.uint8)
     for size, members in groups:
         at = starts if members is None else starts[members]
-        raw = message_rows(buf, at, size)
-        spans = _layout(raw[0].tobytes(), n_channels)
+        example = bytes(raw_u8[int(at[0]) : int(at[0]) + size])
+        spans = _layout(example, n_channels)
         # every byte that is not a value (tags, length prefixes) must equal the example's
         skeleton = np.ones(size, dtype=bool)
         skeleton[1:9] = skeleton[10:18] = skeleton[19:27] = skeleton[28] = False
         for off, length in spans:
             skeleton[off:off + length] = False
         skel_cols = np.flatnonzero(skeleton)
-        if not np.array_equal(raw[:, skel_cols], np.broadcast_to(raw[0, skel_cols], (raw.shape[0], skel_cols.size))):
+        if int(at.max()) + size > raw_u8.size:
+            raise BlockLayoutError("a block runs past the end of its buffer")
+        # the fixed fields and the skeleton gathered from where the blocks lie, each channel's
+        # samples straight into their own array (no copy of the whole blocks first)
+        skel = raw_u8[at[:, None] + skel_cols]
+        if not np.array_equal(skel, np.broadcast_to(np.frombuffer(example, dtype=np.uint8)[skel_cols], skel.shape)):
             raise BlockLayoutError("the blocks' field layout differs from block to block")
         lens = {length for _, length in spans}
         if len(lens) > 1:
             raise BlockLayoutError("the channels of a block have different numbers of samples")
+        head = message_rows(buf, at, _HEAD_SIZE)
         rows = slice(None) if members is None else members
-        time_s[rows] = raw[:, 1:9].copy().view("<f8").ravel()
-        first[rows] = raw[:, 10:18].copy().view("<i8").ravel()
-        rate[rows] = raw[:, 19:27].copy().view("<f8").ravel()
-        if np.any(raw[:, 28] > 1):
+        time_s[rows] = head[:, 1:9].copy().view("<f8").ravel()
+        first[rows] = head[:, 10:18].copy().view("<i8").ravel()
+        rate[rows] = head[:, 19:27].copy().view("<f8").ravel()
+        if np.any(head[:, 28] > 1):
             raise BlockLayoutError("a block's overrun flag is not 0 or 1")
-        overrun[rows] = raw[:, 28] == 1
+        overrun[rows] = head[:, 28] == 1
         lengths[rows] = spans[0][1] // 8 if spans else 0
         for c, (off, length) in enumerate(spans):
-            pieces[c].append((members, raw[:, off:off + length].copy().view("<f8")))
+            pieces[c].append((members, message_rows(buf, at + off, length).view("<f8")))
     samples = []
     sample_starts = np.cumsum(lengths) - lengths
     for c in range(n_channels):
