@@ -32,6 +32,9 @@ MESSAGE_ENCODING = "protobuf"
 
 _HEAD = struct.Struct("<BdBqBdBB")  # tags and values of fields 1-4 (29 bytes)
 _HEAD_SIZE = _HEAD.size
+_HEAD_DTYPE = np.dtype([("tag1", "u1"), ("time_s", "<f8"), ("tag2", "u1"), ("first", "<i8"), ("tag3", "u1"),
+                        ("rate", "<f8"), ("tag4", "u1"), ("overrun", "u1")])
+""":data:`_HEAD` as a numpy dtype (29 bytes)."""
 _FIRST_CHANNEL_FIELD = 5
 
 # descriptor.proto enums
@@ -234,8 +237,17 @@ def message_rows(buf, starts: np.ndarray, size: int) -> np.ndarray:
         return np.empty((0, size), dtype=np.uint8)
     if size > raw.size:
         raise ValueError(f"a message of {size} bytes cannot lie in a buffer of {raw.size}")
-    # the sliding window view built directly (numpy's sliding_window_view costs ~20 us a call)
-    windows = np.ndarray((raw.size - size + 1, size), dtype=np.uint8, buffer=raw, strides=(1, 1))
+    if size == 0:
+        return np.empty((starts.size, 0), dtype=np.uint8)
+    return values_at(raw, starts, np.dtype((np.void, size))).view(np.uint8).reshape(starts.size, size)
+
+
+def values_at(raw: np.ndarray, starts: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The values of `dtype` (any itemsize, a structured one too) at the byte offsets `starts` of
+    `raw` (uint8), as one array: an overlapping view with a 1-byte stride, indexed (one copy;
+    about twice as fast as picking rows of a 2-D sliding window view, and no Python-level
+    sliding_window_view, ~20 us a call)."""
+    windows = np.ndarray((raw.size - dtype.itemsize + 1,), dtype=dtype, buffer=raw, strides=(1,))
     return windows[starts]
 
 
@@ -280,14 +292,14 @@ def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int)
         lens = {length for _, length in spans}
         if len(lens) > 1:
             raise BlockLayoutError("the channels of a block have different numbers of samples")
-        head = message_rows(buf, at, _HEAD_SIZE)
+        head = values_at(raw_u8, at, _HEAD_DTYPE)
         rows = slice(None) if members is None else members
-        time_s[rows] = head[:, 1:9].copy().view("<f8").ravel()
-        first[rows] = head[:, 10:18].copy().view("<i8").ravel()
-        rate[rows] = head[:, 19:27].copy().view("<f8").ravel()
-        if np.any(head[:, 28] > 1):
+        time_s[rows] = head["time_s"]
+        first[rows] = head["first"]
+        rate[rows] = head["rate"]
+        if np.any(head["overrun"] > 1):
             raise BlockLayoutError("a block's overrun flag is not 0 or 1")
-        overrun[rows] = head[:, 28] == 1
+        overrun[rows] = head["overrun"] == 1
         lengths[rows] = spans[0][1] // 8 if spans else 0
         for c, (off, length) in enumerate(spans):
             pieces[c].append((members, message_rows(buf, at + off, length).view("<f8")))

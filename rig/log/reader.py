@@ -207,7 +207,11 @@ _MAP_ENTRY = np.dtype([("channel", "<u2"), ("at", "<u8")])
 
 def _gather(raw: np.ndarray, starts: np.ndarray, dtype: np.dtype) -> np.ndarray:
     """The records of `dtype` at the byte offsets `starts` of `raw` (uint8), one array."""
-    return daq_proto.message_rows(raw, starts, dtype.itemsize).view(dtype).ravel()  # rows: a fresh array
+    if starts.size == 0:
+        return np.empty(0, dtype=dtype)
+    if dtype.itemsize > raw.size:
+        raise ValueError(f"a record of {dtype.itemsize} bytes cannot lie in a buffer of {raw.size}")
+    return daq_proto.values_at(raw, starts, dtype)
 
 
 class _ChunkTable:
@@ -997,7 +1001,7 @@ class _Batch:
 #: Chunks read and checked together by :func:`_decode_chunks` (one numpy gather of their message
 #: records' heads, one JSON parse per channel): 3.2 s of a chunk stream's 50 ms chunks, about 1 MB
 #: of a sine test's records, so that the buffers stay small beside an hour's arrays.
-BATCH_CHUNKS = 64
+BATCH_CHUNKS = 128
 
 
 def _index_entries(index_bytes: bytes, wanted: Sequence[tuple[int, int]], base: int) -> list[np.ndarray]:
@@ -1062,7 +1066,7 @@ def _messages_of_batch(batch: _Batch) -> dict[int, tuple[np.ndarray, _Payloads]]
     at = offsets_u.astype(np.int64) + np.repeat(batch.bases[w_chunk], counts)
     limit = np.repeat(batch.bases[w_chunk] + sizes, counts)
     big = batch.data
-    heads = daq_proto.message_rows(big, at, MESSAGE_RECORD_DTYPE.itemsize).view(MESSAGE_RECORD_DTYPE).ravel()
+    heads = _gather(np.frombuffer(big, dtype=np.uint8), at, MESSAGE_RECORD_DTYPE)
     lengths = heads["length"]
     channel_of = np.repeat(w_channel, counts)
     if (np.any(heads["opcode"] != OP_MESSAGE) or not np.array_equal(heads["channel"], channel_of)
