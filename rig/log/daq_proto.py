@@ -247,8 +247,10 @@ def values_at(raw: np.ndarray, starts: np.ndarray, dtype: np.dtype) -> np.ndarra
     `raw` (uint8), as one array: an overlapping view with a 1-byte stride, indexed (one copy;
     about twice as fast as picking rows of a 2-D sliding window view, and no Python-level
     sliding_window_view, ~20 us a call)."""
-    windows = np.ndarray((raw.size - dtype.itemsize + 1,), dtype=dtype, buffer=raw, strides=(1,))
-    return windows[starts]
+    # picked as plain bytes (a structured dtype's items are copied field by field: 9x slower)
+    as_bytes = np.dtype((np.void, dtype.itemsize)) if dtype.fields else dtype
+    windows = np.ndarray((raw.size - dtype.itemsize + 1,), dtype=as_bytes, buffer=raw, strides=(1,))
+    return windows[starts].view(dtype) if dtype.fields else windows[starts]
 
 
 def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int):

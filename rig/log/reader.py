@@ -865,8 +865,8 @@ class _BatchBuffers:
                               plan.uncompressed_size, 0)
             data_need = int(np.max(np.add.reduceat(usable, starts)))
         # an index that announces more than this is grown into by read() as the chunks come
-        self.raw = bytearray(min(max(raw_need, 0), _PREALLOCATE_MAX_BYTES))
-        self.data = bytearray(min(data_need, _PREALLOCATE_MAX_BYTES))
+        self.raw = np.empty(min(max(raw_need, 0), _PREALLOCATE_MAX_BYTES), dtype=np.uint8)  # not zero-filled:
+        self.data = np.empty(min(data_need, _PREALLOCATE_MAX_BYTES), dtype=np.uint8)  # every byte used is written first
 
     @staticmethod
     def _near(total):
@@ -874,9 +874,9 @@ class _BatchBuffers:
         return 3 * total + (1 << 18)
 
     @staticmethod
-    def view(buf: bytearray, n: int) -> tuple[bytearray, memoryview]:
-        if len(buf) < n:
-            buf = bytearray(max(n, len(buf) + len(buf) // 2))
+    def view(buf: np.ndarray, n: int) -> tuple[np.ndarray, memoryview]:
+        if buf.size < n:
+            buf = np.empty(max(n, buf.size + buf.size // 2), dtype=np.uint8)
         return buf, memoryview(buf)
 
     def read(self, path: str, fd: int, size: int, plan: _ChunkPlan, b0: int, b1: int, dctx) -> "_Batch":
