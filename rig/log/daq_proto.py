@@ -278,23 +278,23 @@ def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int)
         at = starts if members is None else starts[members]
         example = bytes(raw_u8[int(at[0]) : int(at[0]) + size])
         spans = _layout(example, n_channels)
-        # every byte that is not a value (tags, length prefixes) must equal the example's
-        skeleton = np.ones(size, dtype=bool)
-        skeleton[1:9] = skeleton[10:18] = skeleton[19:27] = skeleton[28] = False
-        for off, length in spans:
-            skeleton[off:off + length] = False
-        skel_cols = np.flatnonzero(skeleton)
         if int(at.max()) + size > raw_u8.size:
             raise BlockLayoutError("a block runs past the end of its buffer")
-        # the fixed fields and the skeleton gathered from where the blocks lie, each channel's
-        # samples straight into their own array (no copy of the whole blocks first)
-        skel = raw_u8[at[:, None] + skel_cols]
-        if not np.array_equal(skel, np.broadcast_to(np.frombuffer(example, dtype=np.uint8)[skel_cols], skel.shape)):
+        # every byte that is not a value (tags, length prefixes) must equal the example's: the
+        # fixed fields' tags, then the bytes between the channels' samples, gathered where they lie
+        ex = np.frombuffer(example, dtype=np.uint8)
+        head = values_at(raw_u8, at, _HEAD_DTYPE)
+        same = all(np.all(head[tag] == ex[k]) for tag, k in (("tag1", 0), ("tag2", 9), ("tag3", 18), ("tag4", 27)))
+        prev = _HEAD_SIZE
+        for off, length in spans:
+            if same and off > prev:
+                same = np.array_equal(message_rows(buf, at + prev, off - prev), np.broadcast_to(ex[prev:off], (at.size, off - prev)))
+            prev = off + length
+        if not same:
             raise BlockLayoutError("the blocks' field layout differs from block to block")
         lens = {length for _, length in spans}
         if len(lens) > 1:
             raise BlockLayoutError("the channels of a block have different numbers of samples")
-        head = values_at(raw_u8, at, _HEAD_DTYPE)
         rows = slice(None) if members is None else members
         time_s[rows] = head["time_s"]
         first[rows] = head["first"]
