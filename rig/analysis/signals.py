@@ -129,7 +129,11 @@ def rms_of_finite(x: np.ndarray, minus: np.ndarray | None = None) -> float:
     mean = total / n
     acc = 0.0
     for a in range(0, n, _RMS_PIECE):
-        piece = x[a : a + _RMS_PIECE] - mean if minus is None else (x[a : a + _RMS_PIECE] - minus[a : a + _RMS_PIECE]) - mean
+        if minus is None:
+            piece = x[a : a + _RMS_PIECE] - mean
+        else:  # the same two subtractions, the second in place: one temporary piece, not two
+            piece = x[a : a + _RMS_PIECE] - minus[a : a + _RMS_PIECE]
+            piece -= mean
         acc += float(np.dot(piece, piece))
     return float(np.sqrt(acc / n))
 

@@ -999,8 +999,9 @@ class _Batch:
 
 
 #: Chunks read and checked together by :func:`_decode_chunks` (one numpy gather of their message
-#: records' heads, one JSON parse per channel): 3.2 s of a chunk stream's 50 ms chunks, about 1 MB
-#: of a sine test's records, so that the buffers stay small beside an hour's arrays.
+#: records' heads, one JSON parse per channel): 6.4 s of a chunk stream's 50 ms chunks, about 2 MB
+#: of a sine test's records, so that the buffers stay small beside an hour's arrays (64 and 128
+#: give the same peak memory on a 67 s log, 128 half the per-batch numpy calls).
 BATCH_CHUNKS = 128
 
 
