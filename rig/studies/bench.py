@@ -778,6 +778,19 @@ print(json.dumps({"import_s": t1 - t0, "analyze_s": t2 - t1, "n_samples": r.n_sa
                   "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
 
+_CPU_CHILD = r"""
+import json, sys, time
+from rig.analysis.rig_tests import analyze_run
+t0 = time.process_time()
+analyze_run(sys.argv[1])
+print(json.dumps({"cpu_s": time.process_time() - t0}))
+"""
+"""CPU time (all threads) of ``analyze_run`` in a fresh interpreter: steadier than the wall time
+on a shared machine."""
+
+#: Fresh interpreters the analysis benchmark times the CPU of the engine log's analysis in.
+ANALYSIS_CPU_RUNS = 3
+
 _BASELINE_CHILD = r"""
 import json, resource
 import rig.analysis.rig_tests, rig.log.reader, numpy
@@ -820,6 +833,9 @@ def bench_analysis(ctx: _Context) -> BenchResult:
     ctx.log("  analysis: analysing it in a fresh interpreter ...")
     engine = bench_log.analysis_of_engine_log(engine_path)
     engine["bytes"] = engine_path.stat().st_size
+    cpu = sorted(_child_json(_CPU_CHILD, str(engine_path))["cpu_s"] for _ in range(ANALYSIS_CPU_RUNS))
+    engine["cpu_s"] = cpu
+    engine["cpu_hour_s"] = cpu[len(cpu) // 2] * 3600.0 / engine["log_s"]  # the median, by proportion
     engine_path.unlink()
     lengths_min = (0.25, 0.5) if ctx.quick else (5.0, 20.0)
     points = []
@@ -844,7 +860,8 @@ def bench_analysis(ctx: _Context) -> BenchResult:
         "analysis", "analysis (analyze_run) of an engine-written log, by proportion to one hour", engine["hour_s"],
         "s", "<=", bench_log.ANALYSIS_HOUR_GOAL_S,
         f"engine log of {engine['log_s']:.1f} s ({engine['bytes'] / 1e6:.1f} MB): {engine['analyze_s']:.3f} s, "
-        f"{engine['per_minute_s']:.3f} s per log minute; peak RSS growth {engine['peak_mib']:.1f} MiB = "
+        f"{engine['per_minute_s']:.3f} s per log minute; CPU {', '.join(f'{c:.3f}' for c in engine['cpu_s'])} s in "
+        f"{len(engine['cpu_s'])} fresh interpreters, {engine['cpu_hour_s']:.1f} CPU s per hour (median); peak RSS growth {engine['peak_mib']:.1f} MiB = "
         f"{engine['peak_over_arrays']:.2f}x the {engine['arrays_mib']:.1f} MiB of returned arrays (goal <= 2x). "
         f"Synthetic logs: {m1:g} min {a1:.2f} s, {r1 / 1024:.0f} MiB peak RSS; {m2:g} min {a2:.2f} s, "
         f"{r2 / 1024:.0f} MiB; linear to 60 min: {hour_s:.1f} s, ~{hour_rss_mib:.0f} MiB peak RSS "
