@@ -370,16 +370,7 @@ def _read_summary(stream, size: int) -> Summary | None:
     summary = _LogSummary()
     bodies: list[int] = []
     ends: list[int] = []
-    pos, n = 0, len(data)
-    unpack_head = RECORD_HEAD.unpack_from
-    while pos < n:  # the walk of iter_records, inline: one step per record
-        if pos + RECORD_HEAD.size > n:
-            raise CorruptRecord(f"a record header at {pos} runs past the end of the summary section")
-        opcode, length = unpack_head(data, pos)
-        body = pos + RECORD_HEAD.size
-        pos = body + length
-        if pos > n:
-            raise CorruptRecord(f"a record at {body - RECORD_HEAD.size} runs past the end of the summary section (length {length})")
+    for opcode, body, pos in iter_records(data, "runs past the end of the summary section"):
         if opcode == OP_CHUNK_INDEX:
             bodies.append(body)
             ends.append(pos)
