@@ -32,6 +32,9 @@ MESSAGE_ENCODING = "protobuf"
 
 _HEAD = struct.Struct("<BdBqBdBB")  # tags and values of fields 1-4 (29 bytes)
 _HEAD_SIZE = _HEAD.size
+_HEAD_DTYPE = np.dtype([("tag1", "u1"), ("time_s", "<f8"), ("tag2", "u1"), ("first", "<i8"), ("tag3", "u1"),
+                        ("rate", "<f8"), ("tag4", "u1"), ("overrun", "u1")])
+""":data:`_HEAD` as a numpy dtype (29 bytes)."""
 _FIRST_CHANNEL_FIELD = 5
 
 # descriptor.proto enums
@@ -232,7 +235,22 @@ def message_rows(buf, starts: np.ndarray, size: int) -> np.ndarray:
     raw = np.frombuffer(buf, dtype=np.uint8)
     if starts.size == 0:
         return np.empty((0, size), dtype=np.uint8)
-    return np.lib.stride_tricks.sliding_window_view(raw, size)[starts]
+    if size > raw.size:
+        raise ValueError(f"a message of {size} bytes cannot lie in a buffer of {raw.size}")
+    if size == 0:
+        return np.empty((starts.size, 0), dtype=np.uint8)
+    return values_at(raw, starts, np.dtype((np.void, size))).view(np.uint8).reshape(starts.size, size)
+
+
+def values_at(raw: np.ndarray, starts: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The values of `dtype` (any itemsize, a structured one too) at the byte offsets `starts` of
+    `raw` (uint8), as one array: an overlapping view with a 1-byte stride, indexed (one copy;
+    about twice as fast as picking rows of a 2-D sliding window view, and no Python-level
+    sliding_window_view, ~20 us a call)."""
+    # picked as plain bytes (a structured dtype's items are copied field by field: 9x slower)
+    as_bytes = np.dtype((np.void, dtype.itemsize)) if dtype.fields else dtype
+    windows = np.ndarray((raw.size - dtype.itemsize + 1,), dtype=as_bytes, buffer=raw, strides=(1,))
+    return windows[starts].view(dtype) if dtype.fields else windows[starts]
 
 
 def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int):
@@ -248,38 +266,45 @@ def decode_blocks_at(buf, starts: np.ndarray, ends: np.ndarray, n_channels: int)
                 [empty.copy() for _ in range(n_channels)], np.array([], dtype=np.int64))
     sizes = ends - starts
     # blocks of one size share one layout: decode each size group at once (normally one group)
-    groups = [(int(sizes[0]), None)] if np.all(sizes == sizes[0]) else [(int(s), np.flatnonzero(sizes == s)) for s in np.unique(sizes)]
+    groups = [(int(sizes[0]), None)] if np.all(sizes == sizes[0]) else [(int(s), np.flatnonzero(sizes == s)) for s in np.sort(np.array(list(set(sizes.tolist())), dtype=np.int64))]  # np.unique imports numpy.ma
     time_s = np.empty(n)
     first = np.empty(n, dtype=np.int64)
     rate = np.empty(n)
     overrun = np.empty(n, dtype=bool)
     lengths = np.empty(n, dtype=np.int64)
     pieces: list[list[tuple[np.ndarray | None, np.ndarray]]] = [[] for _ in range(n_channels)]
+    raw_u8 = np.frombuffer(buf, dtype=np.uint8)
     for size, members in groups:
         at = starts if members is None else starts[members]
-        raw = message_rows(buf, at, size)
-        spans = _layout(raw[0].tobytes(), n_channels)
-        # every byte that is not a value (tags, length prefixes) must equal the example's
-        skeleton = np.ones(size, dtype=bool)
-        skeleton[1:9] = skeleton[10:18] = skeleton[19:27] = skeleton[28] = False
+        example = bytes(raw_u8[int(at[0]) : int(at[0]) + size])
+        spans = _layout(example, n_channels)
+        if int(at.max()) + size > raw_u8.size:
+            raise BlockLayoutError("a block runs past the end of its buffer")
+        # every byte that is not a value (tags, length prefixes) must equal the example's: the
+        # fixed fields' tags, then the bytes between the channels' samples, gathered where they lie
+        ex = np.frombuffer(example, dtype=np.uint8)
+        head = values_at(raw_u8, at, _HEAD_DTYPE)
+        same = all(np.all(head[tag] == ex[k]) for tag, k in (("tag1", 0), ("tag2", 9), ("tag3", 18), ("tag4", 27)))
+        prev = _HEAD_SIZE
         for off, length in spans:
-            skeleton[off:off + length] = False
-        skel_cols = np.flatnonzero(skeleton)
-        if not np.array_equal(raw[:, skel_cols], np.broadcast_to(raw[0, skel_cols], (raw.shape[0], skel_cols.size))):
+            if same and off > prev:
+                same = np.array_equal(message_rows(buf, at + prev, off - prev), np.broadcast_to(ex[prev:off], (at.size, off - prev)))
+            prev = off + length
+        if not same:
             raise BlockLayoutError("the blocks' field layout differs from block to block")
         lens = {length for _, length in spans}
         if len(lens) > 1:
             raise BlockLayoutError("the channels of a block have different numbers of samples")
         rows = slice(None) if members is None else members
-        time_s[rows] = raw[:, 1:9].copy().view("<f8").ravel()
-        first[rows] = raw[:, 10:18].copy().view("<i8").ravel()
-        rate[rows] = raw[:, 19:27].copy().view("<f8").ravel()
-        if np.any(raw[:, 28] > 1):
+        time_s[rows] = head["time_s"]
+        first[rows] = head["first"]
+        rate[rows] = head["rate"]
+        if np.any(head["overrun"] > 1):
             raise BlockLayoutError("a block's overrun flag is not 0 or 1")
-        overrun[rows] = raw[:, 28] == 1
+        overrun[rows] = head["overrun"] == 1
         lengths[rows] = spans[0][1] // 8 if spans else 0
         for c, (off, length) in enumerate(spans):
-            pieces[c].append((members, raw[:, off:off + length].copy().view("<f8")))
+            pieces[c].append((members, message_rows(buf, at + off, length).view("<f8")))
     samples = []
     sample_starts = np.cumsum(lengths) - lengths
     for c in range(n_channels):
