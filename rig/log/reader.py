@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import functools
 import io
-import itertools
 import json
 import os
 import shlex

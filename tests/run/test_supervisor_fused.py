@@ -7,7 +7,6 @@ with their values, ``exceeding``, ``action``, counts) against the former check k
 import math
 
 import numpy as np
-import pytest
 
 from rig.config import load_config
 from rig.run.supervisor import _TIME_EPS_S, DEVICE_LABELS, DeviceHealth, LoopHealth, Supervisor
