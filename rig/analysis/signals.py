@@ -133,6 +133,8 @@ def rms_of_finite(x: np.ndarray, minus: np.ndarray | None = None) -> float:
             piece = x[a : a + _RMS_PIECE] - mean
         else:  # the same two subtractions, the second in place: one temporary piece, not two
             piece = x[a : a + _RMS_PIECE] - minus[a : a + _RMS_PIECE]
+            if piece.dtype.kind != "f":  # integer samples: the in-place float subtraction needs floats
+                piece = piece.astype(float)
             piece -= mean
         acc += float(np.dot(piece, piece))
     return float(np.sqrt(acc / n))

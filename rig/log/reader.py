@@ -269,9 +269,10 @@ class _ChunkTable:
 
 
 def _as_offsets(values: np.ndarray) -> np.ndarray:
-    """uint64 file offsets or sizes as int64; a value beyond int64 (only a corrupt index holds
-    one) becomes -1, which every bounds check refuses."""
-    return np.where(values > np.uint64(2**62), np.int64(-1), values.astype(np.int64))
+    """uint64 file offsets or sizes as int64; a value beyond 2**53 (9 PB: only a corrupt index
+    holds one) becomes -1, which every bounds check refuses (so that sums of three of them, as
+    ``offset + length + index_length``, cannot wrap)."""
+    return np.where(values > np.uint64(2**53), np.int64(-1), values.astype(np.int64))
 
 
 def _parse_chunk_indexes(data: bytes, bodies: Sequence[int], ends: Sequence[int]) -> _ChunkTable | None:

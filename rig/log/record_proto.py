@@ -8,7 +8,8 @@ decodes a whole batch of them with a few numpy operations per field, straight fr
 decompressed bytes (no bytes object, dict or JSON parse per message).
 
 A record that does not fit the message (a field missing, another field added, a value of
-another type: ``None``, a bool, a string where a number belongs) is written whole as its JSON
+another type: ``None``, a string where a number belongs, an integer beyond 64 bits; a bool
+is packed as 0 or 1, an int in a ``double`` field as a float) is written whole as its JSON
 text in field 15 ``json``, with no other field; a reader takes the record from it. Nothing a
 writer hands over is lost, and a protobuf reader sees the defaults for the typed fields of
 such a message.

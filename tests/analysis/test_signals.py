@@ -126,3 +126,8 @@ def test_window_slice_selects_the_samples_of_the_mask(rate_hz):
 
 def test_crank_boundaries_on_a_window_without_samples():
     assert crank_cycle_boundaries(np.arange(10.0), np.arange(10.0), 20.0, 30.0).size == 0
+
+
+def test_rms_of_finite_takes_integer_samples_with_a_second_signal():
+    x, minus = np.array([1, 2, 3, 4]), np.array([0, 1, 0, 1])
+    assert rms_of_finite(x, minus) == pytest.approx(rms((x - minus).astype(float)))
