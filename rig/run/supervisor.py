@@ -309,8 +309,10 @@ class Supervisor:
         self._sat_run = [0] * n_ch
         self._fast_lo = np.maximum(self._accel_lo, np.nextafter(self._sat_lo, np.inf))
         self._fast_hi = np.minimum(self._accel_hi, np.nextafter(self._sat_hi, -np.inf))
-        self._stuck_run = np.zeros(n_ch, dtype=np.int64)
-        self._stuck_list: list[int] | None = [0] * n_ch  # _stuck_run as a list (None: not known)
+        # the stuck runs per channel: a list while the quick block check keeps them (None after a
+        # full check), the array (:attr:`_stuck_run`) made from it only when the full check needs it
+        self._stuck_list: list[int] | None = [0] * n_ch
+        self._stuck_array: np.ndarray | None = None
         self._fast_lo_list = self._fast_lo[:, 0].tolist()
         self._fast_hi_list = self._fast_hi[:, 0].tolist()
         self._last_sample = np.full(n_ch, np.nan)
@@ -350,6 +352,9 @@ class Supervisor:
         self._flat_off = sensors.disconnected_floor_g <= 0.0  # a floor of 0 turns the check off
         # what check() compares with before any per-level work, made once
         self._tracking_bounds = self._tick_bounds.get("strut_tracking_error_m")
+        self._travel_bounds = self._tick_bounds.get("body_travel_m")
+        #: devices whose stale or fault condition is on (checked each tick until it clears)
+        self._devices_on: set[str] = set()
         self._lateness_bounds = self._tick_bounds.get("loop_lateness_s")
         self._bad_frames_bounds = self._tick_bounds.get("can_bad_frames")
         self._max_overruns = safety.loop.max_consecutive_overruns
@@ -508,7 +513,10 @@ class Supervisor:
                 block_rows = daq_block_g.tolist()
             self._check_block(out, time_s, daq_block_g, block_rows)
             if self._travel is not None:
-                check_scalar(out, time_s, "body_travel_m", self._travel.update(block_rows[self._travel_row]))
+                travel_m = self._travel.update(block_rows[self._travel_row])
+                lo, hi = self._travel_bounds  # else _check_scalar has nothing to do
+                if travel_m < lo or travel_m > hi or "body_travel_m" in busy:
+                    check_scalar(out, time_s, "body_travel_m", travel_m)
         get = measurements.get
         for signal, lo, hi in self._measured_bounds:  # the signals that have limits
             value = float(get(signal, nan))
@@ -553,17 +561,28 @@ class Supervisor:
         if time_s >= self._grace_end_s:
             active = self._sensor_active
             keys = self._device_keys
+            devices_on = self._devices_on
             for device, health in statuses.items():
-                names = keys.get(device)
-                if names is None:  # the labels and event keys of a device, made once
-                    names = keys[device] = (DEVICE_LABELS.get(device, device), f"{device}.status_age_s",
-                                            f"{device}.fault_code")
                 if (health.age_s > health.timeout_s + _TIME_EPS_S or health.fault_code or health.state == "fault"
-                        or active.get(names[1]) or active.get(names[2])):
+                        or (devices_on and device in devices_on)):
+                    names = keys.get(device)
+                    if names is None:  # the labels and event keys of a device, made once
+                        names = keys[device] = (DEVICE_LABELS.get(device, device), f"{device}.status_age_s",
+                                                f"{device}.fault_code")
                     self._device_conditions(out, time_s, names, health)
+                    # a device whose stale or fault condition is on: checked next tick whatever it reports
+                    if active.get(names[1]) or active.get(names[2]):
+                        devices_on.add(device)
+                    else:
+                        devices_on.discard(device)
             self._check_motor_follows(out, time_s, float(get("motor_torque_nm", nan)),
                                       float(get("motor_current_a", nan)), crank_speed)
-            self._check_strut_locks(out, time_s, lock_command_m, strut)
+            # a strut commanded to release, no lock wait running, no condition on: nothing to do
+            if (lock_command_m == lock_command_m or self._lock_waiting_since_s is not None
+                    or active.get("control_strut.not_locked")):
+                self._check_strut_locks(out, time_s, lock_command_m, strut)
+            else:
+                self._lock_command_m = nan
         stop = self.stop_event
         action = stop.action if stop is not None else None
         if self._active:
@@ -596,25 +615,36 @@ class Supervisor:
                     return  # the full check has no stuck part then
                 runs = []
                 previous = self._last_sample
+                before = self._stuck_list if self._stuck_list is not None else self._stuck_array.tolist()
                 for ch, row in enumerate(rows):
                     k = n - 1  # the trailing run of samples equal to the one before
                     while k >= 0 and row[k] == (row[k - 1] if k else previous[ch]):
                         k -= 1
                     trailing = n - 1 - k
-                    runs.append(int(self._stuck_run[ch]) + n if trailing == n else trailing)
+                    runs.append(before[ch] + n if trailing == n else trailing)
                 if max(runs) < stuck_samples - 1:
-                    if runs != self._stuck_list:
-                        self._stuck_run = np.array(runs, dtype=np.int64)
-                        self._stuck_list = runs
+                    self._stuck_list, self._stuck_array = runs, None
                     self._last_sample = [row[-1] for row in rows]
                     return
         self._block_busy = True
-        self._stuck_list = None  # the full check sets the stuck runs itself
+        self._stuck_run = self._stuck_run  # the array from here on: the full check sets the stuck runs itself
         self._check_block_full(out, time_s, block)
         # a stuck run short of its length needs no full check: the quick path advances it
         self._block_busy = bool(
             any(self._sensor_active.values()) or any(self._sat_run)
             or any(lv.run or lv.active for levels in self._accel_levels for lv in levels))
+
+    @property
+    def _stuck_run(self) -> np.ndarray:
+        """The stuck runs per channel (samples), as an int64 array."""
+        if self._stuck_array is None:
+            self._stuck_array = np.array(self._stuck_list, dtype=np.int64)
+            self._stuck_list = None
+        return self._stuck_array
+
+    @_stuck_run.setter
+    def _stuck_run(self, runs: np.ndarray) -> None:
+        self._stuck_array, self._stuck_list = runs, None
 
     def _check_block_full(self, out, time_s: float, block: np.ndarray) -> None:
         n_ch, n = block.shape
