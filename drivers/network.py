@@ -28,6 +28,7 @@ _TIME_EPS_S = 1e-9
 #: Signals of a status frame that change with every frame and carry no news of the device.
 _FRAME_BOOKKEEPING = frozenset({protocol.COUNTER_SIGNAL, protocol.CRC_SIGNAL})
 _new_object = object.__new__
+_tuple_new = tuple.__new__  # a named tuple built from all its fields without its Python-level __new__
 
 
 def frozen_status(cls, fields: dict):
@@ -134,7 +135,7 @@ class CanNetwork:
         self._routes: dict[int, _Route] = {}
         self._raw_routes: dict[int, Callable[[int, bytes, float], None]] = {}
         self._counters: dict[int, protocol.RollingCounter] = {}
-        self._frame_ids: dict[tuple[str, int], int] = {}
+        self._frame_ids: dict[tuple[str, int], tuple] = {}  # (message, node) -> (frame id, its counter)
         self._encoded: dict[tuple, bytes] = {}  # frames encoded before, by message, id and values
         self._next_heartbeat_s: float | None = None
         self._log: deque[RawFrame] = deque(maxlen=frame_log_limit or None)
@@ -227,7 +228,7 @@ class CanNetwork:
             log = self._log
             if len(log) == log.maxlen:
                 self.frame_log_dropped += 1
-            log.append(RawFrame(now_s, fid, data, "rx", bool(extended)))
+            log.append(_tuple_new(RawFrame, (now_s, fid, data, "rx", bool(extended))))  # RawFrame(...)
         if extended or msg.is_error_frame or msg.is_remote_frame:
             self.unknown_count += 1
             return
@@ -283,12 +284,14 @@ class CanNetwork:
         CanBusError
             The bus refused the frame.
         """
-        fid = self._frame_ids.get((message_name, node_id))
-        if fid is None:  # checked once per message and node, then looked up
-            fid = self._frame_ids[(message_name, node_id)] = protocol.frame_id(message_name, node_id)
-        counter = self._counters.get(fid)
-        if counter is None:
-            counter = self._counters[fid] = protocol.RollingCounter()
+        sender = self._frame_ids.get((message_name, node_id))
+        if sender is None:  # checked once per message and node, then looked up with its counter
+            fid = protocol.frame_id(message_name, node_id)
+            counter = self._counters.get(fid)
+            if counter is None:
+                counter = self._counters[fid] = protocol.RollingCounter()
+            sender = self._frame_ids[(message_name, node_id)] = (fid, counter)
+        fid, counter = sender
         explicit = protocol.COUNTER_SIGNAL in signals
         # A command repeated tick after tick (the strut's release, a lock held, the heartbeat)
         # differs only in its counter: its bytes are encoded once per counter value. The key has
@@ -335,7 +338,7 @@ class CanNetwork:
             what = f"0x{fid:03X}" if message_name is None else f"{message_name} (0x{fid:03X})"
             raise CanBusError(f"sending {what} failed: {e}") from e
         self.tx_count += 1
-        frame = RawFrame(now_s, fid, data, "tx")
+        frame = _tuple_new(RawFrame, (now_s, fid, data, "tx", False))  # RawFrame(...) without its __new__ frame
         if self._log_enabled:  # _append written out: one call less per frame
             log = self._log
             if len(log) == log.maxlen:

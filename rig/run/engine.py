@@ -44,6 +44,7 @@ import numpy as np
 from controllers.base import SETPOINT_KINDS, Commands, StrutCommand
 from drivers.daq.accel import BlockScaler
 from drivers.motor import RoadMotorDriver
+from drivers.network import StatusDevice
 from drivers.strut import ControlStrutDriver, StrutDriveMonitor, StrutTravelMonitor
 from rig.errors import (DeviceFaultError, DeviceStaleError, RigError, RunAborted, RunInterrupted, SafetyStop,
                         StopIncomplete)
@@ -66,6 +67,7 @@ DEVICES = (
     ("strut_drive", StrutDriveMonitor, topics.STRUT_DRIVE, True),
     ("strut_travel", StrutTravelMonitor, topics.STRUT_TRAVEL, False),
 )
+_tuple_new = tuple.__new__
 #: Ticks the engine keeps commanding the safe state after the run, so the devices see it.
 SAFE_STOP_TICKS = 20
 #: GIL switch interval in wall-clock runs, s (Python's default is 5 ms).
@@ -384,8 +386,11 @@ class RunEngine:
                 self._devices.append(_Device(driver, topic))
         #: (supervisor's device name, driver) of every status source the backend has, in the
         #: supervisor's order
+        #: ``age_inline``: the driver's ``status_age_s`` is :class:`drivers.network.StatusDevice`'s,
+        #: which the engine computes from the status it reads anyway
         self._status_sources = tuple(
-            (device, driver) for device, driver in (
+            (device, driver, getattr(type(driver), "status_age_s", None) is StatusDevice.status_age_s)
+            for device, driver in (
                 ("road_motor", backend.motor), ("control_strut", backend.strut),
                 ("strut_travel", getattr(backend, "strut_travel", None)),
                 ("strut_drive", getattr(backend, "strut_drive", None)))
@@ -489,18 +494,22 @@ class RunEngine:
         }
         statuses = {}
         reported = self._reported
-        for device, driver in self._status_sources:
+        for device, driver, age_inline in self._status_sources:
             status = driver.status
             fault_and_state = reported.get(device)
             if fault_and_state is None or fault_and_state[0] is not status:  # a new status (frozen)
                 fault_and_state = reported[device] = (
                     status, int(status.fault_code) if status is not None else 0,
                     str(status.state) if status is not None else None)
-            statuses[device] = DeviceHealth(driver.status_age_s(t), driver.status_timeout_s,
-                                            fault_and_state[1], fault_and_state[2])
+            # StatusDevice.status_age_s written out (the drivers that use it), its result exactly
+            age_s = (driver.status_age_s(t) if not age_inline else
+                     math.inf if status is None else t - status.received_s)
+            # DeviceHealth(...) without its generated __new__'s Python frame: the same tuple
+            statuses[device] = _tuple_new(DeviceHealth, (age_s, driver.status_timeout_s,
+                                                         fault_and_state[1], fault_and_state[2]))
         network, daq = backend.network, backend.daq
-        loop = LoopHealth(lateness_s, overrun, daq.gap_count, daq.overrun_count,
-                          getattr(network, "unknown_count", 0) + getattr(network, "malformed_count", 0))
+        loop = _tuple_new(LoopHealth, (lateness_s, overrun, daq.gap_count, daq.overrun_count,
+                                       getattr(network, "unknown_count", 0) + getattr(network, "malformed_count", 0)))
         for event in self.supervisor.check(t, checked, self._block_g, statuses, loop, block_rows=self._block_rows):
             self._record(topics.SAFETY_EVENT, t, event.record())
         return self.supervisor.action
