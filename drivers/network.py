@@ -28,7 +28,8 @@ _TIME_EPS_S = 1e-9
 #: Signals of a status frame that change with every frame and carry no news of the device.
 _FRAME_BOOKKEEPING = frozenset({protocol.COUNTER_SIGNAL, protocol.CRC_SIGNAL})
 _new_object = object.__new__
-_tuple_new = tuple.__new__  # a named tuple built from all its fields without its Python-level __new__
+_tuple_new = tuple.__new__
+_FRAME_LENGTH, _CRC_BYTE, _frame_crc = protocol.FRAME_LENGTH, protocol.CRC_BYTE, protocol.frame_crc  # a named tuple built from all its fields without its Python-level __new__
 
 
 def frozen_status(cls, fields: dict):
@@ -82,6 +83,8 @@ class _Route:
     message_name: str
     node_id: int
     handler: FrameHandler
+    #: ``protocol.decoder(message_name)``: the decode without its CRC check, looked up once
+    decode: Callable[[bytes], dict]
 
 
 class CanNetwork:
@@ -178,7 +181,7 @@ class CanNetwork:
             raise ProtocolError(
                 f"frame id 0x{fid:03X} already routed to {other.message_name} of node {other.node_id}"
             )
-        self._routes[fid] = _Route(message_name, node_id, handler)
+        self._routes[fid] = _Route(message_name, node_id, handler, protocol.decoder(message_name))
         return fid
 
     def register_raw(self, arbitration_id: int, handler: Callable[[int, bytes, float], None]) -> None:
@@ -240,7 +243,7 @@ class CanNetwork:
                 return
             self.unknown_count += 1
             return
-        if not protocol.crc_ok(fid, data):
+        if not (len(data) == _FRAME_LENGTH and data[_CRC_BYTE] == _frame_crc(fid, data)):  # protocol.crc_ok
             self.malformed_count += 1
             if len(data) == protocol.FRAME_LENGTH:
                 self.crc_error_count += 1
@@ -249,7 +252,7 @@ class CanNetwork:
                 self.last_error = f"{route.message_name} (0x{fid:03X}): {len(data)} data bytes"
             return
         try:
-            signals = protocol.decode(route.message_name, data, fid, verify_crc=False)
+            signals = route.decode(data)  # protocol.decode(route.message_name, data, fid, verify_crc=False)
         except ProtocolError as e:
             self.malformed_count += 1
             self.last_error = str(e)

@@ -28,7 +28,7 @@ import importlib.resources
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import can
 import cantools
@@ -459,26 +459,50 @@ def decode(
         if data[CRC_BYTE] != expected:
             raise ProtocolError(f"{message_name} (0x{fid:03X}) {bytes(data).hex()}: CRC "
                                 f"0x{data[CRC_BYTE]:02X}, expected 0x{expected:02X}")
-    try:
-        if info.codec is not None:
-            values = info.codec.decode(data)
-        else:
-            values = message.decode(bytes(data), decode_choices=False, scaling=True)
-    except (CodecError, cantools.database.DecodeError, ValueError) as e:
-        raise ProtocolError(f"cannot decode {message_name} from {bytes(data).hex()}: {e}") from e
-    del values[CRC_SIGNAL]
-    for name in info.unit_scale_signals:
-        if name in values:  # multiplexed frames carry only the selected signals
-            values[name] = float(values[name])
-    for name, choices in info.enum_signals:
-        raw = values[name]
+    return decoder(message_name)(data)
+
+
+@functools.lru_cache(maxsize=None)
+def decoder(message_name: str) -> Callable[[bytes | bytearray], dict]:
+    """:func:`decode` of one message without the CRC check (for a caller that checked
+    :func:`crc_ok` itself), its message looked up once: ``decoder(name)(data)`` is
+    ``decode(name, data, verify_crc=False)`` (the receive path of :class:`drivers.network.CanNetwork`).
+
+    Raises
+    ------
+    ProtocolError
+        Unknown message; the function raises as :func:`decode` does.
+    """
+    info = _info(message_name)
+    message, codec = info.message, info.codec
+    length = message.length
+    unit_scale_signals, enum_signals = info.unit_scale_signals, info.enum_signals
+
+    def decode_frame(data: bytes | bytearray) -> dict:
+        if len(data) != length:
+            raise ProtocolError(f"{message_name} needs {length} data bytes, got {len(data)}")
         try:
-            values[name] = choices[raw]
-        except KeyError:
-            raise ProtocolError(
-                f"{message_name}.{name} has raw value {raw}, not in {sorted(choices)}"
-            ) from None
-    return values
+            if codec is not None:
+                values = codec.decode(data)
+            else:
+                values = message.decode(bytes(data), decode_choices=False, scaling=True)
+        except (CodecError, cantools.database.DecodeError, ValueError) as e:
+            raise ProtocolError(f"cannot decode {message_name} from {bytes(data).hex()}: {e}") from e
+        del values[CRC_SIGNAL]
+        for name in unit_scale_signals:
+            if name in values:  # multiplexed frames carry only the selected signals
+                values[name] = float(values[name])
+        for name, choices in enum_signals:
+            raw = values[name]
+            try:
+                values[name] = choices[raw]
+            except KeyError:
+                raise ProtocolError(
+                    f"{message_name}.{name} has raw value {raw}, not in {sorted(choices)}"
+                ) from None
+        return values
+
+    return decode_frame
 
 
 def make_frame(
