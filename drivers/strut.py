@@ -343,11 +343,10 @@ class StrutDriveMonitor(StatusDevice):
     measurement_names = ("strut_current_a",)
 
     def _make_status(self, signals: Mapping, received_s: float) -> StrutDriveStatus:
-        return StrutDriveStatus(
-            current_a=signals["DriveCurrent"],
-            counter=signals["Counter"],
-            received_s=received_s,
-        )
+        # as StrutDriveStatus(current_a=..., counter=..., received_s=...) makes it, every field given
+        return frozen_status(StrutDriveStatus, {
+            "current_a": signals["DriveCurrent"], "counter": signals["Counter"], "received_s": received_s,
+            "fault_code": 0, "state": "ok"})
 
     def measure_into(self, measurements: dict) -> None:
         """Put the latest status's measurement into ``measurements``: ``strut_current_a`` (A);

@@ -13,7 +13,7 @@ from drivers.can_bus import LocalBus, drain
 from drivers.errors import ProtocolError
 from drivers.motor import RoadMotorDriver
 from drivers.network import ENCODED_CACHE_FRAMES, CanNetwork
-from drivers.strut import ControlStrutDriver
+from drivers.strut import ControlStrutDriver, StrutDriveMonitor
 
 
 @pytest.fixture
@@ -74,7 +74,7 @@ def test_each_drivers_status_is_the_object_its_dataclass_makes():
                "Position": 0.33, "Velocity": 0.01, "Force": -12.5, "StrutState": "locked",
                "SuspensionTravel": 0.012, "VerticalForce": -250.5, "HorizontalForce": 3465.0,
                "DriveCurrent": 1.5, "FaultCode": 3, "Counter": 7}
-    for cls in (RoadMotorDriver, ControlStrutDriver):  # the statuses of one frame per tick
+    for cls in (RoadMotorDriver, ControlStrutDriver, StrutDriveMonitor):  # the statuses of the frames of a tick
         status = cls._make_status(None, signals, 0.125)
         names = {f.name for f in dataclasses.fields(status)}
         assert set(vars(status)) == names and status.received_s == 0.125
