@@ -518,8 +518,8 @@ class CanopenMotorDriver:
         TPDO2 periods less the status timeout: then that time plus the allowance (TPDO1 or its
         news missing, or TPDO2 missing, and the status ages)."""
         state402 = self.cia402_state
-        if (not self._heartbeat_lost and self._last_heartbeat_s is not None
-                and self.heartbeat_age_s(self.network.clock()) > self.heartbeat_timeout_s + 1e-9):
+        if (not self._heartbeat_lost and self._last_heartbeat_s is not None  # heartbeat_age_s written out
+                and self.network.clock() - self._last_heartbeat_s > self.heartbeat_timeout_s + 1e-9):
             self._heartbeat_lost = True  # judged with each new status (no TPDO: stale anyway)
         if state402 in FAULT_STATES:
             state, code = "fault", self._fault_code or int(FaultCode.DRIVE_FAULT)
@@ -704,7 +704,7 @@ class CanopenMotorDriver:
         self._tpdo1, self._tpdo2 = PdoLayout(tpdo[1]), PdoLayout(tpdo[2])
         self._rpdo1_order = [self._rpdo1.keys.index(k) for k in ((0x6040, 0), (0x6071, 0))]
         # RPDO1 maps exactly the controlword and the target torque (RPDO1_OBJECTS): packed in its order
-        self._rpdo1_pack = self._rpdo1.pack
+        self._rpdo1_pack = self._rpdo1.struct.pack  # PdoLayout.pack without its Python frame
         self._rpdo1_controlword_first = self._rpdo1_order == [0, 1]
         self._tpdo1_values = self._tpdo1.getter((0x6041, 0), (0x6064, 0), (0x6078, 0))
         self._tpdo2_values = self._tpdo2.getter((0x606C, 0), (0x6077, 0))
