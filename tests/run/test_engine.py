@@ -17,6 +17,7 @@ from rig.log import topics
 from rig.log.recorder import RunRecorder
 from rig.log.reader import RunLog
 from rig.run.runner import run_experiment
+from rig.run.supervisor import DeviceHealth, Supervisor
 
 SHORT = {"tests": {"sine": {"settle_s": 0.3, "lock_s": 0.1, "runup_s": 0.8, "duration_s": 0.5,
                             "rampdown_s": 0.1, "torque_nm": 1.0}}}
@@ -371,6 +372,30 @@ class MeasurementsSeen(Controller):
         return Commands(strut=StrutCommand("release"))
 
 
+class HealthSeen(Supervisor):
+    """A supervisor that asserts each device's health handed to it is what the device's driver
+    says at that tick (``status_age_s``, ``status_timeout_s``, the status's fault code and state)."""
+
+    def __init__(self, config, backend):
+        super().__init__(config)
+        self.backend, self.ticks, self.sources = backend, 0, set()
+
+    def check(self, time_s, measurements, daq_block_g, statuses, loop, **kwargs):
+        drivers = {"road_motor": self.backend.motor, "control_strut": self.backend.strut,
+                   "strut_drive": getattr(self.backend, "strut_drive", None),
+                   "strut_travel": getattr(self.backend, "strut_travel", None)}
+        for device, health in statuses.items():
+            driver = drivers[device]
+            status = driver.status
+            expected = DeviceHealth(driver.status_age_s(time_s), driver.status_timeout_s,
+                                    int(status.fault_code) if status is not None else 0,
+                                    str(status.state) if status is not None else None)
+            assert type(health) is DeviceHealth and health == expected, (time_s, device)
+        self.ticks += 1
+        self.sources |= set(statuses)
+        return super().check(time_s, measurements, daq_block_g, statuses, loop, **kwargs)
+
+
 @pytest.mark.parametrize("model", ["rig", "full_scale"])
 def test_the_engine_reads_every_device_through_its_driver(tmp_path, model):
     """The measurement keys each model gives a law, in order, NaN before a device's first
@@ -382,9 +407,14 @@ def test_the_engine_reads_every_device_through_its_driver(tmp_path, model):
     law = MeasurementsSeen()
     experiment = Experiment("short", (Phase("hold", 0.05),), {})
     path = tmp_path / "run.mcap"
+    supervisor = HealthSeen(config, backend)
     with backend:
         with RunRecorder(path, 0, {"test": "short", "case": "seen"}, config.to_yaml(), on_full="block") as rec:
-            RunEngine(backend, law, experiment, rec, control_rate_hz=1000, max_torque_nm=3.0).run()
+            RunEngine(backend, law, experiment, rec, control_rate_hz=1000, max_torque_nm=3.0,
+                      supervisor=supervisor).run()
+        # the health the engine builds (the age written out) is each driver's own, every tick
+        assert supervisor.ticks > 40 and supervisor.sources == (
+            {"road_motor", "control_strut", "strut_drive"} if model == "rig" else {"control_strut", "strut_travel"})
         channels = [f"{name}_accel_g" for name in backend.channel_names]
         devices = ["crank_angle_rad", "crank_speed_rad_s", "motor_current_a",
                    "strut_position_m", "strut_velocity_mps", "strut_force_n", "strut_current_a"]
