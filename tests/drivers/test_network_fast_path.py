@@ -82,3 +82,27 @@ def test_each_drivers_status_is_the_object_its_dataclass_makes():
         assert rebuilt == status and hash(rebuilt) == hash(status) and repr(rebuilt) == repr(status)
         with pytest.raises(dataclasses.FrozenInstanceError):
             status.counter = 8
+
+
+def test_the_receive_path_decodes_and_refuses_as_decode_does(wire):
+    """A route's decoder (looked up once) gives what ``protocol.decode`` gives, and a bad frame
+    is counted as malformed as before (a wrong CRC, a wrong length); the decoder refuses as
+    ``decode`` does."""
+    network, peer = wire
+    seen = []
+    network.register(protocol.STRUT_STATUS, 2, lambda signals, received_s: seen.append(signals))
+    good = protocol.make_frame(protocol.STRUT_STATUS, 2, {"Position": 0.25, "Velocity": -0.01, "Force": 12.5,
+                                                          "StrutState": "locked", "FaultCode": 0, "Counter": 3})
+    bad_crc = bytearray(good.data)
+    bad_crc[0] ^= 0x01
+    for data in (good.data, bytes(bad_crc), bytes(good.data[:7])):
+        peer.send(type(good)(arbitration_id=good.arbitration_id, is_extended_id=False, data=data))
+    network.poll()
+    assert seen == [protocol.decode(protocol.STRUT_STATUS, good.data, good.arbitration_id)]
+    assert seen[0]["StrutState"] == "locked" and seen[0]["Position"] == pytest.approx(0.25) and "Crc" not in seen[0]
+    assert network.malformed_count == 2 and network.crc_error_count == 1
+    assert protocol.decoder(protocol.STRUT_STATUS) is protocol.decoder(protocol.STRUT_STATUS)
+    with pytest.raises(ProtocolError, match="needs 8 data bytes"):
+        protocol.decoder(protocol.STRUT_STATUS)(good.data[:7])
+    with pytest.raises(ProtocolError, match="unknown message"):
+        protocol.decoder("NoSuchMessage")
