@@ -32,7 +32,7 @@ from drivers.daq.accel import AccelerometerScaling
 from drivers.errors import DaqConfigError
 from drivers.daq.stream import AnalogInputStream, DaqBlock
 from drivers.errors import DaqError
-from sim_backend.kernels import daq_volts
+from sim_backend.kernels import daq_volts, integrate_rig, rig_daq_tick
 
 
 @dataclass(frozen=True)
@@ -185,7 +185,58 @@ class SimulatedDaq(AnalogInputStream):
                      self._gain_1d, self._bias_1d, noise, self._noise_1d, self.lsb_v,
                      self._code_min, self._code_max, codes):
             raise DaqConfigError("accel_g contains NaN: the plant diverged or was not initialised")
+        self._store(codes, n)
 
+    def append_rig_substeps(self, n_substeps: int, substep_s: float, plant_vector: np.ndarray,
+                            plant_constants: np.ndarray, rows: np.ndarray, g_mps2: float) -> None:
+        """Advance the 1:10 rig's kernel ``n_substeps`` substeps and acquire one sample after
+        each, in one compiled call (:func:`sim_backend.kernels.rig_daq_tick`): bit for bit
+        ``append_accel_g(accel[rows] / g_mps2)`` after
+        ``accel = integrate_rig(n_substeps, substep_s, True, ...)``, the same noise draws
+        included (the DAQ's own generator, drawn before the plant's substeps instead of after).
+        :meth:`sim_backend.plant.RigPlant.advance_sampled` is the caller. An
+        ``append_accel_g`` replaced on the instance (the fault injector's DAQ overruns) is
+        called instead, with the kernel's accelerations.
+
+        Parameters
+        ----------
+        n_substeps : int
+            Substeps of ``substep_s`` s, one sample each (>= 1).
+        substep_s : float
+            The plant's substep, s.
+        plant_vector, plant_constants : numpy.ndarray
+            The plant's kernel vector (advanced in place) and constants.
+        rows : numpy.ndarray
+            int64 row of the plant's accelerations each channel samples, in channel order.
+        g_mps2 : float
+            Standard gravity, m/s^2 (the accelerations are divided by it).
+
+        Raises
+        ------
+        DaqError
+            If the stream is not started, or is closed (the plant is then not advanced).
+        DaqConfigError
+            If an acceleration is NaN (the plant has advanced).
+        """
+        if "append_accel_g" in self.__dict__:  # wrapped on the instance (sim_backend.faults' overruns)
+            accel = np.empty((3, n_substeps))
+            integrate_rig(n_substeps, substep_s, True, plant_vector, plant_constants, accel)
+            self.append_accel_g(accel[rows] / g_mps2)
+            return
+        if not self._started or self._closed:
+            raise DaqError("SimulatedDaq.append_rig_substeps on a stream that is not running (start() first)")
+        n_channels = self._gain_1d.shape[0]
+        noise = self._rng.standard_normal((n_substeps, n_channels)) if self._has_noise else self._no_noise
+        codes = np.empty((n_channels, n_substeps))
+        if rig_daq_tick(n_substeps, substep_s, plant_vector, plant_constants, rows, g_mps2, self._gain_1d,
+                        self._bias_1d, noise, self._noise_1d, self.lsb_v, self._code_min, self._code_max,
+                        codes):
+            raise DaqConfigError("accel_g contains NaN: the plant diverged or was not initialised")
+        self._store(codes, n_substeps)
+
+    def _store(self, codes: np.ndarray, n: int) -> None:
+        """Keep the volts of the next ``n`` samples for :meth:`read` (losses and overruns as
+        injected)."""
         first = self._write_index
         self._write_index += n
         if self._drop_remaining:

@@ -7,7 +7,10 @@
 - :func:`road_kinematics`: a road profile's height, velocity and acceleration
   (:meth:`sim_backend.roads.RoadProfile.kernel_array`);
 - :func:`daq_volts`: the simulated DAQ's sensor, noise and ADC arithmetic in one pass
-  (:meth:`sim_backend.daq.SimulatedDaq.append_accel_g`).
+  (:meth:`sim_backend.daq.SimulatedDaq.append_accel_g`);
+- :func:`rig_daq_tick`: one control tick of the simulated rig in one call, :func:`integrate_rig`
+  then :func:`daq_volts` on the rows the DAQ samples, divided by g
+  (:meth:`sim_backend.plant.RigPlant.advance_sampled`).
 
 Each kernel works in place on one float64 vector per plant (state, outputs of the last
 substep, commands, time: the layouts below), so a call marshals few arguments, and takes the
@@ -525,3 +528,41 @@ def daq_volts(accel_g, gain_code, bias_code, noise, noise_code, lsb_v, code_min,
                 code = code_max
             out[i, k] = code * lsb_v
     return False
+
+
+@compiled
+def rig_daq_tick(n, dt, v, prm, rows, g_mps2, gain_code, bias_code, noise, noise_code, lsb_v,
+                 code_min, code_max, out):
+    """``n`` substeps of :func:`integrate_rig` (``each`` true) and the DAQ's readings of the
+    accelerations after each, into ``out`` (volts): bit for bit what
+    ``daq_volts(integrate_rig's accel[rows] / g_mps2, ...)`` gives (the same division, then the
+    same per-sample arithmetic), without the arrays between the two calls.
+
+    Parameters
+    ----------
+    n, dt, v, prm
+        As :func:`integrate_rig` (``n`` substeps of ``dt`` s; the plant vector, in place; the
+        constants).
+    rows : numpy.ndarray
+        int64 row of the plant's accelerations (0 body, 1 wheel, 2 road) each DAQ channel
+        samples, in channel order.
+    g_mps2 : float
+        Standard gravity the accelerations (m/s^2) are divided by to give g.
+    gain_code, bias_code, noise, noise_code, lsb_v, code_min, code_max, out
+        As :func:`daq_volts`; ``out`` of shape (len(rows), n).
+
+    Returns
+    -------
+    bool
+        True if a code was NaN (``out`` is then incomplete; the plant has advanced): the caller
+        raises.
+    """
+    accel = np.empty((3, n))
+    integrate_rig(n, dt, True, v, prm, accel)
+    n_channels = rows.shape[0]
+    accel_g = np.empty((n_channels, n))
+    for i in range(n_channels):
+        r = rows[i]
+        for k in range(n):
+            accel_g[i, k] = accel[r, k] / g_mps2
+    return daq_volts(accel_g, gain_code, bias_code, noise, noise_code, lsb_v, code_min, code_max, out)

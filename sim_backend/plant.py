@@ -32,7 +32,7 @@ import numpy as np
 
 from sim_backend.kernels import (RIG_CONSTANTS, RIG_HOLD, RIG_LIFT_M, RIG_LIFTED, RIG_LOCK_M,
                                  RIG_LOCKED, RIG_OUTPUTS, RIG_STATE, RIG_TIME, RIG_TORQUE,
-                                 RIG_VECTOR_LEN, TWO_PI, integrate_rig)
+                                 RIG_VECTOR_LEN, TWO_PI, integrate_rig, rig_daq_tick)
 from sim_backend.params import RigParams, load_rig_params
 from sim_backend.plant_base import SteppedPlant
 
@@ -131,6 +131,33 @@ class RigPlant(SteppedPlant):
             integrate_rig(n_substeps, self._substep_s, True, self._v, self._prm, out)
             return out
         return super().advance(n_substeps, out)
+
+    def _load_kernel(self) -> None:
+        """Compile or load the kernels now (the substep loop and :meth:`advance_sampled`'s),
+        on scratch copies: the state is not touched."""
+        super()._load_kernel()
+        out = np.empty((1, 1))
+        rig_daq_tick(1, self._substep_s, self._v.copy(), self._prm, np.zeros(1, dtype=np.int64), 1.0,
+                     np.ones(1), np.zeros(1), np.empty((0, 1)), np.zeros(1), 1.0, -1.0, 1.0, out)
+
+    def advance_sampled(self, n_substeps: int, daq, rows: np.ndarray, g_mps2: float) -> None:
+        """Run ``n_substeps`` substeps as :meth:`advance` does and hand the simulated DAQ the
+        accelerations after each, in one compiled call: bit for bit
+        ``daq.append_accel_g(self.advance(n_substeps)[rows] / g_mps2)`` (the simulated rig's
+        tick when the DAQ samples at the integration rate).
+
+        Parameters
+        ----------
+        n_substeps : int
+            Number of substeps (>= 1), one DAQ sample each.
+        daq : sim_backend.daq.SimulatedDaq
+            The DAQ device (:meth:`~sim_backend.daq.SimulatedDaq.append_rig_substeps`).
+        rows : numpy.ndarray
+            int64 row of :meth:`advance`'s result (body, wheel, road) each DAQ channel samples.
+        g_mps2 : float
+            Standard gravity, m/s^2.
+        """
+        daq.append_rig_substeps(n_substeps, self._substep_s, self._v, self._prm, rows, g_mps2)
 
     # ------------------------------------------------------------------ commands
     def set_motor_torque(self, torque_nm: float) -> None:

@@ -136,6 +136,9 @@ class SimulatedRig:
         self.plant.reset_to_equilibrium()
         self.clock = VirtualClock(self.plant.integration_rate_hz)
         self._rows = [_ADVANCE_ROWS[ACCEL_SOURCES[n]] for n in daq_channel_names]
+        self._row_index = np.array(self._rows, dtype=np.int64)
+        # the 1:10 rig's plant and DAQ run a tick in one compiled call (RigPlant.advance_sampled)
+        self._sampled = hasattr(self.plant, "advance_sampled")
         self._daq_rate_hz = float(daq_sample_rate_hz)
         self._samples_taken = 0
         # sample k is the plant's state after the substep at which the count reaches k + 1
@@ -190,20 +193,26 @@ class SimulatedRig:
         for ecu in self._ecus:
             ecu.process(now)
         first = self.clock.steps + 1
-        accel = self.plant.advance(target_steps - self.clock.steps)[self._rows]
-        self.clock.steps = target_steps
         # the sample count after plant step s is int(s * ratio); each new sample holds the
         # plant's accelerations after the substep at which the count reaches it
         ratio = self._daq_rate_hz / self.clock.step_rate_hz
-        if ratio == 1.0:
-            rows = accel
+        if ratio == 1.0 and self._sampled:  # a sample per substep: plant and DAQ in one call
+            n = target_steps - self.clock.steps
+            self.plant.advance_sampled(n, self.daq, self._row_index, STANDARD_GRAVITY_MPS2)
+            self.clock.steps = target_steps
+            self._samples_taken += n
         else:
-            counts = (np.arange(first, target_steps + 1) * ratio).astype(np.int64)
-            due = np.diff(counts, prepend=self._samples_taken)
-            rows = np.repeat(accel, due, axis=1)
-        self._samples_taken += rows.shape[1]
-        if rows.shape[1]:
-            self.daq.append_accel_g(rows / STANDARD_GRAVITY_MPS2)
+            accel = self.plant.advance(target_steps - self.clock.steps)[self._rows]
+            self.clock.steps = target_steps
+            if ratio == 1.0:
+                rows = accel
+            else:
+                counts = (np.arange(first, target_steps + 1) * ratio).astype(np.int64)
+                due = np.diff(counts, prepend=self._samples_taken)
+                rows = np.repeat(accel, due, axis=1)
+            self._samples_taken += rows.shape[1]
+            if rows.shape[1]:
+                self.daq.append_accel_g(rows / STANDARD_GRAVITY_MPS2)
         now = self.clock.now_s()
         for ecu in self._ecus:
             ecu.process(now)

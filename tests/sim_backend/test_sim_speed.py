@@ -11,7 +11,7 @@ import pytest
 
 from drivers import protocol
 from drivers.can_bus import LOCAL_INTERFACE, open_bus
-from drivers.errors import DaqConfigError, ProtocolError
+from drivers.errors import DaqConfigError, DaqError, ProtocolError
 from sim_backend.daq import SimSensor, SimulatedDaq
 from sim_backend.ecus import SimStrutEcu, frame_data
 from sim_backend.plant import RigPlant
@@ -114,3 +114,50 @@ def test_ecu_frames_are_byte_for_byte_protocol_encode(message_name):
                 frame_data(message_name, dict(signals), frame_id)
             continue
         assert frame_data(message_name, dict(signals), frame_id) == expected
+
+
+def _crank_running_plant() -> RigPlant:
+    plant = RigPlant()
+    plant.set_crank_hold(False)
+    plant.set_motor_torque(1.0)
+    return plant
+
+
+@pytest.mark.parametrize("overrun", [False, True])
+def test_plant_and_daq_in_one_call_are_bit_for_bit_the_two_calls(overrun):
+    """RigPlant.advance_sampled (the kernel doing plant and DAQ) against advance, the rows and
+    the division by g, then append_accel_g: the same plant state and the same volts, sample by
+    sample, noise included; a DAQ whose append_accel_g is wrapped (the fault injector's
+    overruns) still gets every call through its wrapper."""
+    g, rows = 9.80665, [2, 0, 1]  # channels in another order than the plant's rows
+    plants, daqs = [_crank_running_plant(), _crank_running_plant()], []
+    for _ in plants:
+        daq = SimulatedDaq(["road", "body", "wheel"], 5000.0, SENSORS, seed=11, range_v=0.5)
+        daq.start()
+        daqs.append(daq)
+    wrapped = []
+    if overrun:
+        original = daqs[1].append_accel_g
+        daqs[1].append_accel_g = lambda accel_g: (wrapped.append(accel_g.shape), original(accel_g))
+    expected, got = [], []
+    for n in [5] * 40 + [1, 3, 5]:
+        daqs[0].append_accel_g(plants[0].advance(n)[rows] / g)
+        plants[1].advance_sampled(n, daqs[1], np.array(rows, dtype=np.int64), g)
+        expected.append(daqs[0].read(0.0).volts)
+        got.append(daqs[1].read(0.0).volts)
+    exp, out = np.concatenate(expected, axis=1), np.concatenate(got, axis=1)
+    assert exp.shape == (3, 209) and exp.tobytes() == out.tobytes()
+    assert np.unique(out[0]).size > 50  # the road moves (and saturates nowhere near)
+    assert plants[0]._v.tobytes() == plants[1]._v.tobytes()
+    assert len(wrapped) == (43 if overrun else 0)
+
+
+def test_plant_and_daq_in_one_call_refuse_nan_and_a_stopped_stream():
+    plant, daq = RigPlant(), SimulatedDaq(NAMES, 5000.0, SENSORS, seed=0)
+    rows = np.arange(3, dtype=np.int64)
+    with pytest.raises(DaqError, match="not running"):
+        plant.advance_sampled(5, daq, rows, 9.80665)
+    daq.start()
+    plant._v[:13] = np.nan  # a diverged state
+    with pytest.raises(DaqConfigError, match="NaN"):
+        plant.advance_sampled(5, daq, rows, 9.80665)
