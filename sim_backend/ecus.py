@@ -42,6 +42,23 @@ def _next_due(due_s: float | None, now_s: float, period_s: float) -> float:
 
 _MISSING = object()
 _CODECS: dict = {}  # message name -> its compiled codec (None: none, protocol.encode instead)
+_BYTE = [bytes((i,)) for i in range(256)]
+
+
+def _ranges(message_name: str, *signal_names: str) -> tuple[tuple[float, float], ...]:
+    """The DBC ranges ``(low, high)`` of signals of a message (:func:`drivers.protocol.signal_range`),
+    looked up once at an ECU's start-up for :func:`_saturate`."""
+    return tuple(protocol.signal_range(message_name, name) for name in signal_names)
+
+
+def _saturate(value: float, bounds: tuple[float, float]) -> float:
+    """:func:`drivers.protocol.saturate` with the signal's range ``bounds`` looked up beforehand
+    (:func:`_ranges`): the same value for every input (NaN to 0 clipped, infinities to the
+    ends)."""
+    low, high = bounds
+    if value != value:  # NaN
+        return min(max(0.0, low), high)
+    return min(max(float(value), low), high)
 
 
 def frame_data(message_name: str, signals: dict, frame_id: int) -> bytes:
@@ -77,11 +94,11 @@ def frame_data(message_name: str, signals: dict, frame_id: int) -> bytes:
         return protocol.encode(message_name, signals, frame_id)
     signals[protocol.CRC_SIGNAL] = 0
     try:
-        data = bytearray(codec.encode(signals))
+        data = codec.encode(signals)
     except CodecError as e:
         raise ProtocolError(f"cannot encode {message_name} from {signals!r}: {e}") from e
-    data[protocol.CRC_BYTE] = protocol.frame_crc(frame_id, data)
-    return bytes(data)
+    crc_byte = protocol.CRC_BYTE  # the codec left it zero (Crc = 0): the CRC goes in its place
+    return data[:crc_byte] + _BYTE[protocol.frame_crc(frame_id, data)] + data[crc_byte + 1:]
 
 
 _CRANK_COUNTS = 1 << 16
@@ -180,8 +197,9 @@ class _SimEcu:
         """
         taken = self._taken_ids
         for msg in drain(self.bus, self._who):
-            if msg.arbitration_id in taken:
-                self._receive(msg, now_s)
+            message_name = taken.get(msg.arbitration_id)
+            if message_name is not None:
+                self._receive(msg, now_s, message_name)
             else:  # what _receive does with a frame of another device, without the call
                 self.rx_count += 1
                 self.ignored_count += 1
@@ -195,21 +213,14 @@ class _SimEcu:
         if not self.muted:
             self._send_other_frames(now_s)
 
-    def _receive(self, msg: can.Message, now_s: float) -> None:
+    def _receive(self, msg: can.Message, now_s: float, message_name: str) -> None:
+        """Take one frame whose id is one of :attr:`_taken_ids` (``message_name``: its message
+        there, the precedence command, PC heartbeat, extra commands already applied)."""
         self.rx_count += 1
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.ignored_count += 1
             return
         fid = msg.arbitration_id
-        if fid == self._command_id:
-            message_name = self.command_message
-        elif fid == self._heartbeat_id:
-            message_name = protocol.PC_HEARTBEAT
-        elif fid in self._extra_command_ids:
-            message_name = self._extra_command_ids[fid]
-        else:
-            self.ignored_count += 1
-            return
         data = bytes(msg.data)
         if not protocol.crc_ok(fid, data):
             self.malformed_count += 1
@@ -327,6 +338,7 @@ class SimMotorEcu(_SimEcu):
         self._integral_nm = 0.0
         self._last_actuate_s: float | None = None
         self._hold: bool | None = None
+        self._status_bounds = _ranges(self.status_message, "CrankSpeed", "MotorCurrent")
 
     @property
     def energised(self) -> bool:
@@ -387,12 +399,12 @@ class SimMotorEcu(_SimEcu):
 
     def _status_signals(self) -> dict:
         plant = self.plant
-        name = self.status_message
+        speed, current = self._status_bounds
         counts = round(plant.crank_angle_rad / _CRANK_SCALE) % _CRANK_COUNTS
         return {
             "CrankAngle": counts * _CRANK_SCALE,
-            "CrankSpeed": protocol.saturate(name, "CrankSpeed", plant.crank_speed_rad_s),
-            "MotorCurrent": protocol.saturate(name, "MotorCurrent", plant.motor_current_a),
+            "CrankSpeed": _saturate(plant.crank_speed_rad_s, speed),
+            "MotorCurrent": _saturate(plant.motor_current_a, current),
             "DriveState": self.state,
         }
 
@@ -479,6 +491,8 @@ class SimStrutEcu(_SimEcu):
         self._faulted = False
         self._applied: float | None = None
         self._applied_once = False
+        self._status_bounds = _ranges(self.status_message, "Position", "Velocity", "Force")
+        (self._drive_bounds,) = _ranges(protocol.STRUT_DRIVE, "DriveCurrent")
 
     @property
     def energised(self) -> bool:
@@ -533,11 +547,11 @@ class SimStrutEcu(_SimEcu):
 
     def _status_signals(self) -> dict:
         plant = self.plant
-        name = self.status_message
+        position, velocity, force = self._status_bounds
         return {
-            "Position": protocol.saturate(name, "Position", plant.strut_position_m),
-            "Velocity": protocol.saturate(name, "Velocity", plant.strut_velocity_mps),
-            "Force": protocol.saturate(name, "Force", plant.strut_force_n),
+            "Position": _saturate(plant.strut_position_m, position),
+            "Velocity": _saturate(plant.strut_velocity_mps, velocity),
+            "Force": _saturate(plant.strut_force_n, force),
             "StrutState": self.state,
         }
 
@@ -556,7 +570,7 @@ class SimStrutEcu(_SimEcu):
         if due is None or now_s >= due - _TIME_EPS_S:
             name = protocol.STRUT_DRIVE
             self._send_frame(name, self._drive_id, {
-                "DriveCurrent": protocol.saturate(name, "DriveCurrent", self.drive_current_a),
+                "DriveCurrent": _saturate(self.drive_current_a, self._drive_bounds),
                 protocol.COUNTER_SIGNAL: self._drive_counter.next()}, now_s)
             self._next_drive_s = _next_due(due, now_s, self.drive_period_s)
             self.drive_count += 1
@@ -589,6 +603,8 @@ class SimVehicleStrutEcu(SimStrutEcu):
         super().__init__(bus, plant, **kwargs)
         self._travel_id = protocol.frame_id(protocol.STRUT_TRAVEL, self.node_id)
         self._travel_counter = protocol.RollingCounter()
+        self._travel_bounds = _ranges(protocol.STRUT_TRAVEL, "SuspensionTravel", "VerticalForce",
+                                      "HorizontalForce")
         self.setpoint_counter = protocol.CounterMonitor()
         self.last_setpoint_s: float | None = None
         self.setpoint_kind = "none"
@@ -674,10 +690,11 @@ class SimVehicleStrutEcu(SimStrutEcu):
     def _send_status(self, now_s: float) -> None:
         super()._send_status(now_s)
         plant, name = self.plant, protocol.STRUT_TRAVEL
+        travel, vertical, horizontal = self._travel_bounds
         signals = {
-            "SuspensionTravel": protocol.saturate(name, "SuspensionTravel", plant.suspension_travel_m),
-            "VerticalForce": protocol.saturate(name, "VerticalForce", plant.vertical_force_n),
-            "HorizontalForce": protocol.saturate(name, "HorizontalForce", plant.strut_force_n),
+            "SuspensionTravel": _saturate(plant.suspension_travel_m, travel),
+            "VerticalForce": _saturate(plant.vertical_force_n, vertical),
+            "HorizontalForce": _saturate(plant.strut_force_n, horizontal),
             protocol.COUNTER_SIGNAL: self._travel_counter.next(),
         }
         self._send_frame(name, self._travel_id, signals, now_s)

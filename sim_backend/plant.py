@@ -144,7 +144,8 @@ class RigPlant(SteppedPlant):
         """Run ``n_substeps`` substeps as :meth:`advance` does and hand the simulated DAQ the
         accelerations after each, in one compiled call: bit for bit
         ``daq.append_accel_g(self.advance(n_substeps)[rows] / g_mps2)`` (the simulated rig's
-        tick when the DAQ samples at the integration rate).
+        tick when the DAQ samples at the integration rate). An ``advance`` replaced on the
+        instance is called, and its result handed to ``daq.append_accel_g``, instead.
 
         Parameters
         ----------
@@ -157,6 +158,9 @@ class RigPlant(SteppedPlant):
         g_mps2 : float
             Standard gravity, m/s^2.
         """
+        if "advance" in self.__dict__:  # replaced on the instance (a test's probe): through it
+            daq.append_accel_g(self.advance(n_substeps)[rows] / g_mps2)
+            return
         daq.append_rig_substeps(n_substeps, self._substep_s, self._v, self._prm, rows, g_mps2)
 
     # ------------------------------------------------------------------ commands
