@@ -35,6 +35,10 @@ from drivers.errors import DaqError
 from sim_backend.kernels import daq_volts, integrate_rig, rig_daq_tick
 
 
+#: Samples of noise :class:`SimulatedDaq` draws at a time, ahead of use (the same numbers).
+NOISE_BLOCK_SAMPLES = 1024
+
+
 @dataclass(frozen=True)
 class SimSensor:
     """One simulated accelerometer channel (sensor and conditioner).
@@ -130,6 +134,9 @@ class SimulatedDaq(AnalogInputStream):
         self._gain_1d = self._gain_code[:, 0].copy()  # the kernel's per-channel vectors
         self._bias_1d = self._bias_code[:, 0].copy()
         self._noise_1d = self._noise_code[:, 0].copy()
+        self._codes_3xn = np.stack([self._gain_1d, self._bias_1d, self._noise_1d])  # rig_daq_tick's
+        self._noise_block = np.empty((0, n_channels))  # draws made ahead, not yet used (_noise)
+        self._noise_used = 0
         self._no_noise = np.empty((0, n_channels))
         # compile or load the kernel now, not in the first block of a run (scratch arrays)
         daq_volts(np.zeros((n_channels, 1)), self._gain_1d, self._bias_1d, self._no_noise,
@@ -179,7 +186,7 @@ class SimulatedDaq(AnalogInputStream):
         # the same noise draws as always (sample-major), then one compiled pass for the
         # arithmetic of the module docstring (sim_backend.kernels.daq_volts: the numpy
         # expression's operations in its order, bit for bit)
-        noise = self._rng.standard_normal((n, accel_g.shape[0])) if self._has_noise else self._no_noise
+        noise = self._noise(n) if self._has_noise else self._no_noise
         codes = np.empty((accel_g.shape[0], n))
         if daq_volts(accel_g if accel_g.flags.c_contiguous else np.ascontiguousarray(accel_g),
                      self._gain_1d, self._bias_1d, noise, self._noise_1d, self.lsb_v,
@@ -225,14 +232,26 @@ class SimulatedDaq(AnalogInputStream):
             return
         if not self._started or self._closed:
             raise DaqError("SimulatedDaq.append_rig_substeps on a stream that is not running (start() first)")
-        n_channels = self._gain_1d.shape[0]
-        noise = self._rng.standard_normal((n_substeps, n_channels)) if self._has_noise else self._no_noise
-        codes = np.empty((n_channels, n_substeps))
-        if rig_daq_tick(n_substeps, substep_s, plant_vector, plant_constants, rows, g_mps2, self._gain_1d,
-                        self._bias_1d, noise, self._noise_1d, self.lsb_v, self._code_min, self._code_max,
-                        codes):
+        noise = self._noise(n_substeps) if self._has_noise else self._no_noise
+        codes = np.empty((self._gain_1d.shape[0], n_substeps))
+        if rig_daq_tick(n_substeps, substep_s, plant_vector, plant_constants, rows, g_mps2, self._codes_3xn,
+                        noise, self.lsb_v, self._code_min, self._code_max, codes):
             raise DaqConfigError("accel_g contains NaN: the plant diverged or was not initialised")
         self._store(codes, n_substeps)
+
+    def _noise(self, n: int) -> np.ndarray:
+        """The next ``n`` samples' standard normal draws, shape (n, n_channels): drawn from the
+        generator ahead of use, :data:`NOISE_BLOCK_SAMPLES` samples at a time, and handed out in
+        order, so the same numbers in the same order as one ``standard_normal((n, n_channels))``
+        per call (the generator fills its output in order, one value after the other)."""
+        block, used = self._noise_block, self._noise_used
+        if used + n > block.shape[0]:
+            rest = block[used:]
+            fresh = self._rng.standard_normal((max(NOISE_BLOCK_SAMPLES, n - rest.shape[0]), block.shape[1]))
+            block = self._noise_block = np.concatenate([rest, fresh]) if rest.shape[0] else fresh
+            used = 0
+        self._noise_used = used + n
+        return block[used:used + n]
 
     def _store(self, codes: np.ndarray, n: int) -> None:
         """Keep the volts of the next ``n`` samples for :meth:`read` (losses and overruns as

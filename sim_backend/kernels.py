@@ -531,8 +531,7 @@ def daq_volts(accel_g, gain_code, bias_code, noise, noise_code, lsb_v, code_min,
 
 
 @compiled
-def rig_daq_tick(n, dt, v, prm, rows, g_mps2, gain_code, bias_code, noise, noise_code, lsb_v,
-                 code_min, code_max, out):
+def rig_daq_tick(n, dt, v, prm, rows, g_mps2, codes, noise, lsb_v, code_min, code_max, out):
     """``n`` substeps of :func:`integrate_rig` (``each`` true) and the DAQ's readings of the
     accelerations after each, into ``out`` (volts): bit for bit what
     ``daq_volts(integrate_rig's accel[rows] / g_mps2, ...)`` gives (the same division, then the
@@ -548,7 +547,10 @@ def rig_daq_tick(n, dt, v, prm, rows, g_mps2, gain_code, bias_code, noise, noise
         samples, in channel order.
     g_mps2 : float
         Standard gravity the accelerations (m/s^2) are divided by to give g.
-    gain_code, bias_code, noise, noise_code, lsb_v, code_min, code_max, out
+    codes : numpy.ndarray
+        Shape (3, n_channels): rows ``gain_code``, ``bias_code`` and ``noise_code`` of
+        :func:`daq_volts` (one array: fewer arguments for the call to check).
+    noise, lsb_v, code_min, code_max, out
         As :func:`daq_volts`; ``out`` of shape (len(rows), n).
 
     Returns
@@ -565,4 +567,4 @@ def rig_daq_tick(n, dt, v, prm, rows, g_mps2, gain_code, bias_code, noise, noise
         r = rows[i]
         for k in range(n):
             accel_g[i, k] = accel[r, k] / g_mps2
-    return daq_volts(accel_g, gain_code, bias_code, noise, noise_code, lsb_v, code_min, code_max, out)
+    return daq_volts(accel_g, codes[0], codes[1], noise, codes[2], lsb_v, code_min, code_max, out)

@@ -138,7 +138,7 @@ class RigPlant(SteppedPlant):
         super()._load_kernel()
         out = np.empty((1, 1))
         rig_daq_tick(1, self._substep_s, self._v.copy(), self._prm, np.zeros(1, dtype=np.int64), 1.0,
-                     np.ones(1), np.zeros(1), np.empty((0, 1)), np.zeros(1), 1.0, -1.0, 1.0, out)
+                     np.ones((3, 1)), np.empty((0, 1)), 1.0, -1.0, 1.0, out)
 
     def advance_sampled(self, n_substeps: int, daq, rows: np.ndarray, g_mps2: float) -> None:
         """Run ``n_substeps`` substeps as :meth:`advance` does and hand the simulated DAQ the

@@ -44,7 +44,9 @@ def test_daq_volts_are_bit_for_bit_the_numpy_expression_with_the_same_noise_draw
     rng = np.random.default_rng(7)
     source = np.random.default_rng(1)
     expected, got = [], []
-    for n in (5, 1, 7, 5, 3, 64):  # chunked as a run appends, ragged on purpose
+    # chunked as a run appends, ragged on purpose; past the noise drawn ahead (1024 samples at
+    # a time) and in one chunk longer than that
+    for n in (5, 1, 7, 5, 3, 64, 1000, 2500, 5):
         accel = source.normal(0.0, 30.0, (3, n))  # beyond +-5 V at 1 V/g: saturates both ways
         accel[0, 0] = -0.0
         if n == 7:
