@@ -198,9 +198,9 @@ class SimulatedRig:
         ratio = self._daq_rate_hz / self.clock.step_rate_hz
         if ratio == 1.0 and self._sampled:  # a sample per substep: plant and DAQ in one call
             n = target_steps - self.clock.steps
-            self.plant.advance_sampled(n, self.daq, self._row_index, STANDARD_GRAVITY_MPS2)
-            self.clock.steps = target_steps
+            self.clock.steps = target_steps  # as below: the clock is ahead when the DAQ samples
             self._samples_taken += n
+            self.plant.advance_sampled(n, self.daq, self._row_index, STANDARD_GRAVITY_MPS2)
         else:
             accel = self.plant.advance(target_steps - self.clock.steps)[self._rows]
             self.clock.steps = target_steps
