@@ -26,6 +26,7 @@ import collections
 import json
 import math
 import os
+import pickle
 import struct
 import threading
 import time
@@ -36,6 +37,7 @@ from rig.errors import RunLogError
 from rig.log import daq_proto, record_proto
 from rig.log.mcap_writer import McapWriter
 from rig.log.records import ZSTD_AVAILABLE
+from rig.log.writer_process import CLOSE, MARSHAL, WriterProcess, pack
 from rig.log.topics import (
     ACCEL_SUFFIX,
     CAN_FRAMES,
@@ -59,6 +61,14 @@ _HAVE_ZSTD = ZSTD_AVAILABLE  # chunks are zstd-compressed when zstandard is inst
 
 RIG_LOG_VERSION = "3"
 """Version of the run-log format written by default (metadata ``run.rig_log_version``)."""
+
+WRITERS = ("thread", "process")
+"""Where :class:`RunRecorder` encodes, compresses and writes (``writer``): a thread of the
+caller's process, or a child process (:mod:`rig.log.writer_process`)."""
+
+FRAME_RECORDS = 64
+"""The writer process's feeder packs at most this many records into one frame (a short hold
+of the interpreter lock: about 40 us)."""
 
 WRITABLE_VERSIONS = ("1", "2", "3")
 """Versions :class:`RunRecorder` can write (``rig_log_version``); the reader reads them all."""
@@ -199,6 +209,12 @@ class RunRecorder:
     rig_log_version : {"3", "2", "1"}
         The format to write (see the module's notes); a ``rig_log_version`` in `metadata`
         takes precedence.
+    writer : {"thread", "process"}
+        Where the records are encoded, compressed and written: a thread of this process (the
+        default), or a child process fed through a pipe (:mod:`rig.log.writer_process`: the
+        encoding and compression then never hold this process's interpreter lock; the same
+        file, byte for byte). With ``"process"``, :attr:`written_count`,
+        :attr:`encode_errors` and :attr:`child_cpu_s` are known once :meth:`close` returned.
 
     Notes
     -----
@@ -223,7 +239,10 @@ class RunRecorder:
         chunk_size: int = 4 * 1024 * 1024,
         exclusive: bool = False,
         rig_log_version: str = RIG_LOG_VERSION,
+        writer: str = "thread",
     ):
+        if writer not in WRITERS:
+            raise ValueError(f"writer must be {' or '.join(map(repr, WRITERS))}, got {writer!r}")
         if on_full not in ("drop", "block"):
             raise ValueError(f"on_full must be 'drop' or 'block', got {on_full!r}")
         if not flush_period_s > 0:
@@ -253,6 +272,38 @@ class RunRecorder:
             raise RunLogError(f"{self.path}: exists; a run never overwrites a file") from None
         except OSError as e:
             raise RunLogError(f"{self.path}: cannot create the run log: {e.strerror or e}") from e
+        self.writer = writer
+        self._queue: collections.deque = collections.deque()
+        self._dropped_by_caller = 0  # counted by the loop thread only
+        self._dropped_by_writer = 0  # counted by the writer (or feeder) thread only (no shared counter, no lock)
+        self.written_count = 0
+        """Records written to the file (by the writer thread; ``writer="process"``: known after close)."""
+        self.max_queue_depth = 0
+        """Largest queue depth the writer thread saw, records."""
+        self.encode_errors = 0
+        """Records dropped because they could not be encoded as JSON or had no valid log time (counted in dropped_count too)."""
+        self.first_encode_error: str | None = None
+        """Topic, time and message of the first record that could not be encoded."""
+        self.child_cpu_s: float | None = None
+        """``writer="process"``: the child's CPU time, s (its start included), once closed."""
+        self._error: BaseException | None = None
+        self._closing = False
+        self._closed = False
+        self._room = self.queue_size  # write's hot-path bound: 0 once closing or failed (then the full checks run)
+        self._wake = threading.Event()
+        self._process: WriterProcess | None = None
+        if writer == "thread":
+            self._set_up_file(config_yaml, chunk_size)
+            target = self._run
+        else:
+            self._start_process(config_yaml, chunk_size)
+            target = self._feed
+        self._thread = threading.Thread(target=target, name=f"RunRecorder({os.path.basename(self.path)})", daemon=True)
+        self._thread.start()
+
+    def _set_up_file(self, config_yaml: str, chunk_size: int) -> None:
+        """Write the file's header, metadata and attachment; set up the encoding (the writer's state)."""
+        version, run_meta = self.rig_log_version, self.metadata
         try:
             self._writer = McapWriter(self._file, PROFILE, f"rig.log.recorder (rig_log_version {version})",
                                       chunk_size=chunk_size, compress=_HAVE_ZSTD)
@@ -270,7 +321,6 @@ class RunRecorder:
                 pass  # the first error is the one to report
             raise RunLogError(f"{self.path}: cannot write the run log: {e.strerror or e}") from e
 
-        self._queue: collections.deque = collections.deque()
         self._channels: dict[str, int] = {}
         self._daq_encode = None  # version 2: the protobuf encoder of /daq/accel, made with its channel
         self._proto_encoders = ({topic: codec.encoder(encode_record) for topic, codec in PROTO_TOPICS.items()}
@@ -279,23 +329,93 @@ class RunRecorder:
         self._add_message = self._writer.add_message
         self._flush_after_s = self.flush_period_s - 1e-9  # not 101 ms by float rounding
         self._last_flush_time_s: float | None = None
-        self._dropped_by_caller = 0  # counted by the loop thread only
-        self._dropped_by_writer = 0  # counted by the writer thread only (no shared counter, no lock)
-        self.written_count = 0
-        """Records written to the file (by the writer thread)."""
-        self.max_queue_depth = 0
-        """Largest queue depth the writer thread saw, records."""
-        self.encode_errors = 0
-        """Records dropped because they could not be encoded as JSON or had no valid log time (counted in dropped_count too)."""
-        self.first_encode_error: str | None = None
-        """Topic, time and message of the first record that could not be encoded."""
-        self._error: BaseException | None = None
-        self._closing = False
-        self._closed = False
-        self._room = self.queue_size  # write's hot-path bound: 0 once closing or failed (then the full checks run)
-        self._wake = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"RunRecorder({os.path.basename(self.path)})", daemon=True)
-        self._thread.start()
+
+    @classmethod
+    def for_writer_process(cls, file, start_time_ns: int, metadata: Mapping[str, str], config_yaml: str,
+                           flush_period_s: float, fsync: bool, accel_channels: Sequence[str] | None,
+                           chunk_size: int) -> "RunRecorder":
+        """The writing half of a recorder, for the writer process (:mod:`rig.log.writer_child`):
+        no queue, no thread; :meth:`write_records` encodes and writes, :meth:`finish_file` ends.
+
+        Parameters
+        ----------
+        file : binary file
+            The run log, open for writing and empty.
+        start_time_ns, metadata, config_yaml, flush_period_s, fsync, accel_channels, chunk_size
+            As the parent recorder's (``metadata`` already converted, with its version and start).
+
+        Raises
+        ------
+        RunLogError
+            The header cannot be written.
+        """
+        rec = cls.__new__(cls)
+        rec.path, rec.start_time_ns, rec.flush_period_s = getattr(file, "name", "run log"), int(start_time_ns), float(flush_period_s)
+        rec.fsync, rec.writer, rec._file = fsync, "thread", file
+        rec.accel_channels = tuple(accel_channels) if accel_channels is not None else None
+        rec.metadata = dict(metadata)
+        rec.rig_log_version = rec.metadata["rig_log_version"]
+        rec._dropped_by_caller = rec._dropped_by_writer = rec.written_count = rec.max_queue_depth = rec.encode_errors = 0
+        rec.first_encode_error, rec._error, rec._closed = None, None, True  # never the caller's to close
+        rec._set_up_file(config_yaml, chunk_size)
+        return rec
+
+    def write_records(self, items: list, dropped_by_caller: int, max_queue_depth: int) -> None:
+        """The writer process: encode and write `items` ``(topic, time_s, record)`` in order, as
+        the writer thread does; the parent's counters go into the summary's ``recorder`` stats.
+
+        Raises
+        ------
+        OSError
+            The file cannot be written (disk full, ...).
+        """
+        self._dropped_by_caller, self.max_queue_depth = dropped_by_caller, max_queue_depth
+        self._write_batch(len(items), iter(items).__next__)
+
+    def discard(self, n_records: int) -> None:
+        """The writer process, after an error: count `n_records` received records as dropped."""
+        self._dropped_by_writer += n_records
+
+    def finish_file(self) -> None:
+        """Write the ``recorder`` metadata, the summary section and the footer; close the file.
+
+        Raises
+        ------
+        OSError
+            The file cannot be written.
+        """
+        try:
+            self._writer.add_metadata("recorder", {k: str(v) for k, v in self.stats().items()})
+            self._writer.finish()
+            self._file.flush()
+            if self.fsync:
+                os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    def flush_file(self) -> None:
+        """Close the open chunks into the file (the log stays unfinished, for ``rig recover``) and close it."""
+        try:
+            self._flush()
+        finally:
+            self._file.close()
+
+    def _start_process(self, config_yaml: str, chunk_size: int) -> None:
+        init = {"start_time_ns": self.start_time_ns, "metadata": self.metadata, "config_yaml": config_yaml,
+                "flush_period_s": self.flush_period_s, "fsync": self.fsync, "accel_channels": self.accel_channels,
+                "chunk_size": chunk_size}
+        try:
+            self._process = WriterProcess(self._file.fileno(), init, self._child_failed)
+        except OSError as e:
+            self._file.close()
+            raise RunLogError(f"{self.path}: cannot start the writer process: {e.strerror or e}") from e
+        self._file.close()  # the child writes through its own descriptor
+        if self._process.start_error is not None:
+            raise RunLogError(f"{self.path}: cannot write the run log: {self._process.start_error}")
+
+    def _child_failed(self, message: str) -> None:
+        if self.error is None:
+            self.error = OSError(message)
 
     # -- the loop's side ------------------------------------------------------------------
     def write(self, topic: str, time_s: float, record: dict) -> bool:
@@ -386,6 +506,52 @@ class RunRecorder:
                 queue.popleft()
                 self._dropped_by_writer += 1
 
+    def _feed(self) -> None:
+        """The writer process's feeder: what is queued goes to the child in frames of at most
+        :data:`FRAME_RECORDS` records, then the CLOSE frame once closing."""
+        queue, popleft, send = self._queue, self._queue.popleft, self._process.send
+        try:
+            while True:
+                if queue:
+                    depth = len(queue)
+                    if depth > self.max_queue_depth:
+                        self.max_queue_depth = depth
+                    while depth > 0:
+                        n = min(depth, FRAME_RECORDS)
+                        depth -= n
+                        send(self._frame([popleft() for _ in range(n)]))
+                elif self._closing:
+                    send(pack(CLOSE, None, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth))
+                    break
+                else:
+                    self._wake.wait(0.002)  # poll, as the writer thread does
+                    self._wake.clear()
+        except BaseException as e:  # noqa: BLE001 - reported by close(); the child has gone (a broken pipe)
+            if self.error is None:
+                self.error = OSError(f"the writer process has gone ({e})")
+            while queue:
+                queue.popleft()
+                self._dropped_by_writer += 1
+
+    def _frame(self, items: list) -> bytes:
+        dropped = self._dropped_by_caller + self._dropped_by_writer
+        try:
+            return pack(MARSHAL, items, dropped, self.max_queue_depth)
+        except (pickle.PicklingError, TypeError, AttributeError, ValueError):
+            pass
+        sendable = []
+        for item in items:  # one record that cannot be packed must not lose its neighbours
+            try:
+                pack(MARSHAL, [item])
+            except (pickle.PicklingError, TypeError, AttributeError, ValueError) as e:
+                self._dropped_by_writer += 1
+                self.encode_errors += 1
+                if self.first_encode_error is None:
+                    self.first_encode_error = f"{item[0]} at {item[1]} s: {e}"
+                continue
+            sendable.append(item)
+        return pack(MARSHAL, sendable, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
+
     def _channel_id(self, topic: str, record: Mapping[str, Any]) -> int:
         channel_id = self._channels.get(topic)
         if channel_id is not None:
@@ -428,12 +594,14 @@ class RunRecorder:
         self._channels[topic] = channel_id
         return channel_id
 
-    def _write_batch(self, n: int) -> None:
+    def _write_batch(self, n: int, popleft=None) -> None:
         """Write the next `n` queued records: the hot path (known channels, records that carry
         their time) is encoded here and handed to the MCAP writer in runs
         (:meth:`McapWriter.add_batch`); anything else goes through :meth:`_write_one`, in order.
-        Chunks are closed at the same records as one by one (log time only)."""
-        popleft, fast, start_ns = self._queue.popleft, self._fast, self.start_time_ns
+        Chunks are closed at the same records as one by one (log time only). `popleft` gives
+        the next record (default: the queue's; the writer process: the received frame's)."""
+        popleft = popleft or self._queue.popleft
+        fast, start_ns = self._fast, self.start_time_ns
         add_batch, after = self._writer.add_batch, self._flush_after_s
         last = self._last_flush_time_s
         cids: list[int] = []
@@ -554,25 +722,42 @@ class RunRecorder:
         self._wake.set()
         self._thread.join()
         self._closed = True
-        try:
-            if self.error is None:
-                self._writer.add_metadata("recorder", {k: str(v) for k, v in self.stats().items()})
-                self._writer.finish()
-                self._file.flush()
-                if self.fsync:
-                    os.fsync(self._file.fileno())
-        except OSError as e:
-            self.error = e
-        finally:
+        if self._process is not None:
+            self._end_process()
+        else:
             try:
-                self._file.close()
-            except OSError as e:  # a full disk may refuse the last bytes here
-                self.error = self.error or e
+                if self.error is None:
+                    self._writer.add_metadata("recorder", {k: str(v) for k, v in self.stats().items()})
+                    self._writer.finish()
+                    self._file.flush()
+                    if self.fsync:
+                        os.fsync(self._file.fileno())
+            except OSError as e:
+                self.error = e
+            finally:
+                try:
+                    self._file.close()
+                except OSError as e:  # a full disk may refuse the last bytes here
+                    self.error = self.error or e
         if self.encode_errors:
             warnings.warn(f"{self.path}: {self.encode_errors} record(s) could not be encoded and were dropped; "
                           f"first: {self.first_encode_error}", RuntimeWarning, stacklevel=2)
         if self.error is not None:
             raise RunLogError(f"{self.path}: writing the run log failed: {self.error}") from self.error
+
+    def _end_process(self) -> None:
+        """Wait for the child to finish the file; take its counters."""
+        result = self._process.close()
+        if result is None:
+            self._child_failed("the writer process ended without finishing the log")
+            return
+        self.written_count = int(result["written_records"])
+        self._dropped_by_writer += int(result["dropped_by_writer"])
+        self.encode_errors += int(result["encode_errors"])
+        self.first_encode_error = self.first_encode_error or result["first_encode_error"]
+        self.child_cpu_s = float(result["cpu_s"])
+        if result["error"] is not None:
+            self._child_failed(result["error"])
 
     @property
     def dropped_count(self) -> int:

@@ -1,0 +1,200 @@
+"""The run log's writer process, the parent's side: the pipe that carries a run's records to a
+child process, which encodes, compresses and writes the MCAP file (``log.writer: process``,
+docs/run-log-format.md, section *The writer process*).
+
+The loop thread still only appends each record to the recorder's queue
+(:meth:`rig.log.recorder.RunRecorder.write`). A feeder thread in the loop's process takes what
+is queued, packs it with :mod:`marshal` (:mod:`pickle` for what marshal refuses, e.g. numpy
+integers) into one frame and writes the frame to the child's standard input; the child
+(:mod:`rig.log.writer_child`) unpacks the records and writes them with the recorder's own
+encoding code, so the file is the one the in-thread writer writes, byte for byte. Packing costs
+the loop's process about a fifth of what encoding and compressing cost it, and the pipe's
+``write`` waits without the interpreter lock.
+
+Frames (parent -> child, standard input): a head ``<BIQQI`` (kind, records, records dropped by
+the caller so far, the queue's largest depth so far, payload bytes) and the payload. Kinds:
+``INIT`` (pickled dict: how to set the file up), ``MARSHAL`` and ``PICKLE`` (a list of
+``(topic, time_s, record)``), ``CLOSE`` (no payload: finish the file). Reports (child -> parent,
+standard output): one line each, ``ready``, ``error <JSON text>`` or ``done <JSON object>``.
+
+When the loop's process dies (SIGKILL), the child reads what is left in the pipe, closes its
+open chunks into the file, and exits without the summary: the file is then a killed run's,
+for ``rig recover``, with every record the pipe held.
+"""
+
+from __future__ import annotations
+
+import json
+import marshal
+import os
+import pickle
+import struct
+import subprocess
+import sys
+import threading
+
+try:  # POSIX only: the pipe's size (Linux F_SETPIPE_SZ)
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None
+
+HEAD = struct.Struct("<BIQQI")
+"""Frame head: kind, number of records, records dropped by the caller, largest queue depth, payload bytes."""
+
+INIT, MARSHAL, PICKLE, CLOSE = 1, 2, 3, 4
+
+START_TIMEOUT_S = 120.0
+"""How long the recorder waits for the child to have written the file's header, s (a loaded
+2-core machine takes 0.5-3 s to start an interpreter and import numpy)."""
+
+END_TIMEOUT_S = 120.0
+"""How long :meth:`WriterProcess.close` waits for the child to finish the file, s."""
+
+PIPE_BYTES = 1 << 20
+"""The pipe's capacity asked for (Linux ``F_SETPIPE_SZ``), bytes: about a second of records."""
+
+_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+_CHILD = ("import sys; sys.path.insert(0, sys.argv[1]); "
+          "from rig.log.writer_child import main; sys.exit(main(int(sys.argv[2])))")
+
+
+def pack(kind: int, items, dropped_by_caller: int = 0, max_queue_depth: int = 0) -> bytes:
+    """One frame: `items` (a list of records, or the INIT dict; None for CLOSE) packed for the child.
+
+    Returns
+    -------
+    bytes
+        Head and payload. ``MARSHAL`` falls back to ``PICKLE`` when marshal refuses a value.
+
+    Raises
+    ------
+    pickle.PicklingError, TypeError, AttributeError
+        Neither marshal nor pickle can pack a value (the caller packs record by record then).
+    """
+    n = len(items) if isinstance(items, list) else 0
+    if kind == CLOSE:
+        payload = b""
+    elif kind == MARSHAL:
+        try:
+            payload = marshal.dumps(items)
+        except ValueError:  # a value of a type marshal does not know (numpy int, a class)
+            kind, payload = PICKLE, pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
+    else:
+        payload = pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
+    return HEAD.pack(kind, n, dropped_by_caller, max_queue_depth, len(payload)) + payload
+
+
+def unpack(kind: int, payload: bytes):
+    """The items of a frame's payload (see :func:`pack`)."""
+    if kind == MARSHAL:
+        return marshal.loads(payload)
+    if kind in (PICKLE, INIT):
+        return pickle.loads(payload)
+    return None
+
+
+class WriterProcess:
+    """The child process that writes one run log, seen from the loop's process.
+
+    Parameters
+    ----------
+    fd : int
+        The run log's file descriptor, opened by the caller (the child writes through its copy;
+        the caller may close its own once :meth:`start` returned).
+    init : dict
+        How the child sets the file up (:func:`rig.log.writer_child.main` reads it).
+    on_error : callable
+        Called with the child's error text (str) from the listening thread when the child
+        reports a failure or dies before the end.
+
+    Notes
+    -----
+    The child runs in a session of its own (``start_new_session``): a Ctrl-C in the terminal
+    reaches the loop's process only, which ends the run and then closes the log.
+    """
+
+    def __init__(self, fd: int, init: dict, on_error):
+        self._on_error = on_error
+        self._ready = threading.Event()
+        self._done = threading.Event()
+        self.result: dict | None = None
+        """The child's final report (``done``), once :meth:`close` has returned."""
+        self.start_error: str | None = None
+        self._proc = subprocess.Popen([sys.executable, "-c", _CHILD, _ROOT, str(fd)], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, pass_fds=(fd,), start_new_session=True, close_fds=True)
+        self._out = self._proc.stdin.fileno()
+        try:  # a larger pipe rides out the child's stalls on a loaded machine (Linux only)
+            fcntl.fcntl(self._out, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        except (AttributeError, OSError):
+            pass
+        self._listener = threading.Thread(target=self._listen, name="RunRecorder(writer process)", daemon=True)
+        self._listener.start()
+        try:
+            self.send(pack(INIT, init))
+        except OSError:
+            pass  # the listener reports the child's end
+        if not self._ready.wait(START_TIMEOUT_S) and self.start_error is None:
+            self.start_error = f"the writer process did not start within {START_TIMEOUT_S:g} s"
+        if self.start_error is not None:
+            self.kill()
+
+    @property
+    def pid(self) -> int:
+        """The child's process id."""
+        return self._proc.pid
+
+    def send(self, frame: bytes) -> None:
+        """Write one frame to the child (waits, without the interpreter lock, while the pipe is full).
+
+        Raises
+        ------
+        OSError
+            The child has gone (``BrokenPipeError``).
+        """
+        view = memoryview(frame)
+        while view:
+            view = view[os.write(self._out, view):]
+
+    def _listen(self) -> None:
+        stdout = self._proc.stdout
+        for line in stdout:
+            word, _, rest = line.decode("utf-8", "replace").rstrip("\n").partition(" ")
+            if word == "ready":
+                self._ready.set()
+            elif word == "error":
+                message = json.loads(rest)
+                if not self._ready.is_set():
+                    self.start_error = message
+                    self._ready.set()
+                else:
+                    self._on_error(message)
+            elif word == "done":
+                self.result = json.loads(rest)
+        code = self._proc.wait()
+        if not self._ready.is_set():
+            self.start_error = self.start_error or f"the writer process exited at start (code {code})"
+            self._ready.set()
+        elif self.result is None:
+            self._on_error(f"the writer process ended unexpectedly (code {code})")
+        self._done.set()
+
+    def close(self) -> dict | None:
+        """Ask the child to finish the file (after what was sent); wait for it; returns its report."""
+        try:
+            self._proc.stdin.close()  # EOF after the CLOSE frame the caller sent
+        except OSError:
+            pass
+        if not self._done.wait(END_TIMEOUT_S):
+            self.kill()
+            self._on_error(f"the writer process did not finish the log within {END_TIMEOUT_S:g} s")
+            self._done.wait(10)
+        self._proc.stdout.close()
+        return self.result
+
+    def kill(self) -> None:
+        """End the child at once (the file is left as a killed run's)."""
+        try:
+            self._proc.kill()
+        except OSError:
+            pass
+        self._proc.wait()
