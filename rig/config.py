@@ -240,6 +240,22 @@ class ControlConfig(_Strict):
     lock_memory: bool = False
 
 
+class LogConfig(_Strict):
+    """The run log (``log``; docs/config.md)."""
+
+    #: Where the run log is encoded, compressed and written (docs/run-log-format.md, *The
+    #: writer process*): ``thread`` (a thread of the loop's process), ``process`` (a child
+    #: process fed through a pipe), ``auto`` (``process`` on the wall clock, ``thread`` on the
+    #: virtual clock).
+    writer: Literal["auto", "thread", "process"] = "auto"
+
+    def writer_for(self, wall_clock: bool) -> str:
+        """The writer a run uses: ``"thread"`` or ``"process"`` (``auto`` resolved by the clock)."""
+        if self.writer == "auto":
+            return "process" if wall_clock else "thread"
+        return self.writer
+
+
 class SimSensorConfig(_Strict):
     noise_g_rms: float = Field(ge=0, le=10.0)
     bias_v: float = Field(ge=-10.0, le=10.0)
@@ -571,6 +587,7 @@ class RigConfig(_Strict):
     devices: DevicesConfig
     daq: DaqConfig
     control: ControlConfig
+    log: LogConfig = Field(default_factory=LogConfig)
     sim: SimConfig
     tests: TestsConfig
     safety: SafetyConfig

@@ -60,6 +60,9 @@ control:
   realtime_priority: null     # SCHED_FIFO priority 1..99 of a wall-clock loop (needs the rights; null: off)
   lock_memory: false          # mlockall() during a wall-clock loop (needs the rights)
 
+log:
+  writer: auto                # where the run log is encoded and written: auto (process on the wall clock, thread on the virtual clock) | thread | process (docs/run-log-format.md)
+
 sim:
   seed: 0
   realtime: false             # pace the simulated rig to the wall clock

@@ -55,7 +55,7 @@ def _engine_tick(tick: int, period_s: float, accel_g: np.ndarray, publish) -> No
 
 
 def recorder_cost(workdir: str | os.PathLike, n_ticks: int = 20_000, version: str = RIG_LOG_VERSION,
-                  queue_size: int = RECORDER_QUEUE_RECORDS) -> dict:
+                  queue_size: int = RECORDER_QUEUE_RECORDS, writer: str = "thread") -> dict:
     """The recorder's whole CPU cost per 1 kHz control tick of the engine's records.
 
     The ticks are written back to back (not paced: pacing would burn CPU in a spin) into a
@@ -64,7 +64,8 @@ def recorder_cost(workdir: str | os.PathLike, n_ticks: int = 20_000, version: st
     closed. (With an unbounded queue the records of thousands of ticks wait at once and the
     garbage collector's passes over them, not the recorder, dominate the loop thread's figure.) ``loop_us``: CPU of the calling thread per tick (building the records
     and ``RunRecorder.write``); ``total_us``: CPU of the whole process per tick until the file is
-    finished (the writer thread's JSON, protobuf, MCAP records, zstd and CRC-32 included).
+    finished (the writer thread's JSON, protobuf, MCAP records, zstd and CRC-32 included), plus,
+    with ``writer="process"``, the writer process's whole CPU (its start-up included).
 
     Parameters
     ----------
@@ -76,12 +77,15 @@ def recorder_cost(workdir: str | os.PathLike, n_ticks: int = 20_000, version: st
         The log format version to write.
     queue_size : int
         The recorder's queue, records (default: the runs' ``RECORDER_QUEUE_RECORDS``).
+    writer : {"thread", "process"}
+        Where the recorder encodes and writes (``RunRecorder(writer=...)``).
 
     Returns
     -------
     dict
-        ``loop_us``, ``total_us``, ``writer_us`` (the difference), goals, ``ticks``,
-        ``records``, ``bytes`` and ``dropped_records``.
+        ``loop_us``, ``total_us``, ``writer_us`` (the difference), ``child_us`` (the writer
+        process's share of ``total_us``, 0 for the thread), goals, ``ticks``, ``records``,
+        ``bytes`` and ``dropped_records``.
     """
     path = Path(workdir) / f"recorder-v{version}.mcap"
     rng = np.random.default_rng(0)
@@ -89,17 +93,18 @@ def recorder_cost(workdir: str | os.PathLike, n_ticks: int = 20_000, version: st
     gc.collect()
     cpu0, thread0 = time.process_time(), time.thread_time()
     rec = RunRecorder(path, time.time_ns(), {"test": "bench"}, "bench: true\n", on_full="block", queue_size=queue_size,
-                      rig_log_version=version)
+                      rig_log_version=version, writer=writer)
     write = rec.write
     for tick in range(n_ticks):
         _engine_tick(tick, 1e-3, blocks[tick % 64], write)
     loop_s = time.thread_time() - thread0
     rec.close()
-    total_s = time.process_time() - cpu0
+    child_s = rec.child_cpu_s or 0.0
+    total_s = time.process_time() - cpu0 + child_s
     size = path.stat().st_size
     path.unlink()
     loop_us, total_us = loop_s / n_ticks * 1e6, total_s / n_ticks * 1e6
-    return {"version": version, "ticks": n_ticks, "records": rec.written_count, "bytes": size,
+    return {"version": version, "writer": writer, "child_us": child_s / n_ticks * 1e6, "ticks": n_ticks, "records": rec.written_count, "bytes": size,
             "loop_us": loop_us, "loop_goal_us": LOOP_GOAL_US, "total_us": total_us, "total_goal_us": TOTAL_GOAL_US,
             "writer_us": total_us - loop_us, "dropped_records": rec.dropped_count, "queue_size": queue_size,
             "max_queue_depth": rec.max_queue_depth}
