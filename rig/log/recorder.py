@@ -37,7 +37,7 @@ from rig.errors import RunLogError
 from rig.log import daq_proto, record_proto
 from rig.log.mcap_writer import McapWriter
 from rig.log.records import ZSTD_AVAILABLE
-from rig.log.writer_process import CLOSE, MARSHAL, WriterProcess, pack
+from rig.log.writer_process import CLOSE, RECORDS, WriterProcess, pack
 from rig.log.topics import (
     ACCEL_SUFFIX,
     CAN_FRAMES,
@@ -536,13 +536,13 @@ class RunRecorder:
     def _frame(self, items: list) -> bytes:
         dropped = self._dropped_by_caller + self._dropped_by_writer
         try:
-            return pack(MARSHAL, items, dropped, self.max_queue_depth)
+            return pack(RECORDS, items, dropped, self.max_queue_depth)
         except (pickle.PicklingError, TypeError, AttributeError, ValueError):
             pass
         sendable = []
         for item in items:  # one record that cannot be packed must not lose its neighbours
             try:
-                pack(MARSHAL, [item])
+                pack(RECORDS, [item])
             except (pickle.PicklingError, TypeError, AttributeError, ValueError) as e:
                 self._dropped_by_writer += 1
                 self.encode_errors += 1
@@ -550,7 +550,7 @@ class RunRecorder:
                     self.first_encode_error = f"{item[0]} at {item[1]} s: {e}"
                 continue
             sendable.append(item)
-        return pack(MARSHAL, sendable, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
+        return pack(RECORDS, sendable, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
 
     def _channel_id(self, topic: str, record: Mapping[str, Any]) -> int:
         channel_id = self._channels.get(topic)

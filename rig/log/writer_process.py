@@ -4,8 +4,8 @@ docs/run-log-format.md, section *The writer process*).
 
 The loop thread still only appends each record to the recorder's queue
 (:meth:`rig.log.recorder.RunRecorder.write`). A feeder thread in the loop's process takes what
-is queued, packs it with :mod:`marshal` (:mod:`pickle` for what marshal refuses, e.g. numpy
-integers) into one frame and writes the frame to the child's standard input; the child
+is queued, pickles it into one frame and writes the frame to the child's standard input
+(:mod:`pickle`, not :mod:`marshal`: marshal writes a numpy value or array as its raw bytes); the child
 (:mod:`rig.log.writer_child`) unpacks the records and writes them with the recorder's own
 encoding code, so the file is the one the in-thread writer writes, byte for byte. Packing costs
 the loop's process about a fifth of what encoding and compressing cost it, and the pipe's
@@ -13,7 +13,7 @@ the loop's process about a fifth of what encoding and compressing cost it, and t
 
 Frames (parent -> child, standard input): a head ``<BIQQI`` (kind, records, records dropped by
 the caller so far, the queue's largest depth so far, payload bytes) and the payload. Kinds:
-``INIT`` (pickled dict: how to set the file up), ``MARSHAL`` and ``PICKLE`` (a list of
+``INIT`` (pickled dict: how to set the file up), ``RECORDS`` (a pickled list of
 ``(topic, time_s, record)``), ``CLOSE`` (no payload: finish the file). Reports (child -> parent,
 standard output): one line each, ``ready``, ``error <JSON text>`` or ``done <JSON object>``.
 
@@ -25,7 +25,6 @@ for ``rig recover``, with every record the pipe held.
 from __future__ import annotations
 
 import json
-import marshal
 import os
 import pickle
 import struct
@@ -41,7 +40,7 @@ except ImportError:  # pragma: no cover
 HEAD = struct.Struct("<BIQQI")
 """Frame head: kind, number of records, records dropped by the caller, largest queue depth, payload bytes."""
 
-INIT, MARSHAL, PICKLE, CLOSE = 1, 2, 3, 4
+INIT, RECORDS, CLOSE = 1, 3, 4
 
 START_TIMEOUT_S = 120.0
 """How long the recorder waits for the child to have written the file's header, s (a loaded
@@ -64,31 +63,21 @@ def pack(kind: int, items, dropped_by_caller: int = 0, max_queue_depth: int = 0)
     Returns
     -------
     bytes
-        Head and payload. ``MARSHAL`` falls back to ``PICKLE`` when marshal refuses a value.
+        Head and payload.
 
     Raises
     ------
     pickle.PicklingError, TypeError, AttributeError
-        Neither marshal nor pickle can pack a value (the caller packs record by record then).
+        A value cannot be pickled (the caller packs record by record then).
     """
     n = len(items) if isinstance(items, list) else 0
-    if kind == CLOSE:
-        payload = b""
-    elif kind == MARSHAL:
-        try:
-            payload = marshal.dumps(items)
-        except ValueError:  # a value of a type marshal does not know (numpy int, a class)
-            kind, payload = PICKLE, pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
-    else:
-        payload = pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
+    payload = b"" if kind == CLOSE else pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
     return HEAD.pack(kind, n, dropped_by_caller, max_queue_depth, len(payload)) + payload
 
 
 def unpack(kind: int, payload: bytes):
     """The items of a frame's payload (see :func:`pack`)."""
-    if kind == MARSHAL:
-        return marshal.loads(payload)
-    if kind in (PICKLE, INIT):
+    if kind in (RECORDS, INIT):
         return pickle.loads(payload)
     return None
 

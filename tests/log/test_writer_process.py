@@ -1,0 +1,176 @@
+"""The run log's writer process (``RunRecorder(writer="process")``, ``log.writer``): the same file
+as the writer thread, its errors in one line, its end with the run, and a killed parent's log."""
+
+from __future__ import annotations
+
+import os
+import resource
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rig.config import load_config
+from rig.errors import RunLogError
+from rig.log.reader import RunLog
+from rig.log.recorder import RunRecorder
+from rig.log.recover import recover_log
+from rig.studies.bench_log import recorder_cost
+from tests.log.test_recorder import CONFIG, META, START_NS, _write_all_topics
+from tests.log.test_recover import PER_BLOCK, _block
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _gone(pid: int) -> bool:
+    """True when process `pid` has ended (exited, or a zombie waiting for its reaper)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except FileNotFoundError:
+        return True
+
+
+def test_the_writer_process_writes_the_writer_threads_file_byte_for_byte(tmp_path):
+    thread = _write_all_topics(tmp_path / "thread.mcap", ticks=120)
+    process = _write_all_topics(tmp_path / "process.mcap", ticks=120, writer="process")
+    assert (tmp_path / "thread.mcap").read_bytes() == (tmp_path / "process.mcap").read_bytes()
+    assert process.stats() == thread.stats() and process.written_count > 120 * 7
+    assert process.child_cpu_s > 0 and thread.child_cpu_s is None
+    assert _gone(process._process.pid)  # the child never outlives the recorder's close
+
+
+def _odd_records(path, writer):
+    """Records with numpy values (which marshal would write as raw bytes) and one that can be
+    neither packed nor encoded."""
+    with RunRecorder(path, START_NS, META, CONFIG, writer=writer) as rec:
+        for k in range(30):
+            rec.write("/loop/timing", k / 1000, {"tick": np.int64(k), "lateness_s": np.float64(k * 1e-6),
+                                                 "overrun": np.bool_(k == 3)})
+            if k == 10:
+                rec.write("/phase", k / 1000, {"name": "excite", "event": lambda: None})
+    return rec
+
+
+def test_numpy_values_are_written_as_by_the_thread_and_a_bad_record_is_counted(tmp_path):
+    with pytest.warns(RuntimeWarning, match="could not be encoded"):
+        thread = _odd_records(tmp_path / "thread.mcap", "thread")
+    with pytest.warns(RuntimeWarning, match="could not be encoded"):
+        process = _odd_records(tmp_path / "process.mcap", "process")
+    assert thread.encode_errors == process.encode_errors == 1 and process.dropped_count == 1
+    with RunLog.open(tmp_path / "thread.mcap") as a, RunLog.open(tmp_path / "process.mcap") as b:
+        assert a.records("/loop/timing") == b.records("/loop/timing") and len(a.records("/loop/timing")) == 30
+        assert "/phase" not in b.topics
+
+
+def test_a_full_disk_in_the_writer_process_is_one_run_log_error(tmp_path):
+    """The child inherits a 64 KiB file-size limit (EFBIG, as a full disk's ENOSPC): the error
+    reaches the caller as ``error`` during the run and one RunLogError line at close."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, hard))
+    try:
+        rec = RunRecorder(tmp_path / "full.mcap", START_NS, META, CONFIG, writer="process")
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    deadline = time.monotonic() + 60
+    k = 0
+    while rec.error is None and time.monotonic() < deadline:
+        rec.write("/daq/accel", k / 1000, {"time_s": k / 1000, **_block(k)})
+        k += 1
+        if k % 100 == 0:
+            time.sleep(0.001)
+    assert rec.error is not None and "too large" in str(rec.error)
+    assert rec.write("/loop/timing", 1.0, {"tick": 1}) is False  # refused once failed
+    with pytest.raises(RunLogError, match=r"full\.mcap: writing the run log failed: .*too large") as info:
+        rec.close()
+    assert "\n" not in str(info.value)
+    assert _gone(rec._process.pid)
+
+
+def test_a_file_the_child_cannot_set_up_is_refused_at_start(tmp_path):
+    with pytest.raises(RunLogError, match=r"cannot write the run log: .*No space left"):
+        RunRecorder("/dev/full", START_NS, META, CONFIG, writer="process")
+
+
+def test_the_config_key_selects_the_writer_by_clock():
+    assert load_config().log.writer == "auto"
+    assert load_config().log.writer_for(wall_clock=True) == "process"
+    assert load_config().log.writer_for(wall_clock=False) == "thread"
+    assert load_config(overrides={"log": {"writer": "process"}}).log.writer_for(wall_clock=False) == "process"
+    assert load_config(overrides={"log": {"writer": "thread"}}).log.writer_for(wall_clock=True) == "thread"
+    with pytest.raises(ValueError, match="log.writer"):
+        load_config(overrides={"log": {"writer": "fork"}})
+    with pytest.raises(ValueError, match="writer must be"):
+        RunRecorder(os.devnull, 0, {}, "", writer="fork")
+
+
+def test_the_recorder_benchmark_counts_the_writer_processs_cpu(tmp_path):
+    figures = recorder_cost(tmp_path, n_ticks=200, writer="process")
+    assert figures["writer"] == "process" and figures["dropped_records"] == 0
+    assert figures["records"] == 200 * 6 + 100 + 40
+    assert 0 < figures["child_us"] < figures["total_us"] and figures["total_us"] > figures["loop_us"] + figures["child_us"]
+
+
+#: A parent feeding a process writer one /daq/accel block per ms of log time (as the kill test
+#: of tests/log/test_recover.py feeds the thread), printing "k pid" after each write.
+PARENT = r"""
+import sys, time
+sys.path.insert(0, {repo!r})
+from tests.log.test_recover import START_NS, META, CONFIG, _block
+from rig.log.recorder import RunRecorder
+from rig.run.runner import RECORDER_FLUSH_PERIOD_S
+rec = RunRecorder({path!r}, START_NS, META, CONFIG, flush_period_s=RECORDER_FLUSH_PERIOD_S,
+                  queue_size=40, on_full="block", writer="process")
+t0 = time.perf_counter()
+k = 0
+while True:
+    rec.write("/daq/accel", k / 1000, _block(k))
+    sys.stdout.write(f"{{k}} {{rec._process.pid}}\n")
+    sys.stdout.flush()
+    k += 1
+    while time.perf_counter() - t0 < k * 0.0002:
+        time.sleep(0.0001)
+"""
+
+
+@pytest.mark.slow
+def test_a_killed_parent_leaves_every_record_the_pipe_held_for_recovery(tmp_path):
+    """SIGKILL the recorder's process: its writer child reads the pipe to its end, closes its
+    chunks and exits; the log recovers up to the records still in the parent's hands behind the
+    last one handed over: its queue (at most 40) and the frame its feeder was packing (at most
+    what the queue held, 40): at most 81 ms of log time, on any load."""
+    broken = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", PARENT.format(repo=str(REPO), path=str(broken))],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None and not (lines and int(lines[-1].split()[0]) >= 3000):
+        time.sleep(0.01)
+    assert proc.poll() is None, proc.stderr.read()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    reader.join(10)
+    handed, child_pid = (int(x) for x in lines[-1].split())
+    deadline = time.monotonic() + 60
+    while not _gone(child_pid) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert _gone(child_pid), "the writer process outlived its parent"
+    with pytest.raises(RunLogError, match="truncated"):
+        RunLog.open(broken)
+    fixed = tmp_path / "fixed.mcap"
+    report = recover_log(broken, fixed)
+    assert not report.finished
+    with RunLog.open(fixed) as log:
+        blocks = log.records("/daq/accel")
+    n = len(blocks)
+    assert [b["first_sample_index"] for b in blocks] == [PER_BLOCK * k for k in range(n)]
+    assert all(b == {"time_s": k / 1000, **_block(k)} for k, b in enumerate(blocks))
+    assert handed - (n - 1) <= 81, (handed, n)  # only what the parent still held was lost
+    assert n - 1 <= handed + 1
