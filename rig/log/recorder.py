@@ -286,6 +286,8 @@ class RunRecorder:
         """Topic, time and message of the first record that could not be encoded."""
         self.child_cpu_s: float | None = None
         """``writer="process"``: the child's CPU time, s (its start included), once closed."""
+        self.child_start_cpu_s: float | None = None
+        """``writer="process"``: the child's CPU time until it was ready (interpreter start, imports, header), s."""
         self._error: BaseException | None = None
         self._closing = False
         self._closed = False
@@ -756,6 +758,7 @@ class RunRecorder:
         self.encode_errors += int(result["encode_errors"])
         self.first_encode_error = self.first_encode_error or result["first_encode_error"]
         self.child_cpu_s = float(result["cpu_s"])
+        self.child_start_cpu_s = float(result["start_cpu_s"])
         if result["error"] is not None:
             self._child_failed(result["error"])
 

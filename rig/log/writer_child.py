@@ -57,6 +57,7 @@ def main(fd: int) -> int:
     except (OSError, RunLogError) as e:
         _report("error", str(e))
         return 1
+    start_cpu_s = time.process_time()  # the interpreter's start and the imports
     sys.stdout.write("ready\n")
     sys.stdout.flush()
     error = None
@@ -78,7 +79,7 @@ def main(fd: int) -> int:
                     error = str(e)
             _report("done", {"written_records": rec.written_count, "dropped_by_writer": rec.dropped_count - dropped,
                              "encode_errors": rec.encode_errors, "first_encode_error": rec.first_encode_error,
-                             "error": error, "cpu_s": time.process_time()})
+                             "error": error, "cpu_s": time.process_time(), "start_cpu_s": start_cpu_s})
             return 0
         if error is not None:
             rec.discard(n)

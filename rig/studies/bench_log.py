@@ -84,7 +84,8 @@ def recorder_cost(workdir: str | os.PathLike, n_ticks: int = 20_000, version: st
     -------
     dict
         ``loop_us``, ``total_us``, ``writer_us`` (the difference), ``child_us`` (the writer
-        process's share of ``total_us``, 0 for the thread), goals, ``ticks``, ``records``,
+        process's share of ``total_us``, 0 for the thread), ``child_start_s`` (the writer
+        process's CPU until ready, s) and ``total_without_start_us``, goals, ``ticks``, ``records``,
         ``bytes`` and ``dropped_records``.
     """
     path = Path(workdir) / f"recorder-v{version}.mcap"
@@ -104,7 +105,9 @@ def recorder_cost(workdir: str | os.PathLike, n_ticks: int = 20_000, version: st
     size = path.stat().st_size
     path.unlink()
     loop_us, total_us = loop_s / n_ticks * 1e6, total_s / n_ticks * 1e6
-    return {"version": version, "writer": writer, "child_us": child_s / n_ticks * 1e6, "ticks": n_ticks, "records": rec.written_count, "bytes": size,
+    start_s = rec.child_start_cpu_s or 0.0
+    return {"version": version, "writer": writer, "child_us": child_s / n_ticks * 1e6,
+            "child_start_s": start_s, "total_without_start_us": (total_s - start_s) / n_ticks * 1e6, "ticks": n_ticks, "records": rec.written_count, "bytes": size,
             "loop_us": loop_us, "loop_goal_us": LOOP_GOAL_US, "total_us": total_us, "total_goal_us": TOTAL_GOAL_US,
             "writer_us": total_us - loop_us, "dropped_records": rec.dropped_count, "queue_size": queue_size,
             "max_queue_depth": rec.max_queue_depth}
@@ -151,7 +154,9 @@ def analysis_of_engine_log(path: str | os.PathLike) -> dict:
 
 
 def bench_result(ctx, make_result):
-    """``rig bench --only recorder-cpu``: :func:`recorder_cost` of version 2 as a benchmark result.
+    """``rig bench --only recorder-cpu``: :func:`recorder_cost` of version 3 as a benchmark result,
+    with the writer process (``log.writer: process``, what wall-clock runs use) as the figure and
+    the writer thread (virtual-clock runs) beside it in the note and ``details["thread"]``.
 
     Parameters
     ----------
@@ -160,12 +165,19 @@ def bench_result(ctx, make_result):
     make_result : callable
         ``rig.studies.bench._result`` (passed in: this module does not import the bench).
     """
-    figures = recorder_cost(ctx.workdir, n_ticks=5_000 if ctx.quick else 20_000)
-    note = (f"{figures['ticks']} ticks of the engine's records, back to back: loop thread {figures['loop_us']:.1f} us "
-            f"(goal {LOOP_GOAL_US:g}), writer thread {figures['writer_us']:.1f} us; whole process "
-            f"{figures['total_us']:.1f} us per tick (goal {TOTAL_GOAL_US:g}); queue {figures['queue_size']} records "
-            f"as in a virtual-clock run; {figures['dropped_records']} dropped")
-    return make_result("recorder-cpu", "recorder's whole CPU per tick (build, write, encode, compress)",
+    n_ticks = 5_000 if ctx.quick else 20_000
+    thread = recorder_cost(ctx.workdir, n_ticks=n_ticks, writer="thread")
+    figures = recorder_cost(ctx.workdir, n_ticks=n_ticks, writer="process")
+    figures["thread"] = thread
+    note = (f"{figures['ticks']} ticks of the engine's records, back to back; writer process: loop thread "
+            f"{figures['loop_us']:.1f} us (goal {LOOP_GOAL_US:g}), the loop's process in all "
+            f"{figures['total_us'] - figures['child_us']:.1f} us, the child {figures['child_us']:.1f} us "
+            f"({figures['child_start_s'] * 1e3:.0f} ms of it its start), all CPU {figures['total_us']:.1f} us per tick "
+            f"(goal {TOTAL_GOAL_US:g}; {figures['total_without_start_us']:.1f} us without the child's start); "
+            f"writer thread: loop thread {thread['loop_us']:.1f} us, all {thread['total_us']:.1f} us; queue "
+            f"{figures['queue_size']} records as in a virtual-clock run; "
+            f"{figures['dropped_records'] + thread['dropped_records']} dropped")
+    return make_result("recorder-cpu", "recorder's whole CPU per tick, writer process (build, write, pack, encode, compress)",
                        figures["total_us"], "us", "<=", TOTAL_GOAL_US, note, ctx.quick, figures)
 
 
@@ -177,6 +189,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for version in ("1", RIG_LOG_VERSION):
             print(json.dumps(recorder_cost(tmp, version=version)))
+        print(json.dumps(recorder_cost(tmp, writer="process")))
         print(json.dumps(recorder_cost(tmp, queue_size=1_000_000)))  # unbounded: the GC's passes over the backlog
     for path in (argv if argv is not None else sys.argv[1:]):
         print(json.dumps({"log": path, **analysis_of_engine_log(path)}))
