@@ -26,7 +26,6 @@ import collections
 import json
 import math
 import os
-import pickle
 import struct
 import threading
 import time
@@ -157,6 +156,27 @@ def encode_record(record: Mapping[str, Any]) -> bytes:
     except ValueError:  # a NaN or inf somewhere: rare, so the walk costs nothing normally
         text = _ENCODER.encode(_finite_or_none(record))
     return text.encode("utf-8")
+
+
+def _plain(value: Any) -> Any:
+    """`value` as plain Python values, which :mod:`marshal` writes faithfully: numpy values and
+    arrays by ``tolist``, subclasses of float, int and str as those (marshal would write a numpy
+    value as its raw bytes)."""
+    if isinstance(value, dict):
+        return {_plain(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        items = [_plain(v) for v in value]
+        return tuple(items) if isinstance(value, tuple) else items
+    if value is None or isinstance(value, bool):
+        return value
+    if isinstance(value, float):
+        return float(value)
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, str):
+        return str(value)
+    tolist = getattr(value, "tolist", None)
+    return _plain(tolist()) if tolist is not None else value
 
 
 def _metadata_str(key: str, value: Any) -> str:
@@ -294,6 +314,8 @@ class RunRecorder:
         self._room = self.queue_size  # write's hot-path bound: 0 once closing or failed (then the full checks run)
         self._wake = threading.Event()
         self._process: WriterProcess | None = None
+        # what the writer process's feeder sends as values, not as JSON text (packable)
+        self._raw_topics = frozenset({DAQ_ACCEL, RUN_SUMMARY, *(PROTO_TOPICS if version == "3" else ())})
         if writer == "thread":
             self._set_up_file(config_yaml, chunk_size)
             target = self._run
@@ -473,6 +495,11 @@ class RunRecorder:
             self._room = 0  # write's hot path is closed: its full checks see the error
 
     @property
+    def writer_pid(self) -> int | None:
+        """The writer process's id (``writer="process"``), else None."""
+        return self._process.pid if self._process is not None else None
+
+    @property
     def queue_depth(self) -> int:
         """Records waiting for the writer thread."""
         return len(self._queue)
@@ -536,23 +563,57 @@ class RunRecorder:
                 self._dropped_by_writer += 1
 
     def _frame(self, items: list) -> bytes:
-        dropped = self._dropped_by_caller + self._dropped_by_writer
+        packed = self.packable(items)
         try:
-            return pack(RECORDS, items, dropped, self.max_queue_depth)
-        except (pickle.PicklingError, TypeError, AttributeError, ValueError):
+            return pack(RECORDS, packed, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
+        except ValueError:  # a value marshal cannot write (an object, a function)
             pass
         sendable = []
-        for item in items:  # one record that cannot be packed must not lose its neighbours
+        for item in packed:  # one record that cannot be packed must not lose its neighbours
             try:
                 pack(RECORDS, [item])
-            except (pickle.PicklingError, TypeError, AttributeError, ValueError) as e:
-                self._dropped_by_writer += 1
-                self.encode_errors += 1
-                if self.first_encode_error is None:
-                    self.first_encode_error = f"{item[0]} at {item[1]} s: {e}"
+            except ValueError as e:
+                self._encode_failed(item[0], item[1], e)
                 continue
             sendable.append(item)
         return pack(RECORDS, sendable, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
+
+    def packable(self, items: list) -> list:
+        """The writer process's feeder: `items` ``(topic, time_s, record)`` as the frame carries
+        them: a JSON channel's record that carries its time as its JSON text (what the writer
+        would encode), any other record as plain values (numpy values and subclasses of
+        builtins converted, so that :mod:`marshal` writes them faithfully). A JSON record that
+        cannot be encoded is counted (``encode_errors``) and left out."""
+        raw, dumps, out = self._raw_topics, orjson.dumps, []
+        for item in items:
+            topic, time_s, record = item
+            if type(time_s) is not float or type(topic) is not str:  # e.g. a numpy time
+                topic, time_s = _plain(topic), _plain(time_s)
+                item = (topic, time_s, record)
+            try:
+                data = dumps(record)  # without the numpy option: also the check of the values' types
+            except TypeError:
+                if topic in raw or not isinstance(record, dict) or record.get("time_s") != time_s:
+                    out.append((topic, time_s, _plain(record)))
+                    continue
+                try:
+                    data = encode_record(record)
+                except (TypeError, ValueError, OverflowError) as e:
+                    self._encode_failed(topic, time_s, e)
+                    continue
+                out.append((topic, time_s, data))
+                continue
+            if topic in raw or type(record) is not dict or record.get("time_s") != time_s:
+                out.append(item)
+            else:
+                out.append((topic, time_s, data))
+        return out
+
+    def _encode_failed(self, topic: str, time_s: Any, error: BaseException) -> None:
+        self._dropped_by_writer += 1
+        self.encode_errors += 1
+        if self.first_encode_error is None:
+            self.first_encode_error = f"{topic} at {time_s} s: {error}"
 
     def _channel_id(self, topic: str, record: Mapping[str, Any]) -> int:
         channel_id = self._channels.get(topic)
@@ -613,9 +674,9 @@ class RunRecorder:
         for _ in range(n):
             topic, time_s, record = popleft()
             lane = fast.get(topic)
-            if lane is not None and record.get("time_s") == time_s:
-                try:
-                    data = lane[1](record)
+            if lane is not None and (type(record) is bytes or record.get("time_s") == time_s):
+                try:  # (bytes: the writer process, a JSON channel's record encoded by the feeder)
+                    data = record if type(record) is bytes else lane[1](record)
                     log_time_ns = start_ns + round(time_s * 1e9)
                 except (TypeError, ValueError, OverflowError, KeyError, struct.error):
                     data = None  # the slow path below says what failed
@@ -646,6 +707,18 @@ class RunRecorder:
         self._last_flush_time_s = last
 
     def _write_one(self, topic: str, time_s: float, record: Mapping[str, Any]) -> None:
+        if type(record) is bytes:  # the writer process: a JSON channel's record, encoded by the feeder
+            try:
+                log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
+                if not 0 <= log_time_ns < 2**64:
+                    raise ValueError(f"time_s {time_s} is outside the log's time range")
+            except (TypeError, ValueError, OverflowError) as e:
+                self._encode_failed(topic, time_s, e)
+                return
+            channel_id = self._channel_id(topic, {})
+            self._fast[topic] = (channel_id, encode_record)
+            self._append(channel_id, log_time_ns, record, time_s)
+            return
         fast = self._fast.get(topic)
         if fast is not None and record.get("time_s") == time_s:
             # the hot path: a known channel and a record that carries its time (the engine's)

@@ -4,17 +4,21 @@ docs/run-log-format.md, section *The writer process*).
 
 The loop thread still only appends each record to the recorder's queue
 (:meth:`rig.log.recorder.RunRecorder.write`). A feeder thread in the loop's process takes what
-is queued, pickles it into one frame and writes the frame to the child's standard input
-(:mod:`pickle`, not :mod:`marshal`: marshal writes a numpy value or array as its raw bytes); the child
-(:mod:`rig.log.writer_child`) unpacks the records and writes them with the recorder's own
-encoding code, so the file is the one the in-thread writer writes, byte for byte. Packing costs
-the loop's process about a fifth of what encoding and compressing cost it, and the pipe's
-``write`` waits without the interpreter lock.
+is queued and packs it into one frame with :mod:`marshal` (plain values only: no code runs when
+the child reads it): a JSON channel's record as the JSON text the recorder writes for it
+(``orjson``, the one encoding step left in the loop's process), any other record (the DAQ
+blocks, the binary status channels, the summary) as its values, after a type check (``orjson``
+without its numpy option refuses numpy values, bytes and float subclasses, which marshal would
+write as raw bytes; those records are converted to plain values first,
+:meth:`rig.log.recorder.RunRecorder.packable`). The feeder writes the frame to the child's
+standard input; the child (:mod:`rig.log.writer_child`) writes the records with the recorder's
+own code (protobuf, MCAP records, zstd, CRC-32), so the file is the one the in-thread writer
+writes, byte for byte. The pipe's ``write`` waits without the interpreter lock.
 
 Frames (parent -> child, standard input): a head ``<BIQQI`` (kind, records, records dropped by
 the caller so far, the queue's largest depth so far, payload bytes) and the payload. Kinds:
-``INIT`` (pickled dict: how to set the file up), ``RECORDS`` (a pickled list of
-``(topic, time_s, record)``), ``CLOSE`` (no payload: finish the file). Reports (child -> parent,
+``INIT`` (a dict: how to set the file up), ``RECORDS`` (a list of ``(topic, time_s, record
+or its JSON bytes)``), ``CLOSE`` (no payload: finish the file). Reports (child -> parent,
 standard output): one line each, ``ready``, ``error <JSON text>`` or ``done <JSON object>``.
 
 When the loop's process dies (SIGKILL), the child reads what is left in the pipe, closes its
@@ -26,7 +30,7 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
+import marshal
 import struct
 import subprocess
 import sys
@@ -67,18 +71,18 @@ def pack(kind: int, items, dropped_by_caller: int = 0, max_queue_depth: int = 0)
 
     Raises
     ------
-    pickle.PicklingError, TypeError, AttributeError
-        A value cannot be pickled (the caller packs record by record then).
+    ValueError
+        A value marshal cannot write (the caller packs record by record then).
     """
     n = len(items) if isinstance(items, list) else 0
-    payload = b"" if kind == CLOSE else pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
+    payload = b"" if kind == CLOSE else marshal.dumps(items)
     return HEAD.pack(kind, n, dropped_by_caller, max_queue_depth, len(payload)) + payload
 
 
 def unpack(kind: int, payload: bytes):
     """The items of a frame's payload (see :func:`pack`)."""
     if kind in (RECORDS, INIT):
-        return pickle.loads(payload)
+        return marshal.loads(payload)
     return None
 
 

@@ -38,8 +38,8 @@ def _accel_block(k: int, n: int = 5, rate: float = 5000.0, offset_s: float = 0.0
     return offset_s + t, rec
 
 
-def _write_all_topics(path, ticks: int = 300, version: str = RIG_LOG_VERSION, writer: str = "thread"):
-    with RunRecorder(path, START_NS, META, CONFIG, rig_log_version=version, writer=writer) as rec:
+def _write_all_topics(path, ticks: int = 300, version: str = RIG_LOG_VERSION, **recorder_options):
+    with RunRecorder(path, START_NS, META, CONFIG, rig_log_version=version, **recorder_options) as rec:
         rec.write("/phase", 0.0, {"name": "settle", "event": "start"})
         for k in range(ticks):
             t = k / 1000

@@ -37,12 +37,15 @@ def _gone(pid: int) -> bool:
 
 
 def test_the_writer_process_writes_the_writer_threads_file_byte_for_byte(tmp_path):
-    thread = _write_all_topics(tmp_path / "thread.mcap", ticks=120)
-    process = _write_all_topics(tmp_path / "process.mcap", ticks=120, writer="process")
+    """Every channel, schema, chunk, the summary's and metadata's counters: the same bytes."""
+    # a queue of one record: the largest depth (in the summary and the metadata) is 1 for both
+    one = {"queue_size": 1, "on_full": "block"}
+    thread = _write_all_topics(tmp_path / "thread.mcap", ticks=40, writer="thread", **one)
+    process = _write_all_topics(tmp_path / "process.mcap", ticks=40, writer="process", **one)
     assert (tmp_path / "thread.mcap").read_bytes() == (tmp_path / "process.mcap").read_bytes()
-    assert process.stats() == thread.stats() and process.written_count > 120 * 7
+    assert process.stats() == thread.stats() and process.written_count > 40 * 7
     assert process.child_cpu_s > 0 and thread.child_cpu_s is None
-    assert _gone(process._process.pid)  # the child never outlives the recorder's close
+    assert _gone(process.writer_pid)  # the child never outlives the recorder's close
 
 
 def _odd_records(path, writer):
@@ -52,6 +55,15 @@ def _odd_records(path, writer):
         for k in range(30):
             rec.write("/loop/timing", k / 1000, {"tick": np.int64(k), "lateness_s": np.float64(k * 1e-6),
                                                  "overrun": np.bool_(k == 3)})
+            t = k / 1000  # a JSON channel whose records carry their time (JSON text from the feeder) ...
+            rec.write("/strut/status", t, {"time_s": t, "position_m": np.float64(0.1 + k), "velocity_mps": float("nan"),
+                                           "force_n": np.float32(1.5), "state": "locked", "fault_code": 0,
+                                           "counter": k % 16, "age_s": 0.0})
+            block = np.arange(15, dtype=np.float64).reshape(3, 5) + k  # ... and DAQ blocks of numpy rows
+            block[1, 2] = np.nan
+            rec.write("/daq/accel", t, {"time_s": t, "first_sample_index": 5 * k, "sample_rate_hz": 5000.0,
+                                        "overrun": False, "body_accel_g": block[0], "wheel_accel_g": block[1],
+                                        "road_accel_g": list(block[2])})
             if k == 10:
                 rec.write("/phase", k / 1000, {"name": "excite", "event": lambda: None})
     return rec
@@ -65,6 +77,9 @@ def test_numpy_values_are_written_as_by_the_thread_and_a_bad_record_is_counted(t
     assert thread.encode_errors == process.encode_errors == 1 and process.dropped_count == 1
     with RunLog.open(tmp_path / "thread.mcap") as a, RunLog.open(tmp_path / "process.mcap") as b:
         assert a.records("/loop/timing") == b.records("/loop/timing") and len(a.records("/loop/timing")) == 30
+        assert a.records("/strut/status") == b.records("/strut/status") and len(b.records("/strut/status")) == 30
+        np.testing.assert_array_equal(a.accel().wheel_accel_g, b.accel().wheel_accel_g)
+        assert np.isnan(b.accel().wheel_accel_g[2]) and len(b.accel().time_s) == 150
         assert "/phase" not in b.topics
 
 
@@ -89,7 +104,7 @@ def test_a_full_disk_in_the_writer_process_is_one_run_log_error(tmp_path):
     with pytest.raises(RunLogError, match=r"full\.mcap: writing the run log failed: .*too large") as info:
         rec.close()
     assert "\n" not in str(info.value)
-    assert _gone(rec._process.pid)
+    assert _gone(rec.writer_pid)
 
 
 def test_a_file_the_child_cannot_set_up_is_refused_at_start(tmp_path):
@@ -130,7 +145,7 @@ t0 = time.perf_counter()
 k = 0
 while True:
     rec.write("/daq/accel", k / 1000, _block(k))
-    sys.stdout.write(f"{{k}} {{rec._process.pid}}\n")
+    sys.stdout.write(f"{{k}} {{rec.writer_pid}}\n")
     sys.stdout.flush()
     k += 1
     while time.perf_counter() - t0 < k * 0.0002:
