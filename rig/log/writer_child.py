@@ -38,6 +38,22 @@ def _report(word: str, value) -> None:
 
 
 def main(fd: int) -> int:
+    """Write one run log to the open file descriptor `fd` from the frames on standard input
+    (:func:`serve`); any unexpected failure is reported in one line, never a traceback.
+
+    Returns
+    -------
+    int
+        The exit code: 0 when the file was finished or left for recovery, 1 when it failed.
+    """
+    try:
+        return serve(fd)
+    except Exception as e:  # noqa: BLE001 - a bug or a broken frame: the parent reports it in one line
+        _report("error", f"the writer process failed: {type(e).__name__}: {e}")
+        return 1
+
+
+def serve(fd: int) -> int:
     """Write one run log to the open file descriptor `fd` from the frames on standard input.
 
     Returns
