@@ -318,11 +318,9 @@ class RunRecorder:
         self._raw_topics = frozenset({DAQ_ACCEL, RUN_SUMMARY, *(PROTO_TOPICS if version == "3" else ())})
         if writer == "thread":
             self._set_up_file(config_yaml, chunk_size)
-            target = self._run
         else:
             self._start_process(config_yaml, chunk_size)
-            target = self._feed
-        self._thread = threading.Thread(target=target, name=f"RunRecorder({os.path.basename(self.path)})", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=f"RunRecorder({os.path.basename(self.path)})", daemon=True)
         self._thread.start()
 
     def _set_up_file(self, config_yaml: str, chunk_size: int) -> None:
@@ -515,52 +513,40 @@ class RunRecorder:
 
     # -- the writer thread ------------------------------------------------------------------
     def _run(self) -> None:
-        queue = self._queue
+        """The writer thread (the writer process's feeder: :meth:`_send`): drain the queue as it
+        fills; once closing and empty, end (the feeder first sends the CLOSE frame)."""
+        queue, drain = self._queue, (self._write_batch if self._process is None else self._send)
         try:
             while True:
                 if queue:
                     depth = len(queue)
                     if depth > self.max_queue_depth:
                         self.max_queue_depth = depth
-                    self._write_batch(depth)  # what is queued now, in one tight loop
+                    drain(depth)  # what is queued now, in one tight loop
                 elif self._closing:
+                    if self._process is not None:
+                        self._process.send(pack(CLOSE, None, self._dropped_by_caller + self._dropped_by_writer,
+                                                self.max_queue_depth))
                     break
                 else:
                     # poll: an Event per write would cost the loop thread a lock round trip
                     self._wake.wait(0.002)
                     self._wake.clear()
         except BaseException as e:  # noqa: BLE001 - reported by close()
-            self.error = e
+            if self.error is None:  # (the writer process: its own report may have come first)
+                self.error = e if self._process is None else OSError(f"the writer process has gone ({e})")
             while queue:  # what the loop appends meanwhile is counted too, once
                 queue.popleft()
                 self._dropped_by_writer += 1
 
-    def _feed(self) -> None:
-        """The writer process's feeder: what is queued goes to the child in frames of at most
-        :data:`FRAME_RECORDS` records, then the CLOSE frame once closing."""
-        queue, popleft, send = self._queue, self._queue.popleft, self._process.send
-        try:
-            while True:
-                if queue:
-                    depth = len(queue)
-                    if depth > self.max_queue_depth:
-                        self.max_queue_depth = depth
-                    while depth > 0:
-                        n = min(depth, FRAME_RECORDS)
-                        depth -= n
-                        send(self._frame([popleft() for _ in range(n)]))
-                elif self._closing:
-                    send(pack(CLOSE, None, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth))
-                    break
-                else:
-                    self._wake.wait(0.002)  # poll, as the writer thread does
-                    self._wake.clear()
-        except BaseException as e:  # noqa: BLE001 - reported by close(); the child has gone (a broken pipe)
-            if self.error is None:
-                self.error = OSError(f"the writer process has gone ({e})")
-            while queue:
-                queue.popleft()
-                self._dropped_by_writer += 1
+    def _send(self, depth: int) -> None:
+        """The writer process's feeder: the next `depth` queued records to the child, in frames
+        of at most :data:`FRAME_RECORDS` records."""
+        popleft, send = self._queue.popleft, self._process.send
+        while depth > 0:
+            n = min(depth, FRAME_RECORDS)
+            depth -= n
+            send(self._frame([popleft() for _ in range(n)]))
 
     def _frame(self, items: list) -> bytes:
         packed = self.packable(items)

@@ -283,8 +283,8 @@ while True:
 """
 
 
-def _kill_child_writer(path: Path, kill_after_ticks: int) -> tuple[int, int]:
-    proc = subprocess.Popen([sys.executable, "-c", CHILD.format(repo=str(REPO), path=str(path))],
+def _kill_child_writer(path: Path, kill_after_ticks: int, child: str = CHILD) -> tuple[int, int]:
+    proc = subprocess.Popen([sys.executable, "-c", child.format(repo=str(REPO), path=str(path))],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)

@@ -5,12 +5,7 @@ from __future__ import annotations
 
 import os
 import resource
-import signal
-import subprocess
-import sys
-import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,9 +17,8 @@ from rig.log.recorder import RunRecorder
 from rig.log.recover import recover_log
 from rig.studies.bench_log import recorder_cost
 from tests.log.test_recorder import CONFIG, META, START_NS, _write_all_topics
-from tests.log.test_recover import PER_BLOCK, _block
+from tests.log.test_recover import CHILD, PER_BLOCK, _block, _kill_child_writer
 
-REPO = Path(__file__).resolve().parents[2]
 
 
 def _gone(pid: int) -> bool:
@@ -131,26 +125,10 @@ def test_the_recorder_benchmark_counts_the_writer_processs_cpu(tmp_path):
     assert 0 < figures["child_us"] < figures["total_us"] and figures["total_us"] > figures["loop_us"] + figures["child_us"]
 
 
-#: A parent feeding a process writer one /daq/accel block per ms of log time (as the kill test
-#: of tests/log/test_recover.py feeds the thread), printing "k pid" after each write.
-PARENT = r"""
-import sys, time
-sys.path.insert(0, {repo!r})
-from tests.log.test_recover import START_NS, META, CONFIG, _block
-from rig.log.recorder import RunRecorder
-from rig.run.runner import RECORDER_FLUSH_PERIOD_S
-rec = RunRecorder({path!r}, START_NS, META, CONFIG, flush_period_s=RECORDER_FLUSH_PERIOD_S,
-                  queue_size=40, on_full="block", writer="process")
-t0 = time.perf_counter()
-k = 0
-while True:
-    rec.write("/daq/accel", k / 1000, _block(k))
-    sys.stdout.write(f"{{k}} {{rec.writer_pid}}\n")
-    sys.stdout.flush()
-    k += 1
-    while time.perf_counter() - t0 < k * 0.0002:
-        time.sleep(0.0001)
-"""
+#: A parent feeding a process writer as the kill test of tests/log/test_recover.py feeds the
+#: thread (one /daq/accel block per ms of log time, at 5x real time), printing "k pid" after each write.
+PARENT = CHILD.replace('on_full="block")', 'on_full="block", writer="process")').replace("{{rec.written_count}}",
+                                                                                       "{{rec.writer_pid}}")
 
 
 @pytest.mark.slow
@@ -159,20 +137,9 @@ def test_a_killed_parent_leaves_every_record_the_pipe_held_for_recovery(tmp_path
     chunks and exits; the log recovers up to the records still in the parent's hands behind the
     last one handed over: its queue (at most 40) and the frame its feeder was packing (at most
     what the queue held, 40): at most 81 ms of log time, on any load."""
+    assert PARENT != CHILD and "writer_pid" in PARENT
     broken = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", PARENT.format(repo=str(REPO), path=str(broken))],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
-    lines: list[str] = []
-    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
-    reader.start()
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None and not (lines and int(lines[-1].split()[0]) >= 3000):
-        time.sleep(0.01)
-    assert proc.poll() is None, proc.stderr.read()
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(10)
-    reader.join(10)
-    handed, child_pid = (int(x) for x in lines[-1].split())
+    handed, child_pid = _kill_child_writer(broken, 3000, PARENT)
     deadline = time.monotonic() + 60
     while not _gone(child_pid) and time.monotonic() < deadline:
         time.sleep(0.01)
