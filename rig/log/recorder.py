@@ -5,7 +5,9 @@ to a bounded in-memory queue; a background thread encodes it and writes it to th
 (with :class:`rig.log.mcap_writer.McapWriter`, about 1 us per message). The loop never waits for
 the disk: when the queue is full, records are dropped and counted (``on_full="drop"``, for
 wall-clock runs), or the caller waits for room (``on_full="block"``, for virtual-clock runs,
-where nothing must be lost and there is no deadline to miss).
+where nothing must be lost and there is no deadline to miss). With ``writer="process"``
+(``log.writer``) the thread only feeds a child process through a pipe and the child encodes and
+writes (:mod:`rig.log.writer_process`): the same file, off this process's interpreter lock.
 
 Format version 3 (the default): as version 2, but ``/motor/status`` is a protobuf message per
 record (:mod:`rig.log.record_proto`) and the DAQ blocks share the records' chunks, so the
