@@ -5,7 +5,9 @@ to a bounded in-memory queue; a background thread encodes it and writes it to th
 (with :class:`rig.log.mcap_writer.McapWriter`, about 1 us per message). The loop never waits for
 the disk: when the queue is full, records are dropped and counted (``on_full="drop"``, for
 wall-clock runs), or the caller waits for room (``on_full="block"``, for virtual-clock runs,
-where nothing must be lost and there is no deadline to miss).
+where nothing must be lost and there is no deadline to miss). With ``writer="process"``
+(``log.writer``) the thread only feeds a child process through a pipe and the child encodes and
+writes (:mod:`rig.log.writer_process`): the same file, off this process's interpreter lock.
 
 Format version 3 (the default): as version 2, but ``/motor/status`` is a protobuf message per
 record (:mod:`rig.log.record_proto`) and the DAQ blocks share the records' chunks, so the
@@ -36,6 +38,7 @@ from rig.errors import RunLogError
 from rig.log import daq_proto, record_proto
 from rig.log.mcap_writer import McapWriter
 from rig.log.records import ZSTD_AVAILABLE
+from rig.log.writer_process import CLOSE, RECORDS, WriterProcess, pack
 from rig.log.topics import (
     ACCEL_SUFFIX,
     CAN_FRAMES,
@@ -59,6 +62,14 @@ _HAVE_ZSTD = ZSTD_AVAILABLE  # chunks are zstd-compressed when zstandard is inst
 
 RIG_LOG_VERSION = "3"
 """Version of the run-log format written by default (metadata ``run.rig_log_version``)."""
+
+WRITERS = ("thread", "process")
+"""Where :class:`RunRecorder` encodes, compresses and writes (``writer``): a thread of the
+caller's process, or a child process (:mod:`rig.log.writer_process`)."""
+
+FRAME_RECORDS = 64
+"""The writer process's feeder packs at most this many records into one frame (a short hold
+of the interpreter lock: about 40 us)."""
 
 WRITABLE_VERSIONS = ("1", "2", "3")
 """Versions :class:`RunRecorder` can write (``rig_log_version``); the reader reads them all."""
@@ -149,6 +160,27 @@ def encode_record(record: Mapping[str, Any]) -> bytes:
     return text.encode("utf-8")
 
 
+def _plain(value: Any) -> Any:
+    """`value` as plain Python values, which :mod:`marshal` writes faithfully: numpy values and
+    arrays by ``tolist``, subclasses of float, int and str as those (marshal would write a numpy
+    value as its raw bytes)."""
+    if isinstance(value, dict):
+        return {_plain(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        items = [_plain(v) for v in value]
+        return tuple(items) if isinstance(value, tuple) else items
+    if value is None or isinstance(value, bool):
+        return value
+    if isinstance(value, float):
+        return float(value)
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, str):
+        return str(value)
+    tolist = getattr(value, "tolist", None)
+    return _plain(tolist()) if tolist is not None else value
+
+
 def _metadata_str(key: str, value: Any) -> str:
     if isinstance(value, str):
         return value
@@ -199,6 +231,12 @@ class RunRecorder:
     rig_log_version : {"3", "2", "1"}
         The format to write (see the module's notes); a ``rig_log_version`` in `metadata`
         takes precedence.
+    writer : {"thread", "process"}
+        Where the records are encoded, compressed and written: a thread of this process (the
+        default), or a child process fed through a pipe (:mod:`rig.log.writer_process`: the
+        encoding and compression then never hold this process's interpreter lock; the same
+        file, byte for byte). With ``"process"``, :attr:`written_count`,
+        :attr:`encode_errors` and :attr:`child_cpu_s` are known once :meth:`close` returned.
 
     Notes
     -----
@@ -223,7 +261,10 @@ class RunRecorder:
         chunk_size: int = 4 * 1024 * 1024,
         exclusive: bool = False,
         rig_log_version: str = RIG_LOG_VERSION,
+        writer: str = "thread",
     ):
+        if writer not in WRITERS:
+            raise ValueError(f"writer must be {' or '.join(map(repr, WRITERS))}, got {writer!r}")
         if on_full not in ("drop", "block"):
             raise ValueError(f"on_full must be 'drop' or 'block', got {on_full!r}")
         if not flush_period_s > 0:
@@ -253,6 +294,40 @@ class RunRecorder:
             raise RunLogError(f"{self.path}: exists; a run never overwrites a file") from None
         except OSError as e:
             raise RunLogError(f"{self.path}: cannot create the run log: {e.strerror or e}") from e
+        self.writer = writer
+        self._queue: collections.deque = collections.deque()
+        self._dropped_by_caller = 0  # counted by the loop thread only
+        self._dropped_by_writer = 0  # counted by the writer (or feeder) thread only (no shared counter, no lock)
+        self.written_count = 0
+        """Records written to the file (by the writer thread; ``writer="process"``: known after close)."""
+        self.max_queue_depth = 0
+        """Largest queue depth the writer thread saw, records."""
+        self.encode_errors = 0
+        """Records dropped because they could not be encoded as JSON or had no valid log time (counted in dropped_count too)."""
+        self.first_encode_error: str | None = None
+        """Topic, time and message of the first record that could not be encoded."""
+        self.child_cpu_s: float | None = None
+        """``writer="process"``: the child's CPU time, s (its start included), once closed."""
+        self.child_start_cpu_s: float | None = None
+        """``writer="process"``: the child's CPU time until it was ready (interpreter start, imports, header), s."""
+        self._error: BaseException | None = None
+        self._closing = False
+        self._closed = False
+        self._room = self.queue_size  # write's hot-path bound: 0 once closing or failed (then the full checks run)
+        self._wake = threading.Event()
+        self._process: WriterProcess | None = None
+        # what the writer process's feeder sends as values, not as JSON text (packable)
+        self._raw_topics = frozenset({DAQ_ACCEL, RUN_SUMMARY, *(PROTO_TOPICS if version == "3" else ())})
+        if writer == "thread":
+            self._set_up_file(config_yaml, chunk_size)
+        else:
+            self._start_process(config_yaml, chunk_size)
+        self._thread = threading.Thread(target=self._run, name=f"RunRecorder({os.path.basename(self.path)})", daemon=True)
+        self._thread.start()
+
+    def _set_up_file(self, config_yaml: str, chunk_size: int) -> None:
+        """Write the file's header, metadata and attachment; set up the encoding (the writer's state)."""
+        version, run_meta = self.rig_log_version, self.metadata
         try:
             self._writer = McapWriter(self._file, PROFILE, f"rig.log.recorder (rig_log_version {version})",
                                       chunk_size=chunk_size, compress=_HAVE_ZSTD)
@@ -270,7 +345,6 @@ class RunRecorder:
                 pass  # the first error is the one to report
             raise RunLogError(f"{self.path}: cannot write the run log: {e.strerror or e}") from e
 
-        self._queue: collections.deque = collections.deque()
         self._channels: dict[str, int] = {}
         self._daq_encode = None  # version 2: the protobuf encoder of /daq/accel, made with its channel
         self._proto_encoders = ({topic: codec.encoder(encode_record) for topic, codec in PROTO_TOPICS.items()}
@@ -279,23 +353,93 @@ class RunRecorder:
         self._add_message = self._writer.add_message
         self._flush_after_s = self.flush_period_s - 1e-9  # not 101 ms by float rounding
         self._last_flush_time_s: float | None = None
-        self._dropped_by_caller = 0  # counted by the loop thread only
-        self._dropped_by_writer = 0  # counted by the writer thread only (no shared counter, no lock)
-        self.written_count = 0
-        """Records written to the file (by the writer thread)."""
-        self.max_queue_depth = 0
-        """Largest queue depth the writer thread saw, records."""
-        self.encode_errors = 0
-        """Records dropped because they could not be encoded as JSON or had no valid log time (counted in dropped_count too)."""
-        self.first_encode_error: str | None = None
-        """Topic, time and message of the first record that could not be encoded."""
-        self._error: BaseException | None = None
-        self._closing = False
-        self._closed = False
-        self._room = self.queue_size  # write's hot-path bound: 0 once closing or failed (then the full checks run)
-        self._wake = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"RunRecorder({os.path.basename(self.path)})", daemon=True)
-        self._thread.start()
+
+    @classmethod
+    def for_writer_process(cls, file, start_time_ns: int, metadata: Mapping[str, str], config_yaml: str,
+                           flush_period_s: float, fsync: bool, accel_channels: Sequence[str] | None,
+                           chunk_size: int) -> "RunRecorder":
+        """The writing half of a recorder, for the writer process (:mod:`rig.log.writer_child`):
+        no queue, no thread; :meth:`write_records` encodes and writes, :meth:`finish_file` ends.
+
+        Parameters
+        ----------
+        file : binary file
+            The run log, open for writing and empty.
+        start_time_ns, metadata, config_yaml, flush_period_s, fsync, accel_channels, chunk_size
+            As the parent recorder's (``metadata`` already converted, with its version and start).
+
+        Raises
+        ------
+        RunLogError
+            The header cannot be written.
+        """
+        rec = cls.__new__(cls)
+        rec.path, rec.start_time_ns, rec.flush_period_s = getattr(file, "name", "run log"), int(start_time_ns), float(flush_period_s)
+        rec.fsync, rec.writer, rec._file = fsync, "thread", file
+        rec.accel_channels = tuple(accel_channels) if accel_channels is not None else None
+        rec.metadata = dict(metadata)
+        rec.rig_log_version = rec.metadata["rig_log_version"]
+        rec._dropped_by_caller = rec._dropped_by_writer = rec.written_count = rec.max_queue_depth = rec.encode_errors = 0
+        rec.first_encode_error, rec._error, rec._closed = None, None, True  # never the caller's to close
+        rec._set_up_file(config_yaml, chunk_size)
+        return rec
+
+    def write_records(self, items: list, dropped_by_caller: int, max_queue_depth: int) -> None:
+        """The writer process: encode and write `items` ``(topic, time_s, record)`` in order, as
+        the writer thread does; the parent's counters go into the summary's ``recorder`` stats.
+
+        Raises
+        ------
+        OSError
+            The file cannot be written (disk full, ...).
+        """
+        self._dropped_by_caller, self.max_queue_depth = dropped_by_caller, max_queue_depth
+        self._write_batch(len(items), iter(items).__next__)
+
+    def discard(self, n_records: int) -> None:
+        """The writer process, after an error: count `n_records` received records as dropped."""
+        self._dropped_by_writer += n_records
+
+    def finish_file(self) -> None:
+        """Write the ``recorder`` metadata, the summary section and the footer; close the file.
+
+        Raises
+        ------
+        OSError
+            The file cannot be written.
+        """
+        try:
+            self._writer.add_metadata("recorder", {k: str(v) for k, v in self.stats().items()})
+            self._writer.finish()
+            self._file.flush()
+            if self.fsync:
+                os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    def flush_file(self) -> None:
+        """Close the open chunks into the file (the log stays unfinished, for ``rig recover``) and close it."""
+        try:
+            self._flush()
+        finally:
+            self._file.close()
+
+    def _start_process(self, config_yaml: str, chunk_size: int) -> None:
+        init = {"start_time_ns": self.start_time_ns, "metadata": self.metadata, "config_yaml": config_yaml,
+                "flush_period_s": self.flush_period_s, "fsync": self.fsync, "accel_channels": self.accel_channels,
+                "chunk_size": chunk_size}
+        try:
+            self._process = WriterProcess(self._file.fileno(), init, self._child_failed)
+        except OSError as e:
+            self._file.close()
+            raise RunLogError(f"{self.path}: cannot start the writer process: {e.strerror or e}") from e
+        self._file.close()  # the child writes through its own descriptor
+        if self._process.start_error is not None:
+            raise RunLogError(f"{self.path}: cannot write the run log: {self._process.start_error}")
+
+    def _child_failed(self, message: str) -> None:
+        if self.error is None:
+            self.error = OSError(message)
 
     # -- the loop's side ------------------------------------------------------------------
     def write(self, topic: str, time_s: float, record: dict) -> bool:
@@ -351,6 +495,11 @@ class RunRecorder:
             self._room = 0  # write's hot path is closed: its full checks see the error
 
     @property
+    def writer_pid(self) -> int | None:
+        """The writer process's id (``writer="process"``), else None."""
+        return self._process.pid if self._process is not None else None
+
+    @property
     def queue_depth(self) -> int:
         """Records waiting for the writer thread."""
         return len(self._queue)
@@ -366,25 +515,93 @@ class RunRecorder:
 
     # -- the writer thread ------------------------------------------------------------------
     def _run(self) -> None:
-        queue = self._queue
+        """The writer thread (the writer process's feeder: :meth:`_send`): drain the queue as it
+        fills; once closing and empty, end (the feeder first sends the CLOSE frame)."""
+        queue, drain = self._queue, (self._write_batch if self._process is None else self._send)
         try:
             while True:
                 if queue:
                     depth = len(queue)
                     if depth > self.max_queue_depth:
                         self.max_queue_depth = depth
-                    self._write_batch(depth)  # what is queued now, in one tight loop
+                    drain(depth)  # what is queued now, in one tight loop
                 elif self._closing:
+                    if self._process is not None:
+                        self._process.send(pack(CLOSE, None, self._dropped_by_caller + self._dropped_by_writer,
+                                                self.max_queue_depth))
                     break
                 else:
                     # poll: an Event per write would cost the loop thread a lock round trip
                     self._wake.wait(0.002)
                     self._wake.clear()
         except BaseException as e:  # noqa: BLE001 - reported by close()
-            self.error = e
+            if self.error is None:  # (the writer process: its own report may have come first)
+                self.error = e if self._process is None else OSError(f"the writer process has gone ({e})")
             while queue:  # what the loop appends meanwhile is counted too, once
                 queue.popleft()
                 self._dropped_by_writer += 1
+
+    def _send(self, depth: int) -> None:
+        """The writer process's feeder: the next `depth` queued records to the child, in frames
+        of at most :data:`FRAME_RECORDS` records."""
+        popleft, send = self._queue.popleft, self._process.send
+        while depth > 0:
+            n = min(depth, FRAME_RECORDS)
+            depth -= n
+            send(self._frame([popleft() for _ in range(n)]))
+
+    def _frame(self, items: list) -> bytes:
+        packed = self.packable(items)
+        try:
+            return pack(RECORDS, packed, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
+        except ValueError:  # a value marshal cannot write (an object, a function)
+            pass
+        sendable = []
+        for item in packed:  # one record that cannot be packed must not lose its neighbours
+            try:
+                pack(RECORDS, [item])
+            except ValueError as e:
+                self._encode_failed(item[0], item[1], e)
+                continue
+            sendable.append(item)
+        return pack(RECORDS, sendable, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
+
+    def packable(self, items: list) -> list:
+        """The writer process's feeder: `items` ``(topic, time_s, record)`` as the frame carries
+        them: a JSON channel's record that carries its time as its JSON text (what the writer
+        would encode), any other record as plain values (numpy values and subclasses of
+        builtins converted, so that :mod:`marshal` writes them faithfully). A JSON record that
+        cannot be encoded is counted (``encode_errors``) and left out."""
+        raw, dumps, out = self._raw_topics, orjson.dumps, []
+        for item in items:
+            topic, time_s, record = item
+            if type(time_s) is not float or type(topic) is not str:  # e.g. a numpy time
+                topic, time_s = _plain(topic), _plain(time_s)
+                item = (topic, time_s, record)
+            try:
+                data = dumps(record)  # without the numpy option: also the check of the values' types
+            except TypeError:
+                if topic in raw or not isinstance(record, dict) or record.get("time_s") != time_s:
+                    out.append((topic, time_s, _plain(record)))
+                    continue
+                try:
+                    data = encode_record(record)
+                except (TypeError, ValueError, OverflowError) as e:
+                    self._encode_failed(topic, time_s, e)
+                    continue
+                out.append((topic, time_s, data))
+                continue
+            if topic in raw or type(record) is not dict or record.get("time_s") != time_s:
+                out.append(item)
+            else:
+                out.append((topic, time_s, data))
+        return out
+
+    def _encode_failed(self, topic: str, time_s: Any, error: BaseException) -> None:
+        self._dropped_by_writer += 1
+        self.encode_errors += 1
+        if self.first_encode_error is None:
+            self.first_encode_error = f"{topic} at {time_s} s: {error}"
 
     def _channel_id(self, topic: str, record: Mapping[str, Any]) -> int:
         channel_id = self._channels.get(topic)
@@ -428,12 +645,14 @@ class RunRecorder:
         self._channels[topic] = channel_id
         return channel_id
 
-    def _write_batch(self, n: int) -> None:
+    def _write_batch(self, n: int, popleft=None) -> None:
         """Write the next `n` queued records: the hot path (known channels, records that carry
         their time) is encoded here and handed to the MCAP writer in runs
         (:meth:`McapWriter.add_batch`); anything else goes through :meth:`_write_one`, in order.
-        Chunks are closed at the same records as one by one (log time only)."""
-        popleft, fast, start_ns = self._queue.popleft, self._fast, self.start_time_ns
+        Chunks are closed at the same records as one by one (log time only). `popleft` gives
+        the next record (default: the queue's; the writer process: the received frame's)."""
+        popleft = popleft or self._queue.popleft
+        fast, start_ns = self._fast, self.start_time_ns
         add_batch, after = self._writer.add_batch, self._flush_after_s
         last = self._last_flush_time_s
         cids: list[int] = []
@@ -443,9 +662,9 @@ class RunRecorder:
         for _ in range(n):
             topic, time_s, record = popleft()
             lane = fast.get(topic)
-            if lane is not None and record.get("time_s") == time_s:
-                try:
-                    data = lane[1](record)
+            if lane is not None and (type(record) is bytes or record.get("time_s") == time_s):
+                try:  # (bytes: the writer process, a JSON channel's record encoded by the feeder)
+                    data = record if type(record) is bytes else lane[1](record)
                     log_time_ns = start_ns + round(time_s * 1e9)
                 except (TypeError, ValueError, OverflowError, KeyError, struct.error):
                     data = None  # the slow path below says what failed
@@ -476,6 +695,18 @@ class RunRecorder:
         self._last_flush_time_s = last
 
     def _write_one(self, topic: str, time_s: float, record: Mapping[str, Any]) -> None:
+        if type(record) is bytes:  # the writer process: a JSON channel's record, encoded by the feeder
+            try:
+                log_time_ns = self.start_time_ns + int(round(time_s * 1e9))
+                if not 0 <= log_time_ns < 2**64:
+                    raise ValueError(f"time_s {time_s} is outside the log's time range")
+            except (TypeError, ValueError, OverflowError) as e:
+                self._encode_failed(topic, time_s, e)
+                return
+            channel_id = self._channel_id(topic, {})
+            self._fast[topic] = (channel_id, encode_record)
+            self._append(channel_id, log_time_ns, record, time_s)
+            return
         fast = self._fast.get(topic)
         if fast is not None and record.get("time_s") == time_s:
             # the hot path: a known channel and a record that carries its time (the engine's)
@@ -554,25 +785,43 @@ class RunRecorder:
         self._wake.set()
         self._thread.join()
         self._closed = True
-        try:
-            if self.error is None:
-                self._writer.add_metadata("recorder", {k: str(v) for k, v in self.stats().items()})
-                self._writer.finish()
-                self._file.flush()
-                if self.fsync:
-                    os.fsync(self._file.fileno())
-        except OSError as e:
-            self.error = e
-        finally:
+        if self._process is not None:
+            self._end_process()
+        else:
             try:
-                self._file.close()
-            except OSError as e:  # a full disk may refuse the last bytes here
-                self.error = self.error or e
+                if self.error is None:
+                    self._writer.add_metadata("recorder", {k: str(v) for k, v in self.stats().items()})
+                    self._writer.finish()
+                    self._file.flush()
+                    if self.fsync:
+                        os.fsync(self._file.fileno())
+            except OSError as e:
+                self.error = e
+            finally:
+                try:
+                    self._file.close()
+                except OSError as e:  # a full disk may refuse the last bytes here
+                    self.error = self.error or e
         if self.encode_errors:
             warnings.warn(f"{self.path}: {self.encode_errors} record(s) could not be encoded and were dropped; "
                           f"first: {self.first_encode_error}", RuntimeWarning, stacklevel=2)
         if self.error is not None:
             raise RunLogError(f"{self.path}: writing the run log failed: {self.error}") from self.error
+
+    def _end_process(self) -> None:
+        """Wait for the child to finish the file; take its counters."""
+        result = self._process.close()
+        if result is None:
+            self._child_failed("the writer process ended without finishing the log")
+            return
+        self.written_count = int(result["written_records"])
+        self._dropped_by_writer += int(result["dropped_by_writer"])
+        self.encode_errors += int(result["encode_errors"])
+        self.first_encode_error = self.first_encode_error or result["first_encode_error"]
+        self.child_cpu_s = float(result["cpu_s"])
+        self.child_start_cpu_s = float(result["start_cpu_s"])
+        if result["error"] is not None:
+            self._child_failed(result["error"])
 
     @property
     def dropped_count(self) -> int:
