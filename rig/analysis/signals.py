@@ -105,7 +105,9 @@ def rms_of_finite(x: np.ndarray, minus: np.ndarray | None = None) -> float:
     The same two passes as :func:`rms` (the mean, then the mean square about it), with
     temporaries of at most 2**20 samples instead of copies of the whole window, so that a
     window of an hour of 5 kHz samples costs no more memory than a short one. The sums run
-    piece by piece, so the result can differ from :func:`rms`'s in the last digits.
+    piece by piece, so the result can differ from :func:`rms`'s in the last digits. Both sums
+    are numpy's pairwise ones (no BLAS), so the result is the same on every machine and BLAS
+    thread count.
 
     Parameters
     ----------
@@ -136,7 +138,10 @@ def rms_of_finite(x: np.ndarray, minus: np.ndarray | None = None) -> float:
             if piece.dtype.kind != "f":  # integer samples: the in-place float subtraction needs floats
                 piece = piece.astype(float)
             piece -= mean
-        acc += float(np.dot(piece, piece))
+        # squares summed pairwise by numpy (not np.dot: BLAS's last digits depend on its
+        # thread count and CPU): the same figures on every machine
+        np.multiply(piece, piece, out=piece)
+        acc += float(np.sum(piece))
     return float(np.sqrt(acc / n))
 
 

@@ -25,6 +25,7 @@ import json
 import os
 import shlex
 import struct
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from itertools import chain
@@ -995,6 +996,9 @@ class _Batch:
 #: give the same peak memory on a 67 s log, 128 half the per-batch numpy calls).
 BATCH_CHUNKS = 128
 
+#: Read the next batch on a thread while the current one is decoded (:func:`_read_batches`).
+READ_AHEAD = True
+
 
 def _index_entries(index_bytes: bytes, wanted: Sequence[tuple[int, int]], base: int) -> list[np.ndarray]:
     """The message index entries (log time, offset pairs) of each wanted channel of a chunk.
@@ -1096,30 +1100,70 @@ def _decode_chunks(path: str, fd: int, size: int, plan: _ChunkPlan, sinks: Mappi
     RunLogError
         ``"<path>: the run log is corrupt (chunk at offset N: ...)"`` for any failure of a chunk.
     """
-    dctx = zstd_decompressor()
-    buffers = _BatchBuffers(plan, BATCH_CHUNKS)
+    batches = _read_batches(path, fd, size, plan)
+    try:
+        for batch, messages in batches:
+            if messages is not None:
+                with _chunk_errors(path, (int(plan.offset[batch.b0]),)):
+                    _emit_messages(messages, sinks, emit, proto)
+                continue
+            for data, index_bytes, chunk, _ in batch.per_chunk():
+                with _chunk_errors(path, chunk):
+                    if len(index_bytes):
+                        per_chunk = _messages_by_index_many(data, index_bytes, chunk[3], chunk[0] + chunk[1])
+                    else:
+                        per_chunk = {}
+                        for cid, _ in chunk[3]:
+                            times, parts = _messages_by_walk(data, cid)
+                            per_chunk[cid] = (np.array(times, dtype=np.int64), _Payloads.from_parts(parts))
+                    _emit_messages(per_chunk, sinks, emit, proto)
+    finally:
+        batches.close()  # no read left running on the file once this returns or raises
+
+
+def _read_checked(buffers: "_BatchBuffers", path: str, fd: int, size: int, plan: _ChunkPlan, b0: int, b1: int,
+                  dctx) -> tuple["_Batch", dict | None]:
+    """Batch ``b0:b1`` read, decompressed and CRC-checked into `buffers`, with its messages
+    (:func:`_messages_of_batch`; None: to be read chunk by chunk)."""
+    batch = buffers.read(path, fd, size, plan, b0, b1, dctx)
+    try:
+        messages = _messages_of_batch(batch)
+    except Exception:  # noqa: BLE001 - anything odd: the chunk-by-chunk path says what and where
+        messages = None
+    return batch, messages
+
+
+def _read_batches(path: str, fd: int, size: int, plan: _ChunkPlan):
+    """The plan's batches of :data:`BATCH_CHUNKS` chunks in order, each ``(batch, messages)``
+    as :func:`_read_checked` gives them.
+
+    With more than one batch, the next batch is read, decompressed, CRC-checked and its
+    messages located on a reading thread while the caller decodes the current one (zstd, the
+    CRC-32, the read and numpy's gathers release the interpreter lock): two sets of buffers
+    alternate, so at most two batches are in memory, and a batch's buffers are refilled only
+    after the caller has finished with it. Errors come in the order of the serial read: a
+    failure of batch k+1 is raised when the caller asks for it, after batch k.
+    """
     n = len(plan)
-    for b0 in range(0, n, BATCH_CHUNKS):
-        b1 = min(b0 + BATCH_CHUNKS, n)
-        batch = buffers.read(path, fd, size, plan, b0, b1, dctx)
+    bounds = [(b0, min(b0 + BATCH_CHUNKS, n)) for b0 in range(0, n, BATCH_CHUNKS)]
+    if len(bounds) < 2 or not READ_AHEAD:
+        dctx = zstd_decompressor()
+        buffers = _BatchBuffers(plan, BATCH_CHUNKS)
+        for b0, b1 in bounds:
+            yield _read_checked(buffers, path, fd, size, plan, b0, b1, dctx)
+        return
+    dctx = zstd_decompressor()  # the reading thread's alone (a decompressor is not thread-safe)
+    sets = (_BatchBuffers(plan, BATCH_CHUNKS), _BatchBuffers(plan, BATCH_CHUNKS))
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rig-log-read") as pool:
+        pending = pool.submit(_read_checked, sets[0], path, fd, size, plan, *bounds[0], dctx)
         try:
-            messages = _messages_of_batch(batch)
-        except Exception:  # noqa: BLE001 - anything odd: the chunk-by-chunk path says what and where
-            messages = None
-        if messages is not None:
-            with _chunk_errors(path, (int(plan.offset[b0]),)):
-                _emit_messages(messages, sinks, emit, proto)
-            continue
-        for data, index_bytes, chunk, _ in batch.per_chunk():
-            with _chunk_errors(path, chunk):
-                if len(index_bytes):
-                    per_chunk = _messages_by_index_many(data, index_bytes, chunk[3], chunk[0] + chunk[1])
-                else:
-                    per_chunk = {}
-                    for cid, _ in chunk[3]:
-                        times, parts = _messages_by_walk(data, cid)
-                        per_chunk[cid] = (np.array(times, dtype=np.int64), _Payloads.from_parts(parts))
-                _emit_messages(per_chunk, sinks, emit, proto)
+            for k in range(len(bounds)):
+                done = pending.result()
+                if k + 1 < len(bounds):  # the other set: the caller is done with the batch before last
+                    pending = pool.submit(_read_checked, sets[(k + 1) % 2], path, fd, size, plan, *bounds[k + 1], dctx)
+                yield done
+        finally:
+            pending.cancel()  # a read already running is waited for by the pool's shutdown
 
 
 def _emit_messages(messages, sinks, emit, proto) -> None:

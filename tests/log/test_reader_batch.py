@@ -5,7 +5,9 @@ must still be refused with the one-line error naming the bad record."""
 
 from __future__ import annotations
 
+import re
 import struct
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +113,47 @@ def test_a_chunk_record_that_does_not_match_its_index_is_refused_naming_it(engin
             RunLogError, match=rf"bad\.mcap: the run log is corrupt \(chunk at offset {target.chunk_start_offset}: "
                                r"no chunk record of \d+ bytes there \(opcode 0x5"):
         log.accel()
+
+
+def _reader_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name.startswith("rig-log-read")]
+
+
+def test_the_read_ahead_thread_reads_the_same_and_names_a_corrupt_chunk_of_a_later_batch(engine_log, tmp_path,
+                                                                                        monkeypatch):
+    """Batches of 4 chunks: the next batch is read on a thread while one is decoded. The arrays
+    are those of the serial read; a chunk flipped in a later batch is refused with the serial
+    read's one-line message naming it, and no reading thread is left running."""
+    monkeypatch.setattr(reader_module, "BATCH_CHUNKS", 4)
+    results = {}
+    for ahead in (False, True):
+        monkeypatch.setattr(reader_module, "READ_AHEAD", ahead)
+        with RunLog.open(engine_log) as log:
+            results[ahead] = (log.accel(), log.topic_table("/motor/status", ("crank_angle_rad", "age_s")))
+            daq = log._topic_ids["/daq/accel"]
+            chunks = [c for c in log._summary.chunk_indexes if daq in c.message_index_offsets]
+    assert len(chunks) > 3 * 4  # several batches
+    np.testing.assert_array_equal(results[True][0].time_s, results[False][0].time_s)
+    for name in results[False][0].channels:
+        np.testing.assert_array_equal(results[True][0].channels[name], results[False][0].channels[name])
+    for name in results[False][1]:
+        np.testing.assert_array_equal(results[True][1][name], results[False][1][name])
+    target = chunks[len(chunks) * 2 // 3]
+    data = bytearray(engine_log.read_bytes())
+    middle = target.chunk_start_offset + target.chunk_length // 2
+    data[middle : middle + 8] = bytes(b ^ 0xFF for b in data[middle : middle + 8])
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    messages = {}
+    for ahead in (False, True):
+        monkeypatch.setattr(reader_module, "READ_AHEAD", ahead)
+        with RunLog.open(bad) as log, pytest.raises(RunLogError) as info:
+            log.accel()
+        messages[ahead] = str(info.value)
+        assert not _reader_threads()
+    assert messages[True] == messages[False]
+    assert re.fullmatch(rf".*bad\.mcap: the run log is corrupt \(chunk at offset {target.chunk_start_offset}: .*\)",
+                        messages[True])
 
 
 def test_a_median_and_distinct_values_as_numpys():

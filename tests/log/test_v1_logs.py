@@ -26,9 +26,12 @@ from rig.log.recover import recover_log
 V1_LOG = Path(__file__).parent / "data" / "v1-sine-synthetic.mcap"
 V2_ADB89DA_LOG = Path(__file__).parent / "data" / "v2-sine-synthetic-adb89da.mcap"
 
-#: analyze_run of the fixture with the version-1 code (commit 8ebbd57)
-V1_RESULT = {"road_rms_g": 0.3536270439155072, "cba_rms_g": 0.14128283719122364, "tda_rms_g": 0.08069924611718592,
-             "cba_gain": 0.39952497870887, "tda_gain": 0.22820439642751855, "window_s": [6.0, 6.5], "n_cycles": 1,
+#: analyze_run of the fixture with the version-1 code (commit 8ebbd57); since session 8 the rms sums
+#: squares with numpy's pairwise sum instead of BLAS's dot (the same on every machine), which moved
+#: road_rms_g, tda_rms_g and cba_gain by one ulp (0.3536270439155072, 0.08069924611718592,
+#: 0.39952497870887 before)
+V1_RESULT = {"road_rms_g": 0.35362704391550714, "cba_rms_g": 0.14128283719122364, "tda_rms_g": 0.0806992461171859,
+             "cba_gain": 0.39952497870887005, "tda_gain": 0.22820439642751855, "window_s": [6.0, 6.5], "n_cycles": 1,
              "n_samples": 250, "sample_rate_hz": 500.0, "complete": True}
 
 
