@@ -26,6 +26,7 @@ import os
 import shlex
 import struct
 from concurrent.futures import ThreadPoolExecutor
+from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass
 from itertools import chain
@@ -996,8 +997,9 @@ class _Batch:
 #: give the same peak memory on a 67 s log, 128 half the per-batch numpy calls).
 BATCH_CHUNKS = 128
 
-#: Read the next batch on a thread while the current one is decoded (:func:`_read_batches`).
-READ_AHEAD = True
+#: Batches in memory at once when a scan reads ahead on a thread while it decodes
+#: (:func:`_read_batches`); below 2: read and decode in turn on the caller's thread.
+READ_AHEAD = 4
 
 
 def _index_entries(index_bytes: bytes, wanted: Sequence[tuple[int, int]], base: int) -> list[np.ndarray]:
@@ -1126,44 +1128,50 @@ def _read_checked(buffers: "_BatchBuffers", path: str, fd: int, size: int, plan:
     """Batch ``b0:b1`` read, decompressed and CRC-checked into `buffers`, with its messages
     (:func:`_messages_of_batch`; None: to be read chunk by chunk)."""
     batch = buffers.read(path, fd, size, plan, b0, b1, dctx)
+    return batch, _located(batch)
+
+
+def _located(batch: "_Batch") -> dict | None:
     try:
-        messages = _messages_of_batch(batch)
+        return _messages_of_batch(batch)
     except Exception:  # noqa: BLE001 - anything odd: the chunk-by-chunk path says what and where
-        messages = None
-    return batch, messages
+        return None
 
 
 def _read_batches(path: str, fd: int, size: int, plan: _ChunkPlan):
     """The plan's batches of :data:`BATCH_CHUNKS` chunks in order, each ``(batch, messages)``
     as :func:`_read_checked` gives them.
 
-    With more than one batch, the next batch is read, decompressed, CRC-checked and its
-    messages located on a reading thread while the caller decodes the current one (zstd, the
-    CRC-32, the read and numpy's gathers release the interpreter lock): two sets of buffers
-    alternate, so at most two batches are in memory, and a batch's buffers are refilled only
-    after the caller has finished with it. Errors come in the order of the serial read: a
-    failure of batch k+1 is raised when the caller asks for it, after batch k.
+    With more than one batch (and :data:`READ_AHEAD` batches), the next batches are read,
+    decompressed and CRC-checked on a reading thread while the caller decodes the current one
+    (zstd, the CRC-32 and the read release the interpreter lock): :data:`READ_AHEAD` sets of
+    buffers take turns, so at most that many batches are in memory, and a batch's buffers are
+    refilled only after the caller has finished with it. Errors come in the order of the serial
+    read: a failure of batch k+1 is raised when the caller asks for it, after batch k.
     """
     n = len(plan)
     bounds = [(b0, min(b0 + BATCH_CHUNKS, n)) for b0 in range(0, n, BATCH_CHUNKS)]
-    if len(bounds) < 2 or not READ_AHEAD:
+    depth = min(READ_AHEAD, len(bounds))
+    if depth < 2:
         dctx = zstd_decompressor()
         buffers = _BatchBuffers(plan, BATCH_CHUNKS)
         for b0, b1 in bounds:
             yield _read_checked(buffers, path, fd, size, plan, b0, b1, dctx)
         return
     dctx = zstd_decompressor()  # the reading thread's alone (a decompressor is not thread-safe)
-    sets = (_BatchBuffers(plan, BATCH_CHUNKS), _BatchBuffers(plan, BATCH_CHUNKS))
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rig-log-read") as pool:
-        pending = pool.submit(_read_checked, sets[0], path, fd, size, plan, *bounds[0], dctx)
+    sets = [_BatchBuffers(plan, BATCH_CHUNKS) for _ in range(depth)]
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rig-log-read") as pool:  # reads in order
+        pending = deque(pool.submit(sets[k].read, path, fd, size, plan, *bounds[k], dctx) for k in range(depth - 1))
         try:
             for k in range(len(bounds)):
-                done = pending.result()
-                if k + 1 < len(bounds):  # the other set: the caller is done with the batch before last
-                    pending = pool.submit(_read_checked, sets[(k + 1) % 2], path, fd, size, plan, *bounds[k + 1], dctx)
-                yield done
+                ahead = k + depth - 1
+                if ahead < len(bounds):  # into the set of batch k - 1, which the caller is done with
+                    pending.append(pool.submit(sets[ahead % depth].read, path, fd, size, plan, *bounds[ahead], dctx))
+                batch = pending.popleft().result()
+                yield batch, _located(batch)
         finally:
-            pending.cancel()  # a read already running is waited for by the pool's shutdown
+            for future in pending:
+                future.cancel()  # a read already running is waited for by the pool's shutdown
 
 
 def _emit_messages(messages, sinks, emit, proto) -> None:

@@ -127,7 +127,7 @@ def test_the_read_ahead_thread_reads_the_same_and_names_a_corrupt_chunk_of_a_lat
     monkeypatch.setattr(reader_module, "BATCH_CHUNKS", 4)
     results = {}
     for ahead in (False, True):
-        monkeypatch.setattr(reader_module, "READ_AHEAD", ahead)
+        monkeypatch.setattr(reader_module, "READ_AHEAD", 3 if ahead else 0)
         with RunLog.open(engine_log) as log:
             results[ahead] = (log.accel(), log.topic_table("/motor/status", ("crank_angle_rad", "age_s")))
             daq = log._topic_ids["/daq/accel"]
@@ -146,7 +146,7 @@ def test_the_read_ahead_thread_reads_the_same_and_names_a_corrupt_chunk_of_a_lat
     bad.write_bytes(bytes(data))
     messages = {}
     for ahead in (False, True):
-        monkeypatch.setattr(reader_module, "READ_AHEAD", ahead)
+        monkeypatch.setattr(reader_module, "READ_AHEAD", 3 if ahead else 0)
         with RunLog.open(bad) as log, pytest.raises(RunLogError) as info:
             log.accel()
         messages[ahead] = str(info.value)
