@@ -834,8 +834,17 @@ class _ChunkPlan:
                 tuple(zip(self.w_channel[a:b].tolist(), self.w_at[a:b].tolist())), int(self.uncompressed_size[k]))
 
 
-def _batch_bounds(n: int, batch: int) -> np.ndarray:
-    return np.arange(0, n, batch, dtype=np.int64)
+def _batch_bounds(plan: "_ChunkPlan", batch: int) -> np.ndarray:
+    """The first chunk of each batch of the plan: at most `batch` chunks, and a new batch where
+    the uncompressed data announced since the batch began pass :data:`BATCH_MAX_BYTES` (so a batch
+    holds at most that plus one chunk, whatever the chunks' size)."""
+    n = len(plan)
+    usable = np.where((plan.uncompressed_size >= 0) & (plan.uncompressed_size <= MAX_CHUNK_UNCOMPRESSED_BYTES),
+                      plan.uncompressed_size, 0)
+    group = (np.cumsum(usable) - usable) // BATCH_MAX_BYTES  # runs of at most BATCH_MAX_BYTES (+ a chunk)
+    first = np.flatnonzero(np.concatenate(([True], group[1:] != group[:-1])))
+    rank = np.arange(n, dtype=np.int64) - np.repeat(first, np.diff(np.append(first, n)))
+    return np.flatnonzero(rank % batch == 0).astype(np.int64)
 
 
 class _BatchBuffers:
@@ -848,7 +857,7 @@ class _BatchBuffers:
         # they are allocated once: a buffer grown and freed leaves its pages to the process
         raw_need = data_need = 0
         if len(plan):
-            starts = _batch_bounds(len(plan), batch)
+            starts = _batch_bounds(plan, batch)
             span = plan.length + plan.index_length
             lo = np.minimum.reduceat(plan.offset, starts)
             hi = np.maximum.reduceat(plan.offset + span, starts)
@@ -997,6 +1006,10 @@ class _Batch:
 #: give the same peak memory on a 67 s log, 128 half the per-batch numpy calls).
 BATCH_CHUNKS = 128
 
+#: A batch ends early where its chunks' uncompressed data would pass this (bytes), so that the
+#: batches in memory stay small whatever the chunks' size (a sine test's 128 chunks: about 2 MB).
+BATCH_MAX_BYTES = 8 * 1024 * 1024
+
 #: Batches in memory at once when a scan reads ahead on a thread while it decodes
 #: (:func:`_read_batches`); below 2: read and decode in turn on the caller's thread.
 READ_AHEAD = 4
@@ -1085,8 +1098,10 @@ def _decode_chunks(path: str, fd: int, size: int, plan: _ChunkPlan, sinks: Mappi
                    proto: Mapping[int, tuple[str, ...]] | None = None) -> None:
     """Read, check and decode chunks in order; ``emit(cid, piece, sink)`` for each sink of each channel.
 
-    Chunks are read :data:`BATCH_CHUNKS` at a time into buffers reused for every batch (one
-    read when they lie close together; zstd decompressed straight into place) and CRC-checked,
+    Chunks are read in batches (:func:`_batch_bounds`: :data:`BATCH_CHUNKS` chunks, about
+    :data:`BATCH_MAX_BYTES` at most) into buffers reused for every batch (one read when they lie
+    close together; zstd decompressed straight into place) and CRC-checked, the next batches on a
+    reading thread while one is decoded (:func:`_read_batches`),
     then the batch's message indexes are checked with a few gathers and each channel's messages of
     the batch are decoded at once (pieces in chunk order). A batch that does not check out is
     read again chunk by chunk, which names the corrupt chunk.
@@ -1139,7 +1154,7 @@ def _located(batch: "_Batch") -> dict | None:
 
 
 def _read_batches(path: str, fd: int, size: int, plan: _ChunkPlan):
-    """The plan's batches of :data:`BATCH_CHUNKS` chunks in order, each ``(batch, messages)``
+    """The plan's batches (:func:`_batch_bounds`) in order, each ``(batch, messages)``
     as :func:`_read_checked` gives them.
 
     With more than one batch (and :data:`READ_AHEAD` batches), the next batches are read,
@@ -1149,8 +1164,8 @@ def _read_batches(path: str, fd: int, size: int, plan: _ChunkPlan):
     refilled only after the caller has finished with it. Errors come in the order of the serial
     read: a failure of batch k+1 is raised when the caller asks for it, after batch k.
     """
-    n = len(plan)
-    bounds = [(b0, min(b0 + BATCH_CHUNKS, n)) for b0 in range(0, n, BATCH_CHUNKS)]
+    starts = _batch_bounds(plan, BATCH_CHUNKS).tolist() if len(plan) else []
+    bounds = list(zip(starts, starts[1:] + [len(plan)]))
     depth = min(READ_AHEAD, len(bounds))
     if depth < 2:
         dctx = zstd_decompressor()

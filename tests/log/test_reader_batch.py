@@ -156,6 +156,24 @@ def test_the_read_ahead_thread_reads_the_same_and_names_a_corrupt_chunk_of_a_lat
                         messages[True])
 
 
+def test_batches_end_at_their_chunk_count_or_their_bytes():
+    class Plan:
+        uncompressed_size = np.array([3, 3, 3, 3, 3, 3, 3, 10, 1, 1, 1, 1, 1, -1, 2**62], dtype=np.int64)
+
+        def __len__(self):
+            return self.uncompressed_size.size
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(reader_module, "BATCH_MAX_BYTES", 8)
+        starts = reader_module._batch_bounds(Plan(), 4)
+    # a new batch where the bytes before a chunk reach the next multiple of 8, and after 4 chunks
+    assert starts.tolist() == [0, 3, 6, 8, 9, 13]
+    usable = np.clip(Plan.uncompressed_size, 0, 2**26)
+    for b0, b1 in zip(starts.tolist(), starts[1:].tolist() + [len(Plan())]):
+        assert b1 - b0 <= 4 and usable[b0:b1].sum() <= 8 + usable[b1 - 1]
+    assert reader_module._batch_bounds(Plan(), 4).tolist() == [0, 4, 8, 12]  # 8 MiB: by the count alone
+
+
 def test_a_median_and_distinct_values_as_numpys():
     rng = np.random.default_rng(7)
     for n in (1, 2, 3, 10, 11, 1000, 1001):
