@@ -1153,20 +1153,28 @@ def _located(batch: "_Batch") -> dict | None:
         return None
 
 
+def _usable_cpus() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
 def _read_batches(path: str, fd: int, size: int, plan: _ChunkPlan):
     """The plan's batches (:func:`_batch_bounds`) in order, each ``(batch, messages)``
     as :func:`_read_checked` gives them.
 
-    With more than one batch (and :data:`READ_AHEAD` batches), the next batches are read,
-    decompressed and CRC-checked on a reading thread while the caller decodes the current one
-    (zstd, the CRC-32 and the read release the interpreter lock): :data:`READ_AHEAD` sets of
+    With more than one batch (:data:`READ_AHEAD` of at least 2, and more than one CPU), the next
+    batches are read, decompressed and CRC-checked on a reading thread while the caller decodes
+    the current one (zstd, the CRC-32 and the read release the interpreter lock): :data:`READ_AHEAD` sets of
     buffers take turns, so at most that many batches are in memory, and a batch's buffers are
     refilled only after the caller has finished with it. Errors come in the order of the serial
     read: a failure of batch k+1 is raised when the caller asks for it, after batch k.
     """
     starts = _batch_bounds(plan, BATCH_CHUNKS).tolist() if len(plan) else []
     bounds = list(zip(starts, starts[1:] + [len(plan)]))
-    depth = min(READ_AHEAD, len(bounds))
+    depth = min(READ_AHEAD, len(bounds)) if _usable_cpus() > 1 else 0  # on one CPU a thread only costs
     if depth < 2:
         dctx = zstd_decompressor()
         buffers = _BatchBuffers(plan, BATCH_CHUNKS)

@@ -125,6 +125,7 @@ def test_the_read_ahead_thread_reads_the_same_and_names_a_corrupt_chunk_of_a_lat
     are those of the serial read; a chunk flipped in a later batch is refused with the serial
     read's one-line message naming it, and no reading thread is left running."""
     monkeypatch.setattr(reader_module, "BATCH_CHUNKS", 4)
+    monkeypatch.setattr(reader_module, "_usable_cpus", lambda: 2)  # the thread also on a 1-CPU machine
     results = {}
     for ahead in (False, True):
         monkeypatch.setattr(reader_module, "READ_AHEAD", 3 if ahead else 0)
