@@ -126,13 +126,22 @@ def test_the_read_ahead_thread_reads_the_same_and_names_a_corrupt_chunk_of_a_lat
     read's one-line message naming it, and no reading thread is left running."""
     monkeypatch.setattr(reader_module, "BATCH_CHUNKS", 4)
     monkeypatch.setattr(reader_module, "_usable_cpus", lambda: 2)  # the thread also on a 1-CPU machine
+    read, readers = reader_module._BatchBuffers.read, set()
+
+    def noted(self, *args):
+        readers.add(threading.current_thread().name.startswith("rig-log-read"))
+        return read(self, *args)
+
+    monkeypatch.setattr(reader_module._BatchBuffers, "read", noted)
     results = {}
     for ahead in (False, True):
         monkeypatch.setattr(reader_module, "READ_AHEAD", 3 if ahead else 0)
+        readers.clear()
         with RunLog.open(engine_log) as log:
             results[ahead] = (log.accel(), log.topic_table("/motor/status", ("crank_angle_rad", "age_s")))
             daq = log._topic_ids["/daq/accel"]
             chunks = [c for c in log._summary.chunk_indexes if daq in c.message_index_offsets]
+        assert readers == {ahead}  # every batch read on the reading thread, or none
     assert len(chunks) > 3 * 4  # several batches
     np.testing.assert_array_equal(results[True][0].time_s, results[False][0].time_s)
     for name in results[False][0].channels:
