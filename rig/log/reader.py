@@ -1147,6 +1147,7 @@ def _read_checked(buffers: "_BatchBuffers", path: str, fd: int, size: int, plan:
 
 
 def _located(batch: "_Batch") -> dict | None:
+    """:func:`_messages_of_batch`, or None where anything does not check out."""
     try:
         return _messages_of_batch(batch)
     except Exception:  # noqa: BLE001 - anything odd: the chunk-by-chunk path says what and where
@@ -1167,10 +1168,11 @@ def _read_batches(path: str, fd: int, size: int, plan: _ChunkPlan):
 
     With more than one batch (:data:`READ_AHEAD` of at least 2, and more than one CPU), the next
     batches are read, decompressed and CRC-checked on a reading thread while the caller decodes
-    the current one (zstd, the CRC-32 and the read release the interpreter lock): :data:`READ_AHEAD` sets of
-    buffers take turns, so at most that many batches are in memory, and a batch's buffers are
-    refilled only after the caller has finished with it. Errors come in the order of the serial
-    read: a failure of batch k+1 is raised when the caller asks for it, after batch k.
+    the current one (zstd, the CRC-32 and the read release the interpreter lock; the messages are
+    located on the caller's thread, which balances the two threads' CPU): :data:`READ_AHEAD`
+    sets of buffers take turns, so at most that many batches are in memory, and a batch's
+    buffers are refilled only after the caller has finished with it. Errors come in the order of
+    the serial read: a failure of batch k+1 is raised when the caller asks for it, after batch k.
     """
     starts = _batch_bounds(plan, BATCH_CHUNKS).tolist() if len(plan) else []
     bounds = list(zip(starts, starts[1:] + [len(plan)]))
