@@ -25,6 +25,8 @@ import json
 import os
 import shlex
 import struct
+from concurrent.futures import ThreadPoolExecutor
+from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass
 from itertools import chain
@@ -832,8 +834,17 @@ class _ChunkPlan:
                 tuple(zip(self.w_channel[a:b].tolist(), self.w_at[a:b].tolist())), int(self.uncompressed_size[k]))
 
 
-def _batch_bounds(n: int, batch: int) -> np.ndarray:
-    return np.arange(0, n, batch, dtype=np.int64)
+def _batch_bounds(plan: "_ChunkPlan", batch: int) -> np.ndarray:
+    """The first chunk of each batch of the plan: at most `batch` chunks, and a new batch where
+    the uncompressed data announced since the batch began pass :data:`BATCH_MAX_BYTES` (so a batch
+    holds at most that plus one chunk, whatever the chunks' size)."""
+    n = len(plan)
+    usable = np.where((plan.uncompressed_size >= 0) & (plan.uncompressed_size <= MAX_CHUNK_UNCOMPRESSED_BYTES),
+                      plan.uncompressed_size, 0)
+    group = (np.cumsum(usable) - usable) // BATCH_MAX_BYTES  # runs of at most BATCH_MAX_BYTES (+ a chunk)
+    first = np.flatnonzero(np.concatenate(([True], group[1:] != group[:-1])))
+    rank = np.arange(n, dtype=np.int64) - np.repeat(first, np.diff(np.append(first, n)))
+    return np.flatnonzero(rank % batch == 0).astype(np.int64)
 
 
 class _BatchBuffers:
@@ -846,7 +857,7 @@ class _BatchBuffers:
         # they are allocated once: a buffer grown and freed leaves its pages to the process
         raw_need = data_need = 0
         if len(plan):
-            starts = _batch_bounds(len(plan), batch)
+            starts = _batch_bounds(plan, batch)
             span = plan.length + plan.index_length
             lo = np.minimum.reduceat(plan.offset, starts)
             hi = np.maximum.reduceat(plan.offset + span, starts)
@@ -995,6 +1006,14 @@ class _Batch:
 #: give the same peak memory on a 67 s log, 128 half the per-batch numpy calls).
 BATCH_CHUNKS = 128
 
+#: A batch ends early where its chunks' uncompressed data would pass this (bytes), so that the
+#: batches in memory stay small whatever the chunks' size (a sine test's 128 chunks: about 2 MB).
+BATCH_MAX_BYTES = 8 * 1024 * 1024
+
+#: Batches in memory at once when a scan reads ahead on a thread while it decodes
+#: (:func:`_read_batches`); below 2: read and decode in turn on the caller's thread.
+READ_AHEAD = 4
+
 
 def _index_entries(index_bytes: bytes, wanted: Sequence[tuple[int, int]], base: int) -> list[np.ndarray]:
     """The message index entries (log time, offset pairs) of each wanted channel of a chunk.
@@ -1079,8 +1098,10 @@ def _decode_chunks(path: str, fd: int, size: int, plan: _ChunkPlan, sinks: Mappi
                    proto: Mapping[int, tuple[str, ...]] | None = None) -> None:
     """Read, check and decode chunks in order; ``emit(cid, piece, sink)`` for each sink of each channel.
 
-    Chunks are read :data:`BATCH_CHUNKS` at a time into buffers reused for every batch (one
-    read when they lie close together; zstd decompressed straight into place) and CRC-checked,
+    Chunks are read in batches (:func:`_batch_bounds`: :data:`BATCH_CHUNKS` chunks, about
+    :data:`BATCH_MAX_BYTES` at most) into buffers reused for every batch (one read when they lie
+    close together; zstd decompressed straight into place) and CRC-checked, the next batches on a
+    reading thread while one is decoded (:func:`_read_batches`),
     then the batch's message indexes are checked with a few gathers and each channel's messages of
     the batch are decoded at once (pieces in chunk order). A batch that does not check out is
     read again chunk by chunk, which names the corrupt chunk.
@@ -1096,30 +1117,86 @@ def _decode_chunks(path: str, fd: int, size: int, plan: _ChunkPlan, sinks: Mappi
     RunLogError
         ``"<path>: the run log is corrupt (chunk at offset N: ...)"`` for any failure of a chunk.
     """
-    dctx = zstd_decompressor()
-    buffers = _BatchBuffers(plan, BATCH_CHUNKS)
-    n = len(plan)
-    for b0 in range(0, n, BATCH_CHUNKS):
-        b1 = min(b0 + BATCH_CHUNKS, n)
-        batch = buffers.read(path, fd, size, plan, b0, b1, dctx)
+    batches = _read_batches(path, fd, size, plan)
+    try:
+        for batch, messages in batches:
+            if messages is not None:
+                with _chunk_errors(path, (int(plan.offset[batch.b0]),)):
+                    _emit_messages(messages, sinks, emit, proto)
+                continue
+            for data, index_bytes, chunk, _ in batch.per_chunk():
+                with _chunk_errors(path, chunk):
+                    if len(index_bytes):
+                        per_chunk = _messages_by_index_many(data, index_bytes, chunk[3], chunk[0] + chunk[1])
+                    else:
+                        per_chunk = {}
+                        for cid, _ in chunk[3]:
+                            times, parts = _messages_by_walk(data, cid)
+                            per_chunk[cid] = (np.array(times, dtype=np.int64), _Payloads.from_parts(parts))
+                    _emit_messages(per_chunk, sinks, emit, proto)
+    finally:
+        batches.close()  # no read left running on the file once this returns or raises
+
+
+def _read_checked(buffers: "_BatchBuffers", path: str, fd: int, size: int, plan: _ChunkPlan, b0: int, b1: int,
+                  dctx) -> tuple["_Batch", dict | None]:
+    """Batch ``b0:b1`` read, decompressed and CRC-checked into `buffers`, with its messages
+    (:func:`_messages_of_batch`; None: to be read chunk by chunk)."""
+    batch = buffers.read(path, fd, size, plan, b0, b1, dctx)
+    return batch, _located(batch)
+
+
+def _located(batch: "_Batch") -> dict | None:
+    """:func:`_messages_of_batch`, or None where anything does not check out."""
+    try:
+        return _messages_of_batch(batch)
+    except Exception:  # noqa: BLE001 - anything odd: the chunk-by-chunk path says what and where
+        return None
+
+
+def _usable_cpus() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _read_batches(path: str, fd: int, size: int, plan: _ChunkPlan):
+    """The plan's batches (:func:`_batch_bounds`) in order, each ``(batch, messages)``
+    as :func:`_read_checked` gives them.
+
+    With more than one batch (:data:`READ_AHEAD` of at least 2, and more than one CPU), the next
+    batches are read, decompressed and CRC-checked on a reading thread while the caller decodes
+    the current one (zstd, the CRC-32 and the read release the interpreter lock; the messages are
+    located on the caller's thread, which balances the two threads' CPU): :data:`READ_AHEAD`
+    sets of buffers take turns, so at most that many batches are in memory, and a batch's
+    buffers are refilled only after the caller has finished with it. Errors come in the order of
+    the serial read: a failure of batch k+1 is raised when the caller asks for it, after batch k.
+    """
+    starts = _batch_bounds(plan, BATCH_CHUNKS).tolist() if len(plan) else []
+    bounds = list(zip(starts, starts[1:] + [len(plan)]))
+    depth = min(READ_AHEAD, len(bounds)) if _usable_cpus() > 1 else 0  # on one CPU a thread only costs
+    if depth < 2:
+        dctx = zstd_decompressor()
+        buffers = _BatchBuffers(plan, BATCH_CHUNKS)
+        for b0, b1 in bounds:
+            yield _read_checked(buffers, path, fd, size, plan, b0, b1, dctx)
+        return
+    dctx = zstd_decompressor()  # the reading thread's alone (a decompressor is not thread-safe)
+    sets = [_BatchBuffers(plan, BATCH_CHUNKS) for _ in range(depth)]
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rig-log-read") as pool:  # reads in order
+        pending = deque(pool.submit(sets[k].read, path, fd, size, plan, *bounds[k], dctx) for k in range(depth - 1))
         try:
-            messages = _messages_of_batch(batch)
-        except Exception:  # noqa: BLE001 - anything odd: the chunk-by-chunk path says what and where
-            messages = None
-        if messages is not None:
-            with _chunk_errors(path, (int(plan.offset[b0]),)):
-                _emit_messages(messages, sinks, emit, proto)
-            continue
-        for data, index_bytes, chunk, _ in batch.per_chunk():
-            with _chunk_errors(path, chunk):
-                if len(index_bytes):
-                    per_chunk = _messages_by_index_many(data, index_bytes, chunk[3], chunk[0] + chunk[1])
-                else:
-                    per_chunk = {}
-                    for cid, _ in chunk[3]:
-                        times, parts = _messages_by_walk(data, cid)
-                        per_chunk[cid] = (np.array(times, dtype=np.int64), _Payloads.from_parts(parts))
-                _emit_messages(per_chunk, sinks, emit, proto)
+            for k in range(len(bounds)):
+                ahead = k + depth - 1
+                if ahead < len(bounds):  # into the set of batch k - 1, which the caller is done with
+                    pending.append(pool.submit(sets[ahead % depth].read, path, fd, size, plan, *bounds[ahead], dctx))
+                batch = pending.popleft().result()
+                yield batch, _located(batch)
+        finally:
+            for future in pending:
+                future.cancel()  # a read already running is waited for by the pool's shutdown
 
 
 def _emit_messages(messages, sinks, emit, proto) -> None:
