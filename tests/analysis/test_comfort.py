@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import signal as sps
 
-from rig.analysis.comfort import comfort_figures, wk_response, wk_sos, wk_weighted
+from rig.analysis.comfort import _polynomials, comfort_figures, wk_response, wk_sos, wk_weighted
 from rig.analysis.road_tests import ROAD_COLUMNS
 from rig.cli.main import main
 from rig.config import load_config
@@ -40,6 +40,21 @@ def test_digital_wk_follows_the_analog_definition_below_a_tenth_of_the_sample_ra
     _, h = sps.sosfreqz(wk_sos(1000.0), worN=f, fs=1000.0)
     below = f <= 50.0
     assert np.allclose(np.abs(h[below]), np.abs(wk_response(f[below])), rtol=0.01)
+
+
+@pytest.mark.parametrize("sample_rate_hz", [50.0, 200.0, 333.3, 1000.0, 1024.0, 5000.0, 20000.0])
+def test_the_numpy_design_and_filter_are_scipys_to_the_last_digit(sample_rate_hz):
+    # wk_sos does scipy's tf2zpk / bilinear_zpk / zpk2sos arithmetic without importing
+    # scipy.signal, and wk_weighted its sosfilt: both must give scipy's numbers exactly
+    num, den = _polynomials()
+    z, p, k = sps.tf2zpk(num, den)
+    expected = sps.zpk2sos(*sps.bilinear_zpk(z, p, k, sample_rate_hz))
+    got = wk_sos(sample_rate_hz)
+    assert got.shape == expected.shape == (4, 6)
+    assert np.array_equal(got, expected)
+    x = np.random.default_rng(int(sample_rate_hz)).standard_normal(5000)
+    x[1000:1010] += 50.0
+    assert np.array_equal(wk_weighted(x, sample_rate_hz), sps.sosfilt(expected, x))
 
 
 def test_a_sine_gives_its_weighted_rms_vdv_and_crest_factor():
@@ -77,6 +92,10 @@ def test_a_shock_has_a_high_crest_factor_and_dominates_the_vdv():
 
 def test_weighting_starts_at_rest_and_refuses_bad_input():
     assert np.all(wk_weighted(np.zeros(100), 1000.0) == 0.0)
+    with pytest.raises(ValueError, match="sample rate"):
+        wk_sos(0.0)
+    with pytest.raises(ValueError, match="1-D"):
+        wk_weighted(np.zeros((2, 10)), 1000.0)
     with pytest.raises(ValueError, match="non-finite"):
         comfort_figures([0.0, np.nan, 1.0], 1000.0)
     with pytest.raises(ValueError, match="at least 2"):
