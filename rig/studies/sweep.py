@@ -88,6 +88,7 @@ axis (``loglog=False``: linear gain axis), rendered with matplotlib's Agg canvas
 
 from __future__ import annotations
 
+import atexit
 import csv
 import hashlib
 import io
@@ -96,8 +97,10 @@ import logging
 import math
 import os
 import re
+import sys
 import tempfile
 import time
+import weakref
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -657,7 +660,36 @@ def start_local_cluster(n_workers: int):
         n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
         dashboard_address=None, worker_dashboard_address=None,
         scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+        preload=[__name__],  # dask_setup below: a closed worker ends without Python's teardown
         silence_logs=logging.CRITICAL)  # a failing task is reported by its caller, in one line
+
+
+def dask_setup(worker) -> None:
+    """Dask's preload hook, run in each worker process of :func:`start_local_cluster` as it
+    starts: once the worker has closed normally, its process ends at interpreter exit without
+    Python's teardown of every module and object (0.4-0.8 s of a closing cluster on the 2-core
+    VM, the process's whole state being thrown away anyway); a worker that ends otherwise
+    (not closed: a crash, a kill) exits as before.
+
+    Parameters
+    ----------
+    worker : distributed.Worker
+        The starting worker (held weakly).
+    """
+    atexit.register(_end_closed_worker, weakref.ref(worker))
+
+
+def _end_closed_worker(worker_ref) -> None:
+    worker = worker_ref()
+    if worker is None or getattr(worker.status, "name", None) != "closed":
+        return
+    logging.shutdown()  # what the skipped teardown would flush
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed or gone: nothing left to flush
+            pass
+    os._exit(0)
 
 
 def _run_on_client(client, point_function: PointFunction, pending: Sequence[SweepPoint],

@@ -13,6 +13,8 @@ import json
 import logging
 import math
 import os
+import types
+import weakref
 
 import numpy as np
 import pytest
@@ -252,7 +254,7 @@ def test_workers_none_uses_every_core(tmp_path, points, monkeypatch):
 
 @pytest.mark.slow
 def test_sweep_on_a_local_dask_cluster_matches_serial(tmp_path, points, monkeypatch):
-    from distributed import LocalCluster
+    from distributed import Client, LocalCluster
 
     serial = run_sweep(points, sdof_point, out_dir=tmp_path / "serial", workers=1, progress=False)
     log = str(tmp_path / "calls.log")
@@ -277,6 +279,27 @@ def test_sweep_on_a_local_dask_cluster_matches_serial(tmp_path, points, monkeypa
     own = run_sweep(points, sdof_point, out_dir=tmp_path / "own", progress=False)
     assert own.summary.mode == "local-cluster" and own.summary.workers == 2
     assert list(own) == list(serial)
+    # our own cluster's workers carry the hook that ends a closed worker without teardown
+    with sweep.start_local_cluster(1) as cluster, Client(cluster, set_as_default=False) as client:
+        hooks = client.run(lambda dask_worker: [p.name for p in dask_worker.preloads])
+    assert list(hooks.values()) == [["rig.studies.sweep"]]
+
+
+def test_a_closed_worker_ends_without_teardown_and_no_other(monkeypatch):
+    ended, flushed = [], []
+    monkeypatch.setattr(sweep.os, "_exit", ended.append)
+    monkeypatch.setattr(sweep.logging, "shutdown", lambda: flushed.append(True))
+    class Worker:  # what the hook reads of a distributed.Worker: its status's name
+        status = types.SimpleNamespace(name="running")
+
+    worker = Worker()
+    sweep._end_closed_worker(weakref.ref(worker))   # a crash or a kill: the usual exit
+    assert ended == [] and flushed == []
+    worker.status.name = "closed"
+    sweep._end_closed_worker(weakref.ref(worker))
+    assert ended == [0] and flushed == [True]
+    sweep._end_closed_worker(lambda: None)           # the worker object is gone: the usual exit
+    assert ended == [0]
 
 
 def test_run_sweep_rejects_bad_arguments(tmp_path, points):
