@@ -655,13 +655,26 @@ def start_local_cluster(n_workers: int):
     """
     if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"n_workers must be an integer >= 1, got {n_workers!r}")
-    from distributed import LocalCluster  # lazily: dask costs a second at start-up, needed only in parallel
-    return LocalCluster(
-        n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=None, worker_dashboard_address=None,
-        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        preload=[__name__],  # dask_setup below: a closed worker ends without Python's teardown
-        silence_logs=logging.CRITICAL)  # a failing task is reported by its caller, in one line
+    # lazily: dask costs a second at start-up, needed only in parallel
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):  # read as the scheduler and the nannies are made
+        return LocalCluster(
+            n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address=None, worker_dashboard_address=None,
+            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+            preload=[__name__],  # dask_setup below: a closed worker ends without Python's teardown
+            silence_logs=logging.CRITICAL)  # a failing task is reported by its caller, in one line
+
+
+#: Dask settings of :func:`start_local_cluster`'s cluster: no statistical profiler in the
+#: workers (100 samples a second of the point's stack, for a dashboard the cluster does not
+#: have; it doubled an idle worker's CPU), and one task at a time per worker, so the points go
+#: out strictly longest first as workers free up (the list schedule that ends the workers
+#: together) instead of a second one queued on a worker that may finish first.
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
+                        "distributed.scheduler.worker-saturation": 1.0}
 
 
 def dask_setup(worker) -> None:
@@ -1221,7 +1234,12 @@ def benchmark_sweep_scaling(point_function: PointFunction, n_points: int = 40, *
         ``cluster_start_s`` (a 2-worker LocalCluster from nothing to ready, with client; best
         of ``start_repeats``), ``cluster_stop_s`` (likewise), ``speedup_excluding_start``
         (serial_s / (two_workers_s - start - stop)), ``one_worker_cluster_s`` (or None),
-        ``results_match`` (serial and parallel results identical), ``failed`` (failed points
+        ``serial_cpu_s`` (CPU seconds of the serial run), ``two_workers_cpu_s`` (of the 2-worker
+        run: this process, with the scheduler, and the worker processes, start to exit, which
+        have ended by then), ``two_workers_parent_cpu_s`` (this process's part),
+        ``cpu_speedup_bound`` (``2 serial_cpu_s / two_workers_cpu_s``: the most two cores can
+        make of that CPU; it barely moves with other work on the machine, unlike the wall
+        times), ``results_match`` (serial and parallel results identical), ``failed`` (failed points
         over all runs), ``cpu_count``,
         ``load_average_before`` / ``load_average_after`` (1-minute load average: other work on
         the machine makes the figures meaningless when it exceeds about 0.5).
@@ -1256,13 +1274,16 @@ def benchmark_sweep_scaling(point_function: PointFunction, n_points: int = 40, *
             starts.append(t1 - t0)
             stops.append(time.perf_counter() - t1)
 
+        c3 = _cpu_times()
         t3 = time.perf_counter()
         serial = run_sweep(points, point_function, out_dir=root / "serial", workers=1,
                            progress=progress, cache_name=cache)
         t4 = time.perf_counter()
+        c4 = _cpu_times()
         two = run_sweep(points, point_function, out_dir=root / "two", workers=2,
                         progress=progress, cache_name=cache)
         t5 = time.perf_counter()
+        c5 = _cpu_times()
         one_s = None
         if one_worker_cluster:
             with start_local_cluster(1) as cluster1:
@@ -1271,6 +1292,8 @@ def benchmark_sweep_scaling(point_function: PointFunction, n_points: int = 40, *
                           progress=progress, cache_name=cache)
                 one_s = time.perf_counter() - t6
     serial_s, two_s = t4 - t3, t5 - t4
+    serial_cpu_s = (c4[0] - c3[0]) + (c4[1] - c3[1])
+    parent_cpu_s, workers_cpu_s = c5[0] - c4[0], c5[1] - c4[1]
     load_after = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     start_s, stop_s = min(starts), min(stops)
     return {
@@ -1282,6 +1305,10 @@ def benchmark_sweep_scaling(point_function: PointFunction, n_points: int = 40, *
         "cluster_stop_s": stop_s,
         "speedup_excluding_start": serial_s / max(two_s - start_s - stop_s, 1e-9),
         "one_worker_cluster_s": one_s,
+        "serial_cpu_s": serial_cpu_s,
+        "two_workers_cpu_s": parent_cpu_s + workers_cpu_s,
+        "two_workers_parent_cpu_s": parent_cpu_s,
+        "cpu_speedup_bound": 2.0 * serial_cpu_s / max(parent_cpu_s + workers_cpu_s, 1e-9),
         "results_match": list(serial) == list(two),
         "failed": serial.summary.failed + two.summary.failed,
         "cpu_count": os.cpu_count(),
@@ -1290,8 +1317,14 @@ def benchmark_sweep_scaling(point_function: PointFunction, n_points: int = 40, *
     }
 
 
+def _cpu_times() -> tuple[float, float]:
+    """CPU seconds (user + system) of this process and of its ended, waited-for children."""
+    t = os.times()
+    return t.user + t.system, t.children_user + t.children_system
+
+
 __all__ = [
-    "CACHE_FILENAME", "GAIN_NAMES", "GAIN_UNITS", "JSON_FORMAT", "POINT_COLUMNS",
+    "CACHE_FILENAME", "GAIN_NAMES", "GAIN_UNITS", "JSON_FORMAT", "LOCAL_CLUSTER_CONFIG", "POINT_COLUMNS",
     "SweepPoint", "SweepResults", "SweepSummary",
     "benchmark_sweep_scaling", "derive_seed", "evaluate_point", "run_batch",
     "load_sweep_json", "make_points", "parse_frequency_spec", "read_cache", "run_sweep",
