@@ -1072,7 +1072,9 @@ def bench_sweep(ctx: _Context) -> BenchResult:
         "sweep", f"{n_points}-point sweep, 2 workers vs 1", b["speedup"], "x", ">=", SWEEP_GOAL_SPEEDUP,
         f"passive two-DOF car, {n_points} road_sine runs 2-20 Hz ({cycles} cycles after 5 settling): "
         f"serial {b['serial_s']:.1f} s, 2-worker LocalCluster {b['two_workers_s']:.1f} s (start "
-        f"{b['cluster_start_s']:.2f} s included); results identical: {b['results_match']}; "
+        f"{b['cluster_start_s']:.2f} s included); CPU serial {b['serial_cpu_s']:.1f} s, 2 workers "
+        f"{b['two_workers_cpu_s']:.1f} s (this process {b['two_workers_parent_cpu_s']:.1f} s): at most "
+        f"{b['cpu_speedup_bound']:.2f}x on 2 idle cores; results identical: {b['results_match']}; "
         f"load average before {b['load_average_before']}",
         ctx.quick, {k: v for k, v in b.items() if isinstance(v, (int, float, bool, str, list))})
 

@@ -651,7 +651,8 @@ def start_local_cluster(n_workers: int):
     -------
     distributed.LocalCluster
         Bound to 127.0.0.1 (scheduler, workers and the scheduler's health HTTP endpoint on a
-        random port). Close it (context manager or ``close()``).
+        random port), with :data:`LOCAL_CLUSTER_CONFIG` and :func:`dask_setup` in every worker.
+        Close it (context manager or ``close()``).
     """
     if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"n_workers must be an integer >= 1, got {n_workers!r}")

@@ -388,6 +388,9 @@ def test_benchmark_reports_consistent_figures(tmp_path):
     for key in ("serial_s", "two_workers_s", "cluster_start_s", "cluster_stop_s"):
         assert report[key] > 0
     assert report["speedup"] == pytest.approx(report["serial_s"] / report["two_workers_s"])
+    # the CPU of the 2-worker run counts the worker processes too, not only this one
+    assert 0 < report["two_workers_parent_cpu_s"] < report["two_workers_cpu_s"] and report["serial_cpu_s"] > 0
+    assert report["cpu_speedup_bound"] == pytest.approx(2 * report["serial_cpu_s"] / report["two_workers_cpu_s"])
 
 
 def _square_or_fail(x):
