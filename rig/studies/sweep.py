@@ -673,9 +673,13 @@ def start_local_cluster(n_workers: int):
 #: workers (100 samples a second of the point's stack, for a dashboard the cluster does not
 #: have; it doubled an idle worker's CPU), and one task at a time per worker, so the points go
 #: out strictly longest first as workers free up (the list schedule that ends the workers
-#: together) instead of a second one queued on a worker that may finish first.
+#: together) instead of a second one queued on a worker that may finish first; the system
+#: monitor (for the dashboard) every 2 s instead of 0.5 s and the memory monitor every 1 s
+#: instead of 0.1 s (together 0.1 CPU s in 10 s of the cluster, measured idle).
 LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
-                        "distributed.scheduler.worker-saturation": 1.0}
+                        "distributed.scheduler.worker-saturation": 1.0,
+                        "distributed.admin.system-monitor.interval": "2s",
+                        "distributed.worker.memory.monitor-interval": "1s"}
 
 
 def dask_setup(worker) -> None:
