@@ -1323,9 +1323,10 @@ def benchmark_sweep_scaling(point_function: PointFunction, n_points: int = 40, *
 
 
 def _cpu_times() -> tuple[float, float]:
-    """CPU seconds (user + system) of this process and of its ended, waited-for children."""
+    """CPU seconds (user + system) of this process (``time.process_time``, finer than the
+    clock ticks of ``os.times``) and of its ended, waited-for children (``os.times``)."""
     t = os.times()
-    return t.user + t.system, t.children_user + t.children_system
+    return time.process_time(), t.children_user + t.children_system
 
 
 __all__ = [
