@@ -159,8 +159,11 @@ def pack_packet(kind: bytes, frames: Iterable[can.Message] = (), payload: bytes 
     return PACKET_HEADER.pack(kind, len(parts)) + b"".join(parts) + payload
 
 
-def unpack_packet(packet: bytes) -> tuple[bytes, list[can.Message], memoryview]:
+def unpack_packet(packet: bytes | memoryview) -> tuple[bytes, list[can.Message], memoryview]:
     """The kind, the frames and the payload of a packet made by :func:`pack_packet`.
+
+    ``packet`` may be a memoryview (:class:`SocketBus` unpacks in its receive buffer): the
+    payload returned is a view of it then, valid as long as that memory is.
 
     Raises
     ------
@@ -174,14 +177,14 @@ def unpack_packet(packet: bytes) -> tuple[bytes, list[can.Message], memoryview]:
     if len(packet) < end:
         raise can.CanOperationError(f"a socket-bus packet of {len(packet)} bytes is short of its "
                                     f"{count} frames")
+    view = memoryview(packet)
     frames = [
         can.Message(timestamp=ts, arbitration_id=fid, is_extended_id=bool(flags & _EXTENDED),
                     is_remote_frame=bool(flags & _REMOTE), is_error_frame=bool(flags & _ERROR),
                     dlc=dlc, data=data[:length], check=False)
-        for ts, fid, flags, dlc, length, data in FRAME_STRUCT.iter_unpack(
-            memoryview(packet)[PACKET_HEADER.size:end])
-    ]
-    return kind, frames, memoryview(packet)[end:]
+        for ts, fid, flags, dlc, length, data in FRAME_STRUCT.iter_unpack(view[PACKET_HEADER.size:end])
+    ] if count else []
+    return kind, frames, view[end:]
 
 
 class SocketBus(can.BusABC):
@@ -197,6 +200,11 @@ class SocketBus(can.BusABC):
     With ``batch=True``, :meth:`send` only queues a frame and :meth:`flush_tx_buffer` sends
     every queued frame in one packet (one system call per control tick).
 
+    Packets are received into one buffer of :data:`MAX_PACKET_BYTES` allocated with the bus
+    (``recv_into``: a ``recv`` of that size allocated, filled and shrank a new 1 MiB object per
+    packet, about 25 us each); the payload passed to ``on_packet`` is a view of that buffer,
+    valid until the callback returns (copy what you keep).
+
     Parameters
     ----------
     sock : socket.socket
@@ -205,20 +213,30 @@ class SocketBus(can.BusABC):
         A name for messages.
     on_packet : callable(bytes, memoryview), optional
         Called with the kind and payload of every received packet that has a payload or a kind
-        other than :data:`FRAMES_PACKET`, after its frames were queued.
+        other than :data:`FRAMES_PACKET`, after its frames were queued (the payload is a view of
+        the receive buffer, overwritten by the next packet).
     batch : bool
         Queue sent frames until :meth:`flush_tx_buffer`.
+    owner_polls : bool
+        The bus's owner calls :meth:`poll` whenever packets are due (the simulated rig's
+        backend: once per control tick, before the engine reads): a receive that does not wait
+        (``recv(0.0)``, :func:`drain`) then takes only the frames already received, without a
+        system call of its own (which would also release the interpreter lock to the
+        recorder's writer thread); a receive with a timeout still polls the socket.
     """
 
     def __init__(self, sock: socket.socket, channel: str = "socket", *,
                  on_packet: Callable[[bytes, memoryview], None] | None = None, batch: bool = False,
-                 can_filters=None, **kwargs: Any):
+                 owner_polls: bool = False, can_filters=None, **kwargs: Any):
         self.channel_info = f"socket bus {channel!r}"
         self._sock = sock
         self._rx: deque = deque()
         self._tx: list[can.Message] = []
         self._on_packet = on_packet
         self._batch = batch
+        self.owner_polls = owner_polls
+        self._rx_buffer = bytearray(MAX_PACKET_BYTES)
+        self._rx_view = memoryview(self._rx_buffer)
         super().__init__(channel=channel, can_filters=can_filters)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -261,9 +279,12 @@ class SocketBus(can.BusABC):
         except OSError as e:
             raise can.CanOperationError(f"{self.channel_info}: send failed: {e}") from e
 
-    def poll(self, timeout: float | None = 0.0) -> int:
+    def poll(self, timeout: float | None = 0.0, max_packets: int | None = None) -> int:
         """Receive every packet waiting (waiting up to ``timeout`` s for the first; ``None``:
-        without limit); return how many arrived.
+        without limit), or at most ``max_packets`` of them; return how many arrived.
+
+        Each packet is one system call, and so is the empty receive that finds no more (none
+        when ``max_packets`` arrived).
 
         Raises
         ------
@@ -271,6 +292,7 @@ class SocketBus(can.BusABC):
             The other end closed the socket (or it failed).
         """
         sock = self._sock
+        buffer, view = self._rx_buffer, self._rx_view
         count = 0
         wait = timeout
         while True:
@@ -282,18 +304,20 @@ class SocketBus(can.BusABC):
                 if not ready:
                     return count
             try:
-                packet = sock.recv(MAX_PACKET_BYTES, socket.MSG_DONTWAIT)
+                size = sock.recv_into(buffer, MAX_PACKET_BYTES, socket.MSG_DONTWAIT)
             except BlockingIOError:
                 return count
             except OSError as e:
                 raise can.CanOperationError(f"{self.channel_info}: receive failed: {e}") from e
-            if not packet:
+            if not size:  # every packet has a header: an empty read is the other end's close
                 raise can.CanOperationError(f"{self.channel_info}: the other end closed the connection")
-            kind, frames, payload = unpack_packet(packet)
+            kind, frames, payload = unpack_packet(view[:size])
             self._rx.extend(frames)
             if self._on_packet is not None and (kind != FRAMES_PACKET or len(payload)):
                 self._on_packet(kind, payload)
             count += 1
+            if count == max_packets:
+                return count
             wait = 0.0
 
     def take_received(self) -> list[can.Message]:
@@ -307,7 +331,7 @@ class SocketBus(can.BusABC):
         if self._is_shutdown:
             raise can.CanOperationError(f"{self.channel_info} is shut down")
         rx = self._rx
-        if not rx:
+        if not rx and not (self.owner_polls and timeout is not None and timeout <= 0):
             deadline = None if timeout is None else time.monotonic() + timeout
             while not rx:
                 remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
@@ -400,6 +424,21 @@ def drain(bus: can.BusABC, who: str):
         queue = bus._queue
         while queue:
             yield queue.popleft()
+        return
+    if type(bus) is SocketBus and not bus._filters:
+        # the socket bus without filters: one poll of the socket (every packet waiting; none
+        # when its owner polls), then its queue directly (what recv(0.0) returns frame by
+        # frame, without python-can's per-call timing and filter bookkeeping)
+        if bus._is_shutdown:
+            raise CanBusError(f"{who}: CAN receive failed: {bus.channel_info} is shut down")
+        if not bus.owner_polls:
+            try:
+                bus.poll(0.0)
+            except can.CanError as e:
+                raise CanBusError(f"{who}: CAN receive failed: {e}") from e
+        rx = bus._rx
+        while rx:
+            yield rx.popleft()
         return
     recv = bus.recv
     while True:

@@ -281,7 +281,8 @@ class RigProcess:
                 child_sock.close()
             self.pid = self._proc.pid
             self._ready: dict | None = None
-            self.bus = SocketBus(parent_sock, "simulated rig process", on_packet=self._on_packet, batch=True)
+            self.bus = SocketBus(parent_sock, "simulated rig process", on_packet=self._on_packet, batch=True,
+                                 owner_polls=True)
             self._call(lambda: self.bus.send_packet(b"C", payload=settings.to_json()))
             deadline = time.monotonic() + START_TIMEOUT_S
             while self._ready is None:
@@ -388,9 +389,18 @@ class RigProcess:
         else:
             self._call(lambda: self.bus.flush_tx_buffer(b"K", _TICK.pack(loop_s)))
 
-    def receive(self) -> None:
-        """Take in every step the child sent (frames to :attr:`bus`, blocks to :attr:`daq`)."""
-        self._call(lambda: self.bus.poll(0.0))
+    def receive(self, time_s: float | None = None) -> None:
+        """Take in the steps the child sent (frames to :attr:`bus`, blocks to :attr:`daq`): every
+        one waiting, or with ``time_s`` (the loop's tick, s) those up to the first at or after
+        it, one system call per step (the child's steps after it, were it ahead of a late
+        loop, wait for the next tick, as in-process; a child not there yet costs one call)."""
+        bus = self.bus
+        if time_s is None:
+            self._call(lambda: bus.poll(0.0))
+            return
+        limit = time_s - 1e-9  # the two processes' sums of periods may differ in the last bit
+        while self._step_s < limit and self._call(lambda: bus.poll(0.0, max_packets=1)):
+            pass
 
     def fixture(self, action: str, params: dict) -> None:
         """Send a fixture action; the child applies it before its next step."""
@@ -547,7 +557,11 @@ class _Child:
                 if done + 1 > allowed:
                     link.poll(None)  # the loop is behind: wait for its next tick
                 else:
-                    link.poll(max(0.0, epoch_s + (done + 1) * period_s - lead_s - monotonic()))
+                    # sleep, not a wait on the socket: the loop's packet of each tick then
+                    # wakes no one (a cheaper send on the loop's thread); it is read here first
+                    wait_s = epoch_s + (done + 1) * period_s - lead_s - monotonic()
+                    if wait_s > 0:
+                        time.sleep(wait_s)
                 continue
             self._forward_in()
             rig.advance_to(target * period_s)

@@ -191,7 +191,7 @@ class SimBackend(Backend):
             process.flush(time_s)
             lateness = self._pacer.wait_until(time_s)
             self._now_s = time_s
-            process.receive()
+            process.receive(time_s)
             return lateness
         self.rig.advance_to(time_s)
         if self._pacer is not None:
