@@ -329,13 +329,18 @@ class RigProcess:
         try:
             return action()
         except can.CanError as e:
-            try:
-                self.bus.poll(0.0)  # the child's own error, when it sent one before it exited
-            except can.CanError:
-                pass
-            code = self._proc.poll() if getattr(self, "_proc", None) is not None else None
-            why = f"exited with code {code}" if code is not None else "closed its connection"
-            raise RigProcessError(f"the simulated rig's process {why} ({e})") from e
+            raise self._ended(e) from e
+
+    def _ended(self, e: can.CanError) -> BaseException:
+        """The error to raise for a failed bus operation: the child's own, when it sent one
+        before it exited (raised from here), else a :class:`RigProcessError` naming its exit."""
+        try:
+            self.bus.poll(0.0)
+        except can.CanError:
+            pass
+        code = self._proc.poll() if getattr(self, "_proc", None) is not None else None
+        why = f"exited with code {code}" if code is not None else "closed its connection"
+        return RigProcessError(f"the simulated rig's process {why} ({e})")
 
     # -- the parent's calls -----------------------------------------------------------------
     @property
@@ -399,8 +404,11 @@ class RigProcess:
             self._call(lambda: bus.poll(0.0))
             return
         limit = time_s - 1e-9  # the two processes' sums of periods may differ in the last bit
-        while self._step_s < limit and self._call(lambda: bus.poll(0.0, max_packets=1)):
-            pass
+        try:  # _call written out: no closure per tick
+            while self._step_s < limit and bus.poll(0.0, 1):
+                pass
+        except can.CanError as e:
+            raise self._ended(e) from e
 
     def fixture(self, action: str, params: dict) -> None:
         """Send a fixture action; the child applies it before its next step."""

@@ -96,3 +96,50 @@ def test_a_closed_peer_and_a_long_frame_are_errors(sockets):
             bus.recv(1.0)
     finally:
         bus.shutdown()
+
+
+def test_received_frames_are_the_messages_the_constructor_makes():
+    """A step's frames are built without can.Message.__init__ (drivers.can_bus._message): every
+    attribute python-can's constructor sets is the same, frame by frame."""
+    from drivers.can_bus import _message_by_constructor, _MESSAGE_SLOTS
+
+    assert frozenset(can.Message.__slots__) == _MESSAGE_SLOTS  # else the constructor is used
+    flags_of = {(False, False, False): 0, (True, False, False): 1, (False, True, False): 2,
+                (False, False, True): 4}
+    _, frames, _ = unpack_packet(pack_packet(b"F", FRAMES + [can.Message(arbitration_id=0, is_error_frame=True,
+                                                                         is_extended_id=False, data=b"\x04")]))
+    for got in frames:
+        flags = flags_of[(got.is_extended_id, got.is_remote_frame, got.is_error_frame)]
+        data = bytes(got.data)
+        made = _message_by_constructor(got.timestamp, got.arbitration_id, flags, got.dlc, data)
+        assert type(got) is can.Message
+        for slot in _MESSAGE_SLOTS - {"__weakref__"}:
+            assert getattr(got, slot) == getattr(made, slot), slot
+            assert type(getattr(got, slot)) is type(getattr(made, slot)), slot
+    assert len(frames) == len(FRAMES) + 1 and all(_same(x, y) for x, y in zip(frames, FRAMES))
+
+
+def test_an_owner_polled_bus_reads_the_socket_only_when_polled_or_waiting(sockets):
+    """owner_polls: drain and recv(0.0) take what the owner's poll received, no system call;
+    poll(max_packets=1) reads one packet; a receive with a timeout still reads the socket; the
+    payload handed over is a view of the receive buffer, whose bytes are the packet's."""
+    seen = []
+    bus = SocketBus(sockets[0], "owner", owner_polls=True,
+                    on_packet=lambda kind, payload: seen.append((kind, bytes(payload))))
+    peer = SocketBus(sockets[1], "peer")
+    try:
+        peer.send_packet(b"T", FRAMES[:2], b"one")
+        peer.send_packet(b"T", FRAMES[2:3], b"two")
+        assert list(drain(bus, "pc")) == [] and bus.recv(0.0) is None  # not polled yet
+        assert bus.poll(5.0, max_packets=1) == 1 and seen == [(b"T", b"one")]
+        got = list(drain(bus, "pc"))
+        assert len(got) == 2 and all(_same(x, y) for x, y in zip(got, FRAMES[:2]))
+        assert list(drain(bus, "pc")) == []  # the second packet waits in the socket
+        assert _same(bus.recv(5.0), FRAMES[2]) and seen[-1] == (b"T", b"two")  # a wait polls
+        plain = SocketBus(sockets[1], "plain")  # without owner_polls drain reads the socket
+        bus.send(FRAMES[0])
+        assert [_same(m, FRAMES[0]) for m in drain(plain, "x")] == [True]
+        plain.shutdown()
+    finally:
+        bus.shutdown()
+        peer.shutdown()

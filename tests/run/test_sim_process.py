@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections import deque
 from pathlib import Path
 
 import can
@@ -25,8 +26,8 @@ from rig.log.reader import RunLog
 from rig.run.backend_sim import SimBackend
 from rig.run.runner import run_experiment
 from rig.studies.bench import _Context, _paced_run
-from drivers.can_bus import LOCAL_INTERFACE, SocketBus, drain, open_bus
-from sim_backend.rig_process import (_START, RigProcess, RigProcessError, RigProcessSettings, _Child,
+from drivers.can_bus import LOCAL_INTERFACE, SocketBus, drain, open_bus, pack_packet
+from sim_backend.rig_process import (_START, STEP_HEADER, ForwardedDaq, RigProcess, RigProcessError, RigProcessSettings, _Child,
                                      max_ahead_for)
 
 REPO = Path(__file__).resolve().parents[2]
@@ -234,6 +235,42 @@ def test_the_truth_at_a_tick_is_the_plant_at_that_tick_not_a_step_the_child_took
         assert stalls_ahead == 6 and at_tick >= stalls_ahead  # a child ahead has the tick's step
     finally:
         backend.close()
+
+
+def test_a_tick_reads_the_child_s_steps_up_to_its_own_and_leaves_later_ones_waiting():
+    """RigProcess.receive(t): one packet per step, up to the first at or after the tick (what
+    in-process has at the tick), one read when the child is not there yet; the rest (a child
+    ahead of a late loop) at the next tick. A child-less RigProcess on a socket pair here, the
+    test playing the child, so the steps' order does not depend on the machine."""
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    process = RigProcess.__new__(RigProcess)  # its attributes as __init__ sets them, no child
+    process.truth, process._truth_names, process._n_channels, process._step_s = None, (), 1, 0.0
+    process._truths, process._quit_sent, process._proc, process._sock = deque(maxlen=8), True, None, ours
+    process.bus = SocketBus(ours, "parent", on_packet=process._on_packet, batch=True, owner_polls=True)
+    process.daq = ForwardedDaq(["body"], 5000.0, 0.0)
+    process.daq.start()
+    frame = can.Message(arbitration_id=0x181, is_extended_id=False, data=b"\x01")
+    try:
+        process.receive(0.001)  # nothing sent yet
+        assert process.step_s == 0.0
+        for k in (1, 2, 3):
+            volts = np.full((1, 5), float(k)).tobytes()
+            theirs.send(pack_packet(b"T", [frame], STEP_HEADER.pack(k * 1e-3, 5 * (k - 1), 5, 0) + volts))
+        process.receive(0.002)
+        assert process.step_s == pytest.approx(0.002)  # steps 1 and 2, step 3 still waiting
+        assert len(list(drain(process.bus, "pc"))) == 2
+        block = process.daq.read()
+        assert (block.first_sample_index, block.n_samples) == (0, 10)
+        assert block.volts.tolist() == [[1.0] * 5 + [2.0] * 5]  # copied out of the receive buffer
+        process.receive(0.003)
+        assert process.step_s == pytest.approx(0.003) and len(list(drain(process.bus, "pc"))) == 1
+        assert process.daq.read().volts.tolist() == [[3.0] * 5]
+        theirs.close()
+        with pytest.raises(RigProcessError, match="closed its connection"):
+            process.receive(0.004)
+    finally:
+        process.bus.shutdown()
+        ours.close()
 
 
 def test_a_short_command_timeout_keeps_the_child_closer_to_the_loop():
