@@ -149,7 +149,9 @@ def pack_packet(kind: bytes, frames: Iterable[can.Message] = (), payload: bytes 
     parts = []
     pack = FRAME_STRUCT.pack
     for msg in frames:
-        data = msg.data or b""  # bytearray or bytes: packed as they are, no copy first
+        data = msg.data
+        if type(data) is not bytearray and type(data) is not bytes:
+            data = bytes(data or b"")  # None, a list of ints, a memoryview
         if len(data) > 8:
             raise can.CanOperationError(f"a frame of {len(data)} data bytes cannot cross a socket bus "
                                         "(classic CAN: at most 8)")
