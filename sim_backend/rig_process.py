@@ -389,10 +389,13 @@ class RigProcess:
     def flush(self, loop_s: float | None = None) -> None:
         """Send the frames the drivers sent since the last flush (one packet); with ``loop_s``
         (the run: the tick the loop waits for next, s) always, so the child may step to it."""
-        if loop_s is None:
-            self._call(self.bus.flush_tx_buffer)
-        else:
-            self._call(lambda: self.bus.flush_tx_buffer(b"K", _TICK.pack(loop_s)))
+        try:  # _call written out: no closure per tick
+            if loop_s is None:
+                self.bus.flush_tx_buffer()
+            else:
+                self.bus.flush_tx_buffer(b"K", _TICK.pack(loop_s))
+        except can.CanError as e:
+            raise self._ended(e) from e
 
     def receive(self, time_s: float | None = None) -> None:
         """Take in the steps the child sent (frames to :attr:`bus`, blocks to :attr:`daq`): every
