@@ -8,8 +8,8 @@ import uuid
 import can
 import pytest
 
-from drivers.can_bus import (FRAMES_PACKET, LOCAL_INTERFACE, SocketBus, drain, open_bus, pack_packet,
-                             unpack_packet)
+from drivers.can_bus import (_MESSAGE_SLOTS, FRAMES_PACKET, LOCAL_INTERFACE, SocketBus, _message_by_constructor,
+                             drain, open_bus, pack_packet, unpack_packet)
 
 
 @pytest.fixture
@@ -101,8 +101,6 @@ def test_a_closed_peer_and_a_long_frame_are_errors(sockets):
 def test_received_frames_are_the_messages_the_constructor_makes():
     """A step's frames are built without can.Message.__init__ (drivers.can_bus._message): every
     attribute python-can's constructor sets is the same, frame by frame."""
-    from drivers.can_bus import _message_by_constructor, _MESSAGE_SLOTS
-
     assert frozenset(can.Message.__slots__) == _MESSAGE_SLOTS  # else the constructor is used
     flags_of = {(False, False, False): 0, (True, False, False): 1, (False, True, False): 2,
                 (False, False, True): 4}

@@ -27,8 +27,8 @@ from rig.run.backend_sim import SimBackend
 from rig.run.runner import run_experiment
 from rig.studies.bench import _Context, _paced_run
 from drivers.can_bus import LOCAL_INTERFACE, SocketBus, drain, open_bus, pack_packet
-from sim_backend.rig_process import (_START, STEP_HEADER, ForwardedDaq, RigProcess, RigProcessError, RigProcessSettings, _Child,
-                                     max_ahead_for)
+from sim_backend.rig_process import (_START, STEP_HEADER, ForwardedDaq, RigProcess, RigProcessError,
+                                     RigProcessSettings, _Child, max_ahead_for)
 
 REPO = Path(__file__).resolve().parents[2]
 #: a loaded machine delays either process: the test is about what crosses, so the supervisor
