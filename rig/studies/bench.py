@@ -62,6 +62,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -446,15 +447,34 @@ def _lateness_figures(late: np.ndarray, period_s: float) -> dict:
             "p99_us": float(p99), "p999_us": float(p999), "max_us": float(us.max())}
 
 
+def _thread_switches() -> tuple[int, int] | None:
+    """The calling thread's voluntary and involuntary context switches so far (Linux's
+    ``RUSAGE_THREAD``; None elsewhere)."""
+    who = getattr(resource, "RUSAGE_THREAD", None)
+    if who is None:
+        return None
+    usage = resource.getrusage(who)
+    return usage.ru_nvcsw, usage.ru_nivcsw
+
+
 class _ThreadCpuPacer(WallPacer):
     """A :class:`WallPacer` that also counts the loop thread's CPU time between its waits (the
     tick's own work: the engine's, and the simulated rig's when it runs in the loop's process),
-    ``time.thread_time``, s; the wait itself (sleep and the last 100 us of spin) is left out."""
+    ``time.thread_time``, s; the wait itself (sleep and the last 100 us of spin) is left out.
+    :attr:`switches_at_start` holds the loop thread's context switches at tick 0
+    (:func:`_thread_switches`) and :attr:`thread_id` that thread."""
 
     def __init__(self):
         super().__init__()
         self.work_cpu_s: list[float] = []
         self._left = None
+        self.switches_at_start: tuple[int, int] | None = None
+        self.thread_id: int | None = None
+
+    def restart(self) -> None:
+        super().restart()
+        self.switches_at_start = _thread_switches()
+        self.thread_id = threading.get_ident()
 
     def wait_until(self, time_s: float) -> float:
         entered = time.thread_time()
@@ -499,7 +519,10 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
     sim_backend_class.pacer_class = Pacer
     stopped = None
     try:
-        report = run_experiment(config, "sine", "passive", path)
+        try:
+            report = run_experiment(config, "sine", "passive", path)
+        finally:
+            switches_at_end = _thread_switches()  # the loop ran in this thread (checked below)
         stopped = report.outcome.stopped_by
     except RigError as err:
         # a stop the loop checks cannot make (with the rig in its own process, a loop late by
@@ -520,6 +543,15 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
     # a new strut status every 1 ms; the loop's ticks between two: how late the rig's statuses came
     ages_ms = np.diff(status_s) * 1e3 if status_s.size > 1 else np.zeros(1)
     cpu_us = np.asarray(pacers[-1].work_cpu_s if pacers else [math.nan]) * 1e6
+    # the loop thread's context switches per tick (the pacer's sleep is one voluntary switch;
+    # more are waits for the interpreter lock or the socket; involuntary ones are preemptions),
+    # the run's end (the log closed, the child's exit) included: a few over the run's ticks
+    voluntary = involuntary = math.nan
+    start = pacers[-1].switches_at_start if pacers else None
+    if (start is not None and switches_at_end is not None and pacers[-1].thread_id == threading.get_ident()
+            and summary["ticks"]):
+        voluntary = (switches_at_end[0] - start[0]) / summary["ticks"]
+        involuntary = (switches_at_end[1] - start[1]) / summary["ticks"]
     period_s = 1.0 / config.control.rate_hz
     simulated_s = report.outcome.simulated_s if report is not None else summary["ticks"] * period_s
     return {"summary": summary, "stopped_by": stopped, "simulated_s": simulated_s, "load_before": load_before,
@@ -527,7 +559,8 @@ def _paced_run(ctx: _Context, total_s: float, process: str, name: str) -> dict:
             "hard_events": len(events), "strut_interval_p99_ms": float(np.percentile(ages_ms, 99)),
             "strut_interval_max_ms": float(ages_ms.max()),
             "loop_cpu_p50_us": float(np.percentile(cpu_us, 50)), "loop_cpu_mean_us": float(cpu_us.mean()),
-            "loop_cpu_p99_us": float(np.percentile(cpu_us, 99))}
+            "loop_cpu_p99_us": float(np.percentile(cpu_us, 99)),
+            "loop_voluntary_switches_per_tick": voluntary, "loop_involuntary_switches_per_tick": involuntary}
 
 
 def _lateness_text(run: dict) -> str:
@@ -536,7 +569,9 @@ def _lateness_text(run: dict) -> str:
             f"p99.9 {s['lateness_p999_s'] * 1e6:.0f} us, max {s['lateness_max_s'] * 1e6:.0f} us, "
             f"{s['overruns']} overruns of {s['ticks']} ticks; loop thread CPU per tick (its wait left out) "
             f"p50 {run['loop_cpu_p50_us']:.0f} us, mean {run['loop_cpu_mean_us']:.0f} us, "
-            f"p99 {run['loop_cpu_p99_us']:.0f} us; the loop's time between two new strut statuses p99 "
+            f"p99 {run['loop_cpu_p99_us']:.0f} us; its context switches per tick "
+            f"{run['loop_voluntary_switches_per_tick']:.2f} voluntary (the pacer's sleep is one), "
+            f"{run['loop_involuntary_switches_per_tick']:.2f} involuntary; the loop's time between two new strut statuses p99 "
             f"{run['strut_interval_p99_ms']:.1f} ms, max {run['strut_interval_max_ms']:.1f} ms (period 1 ms, timeout "
             f"3 ms, relaxed here); {run['hard_events']} hard supervisor events (indicated); load average "
             f"before {run['load_before']:.2f}")
@@ -584,6 +619,8 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
         f"{inline['stopped_by'] or 'none'}", ctx.quick,
         {"lateness_p99_us": inline_p99_us, "loop_cpu_p50_us": inline["loop_cpu_p50_us"],
          "loop_cpu_mean_us": inline["loop_cpu_mean_us"], "loop_cpu_p99_us": inline["loop_cpu_p99_us"],
+         "loop_voluntary_switches_per_tick": inline["loop_voluntary_switches_per_tick"],
+         "loop_involuntary_switches_per_tick": inline["loop_involuntary_switches_per_tick"],
          "overruns": inline["summary"]["overruns"], "ticks": inline["summary"]["ticks"],
          "hard_events": inline["hard_events"], "strut_interval_max_ms": inline["strut_interval_max_ms"],
          "load_average_before": inline["load_before"], "stopped_by": inline["stopped_by"]}),
@@ -599,6 +636,8 @@ def bench_realtime(ctx: _Context) -> list[BenchResult]:
          "compute_max_us": summary["compute_max_s"] * 1e6,
          "loop_cpu_p50_us": split["loop_cpu_p50_us"], "loop_cpu_mean_us": split["loop_cpu_mean_us"],
          "loop_cpu_p99_us": split["loop_cpu_p99_us"], "sim_process": split["sim_process"],
+         "loop_voluntary_switches_per_tick": split["loop_voluntary_switches_per_tick"],
+         "loop_involuntary_switches_per_tick": split["loop_involuntary_switches_per_tick"],
          "hard_events": split["hard_events"], "strut_interval_p99_ms": split["strut_interval_p99_ms"],
          "strut_interval_max_ms": split["strut_interval_max_ms"],
          "dropped_records": recorder.get("dropped_records"), "load_average_before": split["load_before"],

@@ -355,3 +355,13 @@ def test_the_realtime_bench_reports_a_failed_start_not_a_stop(tmp_path, monkeypa
     monkeypatch.setattr(rig.run.backend_sim, "RigProcess", refuse)
     with pytest.raises(RigProcessError, match="refused by the test"):
         _paced_run(_Context(True, tmp_path, lambda line: None), 0.1, "separate", "refused")
+
+
+@pytest.mark.slow
+def test_the_realtime_bench_counts_the_loop_thread_s_cpu_and_context_switches(tmp_path):
+    run = _paced_run(_Context(True, tmp_path, lambda line: None), 0.5, "separate", "counted")
+    assert run["sim_process"] == "separate" and run["summary"]["ticks"] >= 2000  # the shortest sine test
+    assert np.isfinite(run["loop_cpu_p50_us"]) and run["loop_cpu_p50_us"] > 0
+    voluntary, involuntary = run["loop_voluntary_switches_per_tick"], run["loop_involuntary_switches_per_tick"]
+    assert np.isfinite(voluntary) and np.isfinite(involuntary)
+    assert voluntary >= 0 and involuntary >= 0 and voluntary + involuntary > 0  # the log's close waits at least
