@@ -263,6 +263,10 @@ class RigProcess:
         # max_ahead_s ahead of the loop at 1 step per 0.1 ms (the config's fastest rate is less)
         self._truths: deque = deque(maxlen=int(settings.max_ahead_s / 1e-4) + 4)
         self._quit_sent = False
+        # the child's schedule once started (epoch on time.monotonic(), period, lead, bound
+        # ahead; s): which steps it may have sent by now (receive)
+        self._schedule: tuple[float, float, float, float] | None = None
+        self._lead_s, self._max_ahead_s = settings.lead_s, settings.max_ahead_s
         parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._sock = parent_sock
         try:
@@ -385,6 +389,7 @@ class RigProcess:
     def start(self, epoch_s: float, period_s: float) -> None:
         """Tick 0 is at ``epoch_s`` on ``time.monotonic()``: the child steps every ``period_s``."""
         self._call(lambda: self.bus.send_packet(b"S", payload=_START.pack(epoch_s, period_s)))
+        self._schedule = (epoch_s, period_s, self._lead_s, self._max_ahead_s)
 
     def flush(self, loop_s: float | None = None) -> None:
         """Send the frames the drivers sent since the last flush (one packet); with ``loop_s``
@@ -399,14 +404,23 @@ class RigProcess:
 
     def receive(self, time_s: float | None = None) -> None:
         """Take in the steps the child sent (frames to :attr:`bus`, blocks to :attr:`daq`): every
-        one waiting, or with ``time_s`` (the loop's tick, s) those up to the first at or after
-        it, one system call per step (the child's steps after it, were it ahead of a late
-        loop, wait for the next tick, as in-process; a child not there yet costs one call)."""
+        one waiting. With ``time_s`` (the loop's tick, s) one system call per step, up to the
+        step the child's schedule has reached by now (the tick's own when the loop is on
+        time, a later one when it is late by more than a period less the lead, never more than
+        the bound ahead of the tick), without the empty receive that would find no more;
+        a child not there yet costs one call that finds nothing."""
         bus = self.bus
         if time_s is None:
             self._call(lambda: bus.poll(0.0))
             return
-        limit = time_s - 1e-9  # the two processes' sums of periods may differ in the last bit
+        limit = time_s
+        schedule = self._schedule
+        if schedule is not None:
+            epoch_s, period_s, lead_s, max_ahead_s = schedule
+            due_s = ((time.monotonic() - epoch_s + lead_s) // period_s) * period_s
+            if due_s > limit:
+                limit = min(due_s, time_s + max_ahead_s)
+        limit -= 1e-9  # the two processes' sums of periods may differ in the last bit
         try:  # _call written out: no closure per tick
             while self._step_s < limit and bus.poll(0.0, 1):
                 pass

@@ -237,15 +237,16 @@ def test_the_truth_at_a_tick_is_the_plant_at_that_tick_not_a_step_the_child_took
         backend.close()
 
 
-def test_a_tick_reads_the_child_s_steps_up_to_its_own_and_leaves_later_ones_waiting():
-    """RigProcess.receive(t): one packet per step, up to the first at or after the tick (what
-    in-process has at the tick), one read when the child is not there yet; the rest (a child
-    ahead of a late loop) at the next tick. A child-less RigProcess on a socket pair here, the
-    test playing the child, so the steps' order does not depend on the machine."""
+def test_a_tick_reads_the_child_s_steps_up_to_the_one_its_schedule_has_reached():
+    """RigProcess.receive(t): one packet per step, up to the step the child's schedule has
+    reached (the tick's own before the start or when on time; every one waiting for a late
+    loop), one read when the child is not there yet. A child-less RigProcess on a socket pair
+    here, the test playing the child, so the steps' order does not depend on the machine."""
     ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     process = RigProcess.__new__(RigProcess)  # its attributes as __init__ sets them, no child
     process.truth, process._truth_names, process._n_channels, process._step_s = None, (), 1, 0.0
     process._truths, process._quit_sent, process._proc, process._sock = deque(maxlen=8), True, None, ours
+    process._schedule = None  # not started: up to the tick's own step
     process.bus = SocketBus(ours, "parent", on_packet=process._on_packet, batch=True, owner_polls=True)
     process.daq = ForwardedDaq(["body"], 5000.0, 0.0)
     process.daq.start()
@@ -265,9 +266,16 @@ def test_a_tick_reads_the_child_s_steps_up_to_its_own_and_leaves_later_ones_wait
         process.receive(0.003)
         assert process.step_s == pytest.approx(0.003) and len(list(drain(process.bus, "pc"))) == 1
         assert process.daq.read().volts.tolist() == [[3.0] * 5]
+        # a loop late by 10 ms: the child's schedule has reached step 10, every step waiting is read
+        process._schedule = (time.monotonic() - 0.010, 1e-3, 0.0004, 0.02)
+        for k in (4, 5, 6):
+            volts = np.full((1, 5), float(k)).tobytes()
+            theirs.send(pack_packet(b"T", [frame], STEP_HEADER.pack(k * 1e-3, 5 * (k - 1), 5, 0) + volts))
+        process.receive(0.004)
+        assert process.step_s == pytest.approx(0.006) and len(list(drain(process.bus, "pc"))) == 3
         theirs.close()
         with pytest.raises(RigProcessError, match="closed its connection"):
-            process.receive(0.004)
+            process.receive(0.007)
     finally:
         process.bus.shutdown()
         ours.close()
