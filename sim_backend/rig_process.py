@@ -523,6 +523,33 @@ class _Child:
         for msg in self.link.take_received():
             send(msg)
 
+    def _advance(self, done: int, target: int, period_s: float) -> None:
+        """Advance the rig from step ``done`` to step ``target``, the loop's frames first. One
+        step is one ``advance_to``. A catch-up (a child the machine descheduled, more than one
+        step due) goes tick by tick, each frame taken in before the step after the loop's tick
+        that sent it (its timestamp, s, the loop's time), as in lock-step: the drives see the
+        master's heartbeats and the commands at their own times, not the whole gap after all
+        of them (a catch-up of more than the heartbeat timeout, 0.35 s, would report the
+        heartbeat lost)."""
+        rig = self.rig
+        if target <= done + 1:
+            self._forward_in()
+            rig.advance_to(target * period_s)
+            return
+        frames = self.link.take_received()
+        send = self.relay.send
+        i, n = 0, len(frames)
+        for k in range(done + 1, target):
+            sent_by_s = (k - 1) * period_s + 1e-9  # the frames of the loop's ticks before step k
+            while i < n and frames[i].timestamp <= sent_by_s:
+                send(frames[i])
+                i += 1
+            rig.advance_to(k * period_s)
+        while i < n:  # the rest (the loop's latest ticks, frames without its time) at the last step
+            send(frames[i])
+            i += 1
+        rig.advance_to(target * period_s)
+
     def build(self) -> None:
         while self.settings is None and not self.quit:
             self.link.poll(None)
@@ -588,8 +615,7 @@ class _Child:
                     if wait_s > 0:
                         time.sleep(wait_s)
                 continue
-            self._forward_in()
-            rig.advance_to(target * period_s)
+            self._advance(done, target, period_s)
             done = target
             block = rig.daq.read()
             payload = [STEP_HEADER.pack(rig.now_s(), block.first_sample_index, block.n_samples,

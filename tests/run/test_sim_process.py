@@ -326,6 +326,36 @@ def test_a_failed_start_shuts_its_bus_down():
     assert failed.bus._is_shutdown and failed._sock.fileno() == -1
 
 
+def test_a_child_catching_up_takes_each_frame_in_at_its_own_tick():
+    """A child the machine descheduled catches up tick by tick: each of the loop's frames
+    reaches the rig's bus at the rig time of the tick that sent it, not all at the first (its
+    drives would see the master's heartbeats 0.4 s old, and report them lost)."""
+    settings = RigProcessSettings(rig_kwargs=SimBackend(load_config())._rig_kwargs())
+    parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    parent = SocketBus(parent_sock, "parent", batch=True)
+    child = _Child(child_sock)
+    try:
+        parent.send_packet(b"C", payload=settings.to_json())
+        child.build()
+        ticks_s = [0.0, 0.1, 0.2, 0.3, 0.4]  # the loop's ticks that sent a frame (its heartbeat, say)
+        for t in ticks_s:
+            parent.send(can.Message(timestamp=t, arbitration_id=0x7E5, is_extended_id=False, data=b"\x05"))
+        parent.flush_tx_buffer()
+        assert child.link.poll(5.0) == 1
+        taken_at_s = []
+        relay_send = child.relay.send
+        child.relay.send = lambda msg, timeout=None: (taken_at_s.append(child.rig.now_s()), relay_send(msg))
+        child._advance(0, 450, 1e-3)
+        assert child.rig.now_s() == pytest.approx(0.45)
+        assert taken_at_s == pytest.approx(ticks_s)  # each before the step after its tick
+    finally:
+        child.rig.close()
+        child.relay.shutdown()
+        parent.shutdown()
+        parent_sock.close()
+        child_sock.close()
+
+
 def test_frames_sent_before_the_quit_reach_the_rig_s_bus():
     """The final frames (a final stop's) cross before the child quits mid-run."""
     settings = RigProcessSettings(rig_kwargs=SimBackend(load_config())._rig_kwargs())
