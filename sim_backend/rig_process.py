@@ -609,11 +609,10 @@ class _Child:
                 if done + 1 > allowed:
                     link.poll(None)  # the loop is behind: wait for its next tick
                 else:
-                    # sleep, not a wait on the socket: the loop's packet of each tick then
-                    # wakes no one (a cheaper send on the loop's thread); it is read here first
-                    wait_s = epoch_s + (done + 1) * period_s - lead_s - monotonic()
-                    if wait_s > 0:
-                        time.sleep(wait_s)
+                    # a wait on the socket (the loop's packet of each tick wakes it) until the
+                    # next step: a sleep instead measured p99 344 against 90 us of the loop's
+                    # lateness in one quiet A/B pair (docs/benchmarks.md, session 8): kept as it was
+                    link.poll(max(0.0, epoch_s + (done + 1) * period_s - lead_s - monotonic()))
                 continue
             self._advance(done, target, period_s)
             done = target
