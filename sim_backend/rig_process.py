@@ -263,6 +263,10 @@ class RigProcess:
         # max_ahead_s ahead of the loop at 1 step per 0.1 ms (the config's fastest rate is less)
         self._truths: deque = deque(maxlen=int(settings.max_ahead_s / 1e-4) + 4)
         self._quit_sent = False
+        # the child's schedule once started (epoch on time.monotonic(), period, lead, bound
+        # ahead; s): which steps it may have sent by now (receive)
+        self._schedule: tuple[float, float, float, float] | None = None
+        self._lead_s, self._max_ahead_s = settings.lead_s, settings.max_ahead_s
         parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._sock = parent_sock
         try:
@@ -281,7 +285,8 @@ class RigProcess:
                 child_sock.close()
             self.pid = self._proc.pid
             self._ready: dict | None = None
-            self.bus = SocketBus(parent_sock, "simulated rig process", on_packet=self._on_packet, batch=True)
+            self.bus = SocketBus(parent_sock, "simulated rig process", on_packet=self._on_packet, batch=True,
+                                 owner_polls=True)
             self._call(lambda: self.bus.send_packet(b"C", payload=settings.to_json()))
             deadline = time.monotonic() + START_TIMEOUT_S
             while self._ready is None:
@@ -328,13 +333,18 @@ class RigProcess:
         try:
             return action()
         except can.CanError as e:
-            try:
-                self.bus.poll(0.0)  # the child's own error, when it sent one before it exited
-            except can.CanError:
-                pass
-            code = self._proc.poll() if getattr(self, "_proc", None) is not None else None
-            why = f"exited with code {code}" if code is not None else "closed its connection"
-            raise RigProcessError(f"the simulated rig's process {why} ({e})") from e
+            raise self._ended(e) from e
+
+    def _ended(self, e: can.CanError) -> BaseException:
+        """The error to raise for a failed bus operation: the child's own, when it sent one
+        before it exited (raised from here), else a :class:`RigProcessError` naming its exit."""
+        try:
+            self.bus.poll(0.0)
+        except can.CanError:
+            pass
+        code = self._proc.poll() if getattr(self, "_proc", None) is not None else None
+        why = f"exited with code {code}" if code is not None else "closed its connection"
+        return RigProcessError(f"the simulated rig's process {why} ({e})")
 
     # -- the parent's calls -----------------------------------------------------------------
     @property
@@ -379,18 +389,43 @@ class RigProcess:
     def start(self, epoch_s: float, period_s: float) -> None:
         """Tick 0 is at ``epoch_s`` on ``time.monotonic()``: the child steps every ``period_s``."""
         self._call(lambda: self.bus.send_packet(b"S", payload=_START.pack(epoch_s, period_s)))
+        self._schedule = (epoch_s, period_s, self._lead_s, self._max_ahead_s)
 
     def flush(self, loop_s: float | None = None) -> None:
         """Send the frames the drivers sent since the last flush (one packet); with ``loop_s``
         (the run: the tick the loop waits for next, s) always, so the child may step to it."""
-        if loop_s is None:
-            self._call(self.bus.flush_tx_buffer)
-        else:
-            self._call(lambda: self.bus.flush_tx_buffer(b"K", _TICK.pack(loop_s)))
+        try:  # _call written out: no closure per tick
+            if loop_s is None:
+                self.bus.flush_tx_buffer()
+            else:
+                self.bus.flush_tx_buffer(b"K", _TICK.pack(loop_s))
+        except can.CanError as e:
+            raise self._ended(e) from e
 
-    def receive(self) -> None:
-        """Take in every step the child sent (frames to :attr:`bus`, blocks to :attr:`daq`)."""
-        self._call(lambda: self.bus.poll(0.0))
+    def receive(self, time_s: float | None = None) -> None:
+        """Take in the steps the child sent (frames to :attr:`bus`, blocks to :attr:`daq`): every
+        one waiting. With ``time_s`` (the loop's tick, s) one system call per step, up to the
+        step the child's schedule has reached by now (the tick's own when the loop is on
+        time, a later one when it is late by more than a period less the lead, never more than
+        the bound ahead of the tick), without the empty receive that would find no more;
+        a child not there yet costs one call that finds nothing."""
+        bus = self.bus
+        if time_s is None:
+            self._call(lambda: bus.poll(0.0))
+            return
+        limit = time_s
+        schedule = self._schedule
+        if schedule is not None:
+            epoch_s, period_s, lead_s, max_ahead_s = schedule
+            due_s = ((time.monotonic() - epoch_s + lead_s) // period_s) * period_s
+            if due_s > limit:
+                limit = min(due_s, time_s + max_ahead_s)
+        limit -= 1e-9  # the two processes' sums of periods may differ in the last bit
+        try:  # _call written out: no closure per tick
+            while self._step_s < limit and bus.poll(0.0, 1):
+                pass
+        except can.CanError as e:
+            raise self._ended(e) from e
 
     def fixture(self, action: str, params: dict) -> None:
         """Send a fixture action; the child applies it before its next step."""
@@ -488,6 +523,33 @@ class _Child:
         for msg in self.link.take_received():
             send(msg)
 
+    def _advance(self, done: int, target: int, period_s: float) -> None:
+        """Advance the rig from step ``done`` to step ``target``, the loop's frames first. One
+        step is one ``advance_to``. A catch-up (a child the machine descheduled, more than one
+        step due) goes tick by tick, each frame taken in before the step after the loop's tick
+        that sent it (its timestamp, s, the loop's time), as in lock-step: the drives see the
+        master's heartbeats and the commands at their own times, not the whole gap after all
+        of them (a catch-up of more than the heartbeat timeout, 0.35 s, would report the
+        heartbeat lost)."""
+        rig = self.rig
+        if target <= done + 1:
+            self._forward_in()
+            rig.advance_to(target * period_s)
+            return
+        frames = self.link.take_received()
+        send = self.relay.send
+        i, n = 0, len(frames)
+        for k in range(done + 1, target):
+            sent_by_s = (k - 1) * period_s + 1e-9  # the frames of the loop's ticks before step k
+            while i < n and frames[i].timestamp <= sent_by_s:
+                send(frames[i])
+                i += 1
+            rig.advance_to(k * period_s)
+        while i < n:  # the rest (the loop's latest ticks, frames without its time) at the last step
+            send(frames[i])
+            i += 1
+        rig.advance_to(target * period_s)
+
     def build(self) -> None:
         while self.settings is None and not self.quit:
             self.link.poll(None)
@@ -547,10 +609,12 @@ class _Child:
                 if done + 1 > allowed:
                     link.poll(None)  # the loop is behind: wait for its next tick
                 else:
+                    # a wait on the socket (the loop's packet of each tick wakes it) until the
+                    # next step: a sleep instead measured p99 344 against 90 us of the loop's
+                    # lateness in one quiet A/B pair (docs/benchmarks.md, session 8): kept as it was
                     link.poll(max(0.0, epoch_s + (done + 1) * period_s - lead_s - monotonic()))
                 continue
-            self._forward_in()
-            rig.advance_to(target * period_s)
+            self._advance(done, target, period_s)
             done = target
             block = rig.daq.read()
             payload = [STEP_HEADER.pack(rig.now_s(), block.first_sample_index, block.n_samples,

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections import deque
 from pathlib import Path
 
 import can
@@ -25,9 +26,9 @@ from rig.log.reader import RunLog
 from rig.run.backend_sim import SimBackend
 from rig.run.runner import run_experiment
 from rig.studies.bench import _Context, _paced_run
-from drivers.can_bus import LOCAL_INTERFACE, SocketBus, drain, open_bus
-from sim_backend.rig_process import (_START, RigProcess, RigProcessError, RigProcessSettings, _Child,
-                                     max_ahead_for)
+from drivers.can_bus import LOCAL_INTERFACE, SocketBus, drain, open_bus, pack_packet
+from sim_backend.rig_process import (_START, STEP_HEADER, ForwardedDaq, RigProcess, RigProcessError,
+                                     RigProcessSettings, _Child, max_ahead_for)
 
 REPO = Path(__file__).resolve().parents[2]
 #: a loaded machine delays either process: the test is about what crosses, so the supervisor
@@ -236,6 +237,50 @@ def test_the_truth_at_a_tick_is_the_plant_at_that_tick_not_a_step_the_child_took
         backend.close()
 
 
+def test_a_tick_reads_the_child_s_steps_up_to_the_one_its_schedule_has_reached():
+    """RigProcess.receive(t): one packet per step, up to the step the child's schedule has
+    reached (the tick's own before the start or when on time; every one waiting for a late
+    loop), one read when the child is not there yet. A child-less RigProcess on a socket pair
+    here, the test playing the child, so the steps' order does not depend on the machine."""
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    process = RigProcess.__new__(RigProcess)  # its attributes as __init__ sets them, no child
+    process.truth, process._truth_names, process._n_channels, process._step_s = None, (), 1, 0.0
+    process._truths, process._quit_sent, process._proc, process._sock = deque(maxlen=8), True, None, ours
+    process._schedule = None  # not started: up to the tick's own step
+    process.bus = SocketBus(ours, "parent", on_packet=process._on_packet, batch=True, owner_polls=True)
+    process.daq = ForwardedDaq(["body"], 5000.0, 0.0)
+    process.daq.start()
+    frame = can.Message(arbitration_id=0x181, is_extended_id=False, data=b"\x01")
+    try:
+        process.receive(0.001)  # nothing sent yet
+        assert process.step_s == 0.0
+        for k in (1, 2, 3):
+            volts = np.full((1, 5), float(k)).tobytes()
+            theirs.send(pack_packet(b"T", [frame], STEP_HEADER.pack(k * 1e-3, 5 * (k - 1), 5, 0) + volts))
+        process.receive(0.002)
+        assert process.step_s == pytest.approx(0.002)  # steps 1 and 2, step 3 still waiting
+        assert len(list(drain(process.bus, "pc"))) == 2
+        block = process.daq.read()
+        assert (block.first_sample_index, block.n_samples) == (0, 10)
+        assert block.volts.tolist() == [[1.0] * 5 + [2.0] * 5]  # copied out of the receive buffer
+        process.receive(0.003)
+        assert process.step_s == pytest.approx(0.003) and len(list(drain(process.bus, "pc"))) == 1
+        assert process.daq.read().volts.tolist() == [[3.0] * 5]
+        # a loop late by 10 ms: the child's schedule has reached step 10, every step waiting is read
+        process._schedule = (time.monotonic() - 0.010, 1e-3, 0.0004, 0.02)
+        for k in (4, 5, 6):
+            volts = np.full((1, 5), float(k)).tobytes()
+            theirs.send(pack_packet(b"T", [frame], STEP_HEADER.pack(k * 1e-3, 5 * (k - 1), 5, 0) + volts))
+        process.receive(0.004)
+        assert process.step_s == pytest.approx(0.006) and len(list(drain(process.bus, "pc"))) == 3
+        theirs.close()
+        with pytest.raises(RigProcessError, match="closed its connection"):
+            process.receive(0.007)
+    finally:
+        process.bus.shutdown()
+        ours.close()
+
+
 def test_a_short_command_timeout_keeps_the_child_closer_to_the_loop():
     assert max_ahead_for([0.05, 5.0]) == 0.02  # the default bound
     assert max_ahead_for([0.01, 0.05]) == pytest.approx(0.004)
@@ -281,6 +326,36 @@ def test_a_failed_start_shuts_its_bus_down():
     assert failed.bus._is_shutdown and failed._sock.fileno() == -1
 
 
+def test_a_child_catching_up_takes_each_frame_in_at_its_own_tick():
+    """A child the machine descheduled catches up tick by tick: each of the loop's frames
+    reaches the rig's bus at the rig time of the tick that sent it, not all at the first (its
+    drives would see the master's heartbeats 0.4 s old, and report them lost)."""
+    settings = RigProcessSettings(rig_kwargs=SimBackend(load_config())._rig_kwargs())
+    parent_sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    parent = SocketBus(parent_sock, "parent", batch=True)
+    child = _Child(child_sock)
+    try:
+        parent.send_packet(b"C", payload=settings.to_json())
+        child.build()
+        ticks_s = [0.0, 0.1, 0.2, 0.3, 0.4]  # the loop's ticks that sent a frame (its heartbeat, say)
+        for t in ticks_s:
+            parent.send(can.Message(timestamp=t, arbitration_id=0x7E5, is_extended_id=False, data=b"\x05"))
+        parent.flush_tx_buffer()
+        assert child.link.poll(5.0) == 1
+        taken_at_s = []
+        relay_send = child.relay.send
+        child.relay.send = lambda msg, timeout=None: (taken_at_s.append(child.rig.now_s()), relay_send(msg))
+        child._advance(0, 450, 1e-3)
+        assert child.rig.now_s() == pytest.approx(0.45)
+        assert taken_at_s == pytest.approx(ticks_s)  # each before the step after its tick
+    finally:
+        child.rig.close()
+        child.relay.shutdown()
+        parent.shutdown()
+        parent_sock.close()
+        child_sock.close()
+
+
 def test_frames_sent_before_the_quit_reach_the_rig_s_bus():
     """The final frames (a final stop's) cross before the child quits mid-run."""
     settings = RigProcessSettings(rig_kwargs=SimBackend(load_config())._rig_kwargs())
@@ -318,3 +393,13 @@ def test_the_realtime_bench_reports_a_failed_start_not_a_stop(tmp_path, monkeypa
     monkeypatch.setattr(rig.run.backend_sim, "RigProcess", refuse)
     with pytest.raises(RigProcessError, match="refused by the test"):
         _paced_run(_Context(True, tmp_path, lambda line: None), 0.1, "separate", "refused")
+
+
+@pytest.mark.slow
+def test_the_realtime_bench_counts_the_loop_thread_s_cpu_and_context_switches(tmp_path):
+    run = _paced_run(_Context(True, tmp_path, lambda line: None), 0.5, "separate", "counted")
+    assert run["sim_process"] == "separate" and run["summary"]["ticks"] >= 2000  # the shortest sine test
+    assert np.isfinite(run["loop_cpu_p50_us"]) and run["loop_cpu_p50_us"] > 0
+    voluntary, involuntary = run["loop_voluntary_switches_per_tick"], run["loop_involuntary_switches_per_tick"]
+    assert np.isfinite(voluntary) and np.isfinite(involuntary)
+    assert voluntary >= 0 and involuntary >= 0 and voluntary + involuntary > 0  # the log's close waits at least
