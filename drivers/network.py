@@ -28,22 +28,24 @@ _TIME_EPS_S = 1e-9
 #: Signals of a status frame that change with every frame and carry no news of the device.
 _FRAME_BOOKKEEPING = frozenset({protocol.COUNTER_SIGNAL, protocol.CRC_SIGNAL})
 _new_object = object.__new__
-_tuple_new = tuple.__new__
-_FRAME_LENGTH, _CRC_BYTE, _frame_crc = protocol.FRAME_LENGTH, protocol.CRC_BYTE, protocol.frame_crc  # a named tuple built from all its fields without its Python-level __new__
+_tuple_new = tuple.__new__  # a named tuple built from all its fields without its Python-level __new__
+_FRAME_LENGTH, _CRC_BYTE, _frame_crc = protocol.FRAME_LENGTH, protocol.CRC_BYTE, protocol.frame_crc
 
 
 def frozen_status(cls, fields: dict):
-    """``cls(**fields)`` for a frozen dataclass without ``__post_init__``, defaults or slots
-    (the drivers' status classes), the same object (equal, same repr and hash) built without
-    the generated ``__init__``'s ``object.__setattr__`` per field: a status is made per status
-    frame received, and that ``__init__`` cost 2.4 us of the loop's tick against 0.6 us.
+    """``cls(**fields)`` for a frozen dataclass without ``__post_init__`` or slots (the
+    drivers' status classes), every field given (defaults included), the same object (equal,
+    same repr and hash) built without the generated ``__init__``'s ``object.__setattr__`` per
+    field: a status is made per status frame received, and that ``__init__`` cost 2.4 us of the
+    loop's tick against 0.6 us.
 
     Parameters
     ----------
     cls : type
         The frozen dataclass.
     fields : dict
-        Every field of ``cls`` by name (taken over as the instance's attributes).
+        Every field of ``cls`` by name, those with defaults too (taken over as the instance's
+        attributes).
     """
     status = _new_object(cls)
     status.__dict__.update(fields)

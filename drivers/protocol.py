@@ -348,7 +348,14 @@ def saturate(message_name: str, signal_name: str, value: float) -> float:
 
     Infinite values become the nearer end of the range; NaN becomes 0 clipped into the range.
     """
-    low, high = signal_range(message_name, signal_name)
+    return clip_into(value, signal_range(message_name, signal_name))
+
+
+def clip_into(value: float, bounds: tuple[float, float]) -> float:
+    """:func:`saturate` with the signal's range ``bounds = (low, high)`` looked up beforehand
+    (:func:`signal_range`, once at a sender's start-up): infinite values become the nearer end,
+    NaN becomes 0 clipped into the range."""
+    low, high = bounds
     if value != value:  # NaN
         return min(max(0.0, low), high)
     return min(max(float(value), low), high)

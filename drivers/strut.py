@@ -346,7 +346,7 @@ class StrutDriveMonitor(StatusDevice):
         # as StrutDriveStatus(current_a=..., counter=..., received_s=...) makes it, every field given
         return frozen_status(StrutDriveStatus, {
             "current_a": signals["DriveCurrent"], "counter": signals["Counter"], "received_s": received_s,
-            "fault_code": 0, "state": "ok"})
+            "fault_code": StrutDriveStatus.fault_code, "state": StrutDriveStatus.state})  # the defaults
 
     def measure_into(self, measurements: dict) -> None:
         """Put the latest status's measurement into ``measurements``: ``strut_current_a`` (A);

@@ -221,7 +221,8 @@ class SimulatedDaq(AnalogInputStream):
         Raises
         ------
         DaqError
-            If the stream is not started, or is closed (the plant is then not advanced).
+            If the stream is not started, or is closed (the plant has advanced, as with
+            ``append_accel_g`` after ``advance``).
         DaqConfigError
             If an acceleration is NaN (the plant has advanced).
         """
@@ -230,7 +231,8 @@ class SimulatedDaq(AnalogInputStream):
             integrate_rig(n_substeps, substep_s, True, plant_vector, plant_constants, accel)
             self.append_accel_g(accel[rows] / g_mps2)
             return
-        if not self._started or self._closed:
+        if not self._started or self._closed:  # as the two calls: the plant moves, the samples are refused
+            integrate_rig(n_substeps, substep_s, True, plant_vector, plant_constants, np.empty((3, n_substeps)))
             raise DaqError("SimulatedDaq.append_rig_substeps on a stream that is not running (start() first)")
         noise = self._noise(n_substeps) if self._has_noise else self._no_noise
         codes = np.empty((self._gain_1d.shape[0], n_substeps))

@@ -47,18 +47,8 @@ _BYTE = [bytes((i,)) for i in range(256)]
 
 def _ranges(message_name: str, *signal_names: str) -> tuple[tuple[float, float], ...]:
     """The DBC ranges ``(low, high)`` of signals of a message (:func:`drivers.protocol.signal_range`),
-    looked up once at an ECU's start-up for :func:`_saturate`."""
+    looked up once at an ECU's start-up for :func:`drivers.protocol.clip_into`."""
     return tuple(protocol.signal_range(message_name, name) for name in signal_names)
-
-
-def _saturate(value: float, bounds: tuple[float, float]) -> float:
-    """:func:`drivers.protocol.saturate` with the signal's range ``bounds`` looked up beforehand
-    (:func:`_ranges`): the same value for every input (NaN to 0 clipped, infinities to the
-    ends)."""
-    low, high = bounds
-    if value != value:  # NaN
-        return min(max(0.0, low), high)
-    return min(max(float(value), low), high)
 
 
 def frame_data(message_name: str, signals: dict, frame_id: int) -> bytes:
@@ -403,8 +393,8 @@ class SimMotorEcu(_SimEcu):
         counts = round(plant.crank_angle_rad / _CRANK_SCALE) % _CRANK_COUNTS
         return {
             "CrankAngle": counts * _CRANK_SCALE,
-            "CrankSpeed": _saturate(plant.crank_speed_rad_s, speed),
-            "MotorCurrent": _saturate(plant.motor_current_a, current),
+            "CrankSpeed": protocol.clip_into(plant.crank_speed_rad_s, speed),
+            "MotorCurrent": protocol.clip_into(plant.motor_current_a, current),
             "DriveState": self.state,
         }
 
@@ -549,9 +539,9 @@ class SimStrutEcu(_SimEcu):
         plant = self.plant
         position, velocity, force = self._status_bounds
         return {
-            "Position": _saturate(plant.strut_position_m, position),
-            "Velocity": _saturate(plant.strut_velocity_mps, velocity),
-            "Force": _saturate(plant.strut_force_n, force),
+            "Position": protocol.clip_into(plant.strut_position_m, position),
+            "Velocity": protocol.clip_into(plant.strut_velocity_mps, velocity),
+            "Force": protocol.clip_into(plant.strut_force_n, force),
             "StrutState": self.state,
         }
 
@@ -570,7 +560,7 @@ class SimStrutEcu(_SimEcu):
         if due is None or now_s >= due - _TIME_EPS_S:
             name = protocol.STRUT_DRIVE
             self._send_frame(name, self._drive_id, {
-                "DriveCurrent": _saturate(self.drive_current_a, self._drive_bounds),
+                "DriveCurrent": protocol.clip_into(self.drive_current_a, self._drive_bounds),
                 protocol.COUNTER_SIGNAL: self._drive_counter.next()}, now_s)
             self._next_drive_s = _next_due(due, now_s, self.drive_period_s)
             self.drive_count += 1
@@ -692,9 +682,9 @@ class SimVehicleStrutEcu(SimStrutEcu):
         plant, name = self.plant, protocol.STRUT_TRAVEL
         travel, vertical, horizontal = self._travel_bounds
         signals = {
-            "SuspensionTravel": _saturate(plant.suspension_travel_m, travel),
-            "VerticalForce": _saturate(plant.vertical_force_n, vertical),
-            "HorizontalForce": _saturate(plant.strut_force_n, horizontal),
+            "SuspensionTravel": protocol.clip_into(plant.suspension_travel_m, travel),
+            "VerticalForce": protocol.clip_into(plant.vertical_force_n, vertical),
+            "HorizontalForce": protocol.clip_into(plant.strut_force_n, horizontal),
             protocol.COUNTER_SIGNAL: self._travel_counter.next(),
         }
         self._send_frame(name, self._travel_id, signals, now_s)

@@ -836,8 +836,9 @@ class _ChunkPlan:
 
 def _batch_bounds(plan: "_ChunkPlan", batch: int) -> np.ndarray:
     """The first chunk of each batch of the plan: at most `batch` chunks, and a new batch where
-    the uncompressed data announced since the batch began pass :data:`BATCH_MAX_BYTES` (so a batch
-    holds at most that plus one chunk, whatever the chunks' size)."""
+    the running total of the uncompressed data announced before a chunk crosses a multiple of
+    :data:`BATCH_MAX_BYTES` (so a batch holds at most that plus one chunk, whatever the chunks'
+    size)."""
     n = len(plan)
     usable = np.where((plan.uncompressed_size >= 0) & (plan.uncompressed_size <= MAX_CHUNK_UNCOMPRESSED_BYTES),
                       plan.uncompressed_size, 0)

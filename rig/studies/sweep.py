@@ -8,7 +8,10 @@ evaluates the points serially in-process (``workers=1``), on a loopback-only
 (``workers=None``, the default, or ``workers=N``), or on an existing Dask cluster
 (``scheduler="tcp://HOST:PORT"``). Results are appended to a JSON-lines cache as they arrive, so
 a rerun skips the points already computed and a killed sweep loses at most the points in flight.
-:func:`write_sweep_outputs` writes the curves as CSV, JSON and a PNG figure, one subplot per
+The local cluster's workers take one point at a time, longest first, and a worker that has
+closed normally ends with ``os._exit(0)`` once its logging and standard streams are flushed
+(:func:`dask_setup`): no Python teardown, and no ``atexit`` handler registered before the
+worker's own runs (a point function must not rely on one). :func:`write_sweep_outputs` writes the curves as CSV, JSON and a PNG figure, one subplot per
 response and one line per case (compare several cases in one figure, like figures 2-7..2-9 and
 4-14..4-16 of the dissertation). The machinery (cache, workers, progress) takes other kinds of
 point too: ``run_sweep(..., point_type=...)`` with a class that has ``COLUMNS``, ``from_record``,

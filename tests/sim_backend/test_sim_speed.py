@@ -157,8 +157,11 @@ def test_plant_and_daq_in_one_call_are_bit_for_bit_the_two_calls(overrun):
 def test_plant_and_daq_in_one_call_refuse_nan_and_a_stopped_stream():
     plant, daq = RigPlant(), SimulatedDaq(NAMES, 5000.0, SENSORS, seed=0)
     rows = np.arange(3, dtype=np.int64)
+    reference = RigPlant()
+    reference.advance(5)
     with pytest.raises(DaqError, match="not running"):
         plant.advance_sampled(5, daq, rows, 9.80665)
+    assert np.array_equal(plant._v, reference._v)  # the plant moved, as advance + append_accel_g
     daq.start()
     plant._v[:13] = np.nan  # a diverged state
     with pytest.raises(DaqConfigError, match="NaN"):
