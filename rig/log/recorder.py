@@ -38,7 +38,7 @@ from rig.errors import RunLogError
 from rig.log import daq_proto, record_proto
 from rig.log.mcap_writer import McapWriter
 from rig.log.records import ZSTD_AVAILABLE
-from rig.log.writer_process import CLOSE, RECORDS, WriterProcess, pack
+from rig.log.writer_process import CLOSE, RECORDS, RECORDS_MARKED, WriterProcess, pack
 from rig.log.topics import (
     ACCEL_SUFFIX,
     CAN_FRAMES,
@@ -161,9 +161,11 @@ def encode_record(record: Mapping[str, Any]) -> bytes:
 
 
 def _plain(value: Any) -> Any:
-    """`value` as plain Python values, which :mod:`marshal` writes faithfully: numpy values and
-    arrays by ``tolist``, subclasses of float, int and str as those (marshal would write a numpy
-    value as its raw bytes)."""
+    """`value` as plain Python values, which :mod:`marshal` writes faithfully and the writer's
+    encoders see as they see `value`: numpy values and arrays by ``tolist``, subclasses of dict,
+    list, float, int and str (an ``OrderedDict``, an ``IntEnum``, a str enum) as those, any other
+    object orjson writes (a datetime, an Enum, a dataclass, a UUID) as the JSON value orjson
+    writes for it (marshal would write a numpy value as its raw bytes and refuses the others)."""
     if isinstance(value, dict):
         return {_plain(k): _plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -172,13 +174,20 @@ def _plain(value: Any) -> Any:
     if value is None or isinstance(value, bool):
         return value
     if isinstance(value, float):
-        return float(value)
+        return float.__float__(value)
     if isinstance(value, int):
-        return int(value)
+        return int.__int__(value)
     if isinstance(value, str):
-        return str(value)
+        return str.__str__(value)  # a str enum's text is its value, as orjson writes it (not str(): "Mode.A")
     tolist = getattr(value, "tolist", None)
-    return _plain(tolist()) if tolist is not None else value
+    if tolist is not None:
+        return _plain(tolist())
+    if orjson is not None:
+        try:
+            return orjson.loads(orjson.dumps(value, option=_ORJSON_OPTIONS))
+        except TypeError:
+            pass  # not JSON either: the child counts it as the thread would (an encode error)
+    return value
 
 
 def _metadata_str(key: str, value: Any) -> str:
@@ -318,9 +327,13 @@ class RunRecorder:
         self._process: WriterProcess | None = None
         # what the writer process's feeder sends as values, not as JSON text (packable)
         self._raw_topics = frozenset({DAQ_ACCEL, RUN_SUMMARY, *(PROTO_TOPICS if version == "3" else ())})
+        self._sent_count = 0  # the writer process's feeder: records in the frames the child took
         if writer == "thread":
             self._set_up_file(config_yaml, chunk_size)
         else:
+            # the feeder encodes a binary status record marshal refuses (_converted)
+            self._proto_encoders = ({topic: codec.encoder(encode_record) for topic, codec in PROTO_TOPICS.items()}
+                                    if version == "3" else {})
             self._start_process(config_yaml, chunk_size)
         self._thread = threading.Thread(target=self._run, name=f"RunRecorder({os.path.basename(self.path)})", daemon=True)
         self._thread.start()
@@ -384,9 +397,20 @@ class RunRecorder:
         rec._set_up_file(config_yaml, chunk_size)
         return rec
 
-    def write_records(self, items: list, dropped_by_caller: int, max_queue_depth: int) -> None:
+    def write_records(self, items: list, dropped_by_caller: int, max_queue_depth: int, marked: bool = False) -> None:
         """The writer process: encode and write `items` ``(topic, time_s, record)`` in order, as
         the writer thread does; the parent's counters go into the summary's ``recorder`` stats.
+
+        Parameters
+        ----------
+        items : list
+            The frame's records (:meth:`packable`).
+        dropped_by_caller : int
+            Records the parent's :meth:`write` dropped so far.
+        max_queue_depth : int
+            The parent's largest queue depth so far, records.
+        marked : bool
+            Some records are the feeder's error messages (str): counted as encode errors, in order.
 
         Raises
         ------
@@ -394,7 +418,21 @@ class RunRecorder:
             The file cannot be written (disk full, ...).
         """
         self._dropped_by_caller, self.max_queue_depth = dropped_by_caller, max_queue_depth
-        self._write_batch(len(items), iter(items).__next__)
+        if not marked:
+            self._write_batch(len(items), iter(items).__next__)
+            return
+        start = 0
+        for i, (topic, time_s, record) in enumerate(items):
+            if type(record) is str:
+                self._write_batch(i - start, iter(items[start:i]).__next__)
+                self._encode_failed(topic, time_s, record)
+                start = i + 1
+        self._write_batch(len(items) - start, iter(items[start:]).__next__)
+
+    def flush_mark(self):
+        """The writer process: the log time of the last chunk flush, s (None before the first
+        record); it changes when chunks were closed into the file."""
+        return self._last_flush_time_s
 
     def discard(self, n_records: int) -> None:
         """The writer process, after an error: count `n_records` received records as dropped."""
@@ -527,8 +565,7 @@ class RunRecorder:
                     drain(depth)  # what is queued now, in one tight loop
                 elif self._closing:
                     if self._process is not None:
-                        self._process.send(pack(CLOSE, None, self._dropped_by_caller + self._dropped_by_writer,
-                                                self.max_queue_depth))
+                        self._process.send(pack(CLOSE, None, self._dropped_by_caller, self.max_queue_depth))
                     break
                 else:
                     # poll: an Event per write would cost the loop thread a lock round trip
@@ -543,36 +580,73 @@ class RunRecorder:
 
     def _send(self, depth: int) -> None:
         """The writer process's feeder: the next `depth` queued records to the child, in frames
-        of at most :data:`FRAME_RECORDS` records."""
+        of at most :data:`FRAME_RECORDS` records. A frame the child did not take (it has gone)
+        is counted as dropped."""
         popleft, send = self._queue.popleft, self._process.send
         while depth > 0:
             n = min(depth, FRAME_RECORDS)
             depth -= n
-            send(self._frame([popleft() for _ in range(n)]))
+            frame = self._frame([popleft() for _ in range(n)])
+            try:
+                send(frame)
+            except BaseException:
+                self._dropped_by_writer += n  # the frame in hand: neither written nor queued
+                raise
+            self._sent_count += n
 
     def _frame(self, items: list) -> bytes:
-        packed = self.packable(items)
+        packed, marked = self.packable(items)
         try:
-            return pack(RECORDS, packed, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
-        except ValueError:  # a value marshal cannot write (an object, a function)
+            return pack(RECORDS_MARKED if marked else RECORDS, packed, self._dropped_by_caller, self.max_queue_depth)
+        except ValueError:  # a value marshal cannot write (an enum, a dict subclass, an object, a function)
             pass
         sendable = []
         for item in packed:  # one record that cannot be packed must not lose its neighbours
             try:
                 pack(RECORDS, [item])
-            except ValueError as e:
-                self._encode_failed(item[0], item[1], e)
-                continue
+            except ValueError:
+                item = self._converted(*item)
             sendable.append(item)
-        return pack(RECORDS, sendable, self._dropped_by_caller + self._dropped_by_writer, self.max_queue_depth)
+        return pack(RECORDS_MARKED, sendable, self._dropped_by_caller, self.max_queue_depth)
 
-    def packable(self, items: list) -> list:
+    def _converted(self, topic: str, time_s: float, record: Any) -> tuple:
+        """The feeder: a record marshal refuses as the writer's encoders would see it: a binary
+        status channel's record encoded here (its encoder tells a str subclass from a str),
+        any other record as plain values (:func:`_plain`); a record that is still not plain
+        becomes the child's mark of an encode error (its message, a str)."""
+        if topic in self._proto_encoders and isinstance(record, Mapping):
+            full = record if record.get("time_s") == time_s else {"time_s": time_s, **record, "time_s": time_s}
+            try:
+                return topic, time_s, self._proto_encoders[topic](full)
+            except (TypeError, ValueError, OverflowError, KeyError, struct.error) as e:
+                return topic, time_s, str(e)
+        record = _plain(record)
+        try:
+            pack(RECORDS, [(topic, time_s, record)])
+        except ValueError as e:
+            try:
+                encode_record(record)
+            except (TypeError, ValueError, OverflowError) as why:  # the thread's message
+                e = why
+            return topic, time_s, str(e)
+        return topic, time_s, record
+
+    def packable(self, items: list) -> tuple[list, bool]:
         """The writer process's feeder: `items` ``(topic, time_s, record)`` as the frame carries
         them: a JSON channel's record that carries its time as its JSON text (what the writer
         would encode), any other record as plain values (numpy values and subclasses of
         builtins converted, so that :mod:`marshal` writes them faithfully). A JSON record that
-        cannot be encoded is counted (``encode_errors``) and left out."""
-        raw, dumps, out = self._raw_topics, orjson.dumps, []
+        cannot be encoded becomes its error message (a str), which the child counts as the
+        thread would (``encode_errors``, ``first_encode_error``, ``dropped_records``).
+
+        Returns
+        -------
+        items : list
+            The frame's items.
+        marked : bool
+            True when some item is an error message.
+        """
+        raw, dumps, out, marked = self._raw_topics, orjson.dumps, [], False
         for item in items:
             topic, time_s, record = item
             if type(time_s) is not float or type(topic) is not str:  # e.g. a numpy time
@@ -587,7 +661,8 @@ class RunRecorder:
                 try:
                     data = encode_record(record)
                 except (TypeError, ValueError, OverflowError) as e:
-                    self._encode_failed(topic, time_s, e)
+                    out.append((topic, time_s, str(e)))
+                    marked = True
                     continue
                 out.append((topic, time_s, data))
                 continue
@@ -595,7 +670,7 @@ class RunRecorder:
                 out.append(item)
             else:
                 out.append((topic, time_s, data))
-        return out
+        return out, marked
 
     def _encode_failed(self, topic: str, time_s: Any, error: BaseException) -> None:
         self._dropped_by_writer += 1
@@ -704,7 +779,7 @@ class RunRecorder:
                 self._encode_failed(topic, time_s, e)
                 return
             channel_id = self._channel_id(topic, {})
-            self._fast[topic] = (channel_id, encode_record)
+            self._fast[topic] = (channel_id, self._proto_encoders.get(topic, encode_record))
             self._append(channel_id, log_time_ns, record, time_s)
             return
         fast = self._fast.get(topic)
@@ -783,7 +858,8 @@ class RunRecorder:
         self._closing = True
         self._room = 0
         self._wake.set()
-        self._thread.join()
+        if self._process is None:
+            self._thread.join()
         self._closed = True
         if self._process is not None:
             self._end_process()
@@ -809,15 +885,27 @@ class RunRecorder:
             raise RunLogError(f"{self.path}: writing the run log failed: {self.error}") from self.error
 
     def _end_process(self) -> None:
-        """Wait for the child to finish the file; take its counters."""
+        """Wait for the child to finish the file (killing it if its pipe stays full); take its
+        counters: its final report, or, if it died, its last progress report (every record the
+        child took but did not report written is counted as dropped)."""
+        self._thread.join(self._process.end_timeout_s)
+        if self._thread.is_alive():  # the child stopped reading: its pipe is full
+            self._process.kill()  # the feeder's write then fails (EPIPE) and it ends
+            self._child_failed(f"the writer process did not take the log within {self._process.end_timeout_s:g} s")
+            self._thread.join(self._process.end_timeout_s)
         result = self._process.close()
         if result is None:
             self._child_failed("the writer process ended without finishing the log")
+            progress = self._process.progress
+            self.written_count = int(progress["written_records"])
+            self.encode_errors = int(progress["encode_errors"])
+            self.first_encode_error = progress["first_encode_error"]
+            self._dropped_by_writer += self._sent_count - self.written_count
             return
         self.written_count = int(result["written_records"])
         self._dropped_by_writer += int(result["dropped_by_writer"])
-        self.encode_errors += int(result["encode_errors"])
-        self.first_encode_error = self.first_encode_error or result["first_encode_error"]
+        self.encode_errors = int(result["encode_errors"])  # the feeder's too (its marks)
+        self.first_encode_error = result["first_encode_error"]
         self.child_cpu_s = float(result["cpu_s"])
         self.child_start_cpu_s = float(result["start_cpu_s"])
         if result["error"] is not None:

@@ -18,7 +18,7 @@ import time
 
 from rig.errors import RunLogError
 from rig.log.recorder import RunRecorder
-from rig.log.writer_process import CLOSE, HEAD, INIT, unpack
+from rig.log.writer_process import CLOSE, HEAD, INIT, RECORDS_MARKED, unpack
 
 
 def _read_frame(stream):
@@ -49,7 +49,10 @@ def main(fd: int) -> int:
     try:
         return serve(fd)
     except Exception as e:  # noqa: BLE001 - a bug or a broken frame: the parent reports it in one line
-        _report("error", f"the writer process failed: {type(e).__name__}: {e}")
+        try:
+            _report("error", f"the writer process failed: {type(e).__name__}: {e}")
+        except Exception:  # noqa: BLE001 - the parent has gone: nobody to tell
+            pass
         return 1
 
 
@@ -66,6 +69,7 @@ def serve(fd: int) -> int:
     stdin = sys.stdin.buffer
     frame = _read_frame(stdin)
     if frame is None or frame[0] != INIT:
+        _report("error", "the writer process received no INIT frame")
         return 1
     init = unpack(INIT, frame[4])
     try:
@@ -77,6 +81,7 @@ def serve(fd: int) -> int:
     sys.stdout.write("ready\n")
     sys.stdout.flush()
     error = None
+    flushed_at = rec.flush_mark()
     while True:
         frame = _read_frame(stdin)
         if frame is None:  # no CLOSE: the loop's process died; keep what was received
@@ -101,7 +106,12 @@ def serve(fd: int) -> int:
             rec.discard(n)
             continue
         try:
-            rec.write_records(unpack(kind, payload), dropped, depth)
+            rec.write_records(unpack(kind, payload), dropped, depth, kind == RECORDS_MARKED)
         except Exception as e:  # noqa: BLE001 - the disk is full, ...: the parent reports it in one line
             error = str(e)
             _report("error", error)
+            continue
+        if rec.flush_mark() != flushed_at:  # chunks closed into the file: the parent's count if this process dies
+            flushed_at = rec.flush_mark()
+            _report("written", {"written_records": rec.written_count, "dropped_by_writer": rec.dropped_count - dropped,
+                                "encode_errors": rec.encode_errors, "first_encode_error": rec.first_encode_error})

@@ -44,7 +44,7 @@ except ImportError:  # pragma: no cover
 HEAD = struct.Struct("<BIQQI")
 """Frame head: kind, number of records, records dropped by the caller, largest queue depth, payload bytes."""
 
-INIT, RECORDS, CLOSE = 1, 3, 4
+INIT, RECORDS, CLOSE, RECORDS_MARKED = 1, 3, 4, 5
 
 START_TIMEOUT_S = 120.0
 """How long the recorder waits for the child to have written the file's header, s (a loaded
@@ -57,12 +57,36 @@ PIPE_BYTES = 1 << 20
 """The pipe's capacity asked for (Linux ``F_SETPIPE_SZ``), bytes: about a second of records."""
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-_CHILD = ("import sys; sys.path.insert(0, sys.argv[1]); "
-          "from rig.log.writer_child import main; sys.exit(main(int(sys.argv[2])))")
+# the child's bootstrap: a failure to start (an import, a bad argument) is one ``error`` line, no traceback
+_CHILD = """import sys
+try:
+    sys.path.insert(0, sys.argv[1])
+    from rig.log.writer_child import main
+    fd = int(sys.argv[2])
+except BaseException as e:
+    import json
+    sys.stdout.write("error " + json.dumps(f"the writer process cannot start: {type(e).__name__}: {e}") + "\\n")
+    sys.stdout.flush()
+    sys.exit(1)
+sys.exit(main(fd))
+"""
 
 
 def pack(kind: int, items, dropped_by_caller: int = 0, max_queue_depth: int = 0) -> bytes:
     """One frame: `items` (a list of records, or the INIT dict; None for CLOSE) packed for the child.
+
+    Parameters
+    ----------
+    kind : int
+        ``INIT``, ``RECORDS``, ``RECORDS_MARKED`` (some records are the feeder's error
+        messages, str) or ``CLOSE``.
+    items : list or dict or None
+        The records ``(topic, time_s, record or its JSON bytes or an error message)``, the
+        INIT dict, or None (CLOSE).
+    dropped_by_caller : int
+        Records the recorder's ``write`` dropped so far.
+    max_queue_depth : int
+        The recorder queue's largest depth so far, records.
 
     Returns
     -------
@@ -80,8 +104,21 @@ def pack(kind: int, items, dropped_by_caller: int = 0, max_queue_depth: int = 0)
 
 
 def unpack(kind: int, payload: bytes):
-    """The items of a frame's payload (see :func:`pack`)."""
-    if kind in (RECORDS, INIT):
+    """The items of a frame's payload (see :func:`pack`).
+
+    Parameters
+    ----------
+    kind : int
+        The frame's kind (its head's first field).
+    payload : bytes
+        The frame's payload.
+
+    Returns
+    -------
+    list or dict or None
+        The records (RECORDS, RECORDS_MARKED), the INIT dict, or None (CLOSE).
+    """
+    if kind in (RECORDS, RECORDS_MARKED, INIT):
         return marshal.loads(payload)
     return None
 
@@ -113,6 +150,11 @@ class WriterProcess:
         self.result: dict | None = None
         """The child's final report (``done``), once :meth:`close` has returned."""
         self.start_error: str | None = None
+        self.progress = {"written_records": 0, "dropped_by_writer": 0, "encode_errors": 0, "first_encode_error": None}
+        """The child's last progress report (``written``, at each of its chunk flushes)."""
+        self.end_timeout_s = END_TIMEOUT_S
+        """How long :meth:`close` (and the recorder's wait for its feeder) waits, s."""
+        self._killed = False
         self._proc = subprocess.Popen([sys.executable, "-c", _CHILD, _ROOT, str(fd)], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, pass_fds=(fd,), start_new_session=True, close_fds=True)
         self._out = self._proc.stdin.fileno()
@@ -130,6 +172,17 @@ class WriterProcess:
             self.start_error = f"the writer process did not start within {START_TIMEOUT_S:g} s"
         if self.start_error is not None:
             self.kill()
+            self._release()
+
+    def _release(self) -> None:
+        """Close the pipes once the listener has ended (the child has gone): no descriptor or thread is left."""
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        self._listener.join(self.end_timeout_s)
+        if not self._listener.is_alive():  # never under the listener's read
+            self._proc.stdout.close()
 
     @property
     def pid(self) -> int:
@@ -161,31 +214,40 @@ class WriterProcess:
                     self._ready.set()
                 else:
                     self._on_error(message)
+            elif word == "written":
+                self.progress = json.loads(rest)
             elif word == "done":
                 self.result = json.loads(rest)
         code = self._proc.wait()
         if not self._ready.is_set():
             self.start_error = self.start_error or f"the writer process exited at start (code {code})"
             self._ready.set()
-        elif self.result is None:
+        elif self.result is None and not self._killed:  # (a kill has reported its reason)
             self._on_error(f"the writer process ended unexpectedly (code {code})")
         self._done.set()
 
     def close(self) -> dict | None:
-        """Ask the child to finish the file (after what was sent); wait for it; returns its report."""
+        """Ask the child to finish the file (after what was sent) and wait for it, at most
+        :attr:`end_timeout_s` (then it is killed); close the pipes.
+
+        Returns
+        -------
+        dict or None
+            The child's final report (``done``), or None if it ended without one.
+        """
         try:
             self._proc.stdin.close()  # EOF after the CLOSE frame the caller sent
         except OSError:
             pass
-        if not self._done.wait(END_TIMEOUT_S):
+        if not self._done.wait(self.end_timeout_s):
+            self._on_error(f"the writer process did not finish the log within {self.end_timeout_s:g} s")
             self.kill()
-            self._on_error(f"the writer process did not finish the log within {END_TIMEOUT_S:g} s")
-            self._done.wait(10)
-        self._proc.stdout.close()
+        self._release()
         return self.result
 
     def kill(self) -> None:
         """End the child at once (the file is left as a killed run's)."""
+        self._killed = True
         try:
             self._proc.kill()
         except OSError:
