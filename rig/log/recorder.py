@@ -890,8 +890,8 @@ class RunRecorder:
         child took but did not report written is counted as dropped)."""
         self._thread.join(self._process.end_timeout_s)
         if self._thread.is_alive():  # the child stopped reading: its pipe is full
-            self._process.kill()  # the feeder's write then fails (EPIPE) and it ends
             self._child_failed(f"the writer process did not take the log within {self._process.end_timeout_s:g} s")
+            self._process.kill()  # the feeder's write then fails (EPIPE) and it ends
             self._thread.join(self._process.end_timeout_s)
         result = self._process.close()
         if result is None:

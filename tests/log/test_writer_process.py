@@ -3,8 +3,17 @@ as the writer thread, its errors in one line, its end with the run, and a killed
 
 from __future__ import annotations
 
+import collections
+import dataclasses
+import datetime
+import enum
+import json
 import os
 import resource
+import signal
+import subprocess
+import sys
+import threading
 import time
 
 import numpy as np
@@ -12,6 +21,7 @@ import pytest
 
 from rig.config import load_config
 from rig.errors import RunLogError
+from rig.log import writer_process
 from rig.log.reader import RunLog
 from rig.log.recorder import RunRecorder
 from rig.log.recover import recover_log
@@ -40,6 +50,53 @@ def test_the_writer_process_writes_the_writer_threads_file_byte_for_byte(tmp_pat
     assert process.stats() == thread.stats() and process.written_count > 40 * 7
     assert process.child_cpu_s > 0 and thread.child_cpu_s is None
     assert _gone(process.writer_pid)  # the child never outlives the recorder's close
+    # records orjson writes but marshal refuses, and one neither can: the same bytes again
+    # (the summary's and the metadata's encode_errors and dropped_records included)
+    with pytest.warns(RuntimeWarning, match="1 record"):
+        thread = _unusual_records(tmp_path / "thread_odd.mcap", "thread")
+    with pytest.warns(RuntimeWarning, match="1 record"):
+        process = _unusual_records(tmp_path / "process_odd.mcap", "process")
+    assert (tmp_path / "thread_odd.mcap").read_bytes() == (tmp_path / "process_odd.mcap").read_bytes()
+    assert process.stats() == thread.stats() and process.written_count == 7 and process.encode_errors == 1
+    assert process.first_encode_error == thread.first_encode_error
+    with RunLog.open(tmp_path / "process_odd.mcap") as log:
+        summary = log.records("/run/summary")[0]
+        assert summary["recorder"]["encode_errors"] == 1 and summary["when"] == "2026-01-01T00:00:00"
+        assert log.records("/motor/status")[0]["state"] == "run" and log.records("/phase")[0]["mode"] == 1
+
+
+class _Mode(enum.IntEnum):
+    SWEEP = 1
+
+
+class _State(str, enum.Enum):
+    RUN = "run"
+
+
+class _Record(dict):
+    pass
+
+
+@dataclasses.dataclass
+class _Gain:
+    kp: float
+    state: _State
+
+
+def _unusual_records(path, writer):
+    """An IntEnum, a str enum, a plain Enum's value, a dict subclass, an OrderedDict, a datetime
+    and a dataclass, on a JSON channel, a binary status channel and the summary; a function."""
+    with RunRecorder(path, START_NS, META, CONFIG, writer=writer, queue_size=1, on_full="block") as rec:
+        rec.write("/phase", 0.001, {"name": "excite", "mode": _Mode.SWEEP})
+        rec.write("/phase", 0.002, _Record(time_s=0.002, name=_State.RUN))
+        rec.write("/phase", 0.003, collections.OrderedDict(time_s=0.003, name="x", gain=_Gain(0.5, _State.RUN)))
+        rec.write("/phase", 0.004, {"time_s": 0.004, "name": "y", "event": print})  # neither: an encode error
+        for k, state in enumerate((_State.RUN, "run", _State.RUN)):
+            rec.write("/motor/status", 0.001 * k, {"time_s": 0.001 * k, "crank_angle_rad": 0.1, "crank_speed_rad_s": 1.0,
+                                                   "current_a": 0.5, "state": state, "fault_code": _Mode.SWEEP,
+                                                   "counter": k, "age_s": 0.0})
+        rec.write("/run/summary", 0.01, {"result": "pass", "when": datetime.datetime(2026, 1, 1), "mode": _Mode.SWEEP})
+    return rec
 
 
 def _odd_records(path, writer):
@@ -102,8 +159,74 @@ def test_a_full_disk_in_the_writer_process_is_one_run_log_error(tmp_path):
 
 
 def test_a_file_the_child_cannot_set_up_is_refused_at_start(tmp_path):
+    fds, threads = len(os.listdir("/proc/self/fd")), threading.active_count()
     with pytest.raises(RunLogError, match=r"cannot write the run log: .*No space left"):
         RunRecorder("/dev/full", START_NS, META, CONFIG, writer="process")
+    assert len(os.listdir("/proc/self/fd")) == fds and threading.active_count() == threads  # no pipe, no listener left
+
+
+def test_a_child_that_cannot_start_says_why_in_one_line_without_a_traceback():
+    child = subprocess.run([sys.executable, "-c", writer_process._CHILD, writer_process._ROOT, "not-a-descriptor"],
+                           stdin=subprocess.DEVNULL, capture_output=True, timeout=120)
+    assert child.returncode == 1 and child.stderr == b""
+    word, _, reason = child.stdout.decode().rstrip("\n").partition(" ")
+    assert word == "error" and "\n" not in reason
+    assert json.loads(reason).startswith("the writer process cannot start: ValueError: invalid literal")
+
+
+def test_close_kills_a_child_that_stopped_reading_and_counts_every_record(tmp_path, monkeypatch):
+    """SIGSTOP the child and fill its pipe: close still returns (it waits END_TIMEOUT_S for the
+    feeder, then kills the child), with one error line, and every record is written or dropped."""
+    monkeypatch.setattr(writer_process, "END_TIMEOUT_S", 1.0)
+    rec = RunRecorder(tmp_path / "stopped.mcap", START_NS, META, CONFIG, writer="process")
+    os.kill(rec.writer_pid, signal.SIGSTOP)
+    try:
+        n = 4000  # 4 MB of distinct text: more than the pipe holds (1 MiB), so the feeder waits in its write
+        assert all(rec.write("/loop/timing", k / 1000, {"tick": k, "pad": f"{k}" + "x" * 1000}) for k in range(n))
+        errors = []
+
+        def close():
+            try:
+                rec.close()
+            except RunLogError as e:
+                errors.append(str(e))
+
+        closing = threading.Thread(target=close, daemon=True)
+        closing.start()
+        closing.join(120)  # a generous bound: without the kill, close never returns
+        assert not closing.is_alive(), "close() hangs on a child that stopped reading"
+    finally:
+        if not _gone(rec.writer_pid):
+            os.kill(rec.writer_pid, signal.SIGKILL)
+    assert len(errors) == 1 and "did not take the log within 1 s" in errors[0] and "\n" not in errors[0]
+    assert _gone(rec.writer_pid)
+    stats = rec.stats()
+    assert stats["written_records"] + stats["dropped_records"] == n and stats["dropped_records"] > 0
+
+
+def test_after_the_child_died_the_counts_are_what_it_reported_and_what_was_lost(tmp_path):
+    """The child writes and reports (at its chunk flushes), then is killed: the records it
+    reported are counted written, every other one (the pipe, the frame in hand, the queue) dropped."""
+    rec = RunRecorder(tmp_path / "died.mcap", START_NS, META, CONFIG, writer="process", flush_period_s=0.01)
+    n = 0
+    deadline = time.monotonic() + 60
+    while rec._process.progress["written_records"] == 0 and time.monotonic() < deadline:
+        rec.write("/loop/timing", n / 1000, {"tick": n})
+        n += 1
+        if n % 50 == 0:
+            time.sleep(0.001)
+    reported = rec._process.progress["written_records"]
+    assert reported > 0
+    os.kill(rec.writer_pid, signal.SIGKILL)
+    deadline = time.monotonic() + 60
+    while rec.error is None and time.monotonic() < deadline:  # the feeder's next write fails
+        n += rec.write("/loop/timing", n / 1000, {"tick": n})
+        time.sleep(0.001)
+    n += sum(rec.write("/loop/timing", (n + k) / 1000, {"tick": n + k}) is False for k in range(10))  # refused, counted
+    with pytest.raises(RunLogError, match="ended unexpectedly"):
+        rec.close()
+    stats = rec.stats()
+    assert stats["written_records"] >= reported and stats["written_records"] + stats["dropped_records"] == n
 
 
 def test_the_config_key_selects_the_writer_by_clock():
