@@ -10,7 +10,10 @@ the child reads it): a JSON channel's record as the JSON text the recorder write
 blocks, the binary status channels, the summary) as its values, after a type check (``orjson``
 without its numpy option refuses numpy values, bytes and float subclasses, which marshal would
 write as raw bytes; those records are converted to plain values first,
-:meth:`rig.log.recorder.RunRecorder.packable`). The feeder writes the frame to the child's
+:meth:`rig.log.recorder.RunRecorder.packable`; a record marshal refuses, e.g. one holding an
+enum, a dict subclass or a datetime, is converted as the writer's encoders see it, and a record
+the feeder cannot encode goes as its error message, counted by the child as the thread counts
+it). The feeder writes the frame to the child's
 standard input; the child (:mod:`rig.log.writer_child`) writes the records with the recorder's
 own code (protobuf, MCAP records, zstd, CRC-32), so the file is the one the in-thread writer
 writes, byte for byte. The pipe's ``write`` waits without the interpreter lock.
@@ -18,12 +21,17 @@ writes, byte for byte. The pipe's ``write`` waits without the interpreter lock.
 Frames (parent -> child, standard input): a head ``<BIQQI`` (kind, records, records dropped by
 the caller so far, the queue's largest depth so far, payload bytes) and the payload. Kinds:
 ``INIT`` (a dict: how to set the file up), ``RECORDS`` (a list of ``(topic, time_s, record
-or its JSON bytes)``), ``CLOSE`` (no payload: finish the file). Reports (child -> parent,
-standard output): one line each, ``ready``, ``error <JSON text>`` or ``done <JSON object>``.
+or its JSON bytes)``), ``RECORDS_MARKED`` (the same, some records being the feeder's error
+messages, str), ``CLOSE`` (no payload: finish the file). Reports (child -> parent, standard
+output): one line each, ``ready``, ``error <JSON text>``, ``written <JSON object>`` (its
+counters, after each chunk flush: the parent's counts if the child dies) or ``done <JSON
+object>``. The child never prints a traceback: a failure to start is an ``error`` line too.
 
 When the loop's process dies (SIGKILL), the child reads what is left in the pipe, closes its
 open chunks into the file, and exits without the summary: the file is then a killed run's,
-for ``rig recover``, with every record the pipe held.
+for ``rig recover``, with every complete frame the pipe held (a frame cut by the kill is
+discarded whole). When the child stops reading (it was stopped, its disk hangs), the
+recorder's close waits :data:`END_TIMEOUT_S` for its feeder, then kills the child.
 """
 
 from __future__ import annotations
