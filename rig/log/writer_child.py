@@ -32,9 +32,13 @@ def _read_frame(stream):
     return kind, n, dropped, depth, payload
 
 
-def _report(word: str, value) -> None:
-    sys.stdout.write(f"{word} {json.dumps(value)}\n")
-    sys.stdout.flush()
+def _report(word: str, value=None) -> None:
+    """One line to the parent; nothing if it has gone (no buffer left for the exit to fail on)."""
+    line = word if value is None else f"{word} {json.dumps(value)}"
+    try:
+        os.write(sys.stdout.fileno(), (line + "\n").encode("utf-8"))
+    except OSError:
+        pass  # the parent has died: its pipe is closed; the file is what matters now
 
 
 def main(fd: int) -> int:
@@ -49,10 +53,7 @@ def main(fd: int) -> int:
     try:
         return serve(fd)
     except Exception as e:  # noqa: BLE001 - a bug or a broken frame: the parent reports it in one line
-        try:
-            _report("error", f"the writer process failed: {type(e).__name__}: {e}")
-        except Exception:  # noqa: BLE001 - the parent has gone: nobody to tell
-            pass
+        _report("error", f"the writer process failed: {type(e).__name__}: {e}")
         return 1
 
 
@@ -78,8 +79,7 @@ def serve(fd: int) -> int:
         _report("error", str(e))
         return 1
     start_cpu_s = time.process_time()  # the interpreter's start and the imports
-    sys.stdout.write("ready\n")
-    sys.stdout.flush()
+    _report("ready")
     error = None
     flushed_at = rec.flush_mark()
     while True:
