@@ -18,7 +18,7 @@ import time
 
 from rig.errors import RunLogError
 from rig.log.recorder import RunRecorder
-from rig.log.writer_process import CLOSE, HEAD, INIT, unpack
+from rig.log.writer_process import CLOSE, HEAD, INIT, RECORDS_MARKED, unpack
 
 
 def _read_frame(stream):
@@ -32,9 +32,13 @@ def _read_frame(stream):
     return kind, n, dropped, depth, payload
 
 
-def _report(word: str, value) -> None:
-    sys.stdout.write(f"{word} {json.dumps(value)}\n")
-    sys.stdout.flush()
+def _report(word: str, value=None) -> None:
+    """One line to the parent; nothing if it has gone (no buffer left for the exit to fail on)."""
+    line = word if value is None else f"{word} {json.dumps(value)}"
+    try:
+        os.write(sys.stdout.fileno(), (line + "\n").encode("utf-8"))
+    except OSError:
+        pass  # the parent has died: its pipe is closed; the file is what matters now
 
 
 def main(fd: int) -> int:
@@ -66,6 +70,7 @@ def serve(fd: int) -> int:
     stdin = sys.stdin.buffer
     frame = _read_frame(stdin)
     if frame is None or frame[0] != INIT:
+        _report("error", "the writer process received no INIT frame")
         return 1
     init = unpack(INIT, frame[4])
     try:
@@ -74,9 +79,9 @@ def serve(fd: int) -> int:
         _report("error", str(e))
         return 1
     start_cpu_s = time.process_time()  # the interpreter's start and the imports
-    sys.stdout.write("ready\n")
-    sys.stdout.flush()
+    _report("ready")
     error = None
+    flushed_at = rec.flush_mark()
     while True:
         frame = _read_frame(stdin)
         if frame is None:  # no CLOSE: the loop's process died; keep what was received
@@ -101,7 +106,12 @@ def serve(fd: int) -> int:
             rec.discard(n)
             continue
         try:
-            rec.write_records(unpack(kind, payload), dropped, depth)
+            rec.write_records(unpack(kind, payload), dropped, depth, kind == RECORDS_MARKED)
         except Exception as e:  # noqa: BLE001 - the disk is full, ...: the parent reports it in one line
             error = str(e)
             _report("error", error)
+            continue
+        if rec.flush_mark() != flushed_at:  # chunks closed into the file: the parent's count if this process dies
+            flushed_at = rec.flush_mark()
+            _report("written", {"written_records": rec.written_count, "dropped_by_writer": rec.dropped_count - dropped,
+                                "encode_errors": rec.encode_errors, "first_encode_error": rec.first_encode_error})
