@@ -222,7 +222,7 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         # A short queue keeps what a killed process loses small (RECORDER_QUEUE_RECORDS).
         on_full = "block" if backend.clock_kind == "virtual" else "drop"
         with RunRecorder(path, start_time_ns, metadata, config.to_yaml(), on_full=on_full, exclusive=True,
-                         flush_period_s=RECORDER_FLUSH_PERIOD_S, writer=config.log.writer_for(on_full == "drop"),
+                         flush_period_s=RECORDER_FLUSH_PERIOD_S, writer=config.log.writer_for(on_full == "drop", backend.name),
                          queue_size=RECORDER_QUEUE_RECORDS if on_full == "block"
                          else RECORDER_QUEUE_RECORDS_WALL) as recorder:
             engine = RunEngine(backend, controller, experiment, recorder,
