@@ -245,21 +245,14 @@ class LogConfig(_Strict):
 
     #: Where the run log is encoded, compressed and written (docs/run-log-format.md, *The
     #: writer process*): ``thread`` (a thread of the loop's process), ``process`` (a child
-    #: process fed through a pipe), ``auto`` (``process`` for a simulated wall-clock run,
-    #: ``thread`` on the virtual clock and on the lab rig).
+    #: process fed through a pipe), ``auto`` (``process`` on the wall clock, ``thread`` on the
+    #: virtual clock).
     writer: Literal["auto", "thread", "process"] = "auto"
 
-    def writer_for(self, wall_clock: bool, backend: str = "sim") -> str:
-        """The writer a run uses: ``"thread"`` or ``"process"``.
-
-        ``auto`` is ``process`` for a wall-clock run of the simulated rig and ``thread`` for
-        virtual-clock runs and for the lab rig (``backend`` ``"hardware"``): there the run log
-        opens after the drives are set up (the CANopen drive already consuming the PC's
-        heartbeat, the DAQ acquiring into a one-second buffer) and before the first tick, and
-        the child's start (0.2-3 s) would pass in that gap without a heartbeat.
-        """
+    def writer_for(self, wall_clock: bool) -> str:
+        """The writer a run uses: ``"thread"`` or ``"process"`` (``auto`` resolved by the clock)."""
         if self.writer == "auto":
-            return "process" if wall_clock and backend != "hardware" else "thread"
+            return "process" if wall_clock else "thread"
         return self.writer
 
 

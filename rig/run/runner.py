@@ -217,36 +217,55 @@ def run_experiment(config: RigConfig, test: str, case: str, out_path: str | Path
         **calibration_metadata(config),  # refuses a hardware run past the calibration's grace period
         **backend.run_metadata(),
     }
-    with backend:
-        # On the virtual clock the loop may outrun the writer: wait for it rather than lose data.
-        # A short queue keeps what a killed process loses small (RECORDER_QUEUE_RECORDS).
-        on_full = "block" if backend.clock_kind == "virtual" else "drop"
-        with RunRecorder(path, start_time_ns, metadata, config.to_yaml(), on_full=on_full, exclusive=True,
-                         flush_period_s=RECORDER_FLUSH_PERIOD_S, writer=config.log.writer_for(on_full == "drop", backend.name),
-                         queue_size=RECORDER_QUEUE_RECORDS if on_full == "block"
-                         else RECORDER_QUEUE_RECORDS_WALL) as recorder:
-            engine = RunEngine(backend, controller, experiment, recorder,
-                               control_rate_hz=config.control.rate_hz,
-                               max_torque_nm=config.devices.road_motor.max_torque_nm,
-                               subscribers=subscribers)
-            if freeze_gc:  # set-up objects out of the collector's way, as on the wall clock
-                gc.collect()
-                gc.freeze()
-            try:
-                outcome = engine.run()
-            finally:
-                if freeze_gc:
-                    gc.unfreeze()
-                summary = engine.stats.summary()
-                summary.update({
-                    "lock_position_m": getattr(controller, "lock_position_m", None),
-                    "can_rx_unknown": getattr(backend.network, "unknown_count", 0),
-                    "can_rx_malformed": getattr(backend.network, "malformed_count", 0),
-                    "daq_gaps": backend.daq.gap_count,
-                    "daq_overruns": backend.daq.overrun_count,
-                    # how the run's last stop ended (docs/safety.md, "Confirmed stops")
-                    "stop_confirmed": engine.stop_confirmed,
-                    "stop_incomplete": engine.stop_incomplete,
-                })
-                recorder.write(RUN_SUMMARY, engine.stats.ticks * engine.period_s, summary)
+    # On the virtual clock the loop may outrun the writer: wait for it rather than lose data.
+    # A short queue keeps what a killed process loses small (RECORDER_QUEUE_RECORDS).
+    on_full = "block" if backend.clock_kind == "virtual" else "drop"
+    # The log opens before the backend: its writer (a child process's start, 0.2-3 s) is ready
+    # before the drives are set up, so nothing stands between their set-up (the CANopen drive
+    # consuming the PC's heartbeat from then on, the DAQ acquiring) and the loop's first tick.
+    recorder = RunRecorder(path, start_time_ns, metadata, config.to_yaml(), on_full=on_full, exclusive=True,
+                           flush_period_s=RECORDER_FLUSH_PERIOD_S, writer=config.log.writer_for(on_full == "drop"),
+                           queue_size=RECORDER_QUEUE_RECORDS if on_full == "block"
+                           else RECORDER_QUEUE_RECORDS_WALL)
+    backend_opened = False
+    try:
+        with recorder:
+            with backend:
+                backend_opened = True
+                engine = RunEngine(backend, controller, experiment, recorder,
+                                   control_rate_hz=config.control.rate_hz,
+                                   max_torque_nm=config.devices.road_motor.max_torque_nm,
+                                   subscribers=subscribers)
+                if freeze_gc:  # set-up objects out of the collector's way, as on the wall clock
+                    gc.collect()
+                    gc.freeze()
+                try:
+                    outcome = engine.run()
+                finally:
+                    if freeze_gc:
+                        gc.unfreeze()
+                    summary = engine.stats.summary()
+                    summary.update({
+                        "lock_position_m": getattr(controller, "lock_position_m", None),
+                        "can_rx_unknown": getattr(backend.network, "unknown_count", 0),
+                        "can_rx_malformed": getattr(backend.network, "malformed_count", 0),
+                        "daq_gaps": backend.daq.gap_count,
+                        "daq_overruns": backend.daq.overrun_count,
+                        # how the run's last stop ended (docs/safety.md, "Confirmed stops")
+                        "stop_confirmed": engine.stop_confirmed,
+                        "stop_incomplete": engine.stop_incomplete,
+                    })
+                    recorder.write(RUN_SUMMARY, engine.stats.ticks * engine.period_s, summary)
+    finally:
+        if not backend_opened:  # the rig did not start: no run, so no log of one
+            _remove_unstarted_log(path)
     return RunReport(path, test, case, outcome)
+
+
+def _remove_unstarted_log(path: Path) -> None:
+    """Remove the log :func:`run_experiment` opened for a run whose backend did not open (or whose
+    open was interrupted): it holds no run, and the caller sees the backend's error alone."""
+    try:
+        Path(path).unlink()
+    except OSError:  # already gone, or never made
+        pass

@@ -233,9 +233,6 @@ def test_the_config_key_selects_the_writer_by_clock():
     assert load_config().log.writer == "auto"
     assert load_config().log.writer_for(wall_clock=True) == "process"
     assert load_config().log.writer_for(wall_clock=False) == "thread"
-    # the lab rig: the log opens after the drives' set-up, so no child start in that gap
-    assert load_config().log.writer_for(wall_clock=True, backend="hardware") == "thread"
-    assert load_config(overrides={"log": {"writer": "process"}}).log.writer_for(True, "hardware") == "process"
     assert load_config(overrides={"log": {"writer": "process"}}).log.writer_for(wall_clock=False) == "process"
     assert load_config(overrides={"log": {"writer": "thread"}}).log.writer_for(wall_clock=True) == "thread"
     with pytest.raises(ValueError, match="log.writer"):

@@ -65,3 +65,26 @@ def test_a_run_goes_through_the_backend_given_and_freezes_the_collector_over_the
     with RunLog.open(report.path) as log:
         assert log.metadata["backend"] == backend.name
         assert log.metadata["test"] == "sine" and log.metadata["case"] == "passive"
+
+
+def test_the_log_opens_before_the_backend_and_is_removed_when_the_backend_does_not_open(config, tmp_path):
+    path = tmp_path / "run.mcap"
+    seen = []
+
+    class Watching(load_backend_class(config.backend)):
+        def open(self, **kwargs):
+            seen.append(path.exists())  # the writer is up before the drives are set up
+            super().open(**kwargs)
+
+    report = run_experiment(config, "sine", "passive", path, backend=Watching(config))
+    assert seen == [True] and report.outcome.stopped_by is None and path.exists()
+
+    class Failing(load_backend_class(config.backend)):
+        def open(self, **kwargs):
+            seen.append(failed.exists())
+            raise ConnectionError("no CAN adapter")
+
+    failed = tmp_path / "failed.mcap"
+    with pytest.raises(ConnectionError, match="no CAN adapter"):
+        run_experiment(config, "sine", "passive", failed, backend=Failing(config))
+    assert seen == [True, True] and not failed.exists()  # no run, no log of one
